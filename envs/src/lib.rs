@@ -1,0 +1,123 @@
+//! Goal-conditioned environments behind one interface (gymnasium-robotics convention: an
+//! observation, an achieved goal and a desired goal), with vectorised reward and success
+//! functions that the replay server uses to relabel goals without an environment instance.
+
+pub mod maze;
+pub mod point_maze;
+pub mod raster;
+
+pub use maze::{Maze, MazeError, Rect, TaskBoxes};
+pub use point_maze::PointMaze;
+
+use protocol::config::{EnvConfig, EnvKind};
+
+/// The random number generator every environment uses (seedable, reproducible).
+pub type EnvRng = rand_chacha::ChaCha8Rng;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    #[error(transparent)]
+    Maze(#[from] MazeError),
+    #[error("`{what}` has {got} values, expected {expected}")]
+    Shape {
+        what: &'static str,
+        got: usize,
+        expected: usize,
+    },
+    #[error("{0} is not in free space")]
+    NotFree(&'static str),
+}
+
+/// Dimensions of an environment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EnvSpec {
+    pub obs_dim: usize,
+    pub goal_dim: usize,
+    pub act_dim: usize,
+    pub max_episode_steps: usize,
+}
+
+/// Reward and success of goal reaching, evaluated on batches of (achieved, desired) rows.
+///
+/// Variant implemented (RIS, ALGORITHMS.md §2): success when the xy distance (first two goal
+/// coordinates) is below `success_radius`; reward -1 on every transition, including the one
+/// that reaches the goal. The episode's done flag is the success.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GoalReward {
+    pub goal_dim: usize,
+    pub success_radius: f32,
+}
+
+impl GoalReward {
+    pub fn distance(&self, achieved: &[f32], desired: &[f32]) -> f32 {
+        let dx = achieved[0] - desired[0];
+        let dy = achieved[1] - desired[1];
+        (dx * dx + dy * dy).sqrt()
+    }
+
+    /// `out[i]` = 1.0 when row i of `achieved` is within the radius of row i of `desired`.
+    pub fn is_success(&self, achieved: &[f32], desired: &[f32], out: &mut [f32]) {
+        let g = self.goal_dim;
+        debug_assert_eq!(achieved.len(), out.len() * g);
+        debug_assert_eq!(desired.len(), out.len() * g);
+        let r2 = self.success_radius * self.success_radius;
+        for ((o, a), d) in out
+            .iter_mut()
+            .zip(achieved.chunks_exact(g))
+            .zip(desired.chunks_exact(g))
+        {
+            let dx = a[0] - d[0];
+            let dy = a[1] - d[1];
+            *o = ((dx * dx + dy * dy) < r2) as u8 as f32;
+        }
+    }
+
+    /// `out[i]` = the reward of row i (-1 everywhere for the RIS convention).
+    pub fn compute_reward(&self, achieved: &[f32], desired: &[f32], out: &mut [f32]) {
+        debug_assert_eq!(achieved.len(), out.len() * self.goal_dim);
+        debug_assert_eq!(desired.len(), out.len() * self.goal_dim);
+        out.fill(-1.0);
+    }
+}
+
+/// A task: where an episode starts and which goal it pursues.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Task {
+    pub start: Vec<f32>,
+    pub goal: Vec<f32>,
+}
+
+/// A goal-conditioned environment. Environments are `Send` and cheap to reset.
+pub trait GoalEnv: Send {
+    fn spec(&self) -> EnvSpec;
+    fn goal_reward(&self) -> GoalReward;
+    /// Draws a task from the training distribution.
+    fn sample_task(&self, rng: &mut EnvRng) -> Task;
+    /// Draws a task of the hard test configuration.
+    fn sample_hard_task(&self, rng: &mut EnvRng) -> Task;
+    /// Starts an episode of `task`.
+    fn reset(&mut self, task: &Task) -> Result<(), EnvError>;
+    /// Applies one action (clipped to [-1, 1]; non-finite entries act as 0).
+    fn step(&mut self, action: &[f32]);
+    fn observation(&self) -> &[f32];
+    fn achieved_goal(&self) -> &[f32];
+    fn desired_goal(&self) -> &[f32];
+    fn is_success(&self) -> bool {
+        let r = self.goal_reward();
+        r.distance(self.achieved_goal(), self.desired_goal()) < r.success_radius
+    }
+}
+
+/// Builds the environment a config describes.
+pub fn make(config: &EnvConfig) -> Result<Box<dyn GoalEnv>, EnvError> {
+    match config.kind {
+        EnvKind::PointMaze => {
+            let maze = Maze::resolve(&config.maze)?;
+            Ok(Box::new(PointMaze::new(
+                maze,
+                config.step_size,
+                config.max_episode_steps,
+            )))
+        }
+    }
+}

@@ -1,0 +1,399 @@
+//! Maze layouts as data. A maze is a free interior rectangle, a list of axis-aligned wall
+//! boxes inside it, an agent footprint radius and its test configurations, read from a small
+//! TOML file: new layouts need no recompile. The four mazes of the RIS paper are built in.
+//!
+//! Collision model (a documented simplification): the footprint is an axis-aligned square
+//! of half-width `agent_radius`. Its Minkowski sum with a wall box is again a box, so free
+//! space is "inside the shrunk interior and outside every inflated wall", and an
+//! axis-separated sweep against those boxes is exact: it slides along walls and never
+//! tunnels, whatever the step size. Near convex wall corners a disc of the same radius could
+//! come up to 0.31 units closer than this square does.
+
+use rand::Rng;
+use serde::Deserialize;
+use std::path::Path;
+
+#[derive(Debug, thiserror::Error)]
+pub enum MazeError {
+    #[error("unknown built-in maze `{0}` (built in: U, S, Pi, omega; or give a path to a .toml file)")]
+    Unknown(String),
+    #[error("cannot read maze file {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("maze file {path} is not valid: {message}")]
+    Parse { path: String, message: String },
+    #[error("maze `{maze}`: {reason}")]
+    Invalid { maze: String, reason: String },
+}
+
+/// A closed axis-aligned box `[x0, x1] x [y0, y1]`.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rect {
+    pub x: [f32; 2],
+    pub y: [f32; 2],
+}
+
+impl Rect {
+    pub fn inflate(&self, r: f32) -> Rect {
+        Rect {
+            x: [self.x[0] - r, self.x[1] + r],
+            y: [self.y[0] - r, self.y[1] + r],
+        }
+    }
+
+    /// True when `p` lies strictly inside (touching the boundary is allowed).
+    pub fn strictly_contains(&self, p: [f32; 2]) -> bool {
+        p[0] > self.x[0] && p[0] < self.x[1] && p[1] > self.y[0] && p[1] < self.y[1]
+    }
+
+    pub fn contains(&self, p: [f32; 2]) -> bool {
+        p[0] >= self.x[0] && p[0] <= self.x[1] && p[1] >= self.y[0] && p[1] <= self.y[1]
+    }
+
+    pub fn sample(&self, rng: &mut impl Rng) -> [f32; 2] {
+        [
+            rng.random_range(self.x[0]..=self.x[1]),
+            rng.random_range(self.y[0]..=self.y[1]),
+        ]
+    }
+
+    pub fn center(&self) -> [f32; 2] {
+        [
+            0.5 * (self.x[0] + self.x[1]),
+            0.5 * (self.y[0] + self.y[1]),
+        ]
+    }
+
+    fn is_proper(&self) -> bool {
+        self.x.iter().chain(&self.y).all(|v| v.is_finite())
+            && self.x[0] < self.x[1]
+            && self.y[0] < self.y[1]
+    }
+}
+
+/// A start box and a goal box; tasks are drawn uniformly inside each.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskBoxes {
+    pub start: Rect,
+    pub goal: Rect,
+}
+
+/// Increasing-horizon goals (RIS Figure 7): boxes of `half_width` around `centers`, started
+/// from the hard test's start box.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GoalSet {
+    pub half_width: f32,
+    pub centers: Vec<[f32; 2]>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MazeFile {
+    name: String,
+    interior: Rect,
+    wall_thickness: f32,
+    agent_radius: f32,
+    max_episode_steps: u32,
+    #[serde(default)]
+    walls: Vec<Rect>,
+    hard_test: TaskBoxes,
+    goal_set: Option<GoalSet>,
+}
+
+/// A validated maze with its collision geometry precomputed.
+#[derive(Debug, Clone)]
+pub struct Maze {
+    pub name: String,
+    pub interior: Rect,
+    pub wall_thickness: f32,
+    pub agent_radius: f32,
+    pub max_episode_steps: u32,
+    pub walls: Vec<Rect>,
+    pub hard_test: TaskBoxes,
+    pub goal_set: Option<GoalSet>,
+    /// Where the footprint's centre may be: the interior shrunk by the radius...
+    center_bounds: Rect,
+    /// ...and outside each wall inflated by the radius.
+    blocked: Vec<Rect>,
+}
+
+pub const BUILTIN_MAZES: [&str; 4] = ["U", "S", "Pi", "omega"];
+
+fn builtin_text(name: &str) -> Option<&'static str> {
+    Some(match name {
+        "U" => include_str!("../mazes/U.toml"),
+        "S" => include_str!("../mazes/S.toml"),
+        "Pi" => include_str!("../mazes/Pi.toml"),
+        "omega" => include_str!("../mazes/omega.toml"),
+        _ => return None,
+    })
+}
+
+impl Maze {
+    /// A built-in maze by name, or a maze file if `name_or_path` ends in `.toml`.
+    pub fn resolve(name_or_path: &str) -> Result<Self, MazeError> {
+        if name_or_path.ends_with(".toml") {
+            return Self::load(Path::new(name_or_path));
+        }
+        let text =
+            builtin_text(name_or_path).ok_or_else(|| MazeError::Unknown(name_or_path.into()))?;
+        Self::parse(text, name_or_path)
+    }
+
+    pub fn load(path: &Path) -> Result<Self, MazeError> {
+        let text = std::fs::read_to_string(path).map_err(|source| MazeError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    /// Parses maze TOML; `origin` names the source in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Self, MazeError> {
+        let file: MazeFile = toml::from_str(text).map_err(|e| MazeError::Parse {
+            path: origin.into(),
+            message: e.to_string(),
+        })?;
+        let bad = |reason: String| MazeError::Invalid {
+            maze: file.name.clone(),
+            reason,
+        };
+        if !file.interior.is_proper() {
+            return Err(bad("interior is not a proper rectangle".into()));
+        }
+        let r = file.agent_radius;
+        if !(r.is_finite() && r >= 0.0) {
+            return Err(bad("agent_radius must be a non-negative number".into()));
+        }
+        if file.max_episode_steps == 0 {
+            return Err(bad("max_episode_steps must be positive".into()));
+        }
+        for (i, w) in file.walls.iter().enumerate() {
+            if !w.is_proper() {
+                return Err(bad(format!("wall {i} is not a proper rectangle")));
+            }
+        }
+        let center_bounds = file.interior.inflate(-r);
+        if !center_bounds.is_proper() {
+            return Err(bad("interior is narrower than the agent".into()));
+        }
+        let maze = Maze {
+            blocked: file.walls.iter().map(|w| w.inflate(r)).collect(),
+            center_bounds,
+            name: file.name,
+            interior: file.interior,
+            wall_thickness: file.wall_thickness,
+            agent_radius: r,
+            max_episode_steps: file.max_episode_steps,
+            walls: file.walls,
+            hard_test: file.hard_test,
+            goal_set: file.goal_set,
+        };
+        for (what, rect) in [
+            ("hard_test.start", maze.hard_test.start),
+            ("hard_test.goal", maze.hard_test.goal),
+        ] {
+            if !rect.is_proper() || !maze.rect_is_free(&rect) {
+                return Err(MazeError::Invalid {
+                    maze: maze.name.clone(),
+                    reason: format!("{what} is not entirely in free space"),
+                });
+            }
+        }
+        if let Some(set) = &maze.goal_set {
+            for c in &set.centers {
+                let b = Rect {
+                    x: [c[0] - set.half_width, c[0] + set.half_width],
+                    y: [c[1] - set.half_width, c[1] + set.half_width],
+                };
+                if !maze.rect_is_free(&b) {
+                    return Err(MazeError::Invalid {
+                        maze: maze.name.clone(),
+                        reason: format!("goal_set centre {c:?} is not in free space"),
+                    });
+                }
+            }
+        }
+        Ok(maze)
+    }
+
+    /// Whether the footprint centred at `p` overlaps no wall.
+    pub fn is_free(&self, p: [f32; 2]) -> bool {
+        self.center_bounds.contains(p) && !self.blocked.iter().any(|b| b.strictly_contains(p))
+    }
+
+    fn rect_is_free(&self, r: &Rect) -> bool {
+        // Free space is a union of boxes with edges on the same grid as `r`, so checking the
+        // corners and centre is exact for the layouts here (no wall fits inside a test box).
+        let pts = [
+            [r.x[0], r.y[0]],
+            [r.x[0], r.y[1]],
+            [r.x[1], r.y[0]],
+            [r.x[1], r.y[1]],
+            r.center(),
+        ];
+        pts.iter().all(|&p| self.is_free(p))
+            && !self.blocked.iter().any(|b| {
+                b.x[0] < r.x[1] && b.x[1] > r.x[0] && b.y[0] < r.y[1] && b.y[1] > r.y[0]
+            })
+    }
+
+    /// Uniform sample of free space (rejection sampling over the interior).
+    pub fn sample_free(&self, rng: &mut impl Rng) -> [f32; 2] {
+        loop {
+            let p = self.center_bounds.sample(rng);
+            if self.is_free(p) {
+                return p;
+            }
+        }
+    }
+
+    /// Moves the footprint from `p` by `delta`, first along x then along y, stopping at
+    /// walls (so it slides along them). Never ends strictly inside a wall.
+    pub fn slide(&self, p: [f32; 2], delta: [f32; 2]) -> [f32; 2] {
+        let x = self.sweep_axis(p, delta[0], 0);
+        let y = self.sweep_axis([x, p[1]], delta[1], 1);
+        [x, y]
+    }
+
+    fn sweep_axis(&self, p: [f32; 2], d: f32, axis: usize) -> f32 {
+        let other = 1 - axis;
+        let from = p[axis];
+        let mut to = from + d;
+        for b in &self.blocked {
+            let (lo, hi) = if axis == 0 { (b.x[0], b.x[1]) } else { (b.y[0], b.y[1]) };
+            let (olo, ohi) = if axis == 0 { (b.y[0], b.y[1]) } else { (b.x[0], b.x[1]) };
+            if !(p[other] > olo && p[other] < ohi) {
+                continue;
+            }
+            if d > 0.0 && from <= lo && to > lo {
+                to = lo;
+            } else if d < 0.0 && from >= hi && to < hi {
+                to = hi;
+            }
+        }
+        let (lo, hi) = if axis == 0 {
+            (self.center_bounds.x[0], self.center_bounds.x[1])
+        } else {
+            (self.center_bounds.y[0], self.center_bounds.y[1])
+        };
+        to.clamp(lo, hi)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn all() -> Vec<Maze> {
+        BUILTIN_MAZES
+            .iter()
+            .map(|n| Maze::resolve(n).unwrap())
+            .collect()
+    }
+
+    #[test]
+    fn builtin_mazes_match_the_spec_geometry() {
+        let u = Maze::resolve("U").unwrap();
+        assert_eq!(u.interior, Rect { x: [-3.75, 3.75], y: [-9.0, 9.0] });
+        assert_eq!(u.walls, vec![Rect { x: [-0.75, 0.75], y: [-6.0, 9.0] }]);
+        let s = Maze::resolve("S").unwrap();
+        assert_eq!(s.walls.len(), 2);
+        assert_eq!(s.goal_set.as_ref().unwrap().centers.len(), 8);
+        assert_eq!(Maze::resolve("Pi").unwrap().walls.len(), 5);
+        let o = Maze::resolve("omega").unwrap();
+        assert_eq!(o.walls.len(), 4);
+        assert_eq!(o.goal_set.as_ref().unwrap().centers.len(), 7);
+        // Every wall edge lies on the 0.25 grid, as the spec promises.
+        for m in all() {
+            for w in m.walls.iter().chain([&m.interior]) {
+                for v in w.x.iter().chain(&w.y) {
+                    assert_eq!((v * 4.0).fract(), 0.0, "{} edge {v}", m.name);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn free_space_respects_walls_and_radius() {
+        let u = Maze::resolve("U").unwrap();
+        assert!(u.is_free([-2.25, 7.5]));
+        assert!(!u.is_free([0.0, 0.0])); // inside the wall
+        assert!(!u.is_free([-1.0, 0.0])); // within 0.75 of the wall
+        assert!(u.is_free([-1.5, 0.0])); // touching is allowed
+        assert!(!u.is_free([-3.5, 0.0])); // within 0.75 of the outer wall
+        assert!(u.is_free([0.0, -7.5])); // the passage
+    }
+
+    #[test]
+    fn walls_block_and_agent_slides() {
+        let u = Maze::resolve("U").unwrap();
+        // Moving right into the inner wall stops at its inflated face, y still moves.
+        let p = u.slide([-2.0, 0.0], [1.0, 0.4]);
+        assert_eq!(p, [-1.5, 0.4]);
+        // Far larger than the wall is thick: still no tunnelling.
+        let p = u.slide([-2.0, 0.0], [100.0, 0.0]);
+        assert_eq!(p, [-1.5, 0.0]);
+        // Through the passage nothing blocks.
+        let p = u.slide([-2.0, -7.5], [4.0, 0.0]);
+        assert_eq!(p, [2.0, -7.5]);
+    }
+
+    #[test]
+    fn millions_of_random_steps_never_enter_a_wall() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let steps_per_maze = 1_000_000;
+        for m in all() {
+            let mut p = m.sample_free(&mut rng);
+            for i in 0..steps_per_maze {
+                // Mostly unit-scale steps, sometimes huge ones, sometimes exact grid values.
+                let scale = match i % 100 {
+                    0 => 20.0,
+                    1..=9 => 0.25,
+                    _ => 0.5,
+                };
+                let d = [
+                    rng.random_range(-1.0f32..=1.0) * scale,
+                    rng.random_range(-1.0f32..=1.0) * scale,
+                ];
+                let q = m.slide(p, d);
+                assert!(m.is_free(q), "{}: {p:?} + {d:?} -> {q:?} is inside a wall", m.name);
+                // Never moves further than asked along either axis.
+                assert!((q[0] - p[0]).abs() <= d[0].abs() + 1e-6);
+                assert!((q[1] - p[1]).abs() <= d[1].abs() + 1e-6);
+                p = q;
+                if i % 5000 == 0 {
+                    p = m.sample_free(&mut rng);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn samples_cover_free_space_only() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        for m in all() {
+            for _ in 0..10_000 {
+                assert!(m.is_free(m.sample_free(&mut rng)));
+            }
+        }
+    }
+
+    #[test]
+    fn bad_maze_files_are_rejected_with_reasons() {
+        let base = include_str!("../mazes/U.toml");
+        let err = Maze::parse(&base.replace("agent_radius", "agent_radiuss"), "x").unwrap_err();
+        assert!(matches!(err, MazeError::Parse { .. }), "{err}");
+        let err = Maze::parse(&base.replace("[2.0, 2.5]", "[-0.5, 0.5]"), "x").unwrap_err();
+        assert!(err.to_string().contains("hard_test.goal"), "{err}");
+        let err = Maze::parse(&base.replace("200", "0"), "x").unwrap_err();
+        assert!(err.to_string().contains("max_episode_steps"), "{err}");
+        assert!(matches!(Maze::resolve("Q"), Err(MazeError::Unknown(_))));
+    }
+}

@@ -1,0 +1,165 @@
+//! A 0.25-unit raster of a maze's free space (exact: every wall edge lies on that grid) and
+//! shortest free-space paths on it (8-connected Dijkstra; a diagonal move needs both of its
+//! orthogonal neighbours free). Used to size episode horizons, and later for oracle subgoals
+//! and coverage metrics.
+
+use crate::maze::Maze;
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+pub const CELL: f32 = 0.25;
+
+pub struct Raster {
+    pub origin: [f32; 2],
+    pub cols: usize,
+    pub rows: usize,
+    pub free: Vec<bool>,
+}
+
+impl Raster {
+    pub fn new(maze: &Maze) -> Self {
+        let origin = [maze.interior.x[0], maze.interior.y[0]];
+        let cols = ((maze.interior.x[1] - origin[0]) / CELL).round() as usize;
+        let rows = ((maze.interior.y[1] - origin[1]) / CELL).round() as usize;
+        let mut free = vec![false; cols * rows];
+        for r in 0..rows {
+            for c in 0..cols {
+                free[r * cols + c] = maze.is_free(Self::center_of(origin, c, r));
+            }
+        }
+        Self {
+            origin,
+            cols,
+            rows,
+            free,
+        }
+    }
+
+    fn center_of(origin: [f32; 2], c: usize, r: usize) -> [f32; 2] {
+        [
+            origin[0] + (c as f32 + 0.5) * CELL,
+            origin[1] + (r as f32 + 0.5) * CELL,
+        ]
+    }
+
+    pub fn cell_of(&self, p: [f32; 2]) -> Option<(usize, usize)> {
+        let c = ((p[0] - self.origin[0]) / CELL).floor();
+        let r = ((p[1] - self.origin[1]) / CELL).floor();
+        if c < 0.0 || r < 0.0 || c as usize >= self.cols || r as usize >= self.rows {
+            return None;
+        }
+        Some((c as usize, r as usize))
+    }
+
+    pub fn center(&self, cell: (usize, usize)) -> [f32; 2] {
+        Self::center_of(self.origin, cell.0, cell.1)
+    }
+
+    pub fn free_cells(&self) -> usize {
+        self.free.iter().filter(|&&f| f).count()
+    }
+
+    fn is_free_cell(&self, c: i64, r: i64) -> bool {
+        c >= 0
+            && r >= 0
+            && (c as usize) < self.cols
+            && (r as usize) < self.rows
+            && self.free[r as usize * self.cols + c as usize]
+    }
+
+    /// Shortest free path between the cells of `a` and `b`: its length in world units and
+    /// its cell centres from a to b. `None` when either end is blocked or unreachable.
+    pub fn shortest_path(&self, a: [f32; 2], b: [f32; 2]) -> Option<(f32, Vec<[f32; 2]>)> {
+        let (ac, ar) = self.cell_of(a)?;
+        let (bc, br) = self.cell_of(b)?;
+        if !self.free[ar * self.cols + ac] || !self.free[br * self.cols + bc] {
+            return None;
+        }
+        let n = self.cols * self.rows;
+        let mut dist = vec![f32::INFINITY; n];
+        let mut prev = vec![usize::MAX; n];
+        let start = ar * self.cols + ac;
+        let target = br * self.cols + bc;
+        dist[start] = 0.0;
+        // Distances are scaled to integers (micro-cells) so the heap can order them exactly.
+        let mut heap = BinaryHeap::new();
+        heap.push(Reverse((0u64, start)));
+        while let Some(Reverse((d, i))) = heap.pop() {
+            if i == target {
+                break;
+            }
+            if (d as f32) * 1e-6 > dist[i] + 1e-3 {
+                continue;
+            }
+            let (c, r) = ((i % self.cols) as i64, (i / self.cols) as i64);
+            for (dc, dr) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+                let (nc, nr) = (c + dc, r + dr);
+                if !self.is_free_cell(nc, nr) {
+                    continue;
+                }
+                let diagonal = dc != 0 && dr != 0;
+                if diagonal && !(self.is_free_cell(c + dc, r) && self.is_free_cell(c, r + dr)) {
+                    continue;
+                }
+                let step = if diagonal { CELL * std::f32::consts::SQRT_2 } else { CELL };
+                let j = nr as usize * self.cols + nc as usize;
+                let nd = dist[i] + step;
+                if nd < dist[j] {
+                    dist[j] = nd;
+                    prev[j] = i;
+                    heap.push(Reverse(((nd * 1e6) as u64, j)));
+                }
+            }
+        }
+        if !dist[target].is_finite() {
+            return None;
+        }
+        let mut path = vec![target];
+        while *path.last().unwrap() != start {
+            path.push(prev[*path.last().unwrap()]);
+        }
+        path.reverse();
+        let centres = path
+            .into_iter()
+            .map(|i| self.center((i % self.cols, i / self.cols)))
+            .collect();
+        Some((dist[target], centres))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::maze::BUILTIN_MAZES;
+
+    #[test]
+    fn straight_path_in_open_space_has_euclidean_length() {
+        let u = Maze::resolve("U").unwrap();
+        let r = Raster::new(&u);
+        let (len, path) = r.shortest_path([-2.125, 0.125], [-2.125, 5.125]).unwrap();
+        assert!((len - 5.0).abs() < 1e-4, "{len}");
+        assert_eq!(path.len(), 21);
+    }
+
+    #[test]
+    fn hard_test_paths_go_around_the_walls_and_fit_the_horizon() {
+        for name in BUILTIN_MAZES {
+            let m = Maze::resolve(name).unwrap();
+            let r = Raster::new(&m);
+            let (len, path) = r
+                .shortest_path(m.hard_test.start.center(), m.hard_test.goal.center())
+                .unwrap_or_else(|| panic!("{name}: hard test unreachable"));
+            let straight = {
+                let (a, b) = (m.hard_test.start.center(), m.hard_test.goal.center());
+                ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+            };
+            assert!(len > 2.0 * straight, "{name}: path {len} vs straight {straight}");
+            assert!(path.iter().all(|&p| m.is_free(p)));
+            // Horizon: about 3x the shortest path in steps of 0.5 (ENVIRONMENTS.md).
+            let steps = len / 0.5;
+            let ratio = m.max_episode_steps as f32 / steps;
+            eprintln!("{name}: path {len:.2} units = {steps:.0} steps, horizon {}", m.max_episode_steps);
+            assert!((2.5..=4.0).contains(&ratio), "{name}: {} steps for a {steps:.0}-step path", m.max_episode_steps);
+        }
+    }
+}

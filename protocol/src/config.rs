@@ -1,0 +1,455 @@
+//! The experiment config: one TOML file read by every role of a run. Unknown keys are an
+//! error; every numeric range is checked before any process starts, and errors name the
+//! offending field. Defaults are the RIS paper's where it gives one (ALGORITHMS.md).
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("config {path} is not valid: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("config field `{field}` is invalid: {reason}")]
+    Invalid { field: &'static str, reason: String },
+}
+
+fn invalid(field: &'static str, reason: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        field,
+        reason: reason.into(),
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExperimentConfig {
+    pub run: RunConfig,
+    pub env: EnvConfig,
+    pub algorithm: AlgorithmConfig,
+    pub sac: SacConfig,
+    pub learner: LearnerConfig,
+    pub replay: ReplayConfig,
+    pub actor: ActorConfig,
+    pub eval: EvalConfig,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// Default run name (the launcher's `--run` overrides it).
+    pub name: String,
+    /// Master seed; each role derives its own stream from it.
+    pub seed: u64,
+    /// Stop the run once this many environment steps are stored in replay.
+    pub env_steps: u64,
+    /// Training actors the launcher starts (more can attach later).
+    pub actors: u32,
+    /// Directory under which `<run name>/` holds logs, metrics and checkpoints.
+    pub run_dir: PathBuf,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            name: "point-u-sac".into(),
+            seed: 1,
+            env_steps: 100_000,
+            actors: 1,
+            run_dir: "runs".into(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvConfig {
+    /// Environment family; only `point_maze` exists so far.
+    pub kind: EnvKind,
+    /// A built-in maze (`U`, `S`, `Pi`, `omega`) or a path to a maze TOML file.
+    pub maze: String,
+    /// Episode length; `None` uses the maze file's value.
+    pub max_episode_steps: Option<u32>,
+    /// Displacement per step at |a| = 1 (point mass).
+    pub step_size: f32,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self {
+            kind: EnvKind::PointMaze,
+            maze: "U".into(),
+            max_episode_steps: None,
+            step_size: 0.5,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum EnvKind {
+    PointMaze,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct AlgorithmConfig {
+    pub name: AlgorithmName,
+    /// Hidden layer sizes of every network (policy and critics).
+    pub hidden: Vec<usize>,
+}
+
+impl Default for AlgorithmConfig {
+    fn default() -> Self {
+        Self {
+            name: AlgorithmName::Sac,
+            hidden: vec![256, 256],
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum AlgorithmName {
+    /// Soft actor-critic with automatic entropy tuning (+ HER relabelling in replay).
+    Sac,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SacConfig {
+    pub gamma: f32,
+    /// Polyak coefficient of the target critics.
+    pub tau: f32,
+    pub critic_lr: f32,
+    pub actor_lr: f32,
+    pub alpha_lr: f32,
+    pub initial_alpha: f32,
+    /// Entropy target; `None` means -dim(A).
+    pub target_entropy: Option<f32>,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        // gamma, tau and learning rates as in the RIS paper's SAC baseline (ALGORITHMS.md §2/3).
+        Self {
+            gamma: 0.99,
+            tau: 0.005,
+            critic_lr: 1e-3,
+            actor_lr: 1e-3,
+            alpha_lr: 1e-3,
+            initial_alpha: 0.1,
+            target_entropy: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct LearnerConfig {
+    pub batch_size: u32,
+    /// Publish policy weights every this many updates.
+    pub publish_every: u32,
+    /// Seconds between metric rows / log lines.
+    pub log_every_s: f32,
+    /// Write a checkpoint every this many updates (0 = only at the end).
+    pub checkpoint_every: u64,
+}
+
+impl Default for LearnerConfig {
+    fn default() -> Self {
+        Self {
+            batch_size: 256,
+            publish_every: 10,
+            log_every_s: 5.0,
+            checkpoint_every: 0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct HerFractions {
+    /// Keep the episode's own goal.
+    pub original: f32,
+    /// A state drawn uniformly from the whole buffer.
+    pub buffer: f32,
+    /// A future state of the same episode, index uniform over [t, T].
+    pub future: f32,
+}
+
+impl Default for HerFractions {
+    fn default() -> Self {
+        Self {
+            original: 0.2,
+            buffer: 0.4,
+            future: 0.4,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReplayConfig {
+    /// Capacity in transitions; the oldest whole episodes are evicted first.
+    pub capacity: usize,
+    pub her: HerFractions,
+    /// Reverb `SampleToInsertRatio`: sampled transitions per inserted transition
+    /// (= batch size x updates per environment step).
+    pub samples_per_insert: f64,
+    /// No batch is sampled before this many transitions were inserted.
+    pub min_size_to_sample: u64,
+    /// Allowed deviation (in sampled transitions) from the exact ratio.
+    pub error_buffer: f64,
+    /// Ready batches kept in loaned shared-memory samples ahead of the learner.
+    pub prefetch: u32,
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        Self {
+            capacity: 1_000_000,
+            her: HerFractions::default(),
+            samples_per_insert: 256.0,
+            min_size_to_sample: 10_000,
+            error_buffer: 256.0 * 1000.0,
+            prefetch: 4,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActorConfig {
+    /// Uniform random actions for the first this many environment steps of the run.
+    pub random_steps: u64,
+    /// Act with tanh(mean) instead of sampling (training actors sample by default).
+    pub deterministic: bool,
+}
+
+impl Default for ActorConfig {
+    fn default() -> Self {
+        Self {
+            random_steps: 10_000,
+            deterministic: false,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    /// Evaluate every this many stored environment steps.
+    pub interval_env_steps: u64,
+    /// Episodes on the maze's hard test configuration per evaluation.
+    pub hard_episodes: u32,
+    /// Episodes on random training goals per evaluation.
+    pub train_goal_episodes: u32,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self {
+            interval_env_steps: 5_000,
+            hard_episodes: 20,
+            train_goal_episodes: 20,
+        }
+    }
+}
+
+impl ExperimentConfig {
+    /// Reads, parses and validates a config file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(&text).map_err(|e| match e {
+            ConfigError::Parse { message, .. } => ConfigError::Parse {
+                path: path.to_path_buf(),
+                message,
+            },
+            other => other,
+        })
+    }
+
+    /// Parses and validates TOML text.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let config: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: PathBuf::from("<text>"),
+            message: e.to_string(),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("config is always serialisable")
+    }
+
+    /// Checks every range; the first violation is returned with its field name.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        crate::RunName::new(&self.run.name).map_err(|e| invalid("run.name", e.to_string()))?;
+        if self.run.env_steps == 0 {
+            return Err(invalid("run.env_steps", "must be positive"));
+        }
+        if self.env.maze.trim().is_empty() {
+            return Err(invalid("env.maze", "must name a maze"));
+        }
+        if self.env.max_episode_steps == Some(0) {
+            return Err(invalid("env.max_episode_steps", "must be positive"));
+        }
+        if !(self.env.step_size.is_finite() && self.env.step_size > 0.0) {
+            return Err(invalid("env.step_size", "must be a positive number"));
+        }
+        if self.algorithm.hidden.is_empty() || self.algorithm.hidden.iter().any(|&h| h == 0) {
+            return Err(invalid(
+                "algorithm.hidden",
+                "needs at least one layer, all sizes positive",
+            ));
+        }
+        let s = &self.sac;
+        if !(0.0..=1.0).contains(&s.gamma) {
+            return Err(invalid("sac.gamma", "must lie in [0, 1]"));
+        }
+        if !(s.tau > 0.0 && s.tau <= 1.0) {
+            return Err(invalid("sac.tau", "must lie in (0, 1]"));
+        }
+        for (field, lr) in [
+            ("sac.critic_lr", s.critic_lr),
+            ("sac.actor_lr", s.actor_lr),
+            ("sac.alpha_lr", s.alpha_lr),
+            ("sac.initial_alpha", s.initial_alpha),
+        ] {
+            if !(lr.is_finite() && lr > 0.0) {
+                return Err(invalid(field, "must be a positive number"));
+            }
+        }
+        if let Some(t) = s.target_entropy {
+            if !t.is_finite() {
+                return Err(invalid("sac.target_entropy", "must be finite"));
+            }
+        }
+        let l = &self.learner;
+        if l.batch_size == 0 {
+            return Err(invalid("learner.batch_size", "must be positive"));
+        }
+        if l.publish_every == 0 {
+            return Err(invalid("learner.publish_every", "must be positive"));
+        }
+        if !(l.log_every_s.is_finite() && l.log_every_s > 0.0) {
+            return Err(invalid("learner.log_every_s", "must be a positive number"));
+        }
+        let r = &self.replay;
+        if r.capacity == 0 {
+            return Err(invalid("replay.capacity", "must be positive"));
+        }
+        let h = &r.her;
+        for (field, f) in [
+            ("replay.her.original", h.original),
+            ("replay.her.buffer", h.buffer),
+            ("replay.her.future", h.future),
+        ] {
+            if !(f.is_finite() && f >= 0.0) {
+                return Err(invalid(field, "must be a non-negative fraction"));
+            }
+        }
+        let total = h.original + h.buffer + h.future;
+        if (total - 1.0).abs() > 1e-4 {
+            return Err(invalid(
+                "replay.her",
+                format!("fractions must sum to 1, they sum to {total}"),
+            ));
+        }
+        if !(r.samples_per_insert.is_finite() && r.samples_per_insert > 0.0) {
+            return Err(invalid(
+                "replay.samples_per_insert",
+                "must be a positive number",
+            ));
+        }
+        // Reverb rejects windows narrower than 2 max(1, spi). Batches here are sampled B
+        // transitions at a time and episodes are inserted whole, so the window must also
+        // hold one batch: otherwise sampling and inserting can block each other forever.
+        let needed = (2.0 * r.samples_per_insert.max(1.0)).max(l.batch_size as f64);
+        if !(r.error_buffer.is_finite() && r.error_buffer >= needed) {
+            return Err(invalid(
+                "replay.error_buffer",
+                format!(
+                    "{} would deadlock the rate limiter: it must be at least \
+                     max(2 * max(1, samples_per_insert), batch_size) = {needed}",
+                    r.error_buffer
+                ),
+            ));
+        }
+        if r.min_size_to_sample < l.batch_size as u64 {
+            return Err(invalid(
+                "replay.min_size_to_sample",
+                "must be at least learner.batch_size",
+            ));
+        }
+        if r.min_size_to_sample as u128 > r.capacity as u128 {
+            return Err(invalid(
+                "replay.min_size_to_sample",
+                "exceeds replay.capacity: sampling would never start",
+            ));
+        }
+        if r.prefetch == 0 || r.prefetch > 64 {
+            return Err(invalid("replay.prefetch", "must lie in 1..=64"));
+        }
+        if self.eval.interval_env_steps == 0 {
+            return Err(invalid("eval.interval_env_steps", "must be positive"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_round_trip() {
+        let c = ExperimentConfig::default();
+        c.validate().unwrap();
+        let back = ExperimentConfig::from_toml(&c.to_toml()).unwrap();
+        assert_eq!(c, back);
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected_with_their_name() {
+        let err = ExperimentConfig::from_toml("[replay]\ncapacityy = 5\n").unwrap_err();
+        assert!(err.to_string().contains("capacityy"), "{err}");
+        let err = ExperimentConfig::from_toml("[nonsense]\n").unwrap_err();
+        assert!(err.to_string().contains("nonsense"), "{err}");
+    }
+
+    #[test]
+    fn bad_ranges_name_their_field() {
+        let cases = [
+            ("[replay.her]\noriginal = 0.5\n", "replay.her"),
+            ("[replay]\nerror_buffer = 10.0\n", "replay.error_buffer"),
+            ("[replay]\nmin_size_to_sample = 1\n", "replay.min_size_to_sample"),
+            ("[sac]\ngamma = 1.5\n", "sac.gamma"),
+            ("[learner]\nbatch_size = 0\n", "learner.batch_size"),
+            ("[run]\nname = \"a b\"\n", "run.name"),
+            ("[env]\nstep_size = -1.0\n", "env.step_size"),
+        ];
+        for (text, field) in cases {
+            let err = ExperimentConfig::from_toml(text).unwrap_err();
+            assert!(
+                matches!(&err, ConfigError::Invalid { field: f, .. } if *f == field),
+                "{text}: {err}"
+            );
+        }
+    }
+
+    #[test]
+    fn wrong_types_are_parse_errors() {
+        let err = ExperimentConfig::from_toml("[learner]\nbatch_size = \"big\"\n").unwrap_err();
+        assert!(matches!(err, ConfigError::Parse { .. }), "{err}");
+    }
+}

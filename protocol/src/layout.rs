@@ -1,0 +1,358 @@
+//! Shapes of the `[f32]` payloads. Episodes and batches are structures of arrays, row-major
+//! per item, so a field of a batch is directly a (features x B) column-major matrix.
+
+use crate::message::{check_finite, ValidationError};
+
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum LayoutError {
+    #[error("`{field}` is {got}, expected {expected}")]
+    Dimension {
+        field: &'static str,
+        got: u32,
+        expected: u32,
+    },
+    #[error("`{field}` is {got}, allowed range {min}..={max}")]
+    Range {
+        field: &'static str,
+        got: u32,
+        min: u32,
+        max: u32,
+    },
+    #[error("payload holds {got} values, its header describes {expected}")]
+    PayloadLength { got: usize, expected: usize },
+}
+
+/// Shapes of one whole episode of `len` transitions.
+///
+/// Payload: observations `(len+1) x obs`, achieved goals `(len+1) x goal`, actions
+/// `len x act`, the desired goal `goal`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EpisodeLayout {
+    pub len: u32,
+    pub obs_dim: u32,
+    pub goal_dim: u32,
+    pub act_dim: u32,
+}
+
+pub struct EpisodeView<'a> {
+    pub observations: &'a [f32],
+    pub achieved_goals: &'a [f32],
+    pub actions: &'a [f32],
+    pub desired_goal: &'a [f32],
+}
+
+pub struct EpisodeViewMut<'a> {
+    pub observations: &'a mut [f32],
+    pub achieved_goals: &'a mut [f32],
+    pub actions: &'a mut [f32],
+    pub desired_goal: &'a mut [f32],
+}
+
+impl EpisodeLayout {
+    pub fn payload_len(&self) -> usize {
+        let (t, o, g, a) = (
+            self.len as usize,
+            self.obs_dim as usize,
+            self.goal_dim as usize,
+            self.act_dim as usize,
+        );
+        (t + 1) * (o + g) + t * a + g
+    }
+
+    pub fn to_dims(self) -> [u32; 8] {
+        [self.len, self.obs_dim, self.goal_dim, self.act_dim, 0, 0, 0, 0]
+    }
+
+    /// Reads the layout from header dims and checks it against what the receiver expects:
+    /// same dimensions as `expected` and a length in `1..=max_len`.
+    pub fn from_dims(
+        dims: &[u32; 8],
+        expected: EpisodeLayout,
+        max_len: u32,
+    ) -> Result<Self, LayoutError> {
+        let got = Self {
+            len: dims[0],
+            obs_dim: dims[1],
+            goal_dim: dims[2],
+            act_dim: dims[3],
+        };
+        for (field, g, e) in [
+            ("obs_dim", got.obs_dim, expected.obs_dim),
+            ("goal_dim", got.goal_dim, expected.goal_dim),
+            ("act_dim", got.act_dim, expected.act_dim),
+        ] {
+            if g != e {
+                return Err(LayoutError::Dimension {
+                    field,
+                    got: g,
+                    expected: e,
+                });
+            }
+        }
+        if got.len == 0 || got.len > max_len {
+            return Err(LayoutError::Range {
+                field: "episode length",
+                got: got.len,
+                min: 1,
+                max: max_len,
+            });
+        }
+        Ok(got)
+    }
+
+    pub fn split<'a>(&self, payload: &'a [f32]) -> Result<EpisodeView<'a>, LayoutError> {
+        self.check_len(payload.len())?;
+        let (o, rest) = payload.split_at(self.obs_len());
+        let (ag, rest) = rest.split_at(self.goal_len());
+        let (a, dg) = rest.split_at(self.action_len());
+        Ok(EpisodeView {
+            observations: o,
+            achieved_goals: ag,
+            actions: a,
+            desired_goal: dg,
+        })
+    }
+
+    pub fn split_mut<'a>(
+        &self,
+        payload: &'a mut [f32],
+    ) -> Result<EpisodeViewMut<'a>, LayoutError> {
+        self.check_len(payload.len())?;
+        let (o, rest) = payload.split_at_mut(self.obs_len());
+        let (ag, rest) = rest.split_at_mut(self.goal_len());
+        let (a, dg) = rest.split_at_mut(self.action_len());
+        Ok(EpisodeViewMut {
+            observations: o,
+            achieved_goals: ag,
+            actions: a,
+            desired_goal: dg,
+        })
+    }
+
+    /// Full validation of a received episode payload: length and finiteness.
+    pub fn validate<'a>(&self, payload: &'a [f32]) -> Result<EpisodeView<'a>, ValidationError> {
+        let view = self.split(payload)?;
+        check_finite("observations", view.observations)?;
+        check_finite("achieved_goals", view.achieved_goals)?;
+        check_finite("actions", view.actions)?;
+        check_finite("desired_goal", view.desired_goal)?;
+        Ok(view)
+    }
+
+    fn obs_len(&self) -> usize {
+        (self.len as usize + 1) * self.obs_dim as usize
+    }
+    fn goal_len(&self) -> usize {
+        (self.len as usize + 1) * self.goal_dim as usize
+    }
+    fn action_len(&self) -> usize {
+        self.len as usize * self.act_dim as usize
+    }
+    fn check_len(&self, got: usize) -> Result<(), LayoutError> {
+        let expected = self.payload_len();
+        if got != expected {
+            return Err(LayoutError::PayloadLength { got, expected });
+        }
+        Ok(())
+    }
+}
+
+/// Shapes of one training batch of `batch` transitions with recomputed rewards and dones.
+///
+/// Payload: obs `B x obs`, action `B x act`, reward `B`, next_obs `B x obs`, goal `B x goal`,
+/// done `B`, then `subgoals x obs` subgoal candidates (RIS; 0 for SAC).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BatchLayout {
+    pub batch: u32,
+    pub obs_dim: u32,
+    pub goal_dim: u32,
+    pub act_dim: u32,
+    pub subgoals: u32,
+}
+
+pub struct BatchView<'a> {
+    pub obs: &'a [f32],
+    pub action: &'a [f32],
+    pub reward: &'a [f32],
+    pub next_obs: &'a [f32],
+    pub goal: &'a [f32],
+    pub done: &'a [f32],
+    pub subgoals: &'a [f32],
+}
+
+pub struct BatchViewMut<'a> {
+    pub obs: &'a mut [f32],
+    pub action: &'a mut [f32],
+    pub reward: &'a mut [f32],
+    pub next_obs: &'a mut [f32],
+    pub goal: &'a mut [f32],
+    pub done: &'a mut [f32],
+    pub subgoals: &'a mut [f32],
+}
+
+impl BatchLayout {
+    fn sizes(&self) -> [usize; 7] {
+        let (b, o, g, a) = (
+            self.batch as usize,
+            self.obs_dim as usize,
+            self.goal_dim as usize,
+            self.act_dim as usize,
+        );
+        [b * o, b * a, b, b * o, b * g, b, self.subgoals as usize * o]
+    }
+
+    pub fn payload_len(&self) -> usize {
+        self.sizes().iter().sum()
+    }
+
+    pub fn to_dims(self) -> [u32; 8] {
+        [
+            self.batch,
+            self.obs_dim,
+            self.goal_dim,
+            self.act_dim,
+            self.subgoals,
+            0,
+            0,
+            0,
+        ]
+    }
+
+    /// Reads the layout from header dims; it must equal `expected` exactly.
+    pub fn from_dims(dims: &[u32; 8], expected: BatchLayout) -> Result<Self, LayoutError> {
+        let got = Self {
+            batch: dims[0],
+            obs_dim: dims[1],
+            goal_dim: dims[2],
+            act_dim: dims[3],
+            subgoals: dims[4],
+        };
+        for (field, g, e) in [
+            ("batch", got.batch, expected.batch),
+            ("obs_dim", got.obs_dim, expected.obs_dim),
+            ("goal_dim", got.goal_dim, expected.goal_dim),
+            ("act_dim", got.act_dim, expected.act_dim),
+            ("subgoals", got.subgoals, expected.subgoals),
+        ] {
+            if g != e {
+                return Err(LayoutError::Dimension {
+                    field,
+                    got: g,
+                    expected: e,
+                });
+            }
+        }
+        Ok(got)
+    }
+
+    pub fn split<'a>(&self, payload: &'a [f32]) -> Result<BatchView<'a>, LayoutError> {
+        self.check_len(payload.len())?;
+        let [s0, s1, s2, s3, s4, s5, _] = self.sizes();
+        let (obs, rest) = payload.split_at(s0);
+        let (action, rest) = rest.split_at(s1);
+        let (reward, rest) = rest.split_at(s2);
+        let (next_obs, rest) = rest.split_at(s3);
+        let (goal, rest) = rest.split_at(s4);
+        let (done, subgoals) = rest.split_at(s5);
+        Ok(BatchView {
+            obs,
+            action,
+            reward,
+            next_obs,
+            goal,
+            done,
+            subgoals,
+        })
+    }
+
+    pub fn split_mut<'a>(&self, payload: &'a mut [f32]) -> Result<BatchViewMut<'a>, LayoutError> {
+        self.check_len(payload.len())?;
+        let [s0, s1, s2, s3, s4, s5, _] = self.sizes();
+        let (obs, rest) = payload.split_at_mut(s0);
+        let (action, rest) = rest.split_at_mut(s1);
+        let (reward, rest) = rest.split_at_mut(s2);
+        let (next_obs, rest) = rest.split_at_mut(s3);
+        let (goal, rest) = rest.split_at_mut(s4);
+        let (done, subgoals) = rest.split_at_mut(s5);
+        Ok(BatchViewMut {
+            obs,
+            action,
+            reward,
+            next_obs,
+            goal,
+            done,
+            subgoals,
+        })
+    }
+
+    /// Full validation of a received batch: length and finiteness of every value.
+    pub fn validate<'a>(&self, payload: &'a [f32]) -> Result<BatchView<'a>, ValidationError> {
+        self.check_len(payload.len())?;
+        check_finite("batch", payload)?;
+        Ok(self.split(payload)?)
+    }
+
+    fn check_len(&self, got: usize) -> Result<(), LayoutError> {
+        let expected = self.payload_len();
+        if got != expected {
+            return Err(LayoutError::PayloadLength { got, expected });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EP: EpisodeLayout = EpisodeLayout {
+        len: 3,
+        obs_dim: 2,
+        goal_dim: 2,
+        act_dim: 2,
+    };
+
+    #[test]
+    fn episode_split_covers_payload_exactly() {
+        let payload: Vec<f32> = (0..EP.payload_len()).map(|i| i as f32).collect();
+        let v = EP.split(&payload).unwrap();
+        assert_eq!(v.observations.len(), 8);
+        assert_eq!(v.achieved_goals.len(), 8);
+        assert_eq!(v.actions.len(), 6);
+        assert_eq!(v.desired_goal, &[22.0, 23.0]);
+    }
+
+    #[test]
+    fn episode_validation_rejects_bad_shapes_and_values() {
+        let mut dims = EP.to_dims();
+        assert_eq!(EpisodeLayout::from_dims(&dims, EP, 10), Ok(EP));
+        dims[1] = 5;
+        assert!(EpisodeLayout::from_dims(&dims, EP, 10).is_err());
+        let mut dims = EP.to_dims();
+        dims[0] = 11;
+        assert!(EpisodeLayout::from_dims(&dims, EP, 10).is_err());
+        dims[0] = 0;
+        assert!(EpisodeLayout::from_dims(&dims, EP, 10).is_err());
+        let short = vec![0.0; EP.payload_len() - 1];
+        assert!(EP.validate(&short).is_err());
+        let mut nan = vec![0.0; EP.payload_len()];
+        nan[7] = f32::INFINITY;
+        assert_eq!(EP.validate(&nan).err().unwrap().reason(), "non_finite");
+    }
+
+    #[test]
+    fn batch_layout_round_trips_through_dims() {
+        let l = BatchLayout {
+            batch: 4,
+            obs_dim: 2,
+            goal_dim: 2,
+            act_dim: 2,
+            subgoals: 4,
+        };
+        assert_eq!(BatchLayout::from_dims(&l.to_dims(), l), Ok(l));
+        let mut payload = vec![0.0; l.payload_len()];
+        let v = l.split_mut(&mut payload).unwrap();
+        v.done[3] = 1.0;
+        assert_eq!(payload[4 * 2 + 4 * 2 + 4 + 4 * 2 + 4 * 2 + 3], 1.0);
+    }
+}

@@ -1,0 +1,265 @@
+//! The header that precedes every payload, the small serde-encoded control messages
+//! (status, evaluation), and the checks every receiver applies before trusting a message.
+
+use crate::layout::LayoutError;
+use iceoryx2::prelude::ZeroCopySend;
+use serde::{Deserialize, Serialize};
+
+/// Bumped whenever a header, a layout or a control message changes incompatibly.
+pub const PROTOCOL_VERSION: u32 = 1;
+/// "GCRL" in ASCII: a cheap guard against reading something that is not ours at all.
+pub const MAGIC: u32 = 0x4743_524c;
+/// Upper bound on a control message (status, eval report); larger ones are rejected.
+pub const MAX_CONTROL_BYTES: usize = 64 * 1024;
+
+/// What a payload holds; every service carries exactly one kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum MessageKind {
+    Episode = 1,
+    Batch = 2,
+    Weights = 3,
+    Control = 4,
+}
+
+/// The `#[repr(C)]` user header of every iceoryx2 sample of this project.
+///
+/// `dims` holds the shapes of the payload; their meaning depends on `kind` (see
+/// [`crate::layout`]). The payload length itself is checked against them on receipt.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("gcrl::MessageHeader")]
+#[repr(C)]
+pub struct MessageHeader {
+    pub magic: u32,
+    pub version: u32,
+    pub kind: u32,
+    pub _reserved: u32,
+    /// [`crate::RunName::id`] of the sender's run.
+    pub run_id: u64,
+    /// Actor id, or 0 for single-instance roles.
+    pub sender_id: u64,
+    /// Changes every time a sender process starts (tells a restarted actor from its old self).
+    pub incarnation: u64,
+    /// Per-sender sequence number.
+    pub sequence: u64,
+    /// Weight version: produced (weights) or used (episodes) or trained on (batches: 0).
+    pub model_version: u64,
+    /// When the sender handed the sample over, [`crate::unix_nanos`].
+    pub sent_unix_ns: u64,
+    pub dims: [u32; 8],
+}
+
+impl MessageHeader {
+    pub fn new(kind: MessageKind, run_id: u64, sender_id: u64, incarnation: u64) -> Self {
+        Self {
+            magic: MAGIC,
+            version: PROTOCOL_VERSION,
+            kind: kind as u32,
+            run_id,
+            sender_id,
+            incarnation,
+            ..Self::default()
+        }
+    }
+
+    /// Checks the fields every message must get right, whatever its kind.
+    pub fn check(&self, kind: MessageKind, run_id: u64) -> Result<(), ValidationError> {
+        if self.magic != MAGIC {
+            return Err(ValidationError::BadMagic(self.magic));
+        }
+        if self.version != PROTOCOL_VERSION {
+            return Err(ValidationError::Version {
+                got: self.version,
+                expected: PROTOCOL_VERSION,
+            });
+        }
+        if self.kind != kind as u32 {
+            return Err(ValidationError::Kind {
+                got: self.kind,
+                expected: kind as u32,
+            });
+        }
+        if self.run_id != run_id {
+            return Err(ValidationError::RunId {
+                got: self.run_id,
+                expected: run_id,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Why a received message was rejected. Receivers count these by [`Self::reason`].
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ValidationError {
+    #[error("bad magic number {0:#x}")]
+    BadMagic(u32),
+    #[error("protocol version {got}, expected {expected}")]
+    Version { got: u32, expected: u32 },
+    #[error("message kind {got}, expected {expected}")]
+    Kind { got: u32, expected: u32 },
+    #[error("message from run id {got:#x}, this run is {expected:#x}")]
+    RunId { got: u64, expected: u64 },
+    #[error(transparent)]
+    Layout(#[from] LayoutError),
+    #[error("non-finite value in `{field}` at index {index}")]
+    NonFinite { field: &'static str, index: usize },
+    #[error("control message of {0} bytes exceeds {MAX_CONTROL_BYTES}")]
+    ControlTooLarge(usize),
+    #[error("control message does not decode: {0}")]
+    Decode(String),
+    #[error("weights carry {got} parameters, the policy has {expected}")]
+    WeightCount { got: usize, expected: usize },
+}
+
+impl ValidationError {
+    /// A short stable label for metrics.
+    pub fn reason(&self) -> &'static str {
+        match self {
+            Self::BadMagic(_) => "magic",
+            Self::Version { .. } => "version",
+            Self::Kind { .. } => "kind",
+            Self::RunId { .. } => "run_id",
+            Self::Layout(_) => "layout",
+            Self::NonFinite { .. } => "non_finite",
+            Self::ControlTooLarge(_) => "too_large",
+            Self::Decode(_) => "decode",
+            Self::WeightCount { .. } => "weight_count",
+        }
+    }
+}
+
+/// Returns the first non-finite value of `values` as an error naming `field`.
+pub fn check_finite(field: &'static str, values: &[f32]) -> Result<(), ValidationError> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(index) => Err(ValidationError::NonFinite { field, index }),
+        None => Ok(()),
+    }
+}
+
+/// Progress of the replay server, published about once a second.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ReplayStatus {
+    /// Transitions ever inserted (= environment steps of the run that reached replay).
+    pub inserted_transitions: u64,
+    pub inserted_episodes: u64,
+    pub stored_transitions: u64,
+    pub stored_episodes: u64,
+    pub sampled_batches: u64,
+    /// Messages rejected by validation since start.
+    pub rejected_messages: u64,
+    /// Success rate of the last (up to) 100 stored episodes w.r.t. their own goal.
+    pub recent_success: f32,
+    /// Distinct actor incarnations that delivered at least one episode.
+    pub actor_incarnations: u32,
+}
+
+/// Progress of the learner, published about once a second.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LearnerStatus {
+    pub updates: u64,
+    /// Batches consumed so far; the replay server's prefetch credit is derived from it.
+    pub consumed_batches: u64,
+    pub weight_version: u64,
+    pub critic_loss: f32,
+    pub actor_loss: f32,
+    pub alpha: f32,
+    pub entropy: f32,
+    pub updates_per_s: f32,
+}
+
+/// One evaluation round of an eval actor.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    pub weight_version: u64,
+    /// Stored environment steps of the run when this evaluation started.
+    pub env_steps: u64,
+    pub hard_success: f32,
+    pub hard_final_distance: f32,
+    pub train_goal_success: f32,
+    pub train_goal_final_distance: f32,
+    pub episodes: u32,
+}
+
+/// Everything that travels as a serde-encoded control payload.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum ControlMessage {
+    Replay(ReplayStatus),
+    Learner(LearnerStatus),
+    Eval(EvalReport),
+}
+
+fn bincode_config() -> impl bincode::config::Config {
+    bincode::config::standard().with_limit::<MAX_CONTROL_BYTES>()
+}
+
+pub fn encode_control(message: &ControlMessage) -> Vec<u8> {
+    bincode::serde::encode_to_vec(message, bincode_config())
+        .expect("control messages are always encodable")
+}
+
+/// Decodes a control payload; trailing bytes, oversize and garbage are errors.
+pub fn decode_control(bytes: &[u8]) -> Result<ControlMessage, ValidationError> {
+    if bytes.len() > MAX_CONTROL_BYTES {
+        return Err(ValidationError::ControlTooLarge(bytes.len()));
+    }
+    let (message, used): (ControlMessage, usize) =
+        bincode::serde::decode_from_slice(bytes, bincode_config())
+            .map_err(|e| ValidationError::Decode(e.to_string()))?;
+    if used != bytes.len() {
+        return Err(ValidationError::Decode(format!(
+            "{} trailing bytes",
+            bytes.len() - used
+        )));
+    }
+    Ok(message)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_check_rejects_each_wrong_field() {
+        let good = MessageHeader::new(MessageKind::Episode, 7, 1, 2);
+        assert_eq!(good.check(MessageKind::Episode, 7), Ok(()));
+        let mut h = good;
+        h.magic = 0;
+        assert_eq!(h.check(MessageKind::Episode, 7).unwrap_err().reason(), "magic");
+        let mut h = good;
+        h.version += 1;
+        assert_eq!(h.check(MessageKind::Episode, 7).unwrap_err().reason(), "version");
+        assert_eq!(good.check(MessageKind::Batch, 7).unwrap_err().reason(), "kind");
+        assert_eq!(good.check(MessageKind::Episode, 8).unwrap_err().reason(), "run_id");
+    }
+
+    #[test]
+    fn control_messages_round_trip_and_garbage_is_rejected() {
+        let m = ControlMessage::Eval(EvalReport {
+            weight_version: 3,
+            env_steps: 5000,
+            hard_success: 0.5,
+            ..Default::default()
+        });
+        let bytes = encode_control(&m);
+        assert_eq!(decode_control(&bytes).unwrap(), m);
+        assert!(decode_control(&bytes[..bytes.len() - 1]).is_err());
+        let mut longer = bytes.clone();
+        longer.push(0);
+        assert!(decode_control(&longer).is_err());
+        assert!(decode_control(&[0xff; 16]).is_err());
+        assert_eq!(
+            decode_control(&vec![0; MAX_CONTROL_BYTES + 1]).unwrap_err().reason(),
+            "too_large"
+        );
+    }
+
+    #[test]
+    fn finite_check_names_the_index() {
+        assert_eq!(check_finite("x", &[0.0, 1.0]), Ok(()));
+        assert_eq!(
+            check_finite("x", &[0.0, f32::NAN]),
+            Err(ValidationError::NonFinite { field: "x", index: 1 })
+        );
+    }
+}

@@ -1,0 +1,304 @@
+//! The run's iceoryx2 services, opened with one set of quality-of-service settings so that
+//! every role (and every test) agrees on them.
+//!
+//! Settings that matter (measured on this project's machine, see the issue tracker):
+//! services that must not lose data disable safe overflow and publishers retry until
+//! delivered; latest-value services (weights, status) keep a history of one so that a late
+//! joiner gets the current value at once; dynamic slices use power-of-two reallocation.
+
+use crate::message::{decode_control, encode_control, ControlMessage, MessageHeader};
+use crate::message::{MessageKind, ValidationError};
+use crate::RunName;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+
+pub type F32Publisher = Publisher<ipc::Service, [f32], MessageHeader>;
+pub type F32Subscriber = Subscriber<ipc::Service, [f32], MessageHeader>;
+pub type BytePublisher = Publisher<ipc::Service, [u8], MessageHeader>;
+pub type ByteSubscriber = Subscriber<ipc::Service, [u8], MessageHeader>;
+pub type F32Sample = Sample<ipc::Service, [f32], MessageHeader>;
+
+/// Most processes (actors, tools, tests) one run supports per service.
+pub const MAX_PARTICIPANTS: usize = 128;
+
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    #[error("iceoryx2 {operation} failed for `{service}`: {message}")]
+    Ipc {
+        operation: &'static str,
+        service: String,
+        message: String,
+    },
+}
+
+fn ipc_err(operation: &'static str, service: &str, e: impl std::fmt::Debug) -> TransportError {
+    TransportError::Ipc {
+        operation,
+        service: service.to_string(),
+        message: format!("{e:?}"),
+    }
+}
+
+/// The channels of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Channel {
+    /// actor -> replay: whole episodes, lossless.
+    Episodes,
+    /// replay -> learner: training batches, lossless, credit-based flow control.
+    Batches,
+    /// learner -> actors: flat policy parameters, latest value only.
+    Weights,
+    /// replay -> anyone: [`crate::ReplayStatus`], latest value.
+    ReplayStatus,
+    /// learner -> anyone: [`crate::LearnerStatus`], latest value.
+    LearnerStatus,
+    /// eval actors -> learner and launcher: [`crate::EvalReport`], lossless.
+    Eval,
+}
+
+struct Qos {
+    lossless: bool,
+    history: usize,
+    buffer: usize,
+}
+
+impl Channel {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Episodes => "episodes",
+            Self::Batches => "batches",
+            Self::Weights => "weights",
+            Self::ReplayStatus => "replay-status",
+            Self::LearnerStatus => "learner-status",
+            Self::Eval => "eval",
+        }
+    }
+
+    fn qos(self) -> Qos {
+        match self {
+            Self::Episodes => Qos {
+                lossless: true,
+                history: 0,
+                buffer: 64,
+            },
+            // The learner holds at most this many batches; the replay server keeps the rest
+            // of its prefetch queue in loaned samples and sends on credit.
+            Self::Batches => Qos {
+                lossless: true,
+                history: 0,
+                buffer: 4,
+            },
+            Self::Weights | Self::ReplayStatus | Self::LearnerStatus => Qos {
+                lossless: false,
+                history: 1,
+                buffer: 1,
+            },
+            Self::Eval => Qos {
+                lossless: true,
+                history: 0,
+                buffer: 32,
+            },
+        }
+    }
+}
+
+/// One iceoryx2 node of a run, scoped by the run's service prefix and file prefix.
+pub struct Transport {
+    node: Node<ipc::Service>,
+    run: RunName,
+}
+
+impl Transport {
+    /// Creates this process' node for `run`. Signal handling is left to the role itself.
+    pub fn open(run: &RunName, role: &str) -> Result<Self, TransportError> {
+        let mut config = Config::default();
+        config.global.prefix = FileName::new(run.file_prefix().as_bytes())
+            .map_err(|e| ipc_err("file prefix", run.as_str(), e))?;
+        let node_name = NodeName::new(&format!("{}-{}", run.as_str(), role))
+            .map_err(|e| ipc_err("node name", role, e))?;
+        let node = NodeBuilder::new()
+            .config(&config)
+            .name(&node_name)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| ipc_err("node creation", role, e))?;
+        Ok(Self {
+            node,
+            run: run.clone(),
+        })
+    }
+
+    pub fn run(&self) -> &RunName {
+        &self.run
+    }
+
+    /// Removes the resources of processes of this run that died without cleaning up, so
+    /// that lossless publishers stop waiting for them. Returns the number cleaned.
+    pub fn cleanup_dead_nodes(&self) -> u64 {
+        self.node.try_cleanup_dead_nodes().cleanups
+    }
+
+    fn service<T: std::fmt::Debug + ZeroCopySend>(
+        &self,
+        channel: Channel,
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [T], MessageHeader>, TransportError>
+    {
+        let name = self.run.service(channel.name());
+        let service_name =
+            ServiceName::new(&name).map_err(|e| ipc_err("service name", &name, e))?;
+        let qos = channel.qos();
+        self.node
+            .service_builder(&service_name)
+            .publish_subscribe::<[T]>()
+            .user_header::<MessageHeader>()
+            .enable_safe_overflow(!qos.lossless)
+            .history_size(qos.history)
+            .subscriber_max_buffer_size(qos.buffer)
+            .max_publishers(MAX_PARTICIPANTS)
+            .max_subscribers(MAX_PARTICIPANTS)
+            .max_nodes(MAX_PARTICIPANTS)
+            .open_or_create()
+            .map_err(|e| ipc_err("service open", &name, e))
+    }
+
+    fn publisher<T: std::fmt::Debug + ZeroCopySend>(
+        &self,
+        channel: Channel,
+        max_len: usize,
+        max_loans: usize,
+    ) -> Result<Publisher<ipc::Service, [T], MessageHeader>, TransportError> {
+        let qos = channel.qos();
+        let strategy = if qos.lossless {
+            BackpressureStrategy::RetryUntilDelivered
+        } else {
+            BackpressureStrategy::DiscardData
+        };
+        self.service::<T>(channel)?
+            .publisher_builder()
+            .initial_max_slice_len(max_len.max(1))
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .backpressure_strategy(strategy)
+            .max_loaned_samples(max_loans.max(1))
+            .create()
+            .map_err(|e| ipc_err("publisher creation", channel.name(), e))
+    }
+
+    fn subscriber<T: std::fmt::Debug + ZeroCopySend>(
+        &self,
+        channel: Channel,
+    ) -> Result<Subscriber<ipc::Service, [T], MessageHeader>, TransportError> {
+        let qos = channel.qos();
+        let service = self.service::<T>(channel)?;
+        let mut builder = service.subscriber_builder().buffer_size(qos.buffer);
+        if qos.history > 0 {
+            builder = builder.history_request(qos.history);
+        }
+        builder
+            .create()
+            .map_err(|e| ipc_err("subscriber creation", channel.name(), e))
+    }
+
+    /// Publisher of an `[f32]` channel whose payloads start at `max_len` values (they may
+    /// grow; memory is reallocated in powers of two). `max_loans` samples may be held at once.
+    pub fn f32_publisher(
+        &self,
+        channel: Channel,
+        max_len: usize,
+        max_loans: usize,
+    ) -> Result<F32Publisher, TransportError> {
+        self.publisher::<f32>(channel, max_len, max_loans)
+    }
+
+    pub fn f32_subscriber(&self, channel: Channel) -> Result<F32Subscriber, TransportError> {
+        self.subscriber::<f32>(channel)
+    }
+
+    pub fn control_publisher(&self, channel: Channel) -> Result<ControlPublisher, TransportError> {
+        Ok(ControlPublisher {
+            publisher: self.publisher::<u8>(channel, 256, 2)?,
+            run_id: self.run.id(),
+            sequence: 0,
+            channel,
+        })
+    }
+
+    pub fn control_subscriber(
+        &self,
+        channel: Channel,
+    ) -> Result<ControlSubscriber, TransportError> {
+        Ok(ControlSubscriber {
+            subscriber: self.subscriber::<u8>(channel)?,
+            run_id: self.run.id(),
+            channel,
+        })
+    }
+}
+
+/// Sends serde-encoded control messages.
+pub struct ControlPublisher {
+    publisher: BytePublisher,
+    run_id: u64,
+    sequence: u64,
+    channel: Channel,
+}
+
+impl ControlPublisher {
+    pub fn send(&mut self, message: &ControlMessage) -> Result<(), TransportError> {
+        let bytes = encode_control(message);
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(bytes.len())
+            .map_err(|e| ipc_err("loan", self.channel.name(), e))?;
+        let header = sample.user_header_mut();
+        *header = MessageHeader::new(MessageKind::Control, self.run_id, 0, 0);
+        header.sequence = self.sequence;
+        header.sent_unix_ns = crate::unix_nanos();
+        header.dims[0] = bytes.len() as u32;
+        self.sequence += 1;
+        sample
+            .write_from_slice(&bytes)
+            .send()
+            .map_err(|e| ipc_err("send", self.channel.name(), e))?;
+        Ok(())
+    }
+}
+
+/// Receives and validates control messages.
+pub struct ControlSubscriber {
+    subscriber: ByteSubscriber,
+    run_id: u64,
+    channel: Channel,
+}
+
+impl ControlSubscriber {
+    /// The next message, if any: `Some(Err)` is a received message that failed validation.
+    pub fn receive(
+        &self,
+    ) -> Result<Option<Result<ControlMessage, ValidationError>>, TransportError> {
+        let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(|e| ipc_err("receive", self.channel.name(), e))?
+        else {
+            return Ok(None);
+        };
+        let checked = sample
+            .user_header()
+            .check(MessageKind::Control, self.run_id)
+            .and_then(|()| decode_control(sample.payload()));
+        Ok(Some(checked))
+    }
+
+    /// Drains the queue and returns the newest valid message (latest-value channels).
+    pub fn latest(&self) -> Result<Option<ControlMessage>, TransportError> {
+        let mut newest = None;
+        while let Some(message) = self.receive()? {
+            if let Ok(m) = message {
+                newest = Some(m);
+            }
+        }
+        Ok(newest)
+    }
+}
