@@ -1,1 +1,41 @@
+//! Small neural networks with hand-written backward passes, shared by the actor (inference)
+//! and the learner (training).
+//!
+//! Conventions: a batch of B vectors of n features is an `n x B` column-major
+//! [`nalgebra::DMatrix`], i.e. row-major per sample, exactly the layout of the replay
+//! server's batches, so no transposes happen at the process boundary. Each network keeps all
+//! of its parameters in one flat `Vec<f32>` (weights in PyTorch's `[out, in]` row-major
+//! order, then biases), which makes Adam, Polyak averaging, weight broadcast and checkpoints
+//! loops over one slice. Why no autograd framework: measured on this project's machine,
+//! candle and burn were 2-4x slower than hand-written passes at these shapes (see the
+//! issue tracker and PERFORMANCE.md), and every pass here is checked against finite
+//! differences in unit tests.
 
+pub mod adam;
+pub mod checkpoint;
+pub mod gaussian;
+pub mod linalg;
+pub mod mlp;
+
+pub use adam::Adam;
+pub use checkpoint::{CheckpointError, Tensors};
+pub use gaussian::TanhGaussian;
+pub use mlp::{Mlp, MlpWorkspace};
+
+/// Polyak averaging: `target <- tau * online + (1 - tau) * target`.
+pub fn polyak(target: &mut [f32], online: &[f32], tau: f32) {
+    assert_eq!(target.len(), online.len(), "polyak: parameter counts differ");
+    for (t, o) in target.iter_mut().zip(online) {
+        *t += tau * (o - *t);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn polyak_moves_a_fraction_tau_toward_online() {
+        let mut t = vec![0.0, 10.0];
+        super::polyak(&mut t, &[1.0, 0.0], 0.25);
+        assert_eq!(t, vec![0.25, 7.5]);
+    }
+}

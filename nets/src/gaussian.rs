@@ -1,0 +1,184 @@
+//! The tanh-squashed diagonal Gaussian policy head (SAC / RIS, ALGORITHMS.md §1).
+//!
+//! The policy network outputs `2A x B`: rows `0..A` the mean, rows `A..2A` the log-std,
+//! clamped to [-20, 2] (zero gradient outside, as `torch.clamp`). Sampling is
+//! reparameterised, `u = mean + std * eps`, `a = tanh(u)`, and
+//! `log pi(a) = sum_i [log N(u_i; mean_i, std_i) - log(1 - a_i^2 + 1e-6)]`.
+
+use nalgebra::DMatrix;
+use rand::Rng;
+use rand_distr::StandardNormal;
+
+pub const LOG_STD_MIN: f32 = -20.0;
+pub const LOG_STD_MAX: f32 = 2.0;
+const HALF_LN_2PI: f32 = 0.918_938_5;
+const TANH_EPS: f32 = 1e-6;
+
+/// Sample buffers of the head for one batch size (reused across steps).
+#[derive(Debug, Clone)]
+pub struct TanhGaussian {
+    act_dim: usize,
+    pub noise: DMatrix<f32>,
+    pub mean: DMatrix<f32>,
+    pub log_std: DMatrix<f32>,
+    pub std: DMatrix<f32>,
+    /// Pre-tanh sample.
+    pub u: DMatrix<f32>,
+    /// Action, tanh(u).
+    pub action: DMatrix<f32>,
+    /// Per-sample log-probability of `action`.
+    pub log_prob: Vec<f32>,
+    /// 1 where the raw log-std was inside the clamp range (gradient passes), else 0.
+    clamp_mask: DMatrix<f32>,
+}
+
+impl TanhGaussian {
+    pub fn new(act_dim: usize, batch: usize) -> Self {
+        let z = || DMatrix::zeros(act_dim, batch);
+        Self {
+            act_dim,
+            noise: z(),
+            mean: z(),
+            log_std: z(),
+            std: z(),
+            u: z(),
+            action: z(),
+            log_prob: vec![0.0; batch],
+            clamp_mask: z(),
+        }
+    }
+
+    pub fn batch(&self) -> usize {
+        self.log_prob.len()
+    }
+
+    /// Draws fresh noise and samples from the distribution the network output describes.
+    pub fn sample(&mut self, net_out: &DMatrix<f32>, rng: &mut impl Rng) {
+        for v in self.noise.iter_mut() {
+            *v = rng.sample(StandardNormal);
+        }
+        self.sample_with_current_noise(net_out);
+    }
+
+    /// The deterministic action tanh(mean); `log_prob` is that of u = mean.
+    pub fn deterministic(&mut self, net_out: &DMatrix<f32>) {
+        self.noise.fill(0.0);
+        self.sample_with_current_noise(net_out);
+    }
+
+    /// Samples with the noise already in [`Self::noise`].
+    pub fn sample_with_current_noise(&mut self, net_out: &DMatrix<f32>) {
+        let a_dim = self.act_dim;
+        let b = self.batch();
+        assert_eq!(net_out.shape(), (2 * a_dim, b), "policy output shape");
+        for j in 0..b {
+            let col = net_out.column(j);
+            let mut log_prob = 0.0;
+            for i in 0..a_dim {
+                let mean = col[i];
+                let raw = col[a_dim + i];
+                let log_std = raw.clamp(LOG_STD_MIN, LOG_STD_MAX);
+                let std = log_std.exp();
+                let eps = self.noise[(i, j)];
+                let u = mean + std * eps;
+                let a = u.tanh();
+                log_prob += -0.5 * eps * eps - log_std - HALF_LN_2PI - (1.0 - a * a + TANH_EPS).ln();
+                self.mean[(i, j)] = mean;
+                self.log_std[(i, j)] = log_std;
+                self.std[(i, j)] = std;
+                self.u[(i, j)] = u;
+                self.action[(i, j)] = a;
+                self.clamp_mask[(i, j)] = (raw > LOG_STD_MIN && raw < LOG_STD_MAX) as u8 as f32;
+            }
+            self.log_prob[j] = log_prob;
+        }
+    }
+
+    /// Gradient of a loss w.r.t. the network output (`2A x B`, overwritten), given
+    /// d loss / d action (`A x B`) and d loss / d log_prob (`B`), both along the
+    /// reparameterised sample of the last call.
+    pub fn backward(&self, d_action: &DMatrix<f32>, d_log_prob: &[f32], d_net_out: &mut DMatrix<f32>) {
+        let a_dim = self.act_dim;
+        let b = self.batch();
+        assert_eq!(d_action.shape(), (a_dim, b), "d_action shape");
+        assert_eq!(d_log_prob.len(), b, "d_log_prob length");
+        assert_eq!(d_net_out.shape(), (2 * a_dim, b), "d_net_out shape");
+        for j in 0..b {
+            let dlp = d_log_prob[j];
+            for i in 0..a_dim {
+                let a = self.action[(i, j)];
+                let one_minus = 1.0 - a * a;
+                // d log pi / d u through the tanh correction: 2a(1-a^2) / (1-a^2+1e-6).
+                let dlogp_du = 2.0 * a * one_minus / (one_minus + TANH_EPS);
+                let du = d_action[(i, j)] * one_minus + dlp * dlogp_du;
+                // With eps fixed, log N(u) = -eps^2/2 - log_std - c: d/dmean = 0, d/dlog_std = -1.
+                let dlog_std = du * self.std[(i, j)] * self.noise[(i, j)] - dlp;
+                d_net_out[(i, j)] = du;
+                d_net_out[(a_dim + i, j)] = dlog_std * self.clamp_mask[(i, j)];
+            }
+        }
+    }
+
+    /// Mean over the batch of -log pi (a one-sample entropy estimate).
+    pub fn entropy_estimate(&self) -> f32 {
+        -self.log_prob.iter().sum::<f32>() / self.batch() as f32
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mlp::tests::{random_matrix, rng};
+
+    #[test]
+    fn log_prob_matches_the_change_of_variables_formula() {
+        let mut rng = rng();
+        let mut head = TanhGaussian::new(1, 1);
+        let out = DMatrix::from_column_slice(2, 1, &[0.3, -0.7]);
+        head.sample(&out, &mut rng);
+        let (u, std) = (head.u[(0, 0)] as f64, (-0.7f64).exp());
+        let normal = -0.5 * ((u - 0.3) / std).powi(2) - std.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln();
+        let expected = normal - (1.0 - u.tanh().powi(2) + 1e-6).ln();
+        assert!((head.log_prob[0] as f64 - expected).abs() < 1e-4);
+    }
+
+    #[test]
+    fn log_std_is_clamped() {
+        let mut head = TanhGaussian::new(1, 2);
+        let out = DMatrix::from_column_slice(2, 2, &[0.0, 50.0, 0.0, -50.0]);
+        head.deterministic(&out);
+        assert_eq!(head.log_std.as_slice(), &[LOG_STD_MAX, LOG_STD_MIN]);
+    }
+
+    #[test]
+    fn backward_matches_finite_differences() {
+        let mut rng = rng();
+        let (a_dim, b) = (3, 4);
+        let mut head = TanhGaussian::new(a_dim, b);
+        // Moderate |u| keeps 1 - tanh(u)^2 well resolved in f32 for the finite differences.
+        let out = random_matrix(2 * a_dim, b, &mut rng) * 0.5;
+        head.sample(&out, &mut rng);
+        head.noise.apply(|e| *e = e.clamp(-1.5, 1.5));
+        head.sample_with_current_noise(&out);
+        let r = random_matrix(a_dim, b, &mut rng);
+        let c: Vec<f32> = (0..b).map(|j| 0.3 + 0.2 * j as f32).collect();
+        let loss = |h: &TanhGaussian| -> f64 {
+            let la: f64 = h.action.iter().zip(r.iter()).map(|(a, b)| (*a as f64) * (*b as f64)).sum();
+            la + h.log_prob.iter().zip(&c).map(|(l, c)| (*l as f64) * (*c as f64)).sum::<f64>()
+        };
+        let mut grad = DMatrix::zeros(2 * a_dim, b);
+        head.backward(&r, &c, &mut grad);
+        let eps = 1e-3;
+        for k in 0..out.len() {
+            let mut o = out.clone();
+            o[k] += eps;
+            head.sample_with_current_noise(&o);
+            let up = loss(&head);
+            o[k] -= 2.0 * eps;
+            head.sample_with_current_noise(&o);
+            let down = loss(&head);
+            let fd = (up - down) / (2.0 * eps as f64);
+            assert!((fd - grad[k] as f64).abs() < 3e-3 + 1e-2 * fd.abs(), "output {k}: fd {fd} vs {}, grad[k]);
+        }
+    }
+}
