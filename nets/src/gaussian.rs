@@ -178,7 +178,7 @@ mod tests {
             head.sample_with_current_noise(&o);
             let down = loss(&head);
             let fd = (up - down) / (2.0 * eps as f64);
-            assert!((fd - grad[k] as f64).abs() < 3e-3 + 1e-2 * fd.abs(), "output {k}: fd {fd} vs {}, grad[k]);
+            assert!((fd - grad[k] as f64).abs() < 3e-3 + 1e-2 * fd.abs(), "output {k}: fd {fd} vs {}", grad[k]);
         }
     }
 }
