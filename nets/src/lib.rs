@@ -16,11 +16,13 @@ pub mod checkpoint;
 pub mod gaussian;
 pub mod linalg;
 pub mod mlp;
+pub mod policy;
 
 pub use adam::Adam;
 pub use checkpoint::{CheckpointError, Tensors};
 pub use gaussian::TanhGaussian;
-pub use mlp::{Mlp, MlpWorkspace};
+pub use mlp::{concat_rows, Mlp, MlpWorkspace};
+pub use policy::{critic_sizes, policy_sizes, Policy};
 
 /// Polyak averaging: `target <- tau * online + (1 - tau) * target`.
 pub fn polyak(target: &mut [f32], online: &[f32], tau: f32) {

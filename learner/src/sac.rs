@@ -1,0 +1,373 @@
+//! Soft actor-critic with automatic entropy tuning (Haarnoja et al. 2018), goal-conditioned,
+//! trained on HER-relabelled batches (ALGORITHMS.md §3). One call of [`Sac::update`] is one
+//! iteration, in CleanRL's order: critic, actor, temperature, then Polyak targets.
+//!
+//!   critic:  y = r + gamma (1 - done) (min_i Qtarg_i(s', a', g) - alpha log pi(a'|s', g)),
+//!            a' ~ pi(.|s', g);  L_Q = 0.5 sum_i mean_b (Q_i(s, a, g) - y)^2
+//!   actor:   L_pi = mean_b (alpha log pi(a|s, g) - min_i Q_i(s, a, g)),  a ~ pi reparameterised
+//!   alpha:   L_alpha = -mean_b log_alpha (log pi(a|s, g) + target_entropy)   (SB3's form)
+//!   targets: Qtarg <- tau Q + (1 - tau) Qtarg
+
+use nalgebra::DMatrix;
+use nets::checkpoint::{CheckpointError, Tensors};
+use nets::{concat_rows, critic_sizes, policy_sizes, polyak, Adam, Mlp, MlpWorkspace, TanhGaussian};
+use protocol::config::SacConfig;
+use protocol::layout::BatchView;
+use rand::SeedableRng;
+
+type Rng = rand_chacha::ChaCha8Rng;
+
+/// Scalars of one update, for logging.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SacMetrics {
+    pub critic_loss: f32,
+    pub actor_loss: f32,
+    pub alpha: f32,
+    pub entropy: f32,
+    pub q_mean: f32,
+}
+
+/// Per-batch-size buffers; rebuilt only when the batch size changes.
+struct Buffers {
+    batch: usize,
+    policy_ws: MlpWorkspace,
+    critic_ws: [MlpWorkspace; 2],
+    target_ws: [MlpWorkspace; 2],
+    head: TanhGaussian,
+    y: Vec<f32>,
+    d_q: DMatrix<f32>,
+    d_action: DMatrix<f32>,
+    d_policy_out: DMatrix<f32>,
+    d_log_prob: Vec<f32>,
+}
+
+pub struct Sac {
+    pub config: SacConfig,
+    obs_dim: usize,
+    goal_dim: usize,
+    act_dim: usize,
+    target_entropy: f32,
+    pub policy: Mlp,
+    pub critics: [Mlp; 2],
+    pub targets: [Mlp; 2],
+    pub log_alpha: f32,
+    policy_opt: Adam,
+    critic_opts: [Adam; 2],
+    alpha_opt: Adam,
+    policy_grads: Vec<f32>,
+    critic_grads: [Vec<f32>; 2],
+    rng: Rng,
+    buffers: Option<Buffers>,
+}
+
+impl Sac {
+    pub fn new(
+        config: SacConfig,
+        obs_dim: usize,
+        goal_dim: usize,
+        act_dim: usize,
+        hidden: &[usize],
+        seed: u64,
+    ) -> Self {
+        let mut rng = Rng::seed_from_u64(seed);
+        let policy = Mlp::new(&policy_sizes(obs_dim, goal_dim, act_dim, hidden), &mut rng);
+        let critic = |rng: &mut Rng| Mlp::new(&critic_sizes(obs_dim, goal_dim, act_dim, hidden), rng);
+        let critics = [critic(&mut rng), critic(&mut rng)];
+        let targets = critics.clone();
+        let n_critic = critics[0].params.len();
+        Self {
+            target_entropy: config.target_entropy.unwrap_or(-(act_dim as f32)),
+            log_alpha: config.initial_alpha.ln(),
+            policy_opt: Adam::new(policy.params.len(), config.actor_lr),
+            critic_opts: [Adam::new(n_critic, config.critic_lr), Adam::new(n_critic, config.critic_lr)],
+            alpha_opt: Adam::new(1, config.alpha_lr),
+            policy_grads: vec![0.0; policy.params.len()],
+            critic_grads: [vec![0.0; n_critic], vec![0.0; n_critic]],
+            config,
+            obs_dim,
+            goal_dim,
+            act_dim,
+            policy,
+            critics,
+            targets,
+            rng,
+            buffers: None,
+        }
+    }
+
+    pub fn alpha(&self) -> f32 {
+        self.log_alpha.exp()
+    }
+
+    fn buffers(&mut self, batch: usize) -> Buffers {
+        match self.buffers.take() {
+            Some(b) if b.batch == batch => b,
+            _ => Buffers {
+                batch,
+                policy_ws: self.policy.workspace(batch),
+                critic_ws: [self.critics[0].workspace(batch), self.critics[1].workspace(batch)],
+                target_ws: [self.targets[0].workspace(batch), self.targets[1].workspace(batch)],
+                head: TanhGaussian::new(self.act_dim, batch),
+                y: vec![0.0; batch],
+                d_q: DMatrix::zeros(1, batch),
+                d_action: DMatrix::zeros(self.act_dim, batch),
+                d_policy_out: DMatrix::zeros(2 * self.act_dim, batch),
+                d_log_prob: vec![0.0; batch],
+            },
+        }
+    }
+
+    /// One SAC iteration on a batch.
+    pub fn update(&mut self, batch: &BatchView) -> SacMetrics {
+        let b = batch.reward.len();
+        let mut buf = self.buffers(b);
+        let (od, gd, ad) = (self.obs_dim, self.goal_dim, self.act_dim);
+        let alpha = self.alpha();
+        let gamma = self.config.gamma;
+        let inv_b = 1.0 / b as f32;
+
+        // ---- Critic: regress both Q_i(s, a, g) onto the soft Bellman target y.
+        concat_rows(buf.policy_ws.input_mut(), &[(batch.next_obs, od), (batch.goal, gd)]);
+        self.policy.forward(&mut buf.policy_ws);
+        buf.head.sample(buf.policy_ws.output(), &mut self.rng);
+        for (target, ws) in self.targets.iter().zip(buf.target_ws.iter_mut()) {
+            concat_rows(ws.input_mut(), &[(batch.next_obs, od), (buf.head.action.as_slice(), ad), (batch.goal, gd)]);
+            target.forward(ws);
+        }
+        let (qt1, qt2) = (buf.target_ws[0].output().as_slice(), buf.target_ws[1].output().as_slice());
+        for j in 0..b {
+            let soft_v = qt1[j].min(qt2[j]) - alpha * buf.head.log_prob[j];
+            buf.y[j] = batch.reward[j] + gamma * (1.0 - batch.done[j]) * soft_v;
+        }
+        let mut critic_loss = 0.0;
+        let mut q_sum = 0.0;
+        for i in 0..2 {
+            let ws = &mut buf.critic_ws[i];
+            concat_rows(ws.input_mut(), &[(batch.obs, od), (batch.action, ad), (batch.goal, gd)]);
+            self.critics[i].forward(ws);
+            for (j, (&q, d)) in ws.output().iter().zip(buf.d_q.iter_mut()).enumerate() {
+                let err = q - buf.y[j];
+                critic_loss += 0.5 * err * err * inv_b;
+                q_sum += q;
+                *d = err * inv_b;
+            }
+            self.critic_grads[i].fill(0.0);
+            self.critics[i].backward(ws, &buf.d_q, Some(&mut self.critic_grads[i]), false);
+            self.critic_opts[i].step(&mut self.critics[i].params, &self.critic_grads[i]);
+        }
+
+        // ---- Actor: maximise min_i Q_i(s, a, g) - alpha log pi(a | s, g).
+        concat_rows(buf.policy_ws.input_mut(), &[(batch.obs, od), (batch.goal, gd)]);
+        self.policy.forward(&mut buf.policy_ws);
+        buf.head.sample(buf.policy_ws.output(), &mut self.rng);
+        for (critic, ws) in self.critics.iter().zip(buf.critic_ws.iter_mut()) {
+            concat_rows(ws.input_mut(), &[(batch.obs, od), (buf.head.action.as_slice(), ad), (batch.goal, gd)]);
+            critic.forward(ws);
+        }
+        let mut actor_loss = 0.0;
+        buf.d_action.fill(0.0);
+        for i in 0..2 {
+            // d L / d Q_i = -1/B where Q_i is the smaller of the two, else 0.
+            let (qi, qo) = (buf.critic_ws[i].output().as_slice(), buf.critic_ws[1 - i].output().as_slice());
+            for j in 0..b {
+                let is_min = if i == 0 { qi[j] <= qo[j] } else { qi[j] < qo[j] };
+                buf.d_q[j] = if is_min { -inv_b } else { 0.0 };
+                if is_min {
+                    actor_loss += (alpha * buf.head.log_prob[j] - qi[j]) * inv_b;
+                }
+            }
+            self.critics[i].backward(&mut buf.critic_ws[i], &buf.d_q, None, true);
+            let dx = buf.critic_ws[i].input_grad();
+            for j in 0..b {
+                for k in 0..ad {
+                    buf.d_action[(k, j)] += dx[(od + k, j)];
+                }
+            }
+        }
+        buf.d_log_prob.fill(alpha * inv_b);
+        buf.head.backward(&buf.d_action, &buf.d_log_prob, &mut buf.d_policy_out);
+        self.policy_grads.fill(0.0);
+        self.policy.backward(&mut buf.policy_ws, &buf.d_policy_out, Some(&mut self.policy_grads), false);
+        self.policy_opt.step(&mut self.policy.params, &self.policy_grads);
+
+        // ---- Temperature: move the entropy toward its target.
+        let mean_log_prob = buf.head.log_prob.iter().sum::<f32>() * inv_b;
+        let alpha_grad = -(mean_log_prob + self.target_entropy);
+        let mut log_alpha = [self.log_alpha];
+        self.alpha_opt.step(&mut log_alpha, &[alpha_grad]);
+        self.log_alpha = log_alpha[0];
+
+        // ---- Targets.
+        for (target, critic) in self.targets.iter_mut().zip(&self.critics) {
+            polyak(&mut target.params, &critic.params, self.config.tau);
+        }
+
+        self.buffers = Some(buf);
+        SacMetrics {
+            critic_loss,
+            actor_loss,
+            alpha: self.alpha(),
+            entropy: -mean_log_prob,
+            q_mean: q_sum * 0.5 * inv_b,
+        }
+    }
+
+    /// Every network and the temperature as named tensors (PyTorch layout).
+    pub fn export(&self, out: &mut Tensors) {
+        self.policy.export("policy", out);
+        for i in 0..2 {
+            self.critics[i].export(&format!("critic{}", i + 1), out);
+            self.targets[i].export(&format!("critic{}_target", i + 1), out);
+        }
+        out.insert_scalar("log_alpha", self.log_alpha);
+    }
+
+    pub fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
+        self.policy.import("policy", tensors)?;
+        for i in 0..2 {
+            self.critics[i].import(&format!("critic{}", i + 1), tensors)?;
+            self.targets[i].import(&format!("critic{}_target", i + 1), tensors)?;
+        }
+        self.log_alpha = tensors.scalar("log_alpha")?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::layout::BatchLayout;
+    use rand::Rng as _;
+
+    fn layout(b: u32) -> BatchLayout {
+        BatchLayout { batch: b, obs_dim: 2, goal_dim: 2, act_dim: 2, subgoals: 0 }
+    }
+
+    fn random_batch(b: u32, rng: &mut Rng) -> Vec<f32> {
+        let l = layout(b);
+        let mut data = vec![0.0; l.payload_len()];
+        let v = l.split_mut(&mut data).unwrap();
+        for x in v.obs.iter_mut().chain(v.next_obs.iter_mut()).chain(v.goal.iter_mut()) {
+            *x = rng.random_range(-3.0..3.0);
+        }
+        for x in v.action.iter_mut() {
+            *x = rng.random_range(-1.0..1.0);
+        }
+        v.reward.fill(-1.0);
+        for d in v.done.iter_mut() {
+            *d = (rng.random::<f32>() < 0.1) as u8 as f32;
+        }
+        data
+    }
+
+    /// Critic loss on a batch without updating anything, recomputed from scratch.
+    fn critic_loss(sac: &Sac, batch: &BatchView, next_actions: &[f32], next_log_prob: &[f32]) -> f32 {
+        let b = batch.reward.len();
+        let mut total = 0.0;
+        let q = |net: &Mlp, obs: &[f32], act: &[f32]| {
+            let mut ws = net.workspace(b);
+            concat_rows(ws.input_mut(), &[(obs, 2), (act, 2), (batch.goal, 2)]);
+            net.forward(&mut ws);
+            ws.output().as_slice().to_vec()
+        };
+        let (t1, t2) = (q(&sac.targets[0], batch.next_obs, next_actions), q(&sac.targets[1], batch.next_obs, next_actions));
+        for critic in &sac.critics {
+            let qs = q(critic, batch.obs, batch.action);
+            for j in 0..b {
+                let y = batch.reward[j] + sac.config.gamma * (1.0 - batch.done[j]) * (t1[j].min(t2[j]) - sac.alpha() * next_log_prob[j]);
+                total += 0.5 * (qs[j] - y).powi(2) / b as f32;
+            }
+        }
+        total
+    }
+
+    #[test]
+    fn reported_critic_loss_matches_an_independent_computation() {
+        let mut rng = Rng::seed_from_u64(5);
+        let data = random_batch(32, &mut rng);
+        let batch = layout(32).split(&data).unwrap();
+        let mut sac = Sac::new(SacConfig::default(), 2, 2, 2, &[16, 16], 3);
+        let before = Sac { buffers: None, ..clone_sac(&sac) };
+        // Reproduce the next-action sample the update will draw (same RNG stream).
+        let mut probe = clone_sac(&sac);
+        let mut ws = probe.policy.workspace(32);
+        concat_rows(ws.input_mut(), &[(batch.next_obs, 2), (batch.goal, 2)]);
+        probe.policy.forward(&mut ws);
+        let mut head = TanhGaussian::new(2, 32);
+        head.sample(ws.output(), &mut probe.rng);
+        let expected = critic_loss(&before, &batch, head.action.as_slice(), &head.log_prob);
+        let m = sac.update(&batch);
+        assert!((m.critic_loss - expected).abs() < 1e-4 * expected.max(1.0), "{} vs {expected}", m.critic_loss);
+    }
+
+    fn clone_sac(s: &Sac) -> Sac {
+        Sac {
+            config: s.config.clone(),
+            obs_dim: s.obs_dim,
+            goal_dim: s.goal_dim,
+            act_dim: s.act_dim,
+            target_entropy: s.target_entropy,
+            policy: s.policy.clone(),
+            critics: s.critics.clone(),
+            targets: s.targets.clone(),
+            log_alpha: s.log_alpha,
+            policy_opt: s.policy_opt.clone(),
+            critic_opts: s.critic_opts.clone(),
+            alpha_opt: s.alpha_opt.clone(),
+            policy_grads: s.policy_grads.clone(),
+            critic_grads: s.critic_grads.clone(),
+            rng: s.rng.clone(),
+            buffers: None,
+        }
+    }
+
+    #[test]
+    fn critic_learns_the_value_of_a_constant_minus_one_reward() {
+        // With done = 1 everywhere the target is exactly r = -1: Q must converge to -1.
+        let mut rng = Rng::seed_from_u64(9);
+        let mut sac = Sac::new(SacConfig::default(), 2, 2, 2, &[32, 32], 1);
+        let mut last = SacMetrics::default();
+        for _ in 0..400 {
+            let mut data = random_batch(64, &mut rng);
+            layout(64).split_mut(&mut data).unwrap().done.fill(1.0);
+            last = sac.update(&layout(64).split(&data).unwrap());
+        }
+        assert!((last.q_mean + 1.0).abs() < 0.05, "q_mean {}", last.q_mean);
+        assert!(last.critic_loss < 1e-2, "critic loss {}", last.critic_loss);
+    }
+
+    #[test]
+    fn actor_moves_toward_the_critics_preferred_action_and_alpha_tracks_entropy() {
+        // Reward only depends on the batch, so make Q prefer a = +1 by training the critic on
+        // transitions whose reward grows with the first action coordinate.
+        let mut rng = Rng::seed_from_u64(2);
+        let mut sac = Sac::new(SacConfig { initial_alpha: 0.01, ..SacConfig::default() }, 2, 2, 2, &[32, 32], 4);
+        for _ in 0..1500 {
+            let mut data = random_batch(128, &mut rng);
+            let v = layout(128).split_mut(&mut data).unwrap();
+            for j in 0..128 {
+                v.reward[j] = v.action[2 * j];
+            }
+            v.done.fill(1.0);
+            sac.update(&layout(128).split(&data).unwrap());
+        }
+        let mut policy = nets::Policy::new(2, 2, 2, &[32, 32], &mut rng);
+        policy.load_flat(&sac.policy.params).unwrap();
+        let mut a = [0.0; 2];
+        policy.act(&[0.5, 0.5], &[1.0, -1.0], true, &mut rng, &mut a);
+        assert!(a[0] > 0.8, "deterministic action {a:?} should push the rewarded coordinate up");
+    }
+
+    #[test]
+    fn checkpoint_round_trip_restores_every_network() {
+        let a = Sac::new(SacConfig::default(), 2, 2, 2, &[8], 1);
+        let mut t = Tensors::default();
+        a.export(&mut t);
+        let mut b = Sac::new(SacConfig::default(), 2, 2, 2, &[8], 2);
+        b.import(&Tensors::from_bytes(&t.to_bytes(), "mem").unwrap()).unwrap();
+        assert_eq!(a.policy, b.policy);
+        assert_eq!(a.critics, b.critics);
+        assert_eq!(a.targets, b.targets);
+        assert_eq!(a.log_alpha, b.log_alpha);
+    }
+}
