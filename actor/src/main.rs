@@ -1,1 +1,218 @@
-fn main(){}
+//! actor: runs episodes of the configured environment with its own copy of the policy
+//! (uniform random actions for the run's first `actor.random_steps` environment steps), and
+//! ships each finished episode whole to the replay server. With `--eval` it instead runs the
+//! maze's hard test configuration and random training goals with the deterministic policy
+//! (tanh of the mean) every `eval.interval_env_steps` stored steps and reports success rate
+//! and final distance. Actors may join or leave a running cluster at any time.
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use actor::run_episode;
+use envs::{EnvRng, GoalEnv};
+use nets::Policy;
+use protocol::layout::EpisodeLayout;
+use protocol::message::{ControlMessage, EvalReport, MessageHeader, MessageKind};
+use protocol::role::{shutdown_flag, stopping, RoleArgs};
+use protocol::transport::{Channel, F32Subscriber, Transport};
+use rand::{Rng, SeedableRng};
+use std::time::{Duration, Instant};
+use tracing::{info, warn};
+
+#[derive(Parser)]
+#[command(about = "Actor of a goal-conditioned RL run")]
+struct Args {
+    #[command(flatten)]
+    role: RoleArgs,
+    /// Actor id (distinct per actor of a run; defaults to the process id).
+    #[arg(long)]
+    id: Option<u64>,
+    /// Evaluate instead of collecting training episodes.
+    #[arg(long)]
+    eval: bool,
+    /// Stop after this many episodes (default: run until stopped).
+    #[arg(long)]
+    max_episodes: Option<u64>,
+}
+
+fn main() {
+    protocol::role::init_logging();
+    if let Err(e) = run(Args::parse()) {
+        tracing::error!("actor failed: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+/// The policy copy plus the weight version it holds.
+struct LocalPolicy {
+    policy: Policy,
+    version: Option<u64>,
+    run_id: u64,
+    rejected: u64,
+}
+
+impl LocalPolicy {
+    /// Takes the newest valid weights, if any arrived.
+    fn refresh(&mut self, weights: &F32Subscriber) -> Result<()> {
+        while let Some(sample) = weights.receive().context("receiving weights")? {
+            let header = sample.user_header();
+            let checked = header.check(MessageKind::Weights, self.run_id).map_err(|e| e.to_string()).and_then(|()| {
+                protocol::message::check_finite("weights", sample.payload()).map_err(|e| e.to_string())?;
+                self.policy.load_flat(sample.payload()).map_err(|e| e.to_string())
+            });
+            match checked {
+                Ok(()) => self.version = Some(header.model_version),
+                Err(e) => {
+                    self.rejected += 1;
+                    warn!(rejected = self.rejected, "rejected weights: {e}");
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn run(args: Args) -> Result<()> {
+    let ctx = args.role.resolve()?;
+    let config = &ctx.config;
+    let mut env = envs::make(&config.env).context("building the environment")?;
+    let spec = env.spec();
+    let actor_id = args.id.unwrap_or(std::process::id() as u64);
+    // A new incarnation every start, so the replay server tells a restarted actor apart.
+    let incarnation = protocol::unix_nanos() ^ ((std::process::id() as u64) << 40);
+    let mut rng = EnvRng::seed_from_u64(config.run.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ actor_id ^ incarnation);
+    let mut local = LocalPolicy {
+        policy: Policy::new(spec.obs_dim, spec.goal_dim, spec.act_dim, &config.algorithm.hidden, &mut rng),
+        version: None,
+        run_id: ctx.run.id(),
+        rejected: 0,
+    };
+
+    let stop = shutdown_flag()?;
+    let role = if args.eval { format!("eval-{actor_id}") } else { format!("actor-{actor_id}") };
+    let transport = Transport::open(&ctx.run, &role)?;
+    let weights = transport.f32_subscriber(Channel::Weights)?;
+    let replay_status = transport.control_subscriber(Channel::ReplayStatus)?;
+    let mut run_steps = 0u64;
+    let refresh_run_steps = |run_steps: &mut u64| -> Result<()> {
+        if let Some(ControlMessage::Replay(s)) = replay_status.latest()? {
+            *run_steps = (*run_steps).max(s.inserted_transitions);
+        }
+        Ok(())
+    };
+    info!(run = %ctx.run, actor_id, eval = args.eval, "actor ready");
+
+    if args.eval {
+        let mut reports = transport.control_publisher(Channel::Eval)?;
+        let interval = config.eval.interval_env_steps;
+        let mut next_eval = interval;
+        let mut rounds = 0u64;
+        while !stopping(&stop) && args.max_episodes.is_none_or(|m| rounds < m) {
+            refresh_run_steps(&mut run_steps)?;
+            local.refresh(&weights)?;
+            if run_steps < next_eval || local.version.is_none() {
+                std::thread::sleep(Duration::from_millis(20));
+                continue;
+            }
+            let started = Instant::now();
+            let report = evaluate(env.as_mut(), &mut local, config, run_steps, &mut rng)?;
+            info!(env_steps = run_steps, weight_version = report.weight_version, hard_success = report.hard_success,
+                hard_final_distance = report.hard_final_distance, train_goal_success = report.train_goal_success,
+                seconds = started.elapsed().as_secs_f32(), "evaluation");
+            reports.send(&ControlMessage::Eval(report))?;
+            rounds += 1;
+            next_eval = (run_steps / interval + 1) * interval;
+        }
+        return Ok(());
+    }
+
+    let episodes = transport.f32_publisher(Channel::Episodes, EpisodeLayout { len: spec.max_episode_steps as u32, obs_dim: spec.obs_dim as u32, goal_dim: spec.goal_dim as u32, act_dim: spec.act_dim as u32 }.payload_len(), 2)?;
+    let (mut own_steps, mut sent, mut sequence) = (0u64, 0u64, 0u64);
+    let (mut window_start, mut window_steps) = (Instant::now(), 0u64);
+    while !stopping(&stop) && args.max_episodes.is_none_or(|m| sent < m) {
+        refresh_run_steps(&mut run_steps)?;
+        local.refresh(&weights)?;
+        let task = env.sample_task(&mut rng);
+        let random = run_steps + own_steps < config.actor.random_steps || local.version.is_none();
+        let deterministic = config.actor.deterministic;
+        let policy = &mut local.policy;
+        let mut policy_rng = EnvRng::seed_from_u64(rng.random());
+        let ep = run_episode(env.as_mut(), &task, |obs, goal, action| {
+            if random {
+                for a in action.iter_mut() {
+                    *a = policy_rng.random_range(-1.0..=1.0);
+                }
+            } else {
+                policy.act(obs, goal, deterministic, &mut policy_rng, action);
+            }
+        })?;
+        let len = ep.actions.len() / spec.act_dim;
+        let layout = EpisodeLayout { len: len as u32, obs_dim: spec.obs_dim as u32, goal_dim: spec.goal_dim as u32, act_dim: spec.act_dim as u32 };
+        let mut sample = episodes.loan_slice_uninit(layout.payload_len()).context("loaning an episode sample")?.write_from_fn(|_| 0.0);
+        {
+            let v = layout.split_mut(sample.payload_mut())?;
+            v.observations.copy_from_slice(&ep.observations);
+            v.achieved_goals.copy_from_slice(&ep.achieved);
+            v.actions.copy_from_slice(&ep.actions);
+            v.desired_goal.copy_from_slice(&ep.goal);
+        }
+        let header = sample.user_header_mut();
+        *header = MessageHeader::new(MessageKind::Episode, ctx.run.id(), actor_id, incarnation);
+        header.dims = layout.to_dims();
+        header.sequence = sequence;
+        header.model_version = local.version.unwrap_or(0);
+        header.sent_unix_ns = protocol::unix_nanos();
+        if stopping(&stop) {
+            break; // never ship an episode while being told to stop mid-way
+        }
+        if let Err(e) = sample.send() {
+            if stopping(&stop) {
+                info!("stopping with one undelivered episode (the replay server left first)");
+                break;
+            }
+            return Err(anyhow::anyhow!("sending an episode: {e:?}"));
+        }
+        sequence += 1;
+        sent += 1;
+        own_steps += len as u64;
+        window_steps += len as u64;
+        if window_start.elapsed() >= Duration::from_secs(5) {
+            let steps_per_s = window_steps as f32 / window_start.elapsed().as_secs_f32();
+            info!(episodes = sent, env_steps = own_steps, steps_per_s, weight_version = ?local.version, random, "actor progress");
+            window_start = Instant::now();
+            window_steps = 0;
+        }
+    }
+    info!(episodes = sent, env_steps = own_steps, "actor stopping");
+    Ok(())
+}
+
+/// Deterministic-policy episodes on the hard test configuration and on training tasks.
+fn evaluate(env: &mut dyn GoalEnv, local: &mut LocalPolicy, config: &protocol::ExperimentConfig, env_steps: u64, rng: &mut EnvRng) -> Result<EvalReport> {
+    let mut measure = |hard: bool, n: u32| -> Result<(f32, f32)> {
+        if n == 0 {
+            return Ok((f32::NAN, f32::NAN));
+        }
+        let (mut successes, mut distance) = (0u32, 0.0f32);
+        for _ in 0..n {
+            let task = if hard { env.sample_hard_task(rng) } else { env.sample_task(rng) };
+            let policy = &mut local.policy;
+            // The deterministic policy draws no noise; the generator is only a formality.
+            let mut unused = EnvRng::seed_from_u64(0);
+            let ep = run_episode(&mut *env, &task, |o, g, a| policy.act(o, g, true, &mut unused, a))?;
+            successes += ep.success as u32;
+            distance += ep.final_distance;
+        }
+        Ok((successes as f32 / n as f32, distance / n as f32))
+    };
+    let (hard_success, hard_final_distance) = measure(true, config.eval.hard_episodes)?;
+    let (train_goal_success, train_goal_final_distance) = measure(false, config.eval.train_goal_episodes)?;
+    Ok(EvalReport {
+        weight_version: local.version.unwrap_or(0),
+        env_steps,
+        hard_success,
+        hard_final_distance,
+        train_goal_success,
+        train_goal_final_distance,
+        episodes: config.eval.hard_episodes + config.eval.train_goal_episodes,
+    })
+}

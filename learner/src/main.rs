@@ -1,1 +1,248 @@
-fn main(){}
+//! learner: consumes batches from the replay server, runs SAC updates, publishes policy
+//! weights every K updates (latest value: late-joining actors get them at once), logs
+//! losses / entropy coefficient / updates per second / weight version, and records the
+//! evaluation reports of eval actors.
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use learner::Sac;
+use nets::checkpoint::Tensors;
+use protocol::layout::BatchLayout;
+use protocol::message::{ControlMessage, LearnerStatus, MessageHeader, MessageKind};
+use protocol::role::{init_logging, shutdown_flag, stopping, CsvWriter, RoleArgs};
+use protocol::transport::{Channel, F32Publisher, Transport};
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+use tracing::{info, warn};
+
+#[derive(Parser)]
+#[command(about = "Learner of a goal-conditioned RL run")]
+struct Args {
+    #[command(flatten)]
+    role: RoleArgs,
+    /// Consume and acknowledge batches without training (measures the hand-off alone).
+    #[arg(long)]
+    no_train: bool,
+}
+
+fn main() {
+    init_logging();
+    if let Err(e) = run(Args::parse()) {
+        tracing::error!("learner failed: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn publish_weights(publisher: &F32Publisher, params: &[f32], run_id: u64, version: u64) -> Result<()> {
+    let mut sample = publisher.loan_slice_uninit(params.len()).context("loaning a weights sample")?;
+    let header = sample.user_header_mut();
+    *header = MessageHeader::new(MessageKind::Weights, run_id, 0, 0);
+    header.model_version = version;
+    header.sequence = version;
+    header.dims[0] = params.len() as u32;
+    header.sent_unix_ns = protocol::unix_nanos();
+    sample.write_from_slice(params).send().context("sending weights")?;
+    Ok(())
+}
+
+fn percentile(values: &mut [f32], q: f32) -> f32 {
+    if values.is_empty() {
+        return f32::NAN;
+    }
+    values.sort_by(|a, b| a.total_cmp(b));
+    values[((values.len() - 1) as f32 * q).round() as usize]
+}
+
+fn run(args: Args) -> Result<()> {
+    let ctx = args.role.resolve()?;
+    let config = &ctx.config;
+    let spec = envs::make(&config.env).context("building the environment")?.spec();
+    let layout = BatchLayout {
+        batch: config.learner.batch_size,
+        obs_dim: spec.obs_dim as u32,
+        goal_dim: spec.goal_dim as u32,
+        act_dim: spec.act_dim as u32,
+        subgoals: 0,
+    };
+    let mut sac = Sac::new(config.sac.clone(), spec.obs_dim, spec.goal_dim, spec.act_dim, &config.algorithm.hidden, config.run.seed ^ 0x4c45_4152);
+    let incarnation = protocol::unix_nanos() ^ ((std::process::id() as u64) << 32);
+
+    let stop = shutdown_flag()?;
+    let transport = Transport::open(&ctx.run, "learner")?;
+    let batches = transport.f32_subscriber(Channel::Batches)?;
+    let weights = transport.f32_publisher(Channel::Weights, sac.policy.params.len(), 2)?;
+    let mut acks = transport.control_publisher(Channel::BatchAcks)?;
+    let status_pub = transport.control_publisher(Channel::LearnerStatus)?;
+    let evals = transport.control_subscriber(Channel::Eval)?;
+    let learner_csv = CsvWriter::create(
+        &ctx.run_path.join("learner.csv"),
+        "unix_s,updates,weight_version,critic_loss,actor_loss,alpha,entropy,q_mean,updates_per_s,handoff_us_p50,handoff_us_p90,wait_fraction,rejected",
+    )?;
+    let mut eval_csv = CsvWriter::create(
+        &ctx.run_path.join("eval.csv"),
+        "unix_s,env_steps,weight_version,hard_success,hard_final_distance,train_goal_success,train_goal_final_distance,episodes",
+    )?;
+    let run_id = ctx.run.id();
+    let checkpoint_path = ctx.run_path.join("learner.safetensors");
+    let save = |sac: &Sac, updates: u64| -> Result<()> {
+        let mut t = Tensors::default();
+        sac.export(&mut t);
+        t.insert_scalar("updates", updates as f32);
+        t.save(&checkpoint_path).context("writing the learner checkpoint")?;
+        Ok(())
+    };
+
+    let (mut updates, mut consumed, mut weight_version) = (0u64, 0u64, 0u64);
+    publish_weights(&weights, &sac.policy.params, run_id, weight_version)?;
+    acks.send(&ControlMessage::Consumed { incarnation, batches: 0 })?;
+    info!(run = %ctx.run, params = sac.policy.params.len(), batch = layout.batch, train = !args.no_train, "learner ready");
+
+    let mut rejected: HashMap<&'static str, u64> = HashMap::new();
+    let mut metrics = learner::SacMetrics::default();
+    let mut reporter = Reporter {
+        status_pub,
+        csv: learner_csv,
+        every: Duration::from_secs_f32(config.learner.log_every_s),
+        window_start: Instant::now(),
+        window_updates: 0,
+        handoff_us: Vec::new(),
+        waited: Duration::ZERO,
+    };
+    let mut last_ack_resend = Instant::now();
+    while !stopping(&stop) {
+        poll_evals(&evals, &mut eval_csv)?;
+        let wait_started = Instant::now();
+        let received = batches.receive().context("receiving batches")?;
+        let Some(sample) = received else {
+            // Re-announce the count now and then: the lossy ack may have been missed.
+            if last_ack_resend.elapsed() > Duration::from_millis(200) {
+                acks.send(&ControlMessage::Consumed { incarnation, batches: consumed })?;
+                last_ack_resend = Instant::now();
+            }
+            std::thread::sleep(Duration::from_micros(50));
+            reporter.waited += wait_started.elapsed();
+            reporter.tick(updates, consumed, weight_version, &metrics, rejected.values().sum())?;
+            continue;
+        };
+        let now = protocol::unix_nanos();
+        let header = *sample.user_header();
+        consumed += 1;
+        let checked = header
+            .check(MessageKind::Batch, run_id)
+            .and_then(|()| Ok(BatchLayout::from_dims(&header.dims, layout)?))
+            .and_then(|l| l.validate(sample.payload()));
+        match checked {
+            Ok(batch) => {
+                reporter.handoff_us.push(now.saturating_sub(header.sent_unix_ns) as f32 * 1e-3);
+                if !args.no_train {
+                    metrics = sac.update(&batch);
+                    updates += 1;
+                    reporter.window_updates += 1;
+                }
+            }
+            Err(e) => {
+                let n = rejected.entry(e.reason()).or_default();
+                *n += 1;
+                if n.is_power_of_two() {
+                    warn!(reason = e.reason(), count = *n, "rejected batch: {e}");
+                }
+            }
+        }
+        drop(sample);
+        acks.send(&ControlMessage::Consumed { incarnation, batches: consumed })?;
+        if updates > 0 && updates % config.learner.publish_every as u64 == 0 && weight_version != updates {
+            weight_version = updates;
+            publish_weights(&weights, &sac.policy.params, run_id, weight_version)?;
+        }
+        if config.learner.checkpoint_every > 0 && updates > 0 && updates % config.learner.checkpoint_every == 0 {
+            save(&sac, updates)?;
+        }
+        reporter.tick(updates, consumed, weight_version, &metrics, rejected.values().sum())?;
+    }
+    poll_evals(&evals, &mut eval_csv)?;
+    save(&sac, updates)?;
+    info!(updates, weight_version, "learner stopping; checkpoint written");
+    Ok(())
+}
+
+/// Periodic metrics: a CSV row, a status message and a log line per window.
+struct Reporter {
+    status_pub: protocol::transport::ControlPublisher,
+    csv: CsvWriter,
+    every: Duration,
+    window_start: Instant,
+    window_updates: u64,
+    handoff_us: Vec<f32>,
+    waited: Duration,
+}
+
+impl Reporter {
+    fn tick(&mut self, updates: u64, consumed: u64, weight_version: u64, m: &learner::SacMetrics, rejected: u64) -> Result<()> {
+        let elapsed = self.window_start.elapsed();
+        if elapsed < self.every {
+            return Ok(());
+        }
+        let secs = elapsed.as_secs_f32();
+        let updates_per_s = self.window_updates as f32 / secs;
+        let wait_fraction = self.waited.as_secs_f32() / secs;
+        let p50 = percentile(&mut self.handoff_us, 0.5);
+        let p90 = percentile(&mut self.handoff_us, 0.9);
+        self.status_pub.send(&ControlMessage::Learner(LearnerStatus {
+            updates,
+            consumed_batches: consumed,
+            weight_version,
+            critic_loss: m.critic_loss,
+            actor_loss: m.actor_loss,
+            alpha: m.alpha,
+            entropy: m.entropy,
+            updates_per_s,
+        }))?;
+        self.csv.row(&[
+            format!("{:.3}", protocol::unix_nanos() as f64 * 1e-9),
+            updates.to_string(),
+            weight_version.to_string(),
+            format!("{:.5}", m.critic_loss),
+            format!("{:.5}", m.actor_loss),
+            format!("{:.5}", m.alpha),
+            format!("{:.4}", m.entropy),
+            format!("{:.4}", m.q_mean),
+            format!("{updates_per_s:.1}"),
+            format!("{p50:.1}"),
+            format!("{p90:.1}"),
+            format!("{wait_fraction:.3}"),
+            rejected.to_string(),
+        ])?;
+        info!(
+            updates, weight_version, consumed, critic_loss = m.critic_loss, actor_loss = m.actor_loss, alpha = m.alpha,
+            entropy = m.entropy, updates_per_s, handoff_us_p50 = p50, wait_fraction, "learner progress"
+        );
+        self.window_start = Instant::now();
+        self.window_updates = 0;
+        self.handoff_us.clear();
+        self.waited = Duration::ZERO;
+        Ok(())
+    }
+}
+
+fn poll_evals(evals: &protocol::transport::ControlSubscriber, csv: &mut CsvWriter) -> Result<()> {
+    while let Some(message) = evals.receive()? {
+        match message {
+            Ok(ControlMessage::Eval(r)) => {
+                info!(env_steps = r.env_steps, weight_version = r.weight_version, hard_success = r.hard_success, hard_final_distance = r.hard_final_distance, train_goal_success = r.train_goal_success, "evaluation");
+                csv.row(&[
+                    format!("{:.3}", protocol::unix_nanos() as f64 * 1e-9),
+                    r.env_steps.to_string(),
+                    r.weight_version.to_string(),
+                    format!("{:.4}", r.hard_success),
+                    format!("{:.4}", r.hard_final_distance),
+                    format!("{:.4}", r.train_goal_success),
+                    format!("{:.4}", r.train_goal_final_distance),
+                    r.episodes.to_string(),
+                ])?;
+            }
+            Ok(other) => warn!("unexpected message on the eval channel: {other:?}"),
+            Err(e) => warn!(reason = e.reason(), "rejected eval report: {e}"),
+        }
+    }
+    Ok(())
+}

@@ -6,6 +6,7 @@
 pub mod config;
 pub mod layout;
 pub mod message;
+pub mod role;
 pub mod run;
 pub mod transport;
 

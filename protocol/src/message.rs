@@ -152,6 +152,8 @@ pub struct ReplayStatus {
     pub recent_success: f32,
     /// Distinct actor incarnations that delivered at least one episode.
     pub actor_incarnations: u32,
+    /// Newest policy weight version any stored episode was collected with.
+    pub newest_policy_version: u64,
 }
 
 /// Progress of the learner, published about once a second.
@@ -187,6 +189,8 @@ pub enum ControlMessage {
     Replay(ReplayStatus),
     Learner(LearnerStatus),
     Eval(EvalReport),
+    /// Batches the learner (identified by its incarnation) has taken from its queue.
+    Consumed { incarnation: u64, batches: u64 },
 }
 
 fn bincode_config() -> impl bincode::config::Config {

@@ -56,6 +56,8 @@ pub enum Channel {
     LearnerStatus,
     /// eval actors -> learner and launcher: [`crate::EvalReport`], lossless.
     Eval,
+    /// learner -> replay: batches consumed so far (latest value; the replay's send credit).
+    BatchAcks,
 }
 
 struct Qos {
@@ -73,15 +75,18 @@ impl Channel {
             Self::ReplayStatus => "replay-status",
             Self::LearnerStatus => "learner-status",
             Self::Eval => "eval",
+            Self::BatchAcks => "batch-acks",
         }
     }
 
     fn qos(self) -> Qos {
         match self {
+            // Per actor: a few finished episodes may wait while the rate limiter holds inserts
+            // back; then the actor blocks (Reverb's insert backpressure), which bounds policy lag.
             Self::Episodes => Qos {
                 lossless: true,
                 history: 0,
-                buffer: 64,
+                buffer: 4,
             },
             // The learner holds at most this many batches; the replay server keeps the rest
             // of its prefetch queue in loaned samples and sends on credit.
@@ -90,7 +95,7 @@ impl Channel {
                 history: 0,
                 buffer: 4,
             },
-            Self::Weights | Self::ReplayStatus | Self::LearnerStatus => Qos {
+            Self::Weights | Self::ReplayStatus | Self::LearnerStatus | Self::BatchAcks => Qos {
                 lossless: false,
                 history: 1,
                 buffer: 1,
@@ -234,6 +239,38 @@ impl Transport {
             channel,
         })
     }
+}
+
+/// Where iceoryx2 keeps a run's files: shared memory and its root directory.
+const IPC_DIRS: [&str; 2] = ["/dev/shm", "/tmp/iceoryx2"];
+
+/// Files of this run's iceoryx2 domain that exist now.
+///
+/// A clean stop of every role leaves exactly one: the domain's persistent node counter
+/// (`*.global_mgmt`, which iceoryx2 never removes by design). Processes killed by a signal
+/// leave more until someone runs the dead-node cleanup (the replay server does, every second).
+pub fn run_files(run: &RunName) -> Vec<std::path::PathBuf> {
+    let prefix = run.file_prefix();
+    let mut found = Vec::new();
+    let mut stack: Vec<std::path::PathBuf> = IPC_DIRS.iter().map(Into::into).collect();
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+        for entry in entries.flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if entry.file_name().to_string_lossy().starts_with(&prefix) {
+                found.push(path);
+            }
+        }
+    }
+    found
+}
+
+/// Removes every file of the run's iceoryx2 domain. Only call it once every process of the
+/// run has stopped (the launcher does, last). Returns how many files were removed.
+pub fn remove_run_files(run: &RunName) -> usize {
+    run_files(run).into_iter().filter(|p| std::fs::remove_file(p).is_ok()).count()
 }
 
 /// Sends serde-encoded control messages.

@@ -1,1 +1,187 @@
-fn main(){}
+//! replay-server: receives whole episodes from actors, stores them, and serves HER-relabelled,
+//! rate-limited batches to the learner from a prefetch queue of loaned shared-memory samples.
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use protocol::config::ExperimentConfig;
+use protocol::layout::{BatchLayout, EpisodeLayout};
+use protocol::message::{ControlMessage, MessageHeader, MessageKind, ReplayStatus};
+use protocol::role::{init_logging, shutdown_flag, stopping, CsvWriter, RoleArgs};
+use protocol::transport::{Channel, Transport};
+use rand::SeedableRng;
+use replay::{EpisodeBuffer, RateLimiter};
+use std::collections::{HashMap, HashSet, VecDeque};
+use std::time::{Duration, Instant};
+use tracing::{info, warn};
+
+/// Batches the learner may hold (sent but not yet consumed); the rest wait here, prefetched.
+const LEARNER_QUEUE: u64 = 2;
+
+#[derive(Parser)]
+#[command(about = "Replay server of a goal-conditioned RL run")]
+struct Args {
+    #[command(flatten)]
+    role: RoleArgs,
+}
+
+fn main() {
+    init_logging();
+    if let Err(e) = run(Args::parse()) {
+        tracing::error!("replay-server failed: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+struct Rejections {
+    by_reason: HashMap<&'static str, u64>,
+    total: u64,
+}
+
+impl Rejections {
+    fn count(&mut self, reason: &'static str, detail: &dyn std::fmt::Display) {
+        self.total += 1;
+        let n = self.by_reason.entry(reason).or_default();
+        *n += 1;
+        if n.is_power_of_two() {
+            warn!(reason, count = *n, "rejected message: {detail}");
+        }
+    }
+}
+
+fn run(args: Args) -> Result<()> {
+    let ctx = args.role.resolve()?;
+    let ExperimentConfig { replay: rc, learner: lc, .. } = &ctx.config;
+    let env = envs::make(&ctx.config.env).context("building the environment")?;
+    let spec = env.spec();
+    let dims = EpisodeLayout { len: 0, obs_dim: spec.obs_dim as u32, goal_dim: spec.goal_dim as u32, act_dim: spec.act_dim as u32 };
+    let batch_layout = BatchLayout { batch: lc.batch_size, obs_dim: dims.obs_dim, goal_dim: dims.goal_dim, act_dim: dims.act_dim, subgoals: 0 };
+    let mut buffer = EpisodeBuffer::new(rc.capacity, dims, env.goal_reward());
+    let mut limiter = RateLimiter::new(rc.samples_per_insert, rc.min_size_to_sample, rc.error_buffer);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(ctx.config.run.seed ^ 0x5245_504c);
+
+    let stop = shutdown_flag()?;
+    let transport = Transport::open(&ctx.run, "replay-server")?;
+    let episodes = transport.f32_subscriber(Channel::Episodes)?;
+    let batches = transport.f32_publisher(Channel::Batches, batch_layout.payload_len(), rc.prefetch as usize + 1)?;
+    let acks = transport.control_subscriber(Channel::BatchAcks)?;
+    let mut status_pub = transport.control_publisher(Channel::ReplayStatus)?;
+    let mut csv = CsvWriter::create(&ctx.run_path.join("replay.csv"), "unix_s,inserted_transitions,inserted_episodes,stored_transitions,sampled_batches,rejected,recent_success,sample_ratio,fill_us_median")?;
+    let run_id = ctx.run.id();
+    let max_len = spec.max_episode_steps as u32;
+    info!(run = %ctx.run, capacity = rc.capacity, batch = lc.batch_size, "replay server ready");
+
+    let mut prefetched: VecDeque<_> = VecDeque::new();
+    let mut rejections = Rejections { by_reason: HashMap::new(), total: 0 };
+    let mut incarnations = HashSet::new();
+    let (mut sent, mut sent_base, mut consumed, mut learner_incarnation) = (0u64, 0u64, 0u64, 0u64);
+    let mut sequence = 0u64;
+    let mut newest_policy_version = 0u64;
+    let mut fill_us: Vec<f32> = Vec::new();
+    let mut last_status = Instant::now();
+    while !stopping(&stop) {
+        let mut busy = false;
+        // 1. Ingest episodes while the rate limiter lets inserts through.
+        while limiter.can_insert() {
+            let Some(sample) = episodes.receive().context("receiving episodes")? else { break };
+            busy = true;
+            let header = sample.user_header();
+            let checked = header
+                .check(MessageKind::Episode, run_id)
+                .and_then(|()| Ok(EpisodeLayout::from_dims(&header.dims, dims, max_len)?))
+                .and_then(|layout| layout.validate(sample.payload()).map(|view| (layout, view)));
+            match checked {
+                Ok((layout, view)) => match buffer.insert(layout, &view, header.sender_id, header.incarnation) {
+                    Ok(()) => {
+                        limiter.record_insert(layout.len as u64);
+                        incarnations.insert((header.sender_id, header.incarnation));
+                        newest_policy_version = newest_policy_version.max(header.model_version);
+                    }
+                    Err(e) => rejections.count("insert", &e),
+                },
+                Err(e) => rejections.count(e.reason(), &e),
+            }
+        }
+        // 2. Keep the prefetch queue full of ready batches, written in place in shared memory.
+        while prefetched.len() < rc.prefetch as usize && limiter.can_sample(lc.batch_size as u64) {
+            let started = Instant::now();
+            let mut sample = batches
+                .loan_slice_uninit(batch_layout.payload_len())
+                .context("loaning a batch sample")?
+                .write_from_fn(|_| 0.0);
+            buffer.sample(&rc.her, &mut rng, batch_layout.split_mut(sample.payload_mut())?);
+            let header = sample.user_header_mut();
+            *header = MessageHeader::new(MessageKind::Batch, run_id, 0, 0);
+            header.dims = batch_layout.to_dims();
+            header.sequence = sequence;
+            sequence += 1;
+            limiter.record_sample(lc.batch_size as u64);
+            prefetched.push_back(sample);
+            fill_us.push(started.elapsed().as_secs_f32() * 1e6);
+            busy = true;
+        }
+        // 3. Hand batches over as the learner frees room (credit from its acks).
+        if let Some(ControlMessage::Consumed { incarnation, batches: n }) = acks.latest()? {
+            if incarnation != learner_incarnation {
+                // A new learner: whatever was in flight to the old one is gone.
+                learner_incarnation = incarnation;
+                sent_base = sent;
+            }
+            consumed = n;
+        }
+        while sent - sent_base < consumed + LEARNER_QUEUE {
+            let Some(mut sample) = prefetched.pop_front() else { break };
+            sample.user_header_mut().sent_unix_ns = protocol::unix_nanos();
+            sample.send().context("sending a batch")?;
+            sent += 1;
+            busy = true;
+        }
+        // 4. Once a second: status, metrics, dead-node cleanup.
+        if last_status.elapsed() >= Duration::from_secs(1) {
+            last_status = Instant::now();
+            let status = ReplayStatus {
+                inserted_transitions: buffer.inserted_transitions(),
+                inserted_episodes: buffer.inserted_episodes(),
+                stored_transitions: buffer.len() as u64,
+                stored_episodes: buffer.stored_episodes() as u64,
+                sampled_batches: sequence,
+                rejected_messages: rejections.total,
+                recent_success: buffer.recent_success(100),
+                actor_incarnations: incarnations.len() as u32,
+                newest_policy_version,
+            };
+            status_pub.send(&ControlMessage::Replay(status.clone()))?;
+            let fill_median = median(&mut fill_us);
+            csv.row(&[
+                format!("{:.3}", protocol::unix_nanos() as f64 * 1e-9),
+                status.inserted_transitions.to_string(),
+                status.inserted_episodes.to_string(),
+                status.stored_transitions.to_string(),
+                status.sampled_batches.to_string(),
+                status.rejected_messages.to_string(),
+                format!("{:.4}", status.recent_success),
+                format!("{:.3}", limiter.observed_ratio()),
+                format!("{fill_median:.1}"),
+            ])?;
+            fill_us.clear();
+            let cleaned = transport.cleanup_dead_nodes();
+            if cleaned > 0 {
+                info!(cleaned, "removed resources of dead processes");
+            }
+        }
+        if !busy {
+            std::thread::sleep(Duration::from_micros(100));
+        }
+    }
+    // Resources of processes that died since the last round would outlive the run otherwise.
+    let cleaned = transport.cleanup_dead_nodes();
+    info!(inserted = buffer.inserted_transitions(), batches = sequence, rejected = rejections.total, cleaned, "replay server stopping");
+    Ok(())
+}
+
+fn median(values: &mut [f32]) -> f32 {
+    if values.is_empty() {
+        return f32::NAN;
+    }
+    values.sort_by(|a, b| a.total_cmp(b));
+    values[values.len() / 2]
+}

@@ -1,1 +1,208 @@
+//! Helpers for integration tests: locate the role binaries, start roles as real processes
+//! of a uniquely named run, observe the run through its own status channels, and check the
+//! shared-memory files it leaves.
+//!
+//! The role binaries must be built first (`cargo build --release --bins`; the project's
+//! test script does it).
 
+use protocol::message::{ControlMessage, LearnerStatus, ReplayStatus};
+use protocol::transport::{Channel, ControlSubscriber, Transport};
+use protocol::RunName;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Directory of the workspace's binaries for the profile this test was built with.
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe.parent().and_then(Path::parent).expect("target/<profile>/deps layout").to_path_buf();
+    for bin in ["replay-server", "learner", "actor", "cluster"] {
+        assert!(
+            dir.join(bin).exists(),
+            "{} is missing: build the role binaries first (cargo build --release --bins)",
+            dir.join(bin).display()
+        );
+    }
+    dir
+}
+
+/// A small, fast experiment config for tests (tiny networks, early sampling).
+pub fn test_config(env_steps: u64) -> String {
+    format!(
+        r#"
+[run]
+env_steps = {env_steps}
+actors = 1
+[algorithm]
+hidden = [32, 32]
+[learner]
+batch_size = 64
+publish_every = 5
+log_every_s = 0.5
+[replay]
+capacity = 100000
+samples_per_insert = 64.0
+min_size_to_sample = 300
+error_buffer = 12800.0
+prefetch = 2
+[actor]
+random_steps = 300
+[eval]
+interval_env_steps = 500
+hard_episodes = 2
+train_goal_episodes = 2
+"#
+    )
+}
+
+/// A run with a unique name and its own directory; kills its processes when dropped.
+pub struct TestRun {
+    pub name: RunName,
+    pub dir: PathBuf,
+    pub config: PathBuf,
+    children: Vec<(String, Child)>,
+}
+
+impl TestRun {
+    pub fn new(tag: &str, config_text: &str) -> Self {
+        let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_micros() % 1_000_000_000;
+        let name = RunName::new(&format!("t-{tag}-{}-{stamp}", std::process::id())).unwrap();
+        let dir = std::env::temp_dir().join("gcrl-tests").join(name.as_str());
+        std::fs::create_dir_all(&dir).unwrap();
+        let config = dir.join("config.toml");
+        std::fs::write(&config, config_text).unwrap();
+        Self { name, dir, config, children: Vec::new() }
+    }
+
+    pub fn role_args(&self) -> Vec<String> {
+        vec![
+            "--config".into(),
+            self.config.display().to_string(),
+            "--run".into(),
+            self.name.to_string(),
+            "--run-dir".into(),
+            self.dir.display().to_string(),
+        ]
+    }
+
+    /// Starts `bin` with the run's arguments plus `extra`; output goes to `<label>.log`.
+    pub fn start(&mut self, bin: &str, label: &str, extra: &[&str]) -> u32 {
+        let log = std::fs::File::create(self.dir.join(format!("{label}.log"))).unwrap();
+        let child = Command::new(bin_dir().join(bin))
+            .args(self.role_args())
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(log.try_clone().unwrap())
+            .stderr(log)
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {bin}: {e}"));
+        let pid = child.id();
+        self.children.push((label.to_string(), child));
+        pid
+    }
+
+    pub fn signal(&mut self, label: &str, signal: i32) {
+        let (_, child) = self.children.iter_mut().find(|(l, _)| l == label).expect("no such role");
+        // SAFETY: plain syscall on a child we spawned.
+        unsafe { libc::kill(child.id() as i32, signal) };
+    }
+
+    /// Waits for a role to exit and returns its exit code (None: killed by a signal).
+    pub fn wait(&mut self, label: &str, timeout: Duration) -> Option<i32> {
+        let idx = self.children.iter().position(|(l, _)| l == label).expect("no such role");
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.children[idx].1.try_wait().unwrap() {
+                self.children.remove(idx);
+                return status.code();
+            }
+            assert!(Instant::now() < deadline, "{label} did not exit within {timeout:?}\n{}", self.log(label));
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// SIGTERM to every remaining role; asserts that each exits cleanly with code 0.
+    pub fn stop_all_cleanly(&mut self) {
+        let labels: Vec<String> = self.children.iter().map(|(l, _)| l.clone()).collect();
+        for l in &labels {
+            self.signal(l, libc::SIGTERM);
+        }
+        for l in &labels {
+            let code = self.wait(l, Duration::from_secs(20));
+            assert_eq!(code, Some(0), "{l} did not stop cleanly\n{}", self.log(l));
+        }
+    }
+
+    pub fn log(&self, label: &str) -> String {
+        std::fs::read_to_string(self.dir.join(format!("{label}.log"))).unwrap_or_default()
+    }
+
+    /// Shared-memory and iceoryx2 files of this run that still exist, except the domain's
+    /// persistent node counter that iceoryx2 keeps by design (see `protocol::transport::run_files`).
+    pub fn leftover_files(&self) -> Vec<PathBuf> {
+        protocol::transport::run_files(&self.name)
+            .into_iter()
+            .filter(|p| !p.to_string_lossy().ends_with(".global_mgmt"))
+            .collect()
+    }
+}
+
+impl Drop for TestRun {
+    fn drop(&mut self) {
+        for (_, child) in self.children.iter_mut() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+        protocol::transport::remove_run_files(&self.name);
+    }
+}
+
+/// Watches a run through its status channels, like any other participant.
+pub struct Observer {
+    replay: ControlSubscriber,
+    learner: ControlSubscriber,
+    pub last_replay: ReplayStatus,
+    pub last_learner: LearnerStatus,
+    // Declared last: dropped after its ports.
+    _transport: Transport,
+}
+
+impl Observer {
+    pub fn new(run: &RunName) -> Self {
+        let transport = Transport::open(run, "observer").unwrap();
+        Self {
+            replay: transport.control_subscriber(Channel::ReplayStatus).unwrap(),
+            learner: transport.control_subscriber(Channel::LearnerStatus).unwrap(),
+            last_replay: ReplayStatus::default(),
+            last_learner: LearnerStatus::default(),
+            _transport: transport,
+        }
+    }
+
+    fn poll(&mut self) {
+        if let Some(ControlMessage::Replay(s)) = self.replay.latest().unwrap() {
+            self.last_replay = s;
+        }
+        if let Some(ControlMessage::Learner(s)) = self.learner.latest().unwrap() {
+            self.last_learner = s;
+        }
+    }
+
+    /// Polls until `done(replay, learner)` holds; panics with `what` after `timeout`.
+    pub fn wait_for(&mut self, what: &str, timeout: Duration, done: impl Fn(&ReplayStatus, &LearnerStatus) -> bool) {
+        let deadline = Instant::now() + timeout;
+        loop {
+            self.poll();
+            if done(&self.last_replay, &self.last_learner) {
+                return;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "timed out waiting for {what}; last replay status {:?}, learner status {:?}",
+                self.last_replay,
+                self.last_learner
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}

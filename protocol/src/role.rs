@@ -1,0 +1,106 @@
+//! What every role binary does the same way: command-line arguments naming the config and
+//! the run, logging through `tracing`, and a shutdown flag set by SIGINT / SIGTERM.
+
+use crate::config::{ConfigError, ExperimentConfig};
+use crate::run::{RunName, RunNameError};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct RoleArgs {
+    /// Experiment config (TOML) shared by every role of the run.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Run name (overrides `run.name` of the config); roles with the same name form a cluster.
+    #[arg(long)]
+    pub run: Option<String>,
+    /// Directory holding `<run>/` (overrides `run.run_dir`).
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RoleError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("--run: {0}")]
+    RunName(#[from] RunNameError),
+    #[error("cannot create run directory {path}: {source}")]
+    RunDir { path: PathBuf, source: std::io::Error },
+    #[error("cannot install signal handlers: {0}")]
+    Signals(std::io::Error),
+}
+
+/// The resolved context of a role: its config, run name and run directory (created).
+pub struct RoleContext {
+    pub config: ExperimentConfig,
+    pub run: RunName,
+    pub run_path: PathBuf,
+}
+
+impl RoleArgs {
+    pub fn resolve(&self) -> Result<RoleContext, RoleError> {
+        let mut config = ExperimentConfig::from_file(&self.config)?;
+        if let Some(name) = &self.run {
+            config.run.name = name.clone();
+        }
+        if let Some(dir) = &self.run_dir {
+            config.run.run_dir = dir.clone();
+        }
+        let run = RunName::new(&config.run.name)?;
+        let run_path = config.run.run_dir.join(run.as_str());
+        std::fs::create_dir_all(&run_path).map_err(|source| RoleError::RunDir {
+            path: run_path.clone(),
+            source,
+        })?;
+        Ok(RoleContext { config, run, run_path })
+    }
+}
+
+/// Logs to stderr; `RUST_LOG` filters (default `info`).
+pub fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+/// A flag that becomes true on SIGINT or SIGTERM.
+pub fn shutdown_flag() -> Result<Arc<AtomicBool>, RoleError> {
+    let flag = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&flag)).map_err(RoleError::Signals)?;
+    }
+    Ok(flag)
+}
+
+pub fn stopping(flag: &AtomicBool) -> bool {
+    flag.load(Ordering::Relaxed)
+}
+
+/// Appends rows to a CSV file, writing the header when the file is new.
+pub struct CsvWriter {
+    file: std::io::BufWriter<std::fs::File>,
+}
+
+impl CsvWriter {
+    pub fn create(path: &std::path::Path, header: &str) -> std::io::Result<Self> {
+        use std::io::Write;
+        let fresh = !path.exists();
+        let file = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
+        let mut file = std::io::BufWriter::new(file);
+        if fresh {
+            writeln!(file, "{header}")?;
+        }
+        Ok(Self { file })
+    }
+
+    pub fn row(&mut self, fields: &[String]) -> std::io::Result<()> {
+        use std::io::Write;
+        writeln!(self.file, "{}", fields.join(","))?;
+        self.file.flush()
+    }
+}
