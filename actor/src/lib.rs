@@ -15,7 +15,11 @@ pub struct Episode {
 
 /// Runs one episode of `task`, choosing actions with `choose(obs, goal, action)`; it ends
 /// at success or after the environment's horizon.
-pub fn run_episode(env: &mut dyn GoalEnv, task: &Task, mut choose: impl FnMut(&[f32], &[f32], &mut [f32])) -> Result<Episode> {
+pub fn run_episode(
+    env: &mut dyn GoalEnv,
+    task: &Task,
+    mut choose: impl FnMut(&[f32], &[f32], &mut [f32]),
+) -> Result<Episode> {
     env.reset(task).context("resetting the environment")?;
     let spec = env.spec();
     let mut ep = Episode {
@@ -38,7 +42,8 @@ pub fn run_episode(env: &mut dyn GoalEnv, task: &Task, mut choose: impl FnMut(&[
             break;
         }
     }
-    ep.final_distance = env.goal_reward().distance(env.achieved_goal(), env.desired_goal());
+    ep.final_distance = env
+        .goal_reward()
+        .distance(env.achieved_goal(), env.desired_goal());
     Ok(ep)
 }
-

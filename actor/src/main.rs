@@ -5,9 +5,9 @@
 //! (tanh of the mean) every `eval.interval_env_steps` stored steps and reports success rate
 //! and final distance. Actors may join or leave a running cluster at any time.
 
+use actor::run_episode;
 use anyhow::{Context, Result};
 use clap::Parser;
-use actor::run_episode;
 use envs::{EnvRng, GoalEnv};
 use nets::Policy;
 use protocol::layout::EpisodeLayout;
@@ -55,10 +55,16 @@ impl LocalPolicy {
     fn refresh(&mut self, weights: &F32Subscriber) -> Result<()> {
         while let Some(sample) = weights.receive().context("receiving weights")? {
             let header = sample.user_header();
-            let checked = header.check(MessageKind::Weights, self.run_id).map_err(|e| e.to_string()).and_then(|()| {
-                protocol::message::check_finite("weights", sample.payload()).map_err(|e| e.to_string())?;
-                self.policy.load_flat(sample.payload()).map_err(|e| e.to_string())
-            });
+            let checked = header
+                .check(MessageKind::Weights, self.run_id)
+                .map_err(|e| e.to_string())
+                .and_then(|()| {
+                    protocol::message::check_finite("weights", sample.payload())
+                        .map_err(|e| e.to_string())?;
+                    self.policy
+                        .load_flat(sample.payload())
+                        .map_err(|e| e.to_string())
+                });
             match checked {
                 Ok(()) => self.version = Some(header.model_version),
                 Err(e) => {
@@ -79,16 +85,28 @@ fn run(args: Args) -> Result<()> {
     let actor_id = args.id.unwrap_or(std::process::id() as u64);
     // A new incarnation every start, so the replay server tells a restarted actor apart.
     let incarnation = protocol::unix_nanos() ^ ((std::process::id() as u64) << 40);
-    let mut rng = EnvRng::seed_from_u64(config.run.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ actor_id ^ incarnation);
+    let mut rng = EnvRng::seed_from_u64(
+        config.run.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ actor_id ^ incarnation,
+    );
     let mut local = LocalPolicy {
-        policy: Policy::new(spec.obs_dim, spec.goal_dim, spec.act_dim, &config.algorithm.hidden, &mut rng),
+        policy: Policy::new(
+            spec.obs_dim,
+            spec.goal_dim,
+            spec.act_dim,
+            &config.algorithm.hidden,
+            &mut rng,
+        ),
         version: None,
         run_id: ctx.run.id(),
         rejected: 0,
     };
 
     let stop = shutdown_flag()?;
-    let role = if args.eval { format!("eval-{actor_id}") } else { format!("actor-{actor_id}") };
+    let role = if args.eval {
+        format!("eval-{actor_id}")
+    } else {
+        format!("actor-{actor_id}")
+    };
     let transport = Transport::open(&ctx.run, &role)?;
     let weights = transport.f32_subscriber(Channel::Weights)?;
     let replay_status = transport.control_subscriber(Channel::ReplayStatus)?;
@@ -115,9 +133,15 @@ fn run(args: Args) -> Result<()> {
             }
             let started = Instant::now();
             let report = evaluate(env.as_mut(), &mut local, config, run_steps, &mut rng)?;
-            info!(env_steps = run_steps, weight_version = report.weight_version, hard_success = report.hard_success,
-                hard_final_distance = report.hard_final_distance, train_goal_success = report.train_goal_success,
-                seconds = started.elapsed().as_secs_f32(), "evaluation");
+            info!(
+                env_steps = run_steps,
+                weight_version = report.weight_version,
+                hard_success = report.hard_success,
+                hard_final_distance = report.hard_final_distance,
+                train_goal_success = report.train_goal_success,
+                seconds = started.elapsed().as_secs_f32(),
+                "evaluation"
+            );
             reports.send(&ControlMessage::Eval(report))?;
             rounds += 1;
             next_eval = (run_steps / interval + 1) * interval;
@@ -125,7 +149,17 @@ fn run(args: Args) -> Result<()> {
         return Ok(());
     }
 
-    let episodes = transport.f32_publisher(Channel::Episodes, EpisodeLayout { len: spec.max_episode_steps as u32, obs_dim: spec.obs_dim as u32, goal_dim: spec.goal_dim as u32, act_dim: spec.act_dim as u32 }.payload_len(), 2)?;
+    let episodes = transport.f32_publisher(
+        Channel::Episodes,
+        EpisodeLayout {
+            len: spec.max_episode_steps as u32,
+            obs_dim: spec.obs_dim as u32,
+            goal_dim: spec.goal_dim as u32,
+            act_dim: spec.act_dim as u32,
+        }
+        .payload_len(),
+        2,
+    )?;
     let (mut own_steps, mut sent, mut sequence) = (0u64, 0u64, 0u64);
     let (mut window_start, mut window_steps) = (Instant::now(), 0u64);
     while !stopping(&stop) && args.max_episodes.is_none_or(|m| sent < m) {
@@ -146,8 +180,16 @@ fn run(args: Args) -> Result<()> {
             }
         })?;
         let len = ep.actions.len() / spec.act_dim;
-        let layout = EpisodeLayout { len: len as u32, obs_dim: spec.obs_dim as u32, goal_dim: spec.goal_dim as u32, act_dim: spec.act_dim as u32 };
-        let mut sample = episodes.loan_slice_uninit(layout.payload_len()).context("loaning an episode sample")?.write_from_fn(|_| 0.0);
+        let layout = EpisodeLayout {
+            len: len as u32,
+            obs_dim: spec.obs_dim as u32,
+            goal_dim: spec.goal_dim as u32,
+            act_dim: spec.act_dim as u32,
+        };
+        let mut sample = episodes
+            .loan_slice_uninit(layout.payload_len())
+            .context("loaning an episode sample")?
+            .write_from_fn(|_| 0.0);
         {
             let v = layout.split_mut(sample.payload_mut())?;
             v.observations.copy_from_slice(&ep.observations);
@@ -187,25 +229,38 @@ fn run(args: Args) -> Result<()> {
 }
 
 /// Deterministic-policy episodes on the hard test configuration and on training tasks.
-fn evaluate(env: &mut dyn GoalEnv, local: &mut LocalPolicy, config: &protocol::ExperimentConfig, env_steps: u64, rng: &mut EnvRng) -> Result<EvalReport> {
+fn evaluate(
+    env: &mut dyn GoalEnv,
+    local: &mut LocalPolicy,
+    config: &protocol::ExperimentConfig,
+    env_steps: u64,
+    rng: &mut EnvRng,
+) -> Result<EvalReport> {
     let mut measure = |hard: bool, n: u32| -> Result<(f32, f32)> {
         if n == 0 {
             return Ok((f32::NAN, f32::NAN));
         }
         let (mut successes, mut distance) = (0u32, 0.0f32);
         for _ in 0..n {
-            let task = if hard { env.sample_hard_task(rng) } else { env.sample_task(rng) };
+            let task = if hard {
+                env.sample_hard_task(rng)
+            } else {
+                env.sample_task(rng)
+            };
             let policy = &mut local.policy;
             // The deterministic policy draws no noise; the generator is only a formality.
             let mut unused = EnvRng::seed_from_u64(0);
-            let ep = run_episode(&mut *env, &task, |o, g, a| policy.act(o, g, true, &mut unused, a))?;
+            let ep = run_episode(&mut *env, &task, |o, g, a| {
+                policy.act(o, g, true, &mut unused, a)
+            })?;
             successes += ep.success as u32;
             distance += ep.final_distance;
         }
         Ok((successes as f32 / n as f32, distance / n as f32))
     };
     let (hard_success, hard_final_distance) = measure(true, config.eval.hard_episodes)?;
-    let (train_goal_success, train_goal_final_distance) = measure(false, config.eval.train_goal_episodes)?;
+    let (train_goal_success, train_goal_final_distance) =
+        measure(false, config.eval.train_goal_episodes)?;
     Ok(EvalReport {
         weight_version: local.version.unwrap_or(0),
         env_steps,

@@ -29,9 +29,15 @@ struct Args {
     /// Directory holding the role binaries (default: next to this executable).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
+    /// Master seed (overrides `run.seed`).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Start no eval actor.
     #[arg(long)]
     no_eval: bool,
+    /// Start the learner with `--no-train` (it only consumes batches: measures the hand-off).
+    #[arg(long)]
+    no_train: bool,
 }
 
 struct Role {
@@ -42,19 +48,33 @@ struct Role {
 
 fn main() {
     init_logging();
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("tokio runtime");
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .expect("tokio runtime");
     if let Err(e) = runtime.block_on(run(Args::parse())) {
         error!("cluster failed: {e:#}");
         std::process::exit(1);
     }
 }
 
-fn spawn(bin_dir: &Path, bin: &str, name: &str, args: &[String], log_dir: &Path, core: bool) -> Result<Role> {
+fn spawn(
+    bin_dir: &Path,
+    bin: &str,
+    name: &str,
+    args: &[String],
+    log_dir: &Path,
+    core: bool,
+) -> Result<Role> {
     let exe = bin_dir.join(bin);
     if !exe.exists() {
-        bail!("role binary {} not found (build with `cargo build --release`, or pass --bin-dir)", exe.display());
+        bail!(
+            "role binary {} not found (build with `cargo build --release`, or pass --bin-dir)",
+            exe.display()
+        );
     }
-    let log = std::fs::File::create(log_dir.join(format!("{name}.log"))).with_context(|| format!("creating the log of {name}"))?;
+    let log = std::fs::File::create(log_dir.join(format!("{name}.log")))
+        .with_context(|| format!("creating the log of {name}"))?;
     let child = Command::new(&exe)
         .args(args)
         .stdin(Stdio::null())
@@ -64,7 +84,11 @@ fn spawn(bin_dir: &Path, bin: &str, name: &str, args: &[String], log_dir: &Path,
         .spawn()
         .with_context(|| format!("starting {}", exe.display()))?;
     info!(role = name, pid = child.id(), "started");
-    Ok(Role { name: name.to_string(), child, core })
+    Ok(Role {
+        name: name.to_string(),
+        child,
+        core,
+    })
 }
 
 async fn run(args: Args) -> Result<()> {
@@ -76,6 +100,9 @@ async fn run(args: Args) -> Result<()> {
     if let Some(s) = args.env_steps {
         config.run.env_steps = s;
     }
+    if let Some(s) = args.seed {
+        config.run.seed = s;
+    }
     config.validate()?;
     // The effective config lives in the run directory: attached actors read the same one.
     let config_path = ctx.run_path.join("config.toml");
@@ -84,7 +111,10 @@ async fn run(args: Args) -> Result<()> {
     std::fs::create_dir_all(&log_dir)?;
     let bin_dir = match args.bin_dir {
         Some(d) => d,
-        None => std::env::current_exe()?.parent().context("executable has no directory")?.to_path_buf(),
+        None => std::env::current_exe()?
+            .parent()
+            .context("executable has no directory")?
+            .to_path_buf(),
     };
     let common = vec![
         "--config".to_string(),
@@ -101,13 +131,42 @@ async fn run(args: Args) -> Result<()> {
     let evals = transport.control_subscriber(Channel::Eval)?;
 
     let mut roles = vec![
-        spawn(&bin_dir, "replay-server", "replay-server", &common, &log_dir, true)?,
-        spawn(&bin_dir, "learner", "learner", &common, &log_dir, true)?,
+        spawn(
+            &bin_dir,
+            "replay-server",
+            "replay-server",
+            &common,
+            &log_dir,
+            true,
+        )?,
+        spawn(
+            &bin_dir,
+            "learner",
+            "learner",
+            &[
+                common.clone(),
+                if args.no_train {
+                    vec!["--no-train".into()]
+                } else {
+                    vec![]
+                },
+            ]
+            .concat(),
+            &log_dir,
+            true,
+        )?,
     ];
     for i in 0..config.run.actors {
         let mut a = common.clone();
         a.extend(["--id".to_string(), (i + 1).to_string()]);
-        roles.push(spawn(&bin_dir, "actor", &format!("actor-{}", i + 1), &a, &log_dir, false)?);
+        roles.push(spawn(
+            &bin_dir,
+            "actor",
+            &format!("actor-{}", i + 1),
+            &a,
+            &log_dir,
+            false,
+        )?);
     }
     if !args.no_eval {
         let mut a = common.clone();
@@ -120,7 +179,8 @@ async fn run(args: Args) -> Result<()> {
     let started = Instant::now();
     let mut ticker = tokio::time::interval(Duration::from_secs(2));
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
-    let (mut replay, mut learner, mut hard_success) = (Default::default(), Default::default(), f32::NAN);
+    let (mut replay, mut learner, mut hard_success) =
+        (Default::default(), Default::default(), f32::NAN);
     let outcome: Result<()> = loop {
         tokio::select! {
             _ = tokio::signal::ctrl_c() => { info!("Ctrl-C: stopping the run"); break Ok(()); }
@@ -140,8 +200,17 @@ async fn run(args: Args) -> Result<()> {
         }
         let r: &protocol::ReplayStatus = &replay;
         let l: &protocol::LearnerStatus = &learner;
-        info!(env_steps = r.inserted_transitions, episodes = r.inserted_episodes, updates = l.updates, weight_version = l.weight_version,
-            updates_per_s = l.updates_per_s, train_success = r.recent_success, hard_success, rejected = r.rejected_messages, "progress");
+        info!(
+            env_steps = r.inserted_transitions,
+            episodes = r.inserted_episodes,
+            updates = l.updates,
+            weight_version = l.weight_version,
+            updates_per_s = l.updates_per_s,
+            train_success = r.recent_success,
+            hard_success,
+            rejected = r.rejected_messages,
+            "progress"
+        );
         progress.row(&[
             format!("{:.1}", started.elapsed().as_secs_f32()),
             r.inserted_transitions.to_string(),
@@ -160,7 +229,12 @@ async fn run(args: Args) -> Result<()> {
         for role in roles.iter_mut() {
             if let Some(status) = role.child.try_wait()? {
                 if role.core {
-                    failed = Some(format!("{} exited ({status}); see {}/{}.log", role.name, log_dir.display(), role.name));
+                    failed = Some(format!(
+                        "{} exited ({status}); see {}/{}.log",
+                        role.name,
+                        log_dir.display(),
+                        role.name
+                    ));
                 } else {
                     warn!(role = %role.name, %status, "actor exited; the run continues");
                 }

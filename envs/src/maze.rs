@@ -15,7 +15,9 @@ use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
 pub enum MazeError {
-    #[error("unknown built-in maze `{0}` (built in: U, S, Pi, omega; or give a path to a .toml file)")]
+    #[error(
+        "unknown built-in maze `{0}` (built in: U, S, Pi, omega; or give a path to a .toml file)"
+    )]
     Unknown(String),
     #[error("cannot read maze file {path}: {source}")]
     Read {
@@ -61,10 +63,7 @@ impl Rect {
     }
 
     pub fn center(&self) -> [f32; 2] {
-        [
-            0.5 * (self.x[0] + self.x[1]),
-            0.5 * (self.y[0] + self.y[1]),
-        ]
+        [0.5 * (self.x[0] + self.x[1]), 0.5 * (self.y[0] + self.y[1])]
     }
 
     fn is_proper(&self) -> bool {
@@ -238,9 +237,10 @@ impl Maze {
             r.center(),
         ];
         pts.iter().all(|&p| self.is_free(p))
-            && !self.blocked.iter().any(|b| {
-                b.x[0] < r.x[1] && b.x[1] > r.x[0] && b.y[0] < r.y[1] && b.y[1] > r.y[0]
-            })
+            && !self
+                .blocked
+                .iter()
+                .any(|b| b.x[0] < r.x[1] && b.x[1] > r.x[0] && b.y[0] < r.y[1] && b.y[1] > r.y[0])
     }
 
     /// Uniform sample of free space (rejection sampling over the interior).
@@ -266,8 +266,16 @@ impl Maze {
         let from = p[axis];
         let mut to = from + d;
         for b in &self.blocked {
-            let (lo, hi) = if axis == 0 { (b.x[0], b.x[1]) } else { (b.y[0], b.y[1]) };
-            let (olo, ohi) = if axis == 0 { (b.y[0], b.y[1]) } else { (b.x[0], b.x[1]) };
+            let (lo, hi) = if axis == 0 {
+                (b.x[0], b.x[1])
+            } else {
+                (b.y[0], b.y[1])
+            };
+            let (olo, ohi) = if axis == 0 {
+                (b.y[0], b.y[1])
+            } else {
+                (b.x[0], b.x[1])
+            };
             if !(p[other] > olo && p[other] < ohi) {
                 continue;
             }
@@ -301,8 +309,20 @@ mod tests {
     #[test]
     fn builtin_mazes_match_the_spec_geometry() {
         let u = Maze::resolve("U").unwrap();
-        assert_eq!(u.interior, Rect { x: [-3.75, 3.75], y: [-9.0, 9.0] });
-        assert_eq!(u.walls, vec![Rect { x: [-0.75, 0.75], y: [-6.0, 9.0] }]);
+        assert_eq!(
+            u.interior,
+            Rect {
+                x: [-3.75, 3.75],
+                y: [-9.0, 9.0]
+            }
+        );
+        assert_eq!(
+            u.walls,
+            vec![Rect {
+                x: [-0.75, 0.75],
+                y: [-6.0, 9.0]
+            }]
+        );
         let s = Maze::resolve("S").unwrap();
         assert_eq!(s.walls.len(), 2);
         assert_eq!(s.goal_set.as_ref().unwrap().centers.len(), 8);
@@ -363,7 +383,11 @@ mod tests {
                     rng.random_range(-1.0f32..=1.0) * scale,
                 ];
                 let q = m.slide(p, d);
-                assert!(m.is_free(q), "{}: {p:?} + {d:?} -> {q:?} is inside a wall", m.name);
+                assert!(
+                    m.is_free(q),
+                    "{}: {p:?} + {d:?} -> {q:?} is inside a wall",
+                    m.name
+                );
                 // Never moves further than asked along either axis.
                 assert!((q[0] - p[0]).abs() <= d[0].abs() + 1e-6);
                 assert!((q[1] - p[1]).abs() <= d[1].abs() + 1e-6);

@@ -130,7 +130,11 @@ mod tests {
     #[test]
     fn actions_are_clipped_and_scaled() {
         let mut e = env();
-        e.reset(&Task { start: vec![-2.25, 0.0], goal: vec![0.0, -7.5] }).unwrap();
+        e.reset(&Task {
+            start: vec![-2.25, 0.0],
+            goal: vec![0.0, -7.5],
+        })
+        .unwrap();
         e.step(&[5.0, -0.5]);
         assert_eq!(e.observation(), &[-1.75, -0.25]);
         e.step(&[f32::NAN, 0.0]);
@@ -158,19 +162,32 @@ mod tests {
             assert!(e.maze().hard_test.start.contains([t.start[0], t.start[1]]));
             assert!(e.maze().hard_test.goal.contains([t.goal[0], t.goal[1]]));
         }
-        let bad = Task { start: vec![0.0, 0.0], goal: vec![0.0, 0.0] };
+        let bad = Task {
+            start: vec![0.0, 0.0],
+            goal: vec![0.0, 0.0],
+        };
         assert!(matches!(e.reset(&bad), Err(EnvError::NotFree("start"))));
-        let short = Task { start: vec![0.0], goal: vec![0.0, 0.0] };
+        let short = Task {
+            start: vec![0.0],
+            goal: vec![0.0, 0.0],
+        };
         assert!(matches!(e.reset(&short), Err(EnvError::Shape { .. })));
     }
 
     #[test]
     fn a_scripted_path_reaches_the_hard_goal() {
         let mut e = env();
-        let t = Task { start: vec![-2.25, 7.5], goal: vec![2.25, 7.5] };
+        let t = Task {
+            start: vec![-2.25, 7.5],
+            goal: vec![2.25, 7.5],
+        };
         e.reset(&t).unwrap();
         // Down the left corridor, across the passage, up the right corridor.
-        for a in [[0.0, -1.0]; 32].iter().chain(&[[1.0, 0.0]; 9]).chain(&[[0.0, 1.0]; 32]) {
+        for a in [[0.0, -1.0]; 32]
+            .iter()
+            .chain(&[[1.0, 0.0]; 9])
+            .chain(&[[0.0, 1.0]; 32])
+        {
             e.step(a);
         }
         assert!(e.is_success(), "ended at {:?}", e.position());

@@ -92,7 +92,16 @@ impl Raster {
                 continue;
             }
             let (c, r) = ((i % self.cols) as i64, (i / self.cols) as i64);
-            for (dc, dr) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+            for (dc, dr) in [
+                (1, 0),
+                (-1, 0),
+                (0, 1),
+                (0, -1),
+                (1, 1),
+                (1, -1),
+                (-1, 1),
+                (-1, -1),
+            ] {
                 let (nc, nr) = (c + dc, r + dr);
                 if !self.is_free_cell(nc, nr) {
                     continue;
@@ -101,7 +110,11 @@ impl Raster {
                 if diagonal && !(self.is_free_cell(c + dc, r) && self.is_free_cell(c, r + dr)) {
                     continue;
                 }
-                let step = if diagonal { CELL * std::f32::consts::SQRT_2 } else { CELL };
+                let step = if diagonal {
+                    CELL * std::f32::consts::SQRT_2
+                } else {
+                    CELL
+                };
                 let j = nr as usize * self.cols + nc as usize;
                 let nd = dist[i] + step;
                 if nd < dist[j] {
@@ -153,13 +166,23 @@ mod tests {
                 let (a, b) = (m.hard_test.start.center(), m.hard_test.goal.center());
                 ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
             };
-            assert!(len > 2.0 * straight, "{name}: path {len} vs straight {straight}");
+            assert!(
+                len > 2.0 * straight,
+                "{name}: path {len} vs straight {straight}"
+            );
             assert!(path.iter().all(|&p| m.is_free(p)));
             // Horizon: about 3x the shortest path in steps of 0.5 (ENVIRONMENTS.md).
             let steps = len / 0.5;
             let ratio = m.max_episode_steps as f32 / steps;
-            eprintln!("{name}: path {len:.2} units = {steps:.0} steps, horizon {}", m.max_episode_steps);
-            assert!((2.5..=4.0).contains(&ratio), "{name}: {} steps for a {steps:.0}-step path", m.max_episode_steps);
+            eprintln!(
+                "{name}: path {len:.2} units = {steps:.0} steps, horizon {}",
+                m.max_episode_steps
+            );
+            assert!(
+                (2.5..=4.0).contains(&ratio),
+                "{name}: {} steps for a {steps:.0}-step path",
+                m.max_episode_steps
+            );
         }
     }
 }

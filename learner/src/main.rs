@@ -33,15 +33,25 @@ fn main() {
     }
 }
 
-fn publish_weights(publisher: &F32Publisher, params: &[f32], run_id: u64, version: u64) -> Result<()> {
-    let mut sample = publisher.loan_slice_uninit(params.len()).context("loaning a weights sample")?;
+fn publish_weights(
+    publisher: &F32Publisher,
+    params: &[f32],
+    run_id: u64,
+    version: u64,
+) -> Result<()> {
+    let mut sample = publisher
+        .loan_slice_uninit(params.len())
+        .context("loaning a weights sample")?;
     let header = sample.user_header_mut();
     *header = MessageHeader::new(MessageKind::Weights, run_id, 0, 0);
     header.model_version = version;
     header.sequence = version;
     header.dims[0] = params.len() as u32;
     header.sent_unix_ns = protocol::unix_nanos();
-    sample.write_from_slice(params).send().context("sending weights")?;
+    sample
+        .write_from_slice(params)
+        .send()
+        .context("sending weights")?;
     Ok(())
 }
 
@@ -56,7 +66,9 @@ fn percentile(values: &mut [f32], q: f32) -> f32 {
 fn run(args: Args) -> Result<()> {
     let ctx = args.role.resolve()?;
     let config = &ctx.config;
-    let spec = envs::make(&config.env).context("building the environment")?.spec();
+    let spec = envs::make(&config.env)
+        .context("building the environment")?
+        .spec();
     let layout = BatchLayout {
         batch: config.learner.batch_size,
         obs_dim: spec.obs_dim as u32,
@@ -64,7 +76,14 @@ fn run(args: Args) -> Result<()> {
         act_dim: spec.act_dim as u32,
         subgoals: 0,
     };
-    let mut sac = Sac::new(config.sac.clone(), spec.obs_dim, spec.goal_dim, spec.act_dim, &config.algorithm.hidden, config.run.seed ^ 0x4c45_4152);
+    let mut sac = Sac::new(
+        config.sac.clone(),
+        spec.obs_dim,
+        spec.goal_dim,
+        spec.act_dim,
+        &config.algorithm.hidden,
+        config.run.seed ^ 0x4c45_4152,
+    );
     let incarnation = protocol::unix_nanos() ^ ((std::process::id() as u64) << 32);
 
     let stop = shutdown_flag()?;
@@ -88,13 +107,17 @@ fn run(args: Args) -> Result<()> {
         let mut t = Tensors::default();
         sac.export(&mut t);
         t.insert_scalar("updates", updates as f32);
-        t.save(&checkpoint_path).context("writing the learner checkpoint")?;
+        t.save(&checkpoint_path)
+            .context("writing the learner checkpoint")?;
         Ok(())
     };
 
     let (mut updates, mut consumed, mut weight_version) = (0u64, 0u64, 0u64);
     publish_weights(&weights, &sac.policy.params, run_id, weight_version)?;
-    acks.send(&ControlMessage::Consumed { incarnation, batches: 0 })?;
+    acks.send(&ControlMessage::Consumed {
+        incarnation,
+        batches: 0,
+    })?;
     info!(run = %ctx.run, params = sac.policy.params.len(), batch = layout.batch, train = !args.no_train, "learner ready");
 
     let mut rejected: HashMap<&'static str, u64> = HashMap::new();
@@ -116,12 +139,21 @@ fn run(args: Args) -> Result<()> {
         let Some(sample) = received else {
             // Re-announce the count now and then: the lossy ack may have been missed.
             if last_ack_resend.elapsed() > Duration::from_millis(200) {
-                acks.send(&ControlMessage::Consumed { incarnation, batches: consumed })?;
+                acks.send(&ControlMessage::Consumed {
+                    incarnation,
+                    batches: consumed,
+                })?;
                 last_ack_resend = Instant::now();
             }
             std::thread::sleep(Duration::from_micros(50));
             reporter.waited += wait_started.elapsed();
-            reporter.tick(updates, consumed, weight_version, &metrics, rejected.values().sum())?;
+            reporter.tick(
+                updates,
+                consumed,
+                weight_version,
+                &metrics,
+                rejected.values().sum(),
+            )?;
             continue;
         };
         let now = protocol::unix_nanos();
@@ -133,7 +165,9 @@ fn run(args: Args) -> Result<()> {
             .and_then(|l| l.validate(sample.payload()));
         match checked {
             Ok(batch) => {
-                reporter.handoff_us.push(now.saturating_sub(header.sent_unix_ns) as f32 * 1e-3);
+                reporter
+                    .handoff_us
+                    .push(now.saturating_sub(header.sent_unix_ns) as f32 * 1e-3);
                 if !args.no_train {
                     metrics = sac.update(&batch);
                     updates += 1;
@@ -149,19 +183,37 @@ fn run(args: Args) -> Result<()> {
             }
         }
         drop(sample);
-        acks.send(&ControlMessage::Consumed { incarnation, batches: consumed })?;
-        if updates > 0 && updates % config.learner.publish_every as u64 == 0 && weight_version != updates {
+        acks.send(&ControlMessage::Consumed {
+            incarnation,
+            batches: consumed,
+        })?;
+        if updates > 0
+            && updates % config.learner.publish_every as u64 == 0
+            && weight_version != updates
+        {
             weight_version = updates;
             publish_weights(&weights, &sac.policy.params, run_id, weight_version)?;
         }
-        if config.learner.checkpoint_every > 0 && updates > 0 && updates % config.learner.checkpoint_every == 0 {
+        if config.learner.checkpoint_every > 0
+            && updates > 0
+            && updates % config.learner.checkpoint_every == 0
+        {
             save(&sac, updates)?;
         }
-        reporter.tick(updates, consumed, weight_version, &metrics, rejected.values().sum())?;
+        reporter.tick(
+            updates,
+            consumed,
+            weight_version,
+            &metrics,
+            rejected.values().sum(),
+        )?;
     }
     poll_evals(&evals, &mut eval_csv)?;
     save(&sac, updates)?;
-    info!(updates, weight_version, "learner stopping; checkpoint written");
+    info!(
+        updates,
+        weight_version, "learner stopping; checkpoint written"
+    );
     Ok(())
 }
 
@@ -177,7 +229,14 @@ struct Reporter {
 }
 
 impl Reporter {
-    fn tick(&mut self, updates: u64, consumed: u64, weight_version: u64, m: &learner::SacMetrics, rejected: u64) -> Result<()> {
+    fn tick(
+        &mut self,
+        updates: u64,
+        consumed: u64,
+        weight_version: u64,
+        m: &learner::SacMetrics,
+        rejected: u64,
+    ) -> Result<()> {
         let elapsed = self.window_start.elapsed();
         if elapsed < self.every {
             return Ok(());
@@ -187,16 +246,17 @@ impl Reporter {
         let wait_fraction = self.waited.as_secs_f32() / secs;
         let p50 = percentile(&mut self.handoff_us, 0.5);
         let p90 = percentile(&mut self.handoff_us, 0.9);
-        self.status_pub.send(&ControlMessage::Learner(LearnerStatus {
-            updates,
-            consumed_batches: consumed,
-            weight_version,
-            critic_loss: m.critic_loss,
-            actor_loss: m.actor_loss,
-            alpha: m.alpha,
-            entropy: m.entropy,
-            updates_per_s,
-        }))?;
+        self.status_pub
+            .send(&ControlMessage::Learner(LearnerStatus {
+                updates,
+                consumed_batches: consumed,
+                weight_version,
+                critic_loss: m.critic_loss,
+                actor_loss: m.actor_loss,
+                alpha: m.alpha,
+                entropy: m.entropy,
+                updates_per_s,
+            }))?;
         self.csv.row(&[
             format!("{:.3}", protocol::unix_nanos() as f64 * 1e-9),
             updates.to_string(),
@@ -213,8 +273,17 @@ impl Reporter {
             rejected.to_string(),
         ])?;
         info!(
-            updates, weight_version, consumed, critic_loss = m.critic_loss, actor_loss = m.actor_loss, alpha = m.alpha,
-            entropy = m.entropy, updates_per_s, handoff_us_p50 = p50, wait_fraction, "learner progress"
+            updates,
+            weight_version,
+            consumed,
+            critic_loss = m.critic_loss,
+            actor_loss = m.actor_loss,
+            alpha = m.alpha,
+            entropy = m.entropy,
+            updates_per_s,
+            handoff_us_p50 = p50,
+            wait_fraction,
+            "learner progress"
         );
         self.window_start = Instant::now();
         self.window_updates = 0;
@@ -228,7 +297,14 @@ fn poll_evals(evals: &protocol::transport::ControlSubscriber, csv: &mut CsvWrite
     while let Some(message) = evals.receive()? {
         match message {
             Ok(ControlMessage::Eval(r)) => {
-                info!(env_steps = r.env_steps, weight_version = r.weight_version, hard_success = r.hard_success, hard_final_distance = r.hard_final_distance, train_goal_success = r.train_goal_success, "evaluation");
+                info!(
+                    env_steps = r.env_steps,
+                    weight_version = r.weight_version,
+                    hard_success = r.hard_success,
+                    hard_final_distance = r.hard_final_distance,
+                    train_goal_success = r.train_goal_success,
+                    "evaluation"
+                );
                 csv.row(&[
                     format!("{:.3}", protocol::unix_nanos() as f64 * 1e-9),
                     r.env_steps.to_string(),

@@ -10,7 +10,9 @@
 
 use nalgebra::DMatrix;
 use nets::checkpoint::{CheckpointError, Tensors};
-use nets::{concat_rows, critic_sizes, policy_sizes, polyak, Adam, Mlp, MlpWorkspace, TanhGaussian};
+use nets::{
+    concat_rows, critic_sizes, policy_sizes, polyak, Adam, Mlp, MlpWorkspace, TanhGaussian,
+};
 use protocol::config::SacConfig;
 use protocol::layout::BatchView;
 use rand::SeedableRng;
@@ -71,7 +73,8 @@ impl Sac {
     ) -> Self {
         let mut rng = Rng::seed_from_u64(seed);
         let policy = Mlp::new(&policy_sizes(obs_dim, goal_dim, act_dim, hidden), &mut rng);
-        let critic = |rng: &mut Rng| Mlp::new(&critic_sizes(obs_dim, goal_dim, act_dim, hidden), rng);
+        let critic =
+            |rng: &mut Rng| Mlp::new(&critic_sizes(obs_dim, goal_dim, act_dim, hidden), rng);
         let critics = [critic(&mut rng), critic(&mut rng)];
         let targets = critics.clone();
         let n_critic = critics[0].params.len();
@@ -79,7 +82,10 @@ impl Sac {
             target_entropy: config.target_entropy.unwrap_or(-(act_dim as f32)),
             log_alpha: config.initial_alpha.ln(),
             policy_opt: Adam::new(policy.params.len(), config.actor_lr),
-            critic_opts: [Adam::new(n_critic, config.critic_lr), Adam::new(n_critic, config.critic_lr)],
+            critic_opts: [
+                Adam::new(n_critic, config.critic_lr),
+                Adam::new(n_critic, config.critic_lr),
+            ],
             alpha_opt: Adam::new(1, config.alpha_lr),
             policy_grads: vec![0.0; policy.params.len()],
             critic_grads: [vec![0.0; n_critic], vec![0.0; n_critic]],
@@ -105,8 +111,14 @@ impl Sac {
             _ => Buffers {
                 batch,
                 policy_ws: self.policy.workspace(batch),
-                critic_ws: [self.critics[0].workspace(batch), self.critics[1].workspace(batch)],
-                target_ws: [self.targets[0].workspace(batch), self.targets[1].workspace(batch)],
+                critic_ws: [
+                    self.critics[0].workspace(batch),
+                    self.critics[1].workspace(batch),
+                ],
+                target_ws: [
+                    self.targets[0].workspace(batch),
+                    self.targets[1].workspace(batch),
+                ],
                 head: TanhGaussian::new(self.act_dim, batch),
                 y: vec![0.0; batch],
                 d_q: DMatrix::zeros(1, batch),
@@ -127,14 +139,27 @@ impl Sac {
         let inv_b = 1.0 / b as f32;
 
         // ---- Critic: regress both Q_i(s, a, g) onto the soft Bellman target y.
-        concat_rows(buf.policy_ws.input_mut(), &[(batch.next_obs, od), (batch.goal, gd)]);
+        concat_rows(
+            buf.policy_ws.input_mut(),
+            &[(batch.next_obs, od), (batch.goal, gd)],
+        );
         self.policy.forward(&mut buf.policy_ws);
         buf.head.sample(buf.policy_ws.output(), &mut self.rng);
         for (target, ws) in self.targets.iter().zip(buf.target_ws.iter_mut()) {
-            concat_rows(ws.input_mut(), &[(batch.next_obs, od), (buf.head.action.as_slice(), ad), (batch.goal, gd)]);
+            concat_rows(
+                ws.input_mut(),
+                &[
+                    (batch.next_obs, od),
+                    (buf.head.action.as_slice(), ad),
+                    (batch.goal, gd),
+                ],
+            );
             target.forward(ws);
         }
-        let (qt1, qt2) = (buf.target_ws[0].output().as_slice(), buf.target_ws[1].output().as_slice());
+        let (qt1, qt2) = (
+            buf.target_ws[0].output().as_slice(),
+            buf.target_ws[1].output().as_slice(),
+        );
         for j in 0..b {
             let soft_v = qt1[j].min(qt2[j]) - alpha * buf.head.log_prob[j];
             buf.y[j] = batch.reward[j] + gamma * (1.0 - batch.done[j]) * soft_v;
@@ -143,7 +168,10 @@ impl Sac {
         let mut q_sum = 0.0;
         for i in 0..2 {
             let ws = &mut buf.critic_ws[i];
-            concat_rows(ws.input_mut(), &[(batch.obs, od), (batch.action, ad), (batch.goal, gd)]);
+            concat_rows(
+                ws.input_mut(),
+                &[(batch.obs, od), (batch.action, ad), (batch.goal, gd)],
+            );
             self.critics[i].forward(ws);
             for (j, (&q, d)) in ws.output().iter().zip(buf.d_q.iter_mut()).enumerate() {
                 let err = q - buf.y[j];
@@ -157,20 +185,37 @@ impl Sac {
         }
 
         // ---- Actor: maximise min_i Q_i(s, a, g) - alpha log pi(a | s, g).
-        concat_rows(buf.policy_ws.input_mut(), &[(batch.obs, od), (batch.goal, gd)]);
+        concat_rows(
+            buf.policy_ws.input_mut(),
+            &[(batch.obs, od), (batch.goal, gd)],
+        );
         self.policy.forward(&mut buf.policy_ws);
         buf.head.sample(buf.policy_ws.output(), &mut self.rng);
         for (critic, ws) in self.critics.iter().zip(buf.critic_ws.iter_mut()) {
-            concat_rows(ws.input_mut(), &[(batch.obs, od), (buf.head.action.as_slice(), ad), (batch.goal, gd)]);
+            concat_rows(
+                ws.input_mut(),
+                &[
+                    (batch.obs, od),
+                    (buf.head.action.as_slice(), ad),
+                    (batch.goal, gd),
+                ],
+            );
             critic.forward(ws);
         }
         let mut actor_loss = 0.0;
         buf.d_action.fill(0.0);
         for i in 0..2 {
             // d L / d Q_i = -1/B where Q_i is the smaller of the two, else 0.
-            let (qi, qo) = (buf.critic_ws[i].output().as_slice(), buf.critic_ws[1 - i].output().as_slice());
+            let (qi, qo) = (
+                buf.critic_ws[i].output().as_slice(),
+                buf.critic_ws[1 - i].output().as_slice(),
+            );
             for j in 0..b {
-                let is_min = if i == 0 { qi[j] <= qo[j] } else { qi[j] < qo[j] };
+                let is_min = if i == 0 {
+                    qi[j] <= qo[j]
+                } else {
+                    qi[j] < qo[j]
+                };
                 buf.d_q[j] = if is_min { -inv_b } else { 0.0 };
                 if is_min {
                     actor_loss += (alpha * buf.head.log_prob[j] - qi[j]) * inv_b;
@@ -185,10 +230,17 @@ impl Sac {
             }
         }
         buf.d_log_prob.fill(alpha * inv_b);
-        buf.head.backward(&buf.d_action, &buf.d_log_prob, &mut buf.d_policy_out);
+        buf.head
+            .backward(&buf.d_action, &buf.d_log_prob, &mut buf.d_policy_out);
         self.policy_grads.fill(0.0);
-        self.policy.backward(&mut buf.policy_ws, &buf.d_policy_out, Some(&mut self.policy_grads), false);
-        self.policy_opt.step(&mut self.policy.params, &self.policy_grads);
+        self.policy.backward(
+            &mut buf.policy_ws,
+            &buf.d_policy_out,
+            Some(&mut self.policy_grads),
+            false,
+        );
+        self.policy_opt
+            .step(&mut self.policy.params, &self.policy_grads);
 
         // ---- Temperature: move the entropy toward its target.
         let mean_log_prob = buf.head.log_prob.iter().sum::<f32>() * inv_b;
@@ -240,14 +292,25 @@ mod tests {
     use rand::Rng as _;
 
     fn layout(b: u32) -> BatchLayout {
-        BatchLayout { batch: b, obs_dim: 2, goal_dim: 2, act_dim: 2, subgoals: 0 }
+        BatchLayout {
+            batch: b,
+            obs_dim: 2,
+            goal_dim: 2,
+            act_dim: 2,
+            subgoals: 0,
+        }
     }
 
     fn random_batch(b: u32, rng: &mut Rng) -> Vec<f32> {
         let l = layout(b);
         let mut data = vec![0.0; l.payload_len()];
         let v = l.split_mut(&mut data).unwrap();
-        for x in v.obs.iter_mut().chain(v.next_obs.iter_mut()).chain(v.goal.iter_mut()) {
+        for x in v
+            .obs
+            .iter_mut()
+            .chain(v.next_obs.iter_mut())
+            .chain(v.goal.iter_mut())
+        {
             *x = rng.random_range(-3.0..3.0);
         }
         for x in v.action.iter_mut() {
@@ -261,7 +324,12 @@ mod tests {
     }
 
     /// Critic loss on a batch without updating anything, recomputed from scratch.
-    fn critic_loss(sac: &Sac, batch: &BatchView, next_actions: &[f32], next_log_prob: &[f32]) -> f32 {
+    fn critic_loss(
+        sac: &Sac,
+        batch: &BatchView,
+        next_actions: &[f32],
+        next_log_prob: &[f32],
+    ) -> f32 {
         let b = batch.reward.len();
         let mut total = 0.0;
         let q = |net: &Mlp, obs: &[f32], act: &[f32]| {
@@ -270,11 +338,17 @@ mod tests {
             net.forward(&mut ws);
             ws.output().as_slice().to_vec()
         };
-        let (t1, t2) = (q(&sac.targets[0], batch.next_obs, next_actions), q(&sac.targets[1], batch.next_obs, next_actions));
+        let (t1, t2) = (
+            q(&sac.targets[0], batch.next_obs, next_actions),
+            q(&sac.targets[1], batch.next_obs, next_actions),
+        );
         for critic in &sac.critics {
             let qs = q(critic, batch.obs, batch.action);
             for j in 0..b {
-                let y = batch.reward[j] + sac.config.gamma * (1.0 - batch.done[j]) * (t1[j].min(t2[j]) - sac.alpha() * next_log_prob[j]);
+                let y = batch.reward[j]
+                    + sac.config.gamma
+                        * (1.0 - batch.done[j])
+                        * (t1[j].min(t2[j]) - sac.alpha() * next_log_prob[j]);
                 total += 0.5 * (qs[j] - y).powi(2) / b as f32;
             }
         }
@@ -287,7 +361,10 @@ mod tests {
         let data = random_batch(32, &mut rng);
         let batch = layout(32).split(&data).unwrap();
         let mut sac = Sac::new(SacConfig::default(), 2, 2, 2, &[16, 16], 3);
-        let before = Sac { buffers: None, ..clone_sac(&sac) };
+        let before = Sac {
+            buffers: None,
+            ..clone_sac(&sac)
+        };
         // Reproduce the next-action sample the update will draw (same RNG stream).
         let mut probe = clone_sac(&sac);
         let mut ws = probe.policy.workspace(32);
@@ -297,7 +374,11 @@ mod tests {
         head.sample(ws.output(), &mut probe.rng);
         let expected = critic_loss(&before, &batch, head.action.as_slice(), &head.log_prob);
         let m = sac.update(&batch);
-        assert!((m.critic_loss - expected).abs() < 1e-4 * expected.max(1.0), "{} vs {expected}", m.critic_loss);
+        assert!(
+            (m.critic_loss - expected).abs() < 1e-4 * expected.max(1.0),
+            "{} vs {expected}",
+            m.critic_loss
+        );
     }
 
     fn clone_sac(s: &Sac) -> Sac {
@@ -341,7 +422,17 @@ mod tests {
         // Reward only depends on the batch, so make Q prefer a = +1 by training the critic on
         // transitions whose reward grows with the first action coordinate.
         let mut rng = Rng::seed_from_u64(2);
-        let mut sac = Sac::new(SacConfig { initial_alpha: 0.01, ..SacConfig::default() }, 2, 2, 2, &[32, 32], 4);
+        let mut sac = Sac::new(
+            SacConfig {
+                initial_alpha: 0.01,
+                ..SacConfig::default()
+            },
+            2,
+            2,
+            2,
+            &[32, 32],
+            4,
+        );
         for _ in 0..1500 {
             let mut data = random_batch(128, &mut rng);
             let v = layout(128).split_mut(&mut data).unwrap();
@@ -355,7 +446,10 @@ mod tests {
         policy.load_flat(&sac.policy.params).unwrap();
         let mut a = [0.0; 2];
         policy.act(&[0.5, 0.5], &[1.0, -1.0], true, &mut rng, &mut a);
-        assert!(a[0] > 0.8, "deterministic action {a:?} should push the rewarded coordinate up");
+        assert!(
+            a[0] > 0.8,
+            "deterministic action {a:?} should push the rewarded coordinate up"
+        );
     }
 
     #[test]
@@ -364,7 +458,8 @@ mod tests {
         let mut t = Tensors::default();
         a.export(&mut t);
         let mut b = Sac::new(SacConfig::default(), 2, 2, 2, &[8], 2);
-        b.import(&Tensors::from_bytes(&t.to_bytes(), "mem").unwrap()).unwrap();
+        b.import(&Tensors::from_bytes(&t.to_bytes(), "mem").unwrap())
+            .unwrap();
         assert_eq!(a.policy, b.policy);
         assert_eq!(a.critics, b.critics);
         assert_eq!(a.targets, b.targets);

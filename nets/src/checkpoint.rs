@@ -36,7 +36,11 @@ pub struct Tensors {
 
 impl Tensors {
     pub fn insert(&mut self, name: String, shape: Vec<usize>, data: Vec<f32>) {
-        assert_eq!(shape.iter().product::<usize>(), data.len(), "tensor `{name}` shape");
+        assert_eq!(
+            shape.iter().product::<usize>(),
+            data.len(),
+            "tensor `{name}` shape"
+        );
         self.map.insert(name, (shape, data));
     }
 
@@ -72,7 +76,13 @@ impl Tensors {
         let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = self
             .map
             .iter()
-            .map(|(n, (s, d))| (n.clone(), s.clone(), d.iter().flat_map(|v| v.to_le_bytes()).collect()))
+            .map(|(n, (s, d))| {
+                (
+                    n.clone(),
+                    s.clone(),
+                    d.iter().flat_map(|v| v.to_le_bytes()).collect(),
+                )
+            })
             .collect();
         let views = bytes.iter().map(|(n, s, d)| {
             (
@@ -85,10 +95,11 @@ impl Tensors {
     }
 
     pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Self, CheckpointError> {
-        let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| CheckpointError::Format {
-            path: origin.to_string(),
-            message: e.to_string(),
-        })?;
+        let st =
+            safetensors::SafeTensors::deserialize(bytes).map_err(|e| CheckpointError::Format {
+                path: origin.to_string(),
+                message: e.to_string(),
+            })?;
         let mut out = Tensors::default();
         for (name, view) in st.tensors() {
             if view.dtype() != safetensors::Dtype::F32 {
@@ -163,9 +174,18 @@ mod tests {
         let mut t = Tensors::default();
         a.export("policy", &mut t);
         let mut wider = Mlp::new(&[3, 5, 2], &mut rng);
-        assert!(matches!(wider.import("policy", &t), Err(CheckpointError::Shape { .. })));
-        assert!(matches!(wider.import("critic", &t), Err(CheckpointError::Missing(_))));
-        assert!(matches!(Tensors::from_bytes(b"not a checkpoint", "x"), Err(CheckpointError::Format { .. })));
+        assert!(matches!(
+            wider.import("policy", &t),
+            Err(CheckpointError::Shape { .. })
+        ));
+        assert!(matches!(
+            wider.import("critic", &t),
+            Err(CheckpointError::Missing(_))
+        ));
+        assert!(matches!(
+            Tensors::from_bytes(b"not a checkpoint", "x"),
+            Err(CheckpointError::Format { .. })
+        ));
         let bytes = t.to_bytes();
         assert!(Tensors::from_bytes(&bytes[..bytes.len() - 3], "x").is_err());
     }

@@ -82,7 +82,8 @@ impl TanhGaussian {
                 let eps = self.noise[(i, j)];
                 let u = mean + std * eps;
                 let a = u.tanh();
-                log_prob += -0.5 * eps * eps - log_std - HALF_LN_2PI - (1.0 - a * a + TANH_EPS).ln();
+                log_prob +=
+                    -0.5 * eps * eps - log_std - HALF_LN_2PI - (1.0 - a * a + TANH_EPS).ln();
                 self.mean[(i, j)] = mean;
                 self.log_std[(i, j)] = log_std;
                 self.std[(i, j)] = std;
@@ -97,7 +98,12 @@ impl TanhGaussian {
     /// Gradient of a loss w.r.t. the network output (`2A x B`, overwritten), given
     /// d loss / d action (`A x B`) and d loss / d log_prob (`B`), both along the
     /// reparameterised sample of the last call.
-    pub fn backward(&self, d_action: &DMatrix<f32>, d_log_prob: &[f32], d_net_out: &mut DMatrix<f32>) {
+    pub fn backward(
+        &self,
+        d_action: &DMatrix<f32>,
+        d_log_prob: &[f32],
+        d_net_out: &mut DMatrix<f32>,
+    ) {
         let a_dim = self.act_dim;
         let b = self.batch();
         assert_eq!(d_action.shape(), (a_dim, b), "d_action shape");
@@ -137,7 +143,8 @@ mod tests {
         let out = DMatrix::from_column_slice(2, 1, &[0.3, -0.7]);
         head.sample(&out, &mut rng);
         let (u, std) = (head.u[(0, 0)] as f64, (-0.7f64).exp());
-        let normal = -0.5 * ((u - 0.3) / std).powi(2) - std.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln();
+        let normal =
+            -0.5 * ((u - 0.3) / std).powi(2) - std.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln();
         let expected = normal - (1.0 - u.tanh().powi(2) + 1e-6).ln();
         assert!((head.log_prob[0] as f64 - expected).abs() < 1e-4);
     }
@@ -163,8 +170,18 @@ mod tests {
         let r = random_matrix(a_dim, b, &mut rng);
         let c: Vec<f32> = (0..b).map(|j| 0.3 + 0.2 * j as f32).collect();
         let loss = |h: &TanhGaussian| -> f64 {
-            let la: f64 = h.action.iter().zip(r.iter()).map(|(a, b)| (*a as f64) * (*b as f64)).sum();
-            la + h.log_prob.iter().zip(&c).map(|(l, c)| (*l as f64) * (*c as f64)).sum::<f64>()
+            let la: f64 = h
+                .action
+                .iter()
+                .zip(r.iter())
+                .map(|(a, b)| (*a as f64) * (*b as f64))
+                .sum();
+            la + h
+                .log_prob
+                .iter()
+                .zip(&c)
+                .map(|(l, c)| (*l as f64) * (*c as f64))
+                .sum::<f64>()
         };
         let mut grad = DMatrix::zeros(2 * a_dim, b);
         head.backward(&r, &c, &mut grad);
@@ -178,7 +195,11 @@ mod tests {
             head.sample_with_current_noise(&o);
             let down = loss(&head);
             let fd = (up - down) / (2.0 * eps as f64);
-            assert!((fd - grad[k] as f64).abs() < 3e-3 + 1e-2 * fd.abs(), "output {k}: fd {fd} vs {}", grad[k]);
+            assert!(
+                (fd - grad[k] as f64).abs() < 3e-3 + 1e-2 * fd.abs(),
+                "output {k}: fd {fd} vs {}",
+                grad[k]
+            );
         }
     }
 }

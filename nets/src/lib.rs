@@ -26,7 +26,11 @@ pub use policy::{critic_sizes, policy_sizes, Policy};
 
 /// Polyak averaging: `target <- tau * online + (1 - tau) * target`.
 pub fn polyak(target: &mut [f32], online: &[f32], tau: f32) {
-    assert_eq!(target.len(), online.len(), "polyak: parameter counts differ");
+    assert_eq!(
+        target.len(),
+        online.len(),
+        "polyak: parameter counts differ"
+    );
     for (t, o) in target.iter_mut().zip(online) {
         *t += tau * (o - *t);
     }

@@ -14,11 +14,19 @@ pub struct Operand<'a> {
 impl<'a> Operand<'a> {
     pub fn new(data: &'a [f32], rows: usize, cols: usize) -> Self {
         assert!(data.len() >= rows * cols, "operand smaller than its shape");
-        Self { data, rows, cols, transposed: false }
+        Self {
+            data,
+            rows,
+            cols,
+            transposed: false,
+        }
     }
 
     pub fn t(self) -> Self {
-        Self { transposed: !self.transposed, ..self }
+        Self {
+            transposed: !self.transposed,
+            ..self
+        }
     }
 
     /// Shape as used in the product.
@@ -44,7 +52,10 @@ impl<'a> Operand<'a> {
 pub fn gemm(alpha: f32, a: Operand, b: Operand, beta: f32, c: &mut [f32], m: usize, n: usize) {
     let (am, ak) = a.shape();
     let (bk, bn) = b.shape();
-    assert!(am == m && bn == n && ak == bk, "gemm shapes ({am}x{ak})*({bk}x{bn}) -> {m}x{n}");
+    assert!(
+        am == m && bn == n && ak == bk,
+        "gemm shapes ({am}x{ak})*({bk}x{bn}) -> {m}x{n}"
+    );
     assert!(c.len() >= m * n, "gemm output too small");
     let (rsa, csa) = a.strides();
     let (rsb, csb) = b.strides();
@@ -83,10 +94,22 @@ mod tests {
         let at = a.transpose();
         let bt = b.transpose();
         for (ao, bo) in [
-            (Operand::new(a.as_slice(), 3, 4), Operand::new(b.as_slice(), 4, 2)),
-            (Operand::new(at.as_slice(), 4, 3).t(), Operand::new(b.as_slice(), 4, 2)),
-            (Operand::new(a.as_slice(), 3, 4), Operand::new(bt.as_slice(), 2, 4).t()),
-            (Operand::new(at.as_slice(), 4, 3).t(), Operand::new(bt.as_slice(), 2, 4).t()),
+            (
+                Operand::new(a.as_slice(), 3, 4),
+                Operand::new(b.as_slice(), 4, 2),
+            ),
+            (
+                Operand::new(at.as_slice(), 4, 3).t(),
+                Operand::new(b.as_slice(), 4, 2),
+            ),
+            (
+                Operand::new(a.as_slice(), 3, 4),
+                Operand::new(bt.as_slice(), 2, 4).t(),
+            ),
+            (
+                Operand::new(at.as_slice(), 4, 3).t(),
+                Operand::new(bt.as_slice(), 2, 4).t(),
+            ),
         ] {
             let mut c = vec![1.0; 6];
             gemm(1.0, ao, bo, 0.0, &mut c, 3, 2);
@@ -95,7 +118,15 @@ mod tests {
         }
         // beta accumulates.
         let mut c = expected.as_slice().to_vec();
-        gemm(1.0, Operand::new(a.as_slice(), 3, 4), Operand::new(b.as_slice(), 4, 2), 1.0, &mut c, 3, 2);
+        gemm(
+            1.0,
+            Operand::new(a.as_slice(), 3, 4),
+            Operand::new(b.as_slice(), 4, 2),
+            1.0,
+            &mut c,
+            3,
+            2,
+        );
         let got = DMatrix::from_column_slice(3, 2, &c);
         assert!((got - 2.0 * &expected).abs().max() < 1e-5);
     }

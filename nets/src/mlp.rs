@@ -62,7 +62,10 @@ impl Mlp {
     /// `sizes` = [inputs, hidden..., outputs]. Initialised like PyTorch's `nn.Linear`:
     /// weights and biases uniform in +-1/sqrt(fan_in).
     pub fn new(sizes: &[usize], rng: &mut impl Rng) -> Self {
-        assert!(sizes.len() >= 2 && sizes.iter().all(|&s| s > 0), "bad MLP sizes {sizes:?}");
+        assert!(
+            sizes.len() >= 2 && sizes.iter().all(|&s| s > 0),
+            "bad MLP sizes {sizes:?}"
+        );
         let mut mlp = Self {
             sizes: sizes.to_vec(),
             params: vec![0.0; Self::count_params(sizes)],
@@ -115,7 +118,11 @@ impl Mlp {
         let widest = *self.sizes.iter().max().unwrap();
         MlpWorkspace {
             batch,
-            acts: self.sizes.iter().map(|&s| DMatrix::zeros(s, batch)).collect(),
+            acts: self
+                .sizes
+                .iter()
+                .map(|&s| DMatrix::zeros(s, batch))
+                .collect(),
             delta: DMatrix::zeros(widest, batch),
             delta_prev: DMatrix::zeros(widest, batch),
             d_input: DMatrix::zeros(self.inputs(), batch),
@@ -136,7 +143,15 @@ impl Mlp {
             }
             // W is [out, in] row-major = a column-major (in x out) matrix read transposed.
             let w = Operand::new(&self.params[s.weight..s.bias], s.inputs, s.outputs).t();
-            gemm(1.0, w, Operand::new(x.as_slice(), s.inputs, b), 1.0, y.as_mut_slice(), s.outputs, b);
+            gemm(
+                1.0,
+                w,
+                Operand::new(x.as_slice(), s.inputs, b),
+                1.0,
+                y.as_mut_slice(),
+                s.outputs,
+                b,
+            );
             if l + 1 < self.layers() {
                 for v in y.as_mut_slice() {
                     *v = v.max(0.0);
@@ -269,7 +284,11 @@ pub(crate) mod tests {
     /// Loss = sum(output .* r) in f64, for finite differences.
     fn loss(mlp: &Mlp, ws: &mut MlpWorkspace, r: &DMatrix<f32>) -> f64 {
         mlp.forward(ws);
-        ws.output().iter().zip(r.iter()).map(|(a, b)| (*a as f64) * (*b as f64)).sum()
+        ws.output()
+            .iter()
+            .zip(r.iter())
+            .map(|(a, b)| (*a as f64) * (*b as f64))
+            .sum()
     }
 
     #[test]
@@ -310,7 +329,7 @@ pub(crate) mod tests {
         mlp.backward(&mut ws, &r, Some(&mut grads), true);
         let input_grad = ws.input_grad().clone();
         let eps = 1e-3;
-        for i in 0..mlp.params.len() {
+        for (i, &grad) in grads.iter().enumerate() {
             let orig = mlp.params[i];
             mlp.params[i] = orig + eps;
             let up = loss(&mlp, &mut ws, &r);
@@ -318,7 +337,10 @@ pub(crate) mod tests {
             let down = loss(&mlp, &mut ws, &r);
             mlp.params[i] = orig;
             let fd = (up - down) / (2.0 * eps as f64);
-            assert!((fd - grads[i] as f64).abs() < 2e-3 + 1e-2 * fd.abs(), "param {i}: fd {fd} vs {}", grads[i]);
+            assert!(
+                (fd - grad as f64).abs() < 2e-3 + 1e-2 * fd.abs(),
+                "param {i}: fd {fd} vs {grad}"
+            );
         }
         for k in 0..x.len() {
             let mut xp = x.clone();
@@ -329,7 +351,11 @@ pub(crate) mod tests {
             ws.input_mut().copy_from(&xp);
             let down = loss(&mlp, &mut ws, &r);
             let fd = (up - down) / (2.0 * eps as f64);
-            assert!((fd - input_grad[k] as f64).abs() < 2e-3 + 1e-2 * fd.abs(), "input {k}: fd {fd} vs {}", input_grad[k]);
+            assert!(
+                (fd - input_grad[k] as f64).abs() < 2e-3 + 1e-2 * fd.abs(),
+                "input {k}: fd {fd} vs {}",
+                input_grad[k]
+            );
         }
     }
 

@@ -6,7 +6,12 @@ use crate::mlp::{concat_rows, Mlp, MlpWorkspace};
 use rand::Rng;
 
 /// Layer sizes of the policy network: `[obs + goal, hidden..., 2 * act]`.
-pub fn policy_sizes(obs_dim: usize, goal_dim: usize, act_dim: usize, hidden: &[usize]) -> Vec<usize> {
+pub fn policy_sizes(
+    obs_dim: usize,
+    goal_dim: usize,
+    act_dim: usize,
+    hidden: &[usize],
+) -> Vec<usize> {
     let mut sizes = vec![obs_dim + goal_dim];
     sizes.extend_from_slice(hidden);
     sizes.push(2 * act_dim);
@@ -14,7 +19,12 @@ pub fn policy_sizes(obs_dim: usize, goal_dim: usize, act_dim: usize, hidden: &[u
 }
 
 /// Layer sizes of one critic: `[obs + act + goal, hidden..., 1]`.
-pub fn critic_sizes(obs_dim: usize, goal_dim: usize, act_dim: usize, hidden: &[usize]) -> Vec<usize> {
+pub fn critic_sizes(
+    obs_dim: usize,
+    goal_dim: usize,
+    act_dim: usize,
+    hidden: &[usize],
+) -> Vec<usize> {
     let mut sizes = vec![obs_dim + act_dim + goal_dim];
     sizes.extend_from_slice(hidden);
     sizes.push(1);
@@ -37,7 +47,13 @@ pub struct ParamCountError {
 }
 
 impl Policy {
-    pub fn new(obs_dim: usize, goal_dim: usize, act_dim: usize, hidden: &[usize], rng: &mut impl Rng) -> Self {
+    pub fn new(
+        obs_dim: usize,
+        goal_dim: usize,
+        act_dim: usize,
+        hidden: &[usize],
+        rng: &mut impl Rng,
+    ) -> Self {
         let net = Mlp::new(&policy_sizes(obs_dim, goal_dim, act_dim, hidden), rng);
         let ws = net.workspace(1);
         Self {
@@ -66,10 +82,20 @@ impl Policy {
     }
 
     /// Writes an action for (obs, goal) into `action`: a sample, or tanh(mean).
-    pub fn act(&mut self, obs: &[f32], goal: &[f32], deterministic: bool, rng: &mut impl Rng, action: &mut [f32]) {
+    pub fn act(
+        &mut self,
+        obs: &[f32],
+        goal: &[f32],
+        deterministic: bool,
+        rng: &mut impl Rng,
+        action: &mut [f32],
+    ) {
         debug_assert_eq!(obs.len(), self.obs_dim);
         debug_assert_eq!(goal.len(), self.goal_dim);
-        concat_rows(self.ws.input_mut(), &[(obs, self.obs_dim), (goal, self.goal_dim)]);
+        concat_rows(
+            self.ws.input_mut(),
+            &[(obs, self.obs_dim), (goal, self.goal_dim)],
+        );
         self.net.forward(&mut self.ws);
         if deterministic {
             self.head.deterministic(self.ws.output());
@@ -98,6 +124,12 @@ mod tests {
             p.act(&[1.0, 2.0], &[0.0, 0.0], false, &mut rng, &mut a);
             assert!(a.iter().all(|v| v.abs() <= 1.0));
         }
-        assert_eq!(p.load_flat(&[0.0; 3]), Err(ParamCountError { expected: p.param_count(), got: 3 }));
+        assert_eq!(
+            p.load_flat(&[0.0; 3]),
+            Err(ParamCountError {
+                expected: p.param_count(),
+                got: 3
+            })
+        );
     }
 }

@@ -306,7 +306,7 @@ impl ExperimentConfig {
         if !(self.env.step_size.is_finite() && self.env.step_size > 0.0) {
             return Err(invalid("env.step_size", "must be a positive number"));
         }
-        if self.algorithm.hidden.is_empty() || self.algorithm.hidden.iter().any(|&h| h == 0) {
+        if self.algorithm.hidden.is_empty() || self.algorithm.hidden.contains(&0) {
             return Err(invalid(
                 "algorithm.hidden",
                 "needs at least one layer, all sizes positive",
@@ -432,7 +432,10 @@ mod tests {
         let cases = [
             ("[replay.her]\noriginal = 0.5\n", "replay.her"),
             ("[replay]\nerror_buffer = 10.0\n", "replay.error_buffer"),
-            ("[replay]\nmin_size_to_sample = 1\n", "replay.min_size_to_sample"),
+            (
+                "[replay]\nmin_size_to_sample = 1\n",
+                "replay.min_size_to_sample",
+            ),
             ("[sac]\ngamma = 1.5\n", "sac.gamma"),
             ("[learner]\nbatch_size = 0\n", "learner.batch_size"),
             ("[run]\nname = \"a b\"\n", "run.name"),

@@ -60,7 +60,16 @@ impl EpisodeLayout {
     }
 
     pub fn to_dims(self) -> [u32; 8] {
-        [self.len, self.obs_dim, self.goal_dim, self.act_dim, 0, 0, 0, 0]
+        [
+            self.len,
+            self.obs_dim,
+            self.goal_dim,
+            self.act_dim,
+            0,
+            0,
+            0,
+            0,
+        ]
     }
 
     /// Reads the layout from header dims and checks it against what the receiver expects:
@@ -113,10 +122,7 @@ impl EpisodeLayout {
         })
     }
 
-    pub fn split_mut<'a>(
-        &self,
-        payload: &'a mut [f32],
-    ) -> Result<EpisodeViewMut<'a>, LayoutError> {
+    pub fn split_mut<'a>(&self, payload: &'a mut [f32]) -> Result<EpisodeViewMut<'a>, LayoutError> {
         self.check_len(payload.len())?;
         let (o, rest) = payload.split_at_mut(self.obs_len());
         let (ag, rest) = rest.split_at_mut(self.goal_len());

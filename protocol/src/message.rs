@@ -190,7 +190,10 @@ pub enum ControlMessage {
     Learner(LearnerStatus),
     Eval(EvalReport),
     /// Batches the learner (identified by its incarnation) has taken from its queue.
-    Consumed { incarnation: u64, batches: u64 },
+    Consumed {
+        incarnation: u64,
+        batches: u64,
+    },
 }
 
 fn bincode_config() -> impl bincode::config::Config {
@@ -229,12 +232,24 @@ mod tests {
         assert_eq!(good.check(MessageKind::Episode, 7), Ok(()));
         let mut h = good;
         h.magic = 0;
-        assert_eq!(h.check(MessageKind::Episode, 7).unwrap_err().reason(), "magic");
+        assert_eq!(
+            h.check(MessageKind::Episode, 7).unwrap_err().reason(),
+            "magic"
+        );
         let mut h = good;
         h.version += 1;
-        assert_eq!(h.check(MessageKind::Episode, 7).unwrap_err().reason(), "version");
-        assert_eq!(good.check(MessageKind::Batch, 7).unwrap_err().reason(), "kind");
-        assert_eq!(good.check(MessageKind::Episode, 8).unwrap_err().reason(), "run_id");
+        assert_eq!(
+            h.check(MessageKind::Episode, 7).unwrap_err().reason(),
+            "version"
+        );
+        assert_eq!(
+            good.check(MessageKind::Batch, 7).unwrap_err().reason(),
+            "kind"
+        );
+        assert_eq!(
+            good.check(MessageKind::Episode, 8).unwrap_err().reason(),
+            "run_id"
+        );
     }
 
     #[test]
@@ -253,7 +268,9 @@ mod tests {
         assert!(decode_control(&longer).is_err());
         assert!(decode_control(&[0xff; 16]).is_err());
         assert_eq!(
-            decode_control(&vec![0; MAX_CONTROL_BYTES + 1]).unwrap_err().reason(),
+            decode_control(&vec![0; MAX_CONTROL_BYTES + 1])
+                .unwrap_err()
+                .reason(),
             "too_large"
         );
     }
@@ -263,7 +280,10 @@ mod tests {
         assert_eq!(check_finite("x", &[0.0, 1.0]), Ok(()));
         assert_eq!(
             check_finite("x", &[0.0, f32::NAN]),
-            Err(ValidationError::NonFinite { field: "x", index: 1 })
+            Err(ValidationError::NonFinite {
+                field: "x",
+                index: 1
+            })
         );
     }
 }

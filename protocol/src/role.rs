@@ -27,7 +27,10 @@ pub enum RoleError {
     #[error("--run: {0}")]
     RunName(#[from] RunNameError),
     #[error("cannot create run directory {path}: {source}")]
-    RunDir { path: PathBuf, source: std::io::Error },
+    RunDir {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("cannot install signal handlers: {0}")]
     Signals(std::io::Error),
 }
@@ -54,7 +57,11 @@ impl RoleArgs {
             path: run_path.clone(),
             source,
         })?;
-        Ok(RoleContext { config, run, run_path })
+        Ok(RoleContext {
+            config,
+            run,
+            run_path,
+        })
     }
 }
 
@@ -65,6 +72,7 @@ pub fn init_logging() {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .try_init();
 }
 
@@ -90,7 +98,10 @@ impl CsvWriter {
     pub fn create(path: &std::path::Path, header: &str) -> std::io::Result<Self> {
         use std::io::Write;
         let fresh = !path.exists();
-        let file = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)?;
         let mut file = std::io::BufWriter::new(file);
         if fresh {
             writeln!(file, "{header}")?;

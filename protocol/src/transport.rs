@@ -148,8 +148,14 @@ impl Transport {
     fn service<T: std::fmt::Debug + ZeroCopySend>(
         &self,
         channel: Channel,
-    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [T], MessageHeader>, TransportError>
-    {
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+            ipc::Service,
+            [T],
+            MessageHeader,
+        >,
+        TransportError,
+    > {
         let name = self.run.service(channel.name());
         let service_name =
             ServiceName::new(&name).map_err(|e| ipc_err("service name", &name, e))?;
@@ -254,7 +260,9 @@ pub fn run_files(run: &RunName) -> Vec<std::path::PathBuf> {
     let mut found = Vec::new();
     let mut stack: Vec<std::path::PathBuf> = IPC_DIRS.iter().map(Into::into).collect();
     while let Some(dir) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
         for entry in entries.flatten() {
             let path = entry.path();
             if path.is_dir() {
@@ -270,7 +278,10 @@ pub fn run_files(run: &RunName) -> Vec<std::path::PathBuf> {
 /// Removes every file of the run's iceoryx2 domain. Only call it once every process of the
 /// run has stopped (the launcher does, last). Returns how many files were removed.
 pub fn remove_run_files(run: &RunName) -> usize {
-    run_files(run).into_iter().filter(|p| std::fs::remove_file(p).is_ok()).count()
+    run_files(run)
+        .into_iter()
+        .filter(|p| std::fs::remove_file(p).is_ok())
+        .count()
 }
 
 /// Sends serde-encoded control messages.

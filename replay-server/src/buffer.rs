@@ -19,7 +19,10 @@ pub enum InsertError {
     #[error("episode of {len} transitions exceeds the replay capacity of {capacity}")]
     TooLong { len: usize, capacity: usize },
     #[error("episode shapes {got:?} differ from the buffer's {expected:?}")]
-    Shape { got: EpisodeLayout, expected: EpisodeLayout },
+    Shape {
+        got: EpisodeLayout,
+        expected: EpisodeLayout,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -65,7 +68,11 @@ impl EpisodeBuffer {
     /// `layout.len` is ignored: only the dimensions matter.
     pub fn new(capacity: usize, layout: EpisodeLayout, reward: GoalReward) -> Self {
         assert!(capacity > 0, "replay capacity must be positive");
-        let (o, g, a) = (layout.obs_dim as usize, layout.goal_dim as usize, layout.act_dim as usize);
+        let (o, g, a) = (
+            layout.obs_dim as usize,
+            layout.goal_dim as usize,
+            layout.act_dim as usize,
+        );
         Self {
             capacity,
             layout: EpisodeLayout { len: 0, ..layout },
@@ -116,39 +123,72 @@ impl EpisodeBuffer {
         if take == 0 {
             return 0.0;
         }
-        let s = self.episodes.iter().rev().take(take).filter(|e| e.success).count();
+        let s = self
+            .episodes
+            .iter()
+            .rev()
+            .take(take)
+            .filter(|e| e.success)
+            .count();
         s as f32 / take as f32
     }
 
     /// Stores a validated episode whole, evicting the oldest episodes as needed.
-    pub fn insert(&mut self, layout: EpisodeLayout, ep: &EpisodeView, sender_id: u64, incarnation: u64) -> Result<(), InsertError> {
+    pub fn insert(
+        &mut self,
+        layout: EpisodeLayout,
+        ep: &EpisodeView,
+        sender_id: u64,
+        incarnation: u64,
+    ) -> Result<(), InsertError> {
         if (EpisodeLayout { len: 0, ..layout }) != self.layout {
-            return Err(InsertError::Shape { got: layout, expected: self.layout });
+            return Err(InsertError::Shape {
+                got: layout,
+                expected: self.layout,
+            });
         }
         let t_len = layout.len as usize;
         if t_len > self.capacity {
-            return Err(InsertError::TooLong { len: t_len, capacity: self.capacity });
+            return Err(InsertError::TooLong {
+                len: t_len,
+                capacity: self.capacity,
+            });
         }
         while self.capacity - self.size < t_len {
-            let old = self.episodes.pop_front().expect("size > 0 implies an episode");
+            let old = self
+                .episodes
+                .pop_front()
+                .expect("size > 0 implies an episode");
             self.tail = (self.tail + old.len) % self.capacity;
             self.size -= old.len;
             self.success_sum -= old.success as usize;
         }
-        let (o, g, a) = (self.layout.obs_dim as usize, self.layout.goal_dim as usize, self.layout.act_dim as usize);
+        let (o, g, a) = (
+            self.layout.obs_dim as usize,
+            self.layout.goal_dim as usize,
+            self.layout.act_dim as usize,
+        );
         let start = (self.tail + self.size) % self.capacity;
         for t in 0..t_len {
             let i = (start + t) % self.capacity;
             self.obs[i * o..(i + 1) * o].copy_from_slice(&ep.observations[t * o..(t + 1) * o]);
-            self.next_obs[i * o..(i + 1) * o].copy_from_slice(&ep.observations[(t + 1) * o..(t + 2) * o]);
+            self.next_obs[i * o..(i + 1) * o]
+                .copy_from_slice(&ep.observations[(t + 1) * o..(t + 2) * o]);
             self.action[i * a..(i + 1) * a].copy_from_slice(&ep.actions[t * a..(t + 1) * a]);
-            self.achieved_next[i * g..(i + 1) * g].copy_from_slice(&ep.achieved_goals[(t + 1) * g..(t + 2) * g]);
+            self.achieved_next[i * g..(i + 1) * g]
+                .copy_from_slice(&ep.achieved_goals[(t + 1) * g..(t + 2) * g]);
             self.desired[i * g..(i + 1) * g].copy_from_slice(ep.desired_goal);
             self.remaining[i] = (t_len - 1 - t) as u32;
         }
         let last = &ep.achieved_goals[t_len * g..(t_len + 1) * g];
         let success = self.reward.distance(last, ep.desired_goal) < self.reward.success_radius;
-        self.episodes.push_back(EpisodeMeta { start, len: t_len, success, sender_id, incarnation });
+        self.episodes.push_back(EpisodeMeta {
+            start,
+            len: t_len,
+            success,
+            sender_id,
+            incarnation,
+        });
         self.size += t_len;
         self.success_sum += success as usize;
         self.inserted_transitions += t_len as u64;
@@ -161,9 +201,18 @@ impl EpisodeBuffer {
     }
 
     /// Fills `out` with a relabelled batch (its length decides the batch size).
-    pub fn sample(&mut self, her: &HerFractions, rng: &mut impl Rng, out: BatchViewMut) -> RelabelCounts {
+    pub fn sample(
+        &mut self,
+        her: &HerFractions,
+        rng: &mut impl Rng,
+        out: BatchViewMut,
+    ) -> RelabelCounts {
         assert!(!self.is_empty(), "sampling from an empty buffer");
-        let (o, g, a) = (self.layout.obs_dim as usize, self.layout.goal_dim as usize, self.layout.act_dim as usize);
+        let (o, g, a) = (
+            self.layout.obs_dim as usize,
+            self.layout.goal_dim as usize,
+            self.layout.act_dim as usize,
+        );
         let b = out.reward.len();
         let mut counts = RelabelCounts::default();
         self.sampled_achieved.resize(b * g, 0.0);
@@ -173,7 +222,8 @@ impl EpisodeBuffer {
             out.obs[k * o..(k + 1) * o].copy_from_slice(&self.obs[i * o..(i + 1) * o]);
             out.next_obs[k * o..(k + 1) * o].copy_from_slice(&self.next_obs[i * o..(i + 1) * o]);
             out.action[k * a..(k + 1) * a].copy_from_slice(&self.action[i * a..(i + 1) * a]);
-            self.sampled_achieved[k * g..(k + 1) * g].copy_from_slice(&self.achieved_next[i * g..(i + 1) * g]);
+            self.sampled_achieved[k * g..(k + 1) * g]
+                .copy_from_slice(&self.achieved_next[i * g..(i + 1) * g]);
             let u: f32 = rng.random();
             let source = if u < her.original {
                 counts.original += 1;
@@ -190,8 +240,10 @@ impl EpisodeBuffer {
             out.goal[k * g..(k + 1) * g].copy_from_slice(source);
         }
         // Recompute reward and done for the relabelled goals: done = success of s' w.r.t. g.
-        self.reward.compute_reward(&self.sampled_achieved, out.goal, out.reward);
-        self.reward.is_success(&self.sampled_achieved, out.goal, out.done);
+        self.reward
+            .compute_reward(&self.sampled_achieved, out.goal, out.reward);
+        self.reward
+            .is_success(&self.sampled_achieved, out.goal, out.done);
         counts
     }
 }
@@ -202,8 +254,16 @@ mod tests {
     use protocol::layout::BatchLayout;
     use rand::SeedableRng;
 
-    const DIMS: EpisodeLayout = EpisodeLayout { len: 0, obs_dim: 2, goal_dim: 2, act_dim: 2 };
-    const REWARD: GoalReward = GoalReward { goal_dim: 2, success_radius: 0.5 };
+    const DIMS: EpisodeLayout = EpisodeLayout {
+        len: 0,
+        obs_dim: 2,
+        goal_dim: 2,
+        act_dim: 2,
+    };
+    const REWARD: GoalReward = GoalReward {
+        goal_dim: 2,
+        success_radius: 0.5,
+    };
 
     /// An episode walking along x from `x0` in unit steps; the goal is far away.
     fn episode(x0: f32, len: u32) -> (EpisodeLayout, Vec<f32>) {
@@ -226,8 +286,19 @@ mod tests {
         buf.insert(l, &l.split(&d).unwrap(), 1, 1).unwrap();
     }
 
-    fn sample(buf: &mut EpisodeBuffer, her: &HerFractions, b: u32, rng: &mut rand_chacha::ChaCha8Rng) -> (Vec<f32>, RelabelCounts) {
-        let l = BatchLayout { batch: b, obs_dim: 2, goal_dim: 2, act_dim: 2, subgoals: 0 };
+    fn sample(
+        buf: &mut EpisodeBuffer,
+        her: &HerFractions,
+        b: u32,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> (Vec<f32>, RelabelCounts) {
+        let l = BatchLayout {
+            batch: b,
+            obs_dim: 2,
+            goal_dim: 2,
+            act_dim: 2,
+            subgoals: 0,
+        };
         let mut data = vec![0.0; l.payload_len()];
         let c = buf.sample(her, rng, l.split_mut(&mut data).unwrap());
         (data, c)
@@ -244,23 +315,47 @@ mod tests {
         assert_eq!(buf.stored_episodes(), 2);
         let starts: Vec<usize> = buf.episodes().map(|e| e.start).collect();
         assert_eq!(starts, vec![4, 8]); // the third wrapped around the ring
-        // Every stored transition belongs to the 2nd or 3rd episode, and stays contiguous.
+                                        // Every stored transition belongs to the 2nd or 3rd episode, and stays contiguous.
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        let her = HerFractions { original: 0.0, buffer: 0.0, future: 1.0 };
+        let her = HerFractions {
+            original: 0.0,
+            buffer: 0.0,
+            future: 1.0,
+        };
         let (data, _) = sample(&mut buf, &her, 512, &mut rng);
-        let l = BatchLayout { batch: 512, obs_dim: 2, goal_dim: 2, act_dim: 2, subgoals: 0 };
+        let l = BatchLayout {
+            batch: 512,
+            obs_dim: 2,
+            goal_dim: 2,
+            act_dim: 2,
+            subgoals: 0,
+        };
         let v = l.split(&data).unwrap();
         for k in 0..512 {
             let x = v.obs[2 * k];
-            assert!((100.0..104.0).contains(&x) || (200.0..204.0).contains(&x), "{x}");
+            assert!(
+                (100.0..104.0).contains(&x) || (200.0..204.0).contains(&x),
+                "{x}"
+            );
             assert_eq!(v.next_obs[2 * k], x + 1.0);
             // future goals come from the same episode, at or after s'.
             let gx = v.goal[2 * k];
-            assert!(gx >= x + 1.0 && gx <= (x / 100.0).floor() * 100.0 + 4.0, "{x} -> {gx}");
+            assert!(
+                gx >= x + 1.0 && gx <= (x / 100.0).floor() * 100.0 + 4.0,
+                "{x} -> {gx}"
+            );
         }
         assert_eq!(
-            buf.insert(EpisodeLayout { len: 11, ..DIMS }, &episode(0.0, 11).0.split(&episode(0.0, 11).1).unwrap(), 1, 1),
-            Err(InsertError::TooLong { len: 11, capacity: 10 })
+            buf.insert(
+                EpisodeLayout { len: 11, ..DIMS },
+                &episode(0.0, 11).0.split(&episode(0.0, 11).1).unwrap(),
+                1,
+                1
+            ),
+            Err(InsertError::TooLong {
+                len: 11,
+                capacity: 10
+            })
         );
     }
 
@@ -279,7 +374,13 @@ mod tests {
             total.original += c.original;
             total.buffer += c.buffer;
             total.future += c.future;
-            let l = BatchLayout { batch: 256, obs_dim: 2, goal_dim: 2, act_dim: 2, subgoals: 0 };
+            let l = BatchLayout {
+                batch: 256,
+                obs_dim: 2,
+                goal_dim: 2,
+                act_dim: 2,
+                subgoals: 0,
+            };
             let v = l.split(&data).unwrap();
             own_goal += v.goal.chunks(2).filter(|g| g[0] == 1000.0).count();
             n += 256;
@@ -297,13 +398,23 @@ mod tests {
     fn future_index_is_uniform_over_t_to_end() {
         let mut buf = EpisodeBuffer::new(100, DIMS, REWARD);
         insert(&mut buf, 0.0, 10);
-        let her = HerFractions { original: 0.0, buffer: 0.0, future: 1.0 };
+        let her = HerFractions {
+            original: 0.0,
+            buffer: 0.0,
+            future: 1.0,
+        };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
         // For transitions at t = 6 (obs x = 6), the goal x must be uniform over {7, 8, 9, 10}.
         let mut hist = [0usize; 4];
         for _ in 0..400 {
             let (data, _) = sample(&mut buf, &her, 256, &mut rng);
-            let l = BatchLayout { batch: 256, obs_dim: 2, goal_dim: 2, act_dim: 2, subgoals: 0 };
+            let l = BatchLayout {
+                batch: 256,
+                obs_dim: 2,
+                goal_dim: 2,
+                act_dim: 2,
+                subgoals: 0,
+            };
             let v = l.split(&data).unwrap();
             for k in 0..256 {
                 if v.obs[2 * k] == 6.0 {
@@ -323,14 +434,26 @@ mod tests {
         insert(&mut buf, 0.0, 50);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let (data, _) = sample(&mut buf, &HerFractions::default(), 1024, &mut rng);
-        let l = BatchLayout { batch: 1024, obs_dim: 2, goal_dim: 2, act_dim: 2, subgoals: 0 };
+        let l = BatchLayout {
+            batch: 1024,
+            obs_dim: 2,
+            goal_dim: 2,
+            act_dim: 2,
+            subgoals: 0,
+        };
         let v = l.split(&data).unwrap();
         let (mut dones, mut not_done) = (0, 0);
         for k in 0..1024 {
             assert_eq!(v.reward[k], -1.0);
-            let d = ((v.next_obs[2 * k] - v.goal[2 * k]).powi(2) + (v.next_obs[2 * k + 1] - v.goal[2 * k + 1]).powi(2)).sqrt();
+            let d = ((v.next_obs[2 * k] - v.goal[2 * k]).powi(2)
+                + (v.next_obs[2 * k + 1] - v.goal[2 * k + 1]).powi(2))
+            .sqrt();
             assert_eq!(v.done[k], (d < 0.5) as u8 as f32, "distance {d}");
-            if v.done[k] == 1.0 { dones += 1 } else { not_done += 1 }
+            if v.done[k] == 1.0 {
+                dones += 1
+            } else {
+                not_done += 1
+            }
         }
         assert!(dones > 0 && not_done > 0);
         assert_eq!(buf.recent_success(10), 0.0);

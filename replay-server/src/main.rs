@@ -50,19 +50,42 @@ impl Rejections {
 
 fn run(args: Args) -> Result<()> {
     let ctx = args.role.resolve()?;
-    let ExperimentConfig { replay: rc, learner: lc, .. } = &ctx.config;
+    let ExperimentConfig {
+        replay: rc,
+        learner: lc,
+        ..
+    } = &ctx.config;
     let env = envs::make(&ctx.config.env).context("building the environment")?;
     let spec = env.spec();
-    let dims = EpisodeLayout { len: 0, obs_dim: spec.obs_dim as u32, goal_dim: spec.goal_dim as u32, act_dim: spec.act_dim as u32 };
-    let batch_layout = BatchLayout { batch: lc.batch_size, obs_dim: dims.obs_dim, goal_dim: dims.goal_dim, act_dim: dims.act_dim, subgoals: 0 };
+    let dims = EpisodeLayout {
+        len: 0,
+        obs_dim: spec.obs_dim as u32,
+        goal_dim: spec.goal_dim as u32,
+        act_dim: spec.act_dim as u32,
+    };
+    let batch_layout = BatchLayout {
+        batch: lc.batch_size,
+        obs_dim: dims.obs_dim,
+        goal_dim: dims.goal_dim,
+        act_dim: dims.act_dim,
+        subgoals: 0,
+    };
     let mut buffer = EpisodeBuffer::new(rc.capacity, dims, env.goal_reward());
-    let mut limiter = RateLimiter::new(rc.samples_per_insert, rc.min_size_to_sample, rc.error_buffer);
+    let mut limiter = RateLimiter::new(
+        rc.samples_per_insert,
+        rc.min_size_to_sample,
+        rc.error_buffer,
+    );
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(ctx.config.run.seed ^ 0x5245_504c);
 
     let stop = shutdown_flag()?;
     let transport = Transport::open(&ctx.run, "replay-server")?;
     let episodes = transport.f32_subscriber(Channel::Episodes)?;
-    let batches = transport.f32_publisher(Channel::Batches, batch_layout.payload_len(), rc.prefetch as usize + 1)?;
+    let batches = transport.f32_publisher(
+        Channel::Batches,
+        batch_layout.payload_len(),
+        rc.prefetch as usize + 1,
+    )?;
     let acks = transport.control_subscriber(Channel::BatchAcks)?;
     let mut status_pub = transport.control_publisher(Channel::ReplayStatus)?;
     let mut csv = CsvWriter::create(&ctx.run_path.join("replay.csv"), "unix_s,inserted_transitions,inserted_episodes,stored_transitions,sampled_batches,rejected,recent_success,sample_ratio,fill_us_median")?;
@@ -71,7 +94,10 @@ fn run(args: Args) -> Result<()> {
     info!(run = %ctx.run, capacity = rc.capacity, batch = lc.batch_size, "replay server ready");
 
     let mut prefetched: VecDeque<_> = VecDeque::new();
-    let mut rejections = Rejections { by_reason: HashMap::new(), total: 0 };
+    let mut rejections = Rejections {
+        by_reason: HashMap::new(),
+        total: 0,
+    };
     let mut incarnations = HashSet::new();
     let (mut sent, mut sent_base, mut consumed, mut learner_incarnation) = (0u64, 0u64, 0u64, 0u64);
     let mut sequence = 0u64;
@@ -82,7 +108,9 @@ fn run(args: Args) -> Result<()> {
         let mut busy = false;
         // 1. Ingest episodes while the rate limiter lets inserts through.
         while limiter.can_insert() {
-            let Some(sample) = episodes.receive().context("receiving episodes")? else { break };
+            let Some(sample) = episodes.receive().context("receiving episodes")? else {
+                break;
+            };
             busy = true;
             let header = sample.user_header();
             let checked = header
@@ -90,14 +118,16 @@ fn run(args: Args) -> Result<()> {
                 .and_then(|()| Ok(EpisodeLayout::from_dims(&header.dims, dims, max_len)?))
                 .and_then(|layout| layout.validate(sample.payload()).map(|view| (layout, view)));
             match checked {
-                Ok((layout, view)) => match buffer.insert(layout, &view, header.sender_id, header.incarnation) {
-                    Ok(()) => {
-                        limiter.record_insert(layout.len as u64);
-                        incarnations.insert((header.sender_id, header.incarnation));
-                        newest_policy_version = newest_policy_version.max(header.model_version);
+                Ok((layout, view)) => {
+                    match buffer.insert(layout, &view, header.sender_id, header.incarnation) {
+                        Ok(()) => {
+                            limiter.record_insert(layout.len as u64);
+                            incarnations.insert((header.sender_id, header.incarnation));
+                            newest_policy_version = newest_policy_version.max(header.model_version);
+                        }
+                        Err(e) => rejections.count("insert", &e),
                     }
-                    Err(e) => rejections.count("insert", &e),
-                },
+                }
                 Err(e) => rejections.count(e.reason(), &e),
             }
         }
@@ -108,7 +138,11 @@ fn run(args: Args) -> Result<()> {
                 .loan_slice_uninit(batch_layout.payload_len())
                 .context("loaning a batch sample")?
                 .write_from_fn(|_| 0.0);
-            buffer.sample(&rc.her, &mut rng, batch_layout.split_mut(sample.payload_mut())?);
+            buffer.sample(
+                &rc.her,
+                &mut rng,
+                batch_layout.split_mut(sample.payload_mut())?,
+            );
             let header = sample.user_header_mut();
             *header = MessageHeader::new(MessageKind::Batch, run_id, 0, 0);
             header.dims = batch_layout.to_dims();
@@ -120,7 +154,11 @@ fn run(args: Args) -> Result<()> {
             busy = true;
         }
         // 3. Hand batches over as the learner frees room (credit from its acks).
-        if let Some(ControlMessage::Consumed { incarnation, batches: n }) = acks.latest()? {
+        if let Some(ControlMessage::Consumed {
+            incarnation,
+            batches: n,
+        }) = acks.latest()?
+        {
             if incarnation != learner_incarnation {
                 // A new learner: whatever was in flight to the old one is gone.
                 learner_incarnation = incarnation;
@@ -129,7 +167,9 @@ fn run(args: Args) -> Result<()> {
             consumed = n;
         }
         while sent - sent_base < consumed + LEARNER_QUEUE {
-            let Some(mut sample) = prefetched.pop_front() else { break };
+            let Some(mut sample) = prefetched.pop_front() else {
+                break;
+            };
             sample.user_header_mut().sent_unix_ns = protocol::unix_nanos();
             sample.send().context("sending a batch")?;
             sent += 1;
@@ -174,7 +214,13 @@ fn run(args: Args) -> Result<()> {
     }
     // Resources of processes that died since the last round would outlive the run otherwise.
     let cleaned = transport.cleanup_dead_nodes();
-    info!(inserted = buffer.inserted_transitions(), batches = sequence, rejected = rejections.total, cleaned, "replay server stopping");
+    info!(
+        inserted = buffer.inserted_transitions(),
+        batches = sequence,
+        rejected = rejections.total,
+        cleaned,
+        "replay server stopping"
+    );
     Ok(())
 }
 

@@ -115,6 +115,9 @@ mod tests {
             }
         }
         let expected_samples = r.inserts() as f64 * spi - spi * 256.0;
-        assert!((r.samples() as f64 - expected_samples).abs() <= 2.0 * spi.max(batch as f64) + 5.0 * spi);
+        assert!(
+            (r.samples() as f64 - expected_samples).abs()
+                <= 2.0 * spi.max(batch as f64) + 5.0 * spi
+        );
     }
 }

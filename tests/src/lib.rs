@@ -15,7 +15,11 @@ use std::time::{Duration, Instant};
 /// Directory of the workspace's binaries for the profile this test was built with.
 pub fn bin_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
-    let dir = exe.parent().and_then(Path::parent).expect("target/<profile>/deps layout").to_path_buf();
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps layout")
+        .to_path_buf();
     for bin in ["replay-server", "learner", "actor", "cluster"] {
         assert!(
             dir.join(bin).exists(),
@@ -65,13 +69,22 @@ pub struct TestRun {
 
 impl TestRun {
     pub fn new(tag: &str, config_text: &str) -> Self {
-        let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_micros() % 1_000_000_000;
+        let stamp = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_micros()
+            % 1_000_000_000;
         let name = RunName::new(&format!("t-{tag}-{}-{stamp}", std::process::id())).unwrap();
         let dir = std::env::temp_dir().join("gcrl-tests").join(name.as_str());
         std::fs::create_dir_all(&dir).unwrap();
         let config = dir.join("config.toml");
         std::fs::write(&config, config_text).unwrap();
-        Self { name, dir, config, children: Vec::new() }
+        Self {
+            name,
+            dir,
+            config,
+            children: Vec::new(),
+        }
     }
 
     pub fn role_args(&self) -> Vec<String> {
@@ -102,21 +115,33 @@ impl TestRun {
     }
 
     pub fn signal(&mut self, label: &str, signal: i32) {
-        let (_, child) = self.children.iter_mut().find(|(l, _)| l == label).expect("no such role");
+        let (_, child) = self
+            .children
+            .iter_mut()
+            .find(|(l, _)| l == label)
+            .expect("no such role");
         // SAFETY: plain syscall on a child we spawned.
         unsafe { libc::kill(child.id() as i32, signal) };
     }
 
     /// Waits for a role to exit and returns its exit code (None: killed by a signal).
     pub fn wait(&mut self, label: &str, timeout: Duration) -> Option<i32> {
-        let idx = self.children.iter().position(|(l, _)| l == label).expect("no such role");
+        let idx = self
+            .children
+            .iter()
+            .position(|(l, _)| l == label)
+            .expect("no such role");
         let deadline = Instant::now() + timeout;
         loop {
             if let Some(status) = self.children[idx].1.try_wait().unwrap() {
                 self.children.remove(idx);
                 return status.code();
             }
-            assert!(Instant::now() < deadline, "{label} did not exit within {timeout:?}\n{}", self.log(label));
+            assert!(
+                Instant::now() < deadline,
+                "{label} did not exit within {timeout:?}\n{}",
+                self.log(label)
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
     }
@@ -172,7 +197,9 @@ impl Observer {
         let transport = Transport::open(run, "observer").unwrap();
         Self {
             replay: transport.control_subscriber(Channel::ReplayStatus).unwrap(),
-            learner: transport.control_subscriber(Channel::LearnerStatus).unwrap(),
+            learner: transport
+                .control_subscriber(Channel::LearnerStatus)
+                .unwrap(),
             last_replay: ReplayStatus::default(),
             last_learner: LearnerStatus::default(),
             _transport: transport,
@@ -189,7 +216,12 @@ impl Observer {
     }
 
     /// Polls until `done(replay, learner)` holds; panics with `what` after `timeout`.
-    pub fn wait_for(&mut self, what: &str, timeout: Duration, done: impl Fn(&ReplayStatus, &LearnerStatus) -> bool) {
+    pub fn wait_for(
+        &mut self,
+        what: &str,
+        timeout: Duration,
+        done: impl Fn(&ReplayStatus, &LearnerStatus) -> bool,
+    ) {
         let deadline = Instant::now() + timeout;
         loop {
             self.poll();

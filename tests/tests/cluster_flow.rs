@@ -17,26 +17,47 @@ fn episodes_batches_and_weights_flow_and_actors_come_and_go() {
     run.start("actor", "actor-1", &["--id", "1"]);
     let mut obs = Observer::new(&run.name);
 
-    obs.wait_for("episodes to reach the replay server", WAIT, |r, _| r.inserted_episodes >= 3);
-    obs.wait_for("batches to reach the learner", WAIT, |_, l| l.updates >= 20 && l.consumed_batches >= 20);
-    obs.wait_for("trained weights to reach an actor and come back in its episodes", WAIT, |r, _| r.newest_policy_version > 0);
+    obs.wait_for("episodes to reach the replay server", WAIT, |r, _| {
+        r.inserted_episodes >= 3
+    });
+    obs.wait_for("batches to reach the learner", WAIT, |_, l| {
+        l.updates >= 20 && l.consumed_batches >= 20
+    });
+    obs.wait_for(
+        "trained weights to reach an actor and come back in its episodes",
+        WAIT,
+        |r, _| r.newest_policy_version > 0,
+    );
     assert_eq!(obs.last_replay.actor_incarnations, 1);
 
     // A second actor joins the running cluster and contributes episodes.
     run.start("actor", "actor-2", &["--id", "2"]);
-    obs.wait_for("the late actor's episodes", WAIT, |r, _| r.actor_incarnations == 2);
+    obs.wait_for("the late actor's episodes", WAIT, |r, _| {
+        r.actor_incarnations == 2
+    });
 
     // SIGKILL the first actor: the run goes on and nothing stored is lost.
     let before = obs.last_replay.clone();
     let updates_before = obs.last_learner.updates;
     run.signal("actor-1", libc::SIGKILL);
-    assert_eq!(run.wait("actor-1", Duration::from_secs(10)), None, "SIGKILL ends the process by signal");
+    assert_eq!(
+        run.wait("actor-1", Duration::from_secs(10)),
+        None,
+        "SIGKILL ends the process by signal"
+    );
     obs.wait_for("more episodes after the kill", WAIT, |r, l| {
-        r.inserted_transitions > before.inserted_transitions + 500 && l.updates > updates_before + 100
+        r.inserted_transitions > before.inserted_transitions + 500
+            && l.updates > updates_before + 100
     });
     let after = &obs.last_replay;
-    assert!(after.stored_transitions >= before.stored_transitions, "stored data shrank: {before:?} -> {after:?}");
-    assert_eq!(after.stored_transitions, after.inserted_transitions, "capacity is not reached: nothing may be evicted");
+    assert!(
+        after.stored_transitions >= before.stored_transitions,
+        "stored data shrank: {before:?} -> {after:?}"
+    );
+    assert_eq!(
+        after.stored_transitions, after.inserted_transitions,
+        "capacity is not reached: nothing may be evicted"
+    );
     assert_eq!(after.rejected_messages, 0);
 
     // Clean stop: every role exits with 0 and the run's shared memory is gone, including

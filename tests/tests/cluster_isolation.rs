@@ -21,21 +21,40 @@ fn two_runs_on_one_machine_stay_apart() {
     b.start("actor", "actor-2", &["--id", "2"]);
     let mut obs_a = Observer::new(&a.name);
     let mut obs_b = Observer::new(&b.name);
-    obs_b.wait_for("both of run b's actors", WAIT, |r, l| r.actor_incarnations == 2 && l.updates > 10);
-    obs_a.wait_for("run a to train", WAIT, |r, l| r.inserted_episodes > 5 && l.updates > 10);
-    assert_eq!(obs_a.last_replay.actor_incarnations, 1, "run a saw run b's actors");
+    obs_b.wait_for("both of run b's actors", WAIT, |r, l| {
+        r.actor_incarnations == 2 && l.updates > 10
+    });
+    obs_a.wait_for("run a to train", WAIT, |r, l| {
+        r.inserted_episodes > 5 && l.updates > 10
+    });
+    assert_eq!(
+        obs_a.last_replay.actor_incarnations, 1,
+        "run a saw run b's actors"
+    );
 
     // An episode with run b's id, sent on run a's channel, is rejected and counted by a.
     let transport = Transport::open(&a.name, "intruder").unwrap();
     let publisher = transport.f32_publisher(Channel::Episodes, 64, 1).unwrap();
-    let layout = EpisodeLayout { len: 2, obs_dim: 2, goal_dim: 2, act_dim: 2 };
-    let mut sample = publisher.loan_slice_uninit(layout.payload_len()).unwrap().write_from_fn(|_| 0.5);
+    let layout = EpisodeLayout {
+        len: 2,
+        obs_dim: 2,
+        goal_dim: 2,
+        act_dim: 2,
+    };
+    let mut sample = publisher
+        .loan_slice_uninit(layout.payload_len())
+        .unwrap()
+        .write_from_fn(|_| 0.5);
     let header = sample.user_header_mut();
     *header = MessageHeader::new(MessageKind::Episode, b.name.id(), 99, 1);
     header.dims = layout.to_dims();
     sample.send().unwrap();
-    obs_a.wait_for("the foreign episode to be rejected", WAIT, |r, _| r.rejected_messages == 1);
-    obs_b.wait_for("a fresh status of run b", WAIT, |r, _| r.inserted_episodes > 0);
+    obs_a.wait_for("the foreign episode to be rejected", WAIT, |r, _| {
+        r.rejected_messages == 1
+    });
+    obs_b.wait_for("a fresh status of run b", WAIT, |r, _| {
+        r.inserted_episodes > 0
+    });
     assert_eq!(obs_b.last_replay.rejected_messages, 0);
     drop(publisher);
     drop(transport);

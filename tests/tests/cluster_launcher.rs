@@ -8,21 +8,46 @@ use tests::{bin_dir, test_config, TestRun};
 #[test]
 fn launcher_trains_to_its_budget_and_cleans_up() {
     let run = TestRun::new("launch", &test_config(3000));
-    let out = Command::new(bin_dir().join("cluster")).args(run.role_args()).output().unwrap();
+    let out = Command::new(bin_dir().join("cluster"))
+        .args(run.role_args())
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "cluster failed:\n{stderr}");
     assert!(stderr.contains("step budget reached"), "{stderr}");
     let dir = run.dir.join(run.name.as_str());
-    for (file, min_rows) in [("progress.csv", 1), ("learner.csv", 1), ("replay.csv", 1), ("eval.csv", 1)] {
-        let text = std::fs::read_to_string(dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
-        assert!(text.lines().count() > min_rows, "{file} has no data rows:\n{text}");
+    for (file, min_rows) in [
+        ("progress.csv", 1),
+        ("learner.csv", 1),
+        ("replay.csv", 1),
+        ("eval.csv", 1),
+    ] {
+        let text =
+            std::fs::read_to_string(dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert!(
+            text.lines().count() > min_rows,
+            "{file} has no data rows:\n{text}"
+        );
     }
     // The last progress row reached the budget.
     let progress = std::fs::read_to_string(dir.join("progress.csv")).unwrap();
-    let steps: u64 = progress.lines().last().unwrap().split(',').nth(1).unwrap().parse().unwrap();
+    let steps: u64 = progress
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
     assert!(steps >= 3000, "{progress}");
     let ckpt = nets::Tensors::load(&dir.join("learner.safetensors")).unwrap();
-    for name in ["policy.0.weight", "critic1.2.bias", "critic2_target.0.weight", "log_alpha"] {
+    for name in [
+        "policy.0.weight",
+        "critic1.2.bias",
+        "critic2_target.0.weight",
+        "log_alpha",
+    ] {
         assert!(ckpt.names().any(|n| n == name), "checkpoint lacks {name}");
     }
     assert!(ckpt.get("policy.0.weight", &[32, 4]).is_ok());
@@ -35,19 +60,34 @@ fn launcher_trains_to_its_budget_and_cleans_up() {
 fn bad_configs_and_flags_fail_with_a_named_reason() {
     let bad = TestRun::new("badcfg", "[replay]\nerror_buffer = 1.0\n");
     for bin in ["cluster", "replay-server", "learner", "actor"] {
-        let out = Command::new(bin_dir().join(bin)).args(bad.role_args()).output().unwrap();
+        let out = Command::new(bin_dir().join(bin))
+            .args(bad.role_args())
+            .output()
+            .unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success(), "{bin} accepted a deadlocking rate limiter");
+        assert!(
+            !out.status.success(),
+            "{bin} accepted a deadlocking rate limiter"
+        );
         assert!(stderr.contains("replay.error_buffer"), "{bin}: {stderr}");
     }
     let unknown = TestRun::new("unknown", "[learner]\nbatchsize = 3\n");
-    let out = Command::new(bin_dir().join("learner")).args(unknown.role_args()).output().unwrap();
+    let out = Command::new(bin_dir().join("learner"))
+        .args(unknown.role_args())
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("batchsize"));
-    let out = Command::new(bin_dir().join("actor")).args(["--config", "x.toml", "--bogus-flag"]).output().unwrap();
+    let out = Command::new(bin_dir().join("actor"))
+        .args(["--config", "x.toml", "--bogus-flag"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--bogus-flag"));
-    let out = Command::new(bin_dir().join("actor")).args(["--config", "/nonexistent/c.toml"]).output().unwrap();
+    let out = Command::new(bin_dir().join("actor"))
+        .args(["--config", "/nonexistent/c.toml"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/c.toml"));
 }

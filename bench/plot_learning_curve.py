@@ -1,0 +1,101 @@
+#!/usr/bin/env python3
+"""Merges the eval.csv of several runs (one per seed) into one CSV, plots success on the
+hard test configuration and on random training goals against environment steps (mean and
+min-max band over seeds), and writes a Markdown summary with the machine and the command."""
+import argparse
+import csv
+import os
+import platform
+import statistics
+import subprocess
+from collections import defaultdict
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+ap = argparse.ArgumentParser()
+ap.add_argument("runs", nargs="+", help="run directories holding eval.csv and config.toml")
+ap.add_argument("--name", required=True)
+ap.add_argument("--title", required=True)
+ap.add_argument("--out", required=True)
+ap.add_argument("--command", required=True)
+args = ap.parse_args()
+
+rows = []
+for run in args.runs:
+    seed = None
+    for line in open(os.path.join(run, "config.toml")):
+        if line.strip().startswith("seed"):
+            seed = int(line.split("=")[1])
+            break
+    with open(os.path.join(run, "eval.csv")) as f:
+        for r in csv.DictReader(f):
+            rows.append({"seed": seed, **r})
+if not rows:
+    raise SystemExit("no evaluation rows found")
+
+fields = ["seed", "env_steps", "weight_version", "hard_success", "hard_final_distance",
+          "train_goal_success", "train_goal_final_distance", "episodes"]
+csv_path = os.path.join(args.out, f"{args.name}.csv")
+with open(csv_path, "w", newline="") as f:
+    w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+
+# Evaluations happen at (about) multiples of the eval interval: bucket by that.
+interval = min(int(r["env_steps"]) for r in rows)
+by_metric = {}
+for metric in ["hard_success", "train_goal_success", "hard_final_distance"]:
+    buckets = defaultdict(list)
+    for r in rows:
+        b = round(int(r["env_steps"]) / interval) * interval
+        buckets[b].append(float(r[metric]))
+    by_metric[metric] = sorted(buckets.items())
+
+fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+for ax, metrics, ylabel in [
+    (axes[0], [("hard_success", "hard test (start/goal boxes)"), ("train_goal_success", "random training goals")], "success rate"),
+    (axes[1], [("hard_final_distance", "hard test")], "final distance to goal"),
+]:
+    for metric, label in metrics:
+        xs = [x for x, _ in by_metric[metric]]
+        mean = [statistics.mean(v) for _, v in by_metric[metric]]
+        lo = [min(v) for _, v in by_metric[metric]]
+        hi = [max(v) for _, v in by_metric[metric]]
+        ax.plot(xs, mean, label=label)
+        ax.fill_between(xs, lo, hi, alpha=0.2)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend()
+seeds = sorted({r["seed"] for r in rows})
+fig.suptitle(f"{args.title}: mean and min-max over seeds {seeds}, deterministic policy")
+fig.tight_layout()
+png_path = os.path.join(args.out, f"{args.name}.png")
+fig.savefig(png_path, dpi=110)
+
+def final(metric):
+    last = by_metric[metric][-1]
+    return last[0], statistics.mean(last[1]), len(last[1])
+
+cpu = "unknown"
+try:
+    for line in open("/proc/cpuinfo"):
+        if line.startswith("model name"):
+            cpu = line.split(":", 1)[1].strip()
+            break
+except OSError:
+    pass
+commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+x, hard, n = final("hard_success")
+_, train, _ = final("train_goal_success")
+with open(os.path.join(args.out, f"{args.name}.md"), "w") as f:
+    f.write(f"# {args.title}\n\n")
+    f.write(f"![learning curve]({args.name}.png)\n\n")
+    f.write(f"- Command: `{args.command}`\n")
+    f.write(f"- Machine: {cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; commit {commit}\n")
+    f.write(f"- Seeds: {seeds}; evaluation: deterministic policy (tanh of the mean), episodes per point in `{args.name}.csv`\n")
+    f.write(f"- At {x} environment steps (mean over {n} seeds): hard-test success {hard:.2f}, training-goal success {train:.2f}\n")
+print(f"wrote {csv_path}, {png_path}; final hard success {hard:.2f}, train-goal success {train:.2f} at {x} steps")
