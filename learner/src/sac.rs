@@ -185,12 +185,47 @@ impl Sac {
         }
 
         // ---- Actor: maximise min_i Q_i(s, a, g) - alpha log pi(a | s, g).
+        buf.head.draw_noise(&mut self.rng);
+        let actor_loss = self.actor_loss_and_grad(batch, &mut buf);
+        self.policy_opt
+            .step(&mut self.policy.params, &self.policy_grads);
+
+        // ---- Temperature: move the entropy toward its target.
+        let mean_log_prob = buf.head.log_prob.iter().sum::<f32>() * inv_b;
+        let alpha_grad = -(mean_log_prob + self.target_entropy);
+        let mut log_alpha = [self.log_alpha];
+        self.alpha_opt.step(&mut log_alpha, &[alpha_grad]);
+        self.log_alpha = log_alpha[0];
+
+        // ---- Targets.
+        for (target, critic) in self.targets.iter_mut().zip(&self.critics) {
+            polyak(&mut target.params, &critic.params, self.config.tau);
+        }
+
+        self.buffers = Some(buf);
+        SacMetrics {
+            critic_loss,
+            actor_loss,
+            alpha: self.alpha(),
+            entropy: -mean_log_prob,
+            q_mean: q_sum * 0.5 * inv_b,
+        }
+    }
+
+    /// Actor loss mean_b(alpha log pi(a|s,g) - min_i Q_i(s, a, g)) at the noise in
+    /// `buf.head.noise`, with its gradient w.r.t. the policy parameters left in
+    /// `self.policy_grads` (the critics are held fixed).
+    fn actor_loss_and_grad(&mut self, batch: &BatchView, buf: &mut Buffers) -> f32 {
+        let b = batch.reward.len();
+        let (od, gd, ad) = (self.obs_dim, self.goal_dim, self.act_dim);
+        let alpha = self.alpha();
+        let inv_b = 1.0 / b as f32;
         concat_rows(
             buf.policy_ws.input_mut(),
             &[(batch.obs, od), (batch.goal, gd)],
         );
         self.policy.forward(&mut buf.policy_ws);
-        buf.head.sample(buf.policy_ws.output(), &mut self.rng);
+        buf.head.sample_with_current_noise(buf.policy_ws.output());
         for (critic, ws) in self.critics.iter().zip(buf.critic_ws.iter_mut()) {
             concat_rows(
                 ws.input_mut(),
@@ -239,29 +274,7 @@ impl Sac {
             Some(&mut self.policy_grads),
             false,
         );
-        self.policy_opt
-            .step(&mut self.policy.params, &self.policy_grads);
-
-        // ---- Temperature: move the entropy toward its target.
-        let mean_log_prob = buf.head.log_prob.iter().sum::<f32>() * inv_b;
-        let alpha_grad = -(mean_log_prob + self.target_entropy);
-        let mut log_alpha = [self.log_alpha];
-        self.alpha_opt.step(&mut log_alpha, &[alpha_grad]);
-        self.log_alpha = log_alpha[0];
-
-        // ---- Targets.
-        for (target, critic) in self.targets.iter_mut().zip(&self.critics) {
-            polyak(&mut target.params, &critic.params, self.config.tau);
-        }
-
-        self.buffers = Some(buf);
-        SacMetrics {
-            critic_loss,
-            actor_loss,
-            alpha: self.alpha(),
-            entropy: -mean_log_prob,
-            q_mean: q_sum * 0.5 * inv_b,
-        }
+        actor_loss
     }
 
     /// Every network and the temperature as named tensors (PyTorch layout).
@@ -449,6 +462,40 @@ mod tests {
         assert!(
             a[0] > 0.8,
             "deterministic action {a:?} should push the rewarded coordinate up"
+        );
+    }
+
+    #[test]
+    fn actor_gradient_matches_finite_differences_of_the_actor_loss() {
+        let mut rng = Rng::seed_from_u64(8);
+        let data = random_batch(8, &mut rng);
+        let batch = layout(8).split(&data).unwrap();
+        let mut sac = Sac::new(SacConfig::default(), 2, 2, 2, &[16, 16], 6);
+        let mut buf = sac.buffers(8);
+        buf.head.draw_noise(&mut rng);
+        // Moderate noise keeps tanh away from saturation, where f32 differences lose precision.
+        buf.head.noise.apply(|e| *e = e.clamp(-1.5, 1.5));
+        sac.actor_loss_and_grad(&batch, &mut buf);
+        let grad = sac.policy_grads.clone();
+        let eps = 1e-3;
+        let mut checked = 0;
+        for (i, &g) in grad.iter().enumerate() {
+            let orig = sac.policy.params[i];
+            sac.policy.params[i] = orig + eps;
+            let up = sac.actor_loss_and_grad(&batch, &mut buf) as f64;
+            sac.policy.params[i] = orig - eps;
+            let down = sac.actor_loss_and_grad(&batch, &mut buf) as f64;
+            sac.policy.params[i] = orig;
+            let fd = (up - down) / (2.0 * eps as f64);
+            assert!(
+                (fd - g as f64).abs() < 2e-3 + 2e-2 * fd.abs(),
+                "policy param {i}: finite difference {fd} vs backward {g}"
+            );
+            checked += (g != 0.0) as usize;
+        }
+        assert!(
+            checked > grad.len() / 2,
+            "most parameters should get a gradient"
         );
     }
 

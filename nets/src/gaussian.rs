@@ -54,10 +54,15 @@ impl TanhGaussian {
 
     /// Draws fresh noise and samples from the distribution the network output describes.
     pub fn sample(&mut self, net_out: &DMatrix<f32>, rng: &mut impl Rng) {
+        self.draw_noise(rng);
+        self.sample_with_current_noise(net_out);
+    }
+
+    /// Draws fresh standard-normal noise for the next [`Self::sample_with_current_noise`].
+    pub fn draw_noise(&mut self, rng: &mut impl Rng) {
         for v in self.noise.iter_mut() {
             *v = rng.sample(StandardNormal);
         }
-        self.sample_with_current_noise(net_out);
     }
 
     /// The deterministic action tanh(mean); `log_prob` is that of u = mean.
