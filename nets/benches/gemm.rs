@@ -1,0 +1,82 @@
+//! GEMM throughput of the two candidate crates at the networks' shapes (m x k x n, f32,
+//! column-major, one thread), best of 5 interleaved rounds. Run:
+//! `cargo bench -p nets --bench gemm`.
+
+use std::time::Instant;
+
+type Kernel = fn(usize, usize, usize, &[f32], &[f32], &mut [f32]);
+
+fn with_matrixmultiply(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
+    // SAFETY: a is m x k, b is k x n, c is m x n, all column-major and sized accordingly.
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            1.0,
+            a.as_ptr(),
+            1,
+            m as isize,
+            b.as_ptr(),
+            1,
+            k as isize,
+            0.0,
+            c.as_mut_ptr(),
+            1,
+            m as isize,
+        )
+    }
+}
+
+fn with_nets(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
+    use nets::linalg::{gemm, Operand};
+    gemm(
+        1.0,
+        Operand::new(a, m, k),
+        Operand::new(b, k, n),
+        0.0,
+        c,
+        m,
+        n,
+    );
+}
+
+fn main() {
+    println!("shape (m x k x n)      matrixmultiply   nets::linalg (gemm crate)   speed-up");
+    for &(m, k, n) in &[
+        (256, 256, 256),
+        (256, 256, 2048),
+        (256, 2048, 256),
+        (256, 6, 2048),
+        (4, 256, 2048),
+        (256, 256, 1),
+    ] {
+        let a = vec![0.5f32; m * k];
+        let b = vec![0.25f32; k * n];
+        let mut c = vec![0.0f32; m * n];
+        let reps = (2e9 / (2.0 * (m * k * n) as f64)).clamp(10.0, 100_000.0) as usize;
+        let mut best = [f64::MAX; 2];
+        for _ in 0..5 {
+            for (i, f) in [with_matrixmultiply as Kernel, with_nets]
+                .iter()
+                .enumerate()
+            {
+                let t = Instant::now();
+                for _ in 0..reps {
+                    f(m, k, n, &a, &b, &mut c);
+                }
+                best[i] = best[i].min(t.elapsed().as_secs_f64() / reps as f64);
+            }
+        }
+        let gflops = |t: f64| 2.0 * (m * k * n) as f64 / t / 1e9;
+        println!(
+            "{:>4} x {:>4} x {:>4}   {:>8.1} GFLOP/s   {:>8.1} GFLOP/s              {:.2}x",
+            m,
+            k,
+            n,
+            gflops(best[0]),
+            gflops(best[1]),
+            best[0] / best[1]
+        );
+    }
+}
