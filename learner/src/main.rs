@@ -106,7 +106,7 @@ fn run(args: Args) -> Result<()> {
     let save = |sac: &Sac, updates: u64| -> Result<()> {
         let mut t = Tensors::default();
         sac.export(&mut t);
-        t.insert_scalar("updates", updates as f32);
+        t.metadata.insert("updates".into(), updates.to_string());
         t.save(&checkpoint_path)
             .context("writing the learner checkpoint")?;
         Ok(())

@@ -28,10 +28,12 @@ pub enum CheckpointError {
     NonFinite(String),
 }
 
-/// An ordered map of named tensors (shape + row-major f32 data).
+/// An ordered map of named tensors (shape + row-major f32 data), plus string metadata
+/// (counters and the like, which f32 cannot hold exactly).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Tensors {
     map: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+    pub metadata: BTreeMap<String, String>,
 }
 
 impl Tensors {
@@ -91,7 +93,9 @@ impl Tensors {
                     .expect("sizes checked on insert"),
             )
         });
-        safetensors::serialize(views, None).expect("in-memory serialisation cannot fail")
+        let metadata = (!self.metadata.is_empty())
+            .then(|| self.metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect());
+        safetensors::serialize(views, metadata).expect("in-memory serialisation cannot fail")
     }
 
     pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Self, CheckpointError> {
@@ -101,6 +105,11 @@ impl Tensors {
                 message: e.to_string(),
             })?;
         let mut out = Tensors::default();
+        if let Ok((_, meta)) = safetensors::SafeTensors::read_metadata(bytes) {
+            if let Some(m) = meta.metadata() {
+                out.metadata = m.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+            }
+        }
         for (name, view) in st.tensors() {
             if view.dtype() != safetensors::Dtype::F32 {
                 return Err(CheckpointError::Dtype(name));
@@ -154,6 +163,7 @@ mod tests {
         let mut t = Tensors::default();
         a.export("policy", &mut t);
         t.insert_scalar("log_alpha", -1.5);
+        t.metadata.insert("updates".into(), "123456789".into());
         let dir = std::env::temp_dir().join(format!("nets-ckpt-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("c.safetensors");
@@ -164,6 +174,7 @@ mod tests {
         b.import("policy", &back).unwrap();
         assert_eq!(a, b);
         assert_eq!(back.scalar("log_alpha").unwrap(), -1.5);
+        assert_eq!(back.metadata["updates"], "123456789");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

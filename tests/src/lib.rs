@@ -44,7 +44,7 @@ batch_size = 64
 publish_every = 5
 log_every_s = 0.5
 [replay]
-capacity = 100000
+capacity = 2000000
 samples_per_insert = 64.0
 min_size_to_sample = 300
 error_buffer = 12800.0

@@ -91,3 +91,51 @@ fn bad_configs_and_flags_fail_with_a_named_reason() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/c.toml"));
 }
+
+#[test]
+fn ctrl_c_stops_every_role_and_removes_the_runs_shared_memory() {
+    let run = TestRun::new("ctrlc", &test_config(1_000_000_000));
+    let mut child = Command::new(bin_dir().join("cluster"))
+        .args(run.role_args())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the learner trains (the progress CSV shows updates), then press "Ctrl-C".
+    let progress = run.dir.join(run.name.as_str()).join("progress.csv");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(90);
+    loop {
+        let text = std::fs::read_to_string(&progress).unwrap_or_default();
+        let updates = text
+            .lines()
+            .skip(1)
+            .filter_map(|l| l.split(',').nth(3)?.parse::<u64>().ok())
+            .max()
+            .unwrap_or(0);
+        if updates > 0 {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no training progress:\n{text}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+    assert!(
+        !protocol::transport::run_files(&run.name).is_empty(),
+        "a running cluster has shared memory"
+    );
+    // SAFETY: plain syscall on our child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("Ctrl-C"), "{stderr}");
+    for role in ["replay-server", "learner", "actor-1", "eval"] {
+        assert!(
+            stderr.contains(&format!("stopped role={role} status=exit status: 0")),
+            "{role} did not exit cleanly:\n{stderr}"
+        );
+    }
+    let left = protocol::transport::run_files(&run.name);
+    assert!(left.is_empty(), "{left:?}");
+}
