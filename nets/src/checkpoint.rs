@@ -93,8 +93,12 @@ impl Tensors {
                     .expect("sizes checked on insert"),
             )
         });
-        let metadata = (!self.metadata.is_empty())
-            .then(|| self.metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect());
+        let metadata = (!self.metadata.is_empty()).then(|| {
+            self.metadata
+                .iter()
+                .map(|(k, v)| (k.clone(), v.clone()))
+                .collect()
+        });
         safetensors::serialize(views, metadata).expect("in-memory serialisation cannot fail")
     }
 
