@@ -95,7 +95,7 @@ fn bad_configs_and_flags_fail_with_a_named_reason() {
 #[test]
 fn ctrl_c_stops_every_role_and_removes_the_runs_shared_memory() {
     let run = TestRun::new("ctrlc", &test_config(1_000_000_000));
-    let mut child = Command::new(bin_dir().join("cluster"))
+    let child = Command::new(bin_dir().join("cluster"))
         .args(run.role_args())
         .stderr(std::process::Stdio::piped())
         .spawn()
