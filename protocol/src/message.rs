@@ -154,6 +154,8 @@ pub struct ReplayStatus {
     pub actor_incarnations: u32,
     /// Newest policy weight version any stored episode was collected with.
     pub newest_policy_version: u64,
+    /// Episodes stored per actor id, ascending by id.
+    pub episodes_by_actor: Vec<(u64, u64)>,
 }
 
 /// Progress of the learner, published about once a second.

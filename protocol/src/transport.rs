@@ -64,6 +64,8 @@ struct Qos {
     lossless: bool,
     history: usize,
     buffer: usize,
+    /// Samples a subscriber may hold at once per publisher.
+    borrowed: usize,
 }
 
 impl Channel {
@@ -82,11 +84,15 @@ impl Channel {
     fn qos(self) -> Qos {
         match self {
             // Per actor: a few finished episodes may wait while the rate limiter holds inserts
-            // back; then the actor blocks (Reverb's insert backpressure), which bounds policy lag.
+            // back; then the actor blocks (Reverb's insert backpressure), which bounds policy
+            // lag. The replay server may hold as many in place as the queue has, so that it
+            // can take every actor's queue in turn (iceoryx2 always serves the first
+            // publisher with data first, which would starve the others).
             Self::Episodes => Qos {
                 lossless: true,
                 history: 0,
-                buffer: 4,
+                buffer: 2,
+                borrowed: 2,
             },
             // The learner holds at most this many batches; the replay server keeps the rest
             // of its prefetch queue in loaned samples and sends on credit.
@@ -94,16 +100,19 @@ impl Channel {
                 lossless: true,
                 history: 0,
                 buffer: 4,
+                borrowed: 2,
             },
             Self::Weights | Self::ReplayStatus | Self::LearnerStatus | Self::BatchAcks => Qos {
                 lossless: false,
                 history: 1,
                 buffer: 1,
+                borrowed: 2,
             },
             Self::Eval => Qos {
                 lossless: true,
                 history: 0,
                 buffer: 32,
+                borrowed: 2,
             },
         }
     }
@@ -167,6 +176,7 @@ impl Transport {
             .enable_safe_overflow(!qos.lossless)
             .history_size(qos.history)
             .subscriber_max_buffer_size(qos.buffer)
+            .subscriber_max_borrowed_samples(qos.borrowed)
             .max_publishers(MAX_PARTICIPANTS)
             .max_subscribers(MAX_PARTICIPANTS)
             .max_nodes(MAX_PARTICIPANTS)

@@ -3,6 +3,7 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use iceoryx2::port::ReceiveError;
 use protocol::config::ExperimentConfig;
 use protocol::layout::{BatchLayout, EpisodeLayout};
 use protocol::message::{ControlMessage, MessageHeader, MessageKind, ReplayStatus};
@@ -94,11 +95,13 @@ fn run(args: Args) -> Result<()> {
     info!(run = %ctx.run, capacity = rc.capacity, batch = lc.batch_size, "replay server ready");
 
     let mut prefetched: VecDeque<_> = VecDeque::new();
+    let mut pending: VecDeque<_> = VecDeque::new();
     let mut rejections = Rejections {
         by_reason: HashMap::new(),
         total: 0,
     };
     let mut incarnations = HashSet::new();
+    let mut episodes_by_actor = std::collections::BTreeMap::new();
     let (mut sent, mut sent_base, mut consumed, mut learner_incarnation) = (0u64, 0u64, 0u64, 0u64);
     let mut sequence = 0u64;
     let mut newest_policy_version = 0u64;
@@ -106,30 +109,44 @@ fn run(args: Args) -> Result<()> {
     let mut last_status = Instant::now();
     while !stopping(&stop) {
         let mut busy = false;
-        // 1. Ingest episodes while the rate limiter lets inserts through.
-        while limiter.can_insert() {
-            let Some(sample) = episodes.receive().context("receiving episodes")? else {
-                break;
-            };
-            busy = true;
-            let header = sample.user_header();
-            let checked = header
-                .check(MessageKind::Episode, run_id)
-                .and_then(|()| Ok(EpisodeLayout::from_dims(&header.dims, dims, max_len)?))
-                .and_then(|layout| layout.validate(sample.payload()).map(|view| (layout, view)));
-            match checked {
-                Ok((layout, view)) => {
-                    match buffer.insert(layout, &view, header.sender_id, header.incarnation) {
-                        Ok(()) => {
-                            limiter.record_insert(layout.len as u64);
-                            incarnations.insert((header.sender_id, header.incarnation));
-                            newest_policy_version = newest_policy_version.max(header.model_version);
-                        }
-                        Err(e) => rejections.count("insert", &e),
-                    }
+        // 1. Ingest episodes. Once everything taken is stored, take every actor's queued
+        //    episodes (held in place, validated on receipt); then store them in arrival order
+        //    as the rate limiter lets inserts through. Taking whole queues in turn keeps
+        //    actors fair: iceoryx2 serves the first publisher with data first.
+        if pending.is_empty() {
+            loop {
+                let sample = match episodes.receive() {
+                    Ok(Some(sample)) => sample,
+                    // Every queue with data is already held whole: this round is complete.
+                    Ok(None) | Err(ReceiveError::ExceedsMaxBorrows) => break,
+                    Err(e) => return Err(anyhow::anyhow!("receiving episodes: {e:?}")),
+                };
+                busy = true;
+                let header = sample.user_header();
+                let checked = header
+                    .check(MessageKind::Episode, run_id)
+                    .and_then(|()| Ok(EpisodeLayout::from_dims(&header.dims, dims, max_len)?))
+                    .and_then(|layout| layout.validate(sample.payload()).map(|_| layout));
+                match checked {
+                    Ok(layout) => pending.push_back((layout, sample)),
+                    Err(e) => rejections.count(e.reason(), &e),
                 }
-                Err(e) => rejections.count(e.reason(), &e),
             }
+        }
+        while !pending.is_empty() && limiter.can_insert() {
+            let (layout, sample) = pending.pop_front().expect("not empty");
+            let header = sample.user_header();
+            let view = layout.split(sample.payload())?;
+            match buffer.insert(layout, &view, header.sender_id, header.incarnation) {
+                Ok(()) => {
+                    limiter.record_insert(layout.len as u64);
+                    incarnations.insert((header.sender_id, header.incarnation));
+                    *episodes_by_actor.entry(header.sender_id).or_insert(0u64) += 1;
+                    newest_policy_version = newest_policy_version.max(header.model_version);
+                }
+                Err(e) => rejections.count("insert", &e),
+            }
+            busy = true;
         }
         // 2. Keep the prefetch queue full of ready batches, written in place in shared memory.
         while prefetched.len() < rc.prefetch as usize && limiter.can_sample(lc.batch_size as u64) {
@@ -188,6 +205,7 @@ fn run(args: Args) -> Result<()> {
                 recent_success: buffer.recent_success(100),
                 actor_incarnations: incarnations.len() as u32,
                 newest_policy_version,
+                episodes_by_actor: episodes_by_actor.iter().map(|(&a, &n)| (a, n)).collect(),
             };
             status_pub.send(&ControlMessage::Replay(status.clone()))?;
             let fill_median = median(&mut fill_us);

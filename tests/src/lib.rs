@@ -226,6 +226,9 @@ impl Observer {
         loop {
             self.poll();
             if done(&self.last_replay, &self.last_learner) {
+                let waited =
+                    timeout.saturating_sub(deadline.saturating_duration_since(Instant::now()));
+                eprintln!("waited {:.1} s for {what}", waited.as_secs_f32());
                 return;
             }
             assert!(

@@ -35,6 +35,26 @@ fn episodes_batches_and_weights_flow_and_actors_come_and_go() {
     obs.wait_for("the late actor's episodes", WAIT, |r, _| {
         r.actor_incarnations == 2
     });
+    // Both actors are served fairly while the rate limiter throttles inserts: over the next
+    // stretch of the run, the late actor delivers about as many episodes as the first.
+    let count = |r: &protocol::ReplayStatus, id: u64| {
+        r.episodes_by_actor
+            .iter()
+            .find(|e| e.0 == id)
+            .map_or(0, |e| e.1)
+    };
+    let (a0, b0) = (count(&obs.last_replay, 1), count(&obs.last_replay, 2));
+    obs.wait_for("60 more episodes", WAIT, |r, _| {
+        count(r, 1) + count(r, 2) >= a0 + b0 + 60
+    });
+    let (da, db) = (
+        count(&obs.last_replay, 1) - a0,
+        count(&obs.last_replay, 2) - b0,
+    );
+    assert!(
+        db * 3 >= da && da * 3 >= db,
+        "unfair service: actor 1 got {da} episodes, actor 2 {db}"
+    );
 
     // SIGKILL the first actor: the run goes on and nothing stored is lost.
     let before = obs.last_replay.clone();
