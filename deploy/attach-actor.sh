@@ -12,4 +12,4 @@ shift; [ $# -gt 0 ] && shift
 config="runs/$run/config.toml"
 [ -f "$config" ] || { echo "no running cluster named '$run' (missing $config)" >&2; exit 2; }
 cargo build --release --bins --quiet
-exec target/release/actor --config "$config" --run "$run" --id "$id" "$@"
+exec "${CARGO_TARGET_DIR:-target}/release/actor" --config "$config" --run "$run" --id "$id" "$@"

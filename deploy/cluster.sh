@@ -11,4 +11,4 @@ cd "$(dirname "$0")/.."
 config="${1:-deploy/configs/point-u-sac.toml}"
 [ $# -gt 0 ] && shift
 cargo build --release --bins --quiet
-exec target/release/cluster --config "$config" "$@"
+exec "${CARGO_TARGET_DIR:-target}/release/cluster" --config "$config" "$@"

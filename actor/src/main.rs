@@ -166,7 +166,9 @@ fn run(args: Args) -> Result<()> {
         refresh_run_steps(&mut run_steps)?;
         local.refresh(&weights)?;
         let task = env.sample_task(&mut rng);
-        let random = run_steps + own_steps < config.actor.random_steps || local.version.is_none();
+        // The run's step count: what replay holds, or this actor's own if it is further along.
+        let random =
+            run_steps.max(own_steps) < config.actor.random_steps || local.version.is_none();
         let deterministic = config.actor.deterministic;
         let policy = &mut local.policy;
         let mut policy_rng = EnvRng::seed_from_u64(rng.random());

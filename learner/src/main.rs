@@ -135,70 +135,64 @@ fn run(args: Args) -> Result<()> {
     while !stopping(&stop) {
         poll_evals(&evals, &mut eval_csv)?;
         let wait_started = Instant::now();
-        let received = batches.receive().context("receiving batches")?;
-        let Some(sample) = received else {
-            // Re-announce the count now and then: the lossy ack may have been missed.
-            if last_ack_resend.elapsed() > Duration::from_millis(200) {
+        match batches.receive().context("receiving batches")? {
+            None => {
+                // Re-announce the count now and then: the lossy ack may have been missed.
+                if last_ack_resend.elapsed() > Duration::from_millis(200) {
+                    acks.send(&ControlMessage::Consumed {
+                        incarnation,
+                        batches: consumed,
+                    })?;
+                    last_ack_resend = Instant::now();
+                }
+                std::thread::sleep(Duration::from_micros(50));
+                reporter.waited += wait_started.elapsed();
+            }
+            Some(sample) => {
+                let now = protocol::unix_nanos();
+                let header = *sample.user_header();
+                consumed += 1;
+                let checked = header
+                    .check(MessageKind::Batch, run_id)
+                    .and_then(|()| Ok(BatchLayout::from_dims(&header.dims, layout)?))
+                    .and_then(|l| l.validate(sample.payload()));
+                let trained = match checked {
+                    Ok(batch) => {
+                        reporter
+                            .handoff_us
+                            .push(now.saturating_sub(header.sent_unix_ns) as f32 * 1e-3);
+                        if !args.no_train {
+                            metrics = sac.update(&batch);
+                        }
+                        !args.no_train
+                    }
+                    Err(e) => {
+                        let n = rejected.entry(e.reason()).or_default();
+                        *n += 1;
+                        if n.is_power_of_two() {
+                            warn!(reason = e.reason(), count = *n, "rejected batch: {e}");
+                        }
+                        false
+                    }
+                };
+                drop(sample);
                 acks.send(&ControlMessage::Consumed {
                     incarnation,
                     batches: consumed,
                 })?;
-                last_ack_resend = Instant::now();
-            }
-            std::thread::sleep(Duration::from_micros(50));
-            reporter.waited += wait_started.elapsed();
-            reporter.tick(
-                updates,
-                consumed,
-                weight_version,
-                &metrics,
-                rejected.values().sum(),
-            )?;
-            continue;
-        };
-        let now = protocol::unix_nanos();
-        let header = *sample.user_header();
-        consumed += 1;
-        let checked = header
-            .check(MessageKind::Batch, run_id)
-            .and_then(|()| Ok(BatchLayout::from_dims(&header.dims, layout)?))
-            .and_then(|l| l.validate(sample.payload()));
-        match checked {
-            Ok(batch) => {
-                reporter
-                    .handoff_us
-                    .push(now.saturating_sub(header.sent_unix_ns) as f32 * 1e-3);
-                if !args.no_train {
-                    metrics = sac.update(&batch);
+                if trained {
                     updates += 1;
                     reporter.window_updates += 1;
+                    if updates % config.learner.publish_every as u64 == 0 {
+                        weight_version = updates;
+                        publish_weights(&weights, &sac.policy.params, run_id, weight_version)?;
+                    }
+                    let every = config.learner.checkpoint_every;
+                    if every > 0 && updates % every == 0 {
+                        save(&sac, updates)?;
+                    }
                 }
             }
-            Err(e) => {
-                let n = rejected.entry(e.reason()).or_default();
-                *n += 1;
-                if n.is_power_of_two() {
-                    warn!(reason = e.reason(), count = *n, "rejected batch: {e}");
-                }
-            }
-        }
-        drop(sample);
-        acks.send(&ControlMessage::Consumed {
-            incarnation,
-            batches: consumed,
-        })?;
-        if updates > 0
-            && updates % config.learner.publish_every as u64 == 0
-            && weight_version != updates
-        {
-            weight_version = updates;
-            publish_weights(&weights, &sac.policy.params, run_id, weight_version)?;
-        }
-        if config.learner.checkpoint_every > 0
-            && updates > 0
-            && updates % config.learner.checkpoint_every == 0
-        {
-            save(&sac, updates)?;
         }
         reporter.tick(
             updates,
