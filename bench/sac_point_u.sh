@@ -10,6 +10,7 @@ config="${CONFIG:-deploy/configs/point-u-sac.toml}"
 seeds="${SEEDS:-1 2 3}"
 out="${OUT:-docs/results}"
 cargo build --release --bins --quiet
+bin="${CARGO_TARGET_DIR:-target}/release"
 python3 -c "import matplotlib" 2>/dev/null || pip install --quiet matplotlib
 runs=()
 for seed in $seeds; do
@@ -19,8 +20,9 @@ for seed in $seeds; do
   [ -n "${ENV_STEPS:-}" ] && extra+=(--env-steps "$ENV_STEPS")
   echo "== seed $seed: run $run"
   start=$(date +%s)
-  target/release/cluster --config "$config" --run "$run" --run-dir bench-runs --seed "$seed" "${extra[@]}" 2> "bench-runs-$run.log" || { tail -20 "bench-runs-$run.log"; exit 1; }
-  mv "bench-runs-$run.log" "bench-runs/$run/cluster.log"
+  mkdir -p bench-runs
+  "$bin/cluster" --config "$config" --run "$run" --run-dir bench-runs --seed "$seed" "${extra[@]}" 2> "bench-runs/$run.log" || { tail -20 "bench-runs/$run.log"; exit 1; }
+  mv "bench-runs/$run.log" "bench-runs/$run/cluster.log"
   echo "   took $(( $(date +%s) - start )) s"
   runs+=("bench-runs/$run")
 done
