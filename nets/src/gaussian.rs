@@ -130,6 +130,49 @@ impl TanhGaussian {
         }
     }
 
+    /// The general form of [`Self::backward`]: d loss / d output from the partial
+    /// derivatives of a loss that depends on the sample `u` (`d_u`, through every path such
+    /// as the action or a prior density) and directly on the distribution parameters with `u`
+    /// held fixed (`d_mean_at_u`, `d_log_std_at_u`, e.g. from log N(u; mean, std)). All
+    /// `A x B`; overwrites `d_net_out` (`2A x B`).
+    pub fn backward_partials(
+        &self,
+        d_u: &DMatrix<f32>,
+        d_mean_at_u: &DMatrix<f32>,
+        d_log_std_at_u: &DMatrix<f32>,
+        d_net_out: &mut DMatrix<f32>,
+    ) {
+        let a_dim = self.act_dim;
+        let b = self.batch();
+        for m in [d_u, d_mean_at_u, d_log_std_at_u] {
+            assert_eq!(m.shape(), (a_dim, b), "partial derivative shape");
+        }
+        assert_eq!(d_net_out.shape(), (2 * a_dim, b), "d_net_out shape");
+        for j in 0..b {
+            for i in 0..a_dim {
+                // u = mean + std * eps: du/dmean = 1, du/dlog_std = std * eps.
+                let du = d_u[(i, j)];
+                d_net_out[(i, j)] = du + d_mean_at_u[(i, j)];
+                d_net_out[(a_dim + i, j)] = (du * self.std[(i, j)] * self.noise[(i, j)]
+                    + d_log_std_at_u[(i, j)])
+                    * self.clamp_mask[(i, j)];
+            }
+        }
+    }
+
+    /// Per-sample log N(u; mean, std) of the pre-tanh sample (no tanh correction).
+    pub fn pre_tanh_log_prob(&self, out: &mut [f32]) {
+        assert_eq!(out.len(), self.batch(), "output length");
+        for (j, o) in out.iter_mut().enumerate() {
+            let mut lp = 0.0;
+            for i in 0..self.act_dim {
+                let e = self.noise[(i, j)];
+                lp += -0.5 * e * e - self.log_std[(i, j)] - HALF_LN_2PI;
+            }
+            *o = lp;
+        }
+    }
+
     /// Mean over the batch of -log pi (a one-sample entropy estimate).
     pub fn entropy_estimate(&self) -> f32 {
         -self.log_prob.iter().sum::<f32>() / self.batch() as f32
@@ -152,6 +195,64 @@ mod tests {
             -0.5 * ((u - 0.3) / std).powi(2) - std.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln();
         let expected = normal - (1.0 - u.tanh().powi(2) + 1e-6).ln();
         assert!((head.log_prob[0] as f64 - expected).abs() < 1e-4);
+    }
+
+    #[test]
+    fn backward_partials_reduces_to_backward_and_matches_finite_differences() {
+        let mut rng = rng();
+        let (a_dim, b) = (2, 3);
+        let mut head = TanhGaussian::new(a_dim, b);
+        let out = random_matrix(2 * a_dim, b, &mut rng) * 0.5;
+        head.sample(&out, &mut rng);
+        head.noise.apply(|e| *e = e.clamp(-1.5, 1.5));
+        head.sample_with_current_noise(&out);
+        // Loss = sum(R .* u) + sum_j c_j log N(u_j; mean_j, std_j): its partials are
+        // d_u = R - c eps / std, d_mean|u = c eps / std, d_log_std|u = c (eps^2 - 1).
+        let r = random_matrix(a_dim, b, &mut rng);
+        let c = [0.7f32, -0.4, 1.1];
+        let loss = |h: &TanhGaussian| -> f64 {
+            let mut lp = vec![0.0; b];
+            h.pre_tanh_log_prob(&mut lp);
+            let lu: f64 =
+                h.u.iter()
+                    .zip(r.iter())
+                    .map(|(u, r)| (*u as f64) * (*r as f64))
+                    .sum();
+            lu + lp
+                .iter()
+                .zip(&c)
+                .map(|(l, c)| (*l as f64) * (*c as f64))
+                .sum::<f64>()
+        };
+        let mut d_u = r.clone();
+        let mut d_mean = DMatrix::zeros(a_dim, b);
+        let mut d_ls = DMatrix::zeros(a_dim, b);
+        for j in 0..b {
+            for i in 0..a_dim {
+                let e = head.noise[(i, j)];
+                d_u[(i, j)] -= c[j] * e / head.std[(i, j)];
+                d_mean[(i, j)] = c[j] * e / head.std[(i, j)];
+                d_ls[(i, j)] = c[j] * (e * e - 1.0);
+            }
+        }
+        let mut grad = DMatrix::zeros(2 * a_dim, b);
+        head.backward_partials(&d_u, &d_mean, &d_ls, &mut grad);
+        let eps = 1e-3;
+        for k in 0..out.len() {
+            let mut o = out.clone();
+            o[k] += eps;
+            head.sample_with_current_noise(&o);
+            let up = loss(&head);
+            o[k] -= 2.0 * eps;
+            head.sample_with_current_noise(&o);
+            let down = loss(&head);
+            let fd = (up - down) / (2.0 * eps as f64);
+            assert!(
+                (fd - grad[k] as f64).abs() < 3e-3 + 1e-2 * fd.abs(),
+                "output {k}: fd {fd} vs {}",
+                grad[k]
+            );
+        }
     }
 
     #[test]

@@ -14,6 +14,7 @@
 pub mod adam;
 pub mod checkpoint;
 pub mod gaussian;
+pub mod laplace;
 pub mod linalg;
 pub mod mlp;
 pub mod policy;
@@ -21,6 +22,7 @@ pub mod policy;
 pub use adam::Adam;
 pub use checkpoint::{CheckpointError, Tensors};
 pub use gaussian::TanhGaussian;
+pub use laplace::Laplace;
 pub use mlp::{concat_rows, Mlp, MlpWorkspace};
 pub use policy::{critic_sizes, policy_sizes, Policy};
 

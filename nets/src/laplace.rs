@@ -1,0 +1,180 @@
+//! The diagonal Laplace head of the high-level (subgoal) policy pi_H(s_g | s, g) of RIS
+//! (ALGORITHMS.md §1): the network outputs `2D x B`, rows `0..D` the location, rows `D..2D`
+//! the log-scale, clamped to [-20, 2] (zero gradient outside).
+//!
+//!   log p(x) = sum_d [-ln 2 - log_scale_d - |x_d - loc_d| / scale_d]
+
+use nalgebra::DMatrix;
+use rand::Rng;
+
+pub const LOG_SCALE_MIN: f32 = -20.0;
+pub const LOG_SCALE_MAX: f32 = 2.0;
+
+/// Location, clamped log-scale and scale of a batch of diagonal Laplace distributions.
+#[derive(Debug, Clone)]
+pub struct Laplace {
+    dim: usize,
+    pub loc: DMatrix<f32>,
+    pub log_scale: DMatrix<f32>,
+    pub scale: DMatrix<f32>,
+    clamp_mask: DMatrix<f32>,
+}
+
+impl Laplace {
+    pub fn new(dim: usize, batch: usize) -> Self {
+        let z = || DMatrix::zeros(dim, batch);
+        Self {
+            dim,
+            loc: z(),
+            log_scale: z(),
+            scale: z(),
+            clamp_mask: z(),
+        }
+    }
+
+    pub fn batch(&self) -> usize {
+        self.loc.ncols()
+    }
+
+    /// Reads the distribution parameters from the network output.
+    pub fn set(&mut self, net_out: &DMatrix<f32>) {
+        let d = self.dim;
+        assert_eq!(
+            net_out.shape(),
+            (2 * d, self.batch()),
+            "high-level policy output shape"
+        );
+        for j in 0..self.batch() {
+            for i in 0..d {
+                let raw = net_out[(d + i, j)];
+                let ls = raw.clamp(LOG_SCALE_MIN, LOG_SCALE_MAX);
+                self.loc[(i, j)] = net_out[(i, j)];
+                self.log_scale[(i, j)] = ls;
+                self.scale[(i, j)] = ls.exp();
+                self.clamp_mask[(i, j)] = (raw > LOG_SCALE_MIN && raw < LOG_SCALE_MAX) as u8 as f32;
+            }
+        }
+    }
+
+    /// Log-density of column j of `x` under column j of the distribution, per column.
+    pub fn log_prob(&self, x: &DMatrix<f32>, out: &mut [f32]) {
+        assert_eq!(x.shape(), self.loc.shape(), "log_prob input shape");
+        for (j, o) in out.iter_mut().enumerate() {
+            let mut lp = 0.0;
+            for i in 0..self.dim {
+                lp += -std::f32::consts::LN_2
+                    - self.log_scale[(i, j)]
+                    - (x[(i, j)] - self.loc[(i, j)]).abs() / self.scale[(i, j)];
+            }
+            *o = lp;
+        }
+    }
+
+    /// Gradient of `sum_j c_j log p(x_j)` w.r.t. the network output (overwrites `d_net_out`).
+    pub fn log_prob_backward(&self, x: &DMatrix<f32>, c: &[f32], d_net_out: &mut DMatrix<f32>) {
+        let d = self.dim;
+        assert_eq!(d_net_out.shape(), (2 * d, self.batch()), "d_net_out shape");
+        for (j, &cj) in c.iter().enumerate() {
+            for i in 0..d {
+                let diff = x[(i, j)] - self.loc[(i, j)];
+                let inv = 1.0 / self.scale[(i, j)];
+                // d/dloc = sign(x - loc) / scale; d/dlog_scale = |x - loc| / scale - 1.
+                d_net_out[(i, j)] = cj * diff.signum() * inv * (diff != 0.0) as u8 as f32;
+                d_net_out[(d + i, j)] = cj * (diff.abs() * inv - 1.0) * self.clamp_mask[(i, j)];
+            }
+        }
+    }
+
+    /// Writes `samples` draws per column into `out` (`dim x (samples * B)`, draw k of column j
+    /// at column `k * B + j`), by inverting the CDF of uniform noise.
+    pub fn sample_into(&self, samples: usize, rng: &mut impl Rng, out: &mut DMatrix<f32>) {
+        let b = self.batch();
+        assert_eq!(out.shape(), (self.dim, samples * b), "sample buffer shape");
+        for k in 0..samples {
+            for j in 0..b {
+                for i in 0..self.dim {
+                    // u uniform in (-1/2, 1/2): x = loc - scale sign(u) ln(1 - 2|u|).
+                    let u: f32 = rng.random::<f32>() - 0.5;
+                    let t = (1.0 - 2.0 * u.abs()).max(f32::MIN_POSITIVE);
+                    out[(i, k * b + j)] =
+                        self.loc[(i, j)] - self.scale[(i, j)] * u.signum() * t.ln();
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mlp::tests::{random_matrix, rng};
+
+    #[test]
+    fn log_prob_matches_the_closed_form() {
+        let mut l = Laplace::new(2, 1);
+        l.set(&DMatrix::from_column_slice(4, 1, &[0.5, -1.0, 0.3, -0.2]));
+        let x = DMatrix::from_column_slice(2, 1, &[1.0, 0.0]);
+        let mut lp = [0.0];
+        l.log_prob(&x, &mut lp);
+        let one = |x: f64, m: f64, ls: f64| -(2.0f64).ln() - ls - (x - m).abs() / ls.exp();
+        let expected = one(1.0, 0.5, 0.3) + one(0.0, -1.0, -0.2);
+        assert!(
+            (lp[0] as f64 - expected).abs() < 1e-5,
+            "{} vs {expected}",
+            lp[0]
+        );
+    }
+
+    #[test]
+    fn backward_matches_finite_differences() {
+        let mut rng = rng();
+        let (d, b) = (3, 4);
+        let out = random_matrix(2 * d, b, &mut rng);
+        let x = random_matrix(d, b, &mut rng) * 2.0;
+        let c: Vec<f32> = (0..b).map(|j| 0.5 - 0.3 * j as f32).collect();
+        let mut l = Laplace::new(d, b);
+        let loss = |l: &mut Laplace, o: &DMatrix<f32>| -> f64 {
+            l.set(o);
+            let mut lp = vec![0.0; b];
+            l.log_prob(&x, &mut lp);
+            lp.iter()
+                .zip(&c)
+                .map(|(a, b)| (*a as f64) * (*b as f64))
+                .sum()
+        };
+        loss(&mut l, &out);
+        let mut grad = DMatrix::zeros(2 * d, b);
+        l.log_prob_backward(&x, &c, &mut grad);
+        let eps = 1e-3;
+        for k in 0..out.len() {
+            let mut o = out.clone();
+            o[k] += eps;
+            let up = loss(&mut l, &o);
+            o[k] -= 2.0 * eps;
+            let down = loss(&mut l, &o);
+            let fd = (up - down) / (2.0 * eps as f64);
+            assert!(
+                (fd - grad[k] as f64).abs() < 2e-3 + 1e-2 * fd.abs(),
+                "output {k}: fd {fd} vs {}",
+                grad[k]
+            );
+        }
+    }
+
+    #[test]
+    fn samples_have_the_right_location_and_scale() {
+        let mut rng = rng();
+        let mut l = Laplace::new(1, 1);
+        l.set(&DMatrix::from_column_slice(2, 1, &[2.0, (0.5f32).ln()]));
+        let n = 100_000;
+        let mut s = DMatrix::zeros(1, n);
+        l.sample_into(n, &mut rng, &mut s);
+        let mut v: Vec<f32> = s.iter().copied().collect();
+        v.sort_by(|a, b| a.total_cmp(b));
+        let median = v[n / 2];
+        // Mean absolute deviation of a Laplace is its scale.
+        let mad = v.iter().map(|x| (x - 2.0).abs()).sum::<f32>() / n as f32;
+        assert!((median - 2.0).abs() < 0.02, "median {median}");
+        assert!((mad - 0.5).abs() < 0.01, "mean absolute deviation {mad}");
+    }
+}
