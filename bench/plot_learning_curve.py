@@ -7,7 +7,6 @@ import csv
 import os
 import platform
 import statistics
-import subprocess
 from collections import defaultdict
 
 import matplotlib
@@ -21,15 +20,19 @@ ap.add_argument("--name", required=True)
 ap.add_argument("--title", required=True)
 ap.add_argument("--out", required=True)
 ap.add_argument("--command", required=True)
+ap.add_argument("--commit", required=True, help="the code the runs were made with")
 args = ap.parse_args()
 
 rows = []
+interval = None
 for run in args.runs:
     seed = None
     for line in open(os.path.join(run, "config.toml")):
-        if line.strip().startswith("seed"):
+        key = line.split("=")[0].strip()
+        if key == "seed" and seed is None:
             seed = int(line.split("=")[1])
-            break
+        if key == "interval_env_steps":
+            interval = int(line.split("=")[1])
     with open(os.path.join(run, "eval.csv")) as f:
         for r in csv.DictReader(f):
             rows.append({"seed": seed, **r})
@@ -45,7 +48,7 @@ with open(csv_path, "w", newline="") as f:
     w.writerows(rows)
 
 # Evaluations happen at (about) multiples of the eval interval: bucket by that.
-interval = min(int(r["env_steps"]) for r in rows)
+interval = interval or min(int(r["env_steps"]) for r in rows)
 by_metric = {}
 for metric in ["hard_success", "train_goal_success", "hard_final_distance"]:
     buckets = defaultdict(list)
@@ -88,7 +91,7 @@ try:
             break
 except OSError:
     pass
-commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+commit = args.commit
 x, hard, n = final("hard_success")
 _, train, _ = final("train_goal_success")
 with open(os.path.join(args.out, f"{args.name}.md"), "w") as f:

@@ -9,6 +9,7 @@ cd "$(dirname "$0")/.."
 config="${CONFIG:-deploy/configs/point-u-sac.toml}"
 seeds="${SEEDS:-1 2 3}"
 out="${OUT:-docs/results}"
+commit="$(git rev-parse --short HEAD)$(git diff --quiet HEAD || echo '+uncommitted')"
 cargo build --release --bins --quiet
 bin="${CARGO_TARGET_DIR:-target}/release"
 python3 -c "import matplotlib" 2>/dev/null || pip install --quiet matplotlib
@@ -28,4 +29,4 @@ for seed in $seeds; do
 done
 mkdir -p "$out"
 python3 bench/plot_learning_curve.py --name sac_her_point_u --title "SAC + HER, point U-maze" \
-  --out "$out" --command "bench/sac_point_u.sh (SEEDS=\"$seeds\"${ENV_STEPS:+ ENV_STEPS=$ENV_STEPS})" "${runs[@]}"
+  --out "$out" --commit "$commit" --command "bench/sac_point_u.sh (SEEDS=\"$seeds\"${ENV_STEPS:+ ENV_STEPS=$ENV_STEPS})" "${runs[@]}"

@@ -5,7 +5,7 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use learner::Sac;
+use learner::{Agent, Metrics};
 use nets::checkpoint::Tensors;
 use protocol::layout::BatchLayout;
 use protocol::message::{ControlMessage, LearnerStatus, MessageHeader, MessageKind};
@@ -74,28 +74,22 @@ fn run(args: Args) -> Result<()> {
         obs_dim: spec.obs_dim as u32,
         goal_dim: spec.goal_dim as u32,
         act_dim: spec.act_dim as u32,
-        subgoals: 0,
+        subgoals: config.subgoal_candidates(),
     };
-    let mut sac = Sac::new(
-        config.sac.clone(),
-        spec.obs_dim,
-        spec.goal_dim,
-        spec.act_dim,
-        &config.algorithm.hidden,
-        config.run.seed ^ 0x4c45_4152,
-    );
+    let mut agent = Agent::from_config(config, spec.obs_dim, spec.goal_dim, spec.act_dim)
+        .context("building the learner's networks")?;
     let incarnation = protocol::unix_nanos() ^ ((std::process::id() as u64) << 32);
 
     let stop = shutdown_flag()?;
     let transport = Transport::open(&ctx.run, "learner")?;
     let batches = transport.f32_subscriber(Channel::Batches)?;
-    let weights = transport.f32_publisher(Channel::Weights, sac.policy.params.len(), 2)?;
+    let weights = transport.f32_publisher(Channel::Weights, agent.policy_params().len(), 2)?;
     let mut acks = transport.control_publisher(Channel::BatchAcks)?;
     let status_pub = transport.control_publisher(Channel::LearnerStatus)?;
     let evals = transport.control_subscriber(Channel::Eval)?;
     let learner_csv = CsvWriter::create(
         &ctx.run_path.join("learner.csv"),
-        "unix_s,updates,weight_version,critic_loss,actor_loss,alpha,entropy,q_mean,updates_per_s,handoff_us_p50,handoff_us_p90,wait_fraction,rejected",
+        "unix_s,updates,weight_version,critic_loss,actor_loss,alpha,entropy,q_mean,high_loss,kl,updates_per_s,handoff_us_p50,handoff_us_p90,wait_fraction,rejected",
     )?;
     let mut eval_csv = CsvWriter::create(
         &ctx.run_path.join("eval.csv"),
@@ -103,9 +97,9 @@ fn run(args: Args) -> Result<()> {
     )?;
     let run_id = ctx.run.id();
     let checkpoint_path = ctx.run_path.join("learner.safetensors");
-    let save = |sac: &Sac, updates: u64| -> Result<()> {
+    let save = |agent: &Agent, updates: u64| -> Result<()> {
         let mut t = Tensors::default();
-        sac.export(&mut t);
+        agent.export(&mut t);
         t.metadata.insert("updates".into(), updates.to_string());
         t.save(&checkpoint_path)
             .context("writing the learner checkpoint")?;
@@ -113,15 +107,15 @@ fn run(args: Args) -> Result<()> {
     };
 
     let (mut updates, mut consumed, mut weight_version) = (0u64, 0u64, 0u64);
-    publish_weights(&weights, &sac.policy.params, run_id, weight_version)?;
+    publish_weights(&weights, agent.policy_params(), run_id, weight_version)?;
     acks.send(&ControlMessage::Consumed {
         incarnation,
         batches: 0,
     })?;
-    info!(run = %ctx.run, params = sac.policy.params.len(), batch = layout.batch, train = !args.no_train, "learner ready");
+    info!(run = %ctx.run, params = agent.policy_params().len(), batch = layout.batch, train = !args.no_train, "learner ready");
 
     let mut rejected: HashMap<&'static str, u64> = HashMap::new();
-    let mut metrics = learner::SacMetrics::default();
+    let mut metrics = Metrics::default();
     let mut reporter = Reporter {
         status_pub,
         csv: learner_csv,
@@ -162,7 +156,7 @@ fn run(args: Args) -> Result<()> {
                             .handoff_us
                             .push(now.saturating_sub(header.sent_unix_ns) as f32 * 1e-3);
                         if !args.no_train {
-                            metrics = sac.update(&batch);
+                            metrics = agent.update(&batch);
                         }
                         !args.no_train
                     }
@@ -185,11 +179,11 @@ fn run(args: Args) -> Result<()> {
                     reporter.window_updates += 1;
                     if updates % config.learner.publish_every as u64 == 0 {
                         weight_version = updates;
-                        publish_weights(&weights, &sac.policy.params, run_id, weight_version)?;
+                        publish_weights(&weights, agent.policy_params(), run_id, weight_version)?;
                     }
                     let every = config.learner.checkpoint_every;
                     if every > 0 && updates % every == 0 {
-                        save(&sac, updates)?;
+                        save(&agent, updates)?;
                     }
                 }
             }
@@ -203,7 +197,7 @@ fn run(args: Args) -> Result<()> {
         )?;
     }
     poll_evals(&evals, &mut eval_csv)?;
-    save(&sac, updates)?;
+    save(&agent, updates)?;
     info!(
         updates,
         weight_version, "learner stopping; checkpoint written"
@@ -228,7 +222,7 @@ impl Reporter {
         updates: u64,
         consumed: u64,
         weight_version: u64,
-        m: &learner::SacMetrics,
+        m: &Metrics,
         rejected: u64,
     ) -> Result<()> {
         let elapsed = self.window_start.elapsed();
@@ -250,6 +244,8 @@ impl Reporter {
                 alpha: m.alpha,
                 entropy: m.entropy,
                 updates_per_s,
+                high_loss: m.high_loss,
+                kl: m.kl,
             }))?;
         self.csv.row(&[
             format!("{:.3}", protocol::unix_nanos() as f64 * 1e-9),
@@ -260,6 +256,8 @@ impl Reporter {
             format!("{:.5}", m.alpha),
             format!("{:.4}", m.entropy),
             format!("{:.4}", m.q_mean),
+            format!("{:.5}", m.high_loss),
+            format!("{:.5}", m.kl),
             format!("{updates_per_s:.1}"),
             format!("{p50:.1}"),
             format!("{p90:.1}"),

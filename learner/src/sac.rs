@@ -8,6 +8,7 @@
 //!   alpha:   L_alpha = -mean_b log_alpha (log pi(a|s, g) + target_entropy)   (SB3's form)
 //!   targets: Qtarg <- tau Q + (1 - tau) Qtarg
 
+use crate::Metrics;
 use nalgebra::DMatrix;
 use nets::checkpoint::{CheckpointError, Tensors};
 use nets::{
@@ -18,16 +19,6 @@ use protocol::layout::BatchView;
 use rand::SeedableRng;
 
 type Rng = rand_chacha::ChaCha8Rng;
-
-/// Scalars of one update, for logging.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct SacMetrics {
-    pub critic_loss: f32,
-    pub actor_loss: f32,
-    pub alpha: f32,
-    pub entropy: f32,
-    pub q_mean: f32,
-}
 
 /// Per-batch-size buffers; rebuilt only when the batch size changes.
 struct Buffers {
@@ -130,7 +121,7 @@ impl Sac {
     }
 
     /// One SAC iteration on a batch.
-    pub fn update(&mut self, batch: &BatchView) -> SacMetrics {
+    pub fn update(&mut self, batch: &BatchView) -> Metrics {
         let b = batch.reward.len();
         let mut buf = self.buffers(b);
         let (od, gd, ad) = (self.obs_dim, self.goal_dim, self.act_dim);
@@ -203,12 +194,13 @@ impl Sac {
         }
 
         self.buffers = Some(buf);
-        SacMetrics {
+        Metrics {
             critic_loss,
             actor_loss,
             alpha: self.alpha(),
             entropy: -mean_log_prob,
             q_mean: q_sum * 0.5 * inv_b,
+            ..Metrics::default()
         }
     }
 
@@ -420,7 +412,7 @@ mod tests {
         // With done = 1 everywhere the target is exactly r = -1: Q must converge to -1.
         let mut rng = Rng::seed_from_u64(9);
         let mut sac = Sac::new(SacConfig::default(), 2, 2, 2, &[32, 32], 1);
-        let mut last = SacMetrics::default();
+        let mut last = Metrics::default();
         for _ in 0..400 {
             let mut data = random_batch(64, &mut rng);
             layout(64).split_mut(&mut data).unwrap().done.fill(1.0);

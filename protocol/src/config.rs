@@ -32,6 +32,7 @@ pub struct ExperimentConfig {
     pub env: EnvConfig,
     pub algorithm: AlgorithmConfig,
     pub sac: SacConfig,
+    pub ris: RisConfig,
     pub learner: LearnerConfig,
     pub replay: ReplayConfig,
     pub actor: ActorConfig,
@@ -117,6 +118,70 @@ impl Default for AlgorithmConfig {
 pub enum AlgorithmName {
     /// Soft actor-critic with automatic entropy tuning (+ HER relabelling in replay).
     Sac,
+    /// Reinforcement learning with Imagined Subgoals (Chane-Sane et al. 2021).
+    Ris,
+}
+
+/// The baseline of the high-level policy's advantage.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum RisBaseline {
+    /// C at the mean of pi_H(s, g): the reference code.
+    Mean,
+    /// E_{s_g ~ pi_H}[C(s_g)], estimated with `n_subgoals` samples: the paper.
+    Expectation,
+}
+
+/// The action prior the actor's KL term pulls toward.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum RisPrior {
+    /// Mixture of the EMA policy at I subgoals drawn from pi_H (RIS).
+    Subgoals,
+    /// The EMA policy at (s, g) itself, no subgoals (ablation).
+    EmaPolicy,
+    /// Uniform over actions (ablation: SAC without entropy in the critic target).
+    Uniform,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct RisConfig {
+    pub gamma: f32,
+    /// Polyak coefficient of the target critics and of the EMA prior policy.
+    pub tau: f32,
+    /// Weight of the KL to the subgoal prior in the actor loss.
+    pub alpha: f32,
+    /// Temperature of the high-level policy's advantage weights.
+    pub lambda: f32,
+    /// Subgoals I drawn from pi_H per state for the prior mixture.
+    pub n_subgoals: u32,
+    pub critic_lr: f32,
+    pub actor_lr: f32,
+    pub high_lr: f32,
+    /// Floor added inside the log of the prior mixture (1e-16 ant, 1e-4 manipulation).
+    pub prior_eps: f32,
+    pub baseline: RisBaseline,
+    pub prior: RisPrior,
+}
+
+impl Default for RisConfig {
+    fn default() -> Self {
+        // The RIS paper's values (ALGORITHMS.md §2).
+        Self {
+            gamma: 0.99,
+            tau: 0.005,
+            alpha: 0.1,
+            lambda: 0.1,
+            n_subgoals: 10,
+            critic_lr: 1e-3,
+            actor_lr: 1e-3,
+            high_lr: 1e-4,
+            prior_eps: 1e-16,
+            baseline: RisBaseline::Mean,
+            prior: RisPrior::Subgoals,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -287,6 +352,14 @@ impl ExperimentConfig {
         Ok(config)
     }
 
+    /// Subgoal candidates each training batch carries: B for RIS, none otherwise.
+    pub fn subgoal_candidates(&self) -> u32 {
+        match self.algorithm.name {
+            AlgorithmName::Ris => self.learner.batch_size,
+            AlgorithmName::Sac => 0,
+        }
+    }
+
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("config is always serialisable")
     }
@@ -333,6 +406,28 @@ impl ExperimentConfig {
             if !t.is_finite() {
                 return Err(invalid("sac.target_entropy", "must be finite"));
             }
+        }
+        let r = &self.ris;
+        if !(0.0..=1.0).contains(&r.gamma) {
+            return Err(invalid("ris.gamma", "must lie in [0, 1]"));
+        }
+        if !(r.tau > 0.0 && r.tau <= 1.0) {
+            return Err(invalid("ris.tau", "must lie in (0, 1]"));
+        }
+        for (field, v) in [
+            ("ris.alpha", r.alpha),
+            ("ris.lambda", r.lambda),
+            ("ris.critic_lr", r.critic_lr),
+            ("ris.actor_lr", r.actor_lr),
+            ("ris.high_lr", r.high_lr),
+            ("ris.prior_eps", r.prior_eps),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(invalid(field, "must be a positive number"));
+            }
+        }
+        if r.n_subgoals == 0 || r.n_subgoals > 256 {
+            return Err(invalid("ris.n_subgoals", "must lie in 1..=256"));
         }
         let l = &self.learner;
         if l.batch_size == 0 {
@@ -440,6 +535,8 @@ mod tests {
             ("[learner]\nbatch_size = 0\n", "learner.batch_size"),
             ("[run]\nname = \"a b\"\n", "run.name"),
             ("[env]\nstep_size = -1.0\n", "env.step_size"),
+            ("[ris]\nlambda = 0.0\n", "ris.lambda"),
+            ("[ris]\nn_subgoals = 0\n", "ris.n_subgoals"),
         ];
         for (text, field) in cases {
             let err = ExperimentConfig::from_toml(text).unwrap_err();

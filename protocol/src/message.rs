@@ -170,6 +170,9 @@ pub struct LearnerStatus {
     pub alpha: f32,
     pub entropy: f32,
     pub updates_per_s: f32,
+    /// RIS only (NaN otherwise): the high-level policy's loss and the KL to the prior.
+    pub high_loss: f32,
+    pub kl: f32,
 }
 
 /// One evaluation round of an eval actor.

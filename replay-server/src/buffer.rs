@@ -360,6 +360,43 @@ mod tests {
     }
 
     #[test]
+    fn subgoal_candidates_are_stored_states() {
+        let mut buf = EpisodeBuffer::new(100, DIMS, REWARD);
+        insert(&mut buf, 0.0, 10);
+        insert(&mut buf, 50.0, 10);
+        let l = BatchLayout {
+            batch: 64,
+            obs_dim: 2,
+            goal_dim: 2,
+            act_dim: 2,
+            subgoals: 64,
+        };
+        let mut data = vec![0.0; l.payload_len()];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        buf.sample(
+            &HerFractions::default(),
+            &mut rng,
+            l.split_mut(&mut data).unwrap(),
+        );
+        let v = l.split(&data).unwrap();
+        let mut seen = std::collections::HashSet::new();
+        for s in v.subgoals.chunks(2) {
+            // Stored observations: x in 0..10 or 50..60, integral, y = 0.
+            assert!(
+                s[1] == 0.0
+                    && s[0].fract() == 0.0
+                    && ((0.0..10.0).contains(&s[0]) || (50.0..60.0).contains(&s[0])),
+                "{s:?}"
+            );
+            seen.insert(s[0] as i32);
+        }
+        assert!(
+            seen.len() > 10,
+            "candidates should spread over the buffer: {seen:?}"
+        );
+    }
+
+    #[test]
     fn her_fractions_hold_over_many_batches() {
         let mut buf = EpisodeBuffer::new(10_000, DIMS, REWARD);
         for e in 0..50 {

@@ -69,7 +69,7 @@ fn run(args: Args) -> Result<()> {
         obs_dim: dims.obs_dim,
         goal_dim: dims.goal_dim,
         act_dim: dims.act_dim,
-        subgoals: 0,
+        subgoals: ctx.config.subgoal_candidates(),
     };
     let mut buffer = EpisodeBuffer::new(rc.capacity, dims, env.goal_reward());
     let mut limiter = RateLimiter::new(

@@ -1,0 +1,842 @@
+//! Reinforcement learning with Imagined Subgoals (Chane-Sane, Schmid & Laptev, ICML 2021),
+//! as ALGORITHMS.md §2 gives it. One call of [`Ris::update`] is one iteration, in the order
+//! critic -> high-level policy -> actor -> Polyak (critic targets and EMA prior, same tau):
+//!
+//!   critic:  y = r + gamma (1 - done) min_i Qtarg_i(s', a', g),  a' ~ pi(.|s', g)  (no entropy)
+//!            L_Q = 0.5 sum_i mean_b (Q_i(s, a, g) - y)^2
+//!   value:   V(x, y) = min_i Q_i(x, tanh(mean_pi(x, y)), y)
+//!   cost:    C(s_g | s, g) = max(|clip(V(s, s_g), -100, 0)|, |clip(V(s_g, g), -100, 0)|)
+//!   pi_H:    adv = baseline - C(s_g), w = softmax_b(adv / lambda),
+//!            L_H = -mean_b(w_b log pi_H(s_g,b | s_b, g_b)),  s_g = replay's stored states
+//!   actor:   u ~ N(mean, std) reparameterised, a = tanh(u), s_g^i ~ pi_H(.|s, g), i = 1..I,
+//!            log prior(u) = log((1/I) sum_i N(u; mean'(s, s_g^i), std'(s, s_g^i)) + eps)
+//!            L_pi = mean_b(alpha (log N(u; mean, std) - log prior(u)) - min_i Q_i(s, a, g))
+//!
+//! with pi' the EMA of the policy (never stepped by an optimiser). The baseline defaults to C
+//! at the mean of pi_H (the reference code); `baseline = "expectation"` uses the paper's
+//! E_{pi_H}[C] with I samples. The prior density lives in pre-tanh space, where the tanh
+//! Jacobians of policy and prior cancel.
+
+use crate::Metrics;
+use nalgebra::DMatrix;
+use nets::checkpoint::{CheckpointError, Tensors};
+use nets::{
+    concat_rows, critic_sizes, policy_sizes, polyak, Adam, Laplace, Mlp, MlpWorkspace, TanhGaussian,
+};
+use protocol::config::{RisBaseline, RisConfig, RisPrior};
+use protocol::layout::BatchView;
+use rand::SeedableRng;
+
+type Rng = rand_chacha::ChaCha8Rng;
+
+/// C uses values clipped to [-100, 0] (about the horizon of the RIS tasks).
+const VALUE_CLIP: f32 = 100.0;
+const HALF_LN_2PI: f32 = 0.918_938_5;
+
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[error("RIS needs goals in the state space (goal_dim {goal_dim} != obs_dim {obs_dim}): subgoals are states")]
+pub struct GoalSpaceError {
+    pub obs_dim: usize,
+    pub goal_dim: usize,
+}
+
+/// Evaluates V(x, y) for a block of (x, y) pairs with the online actor mean and critics.
+struct ValueBuffers {
+    policy_ws: MlpWorkspace,
+    head: TanhGaussian,
+    critic_ws: [MlpWorkspace; 2],
+    x: DMatrix<f32>,
+    y: DMatrix<f32>,
+    v: Vec<f32>,
+}
+
+/// Per-batch-size buffers, allocated once.
+struct Buffers {
+    batch: usize,
+    // Critic step.
+    policy_ws: MlpWorkspace,
+    head: TanhGaussian,
+    critic_ws: [MlpWorkspace; 2],
+    target_ws: [MlpWorkspace; 2],
+    y: Vec<f32>,
+    d_q: DMatrix<f32>,
+    // High-level step.
+    high_ws: MlpWorkspace,
+    laplace: Laplace,
+    candidates: DMatrix<f32>,
+    baseline_points: DMatrix<f32>,
+    values: ValueBuffers,
+    cost: Vec<f32>,
+    weights: Vec<f32>,
+    log_p: Vec<f32>,
+    d_high_out: DMatrix<f32>,
+    // Actor step.
+    subgoals: DMatrix<f32>,
+    prior_ws: MlpWorkspace,
+    prior_head: TanhGaussian,
+    log_prior: Vec<f32>,
+    log_pi: Vec<f32>,
+    d_action: DMatrix<f32>,
+    d_u: DMatrix<f32>,
+    d_mean: DMatrix<f32>,
+    d_log_std: DMatrix<f32>,
+    d_policy_out: DMatrix<f32>,
+}
+
+pub struct Ris {
+    pub config: RisConfig,
+    dim: usize,
+    act_dim: usize,
+    pub policy: Mlp,
+    /// EMA of the policy: the prior's actor.
+    pub prior: Mlp,
+    /// The high-level policy pi_H(s_g | s, g).
+    pub high: Mlp,
+    pub critics: [Mlp; 2],
+    pub targets: [Mlp; 2],
+    policy_opt: Adam,
+    high_opt: Adam,
+    critic_opts: [Adam; 2],
+    policy_grads: Vec<f32>,
+    high_grads: Vec<f32>,
+    critic_grads: [Vec<f32>; 2],
+    rng: Rng,
+    buffers: Option<Buffers>,
+}
+
+impl Ris {
+    pub fn new(
+        config: RisConfig,
+        obs_dim: usize,
+        goal_dim: usize,
+        act_dim: usize,
+        hidden: &[usize],
+        seed: u64,
+    ) -> Result<Self, GoalSpaceError> {
+        if obs_dim != goal_dim {
+            return Err(GoalSpaceError { obs_dim, goal_dim });
+        }
+        let dim = obs_dim;
+        let mut rng = Rng::seed_from_u64(seed);
+        let policy = Mlp::new(&policy_sizes(dim, dim, act_dim, hidden), &mut rng);
+        let mut high_sizes = vec![2 * dim];
+        high_sizes.extend_from_slice(hidden);
+        high_sizes.push(2 * dim);
+        let high = Mlp::new(&high_sizes, &mut rng);
+        let critic = |rng: &mut Rng| Mlp::new(&critic_sizes(dim, dim, act_dim, hidden), rng);
+        let critics = [critic(&mut rng), critic(&mut rng)];
+        let n_critic = critics[0].params.len();
+        Ok(Self {
+            policy_opt: Adam::new(policy.params.len(), config.actor_lr),
+            high_opt: Adam::new(high.params.len(), config.high_lr),
+            critic_opts: [
+                Adam::new(n_critic, config.critic_lr),
+                Adam::new(n_critic, config.critic_lr),
+            ],
+            policy_grads: vec![0.0; policy.params.len()],
+            high_grads: vec![0.0; high.params.len()],
+            critic_grads: [vec![0.0; n_critic], vec![0.0; n_critic]],
+            prior: policy.clone(),
+            targets: critics.clone(),
+            config,
+            dim,
+            act_dim,
+            policy,
+            high,
+            critics,
+            rng,
+            buffers: None,
+        })
+    }
+
+    fn buffers(&mut self, batch: usize) -> Buffers {
+        if let Some(b) = self.buffers.take() {
+            if b.batch == batch {
+                return b;
+            }
+        }
+        let (d, a) = (self.dim, self.act_dim);
+        let i = self.config.n_subgoals as usize;
+        // V is evaluated on the candidates' two segments and on the baseline's: 2B + 2KB pairs.
+        let k = match self.config.baseline {
+            RisBaseline::Mean => 1,
+            RisBaseline::Expectation => i,
+        };
+        let pairs = 2 * batch + 2 * k * batch;
+        let z = DMatrix::zeros;
+        Buffers {
+            batch,
+            policy_ws: self.policy.workspace(batch),
+            head: TanhGaussian::new(a, batch),
+            critic_ws: [
+                self.critics[0].workspace(batch),
+                self.critics[1].workspace(batch),
+            ],
+            target_ws: [
+                self.targets[0].workspace(batch),
+                self.targets[1].workspace(batch),
+            ],
+            y: vec![0.0; batch],
+            d_q: z(1, batch),
+            high_ws: self.high.workspace(batch),
+            laplace: Laplace::new(d, batch),
+            candidates: z(d, batch),
+            baseline_points: z(d, k * batch),
+            values: ValueBuffers {
+                policy_ws: self.policy.workspace(pairs),
+                head: TanhGaussian::new(a, pairs),
+                critic_ws: [
+                    self.critics[0].workspace(pairs),
+                    self.critics[1].workspace(pairs),
+                ],
+                x: z(d, pairs),
+                y: z(d, pairs),
+                v: vec![0.0; pairs],
+            },
+            cost: vec![0.0; batch],
+            weights: vec![0.0; batch],
+            log_p: vec![0.0; batch],
+            d_high_out: z(2 * d, batch),
+            subgoals: z(d, i * batch),
+            prior_ws: self.prior.workspace(i * batch),
+            prior_head: TanhGaussian::new(a, i * batch),
+            log_prior: vec![0.0; batch],
+            log_pi: vec![0.0; batch],
+            d_action: z(a, batch),
+            d_u: z(a, batch),
+            d_mean: z(a, batch),
+            d_log_std: z(a, batch),
+            d_policy_out: z(2 * a, batch),
+        }
+    }
+
+    /// One RIS iteration on a batch that carries subgoal candidates (B stored states).
+    pub fn update(&mut self, batch: &BatchView) -> Metrics {
+        let b = batch.reward.len();
+        assert_eq!(
+            batch.subgoals.len(),
+            b * self.dim,
+            "RIS batches carry B subgoal candidates"
+        );
+        let mut buf = self.buffers(b);
+        let (critic_loss, q_mean) = self.critic_step(batch, &mut buf);
+        let high_loss = self.high_level_step(batch, &mut buf);
+        buf.head.draw_noise(&mut self.rng);
+        let (actor_loss, kl) = self.actor_loss_and_grad(batch, &mut buf, true);
+        self.policy_opt
+            .step(&mut self.policy.params, &self.policy_grads);
+        for (target, critic) in self.targets.iter_mut().zip(&self.critics) {
+            polyak(&mut target.params, &critic.params, self.config.tau);
+        }
+        polyak(&mut self.prior.params, &self.policy.params, self.config.tau);
+        let mut log_pi = std::mem::take(&mut buf.log_pi);
+        buf.head.pre_tanh_log_prob(&mut log_pi);
+        let entropy = -log_pi.iter().sum::<f32>() / b as f32;
+        buf.log_pi = log_pi;
+        self.buffers = Some(buf);
+        Metrics {
+            critic_loss,
+            actor_loss,
+            alpha: self.config.alpha,
+            entropy,
+            q_mean,
+            high_loss,
+            kl,
+        }
+    }
+
+    fn critic_step(&mut self, batch: &BatchView, buf: &mut Buffers) -> (f32, f32) {
+        let (d, a) = (self.dim, self.act_dim);
+        let b = buf.batch;
+        let inv_b = 1.0 / b as f32;
+        concat_rows(
+            buf.policy_ws.input_mut(),
+            &[(batch.next_obs, d), (batch.goal, d)],
+        );
+        self.policy.forward(&mut buf.policy_ws);
+        buf.head.sample(buf.policy_ws.output(), &mut self.rng);
+        for (target, ws) in self.targets.iter().zip(buf.target_ws.iter_mut()) {
+            concat_rows(
+                ws.input_mut(),
+                &[
+                    (batch.next_obs, d),
+                    (buf.head.action.as_slice(), a),
+                    (batch.goal, d),
+                ],
+            );
+            target.forward(ws);
+        }
+        let (t1, t2) = (
+            buf.target_ws[0].output().as_slice(),
+            buf.target_ws[1].output().as_slice(),
+        );
+        for j in 0..b {
+            buf.y[j] =
+                batch.reward[j] + self.config.gamma * (1.0 - batch.done[j]) * t1[j].min(t2[j]);
+        }
+        let (mut loss, mut q_sum) = (0.0, 0.0);
+        for i in 0..2 {
+            let ws = &mut buf.critic_ws[i];
+            concat_rows(
+                ws.input_mut(),
+                &[(batch.obs, d), (batch.action, a), (batch.goal, d)],
+            );
+            self.critics[i].forward(ws);
+            for (j, (&q, dq)) in ws.output().iter().zip(buf.d_q.iter_mut()).enumerate() {
+                let err = q - buf.y[j];
+                loss += 0.5 * err * err * inv_b;
+                q_sum += q;
+                *dq = err * inv_b;
+            }
+            self.critic_grads[i].fill(0.0);
+            self.critics[i].backward(ws, &buf.d_q, Some(&mut self.critic_grads[i]), false);
+            self.critic_opts[i].step(&mut self.critics[i].params, &self.critic_grads[i]);
+        }
+        (loss, 0.5 * q_sum * inv_b)
+    }
+
+    /// V(x_k, y_k) for every column k of `vb.x`, `vb.y` into `vb.v`.
+    fn values(&self, vb: &mut ValueBuffers) {
+        let (d, a) = (self.dim, self.act_dim);
+        concat_rows(
+            vb.policy_ws.input_mut(),
+            &[(vb.x.as_slice(), d), (vb.y.as_slice(), d)],
+        );
+        self.policy.forward(&mut vb.policy_ws);
+        vb.head.deterministic(vb.policy_ws.output());
+        for (critic, ws) in self.critics.iter().zip(vb.critic_ws.iter_mut()) {
+            concat_rows(
+                ws.input_mut(),
+                &[
+                    (vb.x.as_slice(), d),
+                    (vb.head.action.as_slice(), a),
+                    (vb.y.as_slice(), d),
+                ],
+            );
+            critic.forward(ws);
+        }
+        let (q1, q2) = (
+            vb.critic_ws[0].output().as_slice(),
+            vb.critic_ws[1].output().as_slice(),
+        );
+        for ((v, a), b) in vb.v.iter_mut().zip(q1).zip(q2) {
+            *v = a.min(*b);
+        }
+    }
+
+    /// Advantage-weighted regression of pi_H toward cheap subgoal candidates. Returns L_H.
+    fn high_level_step(&mut self, batch: &BatchView, buf: &mut Buffers) -> f32 {
+        let d = self.dim;
+        let b = buf.batch;
+        concat_rows(buf.high_ws.input_mut(), &[(batch.obs, d), (batch.goal, d)]);
+        self.high.forward(&mut buf.high_ws);
+        buf.laplace.set(buf.high_ws.output());
+        buf.candidates
+            .as_mut_slice()
+            .copy_from_slice(batch.subgoals);
+        let k = buf.baseline_points.ncols() / b;
+        match self.config.baseline {
+            RisBaseline::Mean => buf.baseline_points.copy_from(&buf.laplace.loc),
+            RisBaseline::Expectation => {
+                buf.laplace
+                    .sample_into(k, &mut self.rng, &mut buf.baseline_points)
+            }
+        }
+        // Pairs: (s, s_g) | (s_g, g) | (s, p_k) | (p_k, g), with p the baseline points.
+        let vb = &mut buf.values;
+        let candidates = buf.candidates.as_slice();
+        let points = buf.baseline_points.as_slice();
+        for j in 0..b {
+            set_column(&mut vb.x, j, row(batch.obs, j, d));
+            set_column(&mut vb.y, j, row(candidates, j, d));
+            set_column(&mut vb.x, b + j, row(candidates, j, d));
+            set_column(&mut vb.y, b + j, row(batch.goal, j, d));
+        }
+        for c in 0..k * b {
+            let j = c % b;
+            set_column(&mut vb.x, 2 * b + c, row(batch.obs, j, d));
+            set_column(&mut vb.y, 2 * b + c, row(points, c, d));
+            set_column(&mut vb.x, 2 * b + k * b + c, row(points, c, d));
+            set_column(&mut vb.y, 2 * b + k * b + c, row(batch.goal, j, d));
+        }
+        self.values(vb);
+        let cost = |v1: f32, v2: f32| {
+            v1.clamp(-VALUE_CLIP, 0.0)
+                .abs()
+                .max(v2.clamp(-VALUE_CLIP, 0.0).abs())
+        };
+        let v = &vb.v;
+        for j in 0..b {
+            buf.cost[j] = cost(v[j], v[b + j]);
+            // Baseline per (s, g): C at the mean of pi_H, or its mean over k samples of pi_H.
+            buf.weights[j] = (0..k)
+                .map(|s| cost(v[2 * b + s * b + j], v[2 * b + k * b + s * b + j]))
+                .sum::<f32>()
+                / k as f32;
+        }
+        advantage_weights(&buf.cost, self.config.lambda, &mut buf.weights);
+        // L_H = -(1/B) sum_b w_b log pi_H(s_g,b): coefficient of each log-likelihood -w_b / B.
+        buf.laplace.log_prob(&buf.candidates, &mut buf.log_p);
+        let loss = -buf
+            .log_p
+            .iter()
+            .zip(&buf.weights)
+            .map(|(l, w)| l * w)
+            .sum::<f32>()
+            / b as f32;
+        for w in buf.weights.iter_mut() {
+            *w = -*w / b as f32;
+        }
+        buf.laplace
+            .log_prob_backward(&buf.candidates, &buf.weights, &mut buf.d_high_out);
+        self.high_grads.fill(0.0);
+        self.high.backward(
+            &mut buf.high_ws,
+            &buf.d_high_out,
+            Some(&mut self.high_grads),
+            false,
+        );
+        self.high_opt.step(&mut self.high.params, &self.high_grads);
+        loss
+    }
+
+    /// Actor loss at the noise in `buf.head.noise`, its gradient left in `policy_grads`.
+    /// With `draw_subgoals` the I subgoals are drawn afresh from pi_H; otherwise the ones of
+    /// the last call are reused (finite-difference tests hold them fixed). Returns (L_pi, KL).
+    fn actor_loss_and_grad(
+        &mut self,
+        batch: &BatchView,
+        buf: &mut Buffers,
+        draw_subgoals: bool,
+    ) -> (f32, f32) {
+        let (d, a) = (self.dim, self.act_dim);
+        let b = buf.batch;
+        let inv_b = 1.0 / b as f32;
+        let alpha = self.config.alpha;
+        let n_sub = self.config.n_subgoals as usize;
+        concat_rows(
+            buf.policy_ws.input_mut(),
+            &[(batch.obs, d), (batch.goal, d)],
+        );
+        self.policy.forward(&mut buf.policy_ws);
+        buf.head.sample_with_current_noise(buf.policy_ws.output());
+
+        // The prior's components, without gradient: pi'(.|s, s_g^i) at subgoals from pi_H.
+        buf.d_u.fill(0.0);
+        match self.config.prior {
+            RisPrior::Subgoals | RisPrior::EmaPolicy => {
+                let components = if self.config.prior == RisPrior::Subgoals {
+                    n_sub
+                } else {
+                    1
+                };
+                if draw_subgoals {
+                    if self.config.prior == RisPrior::Subgoals {
+                        concat_rows(buf.high_ws.input_mut(), &[(batch.obs, d), (batch.goal, d)]);
+                        self.high.forward(&mut buf.high_ws);
+                        buf.laplace.set(buf.high_ws.output());
+                        buf.laplace
+                            .sample_into(n_sub, &mut self.rng, &mut buf.subgoals);
+                    } else {
+                        for c in 0..n_sub * b {
+                            let j = c % b;
+                            set_column(&mut buf.subgoals, c, &batch.goal[j * d..(j + 1) * d]);
+                        }
+                    }
+                    let input = buf.prior_ws.input_mut().as_mut_slice();
+                    for (c, col) in input.chunks_exact_mut(2 * d).enumerate() {
+                        let j = c % b;
+                        col[..d].copy_from_slice(&batch.obs[j * d..(j + 1) * d]);
+                        col[d..].copy_from_slice(&buf.subgoals.as_slice()[c * d..(c + 1) * d]);
+                    }
+                    self.prior.forward(&mut buf.prior_ws);
+                    buf.prior_head.deterministic(buf.prior_ws.output());
+                }
+                // log prior(u_j) = log((1/m) sum_i exp(l_ij) + eps), l_ij = log N(u_j; mean'_ij, std'_ij);
+                // d/du = sum_i r_ij (-(u - mean'_ij) / std'_ij^2), r_ij = exp(l_ij) / (sum exp(l) + m eps).
+                let ph = &buf.prior_head;
+                let mut l = vec![0.0f32; components];
+                for j in 0..b {
+                    for (i, li) in l.iter_mut().enumerate() {
+                        let c = i * b + j;
+                        let mut s = 0.0;
+                        for k in 0..a {
+                            let z = (buf.head.u[(k, j)] - ph.mean[(k, c)]) / ph.std[(k, c)];
+                            s += -0.5 * z * z - ph.log_std[(k, c)] - HALF_LN_2PI;
+                        }
+                        *li = s;
+                    }
+                    let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let sum: f32 = l.iter().map(|&li| (li - max).exp()).sum();
+                    let floor = (components as f32 * self.config.prior_eps).ln() - max;
+                    // log(sum exp(l) + m eps) - log m, computed around the largest term.
+                    let log_total = max + log_add_exp(sum.ln(), floor);
+                    buf.log_prior[j] = log_total - (components as f32).ln();
+                    for (i, &li) in l.iter().enumerate() {
+                        let r = (li - log_total).exp();
+                        let c = i * b + j;
+                        for k in 0..a {
+                            let std = ph.std[(k, c)];
+                            buf.d_u[(k, j)] -= alpha
+                                * inv_b
+                                * r
+                                * (-(buf.head.u[(k, j)] - ph.mean[(k, c)]) / (std * std));
+                        }
+                    }
+                }
+            }
+            RisPrior::Uniform => {
+                // a ~ U[-1, 1]^A seen in u-space: log p(u) = sum_k [-ln 2 + ln(1 - tanh(u_k)^2)].
+                for j in 0..b {
+                    let mut lp = 0.0;
+                    for k in 0..a {
+                        let t = buf.head.action[(k, j)];
+                        lp += -std::f32::consts::LN_2 + (1.0 - t * t + 1e-6).ln();
+                        buf.d_u[(k, j)] -=
+                            alpha * inv_b * (-2.0 * t * (1.0 - t * t) / (1.0 - t * t + 1e-6));
+                    }
+                    buf.log_prior[j] = lp;
+                }
+            }
+        }
+
+        // The policy's own log N(u; mean, std): d/du = -eps/std, d/dmean|u = eps/std,
+        // d/dlog_std|u = eps^2 - 1.
+        buf.head.pre_tanh_log_prob(&mut buf.log_pi);
+        for j in 0..b {
+            for k in 0..a {
+                let (e, std) = (buf.head.noise[(k, j)], buf.head.std[(k, j)]);
+                buf.d_u[(k, j)] += alpha * inv_b * (-e / std);
+                buf.d_mean[(k, j)] = alpha * inv_b * (e / std);
+                buf.d_log_std[(k, j)] = alpha * inv_b * (e * e - 1.0);
+            }
+        }
+
+        // - min_i Q_i(s, tanh(u), g): gradient to the action through the smaller critic.
+        for (critic, ws) in self.critics.iter().zip(buf.critic_ws.iter_mut()) {
+            concat_rows(
+                ws.input_mut(),
+                &[
+                    (batch.obs, d),
+                    (buf.head.action.as_slice(), a),
+                    (batch.goal, d),
+                ],
+            );
+            critic.forward(ws);
+        }
+        let mut q_min_sum = 0.0;
+        buf.d_action.fill(0.0);
+        for i in 0..2 {
+            let (qi, qo) = (
+                buf.critic_ws[i].output().as_slice(),
+                buf.critic_ws[1 - i].output().as_slice(),
+            );
+            for j in 0..b {
+                let is_min = if i == 0 {
+                    qi[j] <= qo[j]
+                } else {
+                    qi[j] < qo[j]
+                };
+                buf.d_q[j] = if is_min { -inv_b } else { 0.0 };
+                if is_min {
+                    q_min_sum += qi[j];
+                }
+            }
+            self.critics[i].backward(&mut buf.critic_ws[i], &buf.d_q, None, true);
+            let dx = buf.critic_ws[i].input_grad();
+            for j in 0..b {
+                for k in 0..a {
+                    buf.d_action[(k, j)] += dx[(d + k, j)];
+                }
+            }
+        }
+        for j in 0..b {
+            for k in 0..a {
+                let t = buf.head.action[(k, j)];
+                buf.d_u[(k, j)] += buf.d_action[(k, j)] * (1.0 - t * t);
+            }
+        }
+        buf.head
+            .backward_partials(&buf.d_u, &buf.d_mean, &buf.d_log_std, &mut buf.d_policy_out);
+        self.policy_grads.fill(0.0);
+        self.policy.backward(
+            &mut buf.policy_ws,
+            &buf.d_policy_out,
+            Some(&mut self.policy_grads),
+            false,
+        );
+
+        let kl = buf
+            .log_pi
+            .iter()
+            .zip(&buf.log_prior)
+            .map(|(p, q)| p - q)
+            .sum::<f32>()
+            * inv_b;
+        (alpha * kl - q_min_sum * inv_b, kl)
+    }
+
+    /// Every network as named tensors (PyTorch layout).
+    pub fn export(&self, out: &mut Tensors) {
+        self.policy.export("policy", out);
+        self.prior.export("policy_ema", out);
+        self.high.export("high_policy", out);
+        for i in 0..2 {
+            self.critics[i].export(&format!("critic{}", i + 1), out);
+            self.targets[i].export(&format!("critic{}_target", i + 1), out);
+        }
+    }
+
+    pub fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
+        self.policy.import("policy", tensors)?;
+        self.prior.import("policy_ema", tensors)?;
+        self.high.import("high_policy", tensors)?;
+        for i in 0..2 {
+            self.critics[i].import(&format!("critic{}", i + 1), tensors)?;
+            self.targets[i].import(&format!("critic{}_target", i + 1), tensors)?;
+        }
+        Ok(())
+    }
+
+    /// The deterministic subgoal (location of pi_H) for each column of (s, g).
+    pub fn predict_subgoals(&self, obs: &[f32], goal: &[f32]) -> Vec<f32> {
+        let b = obs.len() / self.dim;
+        let mut ws = self.high.workspace(b);
+        concat_rows(ws.input_mut(), &[(obs, self.dim), (goal, self.dim)]);
+        self.high.forward(&mut ws);
+        let mut l = Laplace::new(self.dim, b);
+        l.set(ws.output());
+        l.loc.as_slice().to_vec()
+    }
+}
+
+/// Row j of a row-major matrix with rows of `d` values.
+fn row(m: &[f32], j: usize, d: usize) -> &[f32] {
+    &m[j * d..(j + 1) * d]
+}
+
+fn set_column(m: &mut DMatrix<f32>, c: usize, values: &[f32]) {
+    let rows = m.nrows();
+    m.as_mut_slice()[c * rows..(c + 1) * rows].copy_from_slice(values);
+}
+
+fn log_add_exp(a: f32, b: f32) -> f32 {
+    let m = a.max(b);
+    if m == f32::NEG_INFINITY {
+        return m;
+    }
+    m + ((a - m).exp() + (b - m).exp()).ln()
+}
+
+/// Turns per-sample baselines into the high-level policy's weights, in place:
+/// w = softmax_b((baseline_b - cost_b) / lambda). They sum to 1 and favour cheap candidates.
+pub fn advantage_weights(cost: &[f32], lambda: f32, baseline_then_weights: &mut [f32]) {
+    for (w, c) in baseline_then_weights.iter_mut().zip(cost) {
+        *w = (*w - c) / lambda;
+    }
+    softmax_in_place(baseline_then_weights);
+}
+
+/// Softmax over the whole slice, in place (max-subtracted).
+pub fn softmax_in_place(x: &mut [f32]) {
+    let max = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mut sum = 0.0;
+    for v in x.iter_mut() {
+        *v = (*v - max).exp();
+        sum += *v;
+    }
+    for v in x.iter_mut() {
+        *v /= sum;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::layout::BatchLayout;
+    use rand::Rng as _;
+
+    const D: usize = 2;
+
+    fn layout(b: u32) -> BatchLayout {
+        BatchLayout {
+            batch: b,
+            obs_dim: D as u32,
+            goal_dim: D as u32,
+            act_dim: 2,
+            subgoals: b,
+        }
+    }
+
+    fn random_batch(b: u32, rng: &mut Rng) -> Vec<f32> {
+        let l = layout(b);
+        let mut data = vec![0.0; l.payload_len()];
+        let v = l.split_mut(&mut data).unwrap();
+        for x in v
+            .obs
+            .iter_mut()
+            .chain(v.next_obs.iter_mut())
+            .chain(v.goal.iter_mut())
+            .chain(v.subgoals.iter_mut())
+        {
+            *x = rng.random_range(-3.0..3.0);
+        }
+        for x in v.action.iter_mut() {
+            *x = rng.random_range(-1.0..1.0);
+        }
+        v.reward.fill(-1.0);
+        data
+    }
+
+    fn ris(prior: RisPrior) -> Ris {
+        let config = RisConfig {
+            prior,
+            n_subgoals: 4,
+            ..RisConfig::default()
+        };
+        Ris::new(config, D, D, 2, &[16, 16], 3).unwrap()
+    }
+
+    #[test]
+    fn goals_must_live_in_the_state_space() {
+        assert!(Ris::new(RisConfig::default(), 4, 2, 2, &[8], 0).is_err());
+    }
+
+    #[test]
+    fn weights_sum_to_one_and_favour_cheaper_candidates() {
+        let cost = [10.0, 2.0, 5.0, 5.0];
+        let mut w = [5.0; 4];
+        advantage_weights(&cost, 1.0, &mut w);
+        assert!((w.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+        assert!(w[1] > w[2] && w[2] > w[0]);
+        assert_eq!(w[2], w[3]);
+        // A lower temperature concentrates the weights on the cheapest candidate.
+        let mut sharp = [5.0; 4];
+        advantage_weights(&cost, 0.1, &mut sharp);
+        assert!(sharp[1] > 0.999);
+    }
+
+    #[test]
+    fn kl_is_zero_when_the_prior_is_the_policy() {
+        // The EMA prior starts equal to the policy; at (s, g) it is the same distribution.
+        let mut rng = Rng::seed_from_u64(1);
+        let data = random_batch(16, &mut rng);
+        let batch = layout(16).split(&data).unwrap();
+        let mut r = ris(RisPrior::EmaPolicy);
+        let mut buf = r.buffers(16);
+        buf.head.draw_noise(&mut rng);
+        let (_, kl) = r.actor_loss_and_grad(&batch, &mut buf, true);
+        assert!(kl.abs() < 1e-5, "KL to itself is {kl}");
+        // With subgoals in place of g the prior differs, and the estimate moves away from 0.
+        let mut r = ris(RisPrior::Subgoals);
+        let mut buf = r.buffers(16);
+        buf.head.draw_noise(&mut rng);
+        let (_, kl) = r.actor_loss_and_grad(&batch, &mut buf, true);
+        assert!(kl.abs() > 1e-3, "KL to a different prior is {kl}");
+    }
+
+    #[test]
+    fn actor_gradient_matches_finite_differences_for_every_prior() {
+        for prior in [RisPrior::Subgoals, RisPrior::EmaPolicy, RisPrior::Uniform] {
+            let mut rng = Rng::seed_from_u64(2);
+            let data = random_batch(6, &mut rng);
+            let batch = layout(6).split(&data).unwrap();
+            let mut r = ris(prior);
+            // Make the prior differ from the policy so its gradient matters.
+            for p in r.prior.params.iter_mut() {
+                *p += rng.random_range(-0.2..0.2);
+            }
+            let mut buf = r.buffers(6);
+            buf.head.draw_noise(&mut rng);
+            buf.head.noise.apply(|e| *e = e.clamp(-1.5, 1.5));
+            r.actor_loss_and_grad(&batch, &mut buf, true);
+            let grad = r.policy_grads.clone();
+            let eps = 1e-3;
+            for (i, &g) in grad.iter().enumerate() {
+                let orig = r.policy.params[i];
+                r.policy.params[i] = orig + eps;
+                let up = r.actor_loss_and_grad(&batch, &mut buf, false).0 as f64;
+                r.policy.params[i] = orig - eps;
+                let down = r.actor_loss_and_grad(&batch, &mut buf, false).0 as f64;
+                r.policy.params[i] = orig;
+                let fd = (up - down) / (2.0 * eps as f64);
+                assert!(
+                    (fd - g as f64).abs() < 2e-3 + 2e-2 * fd.abs(),
+                    "{prior:?} param {i}: fd {fd} vs backward {g}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn with_equal_costs_the_high_level_policy_fits_the_candidates() {
+        // A zero critic gives V = 0, so every candidate costs the same: the weights are
+        // uniform, the weighted likelihood is plain maximum likelihood, and pi_H's location
+        // moves to the candidates' centre (the median, for a Laplace).
+        let mut rng = Rng::seed_from_u64(5);
+        let mut r = Ris::new(
+            RisConfig {
+                high_lr: 1e-3,
+                ..RisConfig::default()
+            },
+            D,
+            D,
+            2,
+            &[32, 32],
+            4,
+        )
+        .unwrap();
+        for c in r.critics.iter_mut() {
+            c.params.fill(0.0);
+        }
+        let l = layout(128);
+        let mut data = random_batch(128, &mut rng);
+        {
+            let v = l.split_mut(&mut data).unwrap();
+            for j in 0..128 {
+                v.obs[2 * j] = 0.0;
+                v.obs[2 * j + 1] = 0.0;
+                v.goal[2 * j] = 4.0;
+                v.goal[2 * j + 1] = 0.0;
+            }
+        }
+        let batch = l.split(&data).unwrap();
+        let mut buf = r.buffers(128);
+        for _ in 0..300 {
+            r.high_level_step(&batch, &mut buf);
+        }
+        // `weights` holds the log-likelihood coefficients -w_b / B after a step.
+        let uniform_weights = buf
+            .weights
+            .iter()
+            .all(|w| (w + 1.0 / 128.0 / 128.0).abs() < 1e-6);
+        assert!(uniform_weights, "equal costs must give equal weights");
+        let sub = r.predict_subgoals(&batch.obs[..2], &batch.goal[..2]);
+        let centre: f32 = batch.subgoals.chunks(2).map(|s| s[0]).sum::<f32>() / 128.0;
+        assert!(
+            (sub[0] - centre).abs() < 0.6,
+            "predicted {sub:?}, candidates centred at {centre}"
+        );
+    }
+
+    #[test]
+    fn update_runs_and_reports_finite_metrics() {
+        let mut rng = Rng::seed_from_u64(6);
+        let mut r = ris(RisPrior::Subgoals);
+        for _ in 0..20 {
+            let data = random_batch(32, &mut rng);
+            let m = r.update(&layout(32).split(&data).unwrap());
+            for (name, v) in [
+                ("critic", m.critic_loss),
+                ("actor", m.actor_loss),
+                ("high", m.high_loss),
+                ("kl", m.kl),
+                ("q", m.q_mean),
+            ] {
+                assert!(v.is_finite(), "{name} loss is {v}");
+            }
+        }
+        // The EMA prior trails the policy: it moved, but less than the policy.
+        assert_ne!(r.prior.params, r.policy.params);
+    }
+}
