@@ -140,6 +140,23 @@ impl Raster {
     }
 }
 
+impl Raster {
+    /// The point halfway along the shortest free path from `a` to `b` (the oracle subgoal
+    /// of the RIS paper's Figure 4), or `None` when there is no path.
+    pub fn midpoint(&self, a: [f32; 2], b: [f32; 2]) -> Option<[f32; 2]> {
+        let (len, path) = self.shortest_path(a, b)?;
+        let mut walked = 0.0;
+        for w in path.windows(2) {
+            let step = ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt();
+            if walked + step >= 0.5 * len {
+                return Some(w[1]);
+            }
+            walked += step;
+        }
+        path.last().copied()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -152,6 +169,16 @@ mod tests {
         let (len, path) = r.shortest_path([-2.125, 0.125], [-2.125, 5.125]).unwrap();
         assert!((len - 5.0).abs() < 1e-4, "{len}");
         assert_eq!(path.len(), 21);
+    }
+
+    #[test]
+    fn the_midpoint_of_the_u_maze_hard_test_is_in_the_passage() {
+        let u = Maze::resolve("U").unwrap();
+        let r = Raster::new(&u);
+        let m = r.midpoint([-2.25, 7.5], [2.25, 7.5]).unwrap();
+        // Halfway around the wall: at the bottom passage, near x = 0.
+        assert!(m[1] < -6.0 && m[0].abs() < 1.0, "{m:?}");
+        assert!(u.is_free(m));
     }
 
     #[test]

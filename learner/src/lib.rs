@@ -1,6 +1,7 @@
 //! The learner role: update rules as plain functions of (networks, batch), and the loop that
 //! feeds them from the replay server and publishes policy weights.
 
+pub mod probe;
 pub mod ris;
 pub mod sac;
 
@@ -57,6 +58,13 @@ impl Agent {
         match self {
             Agent::Sac(a) => a.export(out),
             Agent::Ris(a) => a.export(out),
+        }
+    }
+
+    pub fn as_ris(&self) -> Option<&Ris> {
+        match self {
+            Agent::Ris(a) => Some(a),
+            Agent::Sac(_) => None,
         }
     }
 }

@@ -5,6 +5,7 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use learner::probe::{SubgoalProbe, SubgoalQuality};
 use learner::{Agent, Metrics};
 use nets::checkpoint::Tensors;
 use protocol::layout::BatchLayout;
@@ -78,6 +79,15 @@ fn run(args: Args) -> Result<()> {
     };
     let mut agent = Agent::from_config(config, spec.obs_dim, spec.goal_dim, spec.act_dim)
         .context("building the learner's networks")?;
+    // Figure 4's subgoal metric, for RIS on point mazes.
+    let probe = match (&agent, config.env.kind) {
+        (Agent::Ris(_), protocol::config::EnvKind::PointMaze) => {
+            let maze = envs::Maze::resolve(&config.env.maze)
+                .context("loading the maze for the subgoal probe")?;
+            Some(SubgoalProbe::new(&maze, 64, config.run.seed))
+        }
+        _ => None,
+    };
     let incarnation = protocol::unix_nanos() ^ ((std::process::id() as u64) << 32);
 
     let stop = shutdown_flag()?;
@@ -89,7 +99,7 @@ fn run(args: Args) -> Result<()> {
     let evals = transport.control_subscriber(Channel::Eval)?;
     let learner_csv = CsvWriter::create(
         &ctx.run_path.join("learner.csv"),
-        "unix_s,updates,weight_version,critic_loss,actor_loss,alpha,entropy,q_mean,high_loss,kl,updates_per_s,handoff_us_p50,handoff_us_p90,wait_fraction,rejected",
+        "unix_s,updates,weight_version,critic_loss,actor_loss,alpha,entropy,q_mean,high_loss,kl,subgoal_error,subgoal_in_bounds,updates_per_s,handoff_us_p50,handoff_us_p90,wait_fraction,rejected",
     )?;
     let mut eval_csv = CsvWriter::create(
         &ctx.run_path.join("eval.csv"),
@@ -189,6 +199,8 @@ fn run(args: Args) -> Result<()> {
             }
         }
         reporter.tick(
+            &agent,
+            probe.as_ref(),
             updates,
             consumed,
             weight_version,
@@ -219,6 +231,8 @@ struct Reporter {
 impl Reporter {
     fn tick(
         &mut self,
+        agent: &Agent,
+        probe: Option<&SubgoalProbe>,
         updates: u64,
         consumed: u64,
         weight_version: u64,
@@ -229,6 +243,13 @@ impl Reporter {
         if elapsed < self.every {
             return Ok(());
         }
+        let subgoals = match (probe, agent.as_ris()) {
+            (Some(p), Some(ris)) => p.measure(ris),
+            _ => SubgoalQuality {
+                mean_error: f32::NAN,
+                in_bounds: f32::NAN,
+            },
+        };
         let secs = elapsed.as_secs_f32();
         let updates_per_s = self.window_updates as f32 / secs;
         let wait_fraction = self.waited.as_secs_f32() / secs;
@@ -246,6 +267,8 @@ impl Reporter {
                 updates_per_s,
                 high_loss: m.high_loss,
                 kl: m.kl,
+                subgoal_error: subgoals.mean_error,
+                subgoal_in_bounds: subgoals.in_bounds,
             }))?;
         self.csv.row(&[
             format!("{:.3}", protocol::unix_nanos() as f64 * 1e-9),
@@ -258,6 +281,8 @@ impl Reporter {
             format!("{:.4}", m.q_mean),
             format!("{:.5}", m.high_loss),
             format!("{:.5}", m.kl),
+            format!("{:.4}", subgoals.mean_error),
+            format!("{:.4}", subgoals.in_bounds),
             format!("{updates_per_s:.1}"),
             format!("{p50:.1}"),
             format!("{p90:.1}"),
@@ -272,6 +297,8 @@ impl Reporter {
             actor_loss = m.actor_loss,
             alpha = m.alpha,
             entropy = m.entropy,
+            high_loss = m.high_loss,
+            subgoal_error = subgoals.mean_error,
             updates_per_s,
             handoff_us_p50 = p50,
             wait_fraction,

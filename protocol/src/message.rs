@@ -173,6 +173,10 @@ pub struct LearnerStatus {
     /// RIS only (NaN otherwise): the high-level policy's loss and the KL to the prior.
     pub high_loss: f32,
     pub kl: f32,
+    /// RIS on point mazes (NaN otherwise): mean distance of pi_H's subgoals to the oracle
+    /// midpoints of a fixed probe set, and the fraction of them inside the maze.
+    pub subgoal_error: f32,
+    pub subgoal_in_bounds: f32,
 }
 
 /// One evaluation round of an eval actor.

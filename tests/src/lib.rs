@@ -32,12 +32,18 @@ pub fn bin_dir() -> PathBuf {
 
 /// A small, fast experiment config for tests (tiny networks, early sampling).
 pub fn test_config(env_steps: u64) -> String {
+    test_config_for("sac", env_steps)
+}
+
+/// [`test_config`] for a given algorithm (`sac` or `ris`).
+pub fn test_config_for(algorithm: &str, env_steps: u64) -> String {
     format!(
         r#"
 [run]
 env_steps = {env_steps}
 actors = 1
 [algorithm]
+name = "{algorithm}"
 hidden = [32, 32]
 [learner]
 batch_size = 64
@@ -188,6 +194,8 @@ pub struct Observer {
     learner: ControlSubscriber,
     pub last_replay: ReplayStatus,
     pub last_learner: LearnerStatus,
+    /// Every distinct learner status seen, oldest first.
+    pub learner_history: Vec<LearnerStatus>,
     // Declared last: dropped after its ports.
     _transport: Transport,
 }
@@ -202,6 +210,7 @@ impl Observer {
                 .unwrap(),
             last_replay: ReplayStatus::default(),
             last_learner: LearnerStatus::default(),
+            learner_history: Vec::new(),
             _transport: transport,
         }
     }
@@ -211,6 +220,9 @@ impl Observer {
             self.last_replay = s;
         }
         if let Some(ControlMessage::Learner(s)) = self.learner.latest().unwrap() {
+            if self.learner_history.last() != Some(&s) {
+                self.learner_history.push(s.clone());
+            }
             self.last_learner = s;
         }
     }

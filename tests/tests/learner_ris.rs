@@ -1,0 +1,41 @@
+//! RIS through all processes: the replay server ships subgoal candidates, the learner trains
+//! the high-level policy on them (its loss finite and falling), and its subgoals stay inside
+//! the maze while actors run the low-level policy.
+
+use std::time::Duration;
+use tests::{test_config_for, Observer, TestRun};
+
+#[test]
+fn a_short_ris_run_trains_the_high_level_policy() {
+    let mut run = TestRun::new("ris", &test_config_for("ris", 1_000_000));
+    run.start("replay-server", "replay", &[]);
+    run.start("learner", "learner", &[]);
+    run.start("actor", "actor-1", &["--id", "1"]);
+    let mut obs = Observer::new(&run.name);
+    obs.wait_for("6000 RIS updates", Duration::from_secs(180), |_, l| {
+        l.updates >= 6000
+    });
+    let trained: Vec<_> = obs
+        .learner_history
+        .iter()
+        .filter(|s| s.updates > 0)
+        .collect();
+    assert!(trained.len() >= 3, "too few status reports: {trained:?}");
+    for s in &trained {
+        assert!(
+            s.high_loss.is_finite() && s.kl.is_finite() && s.critic_loss.is_finite(),
+            "{s:?}"
+        );
+        assert!(s.subgoal_error.is_finite(), "{s:?}");
+        assert!(s.subgoal_in_bounds >= 0.95, "subgoals left the maze: {s:?}");
+    }
+    let first = trained.first().unwrap().high_loss;
+    let last = trained.last().unwrap().high_loss;
+    assert!(
+        last < first,
+        "high-level loss did not fall: {first} -> {last}"
+    );
+    drop(obs);
+    run.stop_all_cleanly();
+    assert!(run.leftover_files().is_empty());
+}
