@@ -198,15 +198,13 @@ fn run(args: Args) -> Result<()> {
                 }
             }
         }
-        reporter.tick(
-            &agent,
-            probe.as_ref(),
+        let counters = Counters {
             updates,
             consumed,
             weight_version,
-            &metrics,
-            rejected.values().sum(),
-        )?;
+            rejected: rejected.values().sum(),
+        };
+        reporter.tick(&agent, probe.as_ref(), &counters, &metrics)?;
     }
     poll_evals(&evals, &mut eval_csv)?;
     save(&agent, updates)?;
@@ -215,6 +213,15 @@ fn run(args: Args) -> Result<()> {
         weight_version, "learner stopping; checkpoint written"
     );
     Ok(())
+}
+
+/// The learner's running counts, as reported.
+#[derive(Clone, Copy)]
+struct Counters {
+    updates: u64,
+    consumed: u64,
+    weight_version: u64,
+    rejected: u64,
 }
 
 /// Periodic metrics: a CSV row, a status message and a log line per window.
@@ -233,12 +240,15 @@ impl Reporter {
         &mut self,
         agent: &Agent,
         probe: Option<&SubgoalProbe>,
-        updates: u64,
-        consumed: u64,
-        weight_version: u64,
+        c: &Counters,
         m: &Metrics,
-        rejected: u64,
     ) -> Result<()> {
+        let Counters {
+            updates,
+            consumed,
+            weight_version,
+            rejected,
+        } = *c;
         let elapsed = self.window_start.elapsed();
         if elapsed < self.every {
             return Ok(());
