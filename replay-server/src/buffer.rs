@@ -244,7 +244,18 @@ impl EpisodeBuffer {
             .compute_reward(&self.sampled_achieved, out.goal, out.reward);
         self.reward
             .is_success(&self.sampled_achieved, out.goal, out.done);
+        self.sample_states(rng, out.subgoals);
         counts
+    }
+
+    /// Fills `out` (rows of `obs_dim`) with full states drawn uniformly from the buffer:
+    /// the subgoal candidates of RIS's high-level policy.
+    pub fn sample_states(&self, rng: &mut impl Rng, out: &mut [f32]) {
+        let o = self.layout.obs_dim as usize;
+        for row in out.chunks_exact_mut(o) {
+            let i = self.physical(rng.random_range(0..self.size));
+            row.copy_from_slice(&self.obs[i * o..(i + 1) * o]);
+        }
     }
 }
 
