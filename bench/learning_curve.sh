@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Learning benchmark (not a test): trains through the real cluster (replay server, learner,
+# one training actor, one eval actor as processes), one run per seed, then writes the
+# learning curves as CSV + PNG + a summary under docs/results/.
+#   bench/learning_curve.sh CONFIG NAME "TITLE"
+#   SEEDS="1 2 3" ENV_STEPS=40000 bench/learning_curve.sh deploy/configs/point-u-ris.toml ris_point_u "RIS, point U-maze"
+set -euo pipefail
+cd "$(dirname "$0")/.."
+config="${1:?usage: bench/learning_curve.sh CONFIG NAME TITLE}"
+name="${2:?usage: bench/learning_curve.sh CONFIG NAME TITLE}"
+title="${3:?usage: bench/learning_curve.sh CONFIG NAME TITLE}"
+seeds="${SEEDS:-1 2 3}"
+out="${OUT:-docs/results}"
+commit="$(git rev-parse --short HEAD)$(git diff --quiet HEAD || echo '+uncommitted')"
+cargo build --release --bins --quiet
+bin="${CARGO_TARGET_DIR:-target}/release"
+python3 -c "import matplotlib" 2>/dev/null || pip install --quiet matplotlib
+mkdir -p bench-runs
+runs=()
+for seed in $seeds; do
+  run="${name//_/-}-seed$seed"
+  rm -rf "bench-runs/$run"
+  extra=()
+  [ -n "${ENV_STEPS:-}" ] && extra+=(--env-steps "$ENV_STEPS")
+  echo "== seed $seed: run $run"
+  start=$(date +%s)
+  "$bin/cluster" --config "$config" --run "$run" --run-dir bench-runs --seed "$seed" "${extra[@]}" \
+    2> "bench-runs/$run.log" || { tail -20 "bench-runs/$run.log"; exit 1; }
+  mv "bench-runs/$run.log" "bench-runs/$run/cluster.log"
+  echo "   took $(( $(date +%s) - start )) s"
+  runs+=("bench-runs/$run")
+done
+mkdir -p "$out"
+python3 bench/plot_learning_curve.py --name "$name" --title "$title" --out "$out" --commit "$commit" \
+  --command "SEEDS=\"$seeds\"${ENV_STEPS:+ ENV_STEPS=$ENV_STEPS} bench/learning_curve.sh $config $name \"$title\"" "${runs[@]}"
