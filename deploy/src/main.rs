@@ -104,6 +104,8 @@ async fn run(args: Args) -> Result<()> {
         config.run.seed = s;
     }
     config.validate()?;
+    // Fail before starting anything if the environment cannot be built (e.g. a bad maze).
+    envs::make(&config.env).with_context(|| format!("env (maze `{}`)", config.env.maze))?;
     // The effective config lives in the run directory: attached actors read the same one.
     let config_path = ctx.run_path.join("config.toml");
     std::fs::write(&config_path, config.to_toml()).context("writing the run's config")?;

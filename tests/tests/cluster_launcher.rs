@@ -71,6 +71,20 @@ fn bad_configs_and_flags_fail_with_a_named_reason() {
         );
         assert!(stderr.contains("replay.error_buffer"), "{bin}: {stderr}");
     }
+    let maze = TestRun::new("badmaze", "[env]\nmaze = \"/nonexistent/maze.toml\"\n");
+    let out = Command::new(bin_dir().join("cluster"))
+        .args(maze.role_args())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("/nonexistent/maze.toml"),
+        "{stderr}"
+    );
+    assert!(
+        !stderr.contains("started"),
+        "nothing may start with a bad maze: {stderr}"
+    );
     let unknown = TestRun::new("unknown", "[learner]\nbatchsize = 3\n");
     let out = Command::new(bin_dir().join("learner"))
         .args(unknown.role_args())
