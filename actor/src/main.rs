@@ -238,16 +238,24 @@ fn evaluate(
     env_steps: u64,
     rng: &mut EnvRng,
 ) -> Result<EvalReport> {
-    let mut measure = |hard: bool, n: u32| -> Result<(f32, f32)> {
+    let goals = env.goal_set_len();
+    /// Which task distribution an evaluation draws from.
+    #[derive(Clone, Copy)]
+    enum Tasks {
+        Hard,
+        Training,
+        GoalSet(usize),
+    }
+    let mut measure = |tasks: Tasks, n: u32| -> Result<(f32, f32)> {
         if n == 0 {
             return Ok((f32::NAN, f32::NAN));
         }
         let (mut successes, mut distance) = (0u32, 0.0f32);
         for _ in 0..n {
-            let task = if hard {
-                env.sample_hard_task(rng)
-            } else {
-                env.sample_task(rng)
+            let task = match tasks {
+                Tasks::Hard => env.sample_hard_task(rng),
+                Tasks::Training => env.sample_task(rng),
+                Tasks::GoalSet(i) => env.sample_goal_set_task(i, rng).context("goal-set task")?,
             };
             let policy = &mut local.policy;
             // The deterministic policy draws no noise; the generator is only a formality.
@@ -260,9 +268,13 @@ fn evaluate(
         }
         Ok((successes as f32 / n as f32, distance / n as f32))
     };
-    let (hard_success, hard_final_distance) = measure(true, config.eval.hard_episodes)?;
+    let e = &config.eval;
+    let (hard_success, hard_final_distance) = measure(Tasks::Hard, e.hard_episodes)?;
     let (train_goal_success, train_goal_final_distance) =
-        measure(false, config.eval.train_goal_episodes)?;
+        measure(Tasks::Training, e.train_goal_episodes)?;
+    let goal_set_success = (0..goals)
+        .map(|i| measure(Tasks::GoalSet(i), e.goal_set_episodes).map(|r| r.0))
+        .collect::<Result<Vec<_>>>()?;
     Ok(EvalReport {
         weight_version: local.version.unwrap_or(0),
         env_steps,
@@ -270,6 +282,7 @@ fn evaluate(
         hard_final_distance,
         train_goal_success,
         train_goal_final_distance,
-        episodes: config.eval.hard_episodes + config.eval.train_goal_episodes,
+        goal_set_success,
+        episodes: e.hard_episodes + e.train_goal_episodes + goals as u32 * e.goal_set_episodes,
     })
 }

@@ -95,6 +95,15 @@ pub trait GoalEnv: Send {
     fn sample_task(&self, rng: &mut EnvRng) -> Task;
     /// Draws a task of the hard test configuration.
     fn sample_hard_task(&self, rng: &mut EnvRng) -> Task;
+    /// Goals of increasing horizon from the hard test's start (RIS Figure 7); 0 if none.
+    fn goal_set_len(&self) -> usize {
+        0
+    }
+    /// Draws a task for goal `index` of the increasing-horizon set.
+    fn sample_goal_set_task(&self, index: usize, rng: &mut EnvRng) -> Option<Task> {
+        let _ = (index, rng);
+        None
+    }
     /// Starts an episode of `task`.
     fn reset(&mut self, task: &Task) -> Result<(), EnvError>;
     /// Applies one action (clipped to [-1, 1]; non-finite entries act as 0).

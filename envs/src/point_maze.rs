@@ -82,6 +82,24 @@ impl GoalEnv for PointMaze {
         }
     }
 
+    fn goal_set_len(&self) -> usize {
+        self.maze.goal_set.as_ref().map_or(0, |s| s.centers.len())
+    }
+
+    fn sample_goal_set_task(&self, index: usize, rng: &mut EnvRng) -> Option<Task> {
+        let set = self.maze.goal_set.as_ref()?;
+        let c = set.centers.get(index)?;
+        let h = set.half_width;
+        let goal = crate::Rect {
+            x: [c[0] - h, c[0] + h],
+            y: [c[1] - h, c[1] + h],
+        };
+        Some(Task {
+            start: self.maze.hard_test.start.sample(rng).to_vec(),
+            goal: goal.sample(rng).to_vec(),
+        })
+    }
+
     fn reset(&mut self, task: &Task) -> Result<(), EnvError> {
         let start = point(&task.start, "start")?;
         let goal = point(&task.goal, "goal")?;
@@ -172,6 +190,21 @@ mod tests {
             goal: vec![0.0, 0.0],
         };
         assert!(matches!(e.reset(&short), Err(EnvError::Shape { .. })));
+    }
+
+    #[test]
+    fn goal_set_tasks_follow_the_mazes_goal_list() {
+        let mut rng = EnvRng::seed_from_u64(4);
+        let u = env();
+        assert_eq!(u.goal_set_len(), 0);
+        assert!(u.sample_goal_set_task(0, &mut rng).is_none());
+        let s = PointMaze::new(Maze::resolve("S").unwrap(), 0.5, None);
+        assert_eq!(s.goal_set_len(), 8);
+        let t = s.sample_goal_set_task(3, &mut rng).unwrap();
+        // Goal 3 of the S-maze set is (0, 0) +- 0.25.
+        assert!(t.goal[0].abs() <= 0.25 && t.goal[1].abs() <= 0.25, "{t:?}");
+        assert!(s.maze().hard_test.start.contains([t.start[0], t.start[1]]));
+        assert!(s.sample_goal_set_task(8, &mut rng).is_none());
     }
 
     #[test]

@@ -103,7 +103,7 @@ fn run(args: Args) -> Result<()> {
     )?;
     let mut eval_csv = CsvWriter::create(
         &ctx.run_path.join("eval.csv"),
-        "unix_s,env_steps,weight_version,hard_success,hard_final_distance,train_goal_success,train_goal_final_distance,episodes",
+        "unix_s,env_steps,weight_version,hard_success,hard_final_distance,train_goal_success,train_goal_final_distance,episodes,goal_set_success",
     )?;
     let run_id = ctx.run.id();
     let checkpoint_path = ctx.run_path.join("learner.safetensors");
@@ -343,6 +343,12 @@ fn poll_evals(evals: &protocol::transport::ControlSubscriber, csv: &mut CsvWrite
                     format!("{:.4}", r.train_goal_success),
                     format!("{:.4}", r.train_goal_final_distance),
                     r.episodes.to_string(),
+                    // Per goal of the increasing-horizon set, in order, ';'-separated.
+                    r.goal_set_success
+                        .iter()
+                        .map(|v| format!("{v:.2}"))
+                        .collect::<Vec<_>>()
+                        .join(";"),
                 ])?;
             }
             Ok(other) => warn!("unexpected message on the eval channel: {other:?}"),

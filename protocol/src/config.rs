@@ -314,6 +314,8 @@ pub struct EvalConfig {
     pub hard_episodes: u32,
     /// Episodes on random training goals per evaluation.
     pub train_goal_episodes: u32,
+    /// Episodes per goal of the maze's increasing-horizon goal set (if it has one).
+    pub goal_set_episodes: u32,
 }
 
 impl Default for EvalConfig {
@@ -322,6 +324,7 @@ impl Default for EvalConfig {
             interval_env_steps: 5_000,
             hard_episodes: 20,
             train_goal_episodes: 20,
+            goal_set_episodes: 5,
         }
     }
 }

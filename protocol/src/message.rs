@@ -189,6 +189,8 @@ pub struct EvalReport {
     pub hard_final_distance: f32,
     pub train_goal_success: f32,
     pub train_goal_final_distance: f32,
+    /// Success per goal of the maze's increasing-horizon set (empty if it has none).
+    pub goal_set_success: Vec<f32>,
     pub episodes: u32,
 }
 

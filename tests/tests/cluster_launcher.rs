@@ -7,7 +7,9 @@ use tests::{bin_dir, test_config, TestRun};
 
 #[test]
 fn launcher_trains_to_its_budget_and_cleans_up() {
-    let run = TestRun::new("launch", &test_config(3000));
+    // The S-maze: it has an increasing-horizon goal set, which evaluation covers too.
+    let config = format!("{}\n[env]\nmaze = \"S\"\n", test_config(3000));
+    let run = TestRun::new("launch", &config);
     let out = Command::new(bin_dir().join("cluster"))
         .args(run.role_args())
         .output()
@@ -28,6 +30,19 @@ fn launcher_trains_to_its_budget_and_cleans_up() {
             text.lines().count() > min_rows,
             "{file} has no data rows:\n{text}"
         );
+    }
+    // Every evaluation reports the 8 goals of the S-maze's goal set, as rates.
+    let eval = std::fs::read_to_string(dir.join("eval.csv")).unwrap();
+    for row in eval.lines().skip(1) {
+        let goals: Vec<f32> = row
+            .rsplit(',')
+            .next()
+            .unwrap()
+            .split(';')
+            .map(|v| v.parse().unwrap())
+            .collect();
+        assert_eq!(goals.len(), 8, "{row}");
+        assert!(goals.iter().all(|g| (0.0..=1.0).contains(g)), "{row}");
     }
     // The last progress row reached the budget.
     let progress = std::fs::read_to_string(dir.join("progress.csv")).unwrap();
