@@ -4,6 +4,7 @@
 pub mod probe;
 pub mod ris;
 pub mod sac;
+pub mod twin;
 
 pub use ris::Ris;
 pub use sac::Sac;

@@ -17,6 +17,7 @@
 //! E_{pi_H}[C] with I samples. The prior density lives in pre-tanh space, where the tanh
 //! Jacobians of policy and prior cancel.
 
+use crate::twin::{Dims, TwinCritic, TwinWorkspace};
 use crate::Metrics;
 use nalgebra::DMatrix;
 use nets::checkpoint::{CheckpointError, Tensors};
@@ -44,7 +45,7 @@ pub struct GoalSpaceError {
 struct ValueBuffers {
     policy_ws: MlpWorkspace,
     head: TanhGaussian,
-    critic_ws: [MlpWorkspace; 2],
+    twin: TwinWorkspace,
     x: DMatrix<f32>,
     y: DMatrix<f32>,
     v: Vec<f32>,
@@ -56,10 +57,8 @@ struct Buffers {
     // Critic step.
     policy_ws: MlpWorkspace,
     head: TanhGaussian,
-    critic_ws: [MlpWorkspace; 2],
-    target_ws: [MlpWorkspace; 2],
+    twin: TwinWorkspace,
     y: Vec<f32>,
-    d_q: DMatrix<f32>,
     // High-level step.
     high_ws: MlpWorkspace,
     laplace: Laplace,
@@ -76,7 +75,6 @@ struct Buffers {
     prior_head: TanhGaussian,
     log_prior: Vec<f32>,
     log_pi: Vec<f32>,
-    d_action: DMatrix<f32>,
     d_u: DMatrix<f32>,
     d_mean: DMatrix<f32>,
     d_log_std: DMatrix<f32>,
@@ -92,14 +90,11 @@ pub struct Ris {
     pub prior: Mlp,
     /// The high-level policy pi_H(s_g | s, g).
     pub high: Mlp,
-    pub critics: [Mlp; 2],
-    pub targets: [Mlp; 2],
+    pub critic: TwinCritic,
     policy_opt: Adam,
     high_opt: Adam,
-    critic_opts: [Adam; 2],
     policy_grads: Vec<f32>,
     high_grads: Vec<f32>,
-    critic_grads: [Vec<f32>; 2],
     rng: Rng,
     buffers: Option<Buffers>,
 }
@@ -123,27 +118,29 @@ impl Ris {
         high_sizes.extend_from_slice(hidden);
         high_sizes.push(2 * dim);
         let high = Mlp::new(&high_sizes, &mut rng);
-        let critic = |rng: &mut Rng| Mlp::new(&critic_sizes(dim, dim, act_dim, hidden), rng);
-        let critics = [critic(&mut rng), critic(&mut rng)];
-        let n_critic = critics[0].params.len();
+        let dims = Dims {
+            obs: dim,
+            act: act_dim,
+            goal: dim,
+        };
+        let critic = TwinCritic::new(
+            &critic_sizes(dim, dim, act_dim, hidden),
+            dims,
+            config.critic_lr,
+            &mut rng,
+        );
         Ok(Self {
             policy_opt: Adam::new(policy.params.len(), config.actor_lr),
             high_opt: Adam::new(high.params.len(), config.high_lr),
-            critic_opts: [
-                Adam::new(n_critic, config.critic_lr),
-                Adam::new(n_critic, config.critic_lr),
-            ],
             policy_grads: vec![0.0; policy.params.len()],
             high_grads: vec![0.0; high.params.len()],
-            critic_grads: [vec![0.0; n_critic], vec![0.0; n_critic]],
             prior: policy.clone(),
-            targets: critics.clone(),
             config,
             dim,
             act_dim,
             policy,
             high,
-            critics,
+            critic,
             rng,
             buffers: None,
         })
@@ -168,16 +165,8 @@ impl Ris {
             batch,
             policy_ws: self.policy.workspace(batch),
             head: TanhGaussian::new(a, batch),
-            critic_ws: [
-                self.critics[0].workspace(batch),
-                self.critics[1].workspace(batch),
-            ],
-            target_ws: [
-                self.targets[0].workspace(batch),
-                self.targets[1].workspace(batch),
-            ],
+            twin: self.critic.workspace(batch),
             y: vec![0.0; batch],
-            d_q: z(1, batch),
             high_ws: self.high.workspace(batch),
             laplace: Laplace::new(d, batch),
             candidates: z(d, batch),
@@ -185,10 +174,7 @@ impl Ris {
             values: ValueBuffers {
                 policy_ws: self.policy.workspace(pairs),
                 head: TanhGaussian::new(a, pairs),
-                critic_ws: [
-                    self.critics[0].workspace(pairs),
-                    self.critics[1].workspace(pairs),
-                ],
+                twin: self.critic.workspace(pairs),
                 x: z(d, pairs),
                 y: z(d, pairs),
                 v: vec![0.0; pairs],
@@ -202,7 +188,6 @@ impl Ris {
             prior_head: TanhGaussian::new(a, i * batch),
             log_prior: vec![0.0; batch],
             log_pi: vec![0.0; batch],
-            d_action: z(a, batch),
             d_u: z(a, batch),
             d_mean: z(a, batch),
             d_log_std: z(a, batch),
@@ -225,9 +210,7 @@ impl Ris {
         let (actor_loss, kl) = self.actor_loss_and_grad(batch, &mut buf, true);
         self.policy_opt
             .step(&mut self.policy.params, &self.policy_grads);
-        for (target, critic) in self.targets.iter_mut().zip(&self.critics) {
-            polyak(&mut target.params, &critic.params, self.config.tau);
-        }
+        self.critic.update_targets(self.config.tau);
         polyak(&mut self.prior.params, &self.policy.params, self.config.tau);
         let mut log_pi = std::mem::take(&mut buf.log_pi);
         buf.head.pre_tanh_log_prob(&mut log_pi);
@@ -246,82 +229,43 @@ impl Ris {
     }
 
     fn critic_step(&mut self, batch: &BatchView, buf: &mut Buffers) -> (f32, f32) {
-        let (d, a) = (self.dim, self.act_dim);
-        let b = buf.batch;
-        let inv_b = 1.0 / b as f32;
+        let d = self.dim;
         concat_rows(
             buf.policy_ws.input_mut(),
             &[(batch.next_obs, d), (batch.goal, d)],
         );
         self.policy.forward(&mut buf.policy_ws);
         buf.head.sample(buf.policy_ws.output(), &mut self.rng);
-        for (target, ws) in self.targets.iter().zip(buf.target_ws.iter_mut()) {
-            concat_rows(
-                ws.input_mut(),
-                &[
-                    (batch.next_obs, d),
-                    (buf.head.action.as_slice(), a),
-                    (batch.goal, d),
-                ],
-            );
-            target.forward(ws);
-        }
-        let (t1, t2) = (
-            buf.target_ws[0].output().as_slice(),
-            buf.target_ws[1].output().as_slice(),
+        self.critic.target_min(
+            &mut buf.twin,
+            batch.next_obs,
+            buf.head.action.as_slice(),
+            batch.goal,
+            &mut buf.y,
         );
-        for j in 0..b {
-            buf.y[j] =
-                batch.reward[j] + self.config.gamma * (1.0 - batch.done[j]) * t1[j].min(t2[j]);
+        for j in 0..buf.batch {
+            buf.y[j] = batch.reward[j] + self.config.gamma * (1.0 - batch.done[j]) * buf.y[j];
         }
-        let (mut loss, mut q_sum) = (0.0, 0.0);
-        for i in 0..2 {
-            let ws = &mut buf.critic_ws[i];
-            concat_rows(
-                ws.input_mut(),
-                &[(batch.obs, d), (batch.action, a), (batch.goal, d)],
-            );
-            self.critics[i].forward(ws);
-            for (j, (&q, dq)) in ws.output().iter().zip(buf.d_q.iter_mut()).enumerate() {
-                let err = q - buf.y[j];
-                loss += 0.5 * err * err * inv_b;
-                q_sum += q;
-                *dq = err * inv_b;
-            }
-            self.critic_grads[i].fill(0.0);
-            self.critics[i].backward(ws, &buf.d_q, Some(&mut self.critic_grads[i]), false);
-            self.critic_opts[i].step(&mut self.critics[i].params, &self.critic_grads[i]);
-        }
-        (loss, 0.5 * q_sum * inv_b)
+        self.critic
+            .regress(&mut buf.twin, batch.obs, batch.action, batch.goal, &buf.y)
     }
 
     /// V(x_k, y_k) for every column k of `vb.x`, `vb.y` into `vb.v`.
     fn values(&self, vb: &mut ValueBuffers) {
-        let (d, a) = (self.dim, self.act_dim);
+        let d = self.dim;
         concat_rows(
             vb.policy_ws.input_mut(),
             &[(vb.x.as_slice(), d), (vb.y.as_slice(), d)],
         );
         self.policy.forward(&mut vb.policy_ws);
         vb.head.deterministic(vb.policy_ws.output());
-        for (critic, ws) in self.critics.iter().zip(vb.critic_ws.iter_mut()) {
-            concat_rows(
-                ws.input_mut(),
-                &[
-                    (vb.x.as_slice(), d),
-                    (vb.head.action.as_slice(), a),
-                    (vb.y.as_slice(), d),
-                ],
-            );
-            critic.forward(ws);
-        }
-        let (q1, q2) = (
-            vb.critic_ws[0].output().as_slice(),
-            vb.critic_ws[1].output().as_slice(),
+        self.critic.online_min(
+            &mut vb.twin,
+            vb.x.as_slice(),
+            vb.head.action.as_slice(),
+            vb.y.as_slice(),
+            &mut vb.v,
         );
-        for ((v, a), b) in vb.v.iter_mut().zip(q1).zip(q2) {
-            *v = a.min(*b);
-        }
     }
 
     /// Advantage-weighted regression of pi_H toward cheap subgoal candidates. Returns L_H.
@@ -513,47 +457,17 @@ impl Ris {
         }
 
         // - min_i Q_i(s, tanh(u), g): gradient to the action through the smaller critic.
-        for (critic, ws) in self.critics.iter().zip(buf.critic_ws.iter_mut()) {
-            concat_rows(
-                ws.input_mut(),
-                &[
-                    (batch.obs, d),
-                    (buf.head.action.as_slice(), a),
-                    (batch.goal, d),
-                ],
-            );
-            critic.forward(ws);
-        }
-        let mut q_min_sum = 0.0;
-        buf.d_action.fill(0.0);
-        for i in 0..2 {
-            let (qi, qo) = (
-                buf.critic_ws[i].output().as_slice(),
-                buf.critic_ws[1 - i].output().as_slice(),
-            );
-            for j in 0..b {
-                let is_min = if i == 0 {
-                    qi[j] <= qo[j]
-                } else {
-                    qi[j] < qo[j]
-                };
-                buf.d_q[j] = if is_min { -inv_b } else { 0.0 };
-                if is_min {
-                    q_min_sum += qi[j];
-                }
-            }
-            self.critics[i].backward(&mut buf.critic_ws[i], &buf.d_q, None, true);
-            let dx = buf.critic_ws[i].input_grad();
-            for j in 0..b {
-                for k in 0..a {
-                    buf.d_action[(k, j)] += dx[(d + k, j)];
-                }
-            }
-        }
+        let q_min_sum = self.critic.min_q_action_grad(
+            &mut buf.twin,
+            batch.obs,
+            buf.head.action.as_slice(),
+            batch.goal,
+            -inv_b,
+        );
         for j in 0..b {
             for k in 0..a {
                 let t = buf.head.action[(k, j)];
-                buf.d_u[(k, j)] += buf.d_action[(k, j)] * (1.0 - t * t);
+                buf.d_u[(k, j)] += buf.twin.d_action[(k, j)] * (1.0 - t * t);
             }
         }
         buf.head
@@ -581,21 +495,14 @@ impl Ris {
         self.policy.export("policy", out);
         self.prior.export("policy_ema", out);
         self.high.export("high_policy", out);
-        for i in 0..2 {
-            self.critics[i].export(&format!("critic{}", i + 1), out);
-            self.targets[i].export(&format!("critic{}_target", i + 1), out);
-        }
+        self.critic.export(out);
     }
 
     pub fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
         self.policy.import("policy", tensors)?;
         self.prior.import("policy_ema", tensors)?;
         self.high.import("high_policy", tensors)?;
-        for i in 0..2 {
-            self.critics[i].import(&format!("critic{}", i + 1), tensors)?;
-            self.targets[i].import(&format!("critic{}_target", i + 1), tensors)?;
-        }
-        Ok(())
+        self.critic.import(tensors)
     }
 
     /// The deterministic subgoal (location of pi_H) for each column of (s, g).
@@ -786,7 +693,7 @@ mod tests {
             4,
         )
         .unwrap();
-        for c in r.critics.iter_mut() {
+        for c in r.critic.nets.iter_mut() {
             c.params.fill(0.0);
         }
         let l = layout(128);

@@ -8,12 +8,11 @@
 //!   alpha:   L_alpha = -mean_b log_alpha (log pi(a|s, g) + target_entropy)   (SB3's form)
 //!   targets: Qtarg <- tau Q + (1 - tau) Qtarg
 
+use crate::twin::{Dims, TwinCritic, TwinWorkspace};
 use crate::Metrics;
 use nalgebra::DMatrix;
 use nets::checkpoint::{CheckpointError, Tensors};
-use nets::{
-    concat_rows, critic_sizes, policy_sizes, polyak, Adam, Mlp, MlpWorkspace, TanhGaussian,
-};
+use nets::{concat_rows, critic_sizes, policy_sizes, Adam, Mlp, MlpWorkspace, TanhGaussian};
 use protocol::config::SacConfig;
 use protocol::layout::BatchView;
 use rand::SeedableRng;
@@ -24,12 +23,9 @@ type Rng = rand_chacha::ChaCha8Rng;
 struct Buffers {
     batch: usize,
     policy_ws: MlpWorkspace,
-    critic_ws: [MlpWorkspace; 2],
-    target_ws: [MlpWorkspace; 2],
+    twin: TwinWorkspace,
     head: TanhGaussian,
     y: Vec<f32>,
-    d_q: DMatrix<f32>,
-    d_action: DMatrix<f32>,
     d_policy_out: DMatrix<f32>,
     d_log_prob: Vec<f32>,
 }
@@ -41,14 +37,11 @@ pub struct Sac {
     act_dim: usize,
     target_entropy: f32,
     pub policy: Mlp,
-    pub critics: [Mlp; 2],
-    pub targets: [Mlp; 2],
+    pub critic: TwinCritic,
     pub log_alpha: f32,
     policy_opt: Adam,
-    critic_opts: [Adam; 2],
     alpha_opt: Adam,
     policy_grads: Vec<f32>,
-    critic_grads: [Vec<f32>; 2],
     rng: Rng,
     buffers: Option<Buffers>,
 }
@@ -64,29 +57,29 @@ impl Sac {
     ) -> Self {
         let mut rng = Rng::seed_from_u64(seed);
         let policy = Mlp::new(&policy_sizes(obs_dim, goal_dim, act_dim, hidden), &mut rng);
-        let critic =
-            |rng: &mut Rng| Mlp::new(&critic_sizes(obs_dim, goal_dim, act_dim, hidden), rng);
-        let critics = [critic(&mut rng), critic(&mut rng)];
-        let targets = critics.clone();
-        let n_critic = critics[0].params.len();
+        let dims = Dims {
+            obs: obs_dim,
+            act: act_dim,
+            goal: goal_dim,
+        };
+        let critic = TwinCritic::new(
+            &critic_sizes(obs_dim, goal_dim, act_dim, hidden),
+            dims,
+            config.critic_lr,
+            &mut rng,
+        );
         Self {
             target_entropy: config.target_entropy.unwrap_or(-(act_dim as f32)),
             log_alpha: config.initial_alpha.ln(),
             policy_opt: Adam::new(policy.params.len(), config.actor_lr),
-            critic_opts: [
-                Adam::new(n_critic, config.critic_lr),
-                Adam::new(n_critic, config.critic_lr),
-            ],
             alpha_opt: Adam::new(1, config.alpha_lr),
             policy_grads: vec![0.0; policy.params.len()],
-            critic_grads: [vec![0.0; n_critic], vec![0.0; n_critic]],
             config,
             obs_dim,
             goal_dim,
             act_dim,
             policy,
-            critics,
-            targets,
+            critic,
             rng,
             buffers: None,
         }
@@ -102,18 +95,9 @@ impl Sac {
             _ => Buffers {
                 batch,
                 policy_ws: self.policy.workspace(batch),
-                critic_ws: [
-                    self.critics[0].workspace(batch),
-                    self.critics[1].workspace(batch),
-                ],
-                target_ws: [
-                    self.targets[0].workspace(batch),
-                    self.targets[1].workspace(batch),
-                ],
+                twin: self.critic.workspace(batch),
                 head: TanhGaussian::new(self.act_dim, batch),
                 y: vec![0.0; batch],
-                d_q: DMatrix::zeros(1, batch),
-                d_action: DMatrix::zeros(self.act_dim, batch),
                 d_policy_out: DMatrix::zeros(2 * self.act_dim, batch),
                 d_log_prob: vec![0.0; batch],
             },
@@ -124,7 +108,7 @@ impl Sac {
     pub fn update(&mut self, batch: &BatchView) -> Metrics {
         let b = batch.reward.len();
         let mut buf = self.buffers(b);
-        let (od, gd, ad) = (self.obs_dim, self.goal_dim, self.act_dim);
+        let (od, gd) = (self.obs_dim, self.goal_dim);
         let alpha = self.alpha();
         let gamma = self.config.gamma;
         let inv_b = 1.0 / b as f32;
@@ -136,44 +120,20 @@ impl Sac {
         );
         self.policy.forward(&mut buf.policy_ws);
         buf.head.sample(buf.policy_ws.output(), &mut self.rng);
-        for (target, ws) in self.targets.iter().zip(buf.target_ws.iter_mut()) {
-            concat_rows(
-                ws.input_mut(),
-                &[
-                    (batch.next_obs, od),
-                    (buf.head.action.as_slice(), ad),
-                    (batch.goal, gd),
-                ],
-            );
-            target.forward(ws);
-        }
-        let (qt1, qt2) = (
-            buf.target_ws[0].output().as_slice(),
-            buf.target_ws[1].output().as_slice(),
+        self.critic.target_min(
+            &mut buf.twin,
+            batch.next_obs,
+            buf.head.action.as_slice(),
+            batch.goal,
+            &mut buf.y,
         );
         for j in 0..b {
-            let soft_v = qt1[j].min(qt2[j]) - alpha * buf.head.log_prob[j];
+            let soft_v = buf.y[j] - alpha * buf.head.log_prob[j];
             buf.y[j] = batch.reward[j] + gamma * (1.0 - batch.done[j]) * soft_v;
         }
-        let mut critic_loss = 0.0;
-        let mut q_sum = 0.0;
-        for i in 0..2 {
-            let ws = &mut buf.critic_ws[i];
-            concat_rows(
-                ws.input_mut(),
-                &[(batch.obs, od), (batch.action, ad), (batch.goal, gd)],
-            );
-            self.critics[i].forward(ws);
-            for (j, (&q, d)) in ws.output().iter().zip(buf.d_q.iter_mut()).enumerate() {
-                let err = q - buf.y[j];
-                critic_loss += 0.5 * err * err * inv_b;
-                q_sum += q;
-                *d = err * inv_b;
-            }
-            self.critic_grads[i].fill(0.0);
-            self.critics[i].backward(ws, &buf.d_q, Some(&mut self.critic_grads[i]), false);
-            self.critic_opts[i].step(&mut self.critics[i].params, &self.critic_grads[i]);
-        }
+        let (critic_loss, q_mean) =
+            self.critic
+                .regress(&mut buf.twin, batch.obs, batch.action, batch.goal, &buf.y);
 
         // ---- Actor: maximise min_i Q_i(s, a, g) - alpha log pi(a | s, g).
         buf.head.draw_noise(&mut self.rng);
@@ -189,9 +149,7 @@ impl Sac {
         self.log_alpha = log_alpha[0];
 
         // ---- Targets.
-        for (target, critic) in self.targets.iter_mut().zip(&self.critics) {
-            polyak(&mut target.params, &critic.params, self.config.tau);
-        }
+        self.critic.update_targets(self.config.tau);
 
         self.buffers = Some(buf);
         Metrics {
@@ -199,7 +157,7 @@ impl Sac {
             actor_loss,
             alpha: self.alpha(),
             entropy: -mean_log_prob,
-            q_mean: q_sum * 0.5 * inv_b,
+            q_mean,
             ..Metrics::default()
         }
     }
@@ -209,56 +167,26 @@ impl Sac {
     /// `self.policy_grads` (the critics are held fixed).
     fn actor_loss_and_grad(&mut self, batch: &BatchView, buf: &mut Buffers) -> f32 {
         let b = batch.reward.len();
-        let (od, gd, ad) = (self.obs_dim, self.goal_dim, self.act_dim);
         let alpha = self.alpha();
         let inv_b = 1.0 / b as f32;
         concat_rows(
             buf.policy_ws.input_mut(),
-            &[(batch.obs, od), (batch.goal, gd)],
+            &[(batch.obs, self.obs_dim), (batch.goal, self.goal_dim)],
         );
         self.policy.forward(&mut buf.policy_ws);
         buf.head.sample_with_current_noise(buf.policy_ws.output());
-        for (critic, ws) in self.critics.iter().zip(buf.critic_ws.iter_mut()) {
-            concat_rows(
-                ws.input_mut(),
-                &[
-                    (batch.obs, od),
-                    (buf.head.action.as_slice(), ad),
-                    (batch.goal, gd),
-                ],
-            );
-            critic.forward(ws);
-        }
-        let mut actor_loss = 0.0;
-        buf.d_action.fill(0.0);
-        for i in 0..2 {
-            // d L / d Q_i = -1/B where Q_i is the smaller of the two, else 0.
-            let (qi, qo) = (
-                buf.critic_ws[i].output().as_slice(),
-                buf.critic_ws[1 - i].output().as_slice(),
-            );
-            for j in 0..b {
-                let is_min = if i == 0 {
-                    qi[j] <= qo[j]
-                } else {
-                    qi[j] < qo[j]
-                };
-                buf.d_q[j] = if is_min { -inv_b } else { 0.0 };
-                if is_min {
-                    actor_loss += (alpha * buf.head.log_prob[j] - qi[j]) * inv_b;
-                }
-            }
-            self.critics[i].backward(&mut buf.critic_ws[i], &buf.d_q, None, true);
-            let dx = buf.critic_ws[i].input_grad();
-            for j in 0..b {
-                for k in 0..ad {
-                    buf.d_action[(k, j)] += dx[(od + k, j)];
-                }
-            }
-        }
+        // d L / d min Q = -1/B.
+        let q_min_sum = self.critic.min_q_action_grad(
+            &mut buf.twin,
+            batch.obs,
+            buf.head.action.as_slice(),
+            batch.goal,
+            -inv_b,
+        );
+        let log_prob_sum: f32 = buf.head.log_prob.iter().sum();
         buf.d_log_prob.fill(alpha * inv_b);
         buf.head
-            .backward(&buf.d_action, &buf.d_log_prob, &mut buf.d_policy_out);
+            .backward(&buf.twin.d_action, &buf.d_log_prob, &mut buf.d_policy_out);
         self.policy_grads.fill(0.0);
         self.policy.backward(
             &mut buf.policy_ws,
@@ -266,25 +194,19 @@ impl Sac {
             Some(&mut self.policy_grads),
             false,
         );
-        actor_loss
+        (alpha * log_prob_sum - q_min_sum) * inv_b
     }
 
     /// Every network and the temperature as named tensors (PyTorch layout).
     pub fn export(&self, out: &mut Tensors) {
         self.policy.export("policy", out);
-        for i in 0..2 {
-            self.critics[i].export(&format!("critic{}", i + 1), out);
-            self.targets[i].export(&format!("critic{}_target", i + 1), out);
-        }
+        self.critic.export(out);
         out.insert_scalar("log_alpha", self.log_alpha);
     }
 
     pub fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
         self.policy.import("policy", tensors)?;
-        for i in 0..2 {
-            self.critics[i].import(&format!("critic{}", i + 1), tensors)?;
-            self.targets[i].import(&format!("critic{}_target", i + 1), tensors)?;
-        }
+        self.critic.import(tensors)?;
         self.log_alpha = tensors.scalar("log_alpha")?;
         Ok(())
     }
@@ -344,10 +266,10 @@ mod tests {
             ws.output().as_slice().to_vec()
         };
         let (t1, t2) = (
-            q(&sac.targets[0], batch.next_obs, next_actions),
-            q(&sac.targets[1], batch.next_obs, next_actions),
+            q(&sac.critic.targets[0], batch.next_obs, next_actions),
+            q(&sac.critic.targets[1], batch.next_obs, next_actions),
         );
-        for critic in &sac.critics {
+        for critic in &sac.critic.nets {
             let qs = q(critic, batch.obs, batch.action);
             for j in 0..b {
                 let y = batch.reward[j]
@@ -394,14 +316,11 @@ mod tests {
             act_dim: s.act_dim,
             target_entropy: s.target_entropy,
             policy: s.policy.clone(),
-            critics: s.critics.clone(),
-            targets: s.targets.clone(),
+            critic: s.critic.clone(),
             log_alpha: s.log_alpha,
             policy_opt: s.policy_opt.clone(),
-            critic_opts: s.critic_opts.clone(),
             alpha_opt: s.alpha_opt.clone(),
             policy_grads: s.policy_grads.clone(),
-            critic_grads: s.critic_grads.clone(),
             rng: s.rng.clone(),
             buffers: None,
         }
@@ -500,8 +419,8 @@ mod tests {
         b.import(&Tensors::from_bytes(&t.to_bytes(), "mem").unwrap())
             .unwrap();
         assert_eq!(a.policy, b.policy);
-        assert_eq!(a.critics, b.critics);
-        assert_eq!(a.targets, b.targets);
+        assert_eq!(a.critic.nets, b.critic.nets);
+        assert_eq!(a.critic.targets, b.critic.targets);
         assert_eq!(a.log_alpha, b.log_alpha);
     }
 }
