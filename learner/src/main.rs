@@ -77,6 +77,8 @@ fn run(args: Args) -> Result<()> {
         act_dim: spec.act_dim as u32,
         subgoals: config.subgoal_candidates(),
     };
+    // Workspaces read the thread count when they are made, in the first update.
+    nets::parallel::set_threads(config.learner.threads as usize);
     let mut agent = Agent::from_config(config, spec.obs_dim, spec.goal_dim, spec.act_dim)
         .context("building the learner's networks")?;
     // Figure 4's subgoal metric, for RIS on point mazes.

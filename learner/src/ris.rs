@@ -58,6 +58,7 @@ struct Buffers {
     policy_ws: MlpWorkspace,
     head: TanhGaussian,
     twin: TwinWorkspace,
+    target_twin: TwinWorkspace,
     y: Vec<f32>,
     // High-level step.
     high_ws: MlpWorkspace,
@@ -74,6 +75,8 @@ struct Buffers {
     prior_ws: MlpWorkspace,
     prior_head: TanhGaussian,
     log_prior: Vec<f32>,
+    /// log N(u_j; mean'_ij, std'_ij) of one column j over the I components.
+    component_log_p: Vec<f32>,
     log_pi: Vec<f32>,
     d_u: DMatrix<f32>,
     d_mean: DMatrix<f32>,
@@ -166,15 +169,16 @@ impl Ris {
             policy_ws: self.policy.workspace(batch),
             head: TanhGaussian::new(a, batch),
             twin: self.critic.workspace(batch),
+            target_twin: self.critic.forward_workspace(batch),
             y: vec![0.0; batch],
             high_ws: self.high.workspace(batch),
             laplace: Laplace::new(d, batch),
             candidates: z(d, batch),
             baseline_points: z(d, k * batch),
             values: ValueBuffers {
-                policy_ws: self.policy.workspace(pairs),
+                policy_ws: self.policy.forward_workspace(pairs),
                 head: TanhGaussian::new(a, pairs),
-                twin: self.critic.workspace(pairs),
+                twin: self.critic.forward_workspace(pairs),
                 x: z(d, pairs),
                 y: z(d, pairs),
                 v: vec![0.0; pairs],
@@ -184,9 +188,10 @@ impl Ris {
             log_p: vec![0.0; batch],
             d_high_out: z(2 * d, batch),
             subgoals: z(d, i * batch),
-            prior_ws: self.prior.workspace(i * batch),
+            prior_ws: self.prior.forward_workspace(i * batch),
             prior_head: TanhGaussian::new(a, i * batch),
             log_prior: vec![0.0; batch],
+            component_log_p: vec![0.0; i],
             log_pi: vec![0.0; batch],
             d_u: z(a, batch),
             d_mean: z(a, batch),
@@ -237,7 +242,7 @@ impl Ris {
         self.policy.forward(&mut buf.policy_ws);
         buf.head.sample(buf.policy_ws.output(), &mut self.rng);
         self.critic.target_min(
-            &mut buf.twin,
+            &mut buf.target_twin,
             batch.next_obs,
             buf.head.action.as_slice(),
             batch.goal,
@@ -258,7 +263,7 @@ impl Ris {
             &[(vb.x.as_slice(), d), (vb.y.as_slice(), d)],
         );
         self.policy.forward(&mut vb.policy_ws);
-        vb.head.deterministic(vb.policy_ws.output());
+        vb.head.mean_action(vb.policy_ws.output());
         self.critic.online_min(
             &mut vb.twin,
             vb.x.as_slice(),
@@ -394,12 +399,12 @@ impl Ris {
                         col[d..].copy_from_slice(&buf.subgoals.as_slice()[c * d..(c + 1) * d]);
                     }
                     self.prior.forward(&mut buf.prior_ws);
-                    buf.prior_head.deterministic(buf.prior_ws.output());
+                    buf.prior_head.set_params(buf.prior_ws.output());
                 }
                 // log prior(u_j) = log((1/m) sum_i exp(l_ij) + eps), l_ij = log N(u_j; mean'_ij, std'_ij);
                 // d/du = sum_i r_ij (-(u - mean'_ij) / std'_ij^2), r_ij = exp(l_ij) / (sum exp(l) + m eps).
                 let ph = &buf.prior_head;
-                let mut l = vec![0.0f32; components];
+                let l = &mut buf.component_log_p[..components];
                 for j in 0..b {
                     for (i, li) in l.iter_mut().enumerate() {
                         let c = i * b + j;
@@ -488,6 +493,40 @@ impl Ris {
             .sum::<f32>()
             * inv_b;
         (alpha * kl - q_min_sum * inv_b, kl)
+    }
+
+    /// Floating-point operations of the matrix products of one [`Self::update`] at batch
+    /// size `batch` (a multiply-add counts 2; bias, activation and optimiser work are left
+    /// out). Divided by the update's time this is the rate to hold against sgemm's.
+    pub fn update_flops(&self, batch: usize) -> f64 {
+        // Per column: f = forward, f1 = its first layer (whose input gradient is skipped).
+        let f = |net: &Mlp| -> f64 {
+            net.sizes()
+                .windows(2)
+                .map(|w| 2.0 * (w[0] * w[1]) as f64)
+                .sum()
+        };
+        let f1 = |net: &Mlp| 2.0 * (net.sizes()[0] * net.sizes()[1]) as f64;
+        let (p, h, q) = (f(&self.policy), f(&self.high), f(&self.critic.nets[0]));
+        let (p1, h1, q1) = (f1(&self.policy), f1(&self.high), f1(&self.critic.nets[0]));
+        let i = self.config.n_subgoals as f64;
+        let k = match self.config.baseline {
+            RisBaseline::Mean => 1.0,
+            RisBaseline::Expectation => i,
+        };
+        // Critic: a' on s', both targets, both critics forward and backward (weights only).
+        let critic = p + 2.0 * q + 2.0 * q + 2.0 * (2.0 * q - q1);
+        // High level: pi_H forward, V on 2 + 2k pairs, pi_H backward.
+        let high = h + (2.0 + 2.0 * k) * (p + 2.0 * q) + (2.0 * h - h1);
+        // Actor: policy forward, pi_H forward and the EMA policy at I subgoals (prior),
+        // both critics forward and backward to the action, policy backward.
+        let prior = match self.config.prior {
+            RisPrior::Subgoals => h + i * p,
+            RisPrior::EmaPolicy => i * p,
+            RisPrior::Uniform => 0.0,
+        };
+        let actor = p + prior + 2.0 * q + 2.0 * q + (2.0 * p - p1);
+        batch as f64 * (critic + high + actor)
     }
 
     /// Every network as named tensors (PyTorch layout).

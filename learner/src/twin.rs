@@ -65,6 +65,18 @@ impl TwinCritic {
         }
     }
 
+    /// Buffers for forward passes only ([`Self::target_min`], [`Self::online_min`]).
+    pub fn forward_workspace(&self, batch: usize) -> TwinWorkspace {
+        TwinWorkspace {
+            ws: [
+                self.nets[0].forward_workspace(batch),
+                self.nets[1].forward_workspace(batch),
+            ],
+            d_q: DMatrix::zeros(1, batch),
+            d_action: DMatrix::zeros(self.dims.act, batch),
+        }
+    }
+
     fn forward_pair(
         &self,
         targets: bool,

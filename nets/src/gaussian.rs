@@ -71,6 +71,48 @@ impl TanhGaussian {
         self.sample_with_current_noise(net_out);
     }
 
+    /// Only `action = tanh(mean)`, for evaluating V(s, g) = Q(s, tanh(mean), g): the other
+    /// fields keep their previous values.
+    pub fn mean_action(&mut self, net_out: &DMatrix<f32>) {
+        let a_dim = self.act_dim;
+        assert_eq!(
+            net_out.shape(),
+            (2 * a_dim, self.batch()),
+            "policy output shape"
+        );
+        for (col, a) in net_out
+            .as_slice()
+            .chunks_exact(2 * a_dim)
+            .zip(self.action.as_mut_slice().chunks_exact_mut(a_dim))
+        {
+            for (a, m) in a.iter_mut().zip(&col[..a_dim]) {
+                *a = m.tanh();
+            }
+        }
+    }
+
+    /// Only the distribution parameters `mean`, `log_std` (clamped) and `std`, for using the
+    /// Gaussians as densities (the RIS prior): no sample, action or log-probability.
+    pub fn set_params(&mut self, net_out: &DMatrix<f32>) {
+        let a_dim = self.act_dim;
+        assert_eq!(
+            net_out.shape(),
+            (2 * a_dim, self.batch()),
+            "policy output shape"
+        );
+        let cols = net_out.as_slice().chunks_exact(2 * a_dim);
+        let mean = self.mean.as_mut_slice().chunks_exact_mut(a_dim);
+        let log_std = self.log_std.as_mut_slice().chunks_exact_mut(a_dim);
+        let std = self.std.as_mut_slice().chunks_exact_mut(a_dim);
+        for (((col, m), ls), sd) in cols.zip(mean).zip(log_std).zip(std) {
+            m.copy_from_slice(&col[..a_dim]);
+            for ((ls, sd), raw) in ls.iter_mut().zip(sd.iter_mut()).zip(&col[a_dim..]) {
+                *ls = raw.clamp(LOG_STD_MIN, LOG_STD_MAX);
+                *sd = ls.exp();
+            }
+        }
+    }
+
     /// Samples with the noise already in [`Self::noise`].
     pub fn sample_with_current_noise(&mut self, net_out: &DMatrix<f32>) {
         let a_dim = self.act_dim;

@@ -89,16 +89,24 @@ impl Laplace {
     /// at column `k * B + j`), by inverting the CDF of uniform noise.
     pub fn sample_into(&self, samples: usize, rng: &mut impl Rng, out: &mut DMatrix<f32>) {
         let b = self.batch();
-        assert_eq!(out.shape(), (self.dim, samples * b), "sample buffer shape");
-        for k in 0..samples {
-            for j in 0..b {
-                for i in 0..self.dim {
-                    // u uniform in (-1/2, 1/2): x = loc - scale sign(u) ln(1 - 2|u|).
-                    let u: f32 = rng.random::<f32>() - 0.5;
-                    let t = (1.0 - 2.0 * u.abs()).max(f32::MIN_POSITIVE);
-                    out[(i, k * b + j)] =
-                        self.loc[(i, j)] - self.scale[(i, j)] * u.signum() * t.ln();
+        let d = self.dim;
+        assert_eq!(out.shape(), (d, samples * b), "sample buffer shape");
+        // Uniform bits drawn in bulk (a block of the generator per call, not one per value).
+        let mut bits = [0u32; 256];
+        let mut used = bits.len();
+        let (loc, scale) = (self.loc.as_slice(), self.scale.as_slice());
+        for (c, col) in out.as_mut_slice().chunks_exact_mut(d).enumerate() {
+            let j = c % b;
+            for (i, o) in col.iter_mut().enumerate() {
+                if used == bits.len() {
+                    rng.fill(&mut bits[..]);
+                    used = 0;
                 }
+                // u uniform in [-1/2, 1/2) from 24 bits: x = loc - scale sign(u) ln(1 - 2|u|).
+                let u = (bits[used] >> 8) as f32 * (1.0 / (1u32 << 24) as f32) - 0.5;
+                used += 1;
+                let t = (1.0 - 2.0 * u.abs()).max(f32::MIN_POSITIVE);
+                *o = loc[j * d + i] - scale[j * d + i] * u.signum() * t.ln();
             }
         }
     }

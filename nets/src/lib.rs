@@ -4,8 +4,9 @@
 //! Conventions: a batch of B vectors of n features is an `n x B` column-major
 //! [`nalgebra::DMatrix`], i.e. row-major per sample, exactly the layout of the replay
 //! server's batches, so no transposes happen at the process boundary. Each network keeps all
-//! of its parameters in one flat `Vec<f32>` (weights in PyTorch's `[out, in]` row-major
-//! order, then biases), which makes Adam, Polyak averaging, weight broadcast and checkpoints
+//! of its parameters in one flat `Vec<f32>` (per layer the weight as a column-major
+//! `out x in` matrix, then the bias; checkpoints transpose to PyTorch's `[out, in]`
+//! row-major), which makes Adam, Polyak averaging, weight broadcast and checkpoints
 //! loops over one slice. Why no autograd framework: measured on this project's machine,
 //! candle and burn were 2-4x slower than hand-written passes at these shapes (see the
 //! issue tracker and PERFORMANCE.md), and every pass here is checked against finite
@@ -17,6 +18,7 @@ pub mod gaussian;
 pub mod laplace;
 pub mod linalg;
 pub mod mlp;
+pub mod parallel;
 pub mod policy;
 
 pub use adam::Adam;

@@ -20,17 +20,53 @@ pub struct Mlp {
     pub params: Vec<f32>,
 }
 
+/// Columns one pass pushes through all layers before the next: 256 columns of 256 hidden
+/// units are 256 KiB per layer, so a block's activations stay in the L2 cache between a
+/// layer's product and the next one's, and the bias/ReLU passes run on cached data.
+const BLOCK_COLS: usize = 256;
+/// A shard (one thread's share of the batch) gets at least this many columns.
+const MIN_SHARD_COLS: usize = 64;
+
 /// Activations and backward buffers for one batch size, reused across steps so that
 /// training allocates nothing per step.
+///
+/// The batch's columns are split into shards, one per thread (see [`Mlp::workspace`]);
+/// each shard keeps its own activations and scratch, so forward and backward passes run
+/// the shards in parallel ([`crate::parallel`]) with no locking. Parameter gradients of the
+/// shards are summed in shard order, so a given thread count gives the same result on
+/// every run.
 #[derive(Debug, Clone)]
 pub struct MlpWorkspace {
     batch: usize,
-    /// `acts[0]` is the input; `acts[l + 1]` the output of layer l (after ReLU if hidden).
-    acts: Vec<DMatrix<f32>>,
-    /// Gradient w.r.t. the output of the current layer, and of its input (ping-pong).
-    delta: DMatrix<f32>,
-    delta_prev: DMatrix<f32>,
+    /// Columns per shard (the last shard may have fewer).
+    shard_cols: usize,
+    input: DMatrix<f32>,
+    output: DMatrix<f32>,
     d_input: DMatrix<f32>,
+    shards: Vec<Shard>,
+}
+
+#[derive(Debug, Clone)]
+struct Shard {
+    scratch: Scratch,
+    /// With several shards: this shard's output, input gradient and parameter gradients,
+    /// gathered into the workspace after the parallel part (one shard writes in place).
+    output: Vec<f32>,
+    d_input: Vec<f32>,
+    grads: Vec<f32>,
+}
+
+#[derive(Debug, Clone)]
+struct Scratch {
+    /// Output of hidden layer l (after ReLU), `sizes[l + 1] x cols`, or only one block wide
+    /// in a forward-only workspace.
+    hidden: Vec<DMatrix<f32>>,
+    /// Whether `hidden` keeps every column (needed by the backward pass).
+    for_backward: bool,
+    /// Gradient w.r.t. the output of the current layer and of its input (ping-pong),
+    /// one block wide.
+    delta: Vec<f32>,
+    delta_prev: Vec<f32>,
 }
 
 impl MlpWorkspace {
@@ -38,18 +74,23 @@ impl MlpWorkspace {
         self.batch
     }
 
+    /// Number of shards (threads) the passes are split over.
+    pub fn shards(&self) -> usize {
+        self.shards.len()
+    }
+
     /// The input matrix (`inputs x B`) to fill before [`Mlp::forward`].
     pub fn input_mut(&mut self) -> &mut DMatrix<f32> {
-        &mut self.acts[0]
+        &mut self.input
     }
 
     pub fn input(&self) -> &DMatrix<f32> {
-        &self.acts[0]
+        &self.input
     }
 
     /// The output of the last forward pass (`outputs x B`).
     pub fn output(&self) -> &DMatrix<f32> {
-        self.acts.last().expect("an MLP has layers")
+        &self.output
     }
 
     /// After [`Mlp::backward`] with `input_grad`: d loss / d input (`inputs x B`).
@@ -114,47 +155,120 @@ impl Mlp {
         }
     }
 
+    /// A workspace for `batch` columns, split over [`crate::parallel::threads`] threads.
     pub fn workspace(&self, batch: usize) -> MlpWorkspace {
+        self.workspace_with_threads(batch, crate::parallel::threads())
+    }
+
+    /// A workspace for forward passes only (no [`Self::backward`]): the hidden activations
+    /// of one block are overwritten by the next, so a large batch (the RIS prior's I x B
+    /// columns) runs in a cache-sized footprint.
+    pub fn forward_workspace(&self, batch: usize) -> MlpWorkspace {
+        self.make_workspace(batch, crate::parallel::threads(), false)
+    }
+
+    /// A workspace whose passes use at most `threads` threads (fewer for small batches).
+    pub fn workspace_with_threads(&self, batch: usize, threads: usize) -> MlpWorkspace {
+        self.make_workspace(batch, threads, true)
+    }
+
+    fn make_workspace(&self, batch: usize, threads: usize, for_backward: bool) -> MlpWorkspace {
+        let shards = threads.clamp(1, batch.div_ceil(MIN_SHARD_COLS).max(1));
+        let shard_cols = batch.div_ceil(shards).max(1);
+        let shards = batch.div_ceil(shard_cols).max(1);
         let widest = *self.sizes.iter().max().unwrap();
+        let block = BLOCK_COLS.min(shard_cols);
+        let hidden = &self.sizes[1..self.sizes.len() - 1];
+        let own = |n: usize| if shards > 1 { vec![0.0; n] } else { Vec::new() };
+        let shards = (0..shards)
+            .map(|i| {
+                let cols = shard_cols.min(batch - i * shard_cols);
+                Shard {
+                    scratch: Scratch {
+                        hidden: hidden
+                            .iter()
+                            .map(|&h| DMatrix::zeros(h, if for_backward { cols } else { block }))
+                            .collect(),
+                        for_backward,
+                        delta: vec![0.0; widest * block],
+                        delta_prev: vec![0.0; widest * block],
+                    },
+                    output: own(self.outputs() * cols),
+                    d_input: own(self.inputs() * cols),
+                    grads: own(self.params.len()),
+                }
+            })
+            .collect();
         MlpWorkspace {
             batch,
-            acts: self
-                .sizes
-                .iter()
-                .map(|&s| DMatrix::zeros(s, batch))
-                .collect(),
-            delta: DMatrix::zeros(widest, batch),
-            delta_prev: DMatrix::zeros(widest, batch),
+            shard_cols,
+            input: DMatrix::zeros(self.inputs(), batch),
+            output: DMatrix::zeros(self.outputs(), batch),
             d_input: DMatrix::zeros(self.inputs(), batch),
+            shards,
         }
     }
 
     /// Forward pass on `ws.input()`; the result is `ws.output()`.
     pub fn forward(&self, ws: &mut MlpWorkspace) {
-        let b = ws.batch;
-        for l in 0..self.layers() {
-            let s = self.shape(l);
-            let (before, after) = ws.acts.split_at_mut(l + 1);
-            let x = &before[l];
-            let y = &mut after[0];
-            let bias = &self.params[s.bias..s.bias + s.outputs];
-            for col in y.as_mut_slice().chunks_exact_mut(s.outputs) {
-                col.copy_from_slice(bias);
-            }
-            // W is [out, in] row-major = a column-major (in x out) matrix read transposed.
-            let w = Operand::new(&self.params[s.weight..s.bias], s.inputs, s.outputs).t();
-            gemm(
-                1.0,
-                w,
-                Operand::new(x.as_slice(), s.inputs, b),
-                1.0,
-                y.as_mut_slice(),
-                s.outputs,
-                b,
+        let (n_in, n_out) = (self.inputs(), self.outputs());
+        if ws.shards.len() == 1 {
+            let shard = &mut ws.shards[0];
+            self.forward_shard(
+                &mut shard.scratch,
+                ws.input.as_slice(),
+                ws.output.as_mut_slice(),
             );
-            if l + 1 < self.layers() {
-                for v in y.as_mut_slice() {
-                    *v = v.max(0.0);
+            return;
+        }
+        let (input, shard_cols) = (ws.input.as_slice(), ws.shard_cols);
+        crate::parallel::for_each_mut(&mut ws.shards, |i, shard| {
+            let (start, cols) = (i * shard_cols, shard.output.len() / n_out);
+            let x = &input[start * n_in..(start + cols) * n_in];
+            self.forward_shard(&mut shard.scratch, x, &mut shard.output);
+        });
+        let out = ws.output.as_mut_slice();
+        for (i, shard) in ws.shards.iter().enumerate() {
+            let start = i * ws.shard_cols * n_out;
+            out[start..start + shard.output.len()].copy_from_slice(&shard.output);
+        }
+    }
+
+    fn forward_shard(&self, scratch: &mut Scratch, input: &[f32], output: &mut [f32]) {
+        let cols = output.len() / self.outputs();
+        let last = self.layers() - 1;
+        for c0 in (0..cols).step_by(BLOCK_COLS) {
+            let n = BLOCK_COLS.min(cols - c0);
+            // Column of this block in the hidden buffers.
+            let h0 = if scratch.for_backward { c0 } else { 0 };
+            for l in 0..=last {
+                let s = self.shape(l);
+                let (before, after) = scratch.hidden.split_at_mut(l.min(last));
+                let x = if l == 0 {
+                    &input[c0 * s.inputs..(c0 + n) * s.inputs]
+                } else {
+                    &before[l - 1].as_slice()[h0 * s.inputs..(h0 + n) * s.inputs]
+                };
+                let y = if l == last {
+                    &mut output[c0 * s.outputs..(c0 + n) * s.outputs]
+                } else {
+                    &mut after[0].as_mut_slice()[h0 * s.outputs..(h0 + n) * s.outputs]
+                };
+                let w = Operand::new(&self.params[s.weight..s.bias], s.outputs, s.inputs);
+                gemm(1.0, w, Operand::new(x, s.inputs, n), 0.0, y, s.outputs, n);
+                let bias = &self.params[s.bias..s.bias + s.outputs];
+                if l < last {
+                    for col in y.chunks_exact_mut(s.outputs) {
+                        for (v, b) in col.iter_mut().zip(bias) {
+                            *v = (*v + b).max(0.0);
+                        }
+                    }
+                } else {
+                    for col in y.chunks_exact_mut(s.outputs) {
+                        for (v, b) in col.iter_mut().zip(bias) {
+                            *v += b;
+                        }
+                    }
                 }
             }
         }
@@ -167,7 +281,7 @@ impl Mlp {
         &self,
         ws: &mut MlpWorkspace,
         d_output: &DMatrix<f32>,
-        mut grads: Option<&mut [f32]>,
+        grads: Option<&mut [f32]>,
         input_grad: bool,
     ) {
         let b = ws.batch;
@@ -175,59 +289,145 @@ impl Mlp {
         if let Some(g) = grads.as_deref() {
             assert_eq!(g.len(), self.params.len(), "gradient buffer size");
         }
-        ws.delta.as_mut_slice()[..self.outputs() * b].copy_from_slice(d_output.as_slice());
-        for l in (0..self.layers()).rev() {
-            let s = self.shape(l);
-            let dy = &ws.delta.as_slice()[..s.outputs * b];
-            if let Some(g) = grads.as_deref_mut() {
-                let x = ws.acts[l].as_slice();
-                // dW[o, i] += sum_b dy[o, b] x[i, b]; stored row-major = column-major (in x out),
-                // so compute dW^T = x dy^T.
-                gemm(
-                    1.0,
-                    Operand::new(x, s.inputs, b),
-                    Operand::new(dy, s.outputs, b).t(),
-                    1.0,
-                    &mut g[s.weight..s.bias],
-                    s.inputs,
-                    s.outputs,
-                );
-                let db = &mut g[s.bias..s.bias + s.outputs];
-                for col in dy.chunks_exact(s.outputs) {
-                    for (d, v) in db.iter_mut().zip(col) {
-                        *d += v;
-                    }
-                }
+        assert!(
+            ws.shards[0].scratch.for_backward,
+            "backward on a forward-only workspace (made by Mlp::forward_workspace)"
+        );
+        let (n_in, n_out) = (self.inputs(), self.outputs());
+        if ws.shards.len() == 1 {
+            let dx = input_grad.then_some(ws.d_input.as_mut_slice());
+            let shard = &mut ws.shards[0];
+            self.backward_shard(
+                &mut shard.scratch,
+                ws.input.as_slice(),
+                d_output.as_slice(),
+                grads,
+                dx,
+            );
+            return;
+        }
+        let (input, shard_cols) = (ws.input.as_slice(), ws.shard_cols);
+        let with_grads = grads.is_some();
+        crate::parallel::for_each_mut(&mut ws.shards, |i, shard| {
+            let (start, cols) = (i * shard_cols, shard.output.len() / n_out);
+            let x = &input[start * n_in..(start + cols) * n_in];
+            let dy = &d_output.as_slice()[start * n_out..(start + cols) * n_out];
+            let Shard {
+                scratch,
+                d_input,
+                grads,
+                ..
+            } = shard;
+            if with_grads {
+                grads.fill(0.0);
             }
-            if l == 0 && !input_grad {
-                break;
+            let g = with_grads.then_some(grads.as_mut_slice());
+            let dx = input_grad.then_some(d_input.as_mut_slice());
+            self.backward_shard(scratch, x, dy, g, dx);
+        });
+        // Gather in shard order: input gradients side by side, parameter gradients summed.
+        if input_grad {
+            let dx = ws.d_input.as_mut_slice();
+            for (i, shard) in ws.shards.iter().enumerate() {
+                let start = i * shard_cols * n_in;
+                dx[start..start + shard.d_input.len()].copy_from_slice(&shard.d_input);
             }
-            let w = Operand::new(&self.params[s.weight..s.bias], s.inputs, s.outputs);
-            let dx = if l == 0 {
-                ws.d_input.as_mut_slice()
-            } else {
-                &mut ws.delta_prev.as_mut_slice()[..s.inputs * b]
-            };
-            gemm(1.0, w, Operand::new(dy, s.outputs, b), 0.0, dx, s.inputs, b);
-            if l > 0 {
-                // ReLU backward, branchless (a data-dependent branch here costs ~35%).
-                let h = ws.acts[l].as_slice();
-                for (d, &hv) in dx.iter_mut().zip(h) {
-                    *d *= (hv > 0.0) as u8 as f32;
+        }
+        if let Some(g) = grads {
+            for shard in &ws.shards {
+                for (a, d) in g.iter_mut().zip(&shard.grads) {
+                    *a += d;
                 }
-                std::mem::swap(&mut ws.delta, &mut ws.delta_prev);
             }
         }
     }
 
-    /// Named tensors in PyTorch's naming and layout (`{prefix}.{l}.weight` is `[out, in]`).
+    /// Backward pass of one shard, block by block: `input` and `d_output` are the shard's
+    /// columns of the workspace input and of d loss / d output.
+    fn backward_shard(
+        &self,
+        scratch: &mut Scratch,
+        input: &[f32],
+        d_output: &[f32],
+        mut grads: Option<&mut [f32]>,
+        mut d_input: Option<&mut [f32]>,
+    ) {
+        let cols = d_output.len() / self.outputs();
+        let last = self.layers() - 1;
+        let Scratch {
+            hidden,
+            delta,
+            delta_prev,
+            ..
+        } = scratch;
+        for c0 in (0..cols).step_by(BLOCK_COLS) {
+            let n = BLOCK_COLS.min(cols - c0);
+            for l in (0..=last).rev() {
+                let s = self.shape(l);
+                let dy = if l == last {
+                    &d_output[c0 * s.outputs..(c0 + n) * s.outputs]
+                } else {
+                    &delta[..s.outputs * n]
+                };
+                let x = if l == 0 {
+                    &input[c0 * s.inputs..(c0 + n) * s.inputs]
+                } else {
+                    &hidden[l - 1].as_slice()[c0 * s.inputs..(c0 + n) * s.inputs]
+                };
+                if let Some(g) = grads.as_deref_mut() {
+                    // dW += dy x^T (out x in, column-major like W).
+                    gemm(
+                        1.0,
+                        Operand::new(dy, s.outputs, n),
+                        Operand::new(x, s.inputs, n).t(),
+                        1.0,
+                        &mut g[s.weight..s.bias],
+                        s.outputs,
+                        s.inputs,
+                    );
+                    let db = &mut g[s.bias..s.bias + s.outputs];
+                    for col in dy.chunks_exact(s.outputs) {
+                        for (d, v) in db.iter_mut().zip(col) {
+                            *d += v;
+                        }
+                    }
+                }
+                // dx = W^T dy.
+                let w = Operand::new(&self.params[s.weight..s.bias], s.outputs, s.inputs).t();
+                if l == 0 {
+                    if let Some(dx) = d_input.as_deref_mut() {
+                        let dx = &mut dx[c0 * s.inputs..(c0 + n) * s.inputs];
+                        gemm(1.0, w, Operand::new(dy, s.outputs, n), 0.0, dx, s.inputs, n);
+                    }
+                    break;
+                }
+                let dx = &mut delta_prev[..s.inputs * n];
+                gemm(1.0, w, Operand::new(dy, s.outputs, n), 0.0, dx, s.inputs, n);
+                // ReLU backward, branchless (a data-dependent branch here costs ~35%).
+                for (d, &hv) in dx.iter_mut().zip(x) {
+                    *d *= (hv > 0.0) as u8 as f32;
+                }
+                std::mem::swap(delta, delta_prev);
+            }
+        }
+    }
+
+    /// Named tensors in PyTorch's naming and layout (`{prefix}.{l}.weight` is `[out, in]`
+    /// row-major, i.e. the transpose of the column-major storage here).
     pub fn export(&self, prefix: &str, out: &mut Tensors) {
         for l in 0..self.layers() {
             let s = self.shape(l);
+            let w = &self.params[s.weight..s.bias];
+            let mut row_major = vec![0.0; w.len()];
+            for (i, col) in w.chunks_exact(s.outputs).enumerate() {
+                for (o, &v) in col.iter().enumerate() {
+                    row_major[o * s.inputs + i] = v;
+                }
+            }
             out.insert(
                 format!("{prefix}.{l}.weight"),
                 vec![s.outputs, s.inputs],
-                self.params[s.weight..s.bias].to_vec(),
+                row_major,
             );
             out.insert(
                 format!("{prefix}.{l}.bias"),
@@ -243,7 +443,12 @@ impl Mlp {
             let s = self.shape(l);
             let w = tensors.get(&format!("{prefix}.{l}.weight"), &[s.outputs, s.inputs])?;
             let b = tensors.get(&format!("{prefix}.{l}.bias"), &[s.outputs])?;
-            self.params[s.weight..s.bias].copy_from_slice(w);
+            let dst = &mut self.params[s.weight..s.bias];
+            for (o, row) in w.chunks_exact(s.inputs).enumerate() {
+                for (i, &v) in row.iter().enumerate() {
+                    dst[o + i * s.outputs] = v;
+                }
+            }
             self.params[s.bias..s.bias + s.outputs].copy_from_slice(b);
         }
         Ok(())
@@ -299,9 +504,9 @@ pub(crate) mod tests {
         let x = random_matrix(3, 4, &mut rng);
         ws.input_mut().copy_from(&x);
         mlp.forward(&mut ws);
-        let w0 = DMatrix::from_row_slice(5, 3, &mlp.params[0..15]);
+        let w0 = DMatrix::from_column_slice(5, 3, &mlp.params[0..15]);
         let b0 = nalgebra::DVector::from_column_slice(&mlp.params[15..20]);
-        let w1 = DMatrix::from_row_slice(2, 5, &mlp.params[20..30]);
+        let w1 = DMatrix::from_column_slice(2, 5, &mlp.params[20..30]);
         let b1 = nalgebra::DVector::from_column_slice(&mlp.params[30..32]);
         let mut h = &w0 * &x;
         for mut c in h.column_iter_mut() {
@@ -376,6 +581,80 @@ pub(crate) mod tests {
         }
         mlp.backward(&mut ws, &d, None, true);
         assert_eq!(ws.input_grad().shape(), (2, 2));
+    }
+
+    #[test]
+    fn shards_and_blocks_give_the_single_thread_result() {
+        // 700 columns: 3 shards of 234/234/232, each more than one block of BLOCK_COLS.
+        let mut rng = rng();
+        let mlp = Mlp::new(&[5, 300, 260, 3], &mut rng);
+        let b = 700;
+        let x = random_matrix(5, b, &mut rng);
+        let d = random_matrix(3, b, &mut rng);
+        let run = |ws: &mut MlpWorkspace| {
+            ws.input_mut().copy_from(&x);
+            mlp.forward(ws);
+            let mut g = vec![0.5; mlp.params.len()];
+            mlp.backward(ws, &d, Some(&mut g), true);
+            (ws.output().clone(), ws.input_grad().clone(), g)
+        };
+        let mut one = mlp.workspace_with_threads(b, 1);
+        let mut three = mlp.workspace_with_threads(b, 3);
+        assert_eq!((one.shards(), three.shards()), (1, 3));
+        let (y1, dx1, g1) = run(&mut one);
+        let (y3, dx3, g3) = run(&mut three);
+        assert!((&y1 - &y3).abs().max() < 1e-5);
+        assert!((&dx1 - &dx3).abs().max() < 1e-5);
+        let worst = g1
+            .iter()
+            .zip(&g3)
+            .map(|(a, b)| (a - b).abs() / (1.0 + a.abs()))
+            .fold(0.0f32, f32::max);
+        assert!(worst < 1e-4, "gradients differ by {worst}");
+        // Same thread count, same bits.
+        let mut again = mlp.workspace_with_threads(b, 3);
+        assert_eq!(run(&mut again).2, g3);
+    }
+
+    #[test]
+    fn forward_only_workspaces_match_and_refuse_backward() {
+        let mut rng = rng();
+        let mlp = Mlp::new(&[4, 32, 32, 2], &mut rng);
+        let b = 3 * BLOCK_COLS + 17;
+        let x = random_matrix(4, b, &mut rng);
+        let mut train = mlp.workspace_with_threads(b, 2);
+        let mut fwd = mlp.forward_workspace(b);
+        train.input_mut().copy_from(&x);
+        fwd.input_mut().copy_from(&x);
+        mlp.forward(&mut train);
+        mlp.forward(&mut fwd);
+        assert!((train.output() - fwd.output()).abs().max() < 1e-6);
+        let d = DMatrix::zeros(2, b);
+        let refused = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            mlp.backward(&mut fwd, &d, None, true)
+        }));
+        assert!(refused.is_err());
+    }
+
+    #[test]
+    fn exported_weights_are_pytorch_layout() {
+        // y = W x + b with W read as [out, in] row-major from the export.
+        let mut rng = rng();
+        let mlp = Mlp::new(&[3, 2], &mut rng);
+        let mut t = Tensors::default();
+        mlp.export("net", &mut t);
+        let w = t.get("net.0.weight", &[2, 3]).unwrap();
+        let bias = t.get("net.0.bias", &[2]).unwrap();
+        let mut ws = mlp.workspace(1);
+        ws.input_mut().copy_from_slice(&[1.0, -2.0, 0.5]);
+        mlp.forward(&mut ws);
+        for o in 0..2 {
+            let y = w[o * 3] - 2.0 * w[o * 3 + 1] + 0.5 * w[o * 3 + 2] + bias[o];
+            assert!((ws.output()[o] - y).abs() < 1e-6);
+        }
+        let mut back = Mlp::new(&[3, 2], &mut rng);
+        back.import("net", &t).unwrap();
+        assert_eq!(back.params, mlp.params);
     }
 
     #[test]

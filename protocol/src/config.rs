@@ -223,6 +223,10 @@ pub struct LearnerConfig {
     pub log_every_s: f32,
     /// Write a checkpoint every this many updates (0 = only at the end).
     pub checkpoint_every: u64,
+    /// Threads one update splits its batches over (`nets::parallel`). Keep 1 when the
+    /// learner shares the cores with actors and the replay server: extra threads spin
+    /// between the parallel parts of an update.
+    pub threads: u32,
 }
 
 impl Default for LearnerConfig {
@@ -232,6 +236,7 @@ impl Default for LearnerConfig {
             publish_every: 10,
             log_every_s: 5.0,
             checkpoint_every: 0,
+            threads: 1,
         }
     }
 }
@@ -439,6 +444,9 @@ impl ExperimentConfig {
         if l.publish_every == 0 {
             return Err(invalid("learner.publish_every", "must be positive"));
         }
+        if !(1..=256).contains(&self.learner.threads) {
+            return Err(invalid("learner.threads", "must be between 1 and 256"));
+        }
         if !(l.log_every_s.is_finite() && l.log_every_s > 0.0) {
             return Err(invalid("learner.log_every_s", "must be a positive number"));
         }
@@ -536,6 +544,7 @@ mod tests {
             ),
             ("[sac]\ngamma = 1.5\n", "sac.gamma"),
             ("[learner]\nbatch_size = 0\n", "learner.batch_size"),
+            ("[learner]\nthreads = 0\n", "learner.threads"),
             ("[run]\nname = \"a b\"\n", "run.name"),
             ("[env]\nstep_size = -1.0\n", "env.step_size"),
             ("[ris]\nlambda = 0.0\n", "ris.lambda"),

@@ -196,6 +196,9 @@ pub struct Observer {
     pub last_learner: LearnerStatus,
     /// Every distinct learner status seen, oldest first.
     pub learner_history: Vec<LearnerStatus>,
+    /// The last status message that failed validation, if any (e.g. role binaries built
+    /// from older sources than this test: rebuild them with `cargo build --release --bins`).
+    pub last_invalid: Option<String>,
     // Declared last: dropped after its ports.
     _transport: Transport,
 }
@@ -211,19 +214,26 @@ impl Observer {
             last_replay: ReplayStatus::default(),
             last_learner: LearnerStatus::default(),
             learner_history: Vec::new(),
+            last_invalid: None,
             _transport: transport,
         }
     }
 
     fn poll(&mut self) {
-        if let Some(ControlMessage::Replay(s)) = self.replay.latest().unwrap() {
-            self.last_replay = s;
-        }
-        if let Some(ControlMessage::Learner(s)) = self.learner.latest().unwrap() {
-            if self.learner_history.last() != Some(&s) {
-                self.learner_history.push(s.clone());
+        for subscriber in [&self.replay, &self.learner] {
+            while let Some(message) = subscriber.receive().unwrap() {
+                match message {
+                    Ok(ControlMessage::Replay(s)) => self.last_replay = s,
+                    Ok(ControlMessage::Learner(s)) => {
+                        if self.learner_history.last() != Some(&s) {
+                            self.learner_history.push(s.clone());
+                        }
+                        self.last_learner = s;
+                    }
+                    Ok(other) => self.last_invalid = Some(format!("unexpected {other:?}")),
+                    Err(e) => self.last_invalid = Some(e.to_string()),
+                }
             }
-            self.last_learner = s;
         }
     }
 
@@ -245,9 +255,11 @@ impl Observer {
             }
             assert!(
                 Instant::now() < deadline,
-                "timed out waiting for {what}; last replay status {:?}, learner status {:?}",
+                "timed out waiting for {what}; last replay status {:?}, learner status {:?}, \
+                 last invalid status message: {:?} (stale role binaries? cargo build --release --bins)",
                 self.last_replay,
-                self.last_learner
+                self.last_learner,
+                self.last_invalid
             );
             std::thread::sleep(Duration::from_millis(100));
         }

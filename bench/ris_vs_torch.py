@@ -1,0 +1,67 @@
+#!/usr/bin/env python3
+"""RIS learner update: this project's Rust update vs the PyTorch anchor
+(shared/anchors/torch_ris_update.py), same shapes (state 31, action 8, [256, 256]),
+batch 256 and 2048, 1 and 2 threads on both sides, interleaved rounds in one command.
+
+usage: bench/ris_vs_torch.py RUST_BENCH_BINARY ANCHOR_SCRIPT OUT_PREFIX [ROUNDS]
+(bench/ris_vs_torch.sh builds the binary and calls this.) Writes OUT_PREFIX.csv and
+OUT_PREFIX.md; prints the table.
+"""
+import csv, re, statistics, subprocess, sys, platform, datetime
+
+rust_bin, anchor, out_prefix = sys.argv[1:4]
+rounds = int(sys.argv[4]) if len(sys.argv) > 4 else 3
+configs = [(b, t) for t in (1, 2) for b in (256, 2048)]
+
+def rust(b, t):
+    out = subprocess.run([rust_bin, str(b), "--threads", str(t), "--only", "state 31"],
+                         check=True, capture_output=True, text=True).stdout
+    m = re.search(r"median\s+([\d.]+) ms.*?([\d.]+) GFLOP/s", out)
+    return float(m.group(1)), float(m.group(2))
+
+def torch(b, t):
+    iters = "10" if b >= 1024 else "30"
+    out = subprocess.run([sys.executable, anchor, str(b), "31", "8", iters, str(t)],
+                         check=True, capture_output=True, text=True).stdout
+    return float(re.search(r"\(([\d.]+) ms/update\)", out).group(1))
+
+samples = {c: {"rust": [], "torch": [], "gflops": []} for c in configs}
+for r in range(rounds):
+    for c in configs:
+        ms, gf = rust(*c)
+        tm = torch(*c)
+        samples[c]["rust"].append(ms); samples[c]["gflops"].append(gf); samples[c]["torch"].append(tm)
+        print(f"round {r + 1}/{rounds} batch {c[0]} threads {c[1]}: rust {ms:.1f} ms, torch {tm:.1f} ms", file=sys.stderr)
+
+rows = []
+for (b, t), s in samples.items():
+    rust_ms, torch_ms = statistics.median(s["rust"]), statistics.median(s["torch"])
+    ratios = [tm / rm for tm, rm in zip(s["torch"], s["rust"])]
+    rows.append(dict(batch=b, threads=t, rust_ms=round(rust_ms, 2), torch_ms=round(torch_ms, 2),
+                     speedup=round(statistics.median(ratios), 2),
+                     speedup_min=round(min(ratios), 2), speedup_max=round(max(ratios), 2),
+                     rust_gflops=round(statistics.median(s["gflops"]), 1)))
+with open(out_prefix + ".csv", "w", newline="") as f:
+    w = csv.DictWriter(f, fieldnames=list(rows[0]))
+    w.writeheader(); w.writerows(rows)
+
+import torch as _t
+cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
+commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+lines = [
+    "# RIS learner update: Rust vs PyTorch",
+    "",
+    f"Measured {datetime.date.today()} on {cpu} ({subprocess.run(['nproc'], capture_output=True, text=True).stdout.strip()} cores), "
+    f"commit {commit}, torch {_t.__version__}; command: `bench/ris_vs_torch.sh` ({rounds} interleaved rounds, "
+    "medians; the speed-up is the median over rounds of torch time / Rust time measured back to back).",
+    "Shapes: state 31, action 8 (the ant), networks [256, 256], I = 10 subgoals, one full RIS iteration",
+    "(critic, high-level policy, actor, Polyak) on a synthetic batch.",
+    "",
+    "| batch | threads | Rust ms | PyTorch ms | speed-up (min-max) | Rust GFLOP/s |",
+    "|---|---|---|---|---|---|",
+]
+for r in rows:
+    lines.append(f"| {r['batch']} | {r['threads']} | {r['rust_ms']} | {r['torch_ms']} | "
+                 f"{r['speedup']}x ({r['speedup_min']}-{r['speedup_max']}) | {r['rust_gflops']} |")
+open(out_prefix + ".md", "w").write("\n".join(lines) + "\n")
+print("\n".join(lines))

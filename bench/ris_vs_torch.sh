@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# The RIS learner update against PyTorch, side by side in one command (issue 3):
+#   bench/ris_vs_torch.sh [ROUNDS]     (about 3 minutes at 3 rounds; an idle machine helps)
+# Installs torch from PyPI if it is missing, builds the update benchmark, and writes
+# docs/results/ris_vs_torch.{csv,md} (OUT_PREFIX overrides).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python3 -c "import torch" 2>/dev/null || python3 -m pip install --quiet torch
+bin=$(cargo bench -p learner --bench update --no-run --message-format=json 2>/dev/null \
+  | python3 -c 'import json,sys
+for l in sys.stdin:
+    m = json.loads(l)
+    if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "update" and m.get("executable"):
+        print(m["executable"])')
+anchor="${ANCHOR:-../shared/anchors/torch_ris_update.py}"
+python3 bench/ris_vs_torch.py "$bin" "$anchor" "${OUT_PREFIX:-docs/results/ris_vs_torch}" "${1:-3}"

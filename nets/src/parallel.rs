@@ -1,0 +1,235 @@
+//! A small fork-join team for splitting the networks' batches over threads.
+//!
+//! Why not rayon: measured on this project's 2-vCPU machine, a rayon worker that has gone
+//! idle between two parallel regions takes long enough to wake that a 256-column backward
+//! pass split in two ran its halves one after the other (662 us against 498 us on one
+//! thread, each half alone 290 us). The team's helpers instead spin for a bounded time
+//! ([`SPIN`]) before parking, as the OpenMP runtime under PyTorch does, so the many short
+//! parallel regions of one learner update start without a wake-up each. With one thread
+//! (the default) nothing is spawned and every task runs on the caller.
+//!
+//! The thread count is process-wide ([`set_threads`]); workspaces read it when they are made.
+
+use std::any::Any;
+use std::cell::UnsafeCell;
+use std::panic::{self, AssertUnwindSafe};
+use std::sync::atomic::{AtomicU8, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, OnceLock, TryLockError};
+use std::thread::{self, Thread};
+use std::time::{Duration, Instant};
+
+/// How long an idle helper spins before it parks.
+pub const SPIN: Duration = Duration::from_millis(2);
+
+static THREADS: AtomicUsize = AtomicUsize::new(1);
+
+/// Sets the number of threads that workspaces made from now on split their batches over
+/// (1 = no parallelism, the default). Returns the previous value.
+pub fn set_threads(threads: usize) -> usize {
+    THREADS.swap(threads.max(1), Ordering::Relaxed)
+}
+
+/// The current setting of [`set_threads`].
+pub fn threads() -> usize {
+    THREADS.load(Ordering::Relaxed)
+}
+
+const IDLE: u8 = 0;
+const POSTED: u8 = 1;
+const DONE: u8 = 2;
+
+/// A type-erased `&F` with `F: Fn(usize) + Sync` and the task index to call it with.
+#[derive(Clone, Copy)]
+struct Job {
+    data: *const (),
+    call: unsafe fn(*const (), usize),
+    index: usize,
+}
+
+unsafe fn call_job<F: Fn(usize) + Sync>(data: *const (), index: usize) {
+    // SAFETY: `data` was made from a `&F` in `run`, which outlives the job (see there).
+    let f = unsafe { &*(data as *const F) };
+    f(index)
+}
+
+struct Slot {
+    state: AtomicU8,
+    job: UnsafeCell<Option<Job>>,
+    panic: Mutex<Option<Box<dyn Any + Send>>>,
+}
+
+// SAFETY: `job` is written only by the caller of `run` while the slot is IDLE and read only
+// by the helper after it saw POSTED (release/acquire on `state`), so accesses never overlap;
+// the closure behind it is `Sync`.
+unsafe impl Sync for Slot {}
+unsafe impl Send for Slot {}
+
+struct Helper {
+    slot: Arc<Slot>,
+    thread: Thread,
+}
+
+fn helper_loop(slot: Arc<Slot>) {
+    loop {
+        let start = Instant::now();
+        let mut spins = 0u32;
+        while slot.state.load(Ordering::Acquire) != POSTED {
+            spins = spins.wrapping_add(1);
+            if !spins.is_multiple_of(64) || start.elapsed() < SPIN {
+                std::hint::spin_loop();
+            } else {
+                // `run` unparks after posting, so a post between the check and here is
+                // not lost: park returns at once when the token is set.
+                thread::park();
+            }
+        }
+        // SAFETY: see `Slot`: the caller wrote the job before releasing POSTED.
+        let job = unsafe { (*slot.job.get()).expect("a posted slot has a job") };
+        let result = panic::catch_unwind(AssertUnwindSafe(|| unsafe {
+            (job.call)(job.data, job.index)
+        }));
+        if let Err(payload) = result {
+            *slot.panic.lock().unwrap_or_else(|e| e.into_inner()) = Some(payload);
+        }
+        slot.state.store(DONE, Ordering::Release);
+    }
+}
+
+struct Team {
+    helpers: Mutex<Vec<Helper>>,
+}
+
+fn team() -> &'static Team {
+    static TEAM: OnceLock<Team> = OnceLock::new();
+    TEAM.get_or_init(|| Team {
+        helpers: Mutex::new(Vec::new()),
+    })
+}
+
+/// Runs `f(0)`, ..., `f(tasks - 1)`, task 0 on the calling thread and the others on the
+/// team's helpers (spawned on first use), and returns when all have finished. A panic in
+/// any task is re-raised here after every task has ended. When another thread is using
+/// the team at the same moment (e.g. tests in parallel), the tasks run one after the other
+/// on the caller instead.
+pub fn run<F: Fn(usize) + Sync>(tasks: usize, f: F) {
+    if tasks <= 1 {
+        if tasks == 1 {
+            f(0);
+        }
+        return;
+    }
+    let mut helpers = match team().helpers.try_lock() {
+        Ok(h) => h,
+        Err(TryLockError::WouldBlock) => return (0..tasks).for_each(f),
+        Err(TryLockError::Poisoned(e)) => e.into_inner(),
+    };
+    while helpers.len() < tasks - 1 {
+        let slot = Arc::new(Slot {
+            state: AtomicU8::new(IDLE),
+            job: UnsafeCell::new(None),
+            panic: Mutex::new(None),
+        });
+        let for_thread = Arc::clone(&slot);
+        let handle = thread::Builder::new()
+            .name(format!("nets-team-{}", helpers.len() + 1))
+            .spawn(move || helper_loop(for_thread))
+            .expect("spawning a team thread");
+        helpers.push(Helper {
+            slot,
+            thread: handle.thread().clone(),
+        });
+    }
+    for (i, h) in helpers[..tasks - 1].iter().enumerate() {
+        // SAFETY: the slot is IDLE (every earlier `run` waited for DONE and reset it), so
+        // the helper does not read `job` now. The `&f` stays valid: this function does not
+        // return or unwind before every posted job reported DONE (below).
+        unsafe {
+            *h.slot.job.get() = Some(Job {
+                data: &f as *const F as *const (),
+                call: call_job::<F>,
+                index: i + 1,
+            });
+        }
+        h.slot.state.store(POSTED, Ordering::Release);
+        h.thread.unpark();
+    }
+    let own = panic::catch_unwind(AssertUnwindSafe(|| f(0)));
+    let mut helper_panic = None;
+    for h in &helpers[..tasks - 1] {
+        let mut spins = 0u32;
+        while h.slot.state.load(Ordering::Acquire) != DONE {
+            spins = spins.wrapping_add(1);
+            if spins.is_multiple_of(1024) {
+                thread::yield_now();
+            } else {
+                std::hint::spin_loop();
+            }
+        }
+        h.slot.state.store(IDLE, Ordering::Relaxed);
+        if let Some(p) = h
+            .slot
+            .panic
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .take()
+        {
+            helper_panic.get_or_insert(p);
+        }
+    }
+    drop(helpers);
+    if let Err(p) = own {
+        panic::resume_unwind(p);
+    }
+    if let Some(p) = helper_panic {
+        panic::resume_unwind(p);
+    }
+}
+
+/// Calls `f(i, &mut items[i])` for every item, spread over `items.len()` tasks of [`run`].
+pub fn for_each_mut<T: Send, F: Fn(usize, &mut T) + Sync>(items: &mut [T], f: F) {
+    struct Items<T>(*mut T);
+    // SAFETY: each task touches only its own element (below), and T: Send.
+    unsafe impl<T: Send> Sync for Items<T> {}
+    let n = items.len();
+    let base = Items(items.as_mut_ptr());
+    let base = &base;
+    run(n, move |i| {
+        // SAFETY: i < n, and `run` calls each index exactly once, so the `&mut` are disjoint
+        // and live only while `items` is mutably borrowed by this function.
+        let item = unsafe { &mut *base.0.add(i) };
+        f(i, item)
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_task_runs_once_and_results_land_in_place() {
+        let mut v = vec![0usize; 5];
+        for_each_mut(&mut v, |i, x| *x += i * 10 + 1);
+        assert_eq!(v, vec![1, 11, 21, 31, 41]);
+        for_each_mut(&mut v, |i, x| *x += i);
+        assert_eq!(v, vec![1, 12, 23, 34, 45]);
+    }
+
+    #[test]
+    fn a_panicking_task_is_reraised_after_all_tasks_end() {
+        let done = AtomicUsize::new(0);
+        let r = panic::catch_unwind(AssertUnwindSafe(|| {
+            run(3, |i| {
+                if i == 1 {
+                    panic!("task 1 fails");
+                }
+                done.fetch_add(1, Ordering::SeqCst);
+            })
+        }));
+        assert!(r.is_err());
+        assert_eq!(done.load(Ordering::SeqCst), 2);
+        // The team still works afterwards.
+        let mut v = vec![0; 3];
+        for_each_mut(&mut v, |i, x| *x = i);
+        assert_eq!(v, vec![0, 1, 2]);
+    }
+}
