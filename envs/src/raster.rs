@@ -67,25 +67,30 @@ impl Raster {
             && self.free[r as usize * self.cols + c as usize]
     }
 
-    /// Shortest free path between the cells of `a` and `b`: its length in world units and
-    /// its cell centres from a to b. `None` when either end is blocked or unreachable.
-    pub fn shortest_path(&self, a: [f32; 2], b: [f32; 2]) -> Option<(f32, Vec<[f32; 2]>)> {
-        let (ac, ar) = self.cell_of(a)?;
-        let (bc, br) = self.cell_of(b)?;
-        if !self.free[ar * self.cols + ac] || !self.free[br * self.cols + bc] {
-            return None;
-        }
+    /// Index of the free cell containing `p`, if any.
+    fn free_index(&self, p: [f32; 2]) -> Option<usize> {
+        let (c, r) = self.cell_of(p)?;
+        let i = r * self.cols + c;
+        self.free[i].then_some(i)
+    }
+
+    fn center_of_index(&self, i: usize) -> [f32; 2] {
+        self.center((i % self.cols, i / self.cols))
+    }
+
+    /// Dijkstra from cell `from` (8-connected; a diagonal move needs both orthogonal
+    /// neighbours free): distances in world units and each cell's predecessor on its
+    /// shortest path from `from`. Stops once `until` is settled, when given.
+    fn dijkstra(&self, from: usize, until: Option<usize>) -> (Vec<f32>, Vec<usize>) {
         let n = self.cols * self.rows;
         let mut dist = vec![f32::INFINITY; n];
         let mut prev = vec![usize::MAX; n];
-        let start = ar * self.cols + ac;
-        let target = br * self.cols + bc;
-        dist[start] = 0.0;
+        dist[from] = 0.0;
         // Distances are scaled to integers (micro-cells) so the heap can order them exactly.
         let mut heap = BinaryHeap::new();
-        heap.push(Reverse((0u64, start)));
+        heap.push(Reverse((0u64, from)));
         while let Some(Reverse((d, i))) = heap.pop() {
-            if i == target {
+            if Some(i) == until {
                 break;
             }
             if (d as f32) * 1e-6 > dist[i] + 1e-3 {
@@ -124,6 +129,15 @@ impl Raster {
                 }
             }
         }
+        (dist, prev)
+    }
+
+    /// Shortest free path between the cells of `a` and `b`: its length in world units and
+    /// its cell centres from a to b. `None` when either end is blocked or unreachable.
+    pub fn shortest_path(&self, a: [f32; 2], b: [f32; 2]) -> Option<(f32, Vec<[f32; 2]>)> {
+        let start = self.free_index(a)?;
+        let target = self.free_index(b)?;
+        let (dist, prev) = self.dijkstra(start, Some(target));
         if !dist[target].is_finite() {
             return None;
         }
@@ -132,15 +146,10 @@ impl Raster {
             path.push(prev[*path.last().unwrap()]);
         }
         path.reverse();
-        let centres = path
-            .into_iter()
-            .map(|i| self.center((i % self.cols, i / self.cols)))
-            .collect();
+        let centres = path.into_iter().map(|i| self.center_of_index(i)).collect();
         Some((dist[target], centres))
     }
-}
 
-impl Raster {
     /// The point halfway along the shortest free path from `a` to `b` (the oracle subgoal
     /// of the RIS paper's Figure 4), or `None` when there is no path.
     pub fn midpoint(&self, a: [f32; 2], b: [f32; 2]) -> Option<[f32; 2]> {
@@ -157,6 +166,52 @@ impl Raster {
     }
 }
 
+/// Oracle subgoals for many (s, g) pairs: midpoints of shortest free paths, answered from
+/// one Dijkstra per goal cell (kept for later queries), so a batch costs a walk along each
+/// path instead of a search per pair. Memory grows by 12-16 bytes per raster cell for every
+/// distinct goal cell seen and is released past `MAX_GOALS` of them.
+pub struct OracleMidpoints {
+    raster: Raster,
+    /// Per goal cell: (distance to the goal, next cell toward the goal) for every cell.
+    by_goal: std::collections::HashMap<usize, (Vec<f32>, Vec<usize>)>,
+}
+
+impl OracleMidpoints {
+    const MAX_GOALS: usize = 4096;
+
+    pub fn new(maze: &Maze) -> Self {
+        Self {
+            raster: Raster::new(maze),
+            by_goal: Default::default(),
+        }
+    }
+
+    /// Halfway along the shortest free path from `s` to `g` (a cell centre), or `None`
+    /// when either is outside free space or no path joins them.
+    pub fn midpoint(&mut self, s: [f32; 2], g: [f32; 2]) -> Option<[f32; 2]> {
+        let from = self.raster.free_index(s)?;
+        let goal = self.raster.free_index(g)?;
+        if !self.by_goal.contains_key(&goal) && self.by_goal.len() >= Self::MAX_GOALS {
+            self.by_goal.clear();
+        }
+        let raster = &self.raster;
+        // The graph is symmetric, so predecessors from the goal are next steps toward it.
+        let (dist, next) = self
+            .by_goal
+            .entry(goal)
+            .or_insert_with(|| raster.dijkstra(goal, None));
+        if !dist[from].is_finite() {
+            return None;
+        }
+        let half = 0.5 * dist[from];
+        let mut at = from;
+        while at != goal && dist[from] - dist[at] < half {
+            at = next[at];
+        }
+        Some(raster.center_of_index(at))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -169,6 +224,42 @@ mod tests {
         let (len, path) = r.shortest_path([-2.125, 0.125], [-2.125, 5.125]).unwrap();
         assert!((len - 5.0).abs() < 1e-4, "{len}");
         assert_eq!(path.len(), 21);
+    }
+
+    #[test]
+    fn oracle_midpoints_agree_with_the_single_pair_search() {
+        for name in ["U", "S"] {
+            let maze = Maze::resolve(name).unwrap();
+            let r = Raster::new(&maze);
+            let mut oracle = OracleMidpoints::new(&maze);
+            let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(3);
+            let mut checked = 0;
+            while checked < 40 {
+                let mut draw = || {
+                    use rand::Rng;
+                    [
+                        rng.random_range(maze.interior.x[0]..maze.interior.x[1]),
+                        rng.random_range(maze.interior.y[0]..maze.interior.y[1]),
+                    ]
+                };
+                let (s, g) = (draw(), draw());
+                let (Some((len, _)), Some(m)) = (r.shortest_path(s, g), oracle.midpoint(s, g))
+                else {
+                    assert!(oracle.midpoint(s, g).is_none() || r.shortest_path(s, g).is_some());
+                    continue;
+                };
+                // Halfway: the two legs through the oracle midpoint are each about len / 2
+                // (ties between equally short paths may differ from the single search).
+                let to = r.shortest_path(s, m).unwrap().0;
+                let from = r.shortest_path(m, g).unwrap().0;
+                assert!(
+                    (to + from - len).abs() < 0.8,
+                    "{name}: {to} + {from} vs {len}"
+                );
+                assert!((to - from).abs() < 0.8, "{name}: legs {to} and {from}");
+                checked += 1;
+            }
+        }
     }
 
     #[test]

@@ -13,6 +13,14 @@ use nets::checkpoint::Tensors;
 use protocol::config::{AlgorithmName, ExperimentConfig};
 use protocol::layout::BatchView;
 
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    #[error(transparent)]
+    Ris(#[from] ris::RisError),
+    #[error("loading the maze for oracle subgoals: {0}")]
+    Maze(#[from] envs::MazeError),
+}
+
 /// The configured algorithm behind one interface for the learner loop.
 pub enum Agent {
     Sac(Box<Sac>),
@@ -25,7 +33,7 @@ impl Agent {
         obs_dim: usize,
         goal_dim: usize,
         act_dim: usize,
-    ) -> Result<Self, ris::GoalSpaceError> {
+    ) -> Result<Self, AgentError> {
         let hidden = &config.algorithm.hidden;
         let seed = config.run.seed ^ 0x4c45_4152;
         Ok(match config.algorithm.name {
@@ -34,7 +42,13 @@ impl Agent {
                 Agent::Sac(Box::new(sac))
             }
             AlgorithmName::Ris => {
-                let ris = Ris::new(config.ris.clone(), obs_dim, goal_dim, act_dim, hidden, seed)?;
+                let ris = if config.ris.prior == protocol::config::RisPrior::Oracle {
+                    let maze = envs::Maze::resolve(&config.env.maze)?;
+                    let oracle = envs::raster::OracleMidpoints::new(&maze);
+                    Ris::with_oracle(config.ris.clone(), obs_dim, act_dim, hidden, seed, oracle)?
+                } else {
+                    Ris::new(config.ris.clone(), obs_dim, goal_dim, act_dim, hidden, seed)?
+                };
                 Agent::Ris(Box::new(ris))
             }
         })

@@ -24,7 +24,7 @@ use nets::checkpoint::{CheckpointError, Tensors};
 use nets::{
     concat_rows, critic_sizes, policy_sizes, polyak, Adam, Laplace, Mlp, MlpWorkspace, TanhGaussian,
 };
-use protocol::config::{RisBaseline, RisConfig, RisPrior};
+use protocol::config::{RisBaseline, RisConfig, RisHighLevel, RisPrior};
 use protocol::layout::BatchView;
 use rand::SeedableRng;
 
@@ -35,10 +35,28 @@ const VALUE_CLIP: f32 = 100.0;
 const HALF_LN_2PI: f32 = 0.918_938_5;
 
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
-#[error("RIS needs goals in the state space (goal_dim {goal_dim} != obs_dim {obs_dim}): subgoals are states")]
-pub struct GoalSpaceError {
-    pub obs_dim: usize,
-    pub goal_dim: usize,
+pub enum RisError {
+    #[error("RIS needs goals in the state space (goal_dim {goal_dim} != obs_dim {obs_dim}): subgoals are states")]
+    GoalSpace { obs_dim: usize, goal_dim: usize },
+    #[error("ris.prior = \"oracle\" needs the maze's oracle (Ris::with_oracle) and xy states (state dim 2, got {0})")]
+    Oracle(usize),
+}
+
+/// Buffers of the "no implicit regularisation" ablation: V on (s, s_g) and (s_g, g) with
+/// the backward passes to s_g.
+struct DirectBuffers {
+    policy_ws: MlpWorkspace,
+    head: TanhGaussian,
+    twin: TwinWorkspace,
+    /// Column-major pairs (x, y): (s, s_g) then (s_g, g).
+    x: DMatrix<f32>,
+    y: DMatrix<f32>,
+    v: Vec<f32>,
+    d_v: Vec<f32>,
+    d_policy_out: DMatrix<f32>,
+    d_subgoal: DMatrix<f32>,
+    /// Standard Laplace noise n of s_g = loc + scale * n.
+    noise: DMatrix<f32>,
 }
 
 /// Evaluates V(x, y) for a block of (x, y) pairs with the online actor mean and critics.
@@ -72,6 +90,7 @@ struct Buffers {
     d_high_out: DMatrix<f32>,
     // Actor step.
     subgoals: DMatrix<f32>,
+    direct: Option<DirectBuffers>,
     prior_ws: MlpWorkspace,
     prior_head: TanhGaussian,
     log_prior: Vec<f32>,
@@ -100,6 +119,8 @@ pub struct Ris {
     high_grads: Vec<f32>,
     rng: Rng,
     buffers: Option<Buffers>,
+    /// Shortest-path midpoints for `prior = "oracle"`.
+    oracle: Option<envs::raster::OracleMidpoints>,
 }
 
 impl Ris {
@@ -110,9 +131,41 @@ impl Ris {
         act_dim: usize,
         hidden: &[usize],
         seed: u64,
-    ) -> Result<Self, GoalSpaceError> {
+    ) -> Result<Self, RisError> {
+        if config.prior == RisPrior::Oracle {
+            return Err(RisError::Oracle(obs_dim));
+        }
+        Self::build(config, obs_dim, goal_dim, act_dim, hidden, seed)
+    }
+
+    /// RIS whose prior uses oracle subgoals (`prior = "oracle"`) from `oracle`; the states
+    /// must be xy positions (the point mazes).
+    pub fn with_oracle(
+        config: RisConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        hidden: &[usize],
+        seed: u64,
+        oracle: envs::raster::OracleMidpoints,
+    ) -> Result<Self, RisError> {
+        if obs_dim != 2 {
+            return Err(RisError::Oracle(obs_dim));
+        }
+        let mut ris = Self::build(config, obs_dim, obs_dim, act_dim, hidden, seed)?;
+        ris.oracle = Some(oracle);
+        Ok(ris)
+    }
+
+    fn build(
+        config: RisConfig,
+        obs_dim: usize,
+        goal_dim: usize,
+        act_dim: usize,
+        hidden: &[usize],
+        seed: u64,
+    ) -> Result<Self, RisError> {
         if obs_dim != goal_dim {
-            return Err(GoalSpaceError { obs_dim, goal_dim });
+            return Err(RisError::GoalSpace { obs_dim, goal_dim });
         }
         let dim = obs_dim;
         let mut rng = Rng::seed_from_u64(seed);
@@ -146,6 +199,7 @@ impl Ris {
             critic,
             rng,
             buffers: None,
+            oracle: None,
         })
     }
 
@@ -188,6 +242,18 @@ impl Ris {
             log_p: vec![0.0; batch],
             d_high_out: z(2 * d, batch),
             subgoals: z(d, i * batch),
+            direct: (self.config.high_level == RisHighLevel::MinimiseCost).then(|| DirectBuffers {
+                policy_ws: self.policy.workspace(2 * batch),
+                head: TanhGaussian::new(a, 2 * batch),
+                twin: self.critic.workspace(2 * batch),
+                x: z(d, 2 * batch),
+                y: z(d, 2 * batch),
+                v: vec![0.0; 2 * batch],
+                d_v: vec![0.0; 2 * batch],
+                d_policy_out: z(2 * a, 2 * batch),
+                d_subgoal: z(d, batch),
+                noise: z(d, batch),
+            }),
             prior_ws: self.prior.forward_workspace(i * batch),
             prior_head: TanhGaussian::new(a, i * batch),
             log_prior: vec![0.0; batch],
@@ -273,8 +339,113 @@ impl Ris {
         );
     }
 
-    /// Advantage-weighted regression of pi_H toward cheap subgoal candidates. Returns L_H.
+    /// One step of pi_H by the configured rule. Returns its loss.
     fn high_level_step(&mut self, batch: &BatchView, buf: &mut Buffers) -> f32 {
+        match self.config.high_level {
+            RisHighLevel::AdvantageWeighted => self.advantage_weighted_step(batch, buf),
+            RisHighLevel::MinimiseCost => self.minimise_cost_step(batch, buf),
+        }
+    }
+
+    /// The "no implicit regularisation" ablation: L_H = mean_b C(s_g,b | s_b, g_b) with
+    /// s_g = loc + scale * n (n standard Laplace) reparameterised, its gradient through both
+    /// V terms (critic inputs and the actor mean's dependence on them) into loc and
+    /// log-scale. Nothing keeps s_g near valid states. Returns L_H.
+    fn minimise_cost_step(&mut self, batch: &BatchView, buf: &mut Buffers) -> f32 {
+        let loss = self.minimise_cost_grad(batch, buf, true);
+        self.high_opt.step(&mut self.high.params, &self.high_grads);
+        loss
+    }
+
+    /// L_H of [`Self::minimise_cost_step`] and its gradient in `high_grads`, with fresh
+    /// Laplace noise or (finite-difference tests) the noise of the last call.
+    fn minimise_cost_grad(&mut self, batch: &BatchView, buf: &mut Buffers, draw: bool) -> f32 {
+        let (d, a) = (self.dim, self.act_dim);
+        let b = buf.batch;
+        concat_rows(buf.high_ws.input_mut(), &[(batch.obs, d), (batch.goal, d)]);
+        self.high.forward(&mut buf.high_ws);
+        buf.laplace.set(buf.high_ws.output());
+        let db = buf
+            .direct
+            .as_mut()
+            .expect("made with high_level = minimise_cost");
+        if draw {
+            buf.laplace
+                .sample_into(1, &mut self.rng, &mut buf.candidates);
+            let l = &buf.laplace;
+            db.noise = (&buf.candidates - &l.loc).component_div(&l.scale);
+        } else {
+            buf.candidates = &buf.laplace.loc + db.noise.component_mul(&buf.laplace.scale);
+        }
+        let sg = buf.candidates.as_slice();
+        for j in 0..b {
+            set_column(&mut db.x, j, row(batch.obs, j, d));
+            set_column(&mut db.y, j, row(sg, j, d));
+            set_column(&mut db.x, b + j, row(sg, j, d));
+            set_column(&mut db.y, b + j, row(batch.goal, j, d));
+        }
+        // V(x, y) = min_i Q_i(x, tanh(mean(x, y)), y), keeping activations for backward.
+        concat_rows(
+            db.policy_ws.input_mut(),
+            &[(db.x.as_slice(), d), (db.y.as_slice(), d)],
+        );
+        self.policy.forward(&mut db.policy_ws);
+        db.head.mean_action(db.policy_ws.output());
+        self.critic.online_min(
+            &mut db.twin,
+            db.x.as_slice(),
+            db.head.action.as_slice(),
+            db.y.as_slice(),
+            &mut db.v,
+        );
+        // C = max(|clip(v1)|, |clip(v2)|): the gradient goes to the larger term, where
+        // d|clip(v)|/dv = -1 inside (-100, 0) and 0 where clipped.
+        let mut loss = 0.0;
+        db.d_v.fill(0.0);
+        for j in 0..b {
+            let (c1, c2) = (
+                db.v[j].clamp(-VALUE_CLIP, 0.0).abs(),
+                db.v[b + j].clamp(-VALUE_CLIP, 0.0).abs(),
+            );
+            loss += c1.max(c2) / b as f32;
+            let k = if c1 >= c2 { j } else { b + j };
+            let inside = db.v[k] > -VALUE_CLIP && db.v[k] < 0.0;
+            db.d_v[k] = if inside { -1.0 / b as f32 } else { 0.0 };
+        }
+        // Back through the critics to [x; a; y], and through a = tanh(mean(x, y)).
+        self.critic.min_input_grad(&mut db.twin, &db.d_v);
+        let dq = &db.twin.d_input;
+        db.d_policy_out.fill(0.0);
+        for c in 0..2 * b {
+            for k in 0..a {
+                let t = db.head.action[(k, c)];
+                db.d_policy_out[(k, c)] = dq[(d + k, c)] * (1.0 - t * t);
+            }
+        }
+        self.policy
+            .backward(&mut db.policy_ws, &db.d_policy_out, None, true);
+        let dp = db.policy_ws.input_grad();
+        // s_g is y of the first pair and x of the second.
+        for j in 0..b {
+            for i in 0..d {
+                db.d_subgoal[(i, j)] =
+                    dq[(d + a + i, j)] + dp[(d + i, j)] + dq[(i, b + j)] + dp[(i, b + j)];
+            }
+        }
+        buf.laplace
+            .sample_backward(&buf.candidates, &db.d_subgoal, &mut buf.d_high_out);
+        self.high_grads.fill(0.0);
+        self.high.backward(
+            &mut buf.high_ws,
+            &buf.d_high_out,
+            Some(&mut self.high_grads),
+            false,
+        );
+        loss
+    }
+
+    /// Advantage-weighted regression of pi_H toward cheap subgoal candidates. Returns L_H.
+    fn advantage_weighted_step(&mut self, batch: &BatchView, buf: &mut Buffers) -> f32 {
         let d = self.dim;
         let b = buf.batch;
         concat_rows(buf.high_ws.input_mut(), &[(batch.obs, d), (batch.goal, d)]);
@@ -373,14 +544,16 @@ impl Ris {
         // The prior's components, without gradient: pi'(.|s, s_g^i) at subgoals from pi_H.
         buf.d_u.fill(0.0);
         match self.config.prior {
-            RisPrior::Subgoals | RisPrior::EmaPolicy => {
-                let components = if self.config.prior == RisPrior::Subgoals {
-                    n_sub
-                } else {
+            RisPrior::Subgoals | RisPrior::EmaPolicy | RisPrior::Oracle => {
+                let components = if self.config.prior == RisPrior::EmaPolicy {
                     1
+                } else {
+                    n_sub
                 };
                 if draw_subgoals {
-                    if self.config.prior == RisPrior::Subgoals {
+                    if self.config.prior == RisPrior::Oracle {
+                        self.oracle_subgoals(batch, buf);
+                    } else if self.config.prior == RisPrior::Subgoals {
                         concat_rows(buf.high_ws.input_mut(), &[(batch.obs, d), (batch.goal, d)]);
                         self.high.forward(&mut buf.high_ws);
                         buf.laplace.set(buf.high_ws.output());
@@ -522,11 +695,29 @@ impl Ris {
         // both critics forward and backward to the action, policy backward.
         let prior = match self.config.prior {
             RisPrior::Subgoals => h + i * p,
-            RisPrior::EmaPolicy => i * p,
+            RisPrior::EmaPolicy | RisPrior::Oracle => i * p,
             RisPrior::Uniform => 0.0,
         };
         let actor = p + prior + 2.0 * q + 2.0 * q + (2.0 * p - p1);
         batch as f64 * (critic + high + actor)
+    }
+
+    /// Fills `buf.subgoals` with I draws per column from a Laplace of scale `oracle_scale`
+    /// around the shortest-path midpoint between s and g (g itself when no path joins them,
+    /// e.g. a state rounded into a wall cell).
+    fn oracle_subgoals(&mut self, batch: &BatchView, buf: &mut Buffers) {
+        let oracle = self.oracle.as_mut().expect("with_oracle checked it");
+        for j in 0..buf.batch {
+            let (s, g) = (row(batch.obs, j, 2), row(batch.goal, j, 2));
+            let m = oracle
+                .midpoint([s[0], s[1]], [g[0], g[1]])
+                .unwrap_or([g[0], g[1]]);
+            set_column(&mut buf.laplace.loc, j, &m);
+        }
+        buf.laplace.scale.fill(self.config.oracle_scale);
+        let n_sub = self.config.n_subgoals as usize;
+        buf.laplace
+            .sample_into(n_sub, &mut self.rng, &mut buf.subgoals);
     }
 
     /// Every network as named tensors (PyTorch layout).
@@ -763,6 +954,80 @@ mod tests {
             (sub[0] - centre).abs() < 0.6,
             "predicted {sub:?}, candidates centred at {centre}"
         );
+    }
+
+    #[test]
+    fn minimise_cost_gradient_matches_finite_differences() {
+        let mut rng = Rng::seed_from_u64(7);
+        let data = random_batch(5, &mut rng);
+        let batch = layout(5).split(&data).unwrap();
+        let config = RisConfig {
+            high_level: RisHighLevel::MinimiseCost,
+            ..RisConfig::default()
+        };
+        let mut r = Ris::new(config, D, D, 2, &[16, 16], 3).unwrap();
+        // Values well inside (-100, 0), so no clipping hides the gradient.
+        for c in r.critic.nets.iter_mut() {
+            let last = c.params.len() - 1;
+            c.params[last] -= 5.0;
+        }
+        let mut buf = r.buffers(5);
+        r.minimise_cost_grad(&batch, &mut buf, true);
+        let grad = r.high_grads.clone();
+        assert!(grad.iter().any(|g| g.abs() > 1e-4), "some gradient reaches pi_H");
+        let eps = 1e-3;
+        for (i, &g) in grad.iter().enumerate() {
+            let orig = r.high.params[i];
+            r.high.params[i] = orig + eps;
+            let up = r.minimise_cost_grad(&batch, &mut buf, false) as f64;
+            r.high.params[i] = orig - eps;
+            let down = r.minimise_cost_grad(&batch, &mut buf, false) as f64;
+            r.high.params[i] = orig;
+            let fd = (up - down) / (2.0 * eps as f64);
+            assert!(
+                (fd - g as f64).abs() < 2e-3 + 2e-2 * fd.abs(),
+                "param {i}: fd {fd} vs backward {g}"
+            );
+        }
+    }
+
+    #[test]
+    fn oracle_prior_needs_the_maze_and_draws_subgoals_around_the_midpoint() {
+        let config = RisConfig {
+            prior: RisPrior::Oracle,
+            oracle_scale: 0.1,
+            n_subgoals: 4,
+            ..RisConfig::default()
+        };
+        assert_eq!(
+            Ris::new(config.clone(), D, D, 2, &[8], 0).err(),
+            Some(RisError::Oracle(D))
+        );
+        let maze = envs::Maze::resolve("U").unwrap();
+        let oracle = || envs::raster::OracleMidpoints::new(&maze);
+        assert!(Ris::with_oracle(config.clone(), 4, 2, &[8], 0, oracle()).is_err());
+        let mut r = Ris::with_oracle(config, D, 2, &[16, 16], 0, oracle()).unwrap();
+        // Both sides of the U's wall: the midpoint is down in the bottom passage.
+        let l = layout(8);
+        let mut data = random_batch(8, &mut Rng::seed_from_u64(8));
+        {
+            let v = l.split_mut(&mut data).unwrap();
+            for j in 0..8 {
+                v.obs[2 * j..2 * j + 2].copy_from_slice(&[-2.25, 7.5]);
+                v.goal[2 * j..2 * j + 2].copy_from_slice(&[2.25, 7.5]);
+            }
+        }
+        let m = r.update(&l.split(&data).unwrap());
+        assert!(m.actor_loss.is_finite() && m.kl.is_finite());
+        let buf = r.buffers.as_ref().unwrap();
+        let expected = envs::raster::Raster::new(&maze)
+            .midpoint([-2.25, 7.5], [2.25, 7.5])
+            .unwrap();
+        for c in 0..4 * 8 {
+            let sg = buf.subgoals.column(c);
+            let dist = ((sg[0] - expected[0]).powi(2) + (sg[1] - expected[1]).powi(2)).sqrt();
+            assert!(dist < 1.5, "subgoal {sg:?} far from the midpoint {expected:?}");
+        }
     }
 
     #[test]

@@ -28,8 +28,13 @@ pub struct TwinCritic {
 pub struct TwinWorkspace {
     ws: [MlpWorkspace; 2],
     d_q: DMatrix<f32>,
+    /// `d_q` kept only where one critic is the smaller.
+    d_masked: DMatrix<f32>,
     /// After [`TwinCritic::min_q_action_grad`]: the gradient w.r.t. the actions (`A x B`).
     pub d_action: DMatrix<f32>,
+    /// After [`TwinCritic::min_input_grad`]: the gradient w.r.t. the whole input
+    /// `[s; a; g]` (`(obs + act + goal) x B`).
+    pub d_input: DMatrix<f32>,
 }
 
 impl TwinWorkspace {
@@ -61,7 +66,9 @@ impl TwinCritic {
         TwinWorkspace {
             ws: [self.nets[0].workspace(batch), self.nets[1].workspace(batch)],
             d_q: DMatrix::zeros(1, batch),
+            d_masked: DMatrix::zeros(1, batch),
             d_action: DMatrix::zeros(self.dims.act, batch),
+            d_input: DMatrix::zeros(self.nets[0].inputs(), batch),
         }
     }
 
@@ -73,7 +80,9 @@ impl TwinCritic {
                 self.nets[1].forward_workspace(batch),
             ],
             d_q: DMatrix::zeros(1, batch),
+            d_masked: DMatrix::zeros(1, batch),
             d_action: DMatrix::zeros(self.dims.act, batch),
+            d_input: DMatrix::zeros(0, 0),
         }
     }
 
@@ -164,34 +173,60 @@ impl TwinCritic {
         coeff: f32,
     ) -> f32 {
         self.forward_pair(false, ws, obs, act, goal);
+        let q_min_sum = (0..ws.batch()).map(|j| Self::smaller_at(ws, j).1).sum();
+        ws.d_q.fill(coeff);
+        let action_rows = self.dims.obs..self.dims.obs + self.dims.act;
+        self.backward_min(ws, Some(action_rows));
+        q_min_sum
+    }
+
+    /// After [`Self::online_min`] on `ws` (made by [`Self::workspace`]): `ws.d_input` =
+    /// d/d[s; a; g] of sum_j coeff_j min_i Q_i(s_j, a_j, g_j), through the smaller critic.
+    pub fn min_input_grad(&self, ws: &mut TwinWorkspace, coeff: &[f32]) {
+        ws.d_q.as_mut_slice().copy_from_slice(coeff);
+        self.backward_min(ws, None);
+    }
+
+    /// (index of the smaller critic, its value) at column j; ties go to Q1.
+    fn smaller_at(ws: &TwinWorkspace, j: usize) -> (usize, f32) {
+        let (q1, q2) = (ws.ws[0].output()[j], ws.ws[1].output()[j]);
+        if q1 <= q2 {
+            (0, q1)
+        } else {
+            (1, q2)
+        }
+    }
+
+    /// Backpropagates the per-column coefficients in `ws.d_q` through the smaller critic of
+    /// each column to the input: the rows `rows` (the action) into `ws.d_action`, or with
+    /// `None` the whole input into `ws.d_input`.
+    fn backward_min(&self, ws: &mut TwinWorkspace, rows: Option<std::ops::Range<usize>>) {
         let b = ws.batch();
-        let (mut q_min_sum, d) = (0.0, self.dims);
-        ws.d_action.fill(0.0);
+        match &rows {
+            Some(_) => ws.d_action.fill(0.0),
+            None => ws.d_input.fill(0.0),
+        }
         for i in 0..2 {
-            let (qi, qo) = (
-                ws.ws[i].output().as_slice(),
-                ws.ws[1 - i].output().as_slice(),
-            );
             for j in 0..b {
-                let is_min = if i == 0 {
-                    qi[j] <= qo[j]
+                ws.d_masked[j] = if Self::smaller_at(ws, j).0 == i {
+                    ws.d_q[j]
                 } else {
-                    qi[j] < qo[j]
+                    0.0
                 };
-                ws.d_q[j] = if is_min { coeff } else { 0.0 };
-                if is_min {
-                    q_min_sum += qi[j];
-                }
             }
-            self.nets[i].backward(&mut ws.ws[i], &ws.d_q, None, true);
+            self.nets[i].backward(&mut ws.ws[i], &ws.d_masked, None, true);
             let dx = ws.ws[i].input_grad();
-            for j in 0..b {
-                for k in 0..d.act {
-                    ws.d_action[(k, j)] += dx[(d.obs + k, j)];
+            match &rows {
+                Some(r) => {
+                    for j in 0..b {
+                        for (k, row) in r.clone().enumerate() {
+                            ws.d_action[(k, j)] += dx[(row, j)];
+                        }
+                    }
                 }
+                None => ws.d_input += dx,
             }
         }
-        q_min_sum
     }
 
     pub fn update_targets(&mut self, tau: f32) {

@@ -85,6 +85,30 @@ impl Laplace {
         }
     }
 
+    /// Gradient w.r.t. the network output (overwrites `d_net_out`) of a loss whose gradient
+    /// w.r.t. reparameterised samples `x = loc + scale * n` (one per column, from
+    /// [`Self::sample_into`] with 1 sample) is `d_x`: d/dloc = d_x, d/dlog_scale =
+    /// d_x * (x - loc) (zero where the log-scale is clamped).
+    pub fn sample_backward(
+        &self,
+        x: &DMatrix<f32>,
+        d_x: &DMatrix<f32>,
+        d_net_out: &mut DMatrix<f32>,
+    ) {
+        let d = self.dim;
+        assert_eq!(x.shape(), self.loc.shape(), "sample shape");
+        assert_eq!(d_x.shape(), self.loc.shape(), "sample gradient shape");
+        assert_eq!(d_net_out.shape(), (2 * d, self.batch()), "d_net_out shape");
+        for j in 0..self.batch() {
+            for i in 0..d {
+                let g = d_x[(i, j)];
+                d_net_out[(i, j)] = g;
+                d_net_out[(d + i, j)] =
+                    g * (x[(i, j)] - self.loc[(i, j)]) * self.clamp_mask[(i, j)];
+            }
+        }
+    }
+
     /// Writes `samples` draws per column into `out` (`dim x (samples * B)`, draw k of column j
     /// at column `k * B + j`), by inverting the CDF of uniform noise.
     pub fn sample_into(&self, samples: usize, rng: &mut impl Rng, out: &mut DMatrix<f32>) {

@@ -142,6 +142,23 @@ pub enum RisPrior {
     EmaPolicy,
     /// Uniform over actions (ablation: SAC without entropy in the critic target).
     Uniform,
+    /// The EMA policy at I subgoals drawn from a Laplace of scale `ris.oracle_scale` around
+    /// the midpoint of the shortest free-space path from s to g on the maze raster (the
+    /// paper's "oracle subgoals" ablation; point mazes, whose states are xy positions).
+    Oracle,
+}
+
+/// How the high-level policy is trained.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum RisHighLevel {
+    /// Advantage-weighted regression onto stored states: the implicit regularisation that
+    /// keeps subgoals in the data distribution (RIS).
+    AdvantageWeighted,
+    /// Minimise E_{s_g ~ pi_H}[C(s_g | s, g)] by reparameterised gradients through the
+    /// value functions, with no pull toward valid states (the paper's "no implicit
+    /// regularisation" ablation).
+    MinimiseCost,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -163,6 +180,9 @@ pub struct RisConfig {
     pub prior_eps: f32,
     pub baseline: RisBaseline,
     pub prior: RisPrior,
+    pub high_level: RisHighLevel,
+    /// Laplace scale of the oracle subgoals (`prior = "oracle"`), in state units.
+    pub oracle_scale: f32,
 }
 
 impl Default for RisConfig {
@@ -180,6 +200,8 @@ impl Default for RisConfig {
             prior_eps: 1e-16,
             baseline: RisBaseline::Mean,
             prior: RisPrior::Subgoals,
+            high_level: RisHighLevel::AdvantageWeighted,
+            oracle_scale: 0.5,
         }
     }
 }
@@ -429,6 +451,7 @@ impl ExperimentConfig {
             ("ris.actor_lr", r.actor_lr),
             ("ris.high_lr", r.high_lr),
             ("ris.prior_eps", r.prior_eps),
+            ("ris.oracle_scale", r.oracle_scale),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(invalid(field, "must be a positive number"));
@@ -436,6 +459,15 @@ impl ExperimentConfig {
         }
         if r.n_subgoals == 0 || r.n_subgoals > 256 {
             return Err(invalid("ris.n_subgoals", "must lie in 1..=256"));
+        }
+        if self.algorithm.name == AlgorithmName::Ris
+            && r.prior == RisPrior::Oracle
+            && self.env.kind != EnvKind::PointMaze
+        {
+            return Err(invalid(
+                "ris.prior",
+                "\"oracle\" needs env.kind = \"point_maze\" (oracle subgoals are xy positions)",
+            ));
         }
         let l = &self.learner;
         if l.batch_size == 0 {
@@ -516,6 +548,22 @@ impl ExperimentConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_shipped_config_is_valid() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/configs");
+        let mut seen = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                ExperimentConfig::from_toml(&text)
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                seen += 1;
+            }
+        }
+        assert!(seen >= 5, "found only {seen} configs in {dir}");
+    }
 
     #[test]
     fn defaults_are_valid_and_round_trip() {
