@@ -7,7 +7,7 @@ usage: bench/ris_vs_torch.py RUST_BENCH_BINARY ANCHOR_SCRIPT OUT_PREFIX [ROUNDS]
 (bench/ris_vs_torch.sh builds the binary and calls this.) Writes OUT_PREFIX.csv and
 OUT_PREFIX.md; prints the table.
 """
-import csv, re, statistics, subprocess, sys, platform, datetime
+import csv, re, statistics, subprocess, sys, platform, datetime, time
 
 rust_bin, anchor, out_prefix = sys.argv[1:4]
 rounds = int(sys.argv[4]) if len(sys.argv) > 4 else 3
@@ -25,11 +25,24 @@ def torch(b, t):
                          check=True, capture_output=True, text=True).stdout
     return float(re.search(r"\(([\d.]+) ms/update\)", out).group(1))
 
+# Measured here: right after a two-thread AVX-512 run the next run is up to 30% slower for a
+# few seconds (the cores' clock recovering), so every measurement starts after a pause, and
+# the order of the two sides alternates between rounds.
+PAUSE_S = 5
+
+def paused(f, *args):
+    time.sleep(PAUSE_S)
+    return f(*args)
+
 samples = {c: {"rust": [], "torch": [], "gflops": []} for c in configs}
 for r in range(rounds):
     for c in configs:
-        ms, gf = rust(*c)
-        tm = torch(*c)
+        if r % 2 == 0:
+            ms, gf = paused(rust, *c)
+            tm = paused(torch, *c)
+        else:
+            tm = paused(torch, *c)
+            ms, gf = paused(rust, *c)
         samples[c]["rust"].append(ms); samples[c]["gflops"].append(gf); samples[c]["torch"].append(tm)
         print(f"round {r + 1}/{rounds} batch {c[0]} threads {c[1]}: rust {ms:.1f} ms, torch {tm:.1f} ms", file=sys.stderr)
 
@@ -53,7 +66,8 @@ lines = [
     "",
     f"Measured {datetime.date.today()} on {cpu} ({subprocess.run(['nproc'], capture_output=True, text=True).stdout.strip()} cores), "
     f"commit {commit}, torch {_t.__version__}; command: `bench/ris_vs_torch.sh` ({rounds} interleaved rounds, "
-    "medians; the speed-up is the median over rounds of torch time / Rust time measured back to back).",
+    f"medians; the speed-up is the median over rounds of torch time / Rust time measured back to back, "
+    f"each run after a {PAUSE_S} s pause, the order of the two alternating between rounds).",
     "Shapes: state 31, action 8 (the ant), networks [256, 256], I = 10 subgoals, one full RIS iteration",
     "(critic, high-level policy, actor, Polyak) on a synthetic batch.",
     "",
