@@ -34,7 +34,26 @@ def paused(f, *args):
     time.sleep(PAUSE_S)
     return f(*args)
 
-samples = {c: {"rust": [], "torch": [], "gflops": []} for c in configs}
+SGEMM = """
+import sys, time, torch
+torch.set_num_threads(int(sys.argv[1]))
+a, b = torch.randn(256, 256), torch.randn(256, 2048)
+for _ in range(20): a @ b
+best = 1e9
+for _ in range(5):
+    t = time.perf_counter()
+    for _ in range(50): a @ b
+    best = min(best, (time.perf_counter() - t) / 50)
+print(2 * 256 * 256 * 2048 / best / 1e9)
+"""
+
+def sgemm(b, t):
+    # The machine's sgemm rate now (MKL through PyTorch, 256x256 by 256x2048, best of 5).
+    out = subprocess.run([sys.executable, "-c", SGEMM, str(t)], check=True,
+                         capture_output=True, text=True).stdout
+    return float(out.strip())
+
+samples = {c: {"rust": [], "torch": [], "gflops": [], "sgemm": []} for c in configs}
 for r in range(rounds):
     for c in configs:
         if r % 2 == 0:
@@ -43,6 +62,7 @@ for r in range(rounds):
         else:
             tm = paused(torch, *c)
             ms, gf = paused(rust, *c)
+        samples[c]["sgemm"].append(paused(sgemm, *c))
         samples[c]["rust"].append(ms); samples[c]["gflops"].append(gf); samples[c]["torch"].append(tm)
         print(f"round {r + 1}/{rounds} batch {c[0]} threads {c[1]}: rust {ms:.1f} ms, torch {tm:.1f} ms", file=sys.stderr)
 
@@ -53,7 +73,9 @@ for (b, t), s in samples.items():
     rows.append(dict(batch=b, threads=t, rust_ms=round(rust_ms, 2), torch_ms=round(torch_ms, 2),
                      speedup=round(statistics.median(ratios), 2),
                      speedup_min=round(min(ratios), 2), speedup_max=round(max(ratios), 2),
-                     rust_gflops=round(statistics.median(s["gflops"]), 1)))
+                     rust_gflops=round(statistics.median(s["gflops"]), 1),
+                     sgemm_gflops=round(statistics.median(s["sgemm"]), 1),
+                     sgemm_fraction=round(statistics.median(g / m for g, m in zip(s["gflops"], s["sgemm"])), 2)))
 with open(out_prefix + ".csv", "w", newline="") as f:
     w = csv.DictWriter(f, fieldnames=list(rows[0]))
     w.writeheader(); w.writerows(rows)
@@ -71,11 +93,15 @@ lines = [
     "Shapes: state 31, action 8 (the ant), networks [256, 256], I = 10 subgoals, one full RIS iteration",
     "(critic, high-level policy, actor, Polyak) on a synthetic batch.",
     "",
-    "| batch | threads | Rust ms | PyTorch ms | speed-up (min-max) | Rust GFLOP/s |",
-    "|---|---|---|---|---|---|",
+    "The update's rate counts only its matrix products (`Ris::update_flops`); the sgemm rate is",
+    "PyTorch/MKL's 256x256 by 256x2048 product at the same thread count, measured in each round.",
+    "",
+    "| batch | threads | Rust ms | PyTorch ms | speed-up (min-max) | Rust GFLOP/s | sgemm GFLOP/s | fraction of sgemm |",
+    "|---|---|---|---|---|---|---|---|",
 ]
 for r in rows:
     lines.append(f"| {r['batch']} | {r['threads']} | {r['rust_ms']} | {r['torch_ms']} | "
-                 f"{r['speedup']}x ({r['speedup_min']}-{r['speedup_max']}) | {r['rust_gflops']} |")
+                 f"{r['speedup']}x ({r['speedup_min']}-{r['speedup_max']}) | {r['rust_gflops']} | "
+                 f"{r['sgemm_gflops']} | {r['sgemm_fraction']} |")
 open(out_prefix + ".md", "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))

@@ -6,6 +6,7 @@
 
 use nalgebra::DMatrix;
 use rand::Rng;
+use rand_distr::Exp1;
 
 pub const LOG_SCALE_MIN: f32 = -20.0;
 pub const LOG_SCALE_MAX: f32 = 2.0;
@@ -115,22 +116,22 @@ impl Laplace {
         let b = self.batch();
         let d = self.dim;
         assert_eq!(out.shape(), (d, samples * b), "sample buffer shape");
-        // Uniform bits drawn in bulk (a block of the generator per call, not one per value).
-        let mut bits = [0u32; 256];
-        let mut used = bits.len();
+        // x = loc + scale * sign * e with e ~ Exp(1) (rand_distr's ziggurat: no logarithm
+        // on its fast path, which made this sampler 2% of a RIS update with the inverse
+        // CDF) and the sign from random bits drawn 32 at a time.
         let (loc, scale) = (self.loc.as_slice(), self.scale.as_slice());
+        let (mut signs, mut left) = (0u32, 0u32);
         for (c, col) in out.as_mut_slice().chunks_exact_mut(d).enumerate() {
             let j = c % b;
             for (i, o) in col.iter_mut().enumerate() {
-                if used == bits.len() {
-                    rng.fill(&mut bits[..]);
-                    used = 0;
+                if left == 0 {
+                    signs = rng.random();
+                    left = 32;
                 }
-                // u uniform in [-1/2, 1/2) from 24 bits: x = loc - scale sign(u) ln(1 - 2|u|).
-                let u = (bits[used] >> 8) as f32 * (1.0 / (1u32 << 24) as f32) - 0.5;
-                used += 1;
-                let t = (1.0 - 2.0 * u.abs()).max(f32::MIN_POSITIVE);
-                *o = loc[j * d + i] - scale[j * d + i] * u.signum() * t.ln();
+                let e: f32 = rng.sample(Exp1);
+                let signed = if signs & 1 == 1 { e } else { -e };
+                (signs, left) = (signs >> 1, left - 1);
+                *o = loc[j * d + i] + scale[j * d + i] * signed;
             }
         }
     }
@@ -208,5 +209,10 @@ mod tests {
         let mad = v.iter().map(|x| (x - 2.0).abs()).sum::<f32>() / n as f32;
         assert!((median - 2.0).abs() < 0.02, "median {median}");
         assert!((mad - 0.5).abs() < 0.01, "mean absolute deviation {mad}");
+        // The tail: P(|x - loc| > 2 scale) = e^-2, and both sides equally often.
+        let tail = v.iter().filter(|x| (*x - 2.0).abs() > 1.0).count() as f32 / n as f32;
+        assert!((tail - (-2.0f32).exp()).abs() < 0.005, "tail mass {tail}");
+        let above = v.iter().filter(|&&x| x > 2.0).count() as f32 / n as f32;
+        assert!((above - 0.5).abs() < 0.01, "fraction above the location {above}");
     }
 }
