@@ -16,6 +16,11 @@
 //! at the mean of pi_H (the reference code); `baseline = "expectation"` uses the paper's
 //! E_{pi_H}[C] with I samples. The prior density lives in pre-tanh space, where the tanh
 //! Jacobians of policy and prior cancel.
+//!
+//! Ablations (RIS paper Figure 5) are config switches: `prior = "uniform" | "ema_policy"`
+//! (no subgoals), `prior = "oracle"` (subgoals from a Laplace around the shortest-path
+//! midpoint on the maze raster), and `high_level = "minimise_cost"` (pi_H minimises C
+//! directly by reparameterised gradients, without the implicit regularisation).
 
 use crate::twin::{Dims, TwinCritic, TwinWorkspace};
 use crate::Metrics;
@@ -369,13 +374,19 @@ impl Ris {
             .direct
             .as_mut()
             .expect("made with high_level = minimise_cost");
+        let l = &buf.laplace;
         if draw {
             buf.laplace
                 .sample_into(1, &mut self.rng, &mut buf.candidates);
-            let l = &buf.laplace;
-            db.noise = (&buf.candidates - &l.loc).component_div(&l.scale);
-        } else {
-            buf.candidates = &buf.laplace.loc + db.noise.component_mul(&buf.laplace.scale);
+        }
+        // Keep the standard noise n, or rebuild s_g = loc + scale * n from the kept one.
+        for k in 0..d * b {
+            let (loc, scale) = (l.loc[k], l.scale[k]);
+            if draw {
+                db.noise[k] = (buf.candidates[k] - loc) / scale;
+            } else {
+                buf.candidates[k] = loc + scale * db.noise[k];
+            }
         }
         let sg = buf.candidates.as_slice();
         for j in 0..b {
