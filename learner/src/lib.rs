@@ -113,3 +113,46 @@ impl Default for Metrics {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(ris: &str, maze: &str) -> ExperimentConfig {
+        let text = format!(
+            "[env]\nmaze = \"{maze}\"\n[algorithm]\nname = \"ris\"\nhidden = [8]\n[ris]\n{ris}\n"
+        );
+        ExperimentConfig::from_toml(&text).unwrap()
+    }
+
+    #[test]
+    fn the_oracle_prior_is_built_from_the_configured_maze() {
+        let agent = Agent::from_config(&config("prior = \"oracle\"", "U"), 2, 2, 2).unwrap();
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+        let l = protocol::layout::BatchLayout {
+            batch: 4,
+            obs_dim: 2,
+            goal_dim: 2,
+            act_dim: 2,
+            subgoals: 4,
+        };
+        let mut data: Vec<f32> = (0..l.payload_len())
+            .map(|_| rand::Rng::random_range(&mut rng, -2.0..2.0))
+            .collect();
+        l.split_mut(&mut data).unwrap().reward.fill(-1.0);
+        let Agent::Ris(mut ris) = agent else {
+            panic!("RIS expected")
+        };
+        assert!(ris.update(&l.split(&data).unwrap()).actor_loss.is_finite());
+        // A missing maze file is an error naming it, not a panic.
+        match Agent::from_config(&config("prior = \"oracle\"", "nowhere.toml"), 2, 2, 2) {
+            Err(AgentError::Maze(e)) => assert!(e.to_string().contains("nowhere.toml"), "{e}"),
+            other => panic!("expected a maze error, got {:?}", other.err()),
+        }
+        // Oracle subgoals are xy positions.
+        assert!(matches!(
+            Agent::from_config(&config("prior = \"oracle\"", "U"), 4, 4, 2),
+            Err(AgentError::Ris(ris::RisError::Oracle(4)))
+        ));
+    }
+}

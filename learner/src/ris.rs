@@ -985,7 +985,10 @@ mod tests {
         let mut buf = r.buffers(5);
         r.minimise_cost_grad(&batch, &mut buf, true);
         let grad = r.high_grads.clone();
-        assert!(grad.iter().any(|g| g.abs() > 1e-4), "some gradient reaches pi_H");
+        assert!(
+            grad.iter().any(|g| g.abs() > 1e-4),
+            "some gradient reaches pi_H"
+        );
         let eps = 1e-3;
         for (i, &g) in grad.iter().enumerate() {
             let orig = r.high.params[i];
@@ -1037,7 +1040,10 @@ mod tests {
         for c in 0..4 * 8 {
             let sg = buf.subgoals.column(c);
             let dist = ((sg[0] - expected[0]).powi(2) + (sg[1] - expected[1]).powi(2)).sqrt();
-            assert!(dist < 1.5, "subgoal {sg:?} far from the midpoint {expected:?}");
+            assert!(
+                dist < 1.5,
+                "subgoal {sg:?} far from the midpoint {expected:?}"
+            );
         }
     }
 

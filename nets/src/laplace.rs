@@ -213,6 +213,9 @@ mod tests {
         let tail = v.iter().filter(|x| (*x - 2.0).abs() > 1.0).count() as f32 / n as f32;
         assert!((tail - (-2.0f32).exp()).abs() < 0.005, "tail mass {tail}");
         let above = v.iter().filter(|&&x| x > 2.0).count() as f32 / n as f32;
-        assert!((above - 0.5).abs() < 0.01, "fraction above the location {above}");
+        assert!(
+            (above - 0.5).abs() < 0.01,
+            "fraction above the location {above}"
+        );
     }
 }
