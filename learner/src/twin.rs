@@ -206,6 +206,11 @@ impl TwinCritic {
             Some(_) => ws.d_action.fill(0.0),
             None => ws.d_input.fill(0.0),
         }
+        // Only the rows asked for: the first layer's input gradient then skips the others.
+        let wanted = rows.clone().unwrap_or(0..self.nets[0].inputs());
+        for w in ws.ws.iter_mut() {
+            w.set_input_grad_rows(wanted.clone());
+        }
         for i in 0..2 {
             for j in 0..b {
                 ws.d_masked[j] = if Self::smaller_at(ws, j).0 == i {

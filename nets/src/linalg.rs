@@ -51,13 +51,33 @@ impl<'a> Operand<'a> {
 
 /// `c = alpha * a * b + beta * c` with `c` a column-major `m x n` matrix.
 pub fn gemm(alpha: f32, a: Operand, b: Operand, beta: f32, c: &mut [f32], m: usize, n: usize) {
+    gemm_strided(alpha, a, b, beta, c, m, n, m)
+}
+
+/// [`gemm`] into an `m x n` block of a column-major matrix with `ldc` rows (`ldc >= m`),
+/// e.g. some rows of a taller matrix: column j of the block starts at `c[j * ldc]`.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_strided(
+    alpha: f32,
+    a: Operand,
+    b: Operand,
+    beta: f32,
+    c: &mut [f32],
+    m: usize,
+    n: usize,
+    ldc: usize,
+) {
     let (am, ak) = a.shape();
     let (bk, bn) = b.shape();
     assert!(
         am == m && bn == n && ak == bk,
         "gemm shapes ({am}x{ak})*({bk}x{bn}) -> {m}x{n}"
     );
-    assert!(c.len() >= m * n, "gemm output too small");
+    assert!(ldc >= m, "gemm output stride below its row count");
+    assert!(
+        n == 0 || c.len() >= (n - 1) * ldc + m,
+        "gemm output too small"
+    );
     let (rsa, csa) = a.strides();
     let (rsb, csb) = b.strides();
     // SAFETY: the asserts above guarantee that every index the kernel touches,
@@ -70,7 +90,7 @@ pub fn gemm(alpha: f32, a: Operand, b: Operand, beta: f32, c: &mut [f32], m: usi
             n,
             ak,
             c.as_mut_ptr(),
-            m as isize,
+            ldc as isize,
             1,
             beta != 0.0,
             a.data.as_ptr(),

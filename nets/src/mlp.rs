@@ -1,7 +1,7 @@
 //! Multi-layer perceptron: linear layers with ReLU between them, identity output.
 
 use crate::checkpoint::{CheckpointError, Tensors};
-use crate::linalg::{gemm, Operand};
+use crate::linalg::{gemm, gemm_strided, Operand};
 use nalgebra::DMatrix;
 use rand::Rng;
 
@@ -43,6 +43,8 @@ pub struct MlpWorkspace {
     input: DMatrix<f32>,
     output: DMatrix<f32>,
     d_input: DMatrix<f32>,
+    /// The input rows whose gradient [`Mlp::backward`] computes (all unless restricted).
+    input_grad_rows: std::ops::Range<usize>,
     shards: Vec<Shard>,
 }
 
@@ -93,9 +95,21 @@ impl MlpWorkspace {
         &self.output
     }
 
-    /// After [`Mlp::backward`] with `input_grad`: d loss / d input (`inputs x B`).
+    /// After [`Mlp::backward`] with `input_grad`: d loss / d input (`inputs x B`; only the
+    /// rows of [`Self::set_input_grad_rows`] are written).
     pub fn input_grad(&self) -> &DMatrix<f32> {
         &self.d_input
+    }
+
+    /// Restricts the input gradient to `rows` (e.g. a critic's action rows, when only
+    /// d/d action is needed): the first layer's product then skips the other rows.
+    pub fn set_input_grad_rows(&mut self, rows: std::ops::Range<usize>) {
+        assert!(
+            rows.start <= rows.end && rows.end <= self.input.nrows(),
+            "input gradient rows {rows:?} outside 0..{}",
+            self.input.nrows()
+        );
+        self.input_grad_rows = rows;
     }
 }
 
@@ -205,6 +219,7 @@ impl Mlp {
             input: DMatrix::zeros(self.inputs(), batch),
             output: DMatrix::zeros(self.outputs(), batch),
             d_input: DMatrix::zeros(self.inputs(), batch),
+            input_grad_rows: 0..self.inputs(),
             shards,
         }
     }
@@ -303,11 +318,13 @@ impl Mlp {
                 d_output.as_slice(),
                 grads,
                 dx,
+                ws.input_grad_rows.clone(),
             );
             return;
         }
         let (input, shard_cols) = (ws.input.as_slice(), ws.shard_cols);
         let with_grads = grads.is_some();
+        let rows = ws.input_grad_rows.clone();
         crate::parallel::for_each_mut(&mut ws.shards, |i, shard| {
             let (start, cols) = (i * shard_cols, shard.output.len() / n_out);
             let x = &input[start * n_in..(start + cols) * n_in];
@@ -323,7 +340,7 @@ impl Mlp {
             }
             let g = with_grads.then_some(grads.as_mut_slice());
             let dx = input_grad.then_some(d_input.as_mut_slice());
-            self.backward_shard(scratch, x, dy, g, dx);
+            self.backward_shard(scratch, x, dy, g, dx, rows.clone());
         });
         // Gather in shard order: input gradients side by side, parameter gradients summed.
         if input_grad {
@@ -351,6 +368,7 @@ impl Mlp {
         d_output: &[f32],
         mut grads: Option<&mut [f32]>,
         mut d_input: Option<&mut [f32]>,
+        input_rows: std::ops::Range<usize>,
     ) {
         let cols = d_output.len() / self.outputs();
         let last = self.layers() - 1;
@@ -396,8 +414,14 @@ impl Mlp {
                 let w = Operand::new(&self.params[s.weight..s.bias], s.outputs, s.inputs).t();
                 if l == 0 {
                     if let Some(dx) = d_input.as_deref_mut() {
-                        let dx = &mut dx[c0 * s.inputs..(c0 + n) * s.inputs];
-                        gemm(1.0, w, Operand::new(dy, s.outputs, n), 0.0, dx, s.inputs, n);
+                        // Rows r of W^T dy: W's columns r (contiguous in column-major).
+                        let r = &input_rows;
+                        let w_rows =
+                            &self.params[s.weight + r.start * s.outputs..][..r.len() * s.outputs];
+                        let w_rows = Operand::new(w_rows, s.outputs, r.len()).t();
+                        let dx = &mut dx[c0 * s.inputs + r.start..(c0 + n) * s.inputs];
+                        let dy = Operand::new(dy, s.outputs, n);
+                        gemm_strided(1.0, w_rows, dy, 0.0, dx, r.len(), n, s.inputs);
                     }
                     break;
                 }
@@ -614,6 +638,29 @@ pub(crate) mod tests {
         // Same thread count, same bits.
         let mut again = mlp.workspace_with_threads(b, 3);
         assert_eq!(run(&mut again).2, g3);
+    }
+
+    #[test]
+    fn a_restricted_input_gradient_matches_those_rows_of_the_full_one() {
+        let mut rng = rng();
+        let mlp = Mlp::new(&[7, 20, 3], &mut rng);
+        let b = 300;
+        let x = random_matrix(7, b, &mut rng);
+        let d = random_matrix(3, b, &mut rng);
+        let mut full = mlp.workspace_with_threads(b, 2);
+        let mut part = mlp.workspace_with_threads(b, 2);
+        part.set_input_grad_rows(2..5);
+        for ws in [&mut full, &mut part] {
+            ws.input_mut().copy_from(&x);
+            mlp.forward(ws);
+            mlp.backward(ws, &d, None, true);
+        }
+        let (f, p) = (full.input_grad(), part.input_grad());
+        for j in 0..b {
+            for r in 2..5 {
+                assert!((f[(r, j)] - p[(r, j)]).abs() < 1e-6);
+            }
+        }
     }
 
     #[test]
