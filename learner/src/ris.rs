@@ -259,7 +259,11 @@ impl Ris {
                 d_subgoal: z(d, batch),
                 noise: z(d, batch),
             }),
-            prior_ws: self.prior.forward_workspace(i * batch),
+            // The prior's input is [s_j; s_g^i] at column i * B + j: s_j is shared by the I
+            // columns of j, so its first-layer product is computed once.
+            prior_ws: self
+                .prior
+                .forward_workspace_with_prefix(i * batch, d, batch),
             prior_head: TanhGaussian::new(a, i * batch),
             log_prior: vec![0.0; batch],
             component_log_p: vec![0.0; i],
@@ -576,12 +580,11 @@ impl Ris {
                             set_column(&mut buf.subgoals, c, &batch.goal[j * d..(j + 1) * d]);
                         }
                     }
-                    let input = buf.prior_ws.input_mut().as_mut_slice();
-                    for (c, col) in input.chunks_exact_mut(2 * d).enumerate() {
-                        let j = c % b;
-                        col[..d].copy_from_slice(&batch.obs[j * d..(j + 1) * d]);
-                        col[d..].copy_from_slice(&buf.subgoals.as_slice()[c * d..(c + 1) * d]);
-                    }
+                    let ws = &mut buf.prior_ws;
+                    ws.prefix_input_mut()
+                        .as_mut_slice()
+                        .copy_from_slice(batch.obs);
+                    ws.input_mut().copy_from(&buf.subgoals);
                     self.prior.forward(&mut buf.prior_ws);
                     buf.prior_head.set_params(buf.prior_ws.output());
                 }
@@ -704,9 +707,11 @@ impl Ris {
         let high = h + (2.0 + 2.0 * k) * (p + 2.0 * q) + (2.0 * h - h1);
         // Actor: policy forward, pi_H forward and the EMA policy at I subgoals (prior),
         // both critics forward and backward to the action, policy backward.
+        // The prior's first layer multiplies the state part once per sample, not I times.
+        let ema_prior = i * p - (i - 1.0) * p1 / 2.0;
         let prior = match self.config.prior {
-            RisPrior::Subgoals => h + i * p,
-            RisPrior::EmaPolicy | RisPrior::Oracle => i * p,
+            RisPrior::Subgoals => h + ema_prior,
+            RisPrior::EmaPolicy | RisPrior::Oracle => ema_prior,
             RisPrior::Uniform => 0.0,
         };
         let actor = p + prior + 2.0 * q + 2.0 * q + (2.0 * p - p1);

@@ -45,7 +45,19 @@ pub struct MlpWorkspace {
     d_input: DMatrix<f32>,
     /// The input rows whose gradient [`Mlp::backward`] computes (all unless restricted).
     input_grad_rows: std::ops::Range<usize>,
+    /// See [`Mlp::forward_workspace_with_prefix`].
+    prefix: Option<Prefix>,
     shards: Vec<Shard>,
+}
+
+/// Leading input rows shared by groups of columns: column c reads them from column
+/// `c % cols` of `input`, and the first layer's product with them is computed once per
+/// prefix column (`product`, `outputs of layer 0 x cols`).
+#[derive(Debug, Clone)]
+struct Prefix {
+    rows: usize,
+    input: DMatrix<f32>,
+    product: DMatrix<f32>,
 }
 
 #[derive(Debug, Clone)]
@@ -99,6 +111,16 @@ impl MlpWorkspace {
     /// rows of [`Self::set_input_grad_rows`] are written).
     pub fn input_grad(&self) -> &DMatrix<f32> {
         &self.d_input
+    }
+
+    /// The shared leading input rows of a workspace made by
+    /// [`Mlp::forward_workspace_with_prefix`] (`prefix_rows x prefix_cols`).
+    pub fn prefix_input_mut(&mut self) -> &mut DMatrix<f32> {
+        &mut self
+            .prefix
+            .as_mut()
+            .expect("a workspace made by Mlp::forward_workspace_with_prefix")
+            .input
     }
 
     /// Restricts the input gradient to `rows` (e.g. a critic's action rows, when only
@@ -181,6 +203,32 @@ impl Mlp {
         self.make_workspace(batch, crate::parallel::threads(), false)
     }
 
+    /// A forward-only workspace for inputs `[p_(c mod P); x_c]` whose first `prefix_rows`
+    /// rows repeat with period `prefix_cols` (the RIS prior: the state s_j paired with I
+    /// subgoals). [`MlpWorkspace::input_mut`] then holds only the `inputs - prefix_rows`
+    /// other rows, [`MlpWorkspace::prefix_input_mut`] the `prefix_rows x prefix_cols`
+    /// shared ones, and the first layer multiplies the shared rows once per prefix column.
+    pub fn forward_workspace_with_prefix(
+        &self,
+        batch: usize,
+        prefix_rows: usize,
+        prefix_cols: usize,
+    ) -> MlpWorkspace {
+        assert!(
+            prefix_rows < self.inputs() && prefix_cols > 0,
+            "prefix of {prefix_rows} rows x {prefix_cols} columns for {} inputs",
+            self.inputs()
+        );
+        let mut ws = self.make_workspace(batch, crate::parallel::threads(), false);
+        ws.input = DMatrix::zeros(self.inputs() - prefix_rows, batch);
+        ws.prefix = Some(Prefix {
+            rows: prefix_rows,
+            input: DMatrix::zeros(prefix_rows, prefix_cols),
+            product: DMatrix::zeros(self.sizes[1], prefix_cols),
+        });
+        ws
+    }
+
     /// A workspace whose passes use at most `threads` threads (fewer for small batches).
     pub fn workspace_with_threads(&self, batch: usize, threads: usize) -> MlpWorkspace {
         self.make_workspace(batch, threads, true)
@@ -220,19 +268,34 @@ impl Mlp {
             output: DMatrix::zeros(self.outputs(), batch),
             d_input: DMatrix::zeros(self.inputs(), batch),
             input_grad_rows: 0..self.inputs(),
+            prefix: None,
             shards,
         }
     }
 
     /// Forward pass on `ws.input()`; the result is `ws.output()`.
     pub fn forward(&self, ws: &mut MlpWorkspace) {
-        let (n_in, n_out) = (self.inputs(), self.outputs());
+        let n_out = self.outputs();
+        let n_in = ws.input.nrows();
+        if let Some(p) = ws.prefix.as_mut() {
+            let s = self.shape(0);
+            let w = Operand::new(
+                &self.params[s.weight..][..p.rows * s.outputs],
+                s.outputs,
+                p.rows,
+            );
+            let cols = p.input.ncols();
+            let x = Operand::new(p.input.as_slice(), p.rows, cols);
+            gemm(1.0, w, x, 0.0, p.product.as_mut_slice(), s.outputs, cols);
+        }
+        let prefix = ws.prefix.as_ref().map(|p| (p.rows, p.product.as_slice()));
         if ws.shards.len() == 1 {
             let shard = &mut ws.shards[0];
             self.forward_shard(
                 &mut shard.scratch,
                 ws.input.as_slice(),
                 ws.output.as_mut_slice(),
+                prefix.map(|(rows, product)| (rows, product, 0)),
             );
             return;
         }
@@ -240,7 +303,8 @@ impl Mlp {
         crate::parallel::for_each_mut(&mut ws.shards, |i, shard| {
             let (start, cols) = (i * shard_cols, shard.output.len() / n_out);
             let x = &input[start * n_in..(start + cols) * n_in];
-            self.forward_shard(&mut shard.scratch, x, &mut shard.output);
+            let prefix = prefix.map(|(rows, product)| (rows, product, start));
+            self.forward_shard(&mut shard.scratch, x, &mut shard.output, prefix);
         });
         let out = ws.output.as_mut_slice();
         for (i, shard) in ws.shards.iter().enumerate() {
@@ -249,7 +313,16 @@ impl Mlp {
         }
     }
 
-    fn forward_shard(&self, scratch: &mut Scratch, input: &[f32], output: &mut [f32]) {
+    /// Forward pass of one shard. With `prefix = (rows, product, first column)`, `input`
+    /// lacks the first `rows` input rows, whose product with the first layer is column
+    /// `c mod P` of `product` for the shard's column c (counted from `first column`).
+    fn forward_shard(
+        &self,
+        scratch: &mut Scratch,
+        input: &[f32],
+        output: &mut [f32],
+        prefix: Option<(usize, &[f32], usize)>,
+    ) {
         let cols = output.len() / self.outputs();
         let last = self.layers() - 1;
         for c0 in (0..cols).step_by(BLOCK_COLS) {
@@ -259,8 +332,11 @@ impl Mlp {
             for l in 0..=last {
                 let s = self.shape(l);
                 let (before, after) = scratch.hidden.split_at_mut(l.min(last));
+                // Input rows this product reads (the prefix's are added below).
+                let skip = if l == 0 { prefix.map_or(0, |p| p.0) } else { 0 };
+                let k = s.inputs - skip;
                 let x = if l == 0 {
-                    &input[c0 * s.inputs..(c0 + n) * s.inputs]
+                    &input[c0 * k..(c0 + n) * k]
                 } else {
                     &before[l - 1].as_slice()[h0 * s.inputs..(h0 + n) * s.inputs]
                 };
@@ -269,8 +345,19 @@ impl Mlp {
                 } else {
                     &mut after[0].as_mut_slice()[h0 * s.outputs..(h0 + n) * s.outputs]
                 };
-                let w = Operand::new(&self.params[s.weight..s.bias], s.outputs, s.inputs);
-                gemm(1.0, w, Operand::new(x, s.inputs, n), 0.0, y, s.outputs, n);
+                let w = &self.params[s.weight + skip * s.outputs..s.bias];
+                let w = Operand::new(w, s.outputs, k);
+                gemm(1.0, w, Operand::new(x, k, n), 0.0, y, s.outputs, n);
+                if let (0, Some((_, product, first))) = (l, prefix) {
+                    let period = product.len() / s.outputs;
+                    for (j, col) in y.chunks_exact_mut(s.outputs).enumerate() {
+                        let p = (first + c0 + j) % period;
+                        let shared = &product[p * s.outputs..(p + 1) * s.outputs];
+                        for (v, q) in col.iter_mut().zip(shared) {
+                            *v += q;
+                        }
+                    }
+                }
                 let bias = &self.params[s.bias..s.bias + s.outputs];
                 if l < last {
                     for col in y.chunks_exact_mut(s.outputs) {
@@ -661,6 +748,31 @@ pub(crate) mod tests {
                 assert!((f[(r, j)] - p[(r, j)]).abs() < 1e-6);
             }
         }
+    }
+
+    #[test]
+    fn a_shared_prefix_gives_the_same_output_as_the_full_input() {
+        // Columns [p_(c mod 3); x_c] over several blocks and two shards.
+        let mut rng = rng();
+        let mlp = Mlp::new(&[5, 24, 24, 2], &mut rng);
+        let (b, period) = (3 * 250, 3);
+        let p = random_matrix(2, period, &mut rng);
+        let x = random_matrix(3, b, &mut rng);
+        let mut full = mlp.workspace_with_threads(b, 2);
+        for c in 0..b {
+            for r in 0..2 {
+                full.input_mut()[(r, c)] = p[(r, c % period)];
+            }
+            for r in 0..3 {
+                full.input_mut()[(2 + r, c)] = x[(r, c)];
+            }
+        }
+        mlp.forward(&mut full);
+        let mut shared = mlp.forward_workspace_with_prefix(b, 2, period);
+        shared.prefix_input_mut().copy_from(&p);
+        shared.input_mut().copy_from(&x);
+        mlp.forward(&mut shared);
+        assert!((full.output() - shared.output()).abs().max() < 1e-5);
     }
 
     #[test]
