@@ -4,6 +4,7 @@
 # learning curves as CSV + PNG + a summary under docs/results/.
 #   bench/learning_curve.sh CONFIG NAME "TITLE"
 #   SEEDS="1 2 3" ENV_STEPS=40000 bench/learning_curve.sh deploy/configs/point-u-ris.toml ris_point_u "RIS, point U-maze"
+# KEEP=1 keeps seeds already run to the end under bench-runs/ (add seeds to a result).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 config="${1:?usage: bench/learning_curve.sh CONFIG NAME TITLE}"
@@ -19,6 +20,12 @@ mkdir -p bench-runs
 runs=()
 for seed in $seeds; do
   run="${name//_/-}-seed$seed"
+  # KEEP=1 reuses a finished run of this seed (its cluster.log is moved in at the end).
+  if [ -n "${KEEP:-}" ] && [ -f "bench-runs/$run/cluster.log" ]; then
+    echo "== seed $seed: keeping the finished run bench-runs/$run"
+    runs+=("bench-runs/$run")
+    continue
+  fi
   rm -rf "bench-runs/$run"
   extra=()
   [ -n "${ENV_STEPS:-}" ] && extra+=(--env-steps "$ENV_STEPS")
