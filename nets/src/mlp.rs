@@ -241,7 +241,16 @@ impl Mlp {
         let widest = *self.sizes.iter().max().unwrap();
         let block = BLOCK_COLS.min(shard_cols);
         let hidden = &self.sizes[1..self.sizes.len() - 1];
+        // Per-shard copies exist only with several shards; backward buffers only for backward.
         let own = |n: usize| if shards > 1 { vec![0.0; n] } else { Vec::new() };
+        let own_backward = |n: usize| if for_backward { own(n) } else { Vec::new() };
+        let scratch_backward = |n: usize| {
+            if for_backward {
+                vec![0.0; n]
+            } else {
+                Vec::new()
+            }
+        };
         let shards = (0..shards)
             .map(|i| {
                 let cols = shard_cols.min(batch - i * shard_cols);
@@ -252,12 +261,12 @@ impl Mlp {
                             .map(|&h| DMatrix::zeros(h, if for_backward { cols } else { block }))
                             .collect(),
                         for_backward,
-                        delta: vec![0.0; widest * block],
-                        delta_prev: vec![0.0; widest * block],
+                        delta: scratch_backward(widest * block),
+                        delta_prev: scratch_backward(widest * block),
                     },
                     output: own(self.outputs() * cols),
-                    d_input: own(self.inputs() * cols),
-                    grads: own(self.params.len()),
+                    d_input: own_backward(self.inputs() * cols),
+                    grads: own_backward(self.params.len()),
                 }
             })
             .collect();
@@ -266,7 +275,11 @@ impl Mlp {
             shard_cols,
             input: DMatrix::zeros(self.inputs(), batch),
             output: DMatrix::zeros(self.outputs(), batch),
-            d_input: DMatrix::zeros(self.inputs(), batch),
+            d_input: if for_backward {
+                DMatrix::zeros(self.inputs(), batch)
+            } else {
+                DMatrix::zeros(0, 0)
+            },
             input_grad_rows: 0..self.inputs(),
             prefix: None,
             shards,
