@@ -63,26 +63,29 @@ impl TwinCritic {
     }
 
     pub fn workspace(&self, batch: usize) -> TwinWorkspace {
-        TwinWorkspace {
-            ws: [self.nets[0].workspace(batch), self.nets[1].workspace(batch)],
-            d_q: DMatrix::zeros(1, batch),
-            d_masked: DMatrix::zeros(1, batch),
-            d_action: DMatrix::zeros(self.dims.act, batch),
-            d_input: DMatrix::zeros(self.nets[0].inputs(), batch),
-        }
+        let ws = [self.nets[0].workspace(batch), self.nets[1].workspace(batch)];
+        self.twin_workspace(ws, self.nets[0].inputs())
     }
 
     /// Buffers for forward passes only ([`Self::target_min`], [`Self::online_min`]).
     pub fn forward_workspace(&self, batch: usize) -> TwinWorkspace {
+        let ws = [
+            self.nets[0].forward_workspace(batch),
+            self.nets[1].forward_workspace(batch),
+        ];
+        self.twin_workspace(ws, 0)
+    }
+
+    /// Wraps the two critics' workspaces; `input_rows` sizes `d_input` (0 when unused).
+    fn twin_workspace(&self, ws: [MlpWorkspace; 2], input_rows: usize) -> TwinWorkspace {
+        let batch = ws[0].batch();
+        let input_cols = if input_rows == 0 { 0 } else { batch };
         TwinWorkspace {
-            ws: [
-                self.nets[0].forward_workspace(batch),
-                self.nets[1].forward_workspace(batch),
-            ],
+            ws,
             d_q: DMatrix::zeros(1, batch),
             d_masked: DMatrix::zeros(1, batch),
             d_action: DMatrix::zeros(self.dims.act, batch),
-            d_input: DMatrix::zeros(0, 0),
+            d_input: DMatrix::zeros(input_rows, input_cols),
         }
     }
 
@@ -103,9 +106,8 @@ impl TwinCritic {
     }
 
     fn min_into(ws: &TwinWorkspace, out: &mut [f32]) {
-        let (q1, q2) = (ws.ws[0].output().as_slice(), ws.ws[1].output().as_slice());
-        for ((o, a), b) in out.iter_mut().zip(q1).zip(q2) {
-            *o = a.min(*b);
+        for (j, o) in out.iter_mut().enumerate() {
+            *o = Self::smaller_at(ws, j).1;
         }
     }
 
