@@ -42,10 +42,23 @@ impl Adam {
             .zip(self.m.iter_mut())
             .zip(self.v.iter_mut())
         {
-            *m = b1 * *m + (1.0 - b1) * g;
-            *v = b2 * *v + (1.0 - b2) * g * g;
+            *m = flush_subnormal(b1 * *m + (1.0 - b1) * g);
+            *v = flush_subnormal(b2 * *v + (1.0 - b2) * g * g);
             *p -= step_size * *m / (v.sqrt() / bc2_sqrt + eps);
         }
+    }
+}
+
+/// Moments of parameters whose gradients vanish decay into subnormal floats, which this
+/// CPU computes with slow microcode: measured on the Skew-Fit VAE, Adam then took 43% of a
+/// training step and the step ran 2x slower. Flushing them to 0 changes the update by less
+/// than 1e-38 relative to the moments (PyTorch keeps them; the difference is invisible).
+#[inline(always)]
+fn flush_subnormal(x: f32) -> f32 {
+    if x.abs() < f32::MIN_POSITIVE {
+        0.0
+    } else {
+        x
     }
 }
 
@@ -61,6 +74,18 @@ mod tests {
         assert!((p[0] - 0.9).abs() < 1e-6);
         assert!((p[1] - 1.1).abs() < 1e-6);
         assert_eq!(p[2], 1.0);
+    }
+
+    #[test]
+    fn vanishing_moments_are_flushed_to_zero_not_left_subnormal() {
+        let mut adam = Adam::new(1, 0.1);
+        let mut p = vec![0.0];
+        adam.step(&mut p, &[1e-20]); // g^2 = 1e-40 is subnormal
+        assert_eq!(adam.v[0], 0.0);
+        assert!(adam.m[0] > 0.0);
+        adam.m[0] = 1e-38;
+        adam.step(&mut p, &[0.0]);
+        assert_eq!(adam.m[0], 0.0);
     }
 
     #[test]
