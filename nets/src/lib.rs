@@ -20,6 +20,7 @@ pub mod linalg;
 pub mod mlp;
 pub mod parallel;
 pub mod policy;
+pub mod vae;
 
 pub use adam::Adam;
 pub use checkpoint::{CheckpointError, Tensors};
@@ -27,6 +28,7 @@ pub use gaussian::TanhGaussian;
 pub use laplace::Laplace;
 pub use mlp::{concat_rows, Mlp, MlpWorkspace};
 pub use policy::{critic_sizes, policy_sizes, Policy};
+pub use vae::{DensityWorkspace, LikelihoodEstimator, Vae, VaeLoss, VaeTrainer};
 
 /// Polyak averaging: `target <- tau * online + (1 - tau) * target`.
 pub fn polyak(target: &mut [f32], online: &[f32], tau: f32) {

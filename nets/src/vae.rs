@@ -1,0 +1,549 @@
+//! A beta-VAE over low-dimensional states: Skew-Fit's density model q_phi (thesis §3.2.3 and
+//! appendix C.2.3.1; ALGORITHMS.md §5).
+//!
+//! - Encoder q(z | x) = N(mu(x), diag var(x)), the variance floored as in the reference code:
+//!   log var = log(min_var) + |raw| (the thesis' RIG variant fixes the posterior variance
+//!   instead; the floor is what the issue and the reference implementation use).
+//! - Decoder p(x | z) = N(mu_dec(z), sigma_x^2 I) with a fixed variance (an MSE loss).
+//! - Prior p(z) = N(0, I); training minimises -log p(x | z) + beta KL(q(z | x) || p(z)) with the
+//!   reparameterisation z = mu + sigma * eps, averaged over the batch.
+//! - Density estimate by importance sampling with N latents z_i ~ q(z | x):
+//!   log q(x) ~= logsumexp_i [log p(z_i) + log p(x | z_i) - log q(z_i | x)] - log N
+//!   (the thesis' formula), or the mean of the log-weights (the rlkit code's variant, an ELBO).
+//!
+//! Columns are samples (the crate's convention): a batch of B states of dimension d is a
+//! `d x B` matrix.
+
+use crate::adam::Adam;
+use crate::mlp::{Mlp, MlpWorkspace};
+use nalgebra::DMatrix;
+use rand::Rng;
+use rand_distr::StandardNormal;
+
+const LN_2PI: f32 = 1.837_877_1;
+
+/// How [`Vae::log_likelihood`] combines the N importance weights of a state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LikelihoodEstimator {
+    /// log mean_i w_i (the thesis; tends to log p(x) as N grows).
+    LogSumExp,
+    /// mean_i log w_i (the rlkit code; a lower bound, the ELBO, for every N).
+    MeanLogWeight,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Vae {
+    /// `[d, hidden..., 2L]`: rows `0..L` of its output are the posterior mean, rows `L..2L`
+    /// the raw log-variance.
+    pub encoder: Mlp,
+    /// `[L, hidden..., d]`: the decoder mean.
+    pub decoder: Mlp,
+    pub latent: usize,
+    pub beta: f32,
+    /// log sigma_x^2 of the fixed-variance decoder.
+    pub decoder_log_var: f32,
+    /// log of the posterior variance floor.
+    pub min_log_var: f32,
+}
+
+/// The loss terms of one training batch, per sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VaeLoss {
+    /// -log p(x | z) (with its Gaussian constant).
+    pub reconstruction: f32,
+    /// KL(q(z | x) || N(0, I)).
+    pub kl: f32,
+    /// reconstruction + beta * kl: what the step minimises.
+    pub loss: f32,
+}
+
+impl Vae {
+    /// Encoder and decoder both get `hidden` (the thesis: [400, 300] for each).
+    pub fn new(
+        data_dim: usize,
+        hidden: &[usize],
+        latent: usize,
+        beta: f32,
+        decoder_std: f32,
+        min_posterior_var: f32,
+        rng: &mut impl Rng,
+    ) -> Self {
+        assert!(
+            data_dim > 0 && latent > 0,
+            "VAE dimensions must be positive"
+        );
+        let sizes = |from: usize, to: usize| {
+            let mut s = vec![from];
+            s.extend_from_slice(hidden);
+            s.push(to);
+            s
+        };
+        Self {
+            encoder: Mlp::new(&sizes(data_dim, 2 * latent), rng),
+            decoder: Mlp::new(&sizes(latent, data_dim), rng),
+            latent,
+            beta,
+            decoder_log_var: 2.0 * decoder_std.ln(),
+            min_log_var: min_posterior_var.ln(),
+        }
+    }
+
+    pub fn data_dim(&self) -> usize {
+        self.encoder.inputs()
+    }
+
+    /// Floating-point operations of one state's density estimate with `n` latents.
+    pub fn likelihood_flops(&self, n: usize) -> u64 {
+        let mlp = |m: &Mlp| 2 * (m.params.len() as u64);
+        mlp(&self.encoder) + n as u64 * mlp(&self.decoder)
+    }
+
+    /// Workspaces for density estimates of up to `chunk` states at a time with `n` latents.
+    pub fn density_workspace(&self, chunk: usize, n: usize) -> DensityWorkspace {
+        assert!(
+            chunk > 0 && n > 0,
+            "density workspace needs chunk > 0 and n > 0"
+        );
+        DensityWorkspace {
+            n,
+            encoder: self.encoder.forward_workspace(chunk),
+            decoder: self.decoder.forward_workspace(chunk * n),
+            eps: DMatrix::zeros(self.latent, chunk * n),
+            log_w: vec![0.0; chunk * n],
+        }
+    }
+
+    /// Estimates log q(x) of each state in `states` (rows of `data_dim`, at most the
+    /// workspace's chunk of them) into `out`.
+    pub fn log_likelihood(
+        &self,
+        ws: &mut DensityWorkspace,
+        states: &[f32],
+        estimator: LikelihoodEstimator,
+        rng: &mut impl Rng,
+        out: &mut [f32],
+    ) {
+        let (d, l, n) = (self.data_dim(), self.latent, ws.n);
+        let count = states.len() / d;
+        assert_eq!(states.len(), count * d, "states must be whole rows of {d}");
+        assert_eq!(out.len(), count, "one output per state");
+        assert!(
+            count <= ws.encoder.batch(),
+            "more states than the workspace's chunk"
+        );
+        let input = ws.encoder.input_mut();
+        input.as_mut_slice()[..states.len()].copy_from_slice(states);
+        input.as_mut_slice()[states.len()..].fill(0.0);
+        self.encoder.forward(&mut ws.encoder);
+        for e in ws.eps.iter_mut() {
+            *e = rng.sample(StandardNormal);
+        }
+        // log w = log p(z) - log q(z | x) + log p(x | z); the first two need only eps and lv:
+        // log p(z) - log q(z | x) = -0.5 sum(z^2) + 0.5 sum(eps^2 + lv).
+        let enc = ws.encoder.output();
+        let z = ws.decoder.input_mut();
+        for c in 0..count {
+            let (mu, raw) = enc.as_slice()[2 * l * c..2 * l * (c + 1)].split_at(l);
+            for i in 0..n {
+                let col = c * n + i;
+                let mut log_w = 0.0;
+                let eps = ws.eps.column(col);
+                for k in 0..l {
+                    let lv = self.min_log_var + raw[k].abs();
+                    let zk = mu[k] + (0.5 * lv).exp() * eps[k];
+                    z[(k, col)] = zk;
+                    log_w += 0.5 * (eps[k] * eps[k] + lv - zk * zk);
+                }
+                ws.log_w[col] = log_w;
+            }
+        }
+        z.as_mut_slice()[count * n * l..].fill(0.0);
+        self.decoder.forward(&mut ws.decoder);
+        let inv_var = (-self.decoder_log_var).exp();
+        let log_norm = -0.5 * d as f32 * (LN_2PI + self.decoder_log_var);
+        let dec = ws.decoder.output();
+        for (c, o) in out.iter_mut().enumerate() {
+            let x = &states[c * d..(c + 1) * d];
+            let log_w = &mut ws.log_w[c * n..(c + 1) * n];
+            for (i, w) in log_w.iter_mut().enumerate() {
+                let sq: f32 = dec
+                    .column(c * n + i)
+                    .iter()
+                    .zip(x)
+                    .map(|(m, x)| (x - m) * (x - m))
+                    .sum();
+                *w += log_norm - 0.5 * inv_var * sq;
+            }
+            *o = match estimator {
+                LikelihoodEstimator::LogSumExp => {
+                    let max = log_w.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let sum: f32 = log_w.iter().map(|w| (w - max).exp()).sum();
+                    max + (sum / n as f32).ln()
+                }
+                LikelihoodEstimator::MeanLogWeight => log_w.iter().sum::<f32>() / n as f32,
+            };
+        }
+    }
+
+    /// `count` samples of the model, as rows: z ~ N(0, I), then x ~ N(mu_dec(z), sigma_x^2 I).
+    pub fn sample(&self, count: usize, rng: &mut impl Rng) -> Vec<f32> {
+        let mut ws = self.decoder.forward_workspace(count.max(1));
+        for z in ws.input_mut().iter_mut() {
+            *z = rng.sample(StandardNormal);
+        }
+        self.decoder.forward(&mut ws);
+        let std = (0.5 * self.decoder_log_var).exp();
+        ws.output().as_slice()[..count * self.data_dim()]
+            .iter()
+            .map(|m| m + std * rng.sample::<f32, _>(StandardNormal))
+            .collect()
+    }
+}
+
+/// Buffers for chunked density estimates (see [`Vae::density_workspace`]).
+pub struct DensityWorkspace {
+    n: usize,
+    encoder: MlpWorkspace,
+    decoder: MlpWorkspace,
+    eps: DMatrix<f32>,
+    log_w: Vec<f32>,
+}
+
+impl DensityWorkspace {
+    pub fn chunk(&self) -> usize {
+        self.encoder.batch()
+    }
+}
+
+/// A VAE with its optimiser and training buffers for batches of `batch` states.
+pub struct VaeTrainer {
+    pub vae: Vae,
+    encoder_adam: Adam,
+    decoder_adam: Adam,
+    encoder_ws: MlpWorkspace,
+    decoder_ws: MlpWorkspace,
+    encoder_grads: Vec<f32>,
+    decoder_grads: Vec<f32>,
+    eps: DMatrix<f32>,
+    d_encoder_out: DMatrix<f32>,
+    d_decoder_out: DMatrix<f32>,
+}
+
+impl VaeTrainer {
+    pub fn new(vae: Vae, batch: usize, lr: f32) -> Self {
+        let (d, l) = (vae.data_dim(), vae.latent);
+        Self {
+            encoder_adam: Adam::new(vae.encoder.params.len(), lr),
+            decoder_adam: Adam::new(vae.decoder.params.len(), lr),
+            encoder_ws: vae.encoder.workspace(batch),
+            decoder_ws: vae.decoder.workspace(batch),
+            encoder_grads: vec![0.0; vae.encoder.params.len()],
+            decoder_grads: vec![0.0; vae.decoder.params.len()],
+            eps: DMatrix::zeros(l, batch),
+            d_encoder_out: DMatrix::zeros(2 * l, batch),
+            d_decoder_out: DMatrix::zeros(d, batch),
+            vae,
+        }
+    }
+
+    pub fn batch(&self) -> usize {
+        self.eps.ncols()
+    }
+
+    /// The batch (`d x B`) the next [`Self::step`] trains on.
+    pub fn input_mut(&mut self) -> &mut DMatrix<f32> {
+        self.encoder_ws.input_mut()
+    }
+
+    /// One Adam step on the batch in [`Self::input_mut`] with fresh reparameterisation noise.
+    pub fn step(&mut self, rng: &mut impl Rng) -> VaeLoss {
+        for e in self.eps.iter_mut() {
+            *e = rng.sample(StandardNormal);
+        }
+        let loss = self.loss_and_gradients();
+        self.encoder_adam
+            .step(&mut self.vae.encoder.params, &self.encoder_grads);
+        self.decoder_adam
+            .step(&mut self.vae.decoder.params, &self.decoder_grads);
+        loss
+    }
+
+    /// The batch loss with the current noise, leaving its gradients in the gradient buffers.
+    fn loss_and_gradients(&mut self) -> VaeLoss {
+        let vae = &self.vae;
+        let (d, l, b) = (vae.data_dim(), vae.latent, self.batch());
+        vae.encoder.forward(&mut self.encoder_ws);
+        let enc = self.encoder_ws.output();
+        let z = self.decoder_ws.input_mut();
+        let mut kl = 0.0f64;
+        for c in 0..b {
+            let (mu, raw) = enc.as_slice()[2 * l * c..2 * l * (c + 1)].split_at(l);
+            for k in 0..l {
+                let lv = vae.min_log_var + raw[k].abs();
+                let var = lv.exp();
+                z[(k, c)] = mu[k] + var.sqrt() * self.eps[(k, c)];
+                kl += 0.5 * (mu[k] * mu[k] + var - 1.0 - lv) as f64;
+            }
+        }
+        vae.decoder.forward(&mut self.decoder_ws);
+        let inv_var = (-vae.decoder_log_var).exp();
+        let x = self.encoder_ws.input();
+        let mut sq = 0.0f64;
+        for ((dd, m), x) in self
+            .d_decoder_out
+            .iter_mut()
+            .zip(self.decoder_ws.output().iter())
+            .zip(x.iter())
+        {
+            sq += ((m - x) * (m - x)) as f64;
+            *dd = inv_var * (m - x) / b as f32;
+        }
+        self.decoder_grads.fill(0.0);
+        vae.decoder.backward(
+            &mut self.decoder_ws,
+            &self.d_decoder_out,
+            Some(&mut self.decoder_grads),
+            true,
+        );
+        // Through z = mu + exp(lv / 2) eps and lv = min_log_var + |raw|, plus beta * KL.
+        let dz = self.decoder_ws.input_grad();
+        let scale = vae.beta / b as f32;
+        for c in 0..b {
+            let (mu, raw) = enc.as_slice()[2 * l * c..2 * l * (c + 1)].split_at(l);
+            for k in 0..l {
+                let lv = vae.min_log_var + raw[k].abs();
+                let var = lv.exp();
+                let d_mu = dz[(k, c)] + scale * mu[k];
+                let d_lv =
+                    dz[(k, c)] * 0.5 * var.sqrt() * self.eps[(k, c)] + scale * 0.5 * (var - 1.0);
+                self.d_encoder_out[(k, c)] = d_mu;
+                self.d_encoder_out[(l + k, c)] = d_lv * raw[k].signum();
+            }
+        }
+        self.encoder_grads.fill(0.0);
+        vae.encoder.backward(
+            &mut self.encoder_ws,
+            &self.d_encoder_out,
+            Some(&mut self.encoder_grads),
+            false,
+        );
+        let reconstruction = (0.5 * inv_var as f64 * sq / b as f64) as f32
+            + 0.5 * d as f32 * (LN_2PI + vae.decoder_log_var);
+        let kl = (kl / b as f64) as f32;
+        VaeLoss {
+            reconstruction,
+            kl,
+            loss: reconstruction + vae.beta * kl,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn rng(seed: u64) -> rand_chacha::ChaCha8Rng {
+        rand_chacha::ChaCha8Rng::seed_from_u64(seed)
+    }
+
+    #[test]
+    fn training_gradients_match_finite_differences() {
+        let mut r = rng(1);
+        let vae = Vae::new(3, &[6, 5], 2, 0.7, 0.5, 1e-3, &mut r);
+        let b = 4;
+        let mut t = VaeTrainer::new(vae, b, 1e-3);
+        for x in t.input_mut().iter_mut() {
+            *x = r.random_range(-1.0..1.0);
+        }
+        for e in t.eps.iter_mut() {
+            *e = r.sample(StandardNormal);
+        }
+        t.loss_and_gradients();
+        let (enc_g, dec_g) = (t.encoder_grads.clone(), t.decoder_grads.clone());
+        let eps = 1e-3;
+        let mut check = |which: usize, i: usize, analytic: f32| {
+            fn param(t: &mut VaeTrainer, which: usize, i: usize) -> &mut f32 {
+                if which == 0 {
+                    &mut t.vae.encoder.params[i]
+                } else {
+                    &mut t.vae.decoder.params[i]
+                }
+            }
+            let orig = *param(&mut t, which, i);
+            *param(&mut t, which, i) = orig + eps;
+            let up = t.loss_and_gradients().loss as f64;
+            *param(&mut t, which, i) = orig - eps;
+            let down = t.loss_and_gradients().loss as f64;
+            *param(&mut t, which, i) = orig;
+            let fd = (up - down) / (2.0 * eps as f64);
+            assert!(
+                (fd - analytic as f64).abs() < 3e-3 + 2e-2 * fd.abs(),
+                "{} param {i}: fd {fd} vs {analytic}",
+                ["encoder", "decoder"][which]
+            );
+        };
+        for (i, &g) in enc_g.iter().enumerate() {
+            check(0, i, g);
+        }
+        for (i, &g) in dec_g.iter().enumerate() {
+            check(1, i, g);
+        }
+    }
+
+    /// A linear-Gaussian VAE: x = W z + b + N(0, s^2 I) with W's columns orthogonal, so the
+    /// exact posterior is diagonal and log p(x) = log N(x; b, W W^T + s^2 I) is analytic.
+    fn linear_gaussian(exact_posterior: bool) -> (Vae, nalgebra::DMatrix<f64>, Vec<f64>) {
+        let (d, l, s) = (3usize, 2usize, 0.4f32);
+        let mut vae = Vae::new(d, &[], l, 1.0, s, 1e-4, &mut rng(2));
+        // W (d x l) with orthogonal columns of norms 1.5 and 0.8, b = (0.3, -0.2, 0.1).
+        let w = nalgebra::DMatrix::from_column_slice(3, 2, &[1.5, 0.0, 0.0, 0.0, 0.8, 0.0]);
+        let rot = nalgebra::Rotation3::from_euler_angles(0.3, -0.5, 0.9);
+        let w = nalgebra::DMatrix::from_iterator(3, 2, (rot.matrix() * w).iter().copied());
+        let b = [0.3f32, -0.2, 0.1];
+        // Decoder: a single linear layer, column-major W then b.
+        vae.decoder.params[..6].copy_from_slice(w.as_slice());
+        vae.decoder.params[6..9].copy_from_slice(&b);
+        // Exact posterior: M = I + W^T W / s^2 (diagonal), mean = M^-1 W^T (x - b) / s^2.
+        let s2 = s * s;
+        let m_inv: Vec<f32> = (0..l)
+            .map(|k| 1.0 / (1.0 + w.column(k).norm_squared() / s2))
+            .collect();
+        let mut a = nalgebra::DMatrix::<f32>::zeros(2 * l, d);
+        for k in 0..l {
+            for j in 0..d {
+                a[(k, j)] = m_inv[k] * w[(j, k)] / s2;
+            }
+        }
+        let mut bias = vec![0.0f32; 2 * l];
+        for k in 0..l {
+            bias[k] = -(0..d).map(|j| a[(k, j)] * b[j]).sum::<f32>();
+            // log var = log(min_var) + |raw|.
+            bias[l + k] = m_inv[k].ln() - vae.min_log_var;
+        }
+        if !exact_posterior {
+            // A posterior 10% off in mean and 1.5x too wide: the estimate is then biased for
+            // small N but consistent.
+            for v in a.iter_mut().take(l) {
+                *v *= 0.9;
+            }
+            for b in bias.iter_mut().skip(l) {
+                *b += 1.5f32.ln();
+            }
+        }
+        vae.encoder.params[..2 * l * d].copy_from_slice(a.as_slice());
+        vae.encoder.params[2 * l * d..].copy_from_slice(&bias);
+        let w64 = w.cast::<f64>();
+        let cov = &w64 * w64.transpose() + nalgebra::DMatrix::<f64>::identity(d, d) * s2 as f64;
+        (vae, cov, b.iter().map(|&v| v as f64).collect())
+    }
+
+    fn exact_log_density(cov: &nalgebra::DMatrix<f64>, mean: &[f64], x: &[f32]) -> f64 {
+        let d = mean.len();
+        let diff = nalgebra::DVector::from_iterator(d, (0..d).map(|j| x[j] as f64 - mean[j]));
+        let chol = cov.clone().cholesky().unwrap();
+        let sol = chol.solve(&diff);
+        let log_det = 2.0 * chol.l().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+        -0.5 * (diff.dot(&sol) + log_det + d as f64 * (2.0 * std::f64::consts::PI).ln())
+    }
+
+    fn estimates(vae: &Vae, n: usize, estimator: LikelihoodEstimator, xs: &[f32]) -> Vec<f32> {
+        let mut ws = vae.density_workspace(xs.len() / 3, n);
+        let mut out = vec![0.0; xs.len() / 3];
+        vae.log_likelihood(&mut ws, xs, estimator, &mut rng(3), &mut out);
+        out
+    }
+
+    fn test_states() -> Vec<f32> {
+        let mut r = rng(4);
+        (0..3 * 64).map(|_| r.random_range(-2.0..2.0)).collect()
+    }
+
+    #[test]
+    fn importance_sampled_likelihood_matches_a_linear_gaussian_vae() {
+        let xs = test_states();
+        // With the exact posterior every importance weight equals p(x): any N is exact, up to
+        // f32 rounding (tolerance 1e-3 nats).
+        let (vae, cov, mean) = linear_gaussian(true);
+        let est = estimates(&vae, 10, LikelihoodEstimator::LogSumExp, &xs);
+        for (c, e) in est.iter().enumerate() {
+            let exact = exact_log_density(&cov, &mean, &xs[3 * c..3 * c + 3]);
+            assert!(
+                (*e as f64 - exact).abs() < 1e-3,
+                "state {c}: {e} vs {exact}"
+            );
+        }
+        // With an inexact posterior, N = 10 stays within 0.2 nats on average (its Jensen gap;
+        // measured 0.11) and within 1 nat everywhere (measured 0.53); the mean-log-weight variant lies below it everywhere (it is
+        // the ELBO, the log-sum-exp estimate's lower bound sample for sample).
+        let (vae, cov, mean) = linear_gaussian(false);
+        let lse = estimates(&vae, 10, LikelihoodEstimator::LogSumExp, &xs);
+        let elbo = estimates(&vae, 10, LikelihoodEstimator::MeanLogWeight, &xs);
+        let mut gap = 0.0;
+        for c in 0..lse.len() {
+            let exact = exact_log_density(&cov, &mean, &xs[3 * c..3 * c + 3]);
+            let err = lse[c] as f64 - exact;
+            assert!(err.abs() < 1.0, "state {c}: {} vs {exact}", lse[c]);
+            assert!(
+                elbo[c] <= lse[c] + 1e-5,
+                "state {c}: {} > {}",
+                elbo[c],
+                lse[c]
+            );
+            gap += err.abs() / lse.len() as f64;
+        }
+        assert!(gap < 0.2, "mean error {gap}");
+        // More latents close the gap: the estimator is consistent.
+        let many = estimates(&vae, 2000, LikelihoodEstimator::LogSumExp, &xs);
+        let gap_many: f64 = (0..many.len())
+            .map(|c| (many[c] as f64 - exact_log_density(&cov, &mean, &xs[3 * c..3 * c + 3])).abs())
+            .sum::<f64>()
+            / many.len() as f64;
+        assert!(
+            gap_many < gap / 3.0 && gap_many < 0.05,
+            "{gap_many} vs {gap}"
+        );
+    }
+
+    #[test]
+    fn training_fits_a_two_cluster_density() {
+        // 90% of the data near (-1, 0), 10% near (1, 0): after training, the rare cluster's
+        // density is lower, and both beat a point far from the data.
+        let mut r = rng(5);
+        let mut t = VaeTrainer::new(Vae::new(2, &[32, 32], 2, 1.0, 0.1, 1e-3, &mut r), 64, 3e-3);
+        let mut first = None;
+        let mut last = 0.0;
+        for step in 0..1500 {
+            for c in 0..64 {
+                let center = if r.random::<f32>() < 0.9 { -1.0 } else { 1.0 };
+                t.input_mut()[(0, c)] = center + 0.05 * r.sample::<f32, _>(StandardNormal);
+                t.input_mut()[(1, c)] = 0.05 * r.sample::<f32, _>(StandardNormal);
+            }
+            let loss = t.step(&mut r).loss;
+            assert!(loss.is_finite());
+            if step < 50 {
+                first = Some(first.unwrap_or(0.0) + loss / 50.0);
+            }
+            if step >= 1450 {
+                last += loss / 50.0;
+            }
+        }
+        assert!(last < first.unwrap() - 1.0, "loss {first:?} -> {last}");
+        let xs = [-1.0, 0.0, 1.0, 0.0, 0.0, 1.5];
+        let est = estimates_2d(&t.vae, &xs);
+        assert!(est[0] > est[1] && est[1] > est[2], "{est:?}");
+    }
+
+    fn estimates_2d(vae: &Vae, xs: &[f32]) -> Vec<f32> {
+        let mut ws = vae.density_workspace(xs.len() / 2, 64);
+        let mut out = vec![0.0; xs.len() / 2];
+        vae.log_likelihood(
+            &mut ws,
+            xs,
+            LikelihoodEstimator::LogSumExp,
+            &mut rng(6),
+            &mut out,
+        );
+        out
+    }
+}
