@@ -2,6 +2,7 @@
 //! observation, an achieved goal and a desired goal), with vectorised reward and success
 //! functions that the replay server uses to relabel goals without an environment instance.
 
+pub mod four_rooms;
 pub mod maze;
 pub mod point_maze;
 pub mod raster;

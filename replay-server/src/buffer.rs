@@ -8,6 +8,7 @@
 //! j = t relabels with its own next state: immediate success). Reward and done are then
 //! recomputed for the chosen goal with the environment's vectorised functions.
 
+use crate::SumTree;
 use envs::GoalReward;
 use protocol::config::HerFractions;
 use protocol::layout::{BatchViewMut, EpisodeLayout, EpisodeView};
@@ -40,6 +41,7 @@ pub struct RelabelCounts {
     pub original: usize,
     pub buffer: usize,
     pub future: usize,
+    pub skewed: usize,
 }
 
 pub struct EpisodeBuffer {
@@ -200,12 +202,15 @@ impl EpisodeBuffer {
         (self.tail + logical) % self.capacity
     }
 
-    /// Fills `out` with a relabelled batch (its length decides the batch size).
+    /// Fills `out` with a relabelled batch (its length decides the batch size). `skewed`
+    /// weighs the physical slots for the `her.skewed` goals (Skew-Fit's p_skewed); without
+    /// it, or while all its weights are 0, those goals come from the whole buffer uniformly.
     pub fn sample(
         &mut self,
         her: &HerFractions,
         rng: &mut impl Rng,
         out: BatchViewMut,
+        skewed: Option<&SumTree>,
     ) -> RelabelCounts {
         assert!(!self.is_empty(), "sampling from an empty buffer");
         let (o, g, a) = (
@@ -216,7 +221,8 @@ impl EpisodeBuffer {
         let b = out.reward.len();
         let mut counts = RelabelCounts::default();
         self.sampled_achieved.resize(b * g, 0.0);
-        let future_threshold = her.original + her.buffer;
+        let buffer_threshold = her.original + her.buffer;
+        let future_threshold = buffer_threshold + her.future;
         for k in 0..b {
             let i = self.physical(rng.random_range(0..self.size));
             out.obs[k * o..(k + 1) * o].copy_from_slice(&self.obs[i * o..(i + 1) * o]);
@@ -228,13 +234,19 @@ impl EpisodeBuffer {
             let source = if u < her.original {
                 counts.original += 1;
                 &self.desired[i * g..(i + 1) * g]
-            } else if u < future_threshold {
+            } else if u < buffer_threshold {
                 counts.buffer += 1;
                 let j = self.physical(rng.random_range(0..self.size));
                 &self.achieved_next[j * g..(j + 1) * g]
-            } else {
+            } else if her.skewed == 0.0 || u < future_threshold {
                 counts.future += 1;
                 let j = (i + rng.random_range(0..=self.remaining[i] as usize)) % self.capacity;
+                &self.achieved_next[j * g..(j + 1) * g]
+            } else {
+                counts.skewed += 1;
+                let j = skewed
+                    .and_then(|tree| tree.sample(rng))
+                    .unwrap_or_else(|| self.physical(rng.random_range(0..self.size)));
                 &self.achieved_next[j * g..(j + 1) * g]
             };
             out.goal[k * g..(k + 1) * g].copy_from_slice(source);
@@ -311,7 +323,7 @@ mod tests {
             subgoals: 0,
         };
         let mut data = vec![0.0; l.payload_len()];
-        let c = buf.sample(her, rng, l.split_mut(&mut data).unwrap());
+        let c = buf.sample(her, rng, l.split_mut(&mut data).unwrap(), None);
         (data, c)
     }
 
@@ -332,6 +344,7 @@ mod tests {
             original: 0.0,
             buffer: 0.0,
             future: 1.0,
+            skewed: 0.0,
         };
         let (data, _) = sample(&mut buf, &her, 512, &mut rng);
         let l = BatchLayout {
@@ -388,6 +401,7 @@ mod tests {
             &HerFractions::default(),
             &mut rng,
             l.split_mut(&mut data).unwrap(),
+            None,
         );
         let v = l.split(&data).unwrap();
         let mut seen = std::collections::HashSet::new();
@@ -450,6 +464,7 @@ mod tests {
             original: 0.0,
             buffer: 0.0,
             future: 1.0,
+            skewed: 0.0,
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
         // For transitions at t = 6 (obs x = 6), the goal x must be uniform over {7, 8, 9, 10}.

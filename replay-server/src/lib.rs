@@ -1,8 +1,12 @@
 //! The replay server's logic, independent of any transport: whole-episode storage, HER
-//! relabelling at sample time, and a Reverb-style rate limiter.
+//! relabelling at sample time, a Reverb-style rate limiter, and Skew-Fit's density model
+//! and skewed sampling.
 
 pub mod buffer;
+pub mod density;
 pub mod rate_limiter;
+pub mod sum_tree;
 
 pub use buffer::{EpisodeBuffer, InsertError};
 pub use rate_limiter::RateLimiter;
+pub use sum_tree::SumTree;

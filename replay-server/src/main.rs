@@ -159,6 +159,7 @@ fn run(args: Args) -> Result<()> {
                 &rc.her,
                 &mut rng,
                 batch_layout.split_mut(sample.payload_mut())?,
+                None,
             );
             let header = sample.user_header_mut();
             *header = MessageHeader::new(MessageKind::Batch, run_id, 0, 0);
