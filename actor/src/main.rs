@@ -10,8 +10,11 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use envs::{EnvRng, GoalEnv};
 use nets::Policy;
-use protocol::layout::EpisodeLayout;
-use protocol::message::{ControlMessage, EvalReport, MessageHeader, MessageKind};
+use protocol::config::ActorStart;
+use protocol::layout::{EpisodeLayout, GoalPoolLayout};
+use protocol::message::{
+    ControlMessage, EvalReport, MessageHeader, MessageKind, FLAG_SKEW_FIT_GOAL,
+};
 use protocol::role::{shutdown_flag, stopping, RoleArgs};
 use protocol::transport::{Channel, F32Subscriber, Transport};
 use rand::{Rng, SeedableRng};
@@ -74,6 +77,63 @@ impl LocalPolicy {
             }
         }
         Ok(())
+    }
+}
+
+/// The newest pool of Skew-Fit exploration goals the replay server published.
+struct GoalPool {
+    goals: Vec<f32>,
+    goal_dim: usize,
+    version: u64,
+    run_id: u64,
+    rejected: u64,
+}
+
+impl GoalPool {
+    /// Takes the newest valid pool, if any arrived.
+    fn refresh(&mut self, subscriber: &F32Subscriber) -> Result<()> {
+        while let Some(sample) = subscriber
+            .receive()
+            .context("receiving exploration goals")?
+        {
+            let header = sample.user_header();
+            let checked = header
+                .check(MessageKind::Goals, self.run_id)
+                .and_then(|()| {
+                    Ok(GoalPoolLayout::from_dims(
+                        &header.dims,
+                        self.goal_dim as u32,
+                    )?)
+                })
+                .and_then(|layout| layout.validate(sample.payload()));
+            match checked {
+                Ok(goals) => {
+                    if self.goals.is_empty() {
+                        info!(
+                            density_version = header.model_version,
+                            "exploration goals from Skew-Fit from now on"
+                        );
+                    }
+                    self.goals.clear();
+                    self.goals.extend_from_slice(goals);
+                    self.version = header.model_version;
+                }
+                Err(e) => {
+                    self.rejected += 1;
+                    warn!(rejected = self.rejected, "rejected exploration goals: {e}");
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// A goal drawn uniformly from the pool, if there is one.
+    fn draw(&self, rng: &mut EnvRng) -> Option<Vec<f32>> {
+        let n = self.goals.len() / self.goal_dim;
+        (n > 0).then(|| {
+            let i = rng.random_range(0..n);
+            self.goals[i * self.goal_dim..(i + 1) * self.goal_dim].to_vec()
+        })
     }
 }
 
@@ -160,12 +220,41 @@ fn run(args: Args) -> Result<()> {
         .payload_len(),
         2,
     )?;
+    // Skew-Fit's goals, when it runs; the environment's goal sampler until the first pool.
+    let goal_service = match config.skew_fit.enabled {
+        true => Some(transport.f32_subscriber(Channel::Goals)?),
+        false => None,
+    };
+    let mut pool = GoalPool {
+        goals: Vec::new(),
+        goal_dim: spec.goal_dim,
+        version: 0,
+        run_id: ctx.run.id(),
+        rejected: 0,
+    };
     let (mut own_steps, mut sent, mut sequence) = (0u64, 0u64, 0u64);
     let (mut window_start, mut window_steps) = (Instant::now(), 0u64);
     while !stopping(&stop) && args.max_episodes.is_none_or(|m| sent < m) {
         refresh_run_steps(&mut run_steps)?;
         local.refresh(&weights)?;
-        let task = env.sample_task(&mut rng);
+        let mut task = match config.actor.start {
+            ActorStart::Training => env.sample_task(&mut rng),
+            ActorStart::HardTest => {
+                let start = env.sample_hard_task(&mut rng).start;
+                envs::Task {
+                    start,
+                    ..env.sample_task(&mut rng)
+                }
+            }
+        };
+        let mut flags = 0;
+        if let Some(subscriber) = goal_service.as_ref() {
+            pool.refresh(subscriber)?;
+            if let Some(goal) = pool.draw(&mut rng) {
+                task.goal = goal;
+                flags |= FLAG_SKEW_FIT_GOAL;
+            }
+        }
         // The run's step count: what replay holds, or this actor's own if it is further along.
         let random =
             run_steps.max(own_steps) < config.actor.random_steps || local.version.is_none();
@@ -204,6 +293,7 @@ fn run(args: Args) -> Result<()> {
         header.dims = layout.to_dims();
         header.sequence = sequence;
         header.model_version = local.version.unwrap_or(0);
+        header.flags = flags;
         header.sent_unix_ns = protocol::unix_nanos();
         if stopping(&stop) {
             break; // never ship an episode while being told to stop mid-way
@@ -221,7 +311,7 @@ fn run(args: Args) -> Result<()> {
         window_steps += len as u64;
         if window_start.elapsed() >= Duration::from_secs(5) {
             let steps_per_s = window_steps as f32 / window_start.elapsed().as_secs_f32();
-            info!(episodes = sent, env_steps = own_steps, steps_per_s, weight_version = ?local.version, random, "actor progress");
+            info!(episodes = sent, env_steps = own_steps, steps_per_s, weight_version = ?local.version, random, density_version = pool.version, "actor progress");
             window_start = Instant::now();
             window_steps = 0;
         }

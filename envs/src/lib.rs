@@ -92,6 +92,9 @@ pub struct Task {
 pub trait GoalEnv: Send {
     fn spec(&self) -> EnvSpec;
     fn goal_reward(&self) -> GoalReward;
+    /// Per-coordinate bounds of achievable goals (Skew-Fit normalises its density model's
+    /// inputs with them; it learns which states inside them are valid).
+    fn goal_bounds(&self) -> Vec<(f32, f32)>;
     /// Draws a task from the training distribution.
     fn sample_task(&self, rng: &mut EnvRng) -> Task;
     /// Draws a task of the hard test configuration.

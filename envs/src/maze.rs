@@ -222,6 +222,11 @@ impl Maze {
     }
 
     /// Whether the footprint centred at `p` overlaps no wall.
+    /// Where the agent's centre can be: the interior shrunk by the agent's radius.
+    pub fn center_bounds(&self) -> Rect {
+        self.center_bounds
+    }
+
     pub fn is_free(&self, p: [f32; 2]) -> bool {
         self.center_bounds.contains(p) && !self.blocked.iter().any(|b| b.strictly_contains(p))
     }

@@ -68,6 +68,11 @@ impl GoalEnv for PointMaze {
         }
     }
 
+    fn goal_bounds(&self) -> Vec<(f32, f32)> {
+        let b = self.maze.center_bounds();
+        vec![(b.x[0], b.x[1]), (b.y[0], b.y[1])]
+    }
+
     fn sample_task(&self, rng: &mut EnvRng) -> Task {
         Task {
             start: self.maze.sample_free(rng).to_vec(),

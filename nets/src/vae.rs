@@ -213,6 +213,11 @@ impl DensityWorkspace {
     pub fn chunk(&self) -> usize {
         self.encoder.batch()
     }
+
+    /// Importance samples per state.
+    pub fn latents(&self) -> usize {
+        self.n
+    }
 }
 
 /// A VAE with its optimiser and training buffers for batches of `batch` states.

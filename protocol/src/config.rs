@@ -464,6 +464,17 @@ pub struct ActorConfig {
     pub random_steps: u64,
     /// Act with tanh(mean) instead of sampling (training actors sample by default).
     pub deterministic: bool,
+    /// Where training episodes start: the environment's training distribution, or the
+    /// hard test configuration's start region (exploration from one place, as Skew-Fit's
+    /// experiments do).
+    pub start: ActorStart,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ActorStart {
+    Training,
+    HardTest,
 }
 
 impl Default for ActorConfig {
@@ -471,6 +482,7 @@ impl Default for ActorConfig {
         Self {
             random_steps: 10_000,
             deterministic: false,
+            start: ActorStart::Training,
         }
     }
 }

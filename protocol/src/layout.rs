@@ -362,3 +362,80 @@ mod tests {
         assert_eq!(payload[4 * 2 + 4 * 2 + 4 + 4 * 2 + 4 * 2 + 3], 1.0);
     }
 }
+
+/// Shapes of a pool of Skew-Fit exploration goals: `count` rows of `goal_dim`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GoalPoolLayout {
+    pub count: u32,
+    pub goal_dim: u32,
+}
+
+/// Most goals one pool message may carry.
+pub const MAX_GOAL_POOL: u32 = 4096;
+
+impl GoalPoolLayout {
+    pub fn payload_len(&self) -> usize {
+        self.count as usize * self.goal_dim as usize
+    }
+
+    pub fn to_dims(self) -> [u32; 8] {
+        [self.count, self.goal_dim, 0, 0, 0, 0, 0, 0]
+    }
+
+    /// Reads and checks a received header's shapes against the receiver's goal dimension.
+    pub fn from_dims(dims: &[u32; 8], goal_dim: u32) -> Result<Self, LayoutError> {
+        if dims[1] != goal_dim {
+            return Err(LayoutError::Dimension {
+                field: "goal_dim",
+                got: dims[1],
+                expected: goal_dim,
+            });
+        }
+        if !(1..=MAX_GOAL_POOL).contains(&dims[0]) {
+            return Err(LayoutError::Range {
+                field: "count",
+                got: dims[0],
+                min: 1,
+                max: MAX_GOAL_POOL,
+            });
+        }
+        Ok(Self {
+            count: dims[0],
+            goal_dim,
+        })
+    }
+
+    /// Checks the payload's length and values: every goal finite.
+    pub fn validate<'a>(&self, payload: &'a [f32]) -> Result<&'a [f32], ValidationError> {
+        let expected = self.payload_len();
+        if payload.len() != expected {
+            return Err(LayoutError::PayloadLength {
+                got: payload.len(),
+                expected,
+            }
+            .into());
+        }
+        check_finite("goals", payload)?;
+        Ok(payload)
+    }
+}
+
+#[cfg(test)]
+mod goal_pool_tests {
+    use super::*;
+
+    #[test]
+    fn goal_pools_are_checked_for_shape_length_and_values() {
+        let l = GoalPoolLayout::from_dims(&[3, 2, 0, 0, 0, 0, 0, 0], 2).unwrap();
+        assert_eq!(l.payload_len(), 6);
+        assert!(l.validate(&[0.0; 6]).is_ok());
+        assert!(l.validate(&[0.0; 5]).is_err());
+        assert!(matches!(
+            l.validate(&[0.0, 1.0, f32::INFINITY, 0.0, 0.0, 0.0]),
+            Err(ValidationError::NonFinite { index: 2, .. })
+        ));
+        assert!(GoalPoolLayout::from_dims(&[3, 3, 0, 0, 0, 0, 0, 0], 2).is_err());
+        assert!(GoalPoolLayout::from_dims(&[0, 2, 0, 0, 0, 0, 0, 0], 2).is_err());
+        assert!(GoalPoolLayout::from_dims(&[MAX_GOAL_POOL + 1, 2, 0, 0, 0, 0, 0, 0], 2).is_err());
+    }
+}

@@ -6,7 +6,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
 /// Bumped whenever a header, a layout or a control message changes incompatibly.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 /// "GCRL" in ASCII: a cheap guard against reading something that is not ours at all.
 pub const MAGIC: u32 = 0x4743_524c;
 /// Upper bound on a control message (status, eval report); larger ones are rejected.
@@ -20,7 +20,11 @@ pub enum MessageKind {
     Batch = 2,
     Weights = 3,
     Control = 4,
+    Goals = 5,
 }
+
+/// [`MessageHeader::flags`] bit of an episode whose goal came from the Skew-Fit goal service.
+pub const FLAG_SKEW_FIT_GOAL: u32 = 1;
 
 /// The `#[repr(C)]` user header of every iceoryx2 sample of this project.
 ///
@@ -33,7 +37,8 @@ pub struct MessageHeader {
     pub magic: u32,
     pub version: u32,
     pub kind: u32,
-    pub _reserved: u32,
+    /// Kind-specific flags (episodes: [`FLAG_SKEW_FIT_GOAL`]).
+    pub flags: u32,
     /// [`crate::RunName::id`] of the sender's run.
     pub run_id: u64,
     /// Actor id, or 0 for single-instance roles.
@@ -156,6 +161,10 @@ pub struct ReplayStatus {
     pub newest_policy_version: u64,
     /// Episodes stored per actor id, ascending by id.
     pub episodes_by_actor: Vec<(u64, u64)>,
+    /// Skew-Fit: version of the published density model (0: none yet, or Skew-Fit off).
+    pub density_version: u64,
+    /// Skew-Fit: stored episodes per actor id whose goal came from the goal service.
+    pub skew_goal_episodes_by_actor: Vec<(u64, u64)>,
 }
 
 /// Progress of the learner, published about once a second.

@@ -58,6 +58,9 @@ pub enum Channel {
     Eval,
     /// learner -> replay: batches consumed so far (latest value; the replay's send credit).
     BatchAcks,
+    /// replay -> actors: a pool of Skew-Fit exploration goals, latest value (an actor that
+    /// joins or restarts gets the current pool at once).
+    Goals,
 }
 
 struct Qos {
@@ -78,6 +81,7 @@ impl Channel {
             Self::LearnerStatus => "learner-status",
             Self::Eval => "eval",
             Self::BatchAcks => "batch-acks",
+            Self::Goals => "goals",
         }
     }
 
@@ -102,7 +106,11 @@ impl Channel {
                 buffer: 4,
                 borrowed: 2,
             },
-            Self::Weights | Self::ReplayStatus | Self::LearnerStatus | Self::BatchAcks => Qos {
+            Self::Weights
+            | Self::ReplayStatus
+            | Self::LearnerStatus
+            | Self::BatchAcks
+            | Self::Goals => Qos {
                 lossless: false,
                 history: 1,
                 buffer: 1,

@@ -35,6 +35,16 @@ pub struct EpisodeMeta {
     pub incarnation: u64,
 }
 
+/// Where an insert put its episode and what it evicted (physical slot ranges, modulo the
+/// capacity), so that per-slot state kept elsewhere (Skew-Fit's weights) can follow.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Inserted {
+    pub start: usize,
+    pub len: usize,
+    /// `(start, len)` of every evicted episode.
+    pub evicted: Vec<(usize, usize)>,
+}
+
 /// How many goals of a batch came from each relabelling source.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct RelabelCounts {
@@ -142,7 +152,7 @@ impl EpisodeBuffer {
         ep: &EpisodeView,
         sender_id: u64,
         incarnation: u64,
-    ) -> Result<(), InsertError> {
+    ) -> Result<Inserted, InsertError> {
         if (EpisodeLayout { len: 0, ..layout }) != self.layout {
             return Err(InsertError::Shape {
                 got: layout,
@@ -156,11 +166,13 @@ impl EpisodeBuffer {
                 capacity: self.capacity,
             });
         }
+        let mut evicted = Vec::new();
         while self.capacity - self.size < t_len {
             let old = self
                 .episodes
                 .pop_front()
                 .expect("size > 0 implies an episode");
+            evicted.push((old.start, old.len));
             self.tail = (self.tail + old.len) % self.capacity;
             self.size -= old.len;
             self.success_sum -= old.success as usize;
@@ -195,7 +207,60 @@ impl EpisodeBuffer {
         self.success_sum += success as usize;
         self.inserted_transitions += t_len as u64;
         self.inserted_episodes += 1;
-        Ok(())
+        Ok(Inserted {
+            start,
+            len: t_len,
+            evicted,
+        })
+    }
+
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    pub fn goal_dim(&self) -> usize {
+        self.layout.goal_dim as usize
+    }
+
+    /// Whether physical slot `slot` holds a stored transition.
+    pub fn is_stored(&self, slot: usize) -> bool {
+        (slot + self.capacity - self.tail) % self.capacity < self.size
+    }
+
+    /// The achieved goal of each slot's next state (`capacity` rows of `goal_dim`, by
+    /// physical slot; only stored slots hold data): the states Skew-Fit models.
+    pub fn achieved_rows(&self) -> &[f32] {
+        &self.achieved_next
+    }
+
+    /// Entropy (nats) of the stored achieved goals' first two coordinates on a grid of
+    /// `cell`-sized squares over `bounds`: how much of the space the data covers.
+    pub fn coverage_entropy(&self, bounds: &[(f32, f32)], cell: f32) -> f64 {
+        let (Some(&(x0, x1)), Some(&(y0, y1))) = (bounds.first(), bounds.get(1)) else {
+            return 0.0;
+        };
+        let nx = (((x1 - x0) / cell).ceil() as usize).max(1);
+        let ny = (((y1 - y0) / cell).ceil() as usize).max(1);
+        let mut counts = vec![0u32; nx * ny];
+        let g = self.goal_dim();
+        for logical in 0..self.size {
+            let i = self.physical(logical);
+            let (x, y) = (self.achieved_next[i * g], self.achieved_next[i * g + 1]);
+            let cx = (((x - x0) / cell).max(0.0) as usize).min(nx - 1);
+            let cy = (((y - y0) / cell).max(0.0) as usize).min(ny - 1);
+            counts[cy * nx + cx] += 1;
+        }
+        let n = self.size as f64;
+        counts
+            .iter()
+            .filter(|&&c| c > 0)
+            .map(|&c| -(c as f64 / n) * (c as f64 / n).ln())
+            .sum()
+    }
+
+    /// A stored slot drawn uniformly.
+    pub fn random_slot(&self, rng: &mut impl Rng) -> usize {
+        self.physical(rng.random_range(0..self.size))
     }
 
     fn physical(&self, logical: usize) -> usize {
@@ -454,6 +519,46 @@ mod tests {
         assert!((frac(total.future) - 0.4).abs() < 0.01, "{total:?}");
         // The goals themselves show it: the own goal (1000, 1000) appears exactly as counted.
         assert_eq!(own_goal, total.original);
+    }
+
+    #[test]
+    fn skewed_goals_follow_the_given_weights() {
+        let mut buf = EpisodeBuffer::new(100, DIMS, REWARD);
+        insert(&mut buf, 0.0, 10);
+        insert(&mut buf, 50.0, 10);
+        let her = HerFractions {
+            original: 0.0,
+            buffer: 0.0,
+            future: 0.0,
+            skewed: 1.0,
+        };
+        // All weight on slot 13: the second episode's 4th transition, next state x = 54.
+        let mut tree = SumTree::new(100);
+        tree.set(13, 2.0);
+        let l = BatchLayout {
+            batch: 256,
+            obs_dim: 2,
+            goal_dim: 2,
+            act_dim: 2,
+            subgoals: 0,
+        };
+        let mut data = vec![0.0; l.payload_len()];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let c = buf.sample(&her, &mut rng, l.split_mut(&mut data).unwrap(), Some(&tree));
+        assert_eq!(c.skewed, 256);
+        let v = l.split(&data).unwrap();
+        assert!(
+            v.goal.chunks(2).all(|g| g == [54.0, 0.0]),
+            "{:?}",
+            &v.goal[..8]
+        );
+        // Without weights, the skewed share falls back to uniform buffer states.
+        let c = buf.sample(&her, &mut rng, l.split_mut(&mut data).unwrap(), None);
+        assert_eq!(c.skewed, 256);
+        let v = l.split(&data).unwrap();
+        let distinct: std::collections::HashSet<i32> =
+            v.goal.chunks(2).map(|g| g[0] as i32).collect();
+        assert!(distinct.len() > 10, "{distinct:?}");
     }
 
     #[test]

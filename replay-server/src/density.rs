@@ -117,6 +117,11 @@ impl DensityModel {
         self.version
     }
 
+    /// Floating-point operations of one state's density estimate.
+    pub fn likelihood_flops(&self) -> u64 {
+        self.published.likelihood_flops(self.density_ws.latents())
+    }
+
     /// States per [`Self::log_likelihood`] call.
     pub fn chunk(&self) -> usize {
         self.density_ws.chunk()

@@ -5,8 +5,10 @@
 pub mod buffer;
 pub mod density;
 pub mod rate_limiter;
+pub mod skew_fit;
 pub mod sum_tree;
 
-pub use buffer::{EpisodeBuffer, InsertError};
+pub use buffer::{EpisodeBuffer, InsertError, Inserted};
 pub use rate_limiter::RateLimiter;
+pub use skew_fit::SkewFit;
 pub use sum_tree::SumTree;

@@ -5,12 +5,13 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use iceoryx2::port::ReceiveError;
 use protocol::config::ExperimentConfig;
-use protocol::layout::{BatchLayout, EpisodeLayout};
+use protocol::layout::{BatchLayout, EpisodeLayout, GoalPoolLayout};
+use protocol::message::FLAG_SKEW_FIT_GOAL;
 use protocol::message::{ControlMessage, MessageHeader, MessageKind, ReplayStatus};
 use protocol::role::{init_logging, shutdown_flag, stopping, CsvWriter, RoleArgs};
-use protocol::transport::{Channel, Transport};
+use protocol::transport::{Channel, F32Publisher, Transport};
 use rand::SeedableRng;
-use replay::{EpisodeBuffer, RateLimiter};
+use replay::{EpisodeBuffer, RateLimiter, SkewFit};
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::time::{Duration, Instant};
 use tracing::{info, warn};
@@ -78,6 +79,17 @@ fn run(args: Args) -> Result<()> {
         rc.error_buffer,
     );
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(ctx.config.run.seed ^ 0x5245_504c);
+    // Skew-Fit draws from its own generator, so that batches do not depend on its schedule.
+    let mut skew_rng = rand_chacha::ChaCha8Rng::seed_from_u64(ctx.config.run.seed ^ 0x534b_4557);
+    let sf = &ctx.config.skew_fit;
+    let goal_bounds = env.goal_bounds();
+    let mut skew = sf
+        .enabled
+        .then(|| SkewFit::new(sf, &goal_bounds, rc.capacity, &mut skew_rng));
+    let goal_pool = GoalPoolLayout {
+        count: sf.goal_pool,
+        goal_dim: dims.goal_dim,
+    };
 
     let stop = shutdown_flag()?;
     let transport = Transport::open(&ctx.run, "replay-server")?;
@@ -89,7 +101,11 @@ fn run(args: Args) -> Result<()> {
     )?;
     let acks = transport.control_subscriber(Channel::BatchAcks)?;
     let mut status_pub = transport.control_publisher(Channel::ReplayStatus)?;
-    let mut csv = CsvWriter::create(&ctx.run_path.join("replay.csv"), "unix_s,inserted_transitions,inserted_episodes,stored_transitions,sampled_batches,rejected,recent_success,sample_ratio,fill_us_median")?;
+    let goals_pub = match skew {
+        Some(_) => Some(transport.f32_publisher(Channel::Goals, goal_pool.payload_len(), 2)?),
+        None => None,
+    };
+    let mut csv = CsvWriter::create(&ctx.run_path.join("replay.csv"), "unix_s,inserted_transitions,inserted_episodes,stored_transitions,sampled_batches,rejected,recent_success,sample_ratio,fill_us_median,coverage_entropy,density_version,vae_loss,skew_goal_episodes")?;
     let run_id = ctx.run.id();
     let max_len = spec.max_episode_steps as u32;
     info!(run = %ctx.run, capacity = rc.capacity, batch = lc.batch_size, "replay server ready");
@@ -102,6 +118,8 @@ fn run(args: Args) -> Result<()> {
     };
     let mut incarnations = HashSet::new();
     let mut episodes_by_actor = std::collections::BTreeMap::new();
+    let mut skew_goal_episodes = std::collections::BTreeMap::new();
+    let mut goal_sequence = 0u64;
     let (mut sent, mut sent_base, mut consumed, mut learner_incarnation) = (0u64, 0u64, 0u64, 0u64);
     let mut sequence = 0u64;
     let mut newest_policy_version = 0u64;
@@ -138,7 +156,13 @@ fn run(args: Args) -> Result<()> {
             let header = sample.user_header();
             let view = layout.split(sample.payload())?;
             match buffer.insert(layout, &view, header.sender_id, header.incarnation) {
-                Ok(()) => {
+                Ok(inserted) => {
+                    if let Some(skew) = skew.as_mut() {
+                        skew.on_insert(&buffer, &inserted, &mut skew_rng);
+                    }
+                    if header.flags & FLAG_SKEW_FIT_GOAL != 0 {
+                        *skew_goal_episodes.entry(header.sender_id).or_insert(0u64) += 1;
+                    }
                     limiter.record_insert(layout.len as u64);
                     incarnations.insert((header.sender_id, header.incarnation));
                     *episodes_by_actor.entry(header.sender_id).or_insert(0u64) += 1;
@@ -159,7 +183,7 @@ fn run(args: Args) -> Result<()> {
                 &rc.her,
                 &mut rng,
                 batch_layout.split_mut(sample.payload_mut())?,
-                None,
+                skew.as_ref().and_then(SkewFit::sampler),
             );
             let header = sample.user_header_mut();
             *header = MessageHeader::new(MessageKind::Batch, run_id, 0, 0);
@@ -193,9 +217,33 @@ fn run(args: Args) -> Result<()> {
             sent += 1;
             busy = true;
         }
-        // 4. Once a second: status, metrics, dead-node cleanup.
+        // 4. Skew-Fit: one unit of density-model work (a VAE batch or a refresh chunk).
+        if let Some(skew) = skew.as_mut() {
+            let (worked, round) = skew.work(&buffer, &mut skew_rng);
+            busy |= worked;
+            if let Some(r) = round {
+                info!(
+                    version = r.version,
+                    vae_loss = r.loss,
+                    batches = r.batches,
+                    alpha = r.alpha,
+                    stored = r.stored,
+                    train_s = r.train_seconds,
+                    refresh_s = r.refresh_seconds,
+                    "density model refreshed"
+                );
+            }
+        }
+        // 5. Once a second: exploration goals, status, metrics, dead-node cleanup.
         if last_status.elapsed() >= Duration::from_secs(1) {
             last_status = Instant::now();
+            if let (Some(skew), Some(publisher)) = (skew.as_ref(), goals_pub.as_ref()) {
+                if let Some(goals) = skew.goals(goal_pool.count as usize, &buffer, &mut skew_rng) {
+                    let version = skew.version();
+                    publish_goals(publisher, &goals, goal_pool, run_id, version, goal_sequence)?;
+                    goal_sequence += 1;
+                }
+            }
             let status = ReplayStatus {
                 inserted_transitions: buffer.inserted_transitions(),
                 inserted_episodes: buffer.inserted_episodes(),
@@ -207,6 +255,11 @@ fn run(args: Args) -> Result<()> {
                 actor_incarnations: incarnations.len() as u32,
                 newest_policy_version,
                 episodes_by_actor: episodes_by_actor.iter().map(|(&a, &n)| (a, n)).collect(),
+                density_version: skew.as_ref().map_or(0, SkewFit::version),
+                skew_goal_episodes_by_actor: skew_goal_episodes
+                    .iter()
+                    .map(|(&a, &n)| (a, n))
+                    .collect(),
             };
             status_pub.send(&ControlMessage::Replay(status.clone()))?;
             let fill_median = median(&mut fill_us);
@@ -220,6 +273,12 @@ fn run(args: Args) -> Result<()> {
                 format!("{:.4}", status.recent_success),
                 format!("{:.3}", limiter.observed_ratio()),
                 format!("{fill_median:.1}"),
+                format!("{:.4}", buffer.coverage_entropy(&goal_bounds, 1.0)),
+                status.density_version.to_string(),
+                skew.as_ref()
+                    .and_then(SkewFit::last_round)
+                    .map_or(String::new(), |r| format!("{:.4}", r.loss)),
+                skew_goal_episodes.values().sum::<u64>().to_string(),
             ])?;
             fill_us.clear();
             let cleaned = transport.cleanup_dead_nodes();
@@ -240,6 +299,29 @@ fn run(args: Args) -> Result<()> {
         cleaned,
         "replay server stopping"
     );
+    Ok(())
+}
+
+/// Publishes a pool of exploration goals (latest value: a joining actor gets it at once).
+fn publish_goals(
+    publisher: &F32Publisher,
+    goals: &[f32],
+    layout: GoalPoolLayout,
+    run_id: u64,
+    version: u64,
+    sequence: u64,
+) -> Result<()> {
+    let sample = publisher
+        .loan_slice_uninit(layout.payload_len())
+        .context("loaning a goal-pool sample")?;
+    let mut sample = sample.write_from_slice(goals);
+    let header = sample.user_header_mut();
+    *header = MessageHeader::new(MessageKind::Goals, run_id, 0, 0);
+    header.dims = layout.to_dims();
+    header.model_version = version;
+    header.sequence = sequence;
+    header.sent_unix_ns = protocol::unix_nanos();
+    sample.send().context("sending exploration goals")?;
     Ok(())
 }
 

@@ -1,0 +1,66 @@
+//! Time of a full Skew-Fit refresh (log q of every stored state) at the default density
+//! model (thesis sizes: [400, 300], latent 8, N = 10 importance samples, chunks of 256), and
+//! of one chunk: the longest the replay server's loop waits for a refresh at a time.
+//!   cargo bench -p replay-server --bench refresh -- [STATES...]   (default 100000 1000000)
+
+use protocol::config::SkewFitConfig;
+use rand::{Rng, SeedableRng};
+use replay::density::{DensityModel, Model};
+use std::time::Instant;
+
+fn main() {
+    let counts: Vec<usize> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .map(|a| a.parse().expect("state counts are integers"))
+        .collect();
+    let counts = if counts.is_empty() {
+        vec![100_000, 1_000_000]
+    } else {
+        counts
+    };
+    let config = SkewFitConfig::default();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let mut model = DensityModel::new(&config, &[(-10.0, 10.0), (-10.0, 10.0)], &mut rng);
+    let flops_per_state = model.likelihood_flops() as f64;
+    let chunk = model.chunk();
+    let states: Vec<f32> = (0..2 * counts.iter().max().unwrap())
+        .map(|_| rng.random_range(-10.0..10.0))
+        .collect();
+    let mut out = vec![0.0; states.len() / 2];
+    // One chunk, repeated: the stall a refresh adds to one turn of the server's loop.
+    model.log_likelihood(
+        Model::Published,
+        &states[..2 * chunk],
+        &mut rng,
+        &mut out[..chunk],
+    );
+    let reps = 20;
+    let t = Instant::now();
+    for _ in 0..reps {
+        model.log_likelihood(
+            Model::Published,
+            &states[..2 * chunk],
+            &mut rng,
+            &mut out[..chunk],
+        );
+    }
+    let chunk_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
+    println!(
+        "config: hidden {:?}, latent {}, N = {}, chunk {chunk}",
+        config.hidden, config.latent, config.likelihood_samples
+    );
+    println!("one chunk of {chunk} states: {chunk_ms:.2} ms");
+    println!("states,seconds,us_per_state,gflops");
+    for &n in &counts {
+        let t = Instant::now();
+        model.log_likelihood_all(Model::Published, &states[..2 * n], &mut rng, &mut out[..n]);
+        let s = t.elapsed().as_secs_f64();
+        assert!(out[..n].iter().all(|v| v.is_finite()));
+        println!(
+            "{n},{s:.3},{:.2},{:.1}",
+            s * 1e6 / n as f64,
+            flops_per_state * n as f64 / s * 1e-9
+        );
+    }
+}

@@ -1,0 +1,518 @@
+//! Skew-Fit in the replay server: the goal distribution p_skewed over the stored states
+//! (thesis §3.2, ALGORITHMS.md §5), kept as one weight per physical slot of the
+//! [`EpisodeBuffer`] in a [`SumTree`].
+//!
+//! Work is cut into small units that the server's loop runs between its other duties
+//! ([`SkewFit::work`]: one VAE batch, or one chunk of a refresh), so that neither training
+//! nor a full refresh ever stalls inserts or batches for longer than one unit (a few ms).
+//!
+//! - **Schedule**: a round starts every `warmup_every` inserted transitions while fewer
+//!   than `warmup_steps` were inserted, then every `every`; it trains `warmup_batches`
+//!   (resp. `batches`) VAE batches drawn from the current p_skewed, then refreshes.
+//!   During the warm-up the weights use alpha = 0 (uniform: plain MLE, the thesis' warm-up,
+//!   because early density estimates are noise); so the first round after it still trains
+//!   on uniform weights, and skews from its refresh on.
+//! - **Refresh**: the freshly trained VAE estimates log q of every stored slot, chunk by
+//!   chunk, into a second array while the old weights keep serving; slots inserted during
+//!   the refresh are re-estimated at its end; then the new model is published as the next
+//!   version, every stored slot's weight is rebuilt from its new log q and tagged with it.
+//! - **Between refreshes**, an inserted state gets its log q from the published model on
+//!   insert (tagged with that version) and a weight against the last refresh's reference
+//!   (see [`crate::density`]); an evicted slot's weight becomes 0.
+
+use crate::buffer::{EpisodeBuffer, Inserted};
+use crate::density::{skew_weight, weight_reference, DensityModel, Model};
+use crate::sum_tree::SumTree;
+use protocol::config::{SkewFitConfig, SkewFitGoals};
+use rand::Rng;
+use std::time::Instant;
+
+enum Phase {
+    Idle,
+    Training {
+        left: u32,
+        steps: u32,
+        loss_sum: f64,
+        started: Instant,
+    },
+    Refreshing {
+        /// Next physical slot to estimate.
+        cursor: usize,
+        /// Episodes inserted since the refresh began: re-estimated at its end.
+        inserted: Vec<(usize, usize)>,
+        started: Instant,
+    },
+}
+
+/// What a finished round did (for logs and metrics).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Round {
+    pub version: u64,
+    /// Mean VAE loss over the round's batches.
+    pub loss: f32,
+    pub batches: u32,
+    /// The exponent of the new weights (0 during the warm-up).
+    pub alpha: f32,
+    pub train_seconds: f32,
+    pub refresh_seconds: f32,
+    pub stored: usize,
+}
+
+pub struct SkewFit {
+    config: SkewFitConfig,
+    model: DensityModel,
+    /// log q per physical slot, from the model version in `slot_version` (0: none yet).
+    log_q: Vec<f32>,
+    next_log_q: Vec<f32>,
+    slot_version: Vec<u64>,
+    tree: SumTree,
+    /// Exponent and reference of the current weights.
+    alpha: f32,
+    reference: f32,
+    next_round_at: u64,
+    phase: Phase,
+    last_round: Option<Round>,
+    rows: Vec<f32>,
+    slots: Vec<usize>,
+    estimates: Vec<f32>,
+}
+
+impl SkewFit {
+    /// `bounds` are the goal space's per-coordinate bounds; `capacity` the buffer's.
+    pub fn new(
+        config: &SkewFitConfig,
+        bounds: &[(f32, f32)],
+        capacity: usize,
+        rng: &mut impl Rng,
+    ) -> Self {
+        Self {
+            config: config.clone(),
+            model: DensityModel::new(config, bounds, rng),
+            log_q: vec![0.0; capacity],
+            next_log_q: vec![0.0; capacity],
+            slot_version: vec![0; capacity],
+            tree: SumTree::new(capacity),
+            alpha: 0.0,
+            reference: 0.0,
+            next_round_at: config.warmup_every.min(config.every),
+            phase: Phase::Idle,
+            last_round: None,
+            rows: Vec::new(),
+            slots: Vec::new(),
+            estimates: Vec::new(),
+        }
+    }
+
+    /// The published model's version: 0 until the first round ends.
+    pub fn version(&self) -> u64 {
+        self.model.version()
+    }
+
+    pub fn last_round(&self) -> Option<Round> {
+        self.last_round
+    }
+
+    /// p_skewed over physical slots, once a model exists.
+    pub fn sampler(&self) -> Option<&SumTree> {
+        (self.version() > 0 && self.tree.total() > 0.0).then_some(&self.tree)
+    }
+
+    /// The model version a slot's weight comes from (0: estimated before any model).
+    pub fn slot_version(&self, slot: usize) -> u64 {
+        self.slot_version[slot]
+    }
+
+    /// A slot's unnormalised weight.
+    pub fn weight(&self, slot: usize) -> f64 {
+        self.tree.get(slot)
+    }
+
+    /// Keeps the weights in step with an insert into `buffer`.
+    pub fn on_insert(&mut self, buffer: &EpisodeBuffer, inserted: &Inserted, rng: &mut impl Rng) {
+        let cap = buffer.capacity();
+        for &(start, len) in &inserted.evicted {
+            for slot in (start..start + len).map(|i| i % cap) {
+                if !buffer.is_stored(slot) {
+                    self.tree.set(slot, 0.0);
+                    self.slot_version[slot] = 0;
+                }
+            }
+        }
+        let slots = (inserted.start..inserted.start + inserted.len).map(|i| i % cap);
+        self.slots.clear();
+        self.slots.extend(slots);
+        let model = (self.version() > 0).then_some(Model::Published);
+        self.estimate_slots(buffer, model, rng);
+        let version = self.version();
+        for (&slot, &l) in self.slots.iter().zip(&self.estimates) {
+            self.log_q[slot] = l;
+            self.slot_version[slot] = version;
+            self.tree
+                .set(slot, skew_weight(l, self.alpha, self.reference));
+        }
+        if let Phase::Refreshing { inserted: seen, .. } = &mut self.phase {
+            seen.push((inserted.start, inserted.len));
+        }
+    }
+
+    /// log q of the slots in `self.slots` into `self.estimates` (0 without a model).
+    fn estimate_slots(&mut self, buffer: &EpisodeBuffer, model: Option<Model>, rng: &mut impl Rng) {
+        let g = buffer.goal_dim();
+        let rows = buffer.achieved_rows();
+        self.estimates.clear();
+        self.estimates.resize(self.slots.len(), 0.0);
+        let Some(model) = model else { return };
+        let chunk = self.model.chunk();
+        for (slots, out) in self
+            .slots
+            .chunks(chunk)
+            .zip(self.estimates.chunks_mut(chunk))
+        {
+            self.rows.clear();
+            for &s in slots {
+                self.rows.extend_from_slice(&rows[s * g..(s + 1) * g]);
+            }
+            self.model.log_likelihood(model, &self.rows, rng, out);
+        }
+    }
+
+    /// Runs one unit of pending work (a VAE batch or a refresh chunk); returns whether there
+    /// was any, and the round when this unit finished one.
+    pub fn work(&mut self, buffer: &EpisodeBuffer, rng: &mut impl Rng) -> (bool, Option<Round>) {
+        let inserted = buffer.inserted_transitions();
+        match &mut self.phase {
+            Phase::Idle => {
+                if buffer.is_empty() || inserted < self.next_round_at {
+                    return (false, None);
+                }
+                let warm = inserted < self.config.warmup_steps;
+                let (every, batches) = if warm {
+                    (self.config.warmup_every, self.config.warmup_batches)
+                } else {
+                    (self.config.every, self.config.batches)
+                };
+                self.next_round_at = inserted + every;
+                self.phase = Phase::Training {
+                    left: batches,
+                    steps: 0,
+                    loss_sum: 0.0,
+                    started: Instant::now(),
+                };
+                (true, None)
+            }
+            Phase::Training {
+                left,
+                steps,
+                loss_sum,
+                started,
+            } => {
+                let g = buffer.goal_dim();
+                let rows = buffer.achieved_rows();
+                let tree = (self.tree.total() > 0.0).then_some(&self.tree);
+                let loss = self.model.train_step(
+                    |rng, row| {
+                        let slot = tree
+                            .and_then(|t| t.sample(rng))
+                            .unwrap_or_else(|| buffer.random_slot(rng));
+                        row.copy_from_slice(&rows[slot * g..(slot + 1) * g]);
+                    },
+                    rng,
+                );
+                *loss_sum += loss.loss as f64;
+                *steps += 1;
+                *left -= 1;
+                if *left == 0 {
+                    let round = Round {
+                        version: self.model.version() + 1,
+                        loss: (*loss_sum / *steps as f64) as f32,
+                        batches: *steps,
+                        alpha: 0.0,
+                        train_seconds: started.elapsed().as_secs_f32(),
+                        refresh_seconds: 0.0,
+                        stored: 0,
+                    };
+                    self.last_round = Some(round);
+                    self.phase = Phase::Refreshing {
+                        cursor: 0,
+                        inserted: Vec::new(),
+                        started: Instant::now(),
+                    };
+                }
+                (true, None)
+            }
+            Phase::Refreshing { cursor, .. } => {
+                let cap = buffer.capacity();
+                self.slots.clear();
+                let mut next = *cursor;
+                while next < cap && self.slots.len() < self.model.chunk() {
+                    if buffer.is_stored(next) {
+                        self.slots.push(next);
+                    }
+                    next += 1;
+                }
+                *cursor = next;
+                let done = next == cap;
+                self.estimate_slots(buffer, Some(Model::Trained), rng);
+                for (&slot, &l) in self.slots.iter().zip(&self.estimates) {
+                    self.next_log_q[slot] = l;
+                }
+                if !done {
+                    return (true, None);
+                }
+                (true, Some(self.finish_refresh(buffer, rng)))
+            }
+        }
+    }
+
+    fn finish_refresh(&mut self, buffer: &EpisodeBuffer, rng: &mut impl Rng) -> Round {
+        let Phase::Refreshing {
+            inserted, started, ..
+        } = std::mem::replace(&mut self.phase, Phase::Idle)
+        else {
+            unreachable!("finish_refresh outside a refresh")
+        };
+        let cap = buffer.capacity();
+        self.slots.clear();
+        for (start, len) in inserted {
+            self.slots.extend((start..start + len).map(|i| i % cap));
+        }
+        self.slots.retain(|&s| buffer.is_stored(s));
+        self.estimate_slots(buffer, Some(Model::Trained), rng);
+        for (&slot, &l) in self.slots.iter().zip(&self.estimates) {
+            self.next_log_q[slot] = l;
+        }
+        self.model.publish();
+        std::mem::swap(&mut self.log_q, &mut self.next_log_q);
+        let version = self.model.version();
+        self.alpha = if buffer.inserted_transitions() >= self.config.warmup_steps {
+            self.config.alpha
+        } else {
+            0.0
+        };
+        let stored = |s: &usize| buffer.is_stored(*s);
+        self.reference =
+            weight_reference((0..cap).filter(stored).map(|s| self.log_q[s]), self.alpha);
+        let (log_q, alpha, reference) = (&self.log_q, self.alpha, self.reference);
+        self.tree.rebuild((0..cap).map(|s| {
+            if buffer.is_stored(s) {
+                skew_weight(log_q[s], alpha, reference)
+            } else {
+                0.0
+            }
+        }));
+        for (s, v) in self.slot_version.iter_mut().enumerate() {
+            *v = if buffer.is_stored(s) { version } else { 0 };
+        }
+        let round = Round {
+            alpha: self.alpha,
+            refresh_seconds: started.elapsed().as_secs_f32(),
+            stored: buffer.len(),
+            ..self
+                .last_round
+                .expect("a training round precedes its refresh")
+        };
+        self.last_round = Some(round);
+        round
+    }
+
+    /// `count` exploration goals (rows of the goal space), or `None` before the first model.
+    pub fn goals(
+        &self,
+        count: usize,
+        buffer: &EpisodeBuffer,
+        rng: &mut impl Rng,
+    ) -> Option<Vec<f32>> {
+        let tree = self.sampler()?;
+        Some(match self.config.goals {
+            SkewFitGoals::Vae => self.model.sample_goals(count, rng),
+            SkewFitGoals::Skewed => {
+                let g = buffer.goal_dim();
+                let rows = buffer.achieved_rows();
+                (0..count)
+                    .flat_map(|_| {
+                        let s = tree.sample(rng).expect("a positive total");
+                        rows[s * g..(s + 1) * g].iter().copied()
+                    })
+                    .collect()
+            }
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use envs::GoalReward;
+    use protocol::layout::EpisodeLayout;
+    use rand::SeedableRng;
+
+    const DIMS: EpisodeLayout = EpisodeLayout {
+        len: 0,
+        obs_dim: 2,
+        goal_dim: 2,
+        act_dim: 2,
+    };
+
+    fn config() -> SkewFitConfig {
+        SkewFitConfig {
+            enabled: true,
+            alpha: -1.0,
+            hidden: vec![32, 32],
+            latent: 2,
+            batch_size: 64,
+            lr: 3e-3,
+            refresh_chunk: 64,
+            warmup_steps: 0,
+            warmup_every: 100,
+            every: 100,
+            batches: 300,
+            warmup_batches: 300,
+            ..SkewFitConfig::default()
+        }
+    }
+
+    /// An episode of `len` transitions whose states all sit at `at` (plus a tiny spread).
+    fn insert(
+        buf: &mut EpisodeBuffer,
+        skew: &mut SkewFit,
+        at: [f32; 2],
+        len: u32,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Inserted {
+        let layout = EpisodeLayout { len, ..DIMS };
+        let mut data = vec![0.0; layout.payload_len()];
+        let v = layout.split_mut(&mut data).unwrap();
+        for t in 0..=len as usize {
+            let jitter = [rng.random_range(-0.05..0.05), rng.random_range(-0.05..0.05)];
+            for k in 0..2 {
+                v.observations[2 * t + k] = at[k] + jitter[k];
+                v.achieved_goals[2 * t + k] = at[k] + jitter[k];
+            }
+        }
+        let ins = buf
+            .insert(layout, &layout.split(&data).unwrap(), 1, 1)
+            .unwrap();
+        skew.on_insert(buf, &ins, rng);
+        ins
+    }
+
+    fn run_round(
+        buf: &EpisodeBuffer,
+        skew: &mut SkewFit,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Round {
+        for _ in 0..100_000 {
+            if let (_, Some(round)) = skew.work(buf, rng) {
+                return round;
+            }
+        }
+        panic!("no round finished");
+    }
+
+    fn setup() -> (EpisodeBuffer, SkewFit, rand_chacha::ChaCha8Rng) {
+        let reward = GoalReward {
+            goal_dim: 2,
+            success_radius: 0.5,
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let buf = EpisodeBuffer::new(1000, DIMS, reward);
+        let skew = SkewFit::new(&config(), &[(-2.0, 2.0), (-2.0, 2.0)], 1000, &mut rng);
+        (buf, skew, rng)
+    }
+
+    #[test]
+    fn rare_states_outweigh_common_ones_after_training_and_refresh() {
+        let (mut buf, mut skew, mut rng) = setup();
+        // 19 episodes at (-1, 0) for every one at (1, 1).
+        let mut rare = Vec::new();
+        for e in 0..40 {
+            let ins = if e % 20 == 7 {
+                let ins = insert(&mut buf, &mut skew, [1.0, 1.0], 10, &mut rng);
+                rare.push(ins.start);
+                ins
+            } else {
+                insert(&mut buf, &mut skew, [-1.0, 0.0], 10, &mut rng)
+            };
+            assert_eq!(skew.slot_version(ins.start), 0);
+        }
+        assert_eq!(skew.version(), 0);
+        assert!(
+            skew.sampler().is_none(),
+            "no p_skewed before a model exists"
+        );
+        let before: Vec<f64> = (0..400).map(|s| skew.weight(s)).collect();
+        assert!(before.iter().all(|&w| w == 1.0), "uniform before any model");
+        let round = run_round(&buf, &mut skew, &mut rng);
+        assert_eq!((round.version, skew.version()), (1, 1));
+        assert!(round.loss.is_finite() && round.alpha == -1.0 && round.stored == 400);
+        // Every stored slot now carries version 1, and the weights changed.
+        assert!((0..400).all(|s| skew.slot_version(s) == 1));
+        let common_slot = 0;
+        let rare_slot = rare[0] + 3;
+        assert!(
+            skew.weight(rare_slot) > 5.0 * skew.weight(common_slot),
+            "rare {} vs common {}",
+            skew.weight(rare_slot),
+            skew.weight(common_slot)
+        );
+        // p_skewed draws the rare 5% far more often than 5% of the time.
+        let tree = skew.sampler().unwrap();
+        let draws = 4000;
+        let rare_draws = (0..draws)
+            .filter(|_| {
+                rare.iter()
+                    .any(|&r| (r..r + 10).contains(&tree.sample(&mut rng).unwrap()))
+            })
+            .count();
+        assert!(
+            rare_draws as f64 / draws as f64 > 0.2,
+            "{rare_draws} of {draws}"
+        );
+    }
+
+    #[test]
+    fn inserts_between_refreshes_get_the_current_version_and_evictions_zero_weight() {
+        let (mut buf, mut skew, mut rng) = setup();
+        for _ in 0..12 {
+            insert(&mut buf, &mut skew, [-1.0, 0.0], 10, &mut rng);
+        }
+        run_round(&buf, &mut skew, &mut rng);
+        let common = insert(&mut buf, &mut skew, [-1.0, 0.0], 10, &mut rng);
+        let novel = insert(&mut buf, &mut skew, [1.5, -1.5], 10, &mut rng);
+        assert_eq!(skew.slot_version(novel.start), 1);
+        assert!(skew.weight(novel.start) > skew.weight(common.start));
+        // Fill the buffer past its capacity: evicted slots that were not reused weigh 0.
+        for _ in 0..90 {
+            insert(&mut buf, &mut skew, [-1.0, 0.0], 11, &mut rng);
+        }
+        let stored = (0..1000).filter(|&s| buf.is_stored(s)).count();
+        assert_eq!(stored, buf.len());
+        for s in 0..1000 {
+            if !buf.is_stored(s) {
+                assert_eq!(skew.weight(s), 0.0, "slot {s}");
+            }
+        }
+        // Goals are stored states (or VAE samples) only once a model exists.
+        let goals = skew.goals(16, &buf, &mut rng).unwrap();
+        assert_eq!(goals.len(), 32);
+        assert!(goals.iter().all(|v| v.is_finite() && v.abs() < 2.0));
+    }
+
+    #[test]
+    fn warm_up_rounds_keep_uniform_weights() {
+        let (mut buf, _, mut rng) = setup();
+        let config = SkewFitConfig {
+            warmup_steps: 10_000,
+            warmup_batches: 20,
+            ..config()
+        };
+        let mut skew = SkewFit::new(&config, &[(-2.0, 2.0), (-2.0, 2.0)], 1000, &mut rng);
+        for e in 0..20 {
+            let at = if e == 3 { [1.0, 1.0] } else { [-1.0, 0.0] };
+            insert(&mut buf, &mut skew, at, 10, &mut rng);
+        }
+        let round = run_round(&buf, &mut skew, &mut rng);
+        assert_eq!((round.alpha, round.batches), (0.0, 20));
+        assert!((0..200).all(|s| skew.weight(s) == 1.0));
+    }
+}
