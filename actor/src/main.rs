@@ -237,16 +237,7 @@ fn run(args: Args) -> Result<()> {
     while !stopping(&stop) && args.max_episodes.is_none_or(|m| sent < m) {
         refresh_run_steps(&mut run_steps)?;
         local.refresh(&weights)?;
-        let mut task = match config.actor.start {
-            ActorStart::Training => env.sample_task(&mut rng),
-            ActorStart::HardTest => {
-                let start = env.sample_hard_task(&mut rng).start;
-                envs::Task {
-                    start,
-                    ..env.sample_task(&mut rng)
-                }
-            }
-        };
+        let mut task = training_task(env.as_ref(), config.actor.start, &mut rng);
         let mut flags = 0;
         if let Some(subscriber) = goal_service.as_ref() {
             pool.refresh(subscriber)?;
@@ -320,7 +311,22 @@ fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
-/// Deterministic-policy episodes on the hard test configuration and on training tasks.
+/// A task of the training distribution, its start chosen by `actor.start`.
+fn training_task(env: &dyn GoalEnv, start: ActorStart, rng: &mut EnvRng) -> envs::Task {
+    match start {
+        ActorStart::Training => env.sample_task(rng),
+        ActorStart::HardTest => {
+            let start = env.sample_hard_task(rng).start;
+            envs::Task {
+                start,
+                ..env.sample_task(rng)
+            }
+        }
+    }
+}
+
+/// Deterministic-policy episodes on the hard test configuration and on training tasks
+/// (uniform goals; starts as `actor.start` says).
 fn evaluate(
     env: &mut dyn GoalEnv,
     local: &mut LocalPolicy,
@@ -344,7 +350,7 @@ fn evaluate(
         for _ in 0..n {
             let task = match tasks {
                 Tasks::Hard => env.sample_hard_task(rng),
-                Tasks::Training => env.sample_task(rng),
+                Tasks::Training => training_task(&*env, config.actor.start, rng),
                 Tasks::GoalSet(i) => env.sample_goal_set_task(i, rng).context("goal-set task")?,
             };
             let policy = &mut local.policy;

@@ -236,26 +236,12 @@ impl EpisodeBuffer {
     /// Entropy (nats) of the stored achieved goals' first two coordinates on a grid of
     /// `cell`-sized squares over `bounds`: how much of the space the data covers.
     pub fn coverage_entropy(&self, bounds: &[(f32, f32)], cell: f32) -> f64 {
-        let (Some(&(x0, x1)), Some(&(y0, y1))) = (bounds.first(), bounds.get(1)) else {
-            return 0.0;
-        };
-        let nx = (((x1 - x0) / cell).ceil() as usize).max(1);
-        let ny = (((y1 - y0) / cell).ceil() as usize).max(1);
-        let mut counts = vec![0u32; nx * ny];
         let g = self.goal_dim();
-        for logical in 0..self.size {
+        let points = (0..self.size).map(|logical| {
             let i = self.physical(logical);
-            let (x, y) = (self.achieved_next[i * g], self.achieved_next[i * g + 1]);
-            let cx = (((x - x0) / cell).max(0.0) as usize).min(nx - 1);
-            let cy = (((y - y0) / cell).max(0.0) as usize).min(ny - 1);
-            counts[cy * nx + cx] += 1;
-        }
-        let n = self.size as f64;
-        counts
-            .iter()
-            .filter(|&&c| c > 0)
-            .map(|&c| -(c as f64 / n) * (c as f64 / n).ln())
-            .sum()
+            (self.achieved_next[i * g], self.achieved_next[i * g + 1])
+        });
+        grid_entropy(points, bounds, cell)
     }
 
     /// A stored slot drawn uniformly.
@@ -334,6 +320,36 @@ impl EpisodeBuffer {
             row.copy_from_slice(&self.obs[i * o..(i + 1) * o]);
         }
     }
+}
+
+/// Entropy (nats) of the histogram of `points` on a grid of `cell`-sized squares over the
+/// first two `bounds` (points outside count in the nearest border cell).
+pub fn grid_entropy(
+    points: impl Iterator<Item = (f32, f32)>,
+    bounds: &[(f32, f32)],
+    cell: f32,
+) -> f64 {
+    let (Some(&(x0, x1)), Some(&(y0, y1))) = (bounds.first(), bounds.get(1)) else {
+        return 0.0;
+    };
+    let nx = (((x1 - x0) / cell).ceil() as usize).max(1);
+    let ny = (((y1 - y0) / cell).ceil() as usize).max(1);
+    let mut counts = vec![0u64; nx * ny];
+    let mut n = 0u64;
+    for (x, y) in points {
+        let cx = (((x - x0) / cell).max(0.0) as usize).min(nx - 1);
+        let cy = (((y - y0) / cell).max(0.0) as usize).min(ny - 1);
+        counts[cy * nx + cx] += 1;
+        n += 1;
+    }
+    counts
+        .iter()
+        .filter(|&&c| c > 0)
+        .map(|&c| {
+            let p = c as f64 / n as f64;
+            -p * p.ln()
+        })
+        .sum()
 }
 
 #[cfg(test)]
@@ -559,6 +575,18 @@ mod tests {
         let distinct: std::collections::HashSet<i32> =
             v.goal.chunks(2).map(|g| g[0] as i32).collect();
         assert!(distinct.len() > 10, "{distinct:?}");
+    }
+
+    #[test]
+    fn grid_entropy_counts_cells() {
+        let b = [(0.0, 4.0), (0.0, 2.0)];
+        // Two cells, equally often: ln 2; one cell: 0; out-of-bounds points go to the border.
+        let two = [(0.5, 0.5), (3.5, 1.5), (0.2, 0.9), (3.9, 1.1)];
+        assert!((grid_entropy(two.into_iter(), &b, 1.0) - 2f64.ln()).abs() < 1e-12);
+        assert_eq!(
+            grid_entropy([(-5.0, -5.0), (0.5, 0.5)].into_iter(), &b, 1.0),
+            0.0
+        );
     }
 
     #[test]

@@ -86,6 +86,16 @@ fn run(args: Args) -> Result<()> {
     let mut skew = sf
         .enabled
         .then(|| SkewFit::new(sf, &goal_bounds, rc.capacity, &mut skew_rng));
+    // The coverage a uniform spread over the training goals would reach (the ceiling of the
+    // coverage_entropy metric).
+    let coverage_uniform = {
+        let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let points: Vec<(f32, f32)> = (0..20_000)
+            .map(|_| env.sample_task(&mut r).goal)
+            .map(|g| (g[0], g[1]))
+            .collect();
+        replay::buffer::grid_entropy(points.into_iter(), &goal_bounds, 1.0)
+    };
     let goal_pool = GoalPoolLayout {
         count: sf.goal_pool,
         goal_dim: dims.goal_dim,
@@ -105,7 +115,7 @@ fn run(args: Args) -> Result<()> {
         Some(_) => Some(transport.f32_publisher(Channel::Goals, goal_pool.payload_len(), 2)?),
         None => None,
     };
-    let mut csv = CsvWriter::create(&ctx.run_path.join("replay.csv"), "unix_s,inserted_transitions,inserted_episodes,stored_transitions,sampled_batches,rejected,recent_success,sample_ratio,fill_us_median,coverage_entropy,density_version,vae_loss,skew_goal_episodes")?;
+    let mut csv = CsvWriter::create(&ctx.run_path.join("replay.csv"), "unix_s,inserted_transitions,inserted_episodes,stored_transitions,sampled_batches,rejected,recent_success,sample_ratio,fill_us_median,coverage_entropy,coverage_uniform,density_version,vae_loss,skew_goal_episodes")?;
     let run_id = ctx.run.id();
     let max_len = spec.max_episode_steps as u32;
     info!(run = %ctx.run, capacity = rc.capacity, batch = lc.batch_size, "replay server ready");
@@ -274,6 +284,7 @@ fn run(args: Args) -> Result<()> {
                 format!("{:.3}", limiter.observed_ratio()),
                 format!("{fill_median:.1}"),
                 format!("{:.4}", buffer.coverage_entropy(&goal_bounds, 1.0)),
+                format!("{coverage_uniform:.4}"),
                 status.density_version.to_string(),
                 skew.as_ref()
                     .and_then(SkewFit::last_round)
