@@ -3,6 +3,7 @@
 //! of one chunk: the longest the replay server's loop waits for a refresh at a time.
 //!   cargo bench -p replay-server --bench refresh -- [STATES...]   (default 100000 1000000)
 
+use nets::linalg::Operand;
 use protocol::config::SkewFitConfig;
 use rand::{Rng, SeedableRng};
 use replay::density::{DensityModel, Model};
@@ -46,21 +47,36 @@ fn main() {
         );
     }
     let chunk_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
+    // The machine's rate at the refresh's dominant product (the decoder's 300 x 400 layer on
+    // chunk x N columns), measured in the same process: the baseline of the ratio below.
+    let (m, k, n) = (300, 400, chunk * config.likelihood_samples);
+    let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-0.1..0.1)).collect();
+    let b: Vec<f32> = (0..k * n).map(|_| rng.random_range(-0.1..0.1)).collect();
+    let mut c = vec![0.0f32; m * n];
+    let gemm = |c: &mut [f32]| {
+        let (a, b) = (Operand::new(&a, m, k), Operand::new(&b, k, n));
+        nets::linalg::gemm(1.0, a, b, 0.0, c, m, n)
+    };
+    gemm(&mut c);
+    let t = Instant::now();
+    for _ in 0..reps {
+        gemm(&mut c);
+    }
+    let gemm_gflops = 2.0 * (m * k * n) as f64 * reps as f64 / t.elapsed().as_secs_f64() * 1e-9;
     println!(
         "config: hidden {:?}, latent {}, N = {}, chunk {chunk}",
         config.hidden, config.latent, config.likelihood_samples
     );
+    println!("GEMM baseline ({m}x{k} by {k}x{n}): {gemm_gflops:.1} GFLOP/s");
     println!("one chunk of {chunk} states: {chunk_ms:.2} ms");
-    println!("states,seconds,us_per_state,gflops");
+    println!("states,seconds,us_per_state,gflops,fraction_of_gemm");
     for &n in &counts {
         let t = Instant::now();
         model.log_likelihood_all(Model::Published, &states[..2 * n], &mut rng, &mut out[..n]);
         let s = t.elapsed().as_secs_f64();
         assert!(out[..n].iter().all(|v| v.is_finite()));
-        println!(
-            "{n},{s:.3},{:.2},{:.1}",
-            s * 1e6 / n as f64,
-            flops_per_state * n as f64 / s * 1e-9
-        );
+        let gflops = flops_per_state * n as f64 / s * 1e-9;
+        let us = s * 1e6 / n as f64;
+        println!("{n},{s:.3},{us:.2},{gflops:.1},{:.2}", gflops / gemm_gflops);
     }
 }

@@ -57,6 +57,19 @@ fn density_model_trains_and_actors_get_exploration_goals_again_after_a_restart()
     obs.wait_for("the learner to train on skewed batches", WAIT, |_, l| {
         l.updates >= 50
     });
+    // Before the first model the actor fell back to the environment's goals: its first
+    // episodes (at least the 300 transitions before the first round) are not flagged.
+    let episodes = |r: &protocol::ReplayStatus, id: u64| {
+        r.episodes_by_actor
+            .iter()
+            .find(|e| e.0 == id)
+            .map_or(0, |e| e.1)
+    };
+    assert!(
+        skew_goal_episodes(&obs.last_replay, 7) < episodes(&obs.last_replay, 7),
+        "{:?}",
+        obs.last_replay
+    );
     assert!(
         run.log("replay").contains("density model refreshed"),
         "{}",
