@@ -30,9 +30,11 @@ for label, *runs in args.condition:
     for seed, run in enumerate(runs, 1):
         for r in csv.DictReader(open(os.path.join(run, "replay.csv"))):
             ceiling = float(r["coverage_uniform"])
-            rows.append({"condition": label, "run": os.path.basename(run), "kind": "coverage",
-                         "env_steps": int(r["inserted_transitions"]),
-                         "value": float(r["coverage_entropy"])})
+            steps = int(r["inserted_transitions"])
+            for kind, column in [("coverage", "coverage_entropy"), ("goal_entropy", "goal_entropy")]:
+                if r.get(column):
+                    rows.append({"condition": label, "run": os.path.basename(run), "kind": kind,
+                                 "env_steps": steps, "value": float(r[column])})
         for r in csv.DictReader(open(os.path.join(run, "eval.csv"))):
             for metric in ["train_goal_success", "hard_success"]:
                 rows.append({"condition": label, "run": os.path.basename(run), "kind": metric,
@@ -55,13 +57,16 @@ def curve(label, kind):
     return buckets, vals, per_run
 
 
-fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
 titles = {"coverage": "coverage: entropy of stored xy on a 1 x 1 grid (nats)",
+          "goal_entropy": "entropy of the exploration goals on that grid",
           "train_goal_success": "success on uniform goals (deterministic policy)",
           "hard_success": "success on the hard test"}
 summary = []
 for label, *_ in args.condition:
     for ax, kind in zip(axes, titles):
+        if not any(r["condition"] == label and r["kind"] == kind for r in rows):
+            continue
         b, vals, per_run = curve(label, kind)
         mean = [sum(v) / len(v) for v in vals]
         line = ax.plot(b, mean, label=label)[0]

@@ -115,7 +115,7 @@ fn run(args: Args) -> Result<()> {
         Some(_) => Some(transport.f32_publisher(Channel::Goals, goal_pool.payload_len(), 2)?),
         None => None,
     };
-    let mut csv = CsvWriter::create(&ctx.run_path.join("replay.csv"), "unix_s,inserted_transitions,inserted_episodes,stored_transitions,sampled_batches,rejected,recent_success,sample_ratio,fill_us_median,coverage_entropy,coverage_uniform,density_version,vae_loss,skew_goal_episodes")?;
+    let mut csv = CsvWriter::create(&ctx.run_path.join("replay.csv"), "unix_s,inserted_transitions,inserted_episodes,stored_transitions,sampled_batches,rejected,recent_success,sample_ratio,fill_us_median,coverage_entropy,coverage_uniform,density_version,vae_loss,skew_goal_episodes,goal_entropy,effective_states")?;
     let run_id = ctx.run.id();
     let max_len = spec.max_episode_steps as u32;
     info!(run = %ctx.run, capacity = rc.capacity, batch = lc.batch_size, "replay server ready");
@@ -238,6 +238,7 @@ fn run(args: Args) -> Result<()> {
                     batches = r.batches,
                     alpha = r.alpha,
                     stored = r.stored,
+                    effective_states = r.effective_states as u64,
                     train_s = r.train_seconds,
                     refresh_s = r.refresh_seconds,
                     "density model refreshed"
@@ -247,11 +248,18 @@ fn run(args: Args) -> Result<()> {
         // 5. Once a second: exploration goals, status, metrics, dead-node cleanup.
         if last_status.elapsed() >= Duration::from_secs(1) {
             last_status = Instant::now();
+            let mut goal_entropy = None;
             if let (Some(skew), Some(publisher)) = (skew.as_ref(), goals_pub.as_ref()) {
                 if let Some(goals) = skew.goals(goal_pool.count as usize, &buffer, &mut skew_rng) {
                     let version = skew.version();
                     publish_goals(publisher, &goals, goal_pool, run_id, version, goal_sequence)?;
                     goal_sequence += 1;
+                    let g = goal_pool.goal_dim as usize;
+                    let points = goals.chunks_exact(g).map(|r| (r[0], r[1]));
+                    goal_entropy = Some(replay::buffer::grid_entropy(points, &goal_bounds, 1.0));
+                    let n = goals.len() / g;
+                    let mean = |k: usize| goals.iter().skip(k).step_by(g).sum::<f32>() / n as f32;
+                    tracing::debug!(x = mean(0), y = mean(1), "goal pool mean");
                 }
             }
             let status = ReplayStatus {
@@ -290,6 +298,10 @@ fn run(args: Args) -> Result<()> {
                     .and_then(SkewFit::last_round)
                     .map_or(String::new(), |r| format!("{:.4}", r.loss)),
                 skew_goal_episodes.values().sum::<u64>().to_string(),
+                goal_entropy.map_or(String::new(), |h| format!("{h:.4}")),
+                skew.as_ref()
+                    .and_then(SkewFit::last_round)
+                    .map_or(String::new(), |r| format!("{:.0}", r.effective_states)),
             ])?;
             fill_us.clear();
             let cleaned = transport.cleanup_dead_nodes();

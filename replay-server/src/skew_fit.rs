@@ -13,7 +13,7 @@
 //!   because early density estimates are noise); so the first round after it still trains
 //!   on uniform weights, and skews from its refresh on.
 //! - **Refresh**: the freshly trained VAE estimates log q of every stored slot, chunk by
-//!   chunk, into a second array while the old weights keep serving; slots inserted during
+//!   chunk, while the old weights (in the tree) keep serving; slots inserted during
 //!   the refresh are re-estimated at its end; then the new model is published as the next
 //!   version, every stored slot's weight is rebuilt from its new log q and tagged with it.
 //! - **Between refreshes**, an inserted state gets its log q from the published model on
@@ -36,6 +36,8 @@ enum Phase {
         started: Instant,
     },
     Refreshing {
+        /// The round's training figures, completed when the refresh ends.
+        round: Round,
         /// Next physical slot to estimate.
         cursor: usize,
         /// Episodes inserted since the refresh began: re-estimated at its end.
@@ -56,14 +58,18 @@ pub struct Round {
     pub train_seconds: f32,
     pub refresh_seconds: f32,
     pub stored: usize,
+    /// Kish's effective sample size of the new weights, (sum w)^2 / sum w^2: the number of
+    /// stored states p_skewed effectively draws from (`stored` when uniform, 1 when one
+    /// state takes all the mass).
+    pub effective_states: f64,
 }
 
 pub struct SkewFit {
     config: SkewFitConfig,
     model: DensityModel,
-    /// log q per physical slot, from the model version in `slot_version` (0: none yet).
+    /// log q per physical slot, from the model version in `slot_version` (0: none yet);
+    /// during a refresh, the slots it has passed hold the next version's estimates.
     log_q: Vec<f32>,
-    next_log_q: Vec<f32>,
     slot_version: Vec<u64>,
     tree: SumTree,
     /// Exponent and reference of the current weights.
@@ -89,7 +95,6 @@ impl SkewFit {
             config: config.clone(),
             model: DensityModel::new(config, bounds, rng),
             log_q: vec![0.0; capacity],
-            next_log_q: vec![0.0; capacity],
             slot_version: vec![0; capacity],
             tree: SumTree::new(capacity),
             alpha: 0.0,
@@ -230,9 +235,10 @@ impl SkewFit {
                         train_seconds: started.elapsed().as_secs_f32(),
                         refresh_seconds: 0.0,
                         stored: 0,
+                        effective_states: 0.0,
                     };
-                    self.last_round = Some(round);
                     self.phase = Phase::Refreshing {
+                        round,
                         cursor: 0,
                         inserted: Vec::new(),
                         started: Instant::now(),
@@ -254,7 +260,7 @@ impl SkewFit {
                 let done = next == cap;
                 self.estimate_slots(buffer, Some(Model::Trained), rng);
                 for (&slot, &l) in self.slots.iter().zip(&self.estimates) {
-                    self.next_log_q[slot] = l;
+                    self.log_q[slot] = l;
                 }
                 if !done {
                     return (true, None);
@@ -266,7 +272,10 @@ impl SkewFit {
 
     fn finish_refresh(&mut self, buffer: &EpisodeBuffer, rng: &mut impl Rng) -> Round {
         let Phase::Refreshing {
-            inserted, started, ..
+            round,
+            inserted,
+            started,
+            ..
         } = std::mem::replace(&mut self.phase, Phase::Idle)
         else {
             unreachable!("finish_refresh outside a refresh")
@@ -279,10 +288,9 @@ impl SkewFit {
         self.slots.retain(|&s| buffer.is_stored(s));
         self.estimate_slots(buffer, Some(Model::Trained), rng);
         for (&slot, &l) in self.slots.iter().zip(&self.estimates) {
-            self.next_log_q[slot] = l;
+            self.log_q[slot] = l;
         }
         self.model.publish();
-        std::mem::swap(&mut self.log_q, &mut self.next_log_q);
         let version = self.model.version();
         self.alpha = if buffer.inserted_transitions() >= self.config.warmup_steps {
             self.config.alpha
@@ -300,16 +308,23 @@ impl SkewFit {
                 0.0
             }
         }));
+        let (mut sum, mut sum_sq) = (0.0f64, 0.0f64);
         for (s, v) in self.slot_version.iter_mut().enumerate() {
             *v = if buffer.is_stored(s) { version } else { 0 };
+            let w = self.tree.get(s);
+            sum += w;
+            sum_sq += w * w;
         }
         let round = Round {
             alpha: self.alpha,
             refresh_seconds: started.elapsed().as_secs_f32(),
             stored: buffer.len(),
-            ..self
-                .last_round
-                .expect("a training round precedes its refresh")
+            effective_states: if sum_sq > 0.0 {
+                sum * sum / sum_sq
+            } else {
+                0.0
+            },
+            ..round
         };
         self.last_round = Some(round);
         round
@@ -445,6 +460,11 @@ mod tests {
         let round = run_round(&buf, &mut skew, &mut rng);
         assert_eq!((round.version, skew.version()), (1, 1));
         assert!(round.loss.is_finite() && round.alpha == -1.0 && round.stored == 400);
+        // Skewed weights concentrate p_skewed: fewer effective states than stored ones.
+        assert!(
+            round.effective_states > 1.0 && round.effective_states < 300.0,
+            "{round:?}"
+        );
         // Every stored slot now carries version 1, and the weights changed.
         assert!((0..400).all(|s| skew.slot_version(s) == 1));
         let common_slot = 0;
@@ -513,6 +533,7 @@ mod tests {
         }
         let round = run_round(&buf, &mut skew, &mut rng);
         assert_eq!((round.alpha, round.batches), (0.0, 20));
+        assert!((round.effective_states - 200.0).abs() < 1e-6, "{round:?}");
         assert!((0..200).all(|s| skew.weight(s) == 1.0));
     }
 }
