@@ -519,6 +519,35 @@ mod tests {
     }
 
     #[test]
+    fn goals_can_be_samples_of_the_model() {
+        let (mut buf, _, mut rng) = setup();
+        let config = SkewFitConfig {
+            goals: SkewFitGoals::Vae,
+            ..config()
+        };
+        let mut skew = SkewFit::new(&config, &[(-2.0, 2.0), (-2.0, 2.0)], 1000, &mut rng);
+        for _ in 0..12 {
+            insert(&mut buf, &mut skew, [-1.0, 0.5], 10, &mut rng);
+        }
+        assert!(
+            skew.goals(8, &buf, &mut rng).is_none(),
+            "no goals before a model"
+        );
+        run_round(&buf, &mut skew, &mut rng);
+        let goals = skew.goals(512, &buf, &mut rng).unwrap();
+        assert_eq!(goals.len(), 1024);
+        // Samples of a model fit to states near (-1, 0.5), with its decoder noise (0.15 of
+        // the half-width 2, i.e. 0.3 units): centred there.
+        let mean = |k: usize| goals.iter().skip(k).step_by(2).sum::<f32>() / 512.0;
+        assert!(
+            (mean(0) + 1.0).abs() < 0.2 && (mean(1) - 0.5).abs() < 0.2,
+            "{} {}",
+            mean(0),
+            mean(1)
+        );
+    }
+
+    #[test]
     fn warm_up_rounds_keep_uniform_weights() {
         let (mut buf, _, mut rng) = setup();
         let config = SkewFitConfig {
