@@ -221,10 +221,11 @@ fn run(args: Args) -> Result<()> {
         2,
     )?;
     // Skew-Fit's goals, when it runs; the environment's goal sampler until the first pool.
-    let goal_service = match config.skew_fit.enabled {
-        true => Some(transport.f32_subscriber(Channel::Goals)?),
-        false => None,
-    };
+    let goal_service = config
+        .skew_fit
+        .enabled
+        .then(|| transport.f32_subscriber(Channel::Goals))
+        .transpose()?;
     let mut pool = GoalPool {
         goals: Vec::new(),
         goal_dim: spec.goal_dim,

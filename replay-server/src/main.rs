@@ -111,10 +111,10 @@ fn run(args: Args) -> Result<()> {
     )?;
     let acks = transport.control_subscriber(Channel::BatchAcks)?;
     let mut status_pub = transport.control_publisher(Channel::ReplayStatus)?;
-    let goals_pub = match skew {
-        Some(_) => Some(transport.f32_publisher(Channel::Goals, goal_pool.payload_len(), 2)?),
-        None => None,
-    };
+    let goals_pub = skew
+        .as_ref()
+        .map(|_| transport.f32_publisher(Channel::Goals, goal_pool.payload_len(), 2))
+        .transpose()?;
     let mut csv = CsvWriter::create(&ctx.run_path.join("replay.csv"), "unix_s,inserted_transitions,inserted_episodes,stored_transitions,sampled_batches,rejected,recent_success,sample_ratio,fill_us_median,coverage_entropy,coverage_uniform,density_version,vae_loss,skew_goal_episodes,goal_entropy,effective_states")?;
     let run_id = ctx.run.id();
     let max_len = spec.max_episode_steps as u32;
@@ -257,9 +257,6 @@ fn run(args: Args) -> Result<()> {
                     let g = goal_pool.goal_dim as usize;
                     let points = goals.chunks_exact(g).map(|r| (r[0], r[1]));
                     goal_entropy = Some(replay::buffer::grid_entropy(points, &goal_bounds, 1.0));
-                    let n = goals.len() / g;
-                    let mean = |k: usize| goals.iter().skip(k).step_by(g).sum::<f32>() / n as f32;
-                    tracing::debug!(x = mean(0), y = mean(1), "goal pool mean");
                 }
             }
             let status = ReplayStatus {
