@@ -31,6 +31,20 @@ pub enum TransportError {
         service: String,
         message: String,
     },
+    #[error(
+        "{path} belongs to user {owner}, not to this process' user {me}: another user runs \
+         a run of this name (choose another --run name)"
+    )]
+    ForeignFile {
+        path: std::path::PathBuf,
+        owner: u32,
+        me: u32,
+    },
+    #[error("cannot restrict the permissions of {path}: {source}")]
+    Permissions {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
 }
 
 fn ipc_err(operation: &'static str, service: &str, e: impl std::fmt::Debug) -> TransportError {
@@ -146,6 +160,7 @@ impl Transport {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| ipc_err("node creation", role, e))?;
+        make_run_files_private(run)?;
         Ok(Self {
             node,
             run: run.clone(),
@@ -291,6 +306,34 @@ pub fn run_files(run: &RunName) -> Vec<std::path::PathBuf> {
         }
     }
     found
+}
+
+/// Checks that every file of the run's domain belongs to this process' user and makes it
+/// private to that user. iceoryx2 creates its data segments and service files owner-only
+/// (0600 / 0400) but the domain's node counter (`*.global_mgmt`) world-writable (0666),
+/// measured here; nothing of a run needs other users, so that file is set to 0600 too.
+fn make_run_files_private(run: &RunName) -> Result<(), TransportError> {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let me = std::fs::metadata("/proc/self").map_or(u32::MAX, |m| m.uid());
+    for path in run_files(run) {
+        // Files may vanish meanwhile (another role cleaning up): only existing ones count.
+        let Ok(meta) = std::fs::symlink_metadata(&path) else {
+            continue;
+        };
+        if meta.uid() != me {
+            return Err(TransportError::ForeignFile {
+                path,
+                owner: meta.uid(),
+                me,
+            });
+        }
+        if meta.mode() & 0o077 != 0 {
+            let private = std::fs::Permissions::from_mode(meta.mode() & 0o700);
+            std::fs::set_permissions(&path, private)
+                .map_err(|source| TransportError::Permissions { path, source })?;
+        }
+    }
+    Ok(())
 }
 
 /// Removes every file of the run's iceoryx2 domain. Only call it once every process of the
