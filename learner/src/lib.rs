@@ -76,12 +76,58 @@ impl Agent {
         }
     }
 
+    /// Restores what [`Self::export`] wrote (the same algorithm and shapes).
+    pub fn import(&mut self, tensors: &Tensors) -> Result<(), nets::CheckpointError> {
+        match self {
+            Agent::Sac(a) => a.import(tensors),
+            Agent::Ris(a) => a.import(tensors),
+        }
+    }
+
     pub fn as_ris(&self) -> Option<&Ris> {
         match self {
             Agent::Ris(a) => Some(a),
             Agent::Sac(_) => None,
         }
     }
+}
+
+/// Writes a ChaCha generator's exact position as metadata `<prefix>.seed/.stream/.word_pos`.
+pub(crate) fn export_rng(rng: &rand_chacha::ChaCha8Rng, prefix: &str, out: &mut Tensors) {
+    let seed: String = rng.get_seed().iter().map(|b| format!("{b:02x}")).collect();
+    out.metadata.insert(format!("{prefix}.seed"), seed);
+    out.metadata
+        .insert(format!("{prefix}.stream"), rng.get_stream().to_string());
+    out.metadata
+        .insert(format!("{prefix}.word_pos"), rng.get_word_pos().to_string());
+}
+
+/// The generator [`export_rng`] wrote, at the same position.
+pub(crate) fn import_rng(
+    prefix: &str,
+    t: &Tensors,
+) -> Result<rand_chacha::ChaCha8Rng, nets::CheckpointError> {
+    use rand::SeedableRng;
+    let field = |name: &str| {
+        let key = format!("{prefix}.{name}");
+        t.metadata
+            .get(&key)
+            .cloned()
+            .ok_or(nets::CheckpointError::Missing(key))
+    };
+    let bad = |what: &str| nets::CheckpointError::Invalid(format!("`{prefix}.{what}`"));
+    let hex = field("seed")?;
+    if hex.len() != 64 || !hex.is_ascii() {
+        return Err(bad("seed"));
+    }
+    let mut seed = [0u8; 32];
+    for (i, b) in seed.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|_| bad("seed"))?;
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::from_seed(seed);
+    rng.set_stream(field("stream")?.parse().map_err(|_| bad("stream"))?);
+    rng.set_word_pos(field("word_pos")?.parse().map_err(|_| bad("word_pos"))?);
+    Ok(rng)
 }
 
 /// Scalars of one update, for logging (NaN where an algorithm has no such quantity).
@@ -123,6 +169,73 @@ mod tests {
             "[env]\nmaze = \"{maze}\"\n[algorithm]\nname = \"ris\"\nhidden = [8]\n[ris]\n{ris}\n"
         );
         ExperimentConfig::from_toml(&text).unwrap()
+    }
+
+    /// Random batches (the same for a given seed).
+    fn batches(n: usize, seed: u64) -> (protocol::layout::BatchLayout, Vec<Vec<f32>>) {
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
+        let l = protocol::layout::BatchLayout {
+            batch: 8,
+            obs_dim: 2,
+            goal_dim: 2,
+            act_dim: 2,
+            subgoals: 8,
+        };
+        let data = (0..n)
+            .map(|_| {
+                let mut d: Vec<f32> = (0..l.payload_len())
+                    .map(|_| rand::Rng::random_range(&mut rng, -2.0..2.0))
+                    .collect();
+                let v = l.split_mut(&mut d).unwrap();
+                v.reward.fill(-1.0);
+                v.done.iter_mut().for_each(|x| *x = (*x > 1.5) as u8 as f32);
+                d
+            })
+            .collect();
+        (l, data)
+    }
+
+    #[test]
+    fn a_resumed_agent_trains_bit_for_bit_like_an_uninterrupted_one() {
+        for name in ["sac", "ris"] {
+            let text = format!("[algorithm]\nname = \"{name}\"\nhidden = [8]\n");
+            let config = ExperimentConfig::from_toml(&text).unwrap();
+            let (l, data) = batches(6, 3);
+            let mut whole = Agent::from_config(&config, 2, 2, 2).unwrap();
+            for d in &data {
+                whole.update(&l.split(d).unwrap());
+            }
+            // Interrupted after 3 updates; resumed into an agent built with another seed.
+            let mut first = Agent::from_config(&config, 2, 2, 2).unwrap();
+            for d in &data[..3] {
+                first.update(&l.split(d).unwrap());
+            }
+            let mut saved = Tensors::default();
+            first.export(&mut saved);
+            let bytes = saved.to_bytes();
+            drop(first);
+            let mut other = config.clone();
+            other.run.seed = 99;
+            let mut resumed = Agent::from_config(&other, 2, 2, 2).unwrap();
+            resumed
+                .import(&Tensors::from_bytes(&bytes, "mem").unwrap())
+                .unwrap();
+            for d in &data[3..] {
+                resumed.update(&l.split(d).unwrap());
+            }
+            let (mut a, mut b) = (Tensors::default(), Tensors::default());
+            whole.export(&mut a);
+            resumed.export(&mut b);
+            assert_eq!(a, b, "{name}: resumed training diverged");
+            // The other seed alone would have given different weights.
+            let mut fresh = Agent::from_config(&other, 2, 2, 2).unwrap();
+            for d in &data {
+                fresh.update(&l.split(d).unwrap());
+            }
+            let mut c = Tensors::default();
+            fresh.export(&mut c);
+            assert_ne!(a, c, "{name}: the seed should matter");
+        }
     }
 
     #[test]

@@ -24,6 +24,11 @@ struct Args {
     /// Consume and acknowledge batches without training (measures the hand-off alone).
     #[arg(long)]
     no_train: bool,
+    /// Continue from the run's learner checkpoint (networks, targets, EMA prior, optimiser
+    /// moments, noise generator, update and weight-version counters) if there is one; a
+    /// corrupt checkpoint stops the learner with an error naming it.
+    #[arg(long)]
+    resume: bool,
 }
 
 fn main() {
@@ -109,16 +114,39 @@ fn run(args: Args) -> Result<()> {
     )?;
     let run_id = ctx.run.id();
     let checkpoint_path = ctx.run_path.join("learner.safetensors");
-    let save = |agent: &Agent, updates: u64| -> Result<()> {
+    let save = |agent: &Agent, updates: u64, weight_version: u64| -> Result<()> {
         let mut t = Tensors::default();
         agent.export(&mut t);
         t.metadata.insert("updates".into(), updates.to_string());
+        t.metadata
+            .insert("weight_version".into(), weight_version.to_string());
         t.save(&checkpoint_path)
             .context("writing the learner checkpoint")?;
         Ok(())
     };
 
     let (mut updates, mut consumed, mut weight_version) = (0u64, 0u64, 0u64);
+    if args.resume && checkpoint_path.exists() {
+        let t = Tensors::load(&checkpoint_path).context("resuming")?;
+        agent
+            .import(&t)
+            .with_context(|| format!("resuming from {}", checkpoint_path.display()))?;
+        let counter = |key: &str| -> Result<u64> {
+            t.metadata
+                .get(key)
+                .and_then(|v| v.parse().ok())
+                .with_context(|| {
+                    format!(
+                        "resuming: {} lacks a valid `{key}`",
+                        checkpoint_path.display()
+                    )
+                })
+        };
+        (updates, weight_version) = (counter("updates")?, counter("weight_version")?);
+        info!(updates, weight_version, path = %checkpoint_path.display(), "resumed from the checkpoint");
+    } else if args.resume {
+        info!(path = %checkpoint_path.display(), "no checkpoint to resume from: starting afresh");
+    }
     publish_weights(&weights, agent.policy_params(), run_id, weight_version)?;
     acks.send(&ControlMessage::Consumed {
         incarnation,
@@ -195,7 +223,7 @@ fn run(args: Args) -> Result<()> {
                     }
                     let every = config.learner.checkpoint_every;
                     if every > 0 && updates % every == 0 {
-                        save(&agent, updates)?;
+                        save(&agent, updates, weight_version)?;
                     }
                 }
             }
@@ -209,7 +237,7 @@ fn run(args: Args) -> Result<()> {
         reporter.tick(&agent, probe.as_ref(), &counters, &metrics)?;
     }
     poll_evals(&evals, &mut eval_csv)?;
-    save(&agent, updates)?;
+    save(&agent, updates, weight_version)?;
     info!(
         updates,
         weight_version, "learner stopping; checkpoint written"

@@ -736,19 +736,27 @@ impl Ris {
             .sample_into(n_sub, &mut self.rng, &mut buf.subgoals);
     }
 
-    /// Every network as named tensors (PyTorch layout).
+    /// Every network as named tensors (PyTorch layout), with the optimiser moments and the
+    /// noise generator's position (everything a resumed run needs).
     pub fn export(&self, out: &mut Tensors) {
         self.policy.export("policy", out);
+        self.policy_opt.export("policy.adam", out);
         self.prior.export("policy_ema", out);
         self.high.export("high_policy", out);
+        self.high_opt.export("high_policy.adam", out);
         self.critic.export(out);
+        crate::export_rng(&self.rng, "rng", out);
     }
 
     pub fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
         self.policy.import("policy", tensors)?;
+        self.policy_opt.import("policy.adam", tensors)?;
         self.prior.import("policy_ema", tensors)?;
         self.high.import("high_policy", tensors)?;
-        self.critic.import(tensors)
+        self.high_opt.import("high_policy.adam", tensors)?;
+        self.critic.import(tensors)?;
+        self.rng = crate::import_rng("rng", tensors)?;
+        Ok(())
     }
 
     /// The deterministic subgoal (location of pi_H) for each column of (s, g).

@@ -197,17 +197,24 @@ impl Sac {
         (alpha * log_prob_sum - q_min_sum) * inv_b
     }
 
-    /// Every network and the temperature as named tensors (PyTorch layout).
+    /// Every network and the temperature as named tensors (PyTorch layout), with the
+    /// optimiser moments and the noise generator's position (everything a resumed run needs).
     pub fn export(&self, out: &mut Tensors) {
         self.policy.export("policy", out);
+        self.policy_opt.export("policy.adam", out);
         self.critic.export(out);
         out.insert_scalar("log_alpha", self.log_alpha);
+        self.alpha_opt.export("log_alpha.adam", out);
+        crate::export_rng(&self.rng, "rng", out);
     }
 
     pub fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
         self.policy.import("policy", tensors)?;
+        self.policy_opt.import("policy.adam", tensors)?;
         self.critic.import(tensors)?;
         self.log_alpha = tensors.scalar("log_alpha")?;
+        self.alpha_opt.import("log_alpha.adam", tensors)?;
+        self.rng = crate::import_rng("rng", tensors)?;
         Ok(())
     }
 }

@@ -246,6 +246,7 @@ impl TwinCritic {
         for i in 0..2 {
             self.nets[i].export(&format!("critic{}", i + 1), out);
             self.targets[i].export(&format!("critic{}_target", i + 1), out);
+            self.opts[i].export(&format!("critic{}.adam", i + 1), out);
         }
     }
 
@@ -253,6 +254,7 @@ impl TwinCritic {
         for i in 0..2 {
             self.nets[i].import(&format!("critic{}", i + 1), tensors)?;
             self.targets[i].import(&format!("critic{}_target", i + 1), tensors)?;
+            self.opts[i].import(&format!("critic{}.adam", i + 1), tensors)?;
         }
         Ok(())
     }

@@ -1,5 +1,7 @@
 //! Adam (Kingma & Ba), as `torch.optim.Adam` with default betas, no weight decay.
 
+use crate::checkpoint::{CheckpointError, Tensors};
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Adam {
     pub lr: f32,
@@ -23,6 +25,35 @@ impl Adam {
             m: vec![0.0; n_params],
             v: vec![0.0; n_params],
         }
+    }
+
+    /// The moments as tensors `<prefix>.m`, `<prefix>.v` and the step count (exact, as
+    /// metadata `<prefix>.step`), so that a resumed run continues the same optimisation.
+    pub fn export(&self, prefix: &str, out: &mut Tensors) {
+        out.insert(format!("{prefix}.m"), vec![self.m.len()], self.m.clone());
+        out.insert(format!("{prefix}.v"), vec![self.v.len()], self.v.clone());
+        out.metadata
+            .insert(format!("{prefix}.step"), self.step.to_string());
+    }
+
+    pub fn import(&mut self, prefix: &str, tensors: &Tensors) -> Result<(), CheckpointError> {
+        let n = self.m.len();
+        let m = tensors.get(&format!("{prefix}.m"), &[n])?.to_vec();
+        let v = tensors.get(&format!("{prefix}.v"), &[n])?.to_vec();
+        if v.iter().any(|&x| x < 0.0) {
+            return Err(CheckpointError::Invalid(format!(
+                "`{prefix}.v` holds negative second moments"
+            )));
+        }
+        let key = format!("{prefix}.step");
+        let step = tensors
+            .metadata
+            .get(&key)
+            .ok_or_else(|| CheckpointError::Missing(key.clone()))?
+            .parse()
+            .map_err(|_| CheckpointError::Invalid(format!("`{key}` is not a step count")))?;
+        (self.m, self.v, self.step) = (m, v, step);
+        Ok(())
     }
 
     /// One update of `params` with `grads`.
@@ -86,6 +117,24 @@ mod tests {
         adam.m[0] = 1e-38;
         adam.step(&mut p, &[0.0]);
         assert_eq!(adam.m[0], 0.0);
+    }
+
+    #[test]
+    fn state_round_trips_and_bad_state_is_refused() {
+        let mut a = Adam::new(3, 0.1);
+        let mut p = vec![1.0, 2.0, 3.0];
+        for _ in 0..5 {
+            a.step(&mut p, &[0.5, -1.0, 2.0]);
+        }
+        let mut t = Tensors::default();
+        a.export("opt", &mut t);
+        let mut b = Adam::new(3, 0.1);
+        b.import("opt", &Tensors::from_bytes(&t.to_bytes(), "mem").unwrap())
+            .unwrap();
+        assert_eq!(a, b);
+        assert!(Adam::new(4, 0.1).import("opt", &t).is_err(), "wrong size");
+        t.metadata.insert("opt.step".into(), "many".into());
+        assert!(b.import("opt", &t).is_err());
     }
 
     #[test]

@@ -26,7 +26,23 @@ pub enum CheckpointError {
     Dtype(String),
     #[error("tensor `{0}` holds non-finite values")]
     NonFinite(String),
+    #[error(
+        "checkpoint {path} is corrupt: its content checksum is {got:#010x}, it was written \
+         with {expected:#010x} (a flipped bit or a partial write)"
+    )]
+    Checksum {
+        path: String,
+        expected: u32,
+        got: u32,
+    },
+    #[error("checkpoint {0} carries no content checksum (not written by this project)")]
+    NoChecksum(String),
+    #[error("checkpoint holds an invalid value: {0}")]
+    Invalid(String),
 }
+
+/// Metadata key of the content checksum (CRC-32 of names, shapes, data and other metadata).
+const CHECKSUM_KEY: &str = "gcrl.crc32";
 
 /// An ordered map of named tensors (shape + row-major f32 data), plus string metadata
 /// (counters and the like, which f32 cannot hold exactly).
@@ -74,6 +90,30 @@ impl Tensors {
         self.map.keys().map(|k| k.as_str())
     }
 
+    /// CRC-32 over every tensor (name, shape, data) and every metadata entry but the
+    /// checksum itself, in name order: independent of the file's byte layout.
+    fn content_checksum(&self) -> u32 {
+        let mut h = crc32fast::Hasher::new();
+        for (name, (shape, data)) in &self.map {
+            h.update(name.as_bytes());
+            h.update(&[0]);
+            for d in shape {
+                h.update(&(*d as u64).to_le_bytes());
+            }
+            for v in data {
+                h.update(&v.to_le_bytes());
+            }
+        }
+        for (k, v) in self.metadata.iter().filter(|(k, _)| *k != CHECKSUM_KEY) {
+            h.update(k.as_bytes());
+            h.update(&[0]);
+            h.update(v.as_bytes());
+            h.update(&[0]);
+        }
+        h.finalize()
+    }
+
+    /// The safetensors bytes, with the content checksum in the metadata.
     pub fn to_bytes(&self) -> Vec<u8> {
         let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = self
             .map
@@ -93,12 +133,16 @@ impl Tensors {
                     .expect("sizes checked on insert"),
             )
         });
-        let metadata = (!self.metadata.is_empty()).then(|| {
-            self.metadata
-                .iter()
-                .map(|(k, v)| (k.clone(), v.clone()))
-                .collect()
-        });
+        let mut metadata: std::collections::HashMap<String, String> = self
+            .metadata
+            .iter()
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
+        metadata.insert(
+            CHECKSUM_KEY.to_string(),
+            self.content_checksum().to_string(),
+        );
+        let metadata = Some(metadata);
         safetensors::serialize(views, metadata).expect("in-memory serialisation cannot fail")
     }
 
@@ -127,6 +171,21 @@ impl Tensors {
                 return Err(CheckpointError::NonFinite(name));
             }
             out.map.insert(name, (view.shape().to_vec(), data));
+        }
+        // Checked last: a flipped bit in the data would otherwise pass every test above.
+        let expected = out
+            .metadata
+            .remove(CHECKSUM_KEY)
+            .ok_or_else(|| CheckpointError::NoChecksum(origin.to_string()))?
+            .parse::<u32>()
+            .map_err(|_| CheckpointError::NoChecksum(origin.to_string()))?;
+        let got = out.content_checksum();
+        if got != expected {
+            return Err(CheckpointError::Checksum {
+                path: origin.to_string(),
+                expected,
+                got,
+            });
         }
         Ok(out)
     }
@@ -203,5 +262,47 @@ mod tests {
         ));
         let bytes = t.to_bytes();
         assert!(Tensors::from_bytes(&bytes[..bytes.len() - 3], "x").is_err());
+    }
+
+    #[test]
+    fn truncated_and_bit_flipped_files_are_refused() {
+        let mut rng = rng();
+        let mut t = Tensors::default();
+        Mlp::new(&[3, 4, 2], &mut rng).export("policy", &mut t);
+        t.metadata.insert("updates".into(), "42".into());
+        let bytes = t.to_bytes();
+        assert_eq!(Tensors::from_bytes(&bytes, "ok").unwrap(), t);
+        // Every truncation is refused.
+        for cut in [1, 7, bytes.len() / 2, bytes.len() - 1] {
+            assert!(
+                Tensors::from_bytes(&bytes[..cut], "cut").is_err(),
+                "cut at {cut}"
+            );
+        }
+        // A flipped bit anywhere in the data section is a checksum error; in the header it is
+        // a format error or a checksum error, never silently accepted.
+        let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize + 8;
+        for i in (header_len..bytes.len()).step_by(5) {
+            for bit in [0, 3, 7] {
+                let mut flipped = bytes.clone();
+                flipped[i] ^= 1 << bit;
+                match Tensors::from_bytes(&flipped, "flipped") {
+                    Err(CheckpointError::Checksum { .. }) | Err(CheckpointError::NonFinite(_)) => {}
+                    other => panic!("byte {i} bit {bit}: {other:?}"),
+                }
+            }
+        }
+        let mut flipped = bytes.clone();
+        let digit = bytes
+            .windows(2)
+            .position(|w| w == b"42")
+            .expect("the metadata is in the header");
+        flipped[digit] = b'5';
+        assert!(matches!(
+            Tensors::from_bytes(&flipped, "meta"),
+            Err(CheckpointError::Checksum { .. })
+        ));
+        let err = Tensors::from_bytes(&flipped, "run/learner.safetensors").unwrap_err();
+        assert!(err.to_string().contains("run/learner.safetensors"), "{err}");
     }
 }

@@ -1,0 +1,72 @@
+//! The learner survives SIGKILL: restarted with `--resume` it continues from its last
+//! checkpoint with its update counter and weight version intact, and the run goes on; a
+//! bit-flipped checkpoint is refused with an error naming the file.
+
+use nets::Tensors;
+use std::time::Duration;
+use tests::{test_config, Observer, TestRun};
+
+const WAIT: Duration = Duration::from_secs(90);
+
+fn counter(t: &Tensors, key: &str) -> u64 {
+    t.metadata[key].parse().unwrap()
+}
+
+#[test]
+fn a_killed_learner_resumes_from_its_checkpoint_and_refuses_a_corrupt_one() {
+    let config =
+        test_config(1_000_000).replace("[learner]\n", "[learner]\ncheckpoint_every = 20\n");
+    let mut run = TestRun::new("resume", &config);
+    run.start("replay-server", "replay", &[]);
+    run.start("learner", "learner", &[]);
+    run.start("actor", "actor-1", &["--id", "1"]);
+    let mut obs = Observer::new(&run.name);
+    obs.wait_for("60 updates", WAIT, |_, l| l.updates >= 60);
+
+    run.signal("learner", libc::SIGKILL);
+    assert_eq!(run.wait("learner", Duration::from_secs(10)), None);
+    let path = run.dir.join(run.name.as_str()).join("learner.safetensors");
+    let saved = Tensors::load(&path).expect("a complete checkpoint survives SIGKILL");
+    let (updates, version) = (
+        counter(&saved, "updates"),
+        counter(&saved, "weight_version"),
+    );
+    assert!(
+        updates >= 40 && updates % 20 == 0,
+        "checkpoint at {updates} updates"
+    );
+
+    // Restarted with --resume: every status it publishes continues from the checkpoint.
+    let seen = obs.learner_history.len();
+    run.start("learner", "learner-2", &["--resume"]);
+    obs.wait_for("training to continue", WAIT, |_, l| {
+        l.updates >= updates + 50
+    });
+    let after = &obs.learner_history[seen..];
+    assert!(!after.is_empty());
+    for s in after {
+        assert!(
+            s.updates >= updates && s.weight_version >= version,
+            "restarted from scratch? {s:?} after a checkpoint at {updates} / {version}"
+        );
+    }
+    assert!(run.log("learner-2").contains("resumed from the checkpoint"));
+
+    // A clean stop writes a final checkpoint; flip one bit of its data and resume again.
+    run.signal("learner-2", libc::SIGTERM);
+    assert_eq!(run.wait("learner-2", Duration::from_secs(20)), Some(0));
+    let mut bytes = std::fs::read(&path).unwrap();
+    let last = bytes.len() - 5;
+    bytes[last] ^= 0x10;
+    std::fs::write(&path, &bytes).unwrap();
+    run.start("learner", "learner-3", &["--resume"]);
+    let code = run.wait("learner-3", Duration::from_secs(30));
+    assert_eq!(code, Some(1), "{}", run.log("learner-3"));
+    let log = run.log("learner-3");
+    assert!(
+        log.contains("corrupt") && log.contains("learner.safetensors"),
+        "{log}"
+    );
+    drop(obs);
+    run.stop_all_cleanly();
+}
