@@ -2,7 +2,12 @@
 //! and one eval actor as separate processes from one experiment config, shows progress
 //! (environment steps, updates, success), writes every role's log and a progress CSV under
 //! `<run_dir>/<run>/`, and stops every process (and removes the run's shared-memory files)
-//! on Ctrl-C, SIGTERM, at the step budget, or when a core role dies.
+//! on Ctrl-C, SIGTERM or at the step budget.
+//!
+//! Supervision: a role that dies is restarted after a backoff (`run.restart_backoff_s`,
+//! doubled per restart) up to `run.restart_limit` times; the learner comes back with
+//! `--resume` (from its checkpoint), actors with a new incarnation. Past the limit a core
+//! role (replay server, learner) stops the run with an error, an actor is given up.
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
@@ -40,10 +45,23 @@ struct Args {
     no_train: bool,
 }
 
-struct Role {
+/// How to start a role again.
+#[derive(Clone)]
+struct Recipe {
+    bin: &'static str,
     name: String,
-    child: Child,
+    args: Vec<String>,
+    /// Extra arguments for a restart (the learner resumes from its checkpoint).
+    restart_args: Vec<String>,
     core: bool,
+}
+
+struct Role {
+    recipe: Recipe,
+    /// `None` while waiting to be restarted.
+    child: Option<Child>,
+    restarts: u32,
+    restart_at: Option<Instant>,
 }
 
 fn main() {
@@ -58,14 +76,8 @@ fn main() {
     }
 }
 
-fn spawn(
-    bin_dir: &Path,
-    bin: &str,
-    name: &str,
-    args: &[String],
-    log_dir: &Path,
-    core: bool,
-) -> Result<Role> {
+fn spawn(bin_dir: &Path, recipe: &Recipe, restart: bool, log_dir: &Path) -> Result<Child> {
+    let (bin, name) = (recipe.bin, recipe.name.as_str());
     let exe = bin_dir.join(bin);
     if !exe.exists() {
         bail!(
@@ -73,22 +85,28 @@ fn spawn(
             exe.display()
         );
     }
-    let log = std::fs::File::create(log_dir.join(format!("{name}.log")))
-        .with_context(|| format!("creating the log of {name}"))?;
+    // Appended to: a restarted role's log follows its predecessor's.
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(log_dir.join(format!("{name}.log")))
+        .with_context(|| format!("opening the log of {name}"))?;
+    let extra = if restart {
+        &recipe.restart_args[..]
+    } else {
+        &[]
+    };
     let child = Command::new(&exe)
-        .args(args)
+        .args(&recipe.args)
+        .args(extra)
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
         .stderr(log)
         .kill_on_drop(true)
         .spawn()
         .with_context(|| format!("starting {}", exe.display()))?;
-    info!(role = name, pid = child.id(), "started");
-    Ok(Role {
-        name: name.to_string(),
-        child,
-        core,
-    })
+    info!(role = name, pid = child.id(), restart, "started");
+    Ok(child)
 }
 
 async fn run(args: Args) -> Result<()> {
@@ -132,48 +150,54 @@ async fn run(args: Args) -> Result<()> {
     let learner_status = transport.control_subscriber(Channel::LearnerStatus)?;
     let evals = transport.control_subscriber(Channel::Eval)?;
 
-    let mut roles = vec![
-        spawn(
-            &bin_dir,
-            "replay-server",
-            "replay-server",
-            &common,
-            &log_dir,
-            true,
-        )?,
-        spawn(
-            &bin_dir,
+    let recipe = |bin, name: &str, extra: &[&str], restart: &[&str], core| Recipe {
+        bin,
+        name: name.to_string(),
+        args: common
+            .iter()
+            .cloned()
+            .chain(extra.iter().map(|s| s.to_string()))
+            .collect(),
+        restart_args: restart.iter().map(|s| s.to_string()).collect(),
+        core,
+    };
+    let mut recipes = vec![
+        recipe("replay-server", "replay-server", &[], &[], true),
+        recipe(
             "learner",
             "learner",
-            &[
-                common.clone(),
-                if args.no_train {
-                    vec!["--no-train".into()]
-                } else {
-                    vec![]
-                },
-            ]
-            .concat(),
-            &log_dir,
+            if args.no_train { &["--no-train"] } else { &[] },
+            &["--resume"],
             true,
-        )?,
+        ),
     ];
     for i in 0..config.run.actors {
-        let mut a = common.clone();
-        a.extend(["--id".to_string(), (i + 1).to_string()]);
-        roles.push(spawn(
-            &bin_dir,
+        let id = (i + 1).to_string();
+        recipes.push(recipe(
             "actor",
-            &format!("actor-{}", i + 1),
-            &a,
-            &log_dir,
+            &format!("actor-{id}"),
+            &["--id", &id],
+            &[],
             false,
-        )?);
+        ));
     }
     if !args.no_eval {
-        let mut a = common.clone();
-        a.extend(["--id".to_string(), "0".to_string(), "--eval".to_string()]);
-        roles.push(spawn(&bin_dir, "actor", "eval", &a, &log_dir, false)?);
+        recipes.push(recipe(
+            "actor",
+            "eval",
+            &["--id", "0", "--eval"],
+            &[],
+            false,
+        ));
+    }
+    let mut roles = Vec::new();
+    for recipe in recipes {
+        roles.push(Role {
+            child: Some(spawn(&bin_dir, &recipe, false, &log_dir)?),
+            recipe,
+            restarts: 0,
+            restart_at: None,
+        });
     }
     info!(run = %ctx.run, dir = %ctx.run_path.display(), actors = config.run.actors, budget = config.run.env_steps, "cluster running; Ctrl-C stops it");
 
@@ -227,24 +251,8 @@ async fn run(args: Args) -> Result<()> {
             info!(env_steps = r.inserted_transitions, "step budget reached");
             break Ok(());
         }
-        let mut failed = None;
-        for role in roles.iter_mut() {
-            if let Some(status) = role.child.try_wait()? {
-                if role.core {
-                    failed = Some(format!(
-                        "{} exited ({status}); see {}/{}.log",
-                        role.name,
-                        log_dir.display(),
-                        role.name
-                    ));
-                } else {
-                    warn!(role = %role.name, %status, "actor exited; the run continues");
-                }
-            }
-        }
-        roles.retain_mut(|r| r.core || matches!(r.child.try_wait(), Ok(None)));
-        if let Some(why) = failed {
-            break Err(anyhow::anyhow!(why));
+        if let Err(e) = supervise(&mut roles, &config.run, &bin_dir, &log_dir) {
+            break Err(e);
         }
     };
     stop_all(&mut roles).await;
@@ -256,24 +264,71 @@ async fn run(args: Args) -> Result<()> {
     outcome
 }
 
+/// Restarts dead roles after their backoff; errors once a core role is past its limit.
+fn supervise(
+    roles: &mut Vec<Role>,
+    run: &protocol::config::RunConfig,
+    bin_dir: &Path,
+    log_dir: &Path,
+) -> Result<()> {
+    for role in roles.iter_mut() {
+        let name = role.recipe.name.clone();
+        if let Some(child) = role.child.as_mut() {
+            let Some(status) = child.try_wait()? else {
+                continue;
+            };
+            role.child = None;
+            if role.restarts >= run.restart_limit {
+                let why = format!(
+                    "{name} exited ({status}) and was restarted {} times already \
+                     (run.restart_limit); see {}/{name}.log",
+                    role.restarts,
+                    log_dir.display()
+                );
+                if role.recipe.core {
+                    bail!(why);
+                }
+                warn!("{why}; the run continues without it");
+                continue;
+            }
+            let backoff = run.restart_backoff_s * 2f32.powi(role.restarts as i32);
+            let backoff = Duration::from_secs_f32(backoff.min(60.0));
+            warn!(role = %name, %status, restart = role.restarts + 1, limit = run.restart_limit, backoff_s = backoff.as_secs_f32(), "role died; restarting it");
+            role.restart_at = Some(Instant::now() + backoff);
+        }
+        if role.restart_at.is_some_and(|t| Instant::now() >= t) {
+            role.restart_at = None;
+            role.restarts += 1;
+            role.child = Some(spawn(bin_dir, &role.recipe, true, log_dir)?);
+        }
+    }
+    // Actors given up for good leave the list.
+    roles.retain(|r| r.child.is_some() || r.restart_at.is_some() || r.recipe.core);
+    Ok(())
+}
+
 /// SIGTERM to every role (actors first, so no episode is cut by a missing replay server),
 /// then SIGKILL whatever has not exited after 10 s.
 async fn stop_all(roles: &mut [Role]) {
-    roles.sort_by_key(|r| r.core);
+    roles.sort_by_key(|r| r.recipe.core);
     for role in roles.iter() {
-        if let Some(pid) = role.child.id() {
+        if let Some(pid) = role.child.as_ref().and_then(Child::id) {
             // SAFETY: plain syscall on a pid we spawned and have not reaped.
             unsafe { libc::kill(pid as i32, libc::SIGTERM) };
         }
     }
     let deadline = Instant::now() + Duration::from_secs(10);
     for role in roles.iter_mut() {
+        let Some(child) = role.child.as_mut() else {
+            continue;
+        };
+        let name = &role.recipe.name;
         let left = deadline.saturating_duration_since(Instant::now());
-        match tokio::time::timeout(left, role.child.wait()).await {
-            Ok(Ok(status)) => info!(role = %role.name, %status, "stopped"),
+        match tokio::time::timeout(left, child.wait()).await {
+            Ok(Ok(status)) => info!(role = %name, %status, "stopped"),
             _ => {
-                warn!(role = %role.name, "did not stop in time; killing it");
-                let _ = role.child.kill().await;
+                warn!(role = %name, "did not stop in time; killing it");
+                let _ = child.kill().await;
             }
         }
     }

@@ -53,6 +53,11 @@ pub struct RunConfig {
     pub actors: u32,
     /// Directory under which `<run name>/` holds logs, metrics and checkpoints.
     pub run_dir: PathBuf,
+    /// Times the launcher restarts a role that died, per role; past it a core role (replay
+    /// server, learner) stops the run and an actor is given up. 0: no restarts.
+    pub restart_limit: u32,
+    /// Wait before the first restart of a role; doubled for each further one (up to 60 s).
+    pub restart_backoff_s: f32,
 }
 
 impl Default for RunConfig {
@@ -63,6 +68,8 @@ impl Default for RunConfig {
             env_steps: 100_000,
             actors: 1,
             run_dir: "runs".into(),
+            restart_limit: 3,
+            restart_backoff_s: 1.0,
         }
     }
 }
@@ -555,6 +562,17 @@ impl ExperimentConfig {
         if self.run.env_steps == 0 {
             return Err(invalid("run.env_steps", "must be positive"));
         }
+        if self.run.restart_limit > 100 {
+            return Err(invalid("run.restart_limit", "must lie in 0..=100"));
+        }
+        if !(self.run.restart_backoff_s.is_finite()
+            && (0.0..=60.0).contains(&self.run.restart_backoff_s))
+        {
+            return Err(invalid(
+                "run.restart_backoff_s",
+                "must lie in [0, 60] seconds",
+            ));
+        }
         if self.env.maze.trim().is_empty() {
             return Err(invalid("env.maze", "must name a maze"));
         }
@@ -756,6 +774,8 @@ mod tests {
             ("[sac]\ngamma = 1.5\n", "sac.gamma"),
             ("[learner]\nbatch_size = 0\n", "learner.batch_size"),
             ("[learner]\nthreads = 0\n", "learner.threads"),
+            ("[run]\nrestart_limit = 1000\n", "run.restart_limit"),
+            ("[run]\nrestart_backoff_s = -1.0\n", "run.restart_backoff_s"),
             ("[run]\nname = \"a b\"\n", "run.name"),
             ("[env]\nstep_size = -1.0\n", "env.step_size"),
             ("[ris]\nlambda = 0.0\n", "ris.lambda"),

@@ -168,3 +168,78 @@ fn ctrl_c_stops_every_role_and_removes_the_runs_shared_memory() {
     let left = protocol::transport::run_files(&run.name);
     assert!(left.is_empty(), "{left:?}");
 }
+
+/// The pid the launcher logged for `role` (its latest start).
+fn role_pid(log: &str, role: &str) -> Option<i32> {
+    log.lines()
+        .filter(|l| l.contains(" started ") && l.contains(&format!("role=\"{role}\"")))
+        .filter_map(|l| {
+            l.split("pid=")
+                .nth(1)?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()
+        })
+        .last()
+}
+
+#[test]
+fn a_killed_learner_is_restarted_with_its_checkpoint_and_the_run_finishes() {
+    let config = test_config(4000)
+        .replace("[run]\n", "[run]\nrestart_backoff_s = 0.2\n")
+        .replace("[learner]\n", "[learner]\ncheckpoint_every = 20\n");
+    let mut run = TestRun::new("supervise", &config);
+    run.start("cluster", "cluster", &["--no-eval"]);
+    let mut obs = tests::Observer::new(&run.name);
+    obs.wait_for(
+        "the learner to train",
+        std::time::Duration::from_secs(60),
+        |_, l| l.updates >= 50,
+    );
+    let pid = role_pid(&run.log("cluster"), "learner").expect("the launcher logs role pids");
+    // SAFETY: plain syscall on a pid of this test's run.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    drop(obs);
+    let code = run.wait("cluster", std::time::Duration::from_secs(120));
+    let log = run.log("cluster");
+    assert_eq!(code, Some(0), "{log}");
+    assert!(
+        log.contains("role died; restarting it") && log.contains("step budget reached"),
+        "{log}"
+    );
+    assert_ne!(
+        role_pid(&log, "learner"),
+        Some(pid),
+        "a new learner process ran"
+    );
+    let learner_log =
+        std::fs::read_to_string(run.dir.join(run.name.as_str()).join("logs/learner.log")).unwrap();
+    assert!(
+        learner_log.contains("resumed from the checkpoint"),
+        "{learner_log}"
+    );
+}
+
+#[test]
+fn a_role_past_its_restart_limit_stops_the_run_with_an_error() {
+    let config = test_config(1_000_000).replace("[run]\n", "[run]\nrestart_limit = 0\n");
+    let mut run = TestRun::new("limit", &config);
+    run.start("cluster", "cluster", &["--no-eval"]);
+    let mut obs = tests::Observer::new(&run.name);
+    obs.wait_for(
+        "the learner to train",
+        std::time::Duration::from_secs(60),
+        |_, l| l.updates >= 5,
+    );
+    drop(obs);
+    let pid = role_pid(&run.log("cluster"), "learner").expect("the launcher logs role pids");
+    // SAFETY: plain syscall on a pid of this test's run.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let code = run.wait("cluster", std::time::Duration::from_secs(60));
+    let log = run.log("cluster");
+    assert_eq!(code, Some(1), "{log}");
+    assert!(log.contains("restart_limit"), "{log}");
+    let left = run.leftover_files();
+    assert!(left.is_empty(), "files left behind: {left:?}");
+}
