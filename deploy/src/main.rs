@@ -136,7 +136,7 @@ async fn run(args: Args) -> Result<()> {
             .context("executable has no directory")?
             .to_path_buf(),
     };
-    let common = vec![
+    let common = [
         "--config".to_string(),
         config_path.display().to_string(),
         "--run".to_string(),

@@ -172,6 +172,7 @@ fn ctrl_c_stops_every_role_and_removes_the_runs_shared_memory() {
 /// The pid the launcher logged for `role` (its latest start).
 fn role_pid(log: &str, role: &str) -> Option<i32> {
     log.lines()
+        .rev()
         .filter(|l| l.contains(" started ") && l.contains(&format!("role=\"{role}\"")))
         .filter_map(|l| {
             l.split("pid=")
@@ -181,7 +182,7 @@ fn role_pid(log: &str, role: &str) -> Option<i32> {
                 .parse()
                 .ok()
         })
-        .last()
+        .next()
 }
 
 #[test]
