@@ -269,33 +269,54 @@ fn run(args: Args) -> Result<()> {
             goal_dim: spec.goal_dim as u32,
             act_dim: spec.act_dim as u32,
         };
-        let mut sample = episodes
-            .loan_slice_uninit(layout.payload_len())
-            .context("loaning an episode sample")?
-            .write_from_fn(|_| 0.0);
-        {
-            let v = layout.split_mut(sample.payload_mut())?;
-            v.observations.copy_from_slice(&ep.observations);
-            v.achieved_goals.copy_from_slice(&ep.achieved);
-            v.actions.copy_from_slice(&ep.actions);
-            v.desired_goal.copy_from_slice(&ep.goal);
-        }
-        let header = sample.user_header_mut();
-        *header = MessageHeader::new(MessageKind::Episode, ctx.run.id(), actor_id, incarnation);
-        header.dims = layout.to_dims();
-        header.sequence = sequence;
-        header.model_version = local.version.unwrap_or(0);
-        header.flags = flags;
-        header.sent_unix_ns = protocol::unix_nanos();
-        if stopping(&stop) {
-            break; // never ship an episode while being told to stop mid-way
-        }
-        if let Err(e) = sample.send() {
+        // iceoryx2 reports how many subscribers took the sample: 0 means the replay server did
+        // not (not connected yet, gone, or its used-chunk list full: iceoryx2 issue #1511,
+        // measured here with a fast publisher). Resend until it does: an episode is never
+        // dropped on the way, and a missing replay server holds the actor back.
+        let mut undelivered = 0u64;
+        let delivered = loop {
             if stopping(&stop) {
-                info!("stopping with one undelivered episode (the replay server left first)");
-                break;
+                break false; // never ship an episode while being told to stop mid-way
             }
-            return Err(anyhow::anyhow!("sending an episode: {e:?}"));
+            let mut sample = episodes
+                .loan_slice_uninit(layout.payload_len())
+                .context("loaning an episode sample")?
+                .write_from_fn(|_| 0.0);
+            {
+                let v = layout.split_mut(sample.payload_mut())?;
+                v.observations.copy_from_slice(&ep.observations);
+                v.achieved_goals.copy_from_slice(&ep.achieved);
+                v.actions.copy_from_slice(&ep.actions);
+                v.desired_goal.copy_from_slice(&ep.goal);
+            }
+            let header = sample.user_header_mut();
+            *header = MessageHeader::new(MessageKind::Episode, ctx.run.id(), actor_id, incarnation);
+            header.dims = layout.to_dims();
+            header.sequence = sequence;
+            header.model_version = local.version.unwrap_or(0);
+            header.flags = flags;
+            header.sent_unix_ns = protocol::unix_nanos();
+            match sample.send() {
+                Ok(recipients) if recipients > 0 => break true,
+                Ok(_) => {
+                    undelivered += 1;
+                    if undelivered.is_power_of_two() && undelivered >= 64 {
+                        warn!(
+                            attempts = undelivered,
+                            "no replay server takes episodes yet; retrying"
+                        );
+                    }
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+                Err(e) if stopping(&stop) => {
+                    info!("stopping with one undelivered episode (the replay server left first): {e:?}");
+                    break false;
+                }
+                Err(e) => return Err(anyhow::anyhow!("sending an episode: {e:?}")),
+            }
+        };
+        if !delivered {
+            break;
         }
         sequence += 1;
         sent += 1;

@@ -87,3 +87,20 @@ fn episodes_batches_and_weights_flow_and_actors_come_and_go() {
     let left = run.leftover_files();
     assert!(left.is_empty(), "files left behind: {left:?}");
 }
+
+/// An actor that starts before the replay server loses nothing: iceoryx2 delivers to nobody
+/// until a subscriber is connected, so the actor resends until the replay server takes it.
+#[test]
+fn episodes_sent_before_the_replay_server_starts_are_not_lost() {
+    let mut run = TestRun::new("early", &test_config(1_000_000));
+    run.start("actor", "actor-1", &["--id", "1", "--max-episodes", "3"]);
+    std::thread::sleep(Duration::from_secs(2));
+    run.start("replay-server", "replay", &[]);
+    let mut obs = Observer::new(&run.name);
+    obs.wait_for("the early actor's 3 episodes", WAIT, |r, _| {
+        r.inserted_episodes == 3
+    });
+    assert_eq!(run.wait("actor-1", WAIT), Some(0), "{}", run.log("actor-1"));
+    drop(obs);
+    run.stop_all_cleanly();
+}
