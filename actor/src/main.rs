@@ -35,6 +35,10 @@ struct Args {
     /// Stop after this many episodes (default: run until stopped).
     #[arg(long)]
     max_episodes: Option<u64>,
+    /// Append `incarnation,sequence,transitions` to this CSV for every episode the replay
+    /// server took (for accounting checks: what actors report complete must be stored).
+    #[arg(long)]
+    report: Option<std::path::PathBuf>,
 }
 
 fn main() {
@@ -233,6 +237,12 @@ fn run(args: Args) -> Result<()> {
         run_id: ctx.run.id(),
         rejected: 0,
     };
+    let mut report = args
+        .report
+        .as_deref()
+        .map(|p| protocol::role::CsvWriter::create(p, "incarnation,sequence,transitions"))
+        .transpose()
+        .context("opening the episode report")?;
     let (mut own_steps, mut sent, mut sequence) = (0u64, 0u64, 0u64);
     let (mut window_start, mut window_steps) = (Instant::now(), 0u64);
     while !stopping(&stop) && args.max_episodes.is_none_or(|m| sent < m) {
@@ -317,6 +327,14 @@ fn run(args: Args) -> Result<()> {
         };
         if !delivered {
             break;
+        }
+        if let Some(r) = report.as_mut() {
+            r.row(&[
+                incarnation.to_string(),
+                sequence.to_string(),
+                len.to_string(),
+            ])
+            .context("writing the episode report")?;
         }
         sequence += 1;
         sent += 1;
