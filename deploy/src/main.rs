@@ -5,8 +5,8 @@
 //! on Ctrl-C, SIGTERM or at the step budget.
 //!
 //! Supervision: a role that dies is restarted after a backoff (`run.restart_backoff_s`,
-//! doubled per restart) up to `run.restart_limit` times; the learner comes back with
-//! `--resume` (from its checkpoint), actors with a new incarnation. Past the limit a core
+//! doubled per restart) up to `run.restart_limit` times; the learner and the replay server
+//! come back with `--resume` (from their checkpoints), actors with a new incarnation. Past the limit a core
 //! role (replay server, learner) stops the run with an error, an actor is given up.
 
 use anyhow::{bail, Context, Result};
@@ -162,7 +162,7 @@ async fn run(args: Args) -> Result<()> {
         core,
     };
     let mut recipes = vec![
-        recipe("replay-server", "replay-server", &[], &[], true),
+        recipe("replay-server", "replay-server", &[], &["--resume"], true),
         recipe(
             "learner",
             "learner",

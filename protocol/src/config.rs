@@ -310,6 +310,9 @@ pub struct ReplayConfig {
     pub error_buffer: f64,
     /// Ready batches kept in loaned shared-memory samples ahead of the learner.
     pub prefetch: u32,
+    /// Seconds between checkpoints of the stored episodes (`replay.safetensors`, the
+    /// previous one kept as `replay.prev.safetensors`); 0: only at a clean stop.
+    pub checkpoint_every_s: f32,
 }
 
 impl Default for ReplayConfig {
@@ -321,6 +324,7 @@ impl Default for ReplayConfig {
             min_size_to_sample: 10_000,
             error_buffer: 256.0 * 1000.0,
             prefetch: 4,
+            checkpoint_every_s: 300.0,
         }
     }
 }
@@ -707,6 +711,12 @@ impl ExperimentConfig {
             return Err(invalid(
                 "replay.min_size_to_sample",
                 "exceeds replay.capacity: sampling would never start",
+            ));
+        }
+        if !(r.checkpoint_every_s.is_finite() && r.checkpoint_every_s >= 0.0) {
+            return Err(invalid(
+                "replay.checkpoint_every_s",
+                "must be a non-negative number of seconds",
             ));
         }
         if r.prefetch == 0 || r.prefetch > 64 {

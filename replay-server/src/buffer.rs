@@ -10,6 +10,7 @@
 
 use crate::SumTree;
 use envs::GoalReward;
+use nets::{CheckpointError, Tensors};
 use protocol::config::HerFractions;
 use protocol::layout::{BatchViewMut, EpisodeLayout, EpisodeView};
 use rand::Rng;
@@ -242,6 +243,135 @@ impl EpisodeBuffer {
             (self.achieved_next[i * g], self.achieved_next[i * g + 1])
         });
         grid_entropy(points, bounds, cell)
+    }
+
+    /// Everything stored, oldest first, as checkpoint tensors: the transition arrays, the
+    /// episodes (`len:success:sender:incarnation`, `;`-separated) and the insert counters.
+    pub fn export(&self, out: &mut Tensors) {
+        let (o, g, a) = (
+            self.layout.obs_dim as usize,
+            self.layout.goal_dim as usize,
+            self.layout.act_dim as usize,
+        );
+        let gather = |data: &[f32], width: usize| -> Vec<f32> {
+            let mut v = Vec::with_capacity(self.size * width);
+            for logical in 0..self.size {
+                let i = self.physical(logical);
+                v.extend_from_slice(&data[i * width..(i + 1) * width]);
+            }
+            v
+        };
+        let n = self.size;
+        out.insert("obs".into(), vec![n, o], gather(&self.obs, o));
+        out.insert("next_obs".into(), vec![n, o], gather(&self.next_obs, o));
+        out.insert("action".into(), vec![n, a], gather(&self.action, a));
+        out.insert(
+            "achieved_next".into(),
+            vec![n, g],
+            gather(&self.achieved_next, g),
+        );
+        out.insert("desired".into(), vec![n, g], gather(&self.desired, g));
+        let episodes: Vec<String> = self
+            .episodes
+            .iter()
+            .map(|e| {
+                format!(
+                    "{}:{}:{}:{}",
+                    e.len, e.success as u8, e.sender_id, e.incarnation
+                )
+            })
+            .collect();
+        out.metadata.insert("episodes".into(), episodes.join(";"));
+        out.metadata.insert(
+            "inserted_transitions".into(),
+            self.inserted_transitions.to_string(),
+        );
+        out.metadata.insert(
+            "inserted_episodes".into(),
+            self.inserted_episodes.to_string(),
+        );
+    }
+
+    /// Replaces the contents with what [`Self::export`] wrote (same shapes; at most the
+    /// capacity). Nothing changes when the checkpoint does not fit.
+    pub fn import(&mut self, t: &Tensors) -> Result<(), CheckpointError> {
+        let meta = |key: &str| {
+            t.metadata
+                .get(key)
+                .ok_or_else(|| CheckpointError::Missing(key.to_string()))
+        };
+        let bad = |what: String| CheckpointError::Invalid(what);
+        let mut episodes = VecDeque::new();
+        let mut start = 0usize;
+        let text = meta("episodes")?;
+        for item in text.split(';').filter(|s| !s.is_empty()) {
+            let f: Vec<&str> = item.split(':').collect();
+            let parse = |i: usize| -> Result<u64, CheckpointError> {
+                f.get(i)
+                    .and_then(|v| v.parse().ok())
+                    .ok_or_else(|| bad(format!("episode entry `{item}`")))
+            };
+            let len = parse(0)? as usize;
+            if f.len() != 4 || len == 0 || parse(1)? > 1 {
+                return Err(bad(format!("episode entry `{item}`")));
+            }
+            episodes.push_back(EpisodeMeta {
+                start,
+                len,
+                success: parse(1)? == 1,
+                sender_id: parse(2)?,
+                incarnation: parse(3)?,
+            });
+            start = start
+                .checked_add(len)
+                .filter(|&s| s <= self.capacity)
+                .ok_or_else(|| bad(format!("episodes exceed the capacity of {}", self.capacity)))?;
+        }
+        let n = start;
+        let (o, g, a) = (
+            self.layout.obs_dim as usize,
+            self.layout.goal_dim as usize,
+            self.layout.act_dim as usize,
+        );
+        let arrays = [
+            (t.get("obs", &[n, o])?, o),
+            (t.get("next_obs", &[n, o])?, o),
+            (t.get("action", &[n, a])?, a),
+            (t.get("achieved_next", &[n, g])?, g),
+            (t.get("desired", &[n, g])?, g),
+        ];
+        let counter = |key: &str| -> Result<u64, CheckpointError> {
+            meta(key)?
+                .parse()
+                .map_err(|_| bad(format!("`{key}` is not a count")))
+        };
+        let (inserted_transitions, inserted_episodes) = (
+            counter("inserted_transitions")?,
+            counter("inserted_episodes")?,
+        );
+        if inserted_transitions < n as u64 || inserted_episodes < episodes.len() as u64 {
+            return Err(bad("insert counters below what is stored".into()));
+        }
+        for ((src, width), dst) in arrays.into_iter().zip([
+            &mut self.obs,
+            &mut self.next_obs,
+            &mut self.action,
+            &mut self.achieved_next,
+            &mut self.desired,
+        ]) {
+            dst[..n * width].copy_from_slice(src);
+        }
+        for e in &episodes {
+            for t in 0..e.len {
+                self.remaining[e.start + t] = (e.len - 1 - t) as u32;
+            }
+        }
+        self.success_sum = episodes.iter().filter(|e| e.success).count();
+        self.episodes = episodes;
+        (self.tail, self.size) = (0, n);
+        self.inserted_transitions = inserted_transitions;
+        self.inserted_episodes = inserted_episodes;
+        Ok(())
     }
 
     /// A stored slot drawn uniformly.
@@ -587,6 +717,67 @@ mod tests {
             grid_entropy([(-5.0, -5.0), (0.5, 0.5)].into_iter(), &b, 1.0),
             0.0
         );
+    }
+
+    #[test]
+    fn contents_round_trip_through_a_checkpoint_and_bad_ones_are_refused() {
+        let mut buf = EpisodeBuffer::new(30, DIMS, REWARD);
+        for e in 0..5 {
+            insert(&mut buf, e as f32 * 100.0, 8); // wraps: 40 > 30, the oldest evicted
+        }
+        let mut t = Tensors::default();
+        buf.export(&mut t);
+        let t = Tensors::from_bytes(&t.to_bytes(), "mem").unwrap();
+        let mut back = EpisodeBuffer::new(30, DIMS, REWARD);
+        back.import(&t).unwrap();
+        assert_eq!(
+            (back.len(), back.stored_episodes()),
+            (buf.len(), buf.stored_episodes())
+        );
+        assert_eq!(back.inserted_transitions(), 40);
+        // The same transitions in the same order, and future relabelling still in-episode.
+        let (mut a, mut b) = (Tensors::default(), Tensors::default());
+        buf.export(&mut a);
+        back.export(&mut b);
+        assert_eq!(a, b);
+        let her = HerFractions {
+            original: 0.0,
+            buffer: 0.0,
+            future: 1.0,
+            skewed: 0.0,
+        };
+        let (data, _) = sample(
+            &mut back,
+            &her,
+            256,
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(6),
+        );
+        let l = BatchLayout {
+            batch: 256,
+            obs_dim: 2,
+            goal_dim: 2,
+            act_dim: 2,
+            subgoals: 0,
+        };
+        let v = l.split(&data).unwrap();
+        for k in 0..256 {
+            let (x, gx) = (v.obs[2 * k], v.goal[2 * k]);
+            assert!(
+                gx > x && gx <= (x / 100.0).floor() * 100.0 + 8.0,
+                "{x} -> {gx}"
+            );
+        }
+        // Too big for a smaller buffer, or inconsistent: refused, and nothing changes.
+        let mut small = EpisodeBuffer::new(10, DIMS, REWARD);
+        assert!(small.import(&t).is_err());
+        assert!(small.is_empty());
+        let mut wrong = t.clone();
+        wrong.metadata.insert("episodes".into(), "8:1:1:1;x".into());
+        assert!(back.import(&wrong).is_err());
+        wrong
+            .metadata
+            .insert("inserted_transitions".into(), "3".into());
+        assert!(EpisodeBuffer::new(30, DIMS, REWARD).import(&wrong).is_err());
     }
 
     #[test]

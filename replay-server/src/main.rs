@@ -24,6 +24,10 @@ const LEARNER_QUEUE: u64 = 2;
 struct Args {
     #[command(flatten)]
     role: RoleArgs,
+    /// Start from the run's newest complete and intact replay checkpoint (a corrupt one is
+    /// reported and the previous one tried; with none, start empty).
+    #[arg(long)]
+    resume: bool,
 }
 
 fn main() {
@@ -78,6 +82,24 @@ fn run(args: Args) -> Result<()> {
         rc.min_size_to_sample,
         rc.error_buffer,
     );
+    let checkpoints = Checkpoints::new(&ctx.run_path);
+    if args.resume {
+        if let Some(t) = checkpoints.newest_intact() {
+            buffer
+                .import(&t)
+                .context("restoring the replay buffer from its checkpoint")?;
+            let count = |key: &str| t.metadata.get(key).and_then(|v| v.parse().ok());
+            if let (Some(i), Some(s)) = (count("limiter_inserts"), count("limiter_samples")) {
+                limiter.restore(i, s);
+            }
+            info!(
+                stored = buffer.len(),
+                episodes = buffer.stored_episodes(),
+                inserted = buffer.inserted_transitions(),
+                "resumed from the replay checkpoint"
+            );
+        }
+    }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(ctx.config.run.seed ^ 0x5245_504c);
     // Skew-Fit draws from its own generator, so that batches do not depend on its schedule.
     let mut skew_rng = rand_chacha::ChaCha8Rng::seed_from_u64(ctx.config.run.seed ^ 0x534b_4557);
@@ -86,6 +108,16 @@ fn run(args: Args) -> Result<()> {
     let mut skew = sf
         .enabled
         .then(|| SkewFit::new(sf, &goal_bounds, rc.capacity, &mut skew_rng));
+    // Restored episodes count as inserted for Skew-Fit (its model is not checkpointed: it
+    // retrains from them at its next round).
+    if let Some(skew) = skew.as_mut() {
+        let restored = replay::Inserted {
+            start: 0,
+            len: buffer.len(),
+            evicted: Vec::new(),
+        };
+        skew.on_insert(&buffer, &restored, &mut skew_rng);
+    }
     // The coverage a uniform spread over the training goals would reach (the ceiling of the
     // coverage_entropy metric).
     let coverage_uniform = {
@@ -131,6 +163,10 @@ fn run(args: Args) -> Result<()> {
     let mut skew_goal_episodes = std::collections::BTreeMap::new();
     let mut goal_sequence = 0u64;
     let (mut sent, mut sent_base, mut consumed, mut learner_incarnation) = (0u64, 0u64, 0u64, 0u64);
+    // The learner's count of consumed batches when this server first heard of it: a learner
+    // that outlived a replay-server restart has consumed batches this process never sent.
+    let mut consumed_base = 0u64;
+    let mut last_checkpoint = Instant::now();
     let mut sequence = 0u64;
     let mut newest_policy_version = 0u64;
     let mut fill_us: Vec<f32> = Vec::new();
@@ -212,11 +248,13 @@ fn run(args: Args) -> Result<()> {
         }) = acks.latest()?
         {
             if incarnation != learner_incarnation {
-                // A new learner: whatever was in flight to the old one is gone.
+                // A new learner (or one this process has not served yet): whatever was in
+                // flight to the old one is gone; credit starts from here.
                 learner_incarnation = incarnation;
                 sent_base = sent;
+                consumed_base = n;
             }
-            consumed = n;
+            consumed = n.saturating_sub(consumed_base);
         }
         while sent - sent_base < consumed + LEARNER_QUEUE {
             let Some(mut sample) = prefetched.pop_front() else {
@@ -306,10 +344,16 @@ fn run(args: Args) -> Result<()> {
                 info!(cleaned, "removed resources of dead processes");
             }
         }
+        let every = rc.checkpoint_every_s;
+        if every > 0.0 && last_checkpoint.elapsed().as_secs_f32() >= every {
+            checkpoints.save(&buffer, &limiter)?;
+            last_checkpoint = Instant::now();
+        }
         if !busy {
             std::thread::sleep(Duration::from_micros(100));
         }
     }
+    checkpoints.save(&buffer, &limiter)?;
     // Resources of processes that died since the last round would outlive the run otherwise.
     let cleaned = transport.cleanup_dead_nodes();
     info!(
@@ -320,6 +364,62 @@ fn run(args: Args) -> Result<()> {
         "replay server stopping"
     );
     Ok(())
+}
+
+/// The replay server's checkpoints: `replay.safetensors` and the generation before it,
+/// `replay.prev.safetensors`, each written whole (temporary file, fsync, rename) with a
+/// content checksum (`nets::Tensors`).
+struct Checkpoints {
+    current: std::path::PathBuf,
+    previous: std::path::PathBuf,
+}
+
+impl Checkpoints {
+    fn new(run_path: &std::path::Path) -> Self {
+        Self {
+            current: run_path.join("replay.safetensors"),
+            previous: run_path.join("replay.prev.safetensors"),
+        }
+    }
+
+    /// Writes a checkpoint; the loop waits meanwhile (logged: `checkpoint_ms`).
+    fn save(&self, buffer: &EpisodeBuffer, limiter: &RateLimiter) -> Result<()> {
+        let started = Instant::now();
+        let mut t = nets::Tensors::default();
+        buffer.export(&mut t);
+        let (inserts, samples) = limiter.counts();
+        t.metadata
+            .insert("limiter_inserts".into(), inserts.to_string());
+        t.metadata
+            .insert("limiter_samples".into(), samples.to_string());
+        if self.current.exists() {
+            std::fs::rename(&self.current, &self.previous)
+                .context("keeping the previous replay checkpoint")?;
+        }
+        t.save(&self.current)
+            .context("writing the replay checkpoint")?;
+        info!(
+            stored = buffer.len(),
+            checkpoint_ms = started.elapsed().as_secs_f32() * 1e3,
+            "replay checkpoint written"
+        );
+        Ok(())
+    }
+
+    /// The newest checkpoint that loads and passes its checksum; bad ones are reported.
+    fn newest_intact(&self) -> Option<nets::Tensors> {
+        for path in [&self.current, &self.previous] {
+            if !path.exists() {
+                continue;
+            }
+            match nets::Tensors::load(path) {
+                Ok(t) => return Some(t),
+                Err(e) => warn!("ignoring a replay checkpoint that cannot be used: {e}"),
+            }
+        }
+        warn!("no intact replay checkpoint: starting empty");
+        None
+    }
 }
 
 /// Publishes a pool of exploration goals (latest value: a joining actor gets it at once).

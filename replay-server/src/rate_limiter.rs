@@ -46,6 +46,16 @@ impl RateLimiter {
         self.inserts >= self.min_size && self.diff() - n as f64 >= self.min_diff
     }
 
+    /// Transitions inserted and sampled so far (a checkpoint keeps them).
+    pub fn counts(&self) -> (u64, u64) {
+        (self.inserts, self.samples)
+    }
+
+    /// Continues from counts of [`Self::counts`].
+    pub fn restore(&mut self, inserts: u64, samples: u64) {
+        (self.inserts, self.samples) = (inserts, samples);
+    }
+
     pub fn record_insert(&mut self, n: u64) {
         self.inserts += n;
     }
