@@ -15,6 +15,7 @@
 //! `d x B` matrix.
 
 use crate::adam::Adam;
+use crate::checkpoint::{CheckpointError, Tensors};
 use crate::mlp::{Mlp, MlpWorkspace};
 use nalgebra::DMatrix;
 use rand::Rng;
@@ -185,6 +186,17 @@ impl Vae {
         }
     }
 
+    /// Encoder and decoder as tensors `<prefix>.encoder.*`, `<prefix>.decoder.*`.
+    pub fn export(&self, prefix: &str, out: &mut Tensors) {
+        self.encoder.export(&format!("{prefix}.encoder"), out);
+        self.decoder.export(&format!("{prefix}.decoder"), out);
+    }
+
+    pub fn import(&mut self, prefix: &str, tensors: &Tensors) -> Result<(), CheckpointError> {
+        self.encoder.import(&format!("{prefix}.encoder"), tensors)?;
+        self.decoder.import(&format!("{prefix}.decoder"), tensors)
+    }
+
     /// `count` samples of the model, as rows: z ~ N(0, I), then x ~ N(mu_dec(z), sigma_x^2 I).
     pub fn sample(&self, count: usize, rng: &mut impl Rng) -> Vec<f32> {
         let mut ws = self.decoder.forward_workspace(count.max(1));
@@ -253,6 +265,23 @@ impl VaeTrainer {
 
     pub fn batch(&self) -> usize {
         self.eps.ncols()
+    }
+
+    /// The VAE and its optimisers' moments (everything further training depends on).
+    pub fn export(&self, prefix: &str, out: &mut Tensors) {
+        self.vae.export(prefix, out);
+        self.encoder_adam
+            .export(&format!("{prefix}.encoder.adam"), out);
+        self.decoder_adam
+            .export(&format!("{prefix}.decoder.adam"), out);
+    }
+
+    pub fn import(&mut self, prefix: &str, tensors: &Tensors) -> Result<(), CheckpointError> {
+        self.vae.import(prefix, tensors)?;
+        self.encoder_adam
+            .import(&format!("{prefix}.encoder.adam"), tensors)?;
+        self.decoder_adam
+            .import(&format!("{prefix}.decoder.adam"), tensors)
     }
 
     /// The batch (`d x B`) the next [`Self::step`] trains on.

@@ -142,6 +142,30 @@ impl DensityModel {
         self.trainer.step(rng)
     }
 
+    /// Both VAEs, the optimiser and the version, under `skew_fit.*`.
+    pub fn export(&self, out: &mut nets::Tensors) {
+        self.trainer.export("skew_fit.trained", out);
+        self.published.export("skew_fit.published", out);
+        out.metadata
+            .insert("skew_fit.version".into(), self.version.to_string());
+    }
+
+    /// Restores what [`Self::export`] wrote (same sizes), or fails leaving a usable model.
+    pub fn import(&mut self, t: &nets::Tensors) -> Result<(), nets::CheckpointError> {
+        let key = "skew_fit.version";
+        let version = t
+            .metadata
+            .get(key)
+            .ok_or_else(|| nets::CheckpointError::Missing(key.into()))?
+            .parse()
+            .map_err(|_| nets::CheckpointError::Invalid(format!("`{key}`")))?;
+        let mut published = self.published.clone();
+        published.import("skew_fit.published", t)?;
+        self.trainer.import("skew_fit.trained", t)?;
+        (self.published, self.version) = (published, version);
+        Ok(())
+    }
+
     /// Makes the trained VAE the published one, as the next version.
     pub fn publish(&mut self) {
         self.published.clone_from(&self.trainer.vae);

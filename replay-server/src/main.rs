@@ -83,22 +83,25 @@ fn run(args: Args) -> Result<()> {
         rc.error_buffer,
     );
     let checkpoints = Checkpoints::new(&ctx.run_path);
-    if args.resume {
-        if let Some(t) = checkpoints.newest_intact() {
-            buffer
-                .import(&t)
-                .context("restoring the replay buffer from its checkpoint")?;
-            let count = |key: &str| t.metadata.get(key).and_then(|v| v.parse().ok());
-            if let (Some(i), Some(s)) = (count("limiter_inserts"), count("limiter_samples")) {
-                limiter.restore(i, s);
-            }
-            info!(
-                stored = buffer.len(),
-                episodes = buffer.stored_episodes(),
-                inserted = buffer.inserted_transitions(),
-                "resumed from the replay checkpoint"
-            );
+    let restored = if args.resume {
+        checkpoints.newest_intact()
+    } else {
+        None
+    };
+    if let Some(t) = restored.as_ref() {
+        buffer
+            .import(t)
+            .context("restoring the replay buffer from its checkpoint")?;
+        let count = |key: &str| t.metadata.get(key).and_then(|v| v.parse().ok());
+        if let (Some(i), Some(s)) = (count("limiter_inserts"), count("limiter_samples")) {
+            limiter.restore(i, s);
         }
+        info!(
+            stored = buffer.len(),
+            episodes = buffer.stored_episodes(),
+            inserted = buffer.inserted_transitions(),
+            "resumed from the replay checkpoint"
+        );
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(ctx.config.run.seed ^ 0x5245_504c);
     // Skew-Fit draws from its own generator, so that batches do not depend on its schedule.
@@ -108,15 +111,36 @@ fn run(args: Args) -> Result<()> {
     let mut skew = sf
         .enabled
         .then(|| SkewFit::new(sf, &goal_bounds, rc.capacity, &mut skew_rng));
-    // Restored episodes count as inserted for Skew-Fit (its model is not checkpointed: it
-    // retrains from them at its next round).
+    // Skew-Fit continues with its checkpointed model and re-estimates the restored states'
+    // weights; without one (or with an unusable one) they count as freshly inserted.
     if let Some(skew) = skew.as_mut() {
-        let restored = replay::Inserted {
-            start: 0,
-            len: buffer.len(),
-            evicted: Vec::new(),
+        let model = restored
+            .as_ref()
+            .filter(|t| t.metadata.contains_key("skew_fit.version"));
+        let resumed = match model {
+            Some(t) => match skew.import(t, &buffer, &mut skew_rng) {
+                Ok(()) => {
+                    info!(
+                        density_version = skew.version(),
+                        "resumed the Skew-Fit model"
+                    );
+                    true
+                }
+                Err(e) => {
+                    warn!("not resuming the Skew-Fit model from the checkpoint: {e}");
+                    false
+                }
+            },
+            None => false,
         };
-        skew.on_insert(&buffer, &restored, &mut skew_rng);
+        if !resumed {
+            let all = replay::Inserted {
+                start: 0,
+                len: buffer.len(),
+                evicted: Vec::new(),
+            };
+            skew.on_insert(&buffer, &all, &mut skew_rng);
+        }
     }
     // The coverage a uniform spread over the training goals would reach (the ceiling of the
     // coverage_entropy metric).
@@ -346,14 +370,14 @@ fn run(args: Args) -> Result<()> {
         }
         let every = rc.checkpoint_every_s;
         if every > 0.0 && last_checkpoint.elapsed().as_secs_f32() >= every {
-            checkpoints.save(&buffer, &limiter)?;
+            checkpoints.save(&buffer, &limiter, skew.as_ref())?;
             last_checkpoint = Instant::now();
         }
         if !busy {
             std::thread::sleep(Duration::from_micros(100));
         }
     }
-    checkpoints.save(&buffer, &limiter)?;
+    checkpoints.save(&buffer, &limiter, skew.as_ref())?;
     // Resources of processes that died since the last round would outlive the run otherwise.
     let cleaned = transport.cleanup_dead_nodes();
     info!(
@@ -383,10 +407,18 @@ impl Checkpoints {
     }
 
     /// Writes a checkpoint; the loop waits meanwhile (logged: `checkpoint_ms`).
-    fn save(&self, buffer: &EpisodeBuffer, limiter: &RateLimiter) -> Result<()> {
+    fn save(
+        &self,
+        buffer: &EpisodeBuffer,
+        limiter: &RateLimiter,
+        skew: Option<&SkewFit>,
+    ) -> Result<()> {
         let started = Instant::now();
         let mut t = nets::Tensors::default();
         buffer.export(&mut t);
+        if let Some(skew) = skew {
+            skew.export(&mut t);
+        }
         let (inserts, samples) = limiter.counts();
         t.metadata
             .insert("limiter_inserts".into(), inserts.to_string());

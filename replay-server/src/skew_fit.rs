@@ -132,6 +132,57 @@ impl SkewFit {
         self.tree.get(slot)
     }
 
+    /// The density model, the weights' exponent and reference, and the schedule, for a
+    /// checkpoint (the weights themselves are estimated again on restore).
+    pub fn export(&self, out: &mut nets::Tensors) {
+        self.model.export(out);
+        for (key, value) in [
+            ("skew_fit.alpha", self.alpha.to_string()),
+            ("skew_fit.reference", self.reference.to_string()),
+            ("skew_fit.next_round_at", self.next_round_at.to_string()),
+        ] {
+            out.metadata.insert(key.into(), value);
+        }
+    }
+
+    /// Restores what [`Self::export`] wrote and re-estimates the weights of every state of
+    /// `buffer` with the restored model (a round in progress at the checkpoint is lost).
+    pub fn import(
+        &mut self,
+        t: &nets::Tensors,
+        buffer: &EpisodeBuffer,
+        rng: &mut impl Rng,
+    ) -> Result<(), nets::CheckpointError> {
+        let get = |key: &str| {
+            t.metadata
+                .get(key)
+                .ok_or_else(|| nets::CheckpointError::Missing(key.into()))
+        };
+        let bad = |key: &str| nets::CheckpointError::Invalid(format!("`{key}`"));
+        let alpha: f32 = get("skew_fit.alpha")?
+            .parse()
+            .map_err(|_| bad("skew_fit.alpha"))?;
+        let reference: f32 = get("skew_fit.reference")?
+            .parse()
+            .map_err(|_| bad("skew_fit.reference"))?;
+        let next: u64 = get("skew_fit.next_round_at")?
+            .parse()
+            .map_err(|_| bad("skew_fit.next_round_at"))?;
+        if !(alpha.is_finite() && reference.is_finite()) {
+            return Err(bad("skew_fit.alpha / skew_fit.reference"));
+        }
+        self.model.import(t)?;
+        (self.alpha, self.reference, self.next_round_at) = (alpha, reference, next);
+        self.phase = Phase::Idle;
+        let all = Inserted {
+            start: 0,
+            len: buffer.len(),
+            evicted: Vec::new(),
+        };
+        self.on_insert(buffer, &all, rng);
+        Ok(())
+    }
+
     /// Keeps the weights in step with an insert into `buffer`.
     pub fn on_insert(&mut self, buffer: &EpisodeBuffer, inserted: &Inserted, rng: &mut impl Rng) {
         let cap = buffer.capacity();
@@ -516,6 +567,43 @@ mod tests {
         let goals = skew.goals(16, &buf, &mut rng).unwrap();
         assert_eq!(goals.len(), 32);
         assert!(goals.iter().all(|v| v.is_finite() && v.abs() < 2.0));
+    }
+
+    #[test]
+    fn the_model_and_its_weights_survive_a_checkpoint() {
+        let (mut buf, mut skew, mut rng) = setup();
+        let mut rare = 0;
+        for e in 0..20 {
+            let at = if e == 5 { [1.0, 1.0] } else { [-1.0, 0.0] };
+            let ins = insert(&mut buf, &mut skew, at, 10, &mut rng);
+            if e == 5 {
+                rare = ins.start + 4;
+            }
+        }
+        run_round(&buf, &mut skew, &mut rng);
+        let mut t = nets::Tensors::default();
+        skew.export(&mut t);
+        let t = nets::Tensors::from_bytes(&t.to_bytes(), "mem").unwrap();
+        let mut other_rng = rand_chacha::ChaCha8Rng::seed_from_u64(77);
+        let mut back = SkewFit::new(&config(), &[(-2.0, 2.0), (-2.0, 2.0)], 1000, &mut other_rng);
+        back.import(&t, &buf, &mut other_rng).unwrap();
+        assert_eq!(back.version(), 1);
+        assert!((0..200).all(|s| back.slot_version(s) == 1));
+        assert!(back.sampler().is_some());
+        assert!(
+            back.weight(rare) > 5.0 * back.weight(0),
+            "{} vs {}",
+            back.weight(rare),
+            back.weight(0)
+        );
+        // A checkpoint of another model size is refused, and the model stays usable.
+        let small = SkewFitConfig {
+            hidden: vec![8],
+            ..config()
+        };
+        let mut other = SkewFit::new(&small, &[(-2.0, 2.0), (-2.0, 2.0)], 1000, &mut other_rng);
+        assert!(other.import(&t, &buf, &mut other_rng).is_err());
+        assert_eq!(other.version(), 0);
     }
 
     #[test]

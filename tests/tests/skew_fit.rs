@@ -100,6 +100,32 @@ fn density_model_trains_and_actors_get_exploration_goals_again_after_a_restart()
         r.density_version > version_before
     });
     assert_eq!(obs.last_replay.rejected_messages, 0);
+
+    // Restart the replay server from its checkpoint: the density model comes back with it.
+    let version = obs.last_replay.density_version;
+    run.signal("replay", libc::SIGTERM);
+    assert_eq!(run.wait("replay", WAIT), Some(0), "{}", run.log("replay"));
+    run.start("replay-server", "replay-2", &["--resume"]);
+    let deadline = std::time::Instant::now() + WAIT;
+    while !run.log("replay-2").contains("replay server ready") {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "{}",
+            run.log("replay-2")
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let log = run.log("replay-2");
+    assert!(log.contains("resumed the Skew-Fit model"), "{log}");
+    let resumed: u64 = log
+        .split("density_version=")
+        .nth(1)
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+        .unwrap_or(0);
+    assert!(
+        resumed >= version,
+        "resumed version {resumed} < {version}:\n{log}"
+    );
     drop(obs);
     run.stop_all_cleanly();
     let left = run.leftover_files();
