@@ -8,7 +8,11 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./deploy/setup.sh
-config="${1:-deploy/configs/point-u-sac.toml}"
-[ $# -gt 0 ] && shift
+# The config is optional: flags alone (deploy/cluster.sh --env-steps 5000) use the default.
+config="deploy/configs/point-u-sac.toml"
+if [ $# -gt 0 ] && [ "${1#-}" = "$1" ]; then
+  config="$1"
+  shift
+fi
 cargo build --release --bins --quiet
 exec "${CARGO_TARGET_DIR:-target}/release/cluster" --config "$config" "$@"
