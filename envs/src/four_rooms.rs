@@ -117,21 +117,9 @@ impl FourRooms {
 
     /// Entropy (nats) of the histogram of `points` (rows of 2) on the 11 x 11 cell grid.
     pub fn entropy(&self, points: &[f32]) -> f64 {
-        let mut counts = [[0usize; SIZE]; SIZE];
-        let n = points.len() / 2;
-        for p in points.chunks_exact(2) {
-            let (x, y) = self.cell([p[0], p[1]]);
-            counts[x][y] += 1;
-        }
-        counts
-            .iter()
-            .flatten()
-            .filter(|&&c| c > 0)
-            .map(|&c| {
-                let p = c as f64 / n as f64;
-                -p * p.ln()
-            })
-            .sum()
+        let world = (0.0, SIZE as f32);
+        let cells = points.chunks_exact(2).map(|p| (p[0], p[1]));
+        crate::grid_entropy(cells, &[world, world], 1.0)
     }
 }
 

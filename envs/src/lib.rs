@@ -121,6 +121,36 @@ pub trait GoalEnv: Send {
     }
 }
 
+/// Entropy (nats) of the histogram of `points` on a grid of `cell`-sized squares over the
+/// first two `bounds` (points outside count in the nearest border cell).
+pub fn grid_entropy(
+    points: impl Iterator<Item = (f32, f32)>,
+    bounds: &[(f32, f32)],
+    cell: f32,
+) -> f64 {
+    let (Some(&(x0, x1)), Some(&(y0, y1))) = (bounds.first(), bounds.get(1)) else {
+        return 0.0;
+    };
+    let nx = (((x1 - x0) / cell).ceil() as usize).max(1);
+    let ny = (((y1 - y0) / cell).ceil() as usize).max(1);
+    let mut counts = vec![0u64; nx * ny];
+    let mut n = 0u64;
+    for (x, y) in points {
+        let cx = (((x - x0) / cell).max(0.0) as usize).min(nx - 1);
+        let cy = (((y - y0) / cell).max(0.0) as usize).min(ny - 1);
+        counts[cy * nx + cx] += 1;
+        n += 1;
+    }
+    counts
+        .iter()
+        .filter(|&&c| c > 0)
+        .map(|&c| {
+            let p = c as f64 / n as f64;
+            -p * p.ln()
+        })
+        .sum()
+}
+
 /// Builds the environment a config describes.
 pub fn make(config: &EnvConfig) -> Result<Box<dyn GoalEnv>, EnvError> {
     match config.kind {
@@ -132,5 +162,22 @@ pub fn make(config: &EnvConfig) -> Result<Box<dyn GoalEnv>, EnvError> {
                 config.max_episode_steps,
             )))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_entropy_counts_cells() {
+        let b = [(0.0, 4.0), (0.0, 2.0)];
+        // Two cells, equally often: ln 2; one cell: 0; out-of-bounds points go to the border.
+        let two = [(0.5, 0.5), (3.5, 1.5), (0.2, 0.9), (3.9, 1.1)];
+        assert!((grid_entropy(two.into_iter(), &b, 1.0) - 2f64.ln()).abs() < 1e-12);
+        assert_eq!(
+            grid_entropy([(-5.0, -5.0), (0.5, 0.5)].into_iter(), &b, 1.0),
+            0.0
+        );
     }
 }

@@ -242,7 +242,7 @@ impl EpisodeBuffer {
             let i = self.physical(logical);
             (self.achieved_next[i * g], self.achieved_next[i * g + 1])
         });
-        grid_entropy(points, bounds, cell)
+        envs::grid_entropy(points, bounds, cell)
     }
 
     /// Everything stored, oldest first, as checkpoint tensors: the transition arrays, the
@@ -452,36 +452,6 @@ impl EpisodeBuffer {
     }
 }
 
-/// Entropy (nats) of the histogram of `points` on a grid of `cell`-sized squares over the
-/// first two `bounds` (points outside count in the nearest border cell).
-pub fn grid_entropy(
-    points: impl Iterator<Item = (f32, f32)>,
-    bounds: &[(f32, f32)],
-    cell: f32,
-) -> f64 {
-    let (Some(&(x0, x1)), Some(&(y0, y1))) = (bounds.first(), bounds.get(1)) else {
-        return 0.0;
-    };
-    let nx = (((x1 - x0) / cell).ceil() as usize).max(1);
-    let ny = (((y1 - y0) / cell).ceil() as usize).max(1);
-    let mut counts = vec![0u64; nx * ny];
-    let mut n = 0u64;
-    for (x, y) in points {
-        let cx = (((x - x0) / cell).max(0.0) as usize).min(nx - 1);
-        let cy = (((y - y0) / cell).max(0.0) as usize).min(ny - 1);
-        counts[cy * nx + cx] += 1;
-        n += 1;
-    }
-    counts
-        .iter()
-        .filter(|&&c| c > 0)
-        .map(|&c| {
-            let p = c as f64 / n as f64;
-            -p * p.ln()
-        })
-        .sum()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -515,6 +485,16 @@ mod tests {
         (layout, data)
     }
 
+    fn batch_layout(batch: u32, subgoals: u32) -> BatchLayout {
+        BatchLayout {
+            batch,
+            obs_dim: 2,
+            goal_dim: 2,
+            act_dim: 2,
+            subgoals,
+        }
+    }
+
     fn insert(buf: &mut EpisodeBuffer, x0: f32, len: u32) {
         let (l, d) = episode(x0, len);
         buf.insert(l, &l.split(&d).unwrap(), 1, 1).unwrap();
@@ -526,13 +506,7 @@ mod tests {
         b: u32,
         rng: &mut rand_chacha::ChaCha8Rng,
     ) -> (Vec<f32>, RelabelCounts) {
-        let l = BatchLayout {
-            batch: b,
-            obs_dim: 2,
-            goal_dim: 2,
-            act_dim: 2,
-            subgoals: 0,
-        };
+        let l = batch_layout(b, 0);
         let mut data = vec![0.0; l.payload_len()];
         let c = buf.sample(her, rng, l.split_mut(&mut data).unwrap(), None);
         (data, c)
@@ -558,13 +532,7 @@ mod tests {
             skewed: 0.0,
         };
         let (data, _) = sample(&mut buf, &her, 512, &mut rng);
-        let l = BatchLayout {
-            batch: 512,
-            obs_dim: 2,
-            goal_dim: 2,
-            act_dim: 2,
-            subgoals: 0,
-        };
+        let l = batch_layout(512, 0);
         let v = l.split(&data).unwrap();
         for k in 0..512 {
             let x = v.obs[2 * k];
@@ -599,13 +567,7 @@ mod tests {
         let mut buf = EpisodeBuffer::new(100, DIMS, REWARD);
         insert(&mut buf, 0.0, 10);
         insert(&mut buf, 50.0, 10);
-        let l = BatchLayout {
-            batch: 64,
-            obs_dim: 2,
-            goal_dim: 2,
-            act_dim: 2,
-            subgoals: 64,
-        };
+        let l = batch_layout(64, 64);
         let mut data = vec![0.0; l.payload_len()];
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
         buf.sample(
@@ -647,13 +609,7 @@ mod tests {
             total.original += c.original;
             total.buffer += c.buffer;
             total.future += c.future;
-            let l = BatchLayout {
-                batch: 256,
-                obs_dim: 2,
-                goal_dim: 2,
-                act_dim: 2,
-                subgoals: 0,
-            };
+            let l = batch_layout(256, 0);
             let v = l.split(&data).unwrap();
             own_goal += v.goal.chunks(2).filter(|g| g[0] == 1000.0).count();
             n += 256;
@@ -681,13 +637,7 @@ mod tests {
         // All weight on slot 13: the second episode's 4th transition, next state x = 54.
         let mut tree = SumTree::new(100);
         tree.set(13, 2.0);
-        let l = BatchLayout {
-            batch: 256,
-            obs_dim: 2,
-            goal_dim: 2,
-            act_dim: 2,
-            subgoals: 0,
-        };
+        let l = batch_layout(256, 0);
         let mut data = vec![0.0; l.payload_len()];
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let c = buf.sample(&her, &mut rng, l.split_mut(&mut data).unwrap(), Some(&tree));
@@ -705,18 +655,6 @@ mod tests {
         let distinct: std::collections::HashSet<i32> =
             v.goal.chunks(2).map(|g| g[0] as i32).collect();
         assert!(distinct.len() > 10, "{distinct:?}");
-    }
-
-    #[test]
-    fn grid_entropy_counts_cells() {
-        let b = [(0.0, 4.0), (0.0, 2.0)];
-        // Two cells, equally often: ln 2; one cell: 0; out-of-bounds points go to the border.
-        let two = [(0.5, 0.5), (3.5, 1.5), (0.2, 0.9), (3.9, 1.1)];
-        assert!((grid_entropy(two.into_iter(), &b, 1.0) - 2f64.ln()).abs() < 1e-12);
-        assert_eq!(
-            grid_entropy([(-5.0, -5.0), (0.5, 0.5)].into_iter(), &b, 1.0),
-            0.0
-        );
     }
 
     #[test]
@@ -752,13 +690,7 @@ mod tests {
             256,
             &mut rand_chacha::ChaCha8Rng::seed_from_u64(6),
         );
-        let l = BatchLayout {
-            batch: 256,
-            obs_dim: 2,
-            goal_dim: 2,
-            act_dim: 2,
-            subgoals: 0,
-        };
+        let l = batch_layout(256, 0);
         let v = l.split(&data).unwrap();
         for k in 0..256 {
             let (x, gx) = (v.obs[2 * k], v.goal[2 * k]);
@@ -795,13 +727,7 @@ mod tests {
         let mut hist = [0usize; 4];
         for _ in 0..400 {
             let (data, _) = sample(&mut buf, &her, 256, &mut rng);
-            let l = BatchLayout {
-                batch: 256,
-                obs_dim: 2,
-                goal_dim: 2,
-                act_dim: 2,
-                subgoals: 0,
-            };
+            let l = batch_layout(256, 0);
             let v = l.split(&data).unwrap();
             for k in 0..256 {
                 if v.obs[2 * k] == 6.0 {
@@ -821,13 +747,7 @@ mod tests {
         insert(&mut buf, 0.0, 50);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let (data, _) = sample(&mut buf, &HerFractions::default(), 1024, &mut rng);
-        let l = BatchLayout {
-            batch: 1024,
-            obs_dim: 2,
-            goal_dim: 2,
-            act_dim: 2,
-            subgoals: 0,
-        };
+        let l = batch_layout(1024, 0);
         let v = l.split(&data).unwrap();
         let (mut dones, mut not_done) = (0, 0);
         for k in 0..1024 {

@@ -150,7 +150,7 @@ fn run(args: Args) -> Result<()> {
             .map(|_| env.sample_task(&mut r).goal)
             .map(|g| (g[0], g[1]))
             .collect();
-        replay::buffer::grid_entropy(points.into_iter(), &goal_bounds, 1.0)
+        envs::grid_entropy(points.into_iter(), &goal_bounds, 1.0)
     };
     let goal_pool = GoalPoolLayout {
         count: sf.goal_pool,
@@ -318,7 +318,7 @@ fn run(args: Args) -> Result<()> {
                     goal_sequence += 1;
                     let g = goal_pool.goal_dim as usize;
                     let points = goals.chunks_exact(g).map(|r| (r[0], r[1]));
-                    goal_entropy = Some(replay::buffer::grid_entropy(points, &goal_bounds, 1.0));
+                    goal_entropy = Some(envs::grid_entropy(points, &goal_bounds, 1.0));
                 }
             }
             let status = ReplayStatus {

@@ -265,3 +265,19 @@ impl Observer {
         }
     }
 }
+
+/// The pid the launcher logged for `role` (its latest start).
+pub fn role_pid(log: &str, role: &str) -> Option<i32> {
+    log.lines()
+        .rev()
+        .filter(|l| l.contains(" started ") && l.contains(&format!("role=\"{role}\"")))
+        .filter_map(|l| {
+            l.split("pid=")
+                .nth(1)?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()
+        })
+        .next()
+}

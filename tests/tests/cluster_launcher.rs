@@ -169,22 +169,6 @@ fn ctrl_c_stops_every_role_and_removes_the_runs_shared_memory() {
     assert!(left.is_empty(), "{left:?}");
 }
 
-/// The pid the launcher logged for `role` (its latest start).
-fn role_pid(log: &str, role: &str) -> Option<i32> {
-    log.lines()
-        .rev()
-        .filter(|l| l.contains(" started ") && l.contains(&format!("role=\"{role}\"")))
-        .filter_map(|l| {
-            l.split("pid=")
-                .nth(1)?
-                .split_whitespace()
-                .next()?
-                .parse()
-                .ok()
-        })
-        .next()
-}
-
 #[test]
 fn a_killed_learner_is_restarted_with_its_checkpoint_and_the_run_finishes() {
     let config = test_config(4000)
@@ -198,7 +182,7 @@ fn a_killed_learner_is_restarted_with_its_checkpoint_and_the_run_finishes() {
         std::time::Duration::from_secs(60),
         |_, l| l.updates >= 50,
     );
-    let pid = role_pid(&run.log("cluster"), "learner").expect("the launcher logs role pids");
+    let pid = tests::role_pid(&run.log("cluster"), "learner").expect("the launcher logs role pids");
     // SAFETY: plain syscall on a pid of this test's run.
     unsafe { libc::kill(pid, libc::SIGKILL) };
     drop(obs);
@@ -210,7 +194,7 @@ fn a_killed_learner_is_restarted_with_its_checkpoint_and_the_run_finishes() {
         "{log}"
     );
     assert_ne!(
-        role_pid(&log, "learner"),
+        tests::role_pid(&log, "learner"),
         Some(pid),
         "a new learner process ran"
     );
@@ -234,7 +218,7 @@ fn a_role_past_its_restart_limit_stops_the_run_with_an_error() {
         |_, l| l.updates >= 5,
     );
     drop(obs);
-    let pid = role_pid(&run.log("cluster"), "learner").expect("the launcher logs role pids");
+    let pid = tests::role_pid(&run.log("cluster"), "learner").expect("the launcher logs role pids");
     // SAFETY: plain syscall on a pid of this test's run.
     unsafe { libc::kill(pid, libc::SIGKILL) };
     let code = run.wait("cluster", std::time::Duration::from_secs(60));

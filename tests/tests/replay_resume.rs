@@ -7,20 +7,6 @@ use tests::{test_config, Observer, TestRun};
 
 const WAIT: Duration = Duration::from_secs(90);
 
-fn role_pid(log: &str, role: &str) -> Option<i32> {
-    log.lines()
-        .rev()
-        .filter(|l| l.contains(" started ") && l.contains(&format!("role=\"{role}\"")))
-        .find_map(|l| {
-            l.split("pid=")
-                .nth(1)?
-                .split_whitespace()
-                .next()?
-                .parse()
-                .ok()
-        })
-}
-
 #[test]
 fn a_killed_replay_server_comes_back_with_its_data_and_the_run_goes_on() {
     let config = test_config(1_000_000)
@@ -36,7 +22,7 @@ fn a_killed_replay_server_comes_back_with_its_data_and_the_run_goes_on() {
     obs.wait_for("a fresh status", WAIT, |_, _| true);
     let before = obs.last_replay.clone();
     let updates_before = obs.last_learner.updates;
-    let pid = role_pid(&run.log("cluster"), "replay-server").unwrap();
+    let pid = tests::role_pid(&run.log("cluster"), "replay-server").unwrap();
     // SAFETY: plain syscall on a pid of this test's run.
     unsafe { libc::kill(pid, libc::SIGKILL) };
     // The restarted server starts from its checkpoint (at most ~1 s older than the kill),
