@@ -160,9 +160,84 @@ impl Default for Metrics {
     }
 }
 
+/// The mean of [`Metrics`] over a reporting window: one update's losses are too noisy to
+/// read (RIS's advantage weights put most of a batch's weight on a few candidates).
+#[derive(Debug, Default)]
+pub struct MetricsWindow {
+    sums: [f64; 7],
+    count: u64,
+}
+
+impl MetricsWindow {
+    pub fn add(&mut self, m: &Metrics) {
+        for (sum, x) in self.sums.iter_mut().zip(Self::fields(m)) {
+            *sum += f64::from(x);
+        }
+        self.count += 1;
+    }
+
+    /// The mean since the last `take`, and a fresh window; `None` when nothing was added.
+    pub fn take(&mut self) -> Option<Metrics> {
+        let n = std::mem::take(&mut self.count);
+        let sums = std::mem::take(&mut self.sums);
+        let mean = |i: usize| (sums[i] / n as f64) as f32;
+        (n > 0).then(|| Metrics {
+            critic_loss: mean(0),
+            actor_loss: mean(1),
+            alpha: mean(2),
+            entropy: mean(3),
+            q_mean: mean(4),
+            high_loss: mean(5),
+            kl: mean(6),
+        })
+    }
+
+    fn fields(m: &Metrics) -> [f32; 7] {
+        [
+            m.critic_loss,
+            m.actor_loss,
+            m.alpha,
+            m.entropy,
+            m.q_mean,
+            m.high_loss,
+            m.kl,
+        ]
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_metrics_window_reports_the_mean_and_starts_afresh() {
+        let mut w = MetricsWindow::default();
+        assert_eq!(w.take(), None);
+        let at = |x: f32| Metrics {
+            critic_loss: x,
+            actor_loss: -x,
+            alpha: 0.1,
+            entropy: 2.0 * x,
+            q_mean: x + 1.0,
+            high_loss: f32::NAN,
+            kl: 3.0 * x,
+        };
+        w.add(&at(1.0));
+        w.add(&at(3.0));
+        let m = w.take().unwrap();
+        assert_eq!(
+            (m.critic_loss, m.actor_loss, m.entropy, m.q_mean, m.kl),
+            (2.0, -2.0, 4.0, 3.0, 6.0)
+        );
+        assert!((m.alpha - 0.1).abs() < 1e-7);
+        assert!(
+            m.high_loss.is_nan(),
+            "an algorithm's missing quantity stays NaN"
+        );
+        assert_eq!(w.take(), None);
+        w.add(&at(5.0));
+        assert_eq!(w.take().unwrap().critic_loss, 5.0);
+    }
 
     fn config(ris: &str, maze: &str) -> ExperimentConfig {
         let text = format!(

@@ -6,7 +6,7 @@
 use anyhow::{Context, Result};
 use clap::Parser;
 use learner::probe::{SubgoalProbe, SubgoalQuality};
-use learner::{Agent, Metrics};
+use learner::{Agent, Metrics, MetricsWindow};
 use nets::checkpoint::Tensors;
 use protocol::layout::BatchLayout;
 use protocol::message::{ControlMessage, LearnerStatus, MessageHeader, MessageKind};
@@ -155,13 +155,14 @@ fn run(args: Args) -> Result<()> {
     info!(run = %ctx.run, params = agent.policy_params().len(), batch = layout.batch, train = !args.no_train, "learner ready");
 
     let mut rejected: HashMap<&'static str, u64> = HashMap::new();
-    let mut metrics = Metrics::default();
     let mut reporter = Reporter {
         status_pub,
         csv: learner_csv,
         every: Duration::from_secs_f32(config.learner.log_every_s),
         window_start: Instant::now(),
         window_updates: 0,
+        window_metrics: MetricsWindow::default(),
+        last_metrics: Metrics::default(),
         handoff_us: Vec::new(),
         waited: Duration::ZERO,
     };
@@ -196,7 +197,7 @@ fn run(args: Args) -> Result<()> {
                             .handoff_us
                             .push(now.saturating_sub(header.sent_unix_ns) as f32 * 1e-3);
                         if !args.no_train {
-                            metrics = agent.update(&batch);
+                            reporter.window_metrics.add(&agent.update(&batch));
                         }
                         !args.no_train
                     }
@@ -234,7 +235,7 @@ fn run(args: Args) -> Result<()> {
             weight_version,
             rejected: rejected.values().sum(),
         };
-        reporter.tick(&agent, probe.as_ref(), &counters, &metrics)?;
+        reporter.tick(&agent, probe.as_ref(), &counters)?;
     }
     poll_evals(&evals, &mut eval_csv)?;
     save(&agent, updates, weight_version)?;
@@ -254,25 +255,23 @@ struct Counters {
     rejected: u64,
 }
 
-/// Periodic metrics: a CSV row, a status message and a log line per window.
+/// Periodic metrics: a CSV row, a status message and a log line per window; losses and
+/// other per-update scalars are means over the window's updates.
 struct Reporter {
     status_pub: protocol::transport::ControlPublisher,
     csv: CsvWriter,
     every: Duration,
     window_start: Instant,
     window_updates: u64,
+    /// Means over the window's updates; the last window's stand in for an idle window.
+    window_metrics: MetricsWindow,
+    last_metrics: Metrics,
     handoff_us: Vec<f32>,
     waited: Duration,
 }
 
 impl Reporter {
-    fn tick(
-        &mut self,
-        agent: &Agent,
-        probe: Option<&SubgoalProbe>,
-        c: &Counters,
-        m: &Metrics,
-    ) -> Result<()> {
+    fn tick(&mut self, agent: &Agent, probe: Option<&SubgoalProbe>, c: &Counters) -> Result<()> {
         let Counters {
             updates,
             consumed,
@@ -283,6 +282,10 @@ impl Reporter {
         if elapsed < self.every {
             return Ok(());
         }
+        if let Some(mean) = self.window_metrics.take() {
+            self.last_metrics = mean;
+        }
+        let m = self.last_metrics;
         let subgoals = match (probe, agent.as_ris()) {
             (Some(p), Some(ris)) => p.measure(ris),
             _ => SubgoalQuality {

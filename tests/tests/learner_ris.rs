@@ -29,11 +29,12 @@ fn a_short_ris_run_trains_the_high_level_policy() {
         assert!(s.subgoal_error.is_finite(), "{s:?}");
         assert!(s.subgoal_in_bounds >= 0.95, "subgoals left the maze: {s:?}");
     }
+    // Window means (one batch's weighted NLL is too noisy to compare).
     let first = trained.first().unwrap().high_loss;
     let last = trained.last().unwrap().high_loss;
     assert!(
-        last < first,
-        "high-level loss did not fall: {first} -> {last}"
+        last < 0.8 * first,
+        "high-level loss did not fall by a fifth: {first} -> {last}"
     );
     drop(obs);
     run.stop_all_cleanly();
