@@ -2,13 +2,17 @@
 //! observation, an achieved goal and a desired goal), with vectorised reward and success
 //! functions that the replay server uses to relabel goals without an environment instance.
 
+pub mod ant;
 pub mod four_rooms;
 pub mod maze;
 pub mod point_maze;
+pub mod push;
 pub mod raster;
 
+pub use ant::AntMaze;
 pub use maze::{Maze, MazeError, Rect, TaskBoxes};
 pub use point_maze::PointMaze;
+pub use push::PushAndReach;
 
 use protocol::config::{EnvConfig, EnvKind};
 
@@ -40,20 +44,37 @@ pub struct EnvSpec {
 
 /// Reward and success of goal reaching, evaluated on batches of (achieved, desired) rows.
 ///
-/// Variant implemented (RIS, ALGORITHMS.md §2): success when the xy distance (first two goal
-/// coordinates) is below `success_radius`; reward -1 on every transition, including the one
-/// that reaches the goal. The episode's done flag is the success.
+/// Variant implemented (RIS, ALGORITHMS.md §2): success when each of the first `points` xy
+/// pairs of the goal (coordinates 2k, 2k + 1) is within `success_radius` of its target
+/// (mazes: one point, the agent's xy; push-and-reach: two, hand and puck); reward -1 on every
+/// transition, including the one that reaches the goal. The episode's done flag is the
+/// success.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GoalReward {
     pub goal_dim: usize,
+    pub points: usize,
     pub success_radius: f32,
 }
 
 impl GoalReward {
+    /// Success on the first two goal coordinates (the mazes).
+    pub const fn xy(goal_dim: usize, success_radius: f32) -> Self {
+        Self {
+            goal_dim,
+            points: 1,
+            success_radius,
+        }
+    }
+
+    /// The largest of the `points` xy distances: success iff it is below the radius.
     pub fn distance(&self, achieved: &[f32], desired: &[f32]) -> f32 {
-        let dx = achieved[0] - desired[0];
-        let dy = achieved[1] - desired[1];
-        (dx * dx + dy * dy).sqrt()
+        (0..self.points)
+            .map(|k| {
+                let dx = achieved[2 * k] - desired[2 * k];
+                let dy = achieved[2 * k + 1] - desired[2 * k + 1];
+                (dx * dx + dy * dy).sqrt()
+            })
+            .fold(0.0, f32::max)
     }
 
     /// `out[i]` = 1.0 when row i of `achieved` is within the radius of row i of `desired`.
@@ -61,15 +82,12 @@ impl GoalReward {
         let g = self.goal_dim;
         debug_assert_eq!(achieved.len(), out.len() * g);
         debug_assert_eq!(desired.len(), out.len() * g);
-        let r2 = self.success_radius * self.success_radius;
         for ((o, a), d) in out
             .iter_mut()
             .zip(achieved.chunks_exact(g))
             .zip(desired.chunks_exact(g))
         {
-            let dx = a[0] - d[0];
-            let dy = a[1] - d[1];
-            *o = ((dx * dx + dy * dy) < r2) as u8 as f32;
+            *o = (self.distance(a, d) < self.success_radius) as u8 as f32;
         }
     }
 
@@ -162,12 +180,65 @@ pub fn make(config: &EnvConfig) -> Result<Box<dyn GoalEnv>, EnvError> {
                 config.max_episode_steps,
             )))
         }
+        EnvKind::AntMaze => {
+            let defaults = ant::AntParams::default();
+            let params = ant::AntParams {
+                physics_dt: config.physics_dt.unwrap_or(defaults.physics_dt),
+                frame_skip: config.frame_skip.unwrap_or(defaults.frame_skip),
+                ..defaults
+            };
+            let maze = Maze::resolve(&config.maze)?;
+            Ok(Box::new(AntMaze::new(
+                maze,
+                params,
+                config.max_episode_steps,
+            )))
+        }
+        EnvKind::PushAndReach => {
+            let defaults = push::PushParams::default();
+            let params = push::PushParams {
+                physics_dt: config.physics_dt.unwrap_or(defaults.physics_dt),
+                frame_skip: config.frame_skip.unwrap_or(defaults.frame_skip),
+                ..defaults
+            };
+            Ok(Box::new(PushAndReach::new(
+                params,
+                config.max_episode_steps,
+            )))
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn make_builds_every_kind_from_its_config() {
+        let config = |text: &str| {
+            protocol::config::ExperimentConfig::from_toml(text)
+                .unwrap()
+                .env
+        };
+        let point = make(&config("[env]\nmaze = \"S\"\n")).unwrap();
+        assert_eq!((point.spec().obs_dim, point.spec().act_dim), (2, 2));
+        let ant = make(&config(
+            "[env]\nkind = \"ant_maze\"\nmaze = \"U\"\nframe_skip = 2\nmax_episode_steps = 50\n",
+        ))
+        .unwrap();
+        assert_eq!(ant.spec().obs_dim, 31);
+        assert_eq!(ant.spec().max_episode_steps, 50);
+        let push = make(&config("[env]\nkind = \"push_and_reach\"\n")).unwrap();
+        assert_eq!(
+            (push.spec().obs_dim, push.spec().max_episode_steps),
+            (4, 100)
+        );
+        assert_eq!(push.goal_reward().points, 2);
+        assert!(make(&config(
+            "[env]\nkind = \"ant_maze\"\nmaze = \"nowhere.toml\"\n"
+        ))
+        .is_err());
+    }
 
     #[test]
     fn grid_entropy_counts_cells() {

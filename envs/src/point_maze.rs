@@ -62,10 +62,7 @@ impl GoalEnv for PointMaze {
     }
 
     fn goal_reward(&self) -> GoalReward {
-        GoalReward {
-            goal_dim: 2,
-            success_radius: SUCCESS_RADIUS,
-        }
+        GoalReward::xy(2, SUCCESS_RADIUS)
     }
 
     fn goal_bounds(&self) -> Vec<(f32, f32)> {

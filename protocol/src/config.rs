@@ -77,14 +77,20 @@ impl Default for RunConfig {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct EnvConfig {
-    /// Environment family; only `point_maze` exists so far.
+    /// Environment family: `point_maze`, `ant_maze` (rapier3d quadruped) or
+    /// `push_and_reach` (rapier3d hand and puck; ignores `maze`).
     pub kind: EnvKind,
     /// A built-in maze (`U`, `S`, `Pi`, `omega`) or a path to a maze TOML file.
     pub maze: String,
-    /// Episode length; `None` uses the maze file's value.
+    /// Episode length; `None` uses the environment's own (point mazes: the maze file's
+    /// value; ant mazes 600; push-and-reach 100).
     pub max_episode_steps: Option<u32>,
     /// Displacement per step at |a| = 1 (point mass).
     pub step_size: f32,
+    /// Physics step in seconds (physics environments; ant 0.03, push-and-reach 0.01).
+    pub physics_dt: Option<f32>,
+    /// Physics steps per environment step (physics environments; both 5).
+    pub frame_skip: Option<u32>,
 }
 
 impl Default for EnvConfig {
@@ -94,6 +100,8 @@ impl Default for EnvConfig {
             maze: "U".into(),
             max_episode_steps: None,
             step_size: 0.5,
+            physics_dt: None,
+            frame_skip: None,
         }
     }
 }
@@ -102,6 +110,8 @@ impl Default for EnvConfig {
 #[serde(rename_all = "snake_case")]
 pub enum EnvKind {
     PointMaze,
+    AntMaze,
+    PushAndReach,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -586,6 +596,29 @@ impl ExperimentConfig {
         if !(self.env.step_size.is_finite() && self.env.step_size > 0.0) {
             return Err(invalid("env.step_size", "must be a positive number"));
         }
+        let physics = self.env.kind != EnvKind::PointMaze;
+        if let Some(dt) = self.env.physics_dt {
+            if !physics {
+                return Err(invalid(
+                    "env.physics_dt",
+                    "applies to physics environments only",
+                ));
+            }
+            if !(dt.is_finite() && dt > 0.0 && dt <= 0.1) {
+                return Err(invalid("env.physics_dt", "must lie in (0, 0.1] seconds"));
+            }
+        }
+        if let Some(n) = self.env.frame_skip {
+            if !physics {
+                return Err(invalid(
+                    "env.frame_skip",
+                    "applies to physics environments only",
+                ));
+            }
+            if !(1..=100).contains(&n) {
+                return Err(invalid("env.frame_skip", "must lie in 1..=100"));
+            }
+        }
         if self.algorithm.hidden.is_empty() || self.algorithm.hidden.contains(&0) {
             return Err(invalid(
                 "algorithm.hidden",
@@ -788,6 +821,15 @@ mod tests {
             ("[run]\nrestart_backoff_s = -1.0\n", "run.restart_backoff_s"),
             ("[run]\nname = \"a b\"\n", "run.name"),
             ("[env]\nstep_size = -1.0\n", "env.step_size"),
+            (
+                "[env]\nkind = \"ant_maze\"\nphysics_dt = 0.0\n",
+                "env.physics_dt",
+            ),
+            (
+                "[env]\nkind = \"ant_maze\"\nframe_skip = 0\n",
+                "env.frame_skip",
+            ),
+            ("[env]\nphysics_dt = 0.01\n", "env.physics_dt"),
             ("[ris]\nlambda = 0.0\n", "ris.lambda"),
             ("[ris]\nn_subgoals = 0\n", "ris.n_subgoals"),
             ("[skew_fit]\nalpha = 0.5\n", "skew_fit.alpha"),

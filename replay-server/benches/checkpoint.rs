@@ -14,10 +14,7 @@ fn main() {
         goal_dim: 2,
         act_dim: 2,
     };
-    let reward = GoalReward {
-        goal_dim: 2,
-        success_radius: 0.5,
-    };
+    let reward = GoalReward::xy(2, 0.5);
     let dir = std::env::temp_dir().join(format!("replay-ckpt-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     println!("stored,export_ms,total_ms,bytes");

@@ -464,10 +464,7 @@ mod tests {
         goal_dim: 2,
         act_dim: 2,
     };
-    const REWARD: GoalReward = GoalReward {
-        goal_dim: 2,
-        success_radius: 0.5,
-    };
+    const REWARD: GoalReward = GoalReward::xy(2, 0.5);
 
     /// An episode walking along x from `x0` in unit steps; the goal is far away.
     fn episode(x0: f32, len: u32) -> (EpisodeLayout, Vec<f32>) {

@@ -476,10 +476,7 @@ mod tests {
     }
 
     fn setup() -> (EpisodeBuffer, SkewFit, rand_chacha::ChaCha8Rng) {
-        let reward = GoalReward {
-            goal_dim: 2,
-            success_radius: 0.5,
-        };
+        let reward = GoalReward::xy(2, 0.5);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
         let buf = EpisodeBuffer::new(1000, DIMS, reward);
         let skew = SkewFit::new(&config(), &[(-2.0, 2.0), (-2.0, 2.0)], 1000, &mut rng);
