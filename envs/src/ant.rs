@@ -14,8 +14,13 @@
 //!   velocity motor instead, torque and damping solved implicitly (see [`AntBody::step`]),
 //!   so a joint behaves like a damped servo (speed about torque / damping) instead of having
 //!   a 1 s time constant. As explicit torques, 10 Nm on the 0.04 kg links blew up at 0.03 s.
-//! - **Soft plus hard joint limits** and 8 solver substeps per physics step (rapier's
+//! - **Soft plus hard joint limits** and 10 solver substeps per physics step (rapier's
 //!   default is 4), for the reasons and with the overshoot measured in [`AntBody::step`].
+//! - **Physics step 0.05 s x 3** instead of 0.03 s x 5: the same 0.15 s control step, but
+//!   rapier substeps every physics step (10 x 5 ms), and fewer, longer steps save collision
+//!   detection: 1.4x the speed of 0.03 s x 5 with 8 substeps (`cargo bench -p envs --bench
+//!   throughput`, interleaved), which alone ran at 0.96x MuJoCo's Ant-v5. Both are
+//!   configurable (`[env] physics_dt`, `frame_skip`).
 //! - **Impulse joints, not multibody joints**: faster here (PERFORMANCE.md: 4-5x per
 //!   physics step) and no worse at holding limits; the joints stretch by millimetres.
 //! - **Orientation encoding**: the first two columns of the torso's rotation matrix (6
@@ -67,21 +72,21 @@ pub struct AntParams {
     pub density: f32,
     pub friction: f32,
     /// Rapier's solver substeps per physics step. Its default of 4 held the joints of only
-    /// the first-built leg well (see [`AntBody::step`]); 8 holds all four legs alike.
+    /// the first-built leg well (see [`AntBody::step`]); 10 (5 ms substeps) holds all four.
     pub solver_iterations: usize,
 }
 
 impl Default for AntParams {
     fn default() -> Self {
         Self {
-            physics_dt: 0.03,
-            frame_skip: 5,
+            physics_dt: 0.05,
+            frame_skip: 3,
             gear: 10.0,
             damping: 1.0,
             limit_stiffness: 300.0,
             density: 5.0,
             friction: 1.0,
-            solver_iterations: 8,
+            solver_iterations: 10,
         }
     }
 }
@@ -256,9 +261,10 @@ impl AntBody {
     /// rapier's default 4 solver substeps, the limits of legs 2-4 (in build order) held far
     /// worse than leg 1's (a joint started 0.22 rad outside its range came back 0.09 rad per
     /// step on leg 1, 0.02 on legs 2-4; random actions pushed ankles 1.3 rad past their
-    /// limits). With 8 substeps and the spring, the worst transient overshoot under 3e4
-    /// random steps is 0.04-0.4 rad per joint (MuJoCo's limits are soft too). Multibody
-    /// joints were no better here (0.1-0.37 rad, and the ant flipped more often).
+    /// limits). With 8-12 substeps and the spring, the worst transient overshoot of any joint
+    /// under 3e4 random steps was 0.3-0.4 rad (MuJoCo's limits are soft too); the 10^5-step
+    /// test bounds it by 0.6. Multibody joints were no better here (0.1-0.37 rad, and the
+    /// ant flipped over more often).
     pub fn step(&mut self, action: &[f32]) {
         let d = self.params.damping;
         let k = self.params.limit_stiffness;
@@ -319,13 +325,6 @@ impl AntBody {
             let (parent, child) = (&self.world.bodies[h.parent], &self.world.bodies[h.child]);
             *o = (child.angvel() - parent.angvel()).dot(*parent.rotation() * h.axis);
         }
-    }
-
-    /// Total mass of the ant (kg).
-    pub fn mass(&self) -> f32 {
-        let mut bodies = vec![self.torso];
-        bodies.extend(self.hinges.iter().map(|h| h.child));
-        bodies.iter().map(|&b| self.world.bodies[b].mass()).sum()
     }
 }
 
@@ -517,9 +516,10 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
-    /// An open-loop gait found by a small random search over sine phases (1.5 Hz): it walks
-    /// about 12 units in 100 steps from the reset pose on open ground.
-    const GAIT_PHASES: [f32; 8] = [0.0, 1.0, 0.0, 2.0, 3.0, 1.0, 3.0, 1.0];
+    /// An open-loop gait found by a small random search over sine phases (quarter turns,
+    /// 1.5 Hz) with the default parameters: it walks about 9 units in 100 steps from the
+    /// reset pose on open ground, in whatever direction the ant faces.
+    const GAIT_PHASES: [f32; 8] = [1.0, 3.0, 3.0, 0.0, 3.0, 0.0, 0.0, 1.0];
 
     fn gait(t: usize) -> [f32; 8] {
         let time = t as f32 * 0.15;

@@ -514,6 +514,12 @@ mod tests {
     }
 
     #[test]
+    fn environments_are_send() {
+        fn send<T: Send>() {}
+        send::<PushAndReach>();
+    }
+
+    #[test]
     fn the_same_actions_give_bit_identical_trajectories() {
         let run = |env: &mut PushAndReach| {
             let mut rng = EnvRng::seed_from_u64(8);

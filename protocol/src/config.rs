@@ -87,9 +87,9 @@ pub struct EnvConfig {
     pub max_episode_steps: Option<u32>,
     /// Displacement per step at |a| = 1 (point mass).
     pub step_size: f32,
-    /// Physics step in seconds (physics environments; ant 0.03, push-and-reach 0.01).
+    /// Physics step in seconds (physics environments; ant 0.05, push-and-reach 0.01).
     pub physics_dt: Option<f32>,
-    /// Physics steps per environment step (physics environments; both 5).
+    /// Physics steps per environment step (physics environments; ant 3, push-and-reach 5).
     pub frame_skip: Option<u32>,
 }
 
