@@ -171,7 +171,7 @@ fn run(args: Args) -> Result<()> {
         .as_ref()
         .map(|_| transport.f32_publisher(Channel::Goals, goal_pool.payload_len(), 2))
         .transpose()?;
-    let mut csv = CsvWriter::create(&ctx.run_path.join("replay.csv"), "unix_s,inserted_transitions,inserted_episodes,stored_transitions,sampled_batches,rejected,recent_success,sample_ratio,fill_us_median,coverage_entropy,coverage_uniform,density_version,vae_loss,skew_goal_episodes,goal_entropy,effective_states")?;
+    let mut csv = CsvWriter::create(&ctx.run_path.join("replay.csv"), "unix_s,inserted_transitions,inserted_episodes,stored_transitions,sampled_batches,rejected,recent_success,sample_ratio,fill_us_median,coverage_entropy,coverage_uniform,density_version,vae_loss,skew_goal_episodes,goal_entropy,effective_states,pending_episodes,prefetched_batches,batches_in_flight")?;
     let run_id = ctx.run.id();
     let max_len = spec.max_episode_steps as u32;
     info!(run = %ctx.run, capacity = rc.capacity, batch = lc.batch_size, "replay server ready");
@@ -361,6 +361,11 @@ fn run(args: Args) -> Result<()> {
                 skew.as_ref()
                     .and_then(SkewFit::last_round)
                     .map_or(String::new(), |r| format!("{:.0}", r.effective_states)),
+                // Queue depths, each bounded by design: episodes held in place waiting for
+                // the rate limiter, batches written ahead, batches handed to the learner.
+                pending.len().to_string(),
+                prefetched.len().to_string(),
+                (sent - sent_base).saturating_sub(consumed).to_string(),
             ])?;
             fill_us.clear();
             let cleaned = transport.cleanup_dead_nodes();
