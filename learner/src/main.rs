@@ -8,6 +8,7 @@ use clap::Parser;
 use learner::probe::{SubgoalProbe, SubgoalQuality};
 use learner::{Agent, Metrics, MetricsWindow};
 use nets::checkpoint::Tensors;
+use protocol::config::EnvKind;
 use protocol::layout::BatchLayout;
 use protocol::message::{ControlMessage, LearnerStatus, MessageHeader, MessageKind};
 use protocol::role::{init_logging, shutdown_flag, stopping, CsvWriter, RoleArgs};
@@ -86,12 +87,17 @@ fn run(args: Args) -> Result<()> {
     nets::parallel::set_threads(config.learner.threads as usize);
     let mut agent = Agent::from_config(config, spec.obs_dim, spec.goal_dim, spec.act_dim)
         .context("building the learner's networks")?;
-    // Figure 4's subgoal metric, for RIS on point mazes.
-    let probe = match (&agent, config.env.kind) {
-        (Agent::Ris(_), protocol::config::EnvKind::PointMaze) => {
+    // Figure 4's subgoal metric, for RIS in the mazes (point mass or ant).
+    let state_of_xy: Option<fn([f32; 2]) -> Vec<f32>> = match config.env.kind {
+        EnvKind::PointMaze => Some(|xy| xy.to_vec()),
+        EnvKind::AntMaze => Some(|xy| envs::ant::goal_state(xy).to_vec()),
+        EnvKind::PushAndReach => None,
+    };
+    let probe = match (&agent, state_of_xy) {
+        (Agent::Ris(_), Some(state)) => {
             let maze = envs::Maze::resolve(&config.env.maze)
                 .context("loading the maze for the subgoal probe")?;
-            Some(SubgoalProbe::new(&maze, 64, config.run.seed))
+            Some(SubgoalProbe::new(&maze, 64, config.run.seed, state))
         }
         _ => None,
     };

@@ -1,6 +1,7 @@
 //! The rapier3d environments through every process, unchanged roles: RIS on the ant U-maze
 //! (31-number states, 8 actions) and SAC+HER on push-and-reach (two-point goals). Episodes
-//! reach the replay server, batches the learner, trained weights the actors.
+//! reach the replay server, batches the learner, trained weights the actors; the learner's
+//! subgoal probe measures RIS on the ant.
 
 use std::time::Duration;
 use tests::{test_config_for, Observer, TestRun};
@@ -28,6 +29,8 @@ fn runs_through_the_cluster(tag: &str, algorithm: &str, env: &str) {
     );
     if algorithm == "ris" {
         assert!(l.high_loss.is_finite() && l.kl.is_finite(), "{l:?}");
+        // The Figure-4 subgoal probe runs on the ant's full states too.
+        assert!(l.subgoal_error.is_finite() && l.subgoal_in_bounds >= 0.0, "{l:?}");
     }
     let r = &obs.last_replay;
     assert_eq!(r.rejected_messages, 0, "{r:?}");
