@@ -30,7 +30,10 @@ fn runs_through_the_cluster(tag: &str, algorithm: &str, env: &str) {
     if algorithm == "ris" {
         assert!(l.high_loss.is_finite() && l.kl.is_finite(), "{l:?}");
         // The Figure-4 subgoal probe runs on the ant's full states too.
-        assert!(l.subgoal_error.is_finite() && l.subgoal_in_bounds >= 0.0, "{l:?}");
+        assert!(
+            l.subgoal_error.is_finite() && l.subgoal_in_bounds >= 0.0,
+            "{l:?}"
+        );
     }
     let r = &obs.last_replay;
     assert_eq!(r.rejected_messages, 0, "{r:?}");
