@@ -75,8 +75,12 @@ impl LocalPolicy {
             match checked {
                 Ok(()) => self.version = Some(header.model_version),
                 Err(e) => {
+                    // Counted always, logged at powers of two: a hostile flood must not
+                    // become a log flood.
                     self.rejected += 1;
-                    warn!(rejected = self.rejected, "rejected weights: {e}");
+                    if self.rejected.is_power_of_two() {
+                        warn!(rejected = self.rejected, "rejected weights: {e}");
+                    }
                 }
             }
         }
@@ -124,7 +128,9 @@ impl GoalPool {
                 }
                 Err(e) => {
                     self.rejected += 1;
-                    warn!(rejected = self.rejected, "rejected exploration goals: {e}");
+                    if self.rejected.is_power_of_two() {
+                        warn!(rejected = self.rejected, "rejected exploration goals: {e}");
+                    }
                 }
             }
         }
@@ -347,7 +353,13 @@ fn run(args: Args) -> Result<()> {
             window_steps = 0;
         }
     }
-    info!(episodes = sent, env_steps = own_steps, "actor stopping");
+    info!(
+        episodes = sent,
+        env_steps = own_steps,
+        rejected_weights = local.rejected,
+        rejected_goals = pool.rejected,
+        "actor stopping"
+    );
     Ok(())
 }
 
