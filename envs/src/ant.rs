@@ -35,7 +35,7 @@
 use rapier3d::prelude::*;
 
 use crate::maze::{Maze, Rect};
-use crate::{EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task};
+use crate::{action_entry, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task};
 
 /// Observation = achieved goal = goal layout: xy, z, orientation (6), joint angles (8),
 /// torso linear and angular velocity (6), joint velocities (8).
@@ -270,12 +270,7 @@ impl AntBody {
         let k = self.params.limit_stiffness;
         let mut speed = [0.0f32; ACT_DIM];
         for (i, s) in speed.iter_mut().enumerate() {
-            let a = action
-                .get(i)
-                .copied()
-                .filter(|a| a.is_finite())
-                .unwrap_or(0.0);
-            *s = a.clamp(-1.0, 1.0) * self.params.gear / d;
+            *s = action_entry(action, i) * self.params.gear / d;
         }
         for _ in 0..self.params.frame_skip {
             let angles = self.joint_angles();
@@ -453,13 +448,7 @@ impl GoalEnv for AntMaze {
     }
 
     fn sample_goal_set_task(&self, index: usize, rng: &mut EnvRng) -> Option<Task> {
-        let set = self.maze.goal_set.as_ref()?;
-        let c = set.centers.get(index)?;
-        let h = set.half_width;
-        let goal = Rect {
-            x: [c[0] - h, c[0] + h],
-            y: [c[1] - h, c[1] + h],
-        };
+        let goal = self.maze.goal_set.as_ref()?.goal_box(index)?;
         Some(Task {
             start: Self::start(self.maze.hard_test.start.sample(rng), rng),
             goal: goal_state(goal.sample(rng)).to_vec(),

@@ -99,6 +99,14 @@ impl GoalReward {
     }
 }
 
+/// Action entry `i` clipped to [-1, 1]; missing or non-finite entries act as 0.
+pub fn action_entry(action: &[f32], i: usize) -> f32 {
+    match action.get(i) {
+        Some(v) if v.is_finite() => v.clamp(-1.0, 1.0),
+        _ => 0.0,
+    }
+}
+
 /// A task: where an episode starts and which goal it pursues.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Task {

@@ -90,6 +90,18 @@ pub struct GoalSet {
     pub centers: Vec<[f32; 2]>,
 }
 
+impl GoalSet {
+    /// The box of goal `index`, if there is one.
+    pub fn goal_box(&self, index: usize) -> Option<Rect> {
+        let c = self.centers.get(index)?;
+        let h = self.half_width;
+        Some(Rect {
+            x: [c[0] - h, c[0] + h],
+            y: [c[1] - h, c[1] + h],
+        })
+    }
+}
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct MazeFile {

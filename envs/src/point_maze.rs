@@ -2,7 +2,7 @@
 //! in one of the mazes. Observation = achieved goal = desired-goal layout = xy.
 
 use crate::maze::Maze;
-use crate::{EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task};
+use crate::{action_entry, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task};
 
 /// Success radius of every maze task (RIS paper).
 pub const SUCCESS_RADIUS: f32 = 0.5;
@@ -89,13 +89,7 @@ impl GoalEnv for PointMaze {
     }
 
     fn sample_goal_set_task(&self, index: usize, rng: &mut EnvRng) -> Option<Task> {
-        let set = self.maze.goal_set.as_ref()?;
-        let c = set.centers.get(index)?;
-        let h = set.half_width;
-        let goal = crate::Rect {
-            x: [c[0] - h, c[0] + h],
-            y: [c[1] - h, c[1] + h],
-        };
+        let goal = self.maze.goal_set.as_ref()?.goal_box(index)?;
         Some(Task {
             start: self.maze.hard_test.start.sample(rng).to_vec(),
             goal: goal.sample(rng).to_vec(),
@@ -114,13 +108,9 @@ impl GoalEnv for PointMaze {
     }
 
     fn step(&mut self, action: &[f32]) {
-        let clip = |a: Option<&f32>| match a {
-            Some(v) if v.is_finite() => v.clamp(-1.0, 1.0),
-            _ => 0.0,
-        };
         let delta = [
-            clip(action.first()) * self.step_size,
-            clip(action.get(1)) * self.step_size,
+            action_entry(action, 0) * self.step_size,
+            action_entry(action, 1) * self.step_size,
         ];
         self.pos = self.maze.slide(self.pos, delta);
     }

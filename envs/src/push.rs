@@ -16,7 +16,7 @@
 use rapier3d::prelude::*;
 
 use crate::maze::Rect;
-use crate::{EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task};
+use crate::{action_entry, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task};
 
 pub const OBS_DIM: usize = 4;
 pub const ACT_DIM: usize = 2;
@@ -314,14 +314,10 @@ impl GoalEnv for PushAndReach {
     /// Moves the hand by `HAND_STEP * clip(action)` (clipped to the table; non-finite entries
     /// act as 0), along a straight line over the control step's physics steps.
     fn step(&mut self, action: &[f32]) {
-        let clip = |a: Option<&f32>| match a {
-            Some(v) if v.is_finite() => v.clamp(-1.0, 1.0),
-            _ => 0.0,
-        };
         let from = self.scene.world.bodies[self.scene.hand].translation();
         let to = Vector::new(
-            (from.x + clip(action.first()) * HAND_STEP).clamp(TABLE.x[0], TABLE.x[1]),
-            (from.y + clip(action.get(1)) * HAND_STEP).clamp(TABLE.y[0], TABLE.y[1]),
+            (from.x + action_entry(action, 0) * HAND_STEP).clamp(TABLE.x[0], TABLE.x[1]),
+            (from.y + action_entry(action, 1) * HAND_STEP).clamp(TABLE.y[0], TABLE.y[1]),
             from.z,
         );
         let n = self.params.frame_skip;
