@@ -1,10 +1,27 @@
 #!/usr/bin/env bash
 # The project's whole test suite: format and lint checks, then every unit and integration
 # test (the integration tests spawn the role binaries, so those are built first).
+#   deploy/test.sh           what CI runs (no zenoh: the bridge's test says SKIPPED)
+#   deploy/test.sh --zenoh   also builds the zenoh bridge (~6 min cold), lints and tests it,
+#                            and runs the two-namespace test with it (needs root)
 set -euo pipefail
 cd "$(dirname "$0")/.."
+zenoh=false
+for arg in "$@"; do
+  case "$arg" in
+    --zenoh) zenoh=true ;;
+    *) echo "unknown argument: $arg (known: --zenoh)" >&2; exit 2 ;;
+  esac
+done
 ./deploy/setup.sh
 cargo fmt --all -- --check
 cargo clippy --release --all-targets --quiet -- -D warnings
 cargo build --release --bins --quiet
-cargo test --release --workspace
+# Without --zenoh only the default members (every crate but the bridge) are tested.
+if $zenoh; then
+  cargo clippy --release --all-targets --quiet -p bridge -- -D warnings
+  cargo build --release --quiet -p bridge
+  cargo test --release --workspace
+else
+  cargo test --release
+fi

@@ -62,12 +62,9 @@ impl LocalPolicy {
     fn refresh(&mut self, weights: &F32Subscriber) -> Result<()> {
         while let Some(sample) = weights.receive().context("receiving weights")? {
             let header = sample.user_header();
-            let checked = header
-                .check(MessageKind::Weights, self.run_id)
+            let checked = protocol::message::check_weights(header, sample.payload(), self.run_id)
                 .map_err(|e| e.to_string())
                 .and_then(|()| {
-                    protocol::message::check_finite("weights", sample.payload())
-                        .map_err(|e| e.to_string())?;
                     self.policy
                         .load_flat(sample.payload())
                         .map_err(|e| e.to_string())
@@ -105,15 +102,12 @@ impl GoalPool {
             .context("receiving exploration goals")?
         {
             let header = sample.user_header();
-            let checked = header
-                .check(MessageKind::Goals, self.run_id)
-                .and_then(|()| {
-                    Ok(GoalPoolLayout::from_dims(
-                        &header.dims,
-                        self.goal_dim as u32,
-                    )?)
-                })
-                .and_then(|layout| layout.validate(sample.payload()));
+            let checked = GoalPoolLayout::check_message(
+                header,
+                sample.payload(),
+                self.run_id,
+                self.goal_dim as u32,
+            );
             match checked {
                 Ok(goals) => {
                     if self.goals.is_empty() {

@@ -43,6 +43,17 @@ struct Args {
     /// Start the learner with `--no-train` (it only consumes batches: measures the hand-off).
     #[arg(long)]
     no_train: bool,
+    /// Also start a zenoh bridge listening here (e.g. tcp/10.0.0.1:7447; repeatable), so
+    /// that actor hosts can join (`cluster --connect` there). Needs `cargo build --release -p bridge`.
+    #[arg(long, conflicts_with = "connect")]
+    bridge_listen: Vec<String>,
+    /// Actor-host mode: start only a bridge connected to the hub's endpoint and the actors
+    /// (no replay server, learner or eval actor); progress comes from the hub.
+    #[arg(long)]
+    connect: Vec<String>,
+    /// zenoh config file (JSON5: TLS, authentication) for the bridge.
+    #[arg(long)]
+    zenoh_config: Option<PathBuf>,
 }
 
 /// How to start a role again.
@@ -80,8 +91,13 @@ fn spawn(bin_dir: &Path, recipe: &Recipe, restart: bool, log_dir: &Path) -> Resu
     let (bin, name) = (recipe.bin, recipe.name.as_str());
     let exe = bin_dir.join(bin);
     if !exe.exists() {
+        let build = if bin == "bridge" {
+            "cargo build --release -p bridge"
+        } else {
+            "cargo build --release"
+        };
         bail!(
-            "role binary {} not found (build with `cargo build --release`, or pass --bin-dir)",
+            "role binary {} not found (build with `{build}`, or pass --bin-dir)",
             exe.display()
         );
     }
@@ -161,16 +177,41 @@ async fn run(args: Args) -> Result<()> {
         restart_args: restart.iter().map(|s| s.to_string()).collect(),
         core,
     };
-    let mut recipes = vec![
-        recipe("replay-server", "replay-server", &[], &["--resume"], true),
-        recipe(
+    let actor_host = !args.connect.is_empty();
+    let mut recipes = Vec::new();
+    if !actor_host {
+        recipes.push(recipe(
+            "replay-server",
+            "replay-server",
+            &[],
+            &["--resume"],
+            true,
+        ));
+        recipes.push(recipe(
             "learner",
             "learner",
             if args.no_train { &["--no-train"] } else { &[] },
             &["--resume"],
             true,
-        ),
-    ];
+        ));
+    }
+    let (flag, endpoints) = if actor_host {
+        ("--connect", &args.connect)
+    } else {
+        ("--listen", &args.bridge_listen)
+    };
+    if !endpoints.is_empty() {
+        let mut extra: Vec<String> = endpoints
+            .iter()
+            .flat_map(|e| [flag.to_string(), e.clone()])
+            .collect();
+        if let Some(path) = &args.zenoh_config {
+            extra.extend(["--zenoh-config".to_string(), path.display().to_string()]);
+        }
+        let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
+        // An actor host is useless without its bridge: there it is a core role.
+        recipes.push(recipe("bridge", "bridge", &extra, &[], actor_host));
+    }
     for i in 0..config.run.actors {
         let id = (i + 1).to_string();
         recipes.push(recipe(
@@ -181,7 +222,7 @@ async fn run(args: Args) -> Result<()> {
             false,
         ));
     }
-    if !args.no_eval {
+    if !args.no_eval && !actor_host {
         recipes.push(recipe(
             "actor",
             "eval",
@@ -307,10 +348,16 @@ fn supervise(
     Ok(())
 }
 
-/// SIGTERM to every role (actors first, so no episode is cut by a missing replay server),
-/// then SIGKILL whatever has not exited after 10 s.
+/// Stops the actors (and a hub's bridge) first and the core roles (replay server, learner;
+/// an actor host's bridge) after them, so that every episode an actor finished reaches the
+/// replay server: SIGTERM to each group, then SIGKILL whatever has not exited after 10 s.
 async fn stop_all(roles: &mut [Role]) {
-    roles.sort_by_key(|r| r.recipe.core);
+    for core in [false, true] {
+        stop_group(roles.iter_mut().filter(|r| r.recipe.core == core).collect()).await;
+    }
+}
+
+async fn stop_group(mut roles: Vec<&mut Role>) {
     for role in roles.iter() {
         if let Some(pid) = role.child.as_ref().and_then(Child::id) {
             // SAFETY: plain syscall on a pid we spawned and have not reaped.

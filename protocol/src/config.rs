@@ -38,6 +38,7 @@ pub struct ExperimentConfig {
     pub actor: ActorConfig,
     pub eval: EvalConfig,
     pub skew_fit: SkewFitConfig,
+    pub bridge: BridgeConfig,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -532,6 +533,32 @@ impl Default for EvalConfig {
     }
 }
 
+/// The zenoh bridge that carries a run's channels to actors on other hosts (`bridge`).
+///
+/// Policy weights cross the link latest-only and throttled: a version is forwarded once it
+/// is at least `weights_every_updates` updates newer than the last one forwarded *and* at
+/// least `weights_every_s` seconds have passed since then (0 drops that condition); a newer
+/// version that arrives meanwhile replaces the waiting one.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct BridgeConfig {
+    pub weights_every_updates: u64,
+    pub weights_every_s: f32,
+    /// Episodes a remote bridge may have sent but not yet seen taken by the replay server;
+    /// more wait on the actor host (and its actors block), so the link never queues deeply.
+    pub episodes_in_flight: u32,
+}
+
+impl Default for BridgeConfig {
+    fn default() -> Self {
+        Self {
+            weights_every_updates: 0,
+            weights_every_s: 1.0,
+            episodes_in_flight: 16,
+        }
+    }
+}
+
 impl ExperimentConfig {
     /// Reads, parses and validates a config file.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
@@ -755,6 +782,16 @@ impl ExperimentConfig {
         if r.prefetch == 0 || r.prefetch > 64 {
             return Err(invalid("replay.prefetch", "must lie in 1..=64"));
         }
+        let b = &self.bridge;
+        if !(1..=4096).contains(&b.episodes_in_flight) {
+            return Err(invalid("bridge.episodes_in_flight", "must lie in 1..=4096"));
+        }
+        if !(b.weights_every_s.is_finite() && (0.0..=3600.0).contains(&b.weights_every_s)) {
+            return Err(invalid(
+                "bridge.weights_every_s",
+                "must lie in [0, 3600] seconds",
+            ));
+        }
         if self.eval.interval_env_steps == 0 {
             return Err(invalid("eval.interval_env_steps", "must be positive"));
         }
@@ -843,6 +880,14 @@ mod tests {
                 "skew_fit.likelihood_samples",
             ),
             ("[skew_fit]\nevery = 0\n", "skew_fit.every"),
+            (
+                "[bridge]\nweights_every_s = -1.0\n",
+                "bridge.weights_every_s",
+            ),
+            (
+                "[bridge]\nepisodes_in_flight = 0\n",
+                "bridge.episodes_in_flight",
+            ),
             (
                 "[replay.her]\nbuffer = 0.2\nskewed = 0.2\n",
                 "replay.her.skewed",

@@ -1,7 +1,7 @@
 //! Shapes of the `[f32]` payloads. Episodes and batches are structures of arrays, row-major
 //! per item, so a field of a batch is directly a (features x B) column-major matrix.
 
-use crate::message::{check_finite, ValidationError};
+use crate::message::{check_finite, MessageHeader, MessageKind, ValidationError};
 
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum LayoutError {
@@ -133,6 +133,22 @@ impl EpisodeLayout {
             actions: a,
             desired_goal: dg,
         })
+    }
+
+    /// Everything a receiver (replay server, bridge) checks before trusting an episode
+    /// message: header fields, dimensions against `expected`, length in `1..=max_len`,
+    /// payload length and finiteness. Returns the episode's layout.
+    pub fn check_message(
+        header: &MessageHeader,
+        payload: &[f32],
+        run_id: u64,
+        expected: EpisodeLayout,
+        max_len: u32,
+    ) -> Result<Self, ValidationError> {
+        header.check(MessageKind::Episode, run_id)?;
+        let layout = Self::from_dims(&header.dims, expected, max_len)?;
+        layout.validate(payload)?;
+        Ok(layout)
     }
 
     /// Full validation of a received episode payload: length and finiteness.
@@ -403,6 +419,17 @@ impl GoalPoolLayout {
             count: dims[0],
             goal_dim,
         })
+    }
+
+    /// Everything a receiver (actor, bridge) checks before trusting a goal-pool message.
+    pub fn check_message<'a>(
+        header: &MessageHeader,
+        payload: &'a [f32],
+        run_id: u64,
+        goal_dim: u32,
+    ) -> Result<&'a [f32], ValidationError> {
+        header.check(MessageKind::Goals, run_id)?;
+        Self::from_dims(&header.dims, goal_dim)?.validate(payload)
     }
 
     /// Checks the payload's length and values: every goal finite.

@@ -9,6 +9,7 @@ pub mod message;
 pub mod role;
 pub mod run;
 pub mod transport;
+pub mod wire;
 
 pub use config::{ConfigError, ExperimentConfig};
 pub use layout::{BatchLayout, EpisodeLayout, LayoutError};

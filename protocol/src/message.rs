@@ -115,6 +115,8 @@ pub enum ValidationError {
     Decode(String),
     #[error("weights carry {got} parameters, the policy has {expected}")]
     WeightCount { got: usize, expected: usize },
+    #[error(transparent)]
+    Wire(#[from] crate::wire::WireError),
 }
 
 impl ValidationError {
@@ -130,6 +132,7 @@ impl ValidationError {
             Self::ControlTooLarge(_) => "too_large",
             Self::Decode(_) => "decode",
             Self::WeightCount { .. } => "weight_count",
+            Self::Wire(_) => "wire",
         }
     }
 }
@@ -140,6 +143,27 @@ pub fn check_finite(field: &'static str, values: &[f32]) -> Result<(), Validatio
         Some(index) => Err(ValidationError::NonFinite { field, index }),
         None => Ok(()),
     }
+}
+
+/// What every receiver of policy weights checks before loading them: header fields and
+/// finite values (the parameter count is the loading policy's to check).
+pub fn check_weights(
+    header: &MessageHeader,
+    payload: &[f32],
+    run_id: u64,
+) -> Result<(), ValidationError> {
+    header.check(MessageKind::Weights, run_id)?;
+    check_finite("weights", payload)
+}
+
+/// What every receiver of a control message checks: header fields, then the payload decodes.
+pub fn check_control(
+    header: &MessageHeader,
+    payload: &[u8],
+    run_id: u64,
+) -> Result<ControlMessage, ValidationError> {
+    header.check(MessageKind::Control, run_id)?;
+    decode_control(payload)
 }
 
 /// Progress of the replay server, published about once a second.
@@ -214,6 +238,24 @@ pub enum ControlMessage {
         incarnation: u64,
         batches: u64,
     },
+    /// Hub bridge -> remote bridges: per (actor id, incarnation), the highest episode
+    /// sequence number the replay server has taken (the remote side's send window).
+    Delivered {
+        episodes: Vec<(u64, u64, u64)>,
+    },
+}
+
+impl ControlMessage {
+    /// A short name of the variant (logs, metric keys).
+    pub fn kind_name(&self) -> &'static str {
+        match self {
+            Self::Replay(_) => "replay",
+            Self::Learner(_) => "learner",
+            Self::Eval(_) => "eval",
+            Self::Consumed { .. } => "consumed",
+            Self::Delivered { .. } => "delivered",
+        }
+    }
 }
 
 fn bincode_config() -> impl bincode::config::Config {

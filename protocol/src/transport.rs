@@ -6,7 +6,7 @@
 //! delivered; latest-value services (weights, status) keep a history of one so that a late
 //! joiner gets the current value at once; dynamic slices use power-of-two reallocation.
 
-use crate::message::{decode_control, encode_control, ControlMessage, MessageHeader};
+use crate::message::{check_control, encode_control, ControlMessage, MessageHeader};
 use crate::message::{MessageKind, ValidationError};
 use crate::RunName;
 use iceoryx2::port::publisher::Publisher;
@@ -259,9 +259,33 @@ impl Transport {
         self.subscriber::<f32>(channel)
     }
 
+    /// Subscribers the `[f32]` channel has now, in this run's iceoryx2 domain.
+    pub fn subscriber_count(&self, channel: Channel) -> Result<usize, TransportError> {
+        use iceoryx2::service::port_factory::PortFactory;
+        Ok(self
+            .service::<f32>(channel)?
+            .dynamic_config()
+            .number_of_subscribers())
+    }
+
+    /// Publisher of raw bytes on a `[u8]` channel (the control channels), for processes that
+    /// forward samples as they are (the zenoh bridge); roles use [`Self::control_publisher`].
+    pub fn byte_publisher(
+        &self,
+        channel: Channel,
+        max_len: usize,
+        max_loans: usize,
+    ) -> Result<BytePublisher, TransportError> {
+        self.publisher::<u8>(channel, max_len, max_loans)
+    }
+
+    pub fn byte_subscriber(&self, channel: Channel) -> Result<ByteSubscriber, TransportError> {
+        self.subscriber::<u8>(channel)
+    }
+
     pub fn control_publisher(&self, channel: Channel) -> Result<ControlPublisher, TransportError> {
         Ok(ControlPublisher {
-            publisher: self.publisher::<u8>(channel, 256, 2)?,
+            publisher: self.byte_publisher(channel, 256, 2)?,
             run_id: self.run.id(),
             sequence: 0,
             channel,
@@ -273,7 +297,7 @@ impl Transport {
         channel: Channel,
     ) -> Result<ControlSubscriber, TransportError> {
         Ok(ControlSubscriber {
-            subscriber: self.subscriber::<u8>(channel)?,
+            subscriber: self.byte_subscriber(channel)?,
             run_id: self.run.id(),
             channel,
         })
@@ -393,10 +417,7 @@ impl ControlSubscriber {
         else {
             return Ok(None);
         };
-        let checked = sample
-            .user_header()
-            .check(MessageKind::Control, self.run_id)
-            .and_then(|()| decode_control(sample.payload()));
+        let checked = check_control(sample.user_header(), sample.payload(), self.run_id);
         Ok(Some(checked))
     }
 

@@ -126,6 +126,9 @@ fn control_message_decoding_never_panics() {
             incarnation: 7,
             batches: 1 << 40,
         },
+        ControlMessage::Delivered {
+            episodes: vec![(1, u64::MAX, 3), (2, 5, 0)],
+        },
     ];
     let encoded: Vec<Vec<u8>> = messages.iter().map(encode_control).collect();
     for (m, e) in messages.iter().zip(&encoded) {

@@ -166,12 +166,17 @@ fn run(args: Args) -> Result<()> {
         rc.prefetch as usize + 1,
     )?;
     let acks = transport.control_subscriber(Channel::BatchAcks)?;
+    // Only the headers of the learner's weights are read: the newest version, against which
+    // each inserted episode's policy lag is measured.
+    let weights = transport.f32_subscriber(Channel::Weights)?;
+    let mut learner_version = 0u64;
+    let mut policy_lags: Vec<f32> = Vec::new();
     let mut status_pub = transport.control_publisher(Channel::ReplayStatus)?;
     let goals_pub = skew
         .as_ref()
         .map(|_| transport.f32_publisher(Channel::Goals, goal_pool.payload_len(), 2))
         .transpose()?;
-    let mut csv = CsvWriter::create(&ctx.run_path.join("replay.csv"), "unix_s,inserted_transitions,inserted_episodes,stored_transitions,sampled_batches,rejected,recent_success,sample_ratio,fill_us_median,coverage_entropy,coverage_uniform,density_version,vae_loss,skew_goal_episodes,goal_entropy,effective_states,pending_episodes,prefetched_batches,batches_in_flight")?;
+    let mut csv = CsvWriter::create(&ctx.run_path.join("replay.csv"), "unix_s,inserted_transitions,inserted_episodes,stored_transitions,sampled_batches,rejected,recent_success,sample_ratio,fill_us_median,coverage_entropy,coverage_uniform,density_version,vae_loss,skew_goal_episodes,goal_entropy,effective_states,pending_episodes,prefetched_batches,batches_in_flight,policy_lag_mean,policy_lag_p50,policy_lag_p95,policy_lag_max")?;
     let run_id = ctx.run.id();
     let max_len = spec.max_episode_steps as u32;
     info!(run = %ctx.run, capacity = rc.capacity, batch = lc.batch_size, "replay server ready");
@@ -210,15 +215,26 @@ fn run(args: Args) -> Result<()> {
                     Err(e) => return Err(anyhow::anyhow!("receiving episodes: {e:?}")),
                 };
                 busy = true;
-                let header = sample.user_header();
-                let checked = header
-                    .check(MessageKind::Episode, run_id)
-                    .and_then(|()| Ok(EpisodeLayout::from_dims(&header.dims, dims, max_len)?))
-                    .and_then(|layout| layout.validate(sample.payload()).map(|_| layout));
+                let checked = EpisodeLayout::check_message(
+                    sample.user_header(),
+                    sample.payload(),
+                    run_id,
+                    dims,
+                    max_len,
+                );
                 match checked {
                     Ok(layout) => pending.push_back((layout, sample)),
                     Err(e) => rejections.count(e.reason(), &e),
                 }
+            }
+        }
+        while let Some(sample) = weights.receive().context("receiving weight headers")? {
+            if sample
+                .user_header()
+                .check(MessageKind::Weights, run_id)
+                .is_ok()
+            {
+                learner_version = learner_version.max(sample.user_header().model_version);
             }
         }
         while !pending.is_empty() && limiter.can_insert() {
@@ -237,6 +253,9 @@ fn run(args: Args) -> Result<()> {
                     incarnations.insert((header.sender_id, header.incarnation));
                     *episodes_by_actor.entry(header.sender_id).or_insert(0u64) += 1;
                     newest_policy_version = newest_policy_version.max(header.model_version);
+                    // Policy lag (Sample Factory's metric): learner updates between the
+                    // weights that collected the episode and the learner's newest.
+                    policy_lags.push(learner_version.saturating_sub(header.model_version) as f32);
                 }
                 Err(e) => rejections.count("insert", &e),
             }
@@ -340,6 +359,7 @@ fn run(args: Args) -> Result<()> {
             };
             status_pub.send(&ControlMessage::Replay(status.clone()))?;
             let fill_median = median(&mut fill_us);
+            let lag = LagSummary::of(&mut policy_lags);
             csv.row(&[
                 format!("{:.3}", protocol::unix_nanos() as f64 * 1e-9),
                 status.inserted_transitions.to_string(),
@@ -366,8 +386,13 @@ fn run(args: Args) -> Result<()> {
                 pending.len().to_string(),
                 prefetched.len().to_string(),
                 (sent - sent_base).saturating_sub(consumed).to_string(),
+                lag.mean,
+                lag.p50,
+                lag.p95,
+                lag.max,
             ])?;
             fill_us.clear();
+            policy_lags.clear();
             let cleaned = transport.cleanup_dead_nodes();
             if cleaned > 0 {
                 info!(cleaned, "removed resources of dead processes");
@@ -393,6 +418,37 @@ fn run(args: Args) -> Result<()> {
         "replay server stopping"
     );
     Ok(())
+}
+
+/// Mean, median, 95th percentile and maximum of one status window's policy lags, as CSV
+/// fields (empty when no episode arrived).
+struct LagSummary {
+    mean: String,
+    p50: String,
+    p95: String,
+    max: String,
+}
+
+impl LagSummary {
+    fn of(lags: &mut [f32]) -> Self {
+        if lags.is_empty() {
+            let none = String::new;
+            return Self {
+                mean: none(),
+                p50: none(),
+                p95: none(),
+                max: none(),
+            };
+        }
+        lags.sort_unstable_by(f32::total_cmp);
+        let at = |q: f32| lags[((lags.len() - 1) as f32 * q).round() as usize];
+        Self {
+            mean: format!("{:.1}", lags.iter().sum::<f32>() / lags.len() as f32),
+            p50: format!("{:.0}", at(0.5)),
+            p95: format!("{:.0}", at(0.95)),
+            max: format!("{:.0}", at(1.0)),
+        }
+    }
 }
 
 /// The replay server's checkpoints: `replay.safetensors` and the generation before it,

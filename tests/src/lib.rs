@@ -106,8 +106,29 @@ impl TestRun {
 
     /// Starts `bin` with the run's arguments plus `extra`; output goes to `<label>.log`.
     pub fn start(&mut self, bin: &str, label: &str, extra: &[&str]) -> u32 {
+        self.start_wrapped(&[], bin, label, extra)
+    }
+
+    /// [`Self::start`] under a wrapper command that execs the role (e.g. `ip netns exec NS`,
+    /// `nsenter ...`), so that signals still reach the role itself.
+    pub fn start_wrapped(
+        &mut self,
+        wrapper: &[String],
+        bin: &str,
+        label: &str,
+        extra: &[&str],
+    ) -> u32 {
         let log = std::fs::File::create(self.dir.join(format!("{label}.log"))).unwrap();
-        let child = Command::new(bin_dir().join(bin))
+        let exe = bin_dir().join(bin);
+        let mut command = match wrapper.split_first() {
+            Some((first, rest)) => {
+                let mut c = Command::new(first);
+                c.args(rest).arg(&exe);
+                c
+            }
+            None => Command::new(&exe),
+        };
+        let child = command
             .args(self.role_args())
             .args(extra)
             .stdin(Stdio::null())
@@ -219,7 +240,8 @@ impl Observer {
         }
     }
 
-    fn poll(&mut self) {
+    /// Takes every status message that arrived since the last call.
+    pub fn poll(&mut self) {
         for subscriber in [&self.replay, &self.learner] {
             while let Some(message) = subscriber.receive().unwrap() {
                 match message {

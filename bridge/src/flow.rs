@@ -1,0 +1,321 @@
+//! What the bridge decides per message: which weight version may cross the link now
+//! (throttled, latest-only) and whether an episode arriving from the link is new.
+
+use std::collections::{HashMap, VecDeque};
+use std::time::{Duration, Instant};
+
+/// Latest-only, throttled forwarding of policy weights (`[bridge]` in the config).
+///
+/// A version is sent once it is at least `every_updates` newer than the last one sent and
+/// `every` has passed since then; a newer version offered meanwhile replaces the waiting one
+/// (counted as superseded). A version older than the last one sent means the learner started
+/// afresh: it is sent at once.
+pub struct WeightThrottle<T> {
+    every_updates: u64,
+    every: Duration,
+    last_sent: Option<(u64, Instant)>,
+    waiting: Option<(u64, T)>,
+    superseded: u64,
+}
+
+impl<T> WeightThrottle<T> {
+    pub fn new(every_updates: u64, every: Duration) -> Self {
+        Self {
+            every_updates,
+            every,
+            last_sent: None,
+            waiting: None,
+            superseded: 0,
+        }
+    }
+
+    /// Offers a newly published version; `message` is what would be sent.
+    pub fn offer(&mut self, version: u64, message: T) {
+        if let Some((v, _)) = &self.waiting {
+            if *v >= version && version >= self.last_sent.map_or(0, |(v, _)| v) {
+                return; // not newer than what already waits
+            }
+            self.superseded += 1;
+        }
+        self.waiting = Some((version, message));
+    }
+
+    /// The version to send now, if one waits and its time has come.
+    pub fn poll(&mut self, now: Instant) -> Option<(u64, T)> {
+        let version = self.waiting.as_ref()?.0;
+        let due = match self.last_sent {
+            None => true,
+            Some((last, _)) if version < last => true,
+            Some((last, _)) if version == last => {
+                self.waiting = None; // the same version again (e.g. a learner restarted from it)
+                return None;
+            }
+            Some((last, at)) => {
+                version - last >= self.every_updates && now.duration_since(at) >= self.every
+            }
+        };
+        if !due {
+            return None;
+        }
+        self.last_sent = Some((version, now));
+        self.waiting.take()
+    }
+
+    /// Versions replaced by a newer one before they were sent.
+    pub fn superseded(&self) -> u64 {
+        self.superseded
+    }
+}
+
+/// Whether an episode from the link is new: per (actor, incarnation), sequence numbers must
+/// increase. Repeats are duplicates (dropped); jumps count the episodes that went missing on
+/// the way (sessions lost with data in flight).
+#[derive(Default)]
+pub struct EpisodeSequences {
+    last: HashMap<(u64, u64), u64>,
+}
+
+#[derive(Debug, PartialEq, Eq)]
+pub enum Admission {
+    New { missing: u64 },
+    Duplicate,
+}
+
+impl EpisodeSequences {
+    pub fn admit(&mut self, sender: u64, incarnation: u64, sequence: u64) -> Admission {
+        match self.last.insert((sender, incarnation), sequence) {
+            // First sight of this incarnation: earlier episodes may have come through an
+            // earlier bridge, so nothing counts as missing.
+            None => Admission::New { missing: 0 },
+            Some(last) if sequence <= last => {
+                self.last.insert((sender, incarnation), last);
+                Admission::Duplicate
+            }
+            Some(last) => Admission::New {
+                missing: sequence - last - 1,
+            },
+        }
+    }
+}
+
+/// (actor id, incarnation, sequence) of one episode.
+pub type EpisodeId = (u64, u64, u64);
+
+/// The remote side's window of episodes sent but not yet taken by the hub's replay server.
+///
+/// Why a window on top of zenoh's own flow control: under the rate limiter's backpressure
+/// the replay server takes episodes slowly for minutes on end. Letting zenoh block instead
+/// would fill every buffer between the two hosts (zenoh queues, both TCP buffers) with
+/// episodes, and the hub would read the link's keep-alives only behind all of them: its
+/// lease runs out and the session closes (measured here: a bridge without the window lost
+/// 3257 of 3345 episodes that way in a 2-minute run). With at most `capacity` episodes in flight the pipe stays shallow.
+///
+/// Episodes stay in the window (bytes included) until acknowledged, so that the ones a
+/// broken session swallowed are sent again; the hub drops the repeats by sequence number.
+pub struct SendWindow {
+    capacity: usize,
+    in_flight: VecDeque<(EpisodeId, Vec<u8>)>,
+    last_progress: Instant,
+}
+
+impl SendWindow {
+    pub fn new(capacity: usize, now: Instant) -> Self {
+        Self {
+            capacity: capacity.max(1),
+            in_flight: VecDeque::new(),
+            last_progress: now,
+        }
+    }
+
+    pub fn has_room(&self) -> bool {
+        self.in_flight.len() < self.capacity
+    }
+
+    pub fn len(&self) -> usize {
+        self.in_flight.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.in_flight.is_empty()
+    }
+
+    /// Records a sent episode; returns its bytes (to put on the link).
+    pub fn push(&mut self, id: EpisodeId, bytes: Vec<u8>, now: Instant) -> &[u8] {
+        if self.in_flight.is_empty() {
+            self.last_progress = now;
+        }
+        self.in_flight.push_back((id, bytes));
+        &self.in_flight.back().expect("just pushed").1
+    }
+
+    /// Drops every episode at or below an acknowledged sequence of its incarnation; returns
+    /// how many left the window.
+    pub fn acknowledge(&mut self, acks: &[EpisodeId], now: Instant) -> usize {
+        let highest: HashMap<(u64, u64), u64> = acks.iter().map(|&(a, i, s)| ((a, i), s)).collect();
+        let before = self.in_flight.len();
+        self.in_flight
+            .retain(|((a, i, s), _)| highest.get(&(*a, *i)).is_none_or(|h| s > h));
+        let removed = before - self.in_flight.len();
+        if removed > 0 {
+            self.last_progress = now;
+        }
+        removed
+    }
+
+    /// Whether nothing was acknowledged for `after` while episodes wait: then they are sent
+    /// again (a session that broke and came back lost them).
+    pub fn stalled(&self, now: Instant, after: Duration) -> bool {
+        !self.in_flight.is_empty() && now.duration_since(self.last_progress) >= after
+    }
+
+    /// Every episode of the window, oldest first, for sending again.
+    pub fn resend(&mut self, now: Instant) -> impl Iterator<Item = &[u8]> {
+        self.last_progress = now;
+        self.in_flight.iter().map(|(_, b)| b.as_slice())
+    }
+}
+
+/// The hub side's record of what the replay server took, per (actor, incarnation): the
+/// highest sequence, for the remote sides' windows. Incarnations silent for `keep` are
+/// forgotten (bounded memory; their actors are gone).
+pub struct Deliveries {
+    highest: HashMap<(u64, u64), (u64, Instant)>,
+    keep: Duration,
+}
+
+impl Deliveries {
+    pub fn new(keep: Duration) -> Self {
+        Self {
+            highest: HashMap::new(),
+            keep,
+        }
+    }
+
+    pub fn record(&mut self, (actor, incarnation, sequence): EpisodeId, now: Instant) {
+        let entry = self
+            .highest
+            .entry((actor, incarnation))
+            .or_insert((sequence, now));
+        entry.0 = entry.0.max(sequence);
+        entry.1 = now;
+    }
+
+    /// The acknowledgement to publish now.
+    pub fn acks(&mut self, now: Instant) -> Vec<EpisodeId> {
+        let keep = self.keep;
+        self.highest
+            .retain(|_, (_, seen)| now.duration_since(*seen) < keep);
+        let mut acks: Vec<EpisodeId> = self
+            .highest
+            .iter()
+            .map(|(&(a, i), &(s, _))| (a, i, s))
+            .collect();
+        acks.sort_unstable();
+        acks
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn throttle_sends_the_first_version_then_waits_for_both_spacings() {
+        let t0 = Instant::now();
+        let s = Duration::from_secs(1);
+        let mut t = WeightThrottle::new(100, s);
+        t.offer(10, "a");
+        assert_eq!(t.poll(t0), Some((10, "a")));
+        assert_eq!(t.poll(t0), None, "nothing waits");
+        t.offer(50, "b");
+        assert_eq!(t.poll(t0 + 2 * s), None, "only 40 updates newer");
+        t.offer(110, "c");
+        assert_eq!(t.superseded(), 1);
+        assert_eq!(t.poll(t0 + s / 2), None, "100 updates newer but too soon");
+        assert_eq!(t.poll(t0 + s), Some((110, "c")));
+    }
+
+    #[test]
+    fn throttle_keeps_the_newest_and_handles_restarted_learners() {
+        let t0 = Instant::now();
+        let mut t = WeightThrottle::new(0, Duration::ZERO);
+        t.offer(5, 'x');
+        t.offer(7, 'y');
+        t.offer(6, 'z'); // older than what waits: ignored
+        assert_eq!(t.poll(t0), Some((7, 'y')));
+        t.offer(7, 'y');
+        assert_eq!(t.poll(t0), None, "the same version is not sent twice");
+        t.offer(3, 'n'); // a learner that started afresh
+        assert_eq!(t.poll(t0), Some((3, 'n')));
+    }
+
+    #[test]
+    fn zero_spacings_forward_every_version() {
+        let t0 = Instant::now();
+        let mut t = WeightThrottle::new(0, Duration::ZERO);
+        for v in 1..5u64 {
+            t.offer(v, v);
+            assert_eq!(t.poll(t0), Some((v, v)));
+        }
+        assert_eq!(t.superseded(), 0);
+    }
+
+    #[test]
+    fn sequences_tell_new_duplicate_and_missing_episodes_apart() {
+        let mut s = EpisodeSequences::default();
+        assert_eq!(s.admit(1, 9, 4), Admission::New { missing: 0 });
+        assert_eq!(s.admit(1, 9, 5), Admission::New { missing: 0 });
+        assert_eq!(s.admit(1, 9, 5), Admission::Duplicate);
+        assert_eq!(s.admit(1, 9, 3), Admission::Duplicate);
+        assert_eq!(s.admit(1, 9, 8), Admission::New { missing: 2 });
+        assert_eq!(
+            s.admit(1, 10, 0),
+            Admission::New { missing: 0 },
+            "new incarnation"
+        );
+        assert_eq!(
+            s.admit(2, 9, 0),
+            Admission::New { missing: 0 },
+            "other actor"
+        );
+        assert_eq!(s.admit(1, 9, 9), Admission::New { missing: 0 });
+    }
+
+    #[test]
+    fn the_window_fills_empties_on_acks_and_resends_when_stalled() {
+        let t0 = Instant::now();
+        let s = Duration::from_secs(1);
+        let mut w = SendWindow::new(2, t0);
+        w.push((1, 7, 0), vec![0], t0);
+        assert!(w.has_room());
+        w.push((1, 7, 1), vec![1], t0);
+        assert!(!w.has_room());
+        assert!(!w.stalled(t0 + s / 2, s));
+        assert!(w.stalled(t0 + s, s));
+        assert_eq!(
+            w.acknowledge(&[(1, 8, 5), (2, 7, 5)], t0),
+            0,
+            "other incarnations"
+        );
+        let again: Vec<Vec<u8>> = w.resend(t0 + s).map(<[u8]>::to_vec).collect();
+        assert_eq!(again, vec![vec![0], vec![1]]);
+        assert!(!w.stalled(t0 + s, s), "resending restarts the clock");
+        assert_eq!(w.acknowledge(&[(1, 7, 0)], t0 + s), 1);
+        assert!(w.has_room());
+        assert_eq!(w.acknowledge(&[(1, 7, 1)], t0 + s), 1);
+        assert!(w.is_empty());
+        assert!(!w.stalled(t0 + 10 * s, s), "nothing waits");
+    }
+
+    #[test]
+    fn deliveries_keep_the_highest_sequence_and_forget_silent_incarnations() {
+        let t0 = Instant::now();
+        let s = Duration::from_secs(1);
+        let mut d = Deliveries::new(10 * s);
+        d.record((1, 7, 3), t0);
+        d.record((1, 7, 2), t0);
+        d.record((2, 9, 0), t0 + 5 * s);
+        assert_eq!(d.acks(t0 + 5 * s), vec![(1, 7, 3), (2, 9, 0)]);
+        assert_eq!(d.acks(t0 + 12 * s), vec![(2, 9, 0)]);
+    }
+}
