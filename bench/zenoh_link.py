@@ -30,6 +30,7 @@ p.add_argument("--seconds", type=float, default=40.0, help="measured time per sc
 p.add_argument("--warmup", type=float, default=15.0)
 p.add_argument("--config", default="deploy/configs/point-u-sac.toml")
 p.add_argument("--out", default="docs/results")
+p.add_argument("--rounds", type=int, default=2, help="interleaved repetitions of every scenario")
 args = p.parse_args()
 
 ID = os.getpid()
@@ -80,7 +81,7 @@ def link_bytes():
     return total
 
 
-def config_for(limiter):
+def config_for(limiter, window):
     text = open(args.config).read()
     if limiter == "free":
         lines = []
@@ -89,7 +90,9 @@ def config_for(limiter):
                 line = "samples_per_insert = 0.01"
             lines.append(line)
         text = "\n".join(lines) + "\n"
-    path = f"{RUN_DIR}/config-{limiter}.toml"
+    if window:
+        text += f"\n[bridge]\nepisodes_in_flight = {window}\n"
+    path = f"{RUN_DIR}/config-{limiter}-{window}.toml"
     open(path, "w").write(text)
     return path
 
@@ -101,9 +104,9 @@ def rows(path):
         return []
 
 
-def scenario(placement, limiter):
-    run = f"zl-{placement}-{limiter}"
-    config = config_for(limiter)
+def scenario(placement, limiter, window, round_):
+    run = f"zl-{placement}{window or ''}-{limiter}-{round_}"
+    config = config_for(limiter, window)
     hub_dir, act_dir = f"{RUN_DIR}/hub", f"{RUN_DIR}/act"
     subprocess.run(["rm", "-rf", f"{hub_dir}/{run}", f"{act_dir}/{run}"], check=True)
     common = ["--config", config, "--run", run, "--env-steps", "1000000000", "--no-eval"]
@@ -138,7 +141,8 @@ def scenario(placement, limiter):
     updates = [float(r["updates_per_s"]) for r in learner if r["updates_per_s"]]
     link = (b1 - b0) / (t1 - t0)
     return {
-        "placement": placement, "limiter": limiter, "actors": args.actors,
+        "placement": placement, "window": window or "", "limiter": limiter, "round": round_,
+        "actors": args.actors,
         "episodes_per_s": round(episodes / dt, 1),
         "transitions_per_s": round(transitions / dt, 0),
         "link_bytes_per_s": round(link, 0),
@@ -154,13 +158,17 @@ def scenario(placement, limiter):
 os.makedirs(RUN_DIR, exist_ok=True)
 teardown()
 setup()
+# (placement, send window) in interleaved rounds: local iceoryx2, remote with the default
+# window and with a small one.
+SETUPS = [("local", None), ("remote", 16), ("remote", 4)]
 results = []
 try:
-    for limiter in ["free", "limited"]:
-        for placement in ["local", "remote"]:
-            r = scenario(placement, limiter)
-            print({k: v for k, v in r.items() if k != "lag_p50_series"}, flush=True)
-            results.append(r)
+    for round_ in range(args.rounds):
+        for limiter in ["free", "limited"]:
+            for placement, window in SETUPS:
+                r = scenario(placement, limiter, window, round_)
+                print({k: v for k, v in r.items() if k != "lag_p50_series"}, flush=True)
+                results.append(r)
 finally:
     teardown()
 
@@ -171,30 +179,36 @@ with open(f"{args.out}/zenoh_link.csv", "w", newline="") as f:
     w.writeheader()
     w.writerows(results)
 
-by = {(r["placement"], r["limiter"]): r for r in results}
 machine = f"{platform.node()}, {os.cpu_count()} cores, {platform.machine()}"
-cmd = f"python3 bench/zenoh_link.py --actors {args.actors} --seconds {args.seconds:g} --config {args.config}"
+cmd = (f"python3 bench/zenoh_link.py --actors {args.actors} --seconds {args.seconds:g} "
+       f"--rounds {args.rounds} --config {args.config}")
 md = [
     "# Actors across a zenoh link vs local",
     "",
     f"Measured {time.strftime('%Y-%m-%d')} on {machine} (shared, noisy: compare rows of one run).",
     f"Command: `{cmd}`. {args.actors} actors, config `{args.config}`; each scenario "
-    f"{args.seconds:g} s after {args.warmup:g} s of warm-up. Remote = actors in another network "
-    "namespace (own /dev/shm) behind the zenoh bridge pair, over a veth pair (no latency or "
-    "bandwidth limit: this measures the bridge, not a network).",
+    f"{args.seconds:g} s after {args.warmup:g} s of warm-up, {args.rounds} interleaved rounds. "
+    "Remote = actors in another network namespace (own /dev/shm) behind the zenoh bridge pair, "
+    "over a veth pair (no latency or bandwidth limit: this measures the bridge, not a network); "
+    "`window` = `[bridge] episodes_in_flight`.",
     "",
-    "| limiter | actors | episodes/s | transitions/s | link bytes/s | link bytes/episode | policy lag p50 (median over s) | p95 | max | learner updates/s |",
-    "|---|---|---|---|---|---|---|---|---|---|",
+    "| limiter | actors | window | round | episodes/s | transitions/s | link bytes/s | link bytes/episode | policy lag p50 (median over s) | p95 | max | learner updates/s |",
+    "|---|---|---|---|---|---|---|---|---|---|---|---|",
 ]
 for r in results:
-    md.append(f"| {r['limiter']} | {r['placement']} | {r['episodes_per_s']} | {r['transitions_per_s']:.0f} | "
-              f"{r['link_bytes_per_s']:.0f} | {r['link_bytes_per_episode']} | {r['lag_p50_median']} | "
-              f"{r['lag_p95_median']} | {r['lag_max']} | {r['updates_per_s']} |")
-for limiter in ["free", "limited"]:
-    lo, re_ = by[("local", limiter)], by[("remote", limiter)]
-    md.append("")
-    md.append(f"- {limiter}: remote / local episodes/s = "
-              f"{re_['episodes_per_s'] / lo['episodes_per_s']:.2f}")
+    md.append(f"| {r['limiter']} | {r['placement']} | {r['window']} | {r['round']} | {r['episodes_per_s']} | "
+              f"{r['transitions_per_s']:.0f} | {r['link_bytes_per_s']:.0f} | {r['link_bytes_per_episode']} | "
+              f"{r['lag_p50_median']} | {r['lag_p95_median']} | {r['lag_max']} | {r['updates_per_s']} |")
+md += ["", "Ratios to the local actors of the same round (transitions/s; policy lag p50):", ""]
+for r in results:
+    if r["placement"] == "local":
+        continue
+    base = next(b for b in results if b["placement"] == "local" and b["limiter"] == r["limiter"]
+                and b["round"] == r["round"])
+    lag = (f"{r['lag_p50_median'] / base['lag_p50_median']:.2f}"
+           if base["lag_p50_median"] else f"{r['lag_p50_median']} vs {base['lag_p50_median']}")
+    md.append(f"- {r['limiter']}, window {r['window']}, round {r['round']}: throughput "
+              f"{r['transitions_per_s'] / base['transitions_per_s']:.2f}, policy lag {lag}")
 md += [
     "",
     "Policy lag = the learner's newest weight version minus the version that collected the "
@@ -209,17 +223,19 @@ try:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
-    labels = [f"{r['limiter']}\n{r['placement']}" for r in results]
+    labels = [f"{r['limiter']}\n{r['placement']}{r['window']}\n#{r['round']}" for r in results]
     a.bar(labels, [r["episodes_per_s"] for r in results],
           color=["tab:blue" if r["placement"] == "local" else "tab:orange" for r in results])
     a.set_ylabel("episodes stored / s")
+    a.tick_params(axis="x", labelsize=7)
     a.set_title("throughput")
     for r in results:
         if r["lag_p50_series"]:
-            b.plot(r["lag_p50_series"], label=f"{r['limiter']} {r['placement']}")
+            if r["limiter"] == "limited":
+                b.plot(r["lag_p50_series"], label=f"{r['placement']}{r['window']} #{r['round']}")
     b.set_xlabel("second of the measured window")
     b.set_ylabel("policy lag p50 (learner updates)")
-    b.set_title("policy lag of stored episodes")
+    b.set_title("policy lag of stored episodes (limited)")
     b.legend()
     fig.tight_layout()
     fig.savefig(f"{args.out}/zenoh_link.png", dpi=110)

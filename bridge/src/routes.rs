@@ -453,7 +453,7 @@ pub fn inbound<T: Element>(ctx: &Context, channel: Channel, delivery: Delivery) 
 }
 
 /// The hub's acknowledgements of episodes the replay server took: published soon after each
-/// (at most every 10 ms) and once a second regardless, latest value (each is cumulative).
+/// (at most every 2 ms) and once a second regardless, latest value (each is cumulative).
 struct Acknowledger {
     publisher: zenoh::pubsub::Publisher<'static>,
     deliveries: Deliveries,
@@ -487,7 +487,7 @@ impl Acknowledger {
 
     fn publish_if_due(&mut self, ctx: &Context) -> Result<()> {
         let since = self.last.elapsed();
-        if !(self.dirty && since >= Duration::from_millis(10) || since >= Duration::from_secs(1)) {
+        if !(self.dirty && since >= Duration::from_millis(2) || since >= Duration::from_secs(1)) {
             return Ok(());
         }
         let message = ControlMessage::Delivered {

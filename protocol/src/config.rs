@@ -546,6 +546,8 @@ pub struct BridgeConfig {
     pub weights_every_s: f32,
     /// Episodes a remote bridge may have sent but not yet seen taken by the replay server;
     /// more wait on the actor host (and its actors block), so the link never queues deeply.
+    /// Measured (docs/results/zenoh_link.md): 4 still moves ~30k transitions/s; 16 doubled
+    /// the policy lag of remote actors under the rate limiter's backpressure.
     pub episodes_in_flight: u32,
 }
 
@@ -554,7 +556,7 @@ impl Default for BridgeConfig {
         Self {
             weights_every_updates: 0,
             weights_every_s: 1.0,
-            episodes_in_flight: 16,
+            episodes_in_flight: 4,
         }
     }
 }
