@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The project's whole test suite: format and lint checks, then every unit and integration
 # test (the integration tests spawn the role binaries, so those are built first).
-#   deploy/test.sh           what CI runs (no zenoh: the bridge's test says SKIPPED)
+#   deploy/test.sh           what CI runs (no zenoh: the two-namespace bridge test is ignored)
 #   deploy/test.sh --zenoh   also builds the zenoh bridge (~6 min cold), lints and tests it,
 #                            and runs the two-namespace test with it (needs root)
 set -euo pipefail
@@ -21,7 +21,7 @@ cargo build --release --bins --quiet
 if $zenoh; then
   cargo clippy --release --all-targets --quiet -p bridge -- -D warnings
   cargo build --release --quiet -p bridge
-  cargo test --release --workspace
+  cargo test --release --workspace -- --include-ignored
 else
   cargo test --release
 fi

@@ -8,9 +8,9 @@
 //! flight, the hub drops the repeats, and at the end every episode the actors reported
 //! handed over is stored exactly once.
 //!
-//! Needs root (namespaces), iproute2 and util-linux, and the bridge binary (`cargo build
-//! --release -p bridge`, which `deploy/test.sh --zenoh` does). Without them the test says
-//! SKIPPED and why, and passes vacuously: the default test suite builds no zenoh.
+//! Needs the bridge binary (`cargo build --release -p bridge`), so the default suite lists
+//! it as ignored; `deploy/test.sh --zenoh` builds the bridge and runs it. Where network
+//! namespaces cannot be made (no root, no iproute2 / util-linux) it prints SKIPPED and why.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -157,19 +157,24 @@ fn bridge_stats(path: &std::path::Path) -> std::collections::HashMap<String, u64
         .collect()
 }
 
+/// Says why the test does not run, on the terminal itself (the test harness captures
+/// `eprintln!` of passing tests).
+fn skip(why: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "SKIPPED zenoh_netns: {why}");
+}
+
 #[test]
+#[ignore = "needs the zenoh bridge and root: deploy/test.sh --zenoh runs it"]
 fn actors_in_another_namespace_train_through_the_bridge_and_survive_a_cut_link() {
-    if !bin_dir().join("bridge").exists() {
-        eprintln!(
-            "SKIPPED: the bridge binary is not built (cargo build --release -p bridge, or \
-             deploy/test.sh --zenoh)"
-        );
-        return;
-    }
+    assert!(
+        bin_dir().join("bridge").exists(),
+        "the bridge binary is not built: cargo build --release -p bridge (deploy/test.sh --zenoh does)"
+    );
     let hosts = match Hosts::create() {
         Ok(h) => h,
         Err(e) => {
-            eprintln!("SKIPPED: cannot create network namespaces here: {e}");
+            skip(&format!("cannot create network namespaces here: {e}"));
             return;
         }
     };
