@@ -3,7 +3,8 @@
 //!
 //! | channel | direction | over the link |
 //! |---|---|---|
-//! | episodes, eval | remote -> hub | lossless: zenoh `Block` congestion control, and the remote side takes nothing from its actors while no hub subscribes, so actors wait instead of losing episodes |
+//! | episodes | remote -> hub | lossless: a window of unacknowledged episodes ([`outbound_episodes`], [`crate::flow::SendWindow`]), resent after a broken session, repeats dropped by the hub |
+//! | eval | remote -> hub | lossless: zenoh `Block` congestion control; nothing is taken from the actors while no hub subscribes |
 //! | weights | hub -> remote | latest-only, throttled ([`crate::flow::WeightThrottle`]) |
 //! | goals, replay-status, learner-status | hub -> remote | latest value (`Drop` when the link is congested: the next value replaces it) |
 //!
@@ -229,7 +230,7 @@ pub fn outbound<T: Element>(
         .wait()
         .map_err(|e| anyhow!("declaring the zenoh publisher of {}: {e}", channel.name()))?;
     let json = |kind: &str| -> Result<_> {
-        let key = format!("gcrl/{}/metrics/{kind}", ctx.run);
+        let key = ctx.run.service(&format!("metrics/{kind}"));
         ctx.session
             .declare_publisher(key)
             .congestion_control(CongestionControl::Drop)
@@ -444,7 +445,7 @@ pub fn inbound<T: Element>(ctx: &Context, channel: Channel, delivery: Delivery) 
             }
             std::thread::sleep(Duration::from_millis(2));
         }
-        ctx.stats.forwarded(channel, bytes.len());
+        ctx.stats.forwarded(channel);
         if let Some(a) = acks.as_mut() {
             a.delivered(id);
         }

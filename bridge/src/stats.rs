@@ -59,7 +59,7 @@ impl Stats {
         c.received_bytes.fetch_add(bytes as u64, Relaxed);
     }
 
-    pub fn forwarded(&self, channel: Channel, _bytes: usize) {
+    pub fn forwarded(&self, channel: Channel) {
         self.channels[index(channel)]
             .forwarded
             .fetch_add(1, Relaxed);
