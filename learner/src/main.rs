@@ -192,13 +192,16 @@ fn run(args: Args) -> Result<()> {
             Some(sample) => {
                 let now = protocol::unix_nanos();
                 let header = *sample.user_header();
-                consumed += 1;
                 let checked = header
                     .check(MessageKind::Batch, run_id)
                     .and_then(|()| Ok(BatchLayout::from_dims(&header.dims, layout)?))
                     .and_then(|l| l.validate(sample.payload()));
                 let trained = match checked {
                     Ok(batch) => {
+                        // Only valid batches count toward the replay server's credit: a
+                        // flood of malformed ones from another publisher must not make it
+                        // send more than this learner's queue holds (its send would block).
+                        consumed += 1;
                         reporter
                             .handoff_us
                             .push(now.saturating_sub(header.sent_unix_ns) as f32 * 1e-3);
@@ -247,7 +250,10 @@ fn run(args: Args) -> Result<()> {
     save(&agent, updates, weight_version)?;
     info!(
         updates,
-        weight_version, "learner stopping; checkpoint written"
+        consumed,
+        rejected = rejected.values().sum::<u64>(),
+        weight_version,
+        "learner stopping; checkpoint written"
     );
     Ok(())
 }
