@@ -104,11 +104,13 @@ pub type EpisodeId = (u64, u64, u64);
 /// The remote side's window of episodes sent but not yet taken by the hub's replay server.
 ///
 /// Why a window on top of zenoh's own flow control: under the rate limiter's backpressure
-/// the replay server takes episodes slowly for minutes on end. Letting zenoh block instead
-/// would fill every buffer between the two hosts (zenoh queues, both TCP buffers) with
-/// episodes, and the hub would read the link's keep-alives only behind all of them: its
-/// lease runs out and the session closes (measured here: a bridge without the window lost
-/// 3257 of 3345 episodes that way in a 2-minute run). With at most `capacity` episodes in flight the pipe stays shallow.
+/// the replay server takes episodes slowly for minutes on end. Letting zenoh's `Block`
+/// carry that fills every buffer between the two hosts (zenoh queues, both TCP buffers)
+/// with stale episodes, and once one put has waited longer than zenoh's
+/// `wait_before_close` the session is closed with all of them. Measured here without the
+/// window: the remote bridge had put 3345 episodes into zenoh while the replay server took
+/// 88, then zenoh logged "Unable to push non droppable network message ... Closing
+/// transport". With at most `capacity` episodes in flight the pipe stays shallow.
 ///
 /// Episodes stay in the window (bytes included) until acknowledged, so that the ones a
 /// broken session swallowed are sent again; the hub drops the repeats by sequence number.
