@@ -288,6 +288,19 @@ impl Observer {
     }
 }
 
+/// The number a role logged as `key=N` on the first log line containing `line` (e.g. the
+/// counts of an "actor stopping" line).
+pub fn log_count(log: &str, line: &str, key: &str) -> Option<u64> {
+    log.lines()
+        .find(|l| l.contains(line))?
+        .split(&format!("{key}="))
+        .nth(1)?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
 /// The pid the launcher logged for `role` (its latest start).
 pub fn role_pid(log: &str, role: &str) -> Option<i32> {
     log.lines()

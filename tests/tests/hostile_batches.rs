@@ -99,11 +99,7 @@ fn malformed_batches_are_rejected_counted_and_do_not_disturb_training() {
     // The credit: the learner counted as consumed only batches the replay server sampled.
     let field = |label: &str, line: &str, key: &str| -> u64 {
         let log = run.log(label);
-        log.lines()
-            .find(|l| l.contains(line))
-            .and_then(|l| l.split(&format!("{key}=")).nth(1))
-            .and_then(|v| v.split_whitespace().next())
-            .and_then(|v| v.parse().ok())
+        tests::log_count(&log, line, key)
             .unwrap_or_else(|| panic!("no {key} in the {label} log:\n{log}"))
     };
     let consumed = field("learner", "learner stopping", "consumed");

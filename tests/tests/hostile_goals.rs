@@ -82,12 +82,7 @@ fn malformed_goal_pools_are_rejected_and_never_used() {
     run.stop_all_cleanly();
     // A latest-value channel: the actor sees at most what was delivered, and at least one.
     let log = run.log("actor-1");
-    let rejected: u64 = log
-        .lines()
-        .find(|l| l.contains("actor stopping"))
-        .and_then(|l| l.split("rejected_goals=").nth(1))
-        .and_then(|v| v.split_whitespace().next())
-        .and_then(|v| v.parse().ok())
+    let rejected = tests::log_count(&log, "actor stopping", "rejected_goals")
         .unwrap_or_else(|| panic!("no rejection count in the actor's log:\n{log}"));
     assert!(
         (1..=delivered).contains(&rejected),

@@ -70,12 +70,7 @@ fn malformed_weights_are_rejected_and_never_used() {
     // Weights are a latest-value channel (a slow reader sees only the newest), so the actor
     // rejects at most what was delivered, and at least one.
     let log = run.log("actor-1");
-    let rejected: u64 = log
-        .lines()
-        .find(|l| l.contains("actor stopping"))
-        .and_then(|l| l.split("rejected_weights=").nth(1))
-        .and_then(|v| v.split_whitespace().next())
-        .and_then(|v| v.parse().ok())
+    let rejected = tests::log_count(&log, "actor stopping", "rejected_weights")
         .unwrap_or_else(|| panic!("no rejection count in the actor's log:\n{log}"));
     assert!(
         (1..=delivered).contains(&rejected),
