@@ -1,7 +1,11 @@
 //! The actor's rollout logic, independent of any transport (the binary ships its episodes).
 
 use anyhow::{Context, Result};
-use envs::{GoalEnv, Task};
+use envs::{EnvRng, EnvSpec, GoalEnv, Task};
+use nets::Policy;
+use protocol::config::ActorStart;
+use protocol::layout::{EpisodeLayout, EpisodeView};
+use rand::{Rng, SeedableRng};
 
 /// One episode's data, laid out as the episode payload.
 pub struct Episode {
@@ -11,6 +15,77 @@ pub struct Episode {
     pub goal: Vec<f32>,
     pub success: bool,
     pub final_distance: f32,
+}
+
+impl Episode {
+    /// The episode's shape, as its message header states it.
+    pub fn layout(&self, spec: &EnvSpec) -> EpisodeLayout {
+        EpisodeLayout {
+            len: (self.actions.len() / spec.act_dim) as u32,
+            obs_dim: spec.obs_dim as u32,
+            goal_dim: spec.goal_dim as u32,
+            act_dim: spec.act_dim as u32,
+        }
+    }
+
+    /// The episode as the replay server stores it.
+    pub fn view(&self) -> EpisodeView<'_> {
+        EpisodeView {
+            observations: &self.observations,
+            achieved_goals: &self.achieved,
+            actions: &self.actions,
+            desired_goal: &self.goal,
+        }
+    }
+}
+
+/// How a training episode chooses its actions.
+pub enum Behaviour<'a> {
+    /// Uniform in [-1, 1] per dimension (the run's first `actor.random_steps` steps).
+    Random,
+    /// The actor's copy of the policy: sampled, or tanh of its mean when `deterministic`.
+    Policy {
+        policy: &'a mut Policy,
+        deterministic: bool,
+    },
+}
+
+/// A task of the training distribution, its start chosen by `actor.start`.
+pub fn training_task(env: &dyn GoalEnv, start: ActorStart, rng: &mut EnvRng) -> Task {
+    match start {
+        ActorStart::Training => env.sample_task(rng),
+        ActorStart::HardTest => {
+            let start = env.sample_hard_task(rng).start;
+            Task {
+                start,
+                ..env.sample_task(rng)
+            }
+        }
+    }
+}
+
+/// Runs one training episode of `task`; its action noise comes from a generator seeded by
+/// one draw of `rng`, so `rng` advances by the same amount whatever the episode's length.
+pub fn run_training_episode(
+    env: &mut dyn GoalEnv,
+    task: &Task,
+    behaviour: Behaviour,
+    rng: &mut EnvRng,
+) -> Result<Episode> {
+    let mut noise = EnvRng::seed_from_u64(rng.random());
+    match behaviour {
+        Behaviour::Random => run_episode(env, task, |_, _, action| {
+            for a in action.iter_mut() {
+                *a = noise.random_range(-1.0..=1.0);
+            }
+        }),
+        Behaviour::Policy {
+            policy,
+            deterministic,
+        } => run_episode(env, task, |obs, goal, action| {
+            policy.act(obs, goal, deterministic, &mut noise, action)
+        }),
+    }
 }
 
 /// Runs one episode of `task`, choosing actions with `choose(obs, goal, action)`; it ends

@@ -5,12 +5,11 @@
 //! (tanh of the mean) every `eval.interval_env_steps` stored steps and reports success rate
 //! and final distance. Actors may join or leave a running cluster at any time.
 
-use actor::run_episode;
+use actor::{run_episode, run_training_episode, training_task, Behaviour};
 use anyhow::{Context, Result};
 use clap::Parser;
 use envs::{EnvRng, GoalEnv};
 use nets::Policy;
-use protocol::config::ActorStart;
 use protocol::layout::{EpisodeLayout, GoalPoolLayout};
 use protocol::message::{
     ControlMessage, EvalReport, MessageHeader, MessageKind, FLAG_SKEW_FIT_GOAL,
@@ -258,27 +257,19 @@ fn run(args: Args) -> Result<()> {
             }
         }
         // The run's step count: what replay holds, or this actor's own if it is further along.
-        let random =
-            run_steps.max(own_steps) < config.actor.random_steps || local.version.is_none();
-        let deterministic = config.actor.deterministic;
-        let policy = &mut local.policy;
-        let mut policy_rng = EnvRng::seed_from_u64(rng.random());
-        let ep = run_episode(env.as_mut(), &task, |obs, goal, action| {
-            if random {
-                for a in action.iter_mut() {
-                    *a = policy_rng.random_range(-1.0..=1.0);
-                }
+        let behaviour =
+            if run_steps.max(own_steps) < config.actor.random_steps || local.version.is_none() {
+                Behaviour::Random
             } else {
-                policy.act(obs, goal, deterministic, &mut policy_rng, action);
-            }
-        })?;
-        let len = ep.actions.len() / spec.act_dim;
-        let layout = EpisodeLayout {
-            len: len as u32,
-            obs_dim: spec.obs_dim as u32,
-            goal_dim: spec.goal_dim as u32,
-            act_dim: spec.act_dim as u32,
-        };
+                Behaviour::Policy {
+                    policy: &mut local.policy,
+                    deterministic: config.actor.deterministic,
+                }
+            };
+        let random = matches!(behaviour, Behaviour::Random);
+        let ep = run_training_episode(env.as_mut(), &task, behaviour, &mut rng)?;
+        let layout = ep.layout(&spec);
+        let len = layout.len as usize;
         // iceoryx2 reports how many subscribers took the sample: 0 means the replay server did
         // not (not connected yet, gone, or its used-chunk list full: iceoryx2 issue #1511,
         // measured here with a fast publisher). Resend until it does: an episode is never
@@ -293,11 +284,11 @@ fn run(args: Args) -> Result<()> {
                 .context("loaning an episode sample")?
                 .write_from_fn(|_| 0.0);
             {
-                let v = layout.split_mut(sample.payload_mut())?;
-                v.observations.copy_from_slice(&ep.observations);
-                v.achieved_goals.copy_from_slice(&ep.achieved);
-                v.actions.copy_from_slice(&ep.actions);
-                v.desired_goal.copy_from_slice(&ep.goal);
+                let (v, ep) = (layout.split_mut(sample.payload_mut())?, ep.view());
+                v.observations.copy_from_slice(ep.observations);
+                v.achieved_goals.copy_from_slice(ep.achieved_goals);
+                v.actions.copy_from_slice(ep.actions);
+                v.desired_goal.copy_from_slice(ep.desired_goal);
             }
             let header = sample.user_header_mut();
             *header = MessageHeader::new(MessageKind::Episode, ctx.run.id(), actor_id, incarnation);
@@ -355,20 +346,6 @@ fn run(args: Args) -> Result<()> {
         "actor stopping"
     );
     Ok(())
-}
-
-/// A task of the training distribution, its start chosen by `actor.start`.
-fn training_task(env: &dyn GoalEnv, start: ActorStart, rng: &mut EnvRng) -> envs::Task {
-    match start {
-        ActorStart::Training => env.sample_task(rng),
-        ActorStart::HardTest => {
-            let start = env.sample_hard_task(rng).start;
-            envs::Task {
-                start,
-                ..env.sample_task(rng)
-            }
-        }
-    }
 }
 
 /// Deterministic-policy episodes on the hard test configuration and on training tasks

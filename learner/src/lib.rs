@@ -92,44 +92,6 @@ impl Agent {
     }
 }
 
-/// Writes a ChaCha generator's exact position as metadata `<prefix>.seed/.stream/.word_pos`.
-pub(crate) fn export_rng(rng: &rand_chacha::ChaCha8Rng, prefix: &str, out: &mut Tensors) {
-    let seed: String = rng.get_seed().iter().map(|b| format!("{b:02x}")).collect();
-    out.metadata.insert(format!("{prefix}.seed"), seed);
-    out.metadata
-        .insert(format!("{prefix}.stream"), rng.get_stream().to_string());
-    out.metadata
-        .insert(format!("{prefix}.word_pos"), rng.get_word_pos().to_string());
-}
-
-/// The generator [`export_rng`] wrote, at the same position.
-pub(crate) fn import_rng(
-    prefix: &str,
-    t: &Tensors,
-) -> Result<rand_chacha::ChaCha8Rng, nets::CheckpointError> {
-    use rand::SeedableRng;
-    let field = |name: &str| {
-        let key = format!("{prefix}.{name}");
-        t.metadata
-            .get(&key)
-            .cloned()
-            .ok_or(nets::CheckpointError::Missing(key))
-    };
-    let bad = |what: &str| nets::CheckpointError::Invalid(format!("`{prefix}.{what}`"));
-    let hex = field("seed")?;
-    if hex.len() != 64 || !hex.is_ascii() {
-        return Err(bad("seed"));
-    }
-    let mut seed = [0u8; 32];
-    for (i, b) in seed.iter_mut().enumerate() {
-        *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|_| bad("seed"))?;
-    }
-    let mut rng = rand_chacha::ChaCha8Rng::from_seed(seed);
-    rng.set_stream(field("stream")?.parse().map_err(|_| bad("stream"))?);
-    rng.set_word_pos(field("word_pos")?.parse().map_err(|_| bad("word_pos"))?);
-    Ok(rng)
-}
-
 /// Scalars of one update, for logging (NaN where an algorithm has no such quantity).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Metrics {

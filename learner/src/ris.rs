@@ -745,7 +745,7 @@ impl Ris {
         self.high.export("high_policy", out);
         self.high_opt.export("high_policy.adam", out);
         self.critic.export(out);
-        crate::export_rng(&self.rng, "rng", out);
+        out.insert_rng("rng", &self.rng);
     }
 
     pub fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
@@ -755,7 +755,7 @@ impl Ris {
         self.high.import("high_policy", tensors)?;
         self.high_opt.import("high_policy.adam", tensors)?;
         self.critic.import(tensors)?;
-        self.rng = crate::import_rng("rng", tensors)?;
+        self.rng = tensors.rng("rng")?;
         Ok(())
     }
 

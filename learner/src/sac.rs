@@ -205,7 +205,7 @@ impl Sac {
         self.critic.export(out);
         out.insert_scalar("log_alpha", self.log_alpha);
         self.alpha_opt.export("log_alpha.adam", out);
-        crate::export_rng(&self.rng, "rng", out);
+        out.insert_rng("rng", &self.rng);
     }
 
     pub fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
@@ -214,7 +214,7 @@ impl Sac {
         self.critic.import(tensors)?;
         self.log_alpha = tensors.scalar("log_alpha")?;
         self.alpha_opt.import("log_alpha.adam", tensors)?;
-        self.rng = crate::import_rng("rng", tensors)?;
+        self.rng = tensors.rng("rng")?;
         Ok(())
     }
 }

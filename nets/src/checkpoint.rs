@@ -90,6 +90,69 @@ impl Tensors {
         self.map.keys().map(|k| k.as_str())
     }
 
+    /// Every tensor as (name, shape, data), in name order.
+    pub fn iter(&self) -> impl Iterator<Item = (&str, &[usize], &[f32])> {
+        (self.map.iter()).map(|(n, (shape, data))| (n.as_str(), shape.as_slice(), data.as_slice()))
+    }
+
+    /// Adds every tensor and metadata entry of `part` under `<prefix>.`, so that several
+    /// components' exports share one file without name clashes ([`Self::part`] undoes it).
+    pub fn insert_part(&mut self, prefix: &str, part: Tensors) {
+        for (name, entry) in part.map {
+            self.map.insert(format!("{prefix}.{name}"), entry);
+        }
+        for (key, value) in part.metadata {
+            self.metadata.insert(format!("{prefix}.{key}"), value);
+        }
+    }
+
+    /// What [`Self::insert_part`] stored under `prefix`, with the prefix removed.
+    pub fn part(&self, prefix: &str) -> Tensors {
+        let strip = |name: &str| {
+            name.strip_prefix(prefix)?
+                .strip_prefix('.')
+                .map(str::to_string)
+        };
+        Tensors {
+            map: (self.map.iter())
+                .filter_map(|(n, entry)| Some((strip(n)?, entry.clone())))
+                .collect(),
+            metadata: (self.metadata.iter())
+                .filter_map(|(k, v)| Some((strip(k)?, v.clone())))
+                .collect(),
+        }
+    }
+
+    /// Records a ChaCha generator's exact position as metadata `<key>.seed/.stream/.word_pos`.
+    pub fn insert_rng(&mut self, key: &str, rng: &rand_chacha::ChaCha8Rng) {
+        let seed: String = rng.get_seed().iter().map(|b| format!("{b:02x}")).collect();
+        self.metadata.insert(format!("{key}.seed"), seed);
+        (self.metadata).insert(format!("{key}.stream"), rng.get_stream().to_string());
+        (self.metadata).insert(format!("{key}.word_pos"), rng.get_word_pos().to_string());
+    }
+
+    /// The generator [`Self::insert_rng`] recorded, at the same position.
+    pub fn rng(&self, key: &str) -> Result<rand_chacha::ChaCha8Rng, CheckpointError> {
+        use rand::SeedableRng;
+        let field = |name: &str| {
+            let full = format!("{key}.{name}");
+            (self.metadata.get(&full).cloned()).ok_or(CheckpointError::Missing(full))
+        };
+        let bad = |what: &str| CheckpointError::Invalid(format!("`{key}.{what}`"));
+        let hex = field("seed")?;
+        if hex.len() != 64 || !hex.is_ascii() {
+            return Err(bad("seed"));
+        }
+        let mut seed = [0u8; 32];
+        for (i, b) in seed.iter_mut().enumerate() {
+            *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|_| bad("seed"))?;
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::from_seed(seed);
+        rng.set_stream(field("stream")?.parse().map_err(|_| bad("stream"))?);
+        rng.set_word_pos(field("word_pos")?.parse().map_err(|_| bad("word_pos"))?);
+        Ok(rng)
+    }
+
     /// CRC-32 over every tensor (name, shape, data) and every metadata entry but the
     /// checksum itself, in name order: independent of the file's byte layout.
     fn content_checksum(&self) -> u32 {
@@ -239,6 +302,35 @@ mod tests {
         assert_eq!(back.scalar("log_alpha").unwrap(), -1.5);
         assert_eq!(back.metadata["updates"], "123456789");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn parts_and_generators_round_trip() {
+        use rand::{RngCore, SeedableRng};
+        let mut rng = rng();
+        let mut policy = Tensors::default();
+        Mlp::new(&[3, 4, 2], &mut rng).export("policy", &mut policy);
+        policy.metadata.insert("updates".into(), "7".into());
+        let mut generator = rand_chacha::ChaCha8Rng::seed_from_u64(99);
+        generator.set_stream(5);
+        generator.next_u64();
+        policy.insert_rng("rng", &generator);
+        let mut whole = Tensors::default();
+        whole.insert_part("learner", policy.clone());
+        whole.insert_part("learner_extra", Tensors::default());
+        whole.insert_scalar("learner", 1.0); // a name equal to the prefix is not part of it
+        let back = Tensors::from_bytes(&whole.to_bytes(), "x").unwrap();
+        assert_eq!(back.part("learner"), policy);
+        assert!(back.part("nothing").names().next().is_none());
+        let mut restored = back.part("learner").rng("rng").unwrap();
+        assert_eq!(restored.next_u64(), generator.next_u64());
+        assert!(matches!(
+            back.rng("rng"),
+            Err(CheckpointError::Missing(key)) if key == "rng.seed"
+        ));
+        let mut bad = policy.clone();
+        bad.metadata.insert("rng.word_pos".into(), "x".into());
+        assert!(matches!(bad.rng("rng"), Err(CheckpointError::Invalid(_))));
     }
 
     #[test]

@@ -20,7 +20,7 @@ pub fn bin_dir() -> PathBuf {
         .and_then(Path::parent)
         .expect("target/<profile>/deps layout")
         .to_path_buf();
-    for bin in ["replay-server", "learner", "actor", "cluster"] {
+    for bin in ["replay-server", "learner", "actor", "cluster", "lockstep"] {
         assert!(
             dir.join(bin).exists(),
             "{} is missing: build the role binaries first (cargo build --release --bins)",
