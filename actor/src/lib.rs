@@ -122,3 +122,67 @@ pub fn run_episode(
         .distance(env.achieved_goal(), env.desired_goal());
     Ok(ep)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn env() -> Box<dyn GoalEnv> {
+        envs::make(&protocol::config::EnvConfig::default()).unwrap()
+    }
+
+    #[test]
+    fn training_episodes_are_reproducible_and_random_actions_stay_in_range() {
+        let mut env = env();
+        let spec = env.spec();
+        let mut rng = EnvRng::seed_from_u64(3);
+        let task = training_task(env.as_ref(), ActorStart::Training, &mut rng);
+        let mut again = rng.clone();
+        let a = run_training_episode(env.as_mut(), &task, Behaviour::Random, &mut rng).unwrap();
+        let b = run_training_episode(env.as_mut(), &task, Behaviour::Random, &mut again).unwrap();
+        assert_eq!(a.actions, b.actions);
+        assert_eq!(a.observations, b.observations);
+        assert!(a.actions.iter().all(|x| (-1.0..=1.0).contains(x)));
+        // One draw per episode, whatever its length: both generators are at the same place.
+        assert_eq!(rng.get_word_pos(), again.get_word_pos());
+        let layout = a.layout(&spec);
+        assert_eq!(layout.len as usize * spec.act_dim, a.actions.len());
+        let payload_len = a.observations.len() + a.achieved.len() + a.actions.len() + a.goal.len();
+        assert_eq!(layout.payload_len(), payload_len);
+        assert_eq!(a.view().desired_goal, task.goal.as_slice());
+    }
+
+    #[test]
+    fn a_policy_episode_depends_on_the_generator_unless_deterministic() {
+        let mut env = env();
+        let spec = env.spec();
+        let mut policy = Policy::new(
+            spec.obs_dim,
+            spec.goal_dim,
+            spec.act_dim,
+            &[16],
+            &mut EnvRng::seed_from_u64(1),
+        );
+        let task = training_task(
+            env.as_ref(),
+            ActorStart::HardTest,
+            &mut EnvRng::seed_from_u64(2),
+        );
+        let mut run = |seed: u64, deterministic: bool| {
+            let behaviour = Behaviour::Policy {
+                policy: &mut policy,
+                deterministic,
+            };
+            run_training_episode(
+                env.as_mut(),
+                &task,
+                behaviour,
+                &mut EnvRng::seed_from_u64(seed),
+            )
+            .unwrap()
+            .actions
+        };
+        assert_ne!(run(1, false), run(2, false));
+        assert_eq!(run(1, true), run(2, true));
+    }
+}
