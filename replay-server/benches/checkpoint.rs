@@ -1,5 +1,6 @@
-//! How long a replay checkpoint blocks the server's loop: export, serialise with checksum,
-//! write, fsync and rename, at 1e5 and 1e6 stored transitions (point-maze shapes).
+//! What a replay checkpoint costs: the copy of the state (the only part the server's loop
+//! waits for) and the whole write (serialise with checksum, write, fsync, rename; on a
+//! writer thread in the server), at 1e5 and 1e6 stored transitions (point-maze shapes).
 //!   cargo bench -p replay-server --bench checkpoint
 
 use envs::GoalReward;

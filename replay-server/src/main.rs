@@ -82,7 +82,7 @@ fn run(args: Args) -> Result<()> {
         rc.min_size_to_sample,
         rc.error_buffer,
     );
-    let checkpoints = Checkpoints::new(&ctx.run_path);
+    let mut checkpoints = Checkpoints::new(&ctx.run_path);
     let restored = if args.resume {
         checkpoints.newest_intact()
     } else {
@@ -399,15 +399,17 @@ fn run(args: Args) -> Result<()> {
             }
         }
         let every = rc.checkpoint_every_s;
-        if every > 0.0 && last_checkpoint.elapsed().as_secs_f32() >= every {
-            checkpoints.save(&buffer, &limiter, skew.as_ref())?;
+        if every > 0.0 && last_checkpoint.elapsed().as_secs_f32() >= every && checkpoints.idle()? {
+            checkpoints.start(&buffer, &limiter, skew.as_ref())?;
             last_checkpoint = Instant::now();
         }
         if !busy {
             std::thread::sleep(Duration::from_micros(100));
         }
     }
-    checkpoints.save(&buffer, &limiter, skew.as_ref())?;
+    checkpoints.finish()?;
+    checkpoints.start(&buffer, &limiter, skew.as_ref())?;
+    checkpoints.finish()?;
     // Resources of processes that died since the last round would outlive the run otherwise.
     let cleaned = transport.cleanup_dead_nodes();
     info!(
@@ -453,10 +455,13 @@ impl LagSummary {
 
 /// The replay server's checkpoints: `replay.safetensors` and the generation before it,
 /// `replay.prev.safetensors`, each written whole (temporary file, fsync, rename) with a
-/// content checksum (`nets::Tensors`).
+/// content checksum (`nets::Tensors`). The loop waits only while the state is copied;
+/// serialising, writing, fsync and the renames run on a writer thread, one write at a time.
 struct Checkpoints {
     current: std::path::PathBuf,
     previous: std::path::PathBuf,
+    /// The write in progress, if any.
+    writing: Option<std::thread::JoinHandle<Result<()>>>,
 }
 
 impl Checkpoints {
@@ -464,16 +469,38 @@ impl Checkpoints {
         Self {
             current: run_path.join("replay.safetensors"),
             previous: run_path.join("replay.prev.safetensors"),
+            writing: None,
         }
     }
 
-    /// Writes a checkpoint; the loop waits meanwhile (logged: `checkpoint_ms`).
-    fn save(
-        &self,
+    /// Whether no write is in progress; a finished write's error is returned here.
+    fn idle(&mut self) -> Result<bool> {
+        if self.writing.as_ref().is_some_and(|w| !w.is_finished()) {
+            return Ok(false);
+        }
+        self.finish()?;
+        Ok(true)
+    }
+
+    /// Waits for the write in progress, if any, and returns its outcome.
+    fn finish(&mut self) -> Result<()> {
+        match self.writing.take() {
+            Some(w) => w
+                .join()
+                .map_err(|_| anyhow::anyhow!("the replay checkpoint writer panicked"))?,
+            None => Ok(()),
+        }
+    }
+
+    /// Copies the state (the loop waits for this, logged as `copy_ms`) and hands the copy to
+    /// a writer thread (`write_ms`). Call only when [`Self::idle`].
+    fn start(
+        &mut self,
         buffer: &EpisodeBuffer,
         limiter: &RateLimiter,
         skew: Option<&SkewFit>,
     ) -> Result<()> {
+        debug_assert!(self.writing.is_none(), "one checkpoint write at a time");
         let started = Instant::now();
         let mut t = nets::Tensors::default();
         buffer.export(&mut t);
@@ -485,17 +512,25 @@ impl Checkpoints {
             .insert("limiter_inserts".into(), inserts.to_string());
         t.metadata
             .insert("limiter_samples".into(), samples.to_string());
-        if self.current.exists() {
-            std::fs::rename(&self.current, &self.previous)
-                .context("keeping the previous replay checkpoint")?;
-        }
-        t.save(&self.current)
-            .context("writing the replay checkpoint")?;
-        info!(
-            stored = buffer.len(),
-            checkpoint_ms = started.elapsed().as_secs_f32() * 1e3,
-            "replay checkpoint written"
-        );
+        let copy_ms = started.elapsed().as_secs_f32() * 1e3;
+        let (current, previous, stored) =
+            (self.current.clone(), self.previous.clone(), buffer.len());
+        let write = move || -> Result<()> {
+            let started = Instant::now();
+            if current.exists() {
+                std::fs::rename(&current, &previous)
+                    .context("keeping the previous replay checkpoint")?;
+            }
+            t.save(&current).context("writing the replay checkpoint")?;
+            let write_ms = started.elapsed().as_secs_f32() * 1e3;
+            info!(stored, copy_ms, write_ms, "replay checkpoint written");
+            Ok(())
+        };
+        let writer = std::thread::Builder::new()
+            .name("replay-checkpoint".into())
+            .spawn(write)
+            .context("starting the checkpoint writer thread")?;
+        self.writing = Some(writer);
         Ok(())
     }
 
