@@ -70,8 +70,10 @@ fn malformed_episodes_are_rejected_counted_and_never_stored() {
         let sample = publisher.loan_slice_uninit(payload.len()).unwrap();
         let mut sample = sample.write_from_slice(&payload);
         *sample.user_header_mut() = header;
-        // Paced like a fast actor. Measured: an unpaced burst of 2000 lost hundreds of the
-        // messages send() reported delivered (an open question, noted in the issue tracker).
+        // Paced like a fast actor: unpaced, most sends of a burst reach nobody (send() = 0,
+        // iceoryx2's used-chunk list full, #1511; actors resend those). Measured unpaced, 6
+        // bursts of 2000: 0-1996 reported delivered, and every one of them (5163 in all)
+        // was received and rejected; none that send() counted was lost.
         std::thread::sleep(Duration::from_micros(300));
         sample.send().unwrap() > 0
     };
