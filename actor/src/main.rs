@@ -284,11 +284,11 @@ fn run(args: Args) -> Result<()> {
                 .context("loaning an episode sample")?
                 .write_from_fn(|_| 0.0);
             {
-                let (v, ep) = (layout.split_mut(sample.payload_mut())?, ep.view());
-                v.observations.copy_from_slice(ep.observations);
-                v.achieved_goals.copy_from_slice(ep.achieved_goals);
-                v.actions.copy_from_slice(ep.actions);
-                v.desired_goal.copy_from_slice(ep.desired_goal);
+                let v = layout.split_mut(sample.payload_mut())?;
+                v.observations.copy_from_slice(&ep.observations);
+                v.achieved_goals.copy_from_slice(&ep.achieved);
+                v.actions.copy_from_slice(&ep.actions);
+                v.desired_goal.copy_from_slice(&ep.goal);
             }
             let header = sample.user_header_mut();
             *header = MessageHeader::new(MessageKind::Episode, ctx.run.id(), actor_id, incarnation);

@@ -106,6 +106,16 @@ fn run(args: Args) -> Result<()> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(ctx.config.run.seed ^ 0x5245_504c);
     // Skew-Fit draws from its own generator, so that batches do not depend on its schedule.
     let mut skew_rng = rand_chacha::ChaCha8Rng::seed_from_u64(ctx.config.run.seed ^ 0x534b_4557);
+    // A resumed server continues both generators where its checkpoint left them (a checkpoint
+    // without them, from an older version, leaves them seeded from run.seed).
+    if let Some(t) = restored.as_ref() {
+        for (key, generator) in [(BATCH_RNG, &mut rng), (SKEW_RNG, &mut skew_rng)] {
+            match t.rng(key) {
+                Ok(restored) => *generator = restored,
+                Err(e) => warn!("replay checkpoint: {e}; the generator starts from run.seed"),
+            }
+        }
+    }
     let sf = &ctx.config.skew_fit;
     let goal_bounds = env.goal_bounds();
     let mut skew = sf
@@ -400,7 +410,8 @@ fn run(args: Args) -> Result<()> {
         }
         let every = rc.checkpoint_every_s;
         if every > 0.0 && last_checkpoint.elapsed().as_secs_f32() >= every && checkpoints.idle()? {
-            checkpoints.start(&buffer, &limiter, skew.as_ref())?;
+            let generators = [(BATCH_RNG, &rng), (SKEW_RNG, &skew_rng)];
+            checkpoints.start(&buffer, &limiter, skew.as_ref(), generators)?;
             last_checkpoint = Instant::now();
         }
         if !busy {
@@ -408,7 +419,8 @@ fn run(args: Args) -> Result<()> {
         }
     }
     checkpoints.finish()?;
-    checkpoints.start(&buffer, &limiter, skew.as_ref())?;
+    let generators = [(BATCH_RNG, &rng), (SKEW_RNG, &skew_rng)];
+    checkpoints.start(&buffer, &limiter, skew.as_ref(), generators)?;
     checkpoints.finish()?;
     // Resources of processes that died since the last round would outlive the run otherwise.
     let cleaned = transport.cleanup_dead_nodes();
@@ -452,6 +464,10 @@ impl LagSummary {
         }
     }
 }
+
+/// Checkpoint keys of the batch sampler's and Skew-Fit's generators.
+const BATCH_RNG: &str = "rng.batches";
+const SKEW_RNG: &str = "rng.skew_fit";
 
 /// The replay server's checkpoints: `replay.safetensors` and the generation before it,
 /// `replay.prev.safetensors`, each written whole (temporary file, fsync, rename) with a
@@ -499,6 +515,7 @@ impl Checkpoints {
         buffer: &EpisodeBuffer,
         limiter: &RateLimiter,
         skew: Option<&SkewFit>,
+        generators: [(&str, &rand_chacha::ChaCha8Rng); 2],
     ) -> Result<()> {
         debug_assert!(self.writing.is_none(), "one checkpoint write at a time");
         let started = Instant::now();
@@ -512,6 +529,9 @@ impl Checkpoints {
             .insert("limiter_inserts".into(), inserts.to_string());
         t.metadata
             .insert("limiter_samples".into(), samples.to_string());
+        for (key, generator) in generators {
+            t.insert_rng(key, generator);
+        }
         let copy_ms = started.elapsed().as_secs_f32() * 1e3;
         let (current, previous, stored) =
             (self.current.clone(), self.previous.clone(), buffer.len());

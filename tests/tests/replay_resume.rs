@@ -45,6 +45,11 @@ fn a_killed_replay_server_comes_back_with_its_data_and_the_run_goes_on() {
         replay_log.contains("resumed from the replay checkpoint"),
         "{replay_log}"
     );
+    // Its batch sampler and Skew-Fit generators continue from the checkpoint too.
+    assert!(
+        !replay_log.contains("the generator starts from run.seed"),
+        "{replay_log}"
+    );
     drop(obs);
     run.signal("cluster", libc::SIGINT);
     assert_eq!(run.wait("cluster", WAIT), Some(0), "{}", run.log("cluster"));
