@@ -112,13 +112,34 @@ fn spawn(bin_dir: &Path, recipe: &Recipe, restart: bool, log_dir: &Path) -> Resu
     } else {
         &[]
     };
-    let child = Command::new(&exe)
+    let mut command = Command::new(&exe);
+    command
         .args(&recipe.args)
         .args(extra)
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
         .stderr(log)
-        .kill_on_drop(true)
+        .kill_on_drop(true);
+    // A launcher that is killed (SIGKILL, OOM) cannot stop its roles; the kernel tells each
+    // of them with a SIGTERM instead, and they stop as on Ctrl-C (the learner and the
+    // replay server write their checkpoints). The runtime is single-threaded, so the thread
+    // that spawns (whose exit the signal follows) is the launcher's main thread.
+    let launcher = std::process::id() as libc::pid_t;
+    // SAFETY: between fork and exec the closure calls only prctl and getppid, both
+    // async-signal-safe, and allocates nothing.
+    unsafe {
+        command.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The launcher may have died before the line above took effect.
+            if libc::getppid() != launcher {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+    let child = command
         .spawn()
         .with_context(|| format!("starting {}", exe.display()))?;
     info!(role = name, pid = child.id(), restart, "started");

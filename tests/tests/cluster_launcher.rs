@@ -1,9 +1,12 @@
 //! The launcher end to end: a small budget trains, evaluates, writes metrics, a checkpoint
 //! PyTorch-compatible names, and stops every process cleanly; bad configs and flags fail
-//! with errors that name the problem.
+//! with errors that name the problem; a SIGKILLed launcher's roles stop cleanly on their own.
 
 use std::process::Command;
-use tests::{bin_dir, test_config, TestRun};
+use std::time::Duration;
+use tests::{bin_dir, test_config, Observer, TestRun};
+
+const WAIT: Duration = Duration::from_secs(90);
 
 #[test]
 fn launcher_trains_to_its_budget_and_cleans_up() {
@@ -227,4 +230,44 @@ fn a_role_past_its_restart_limit_stops_the_run_with_an_error() {
     assert!(log.contains("restart_limit"), "{log}");
     let left = run.leftover_files();
     assert!(left.is_empty(), "files left behind: {left:?}");
+}
+
+#[test]
+fn a_killed_launcher_takes_its_roles_down_cleanly() {
+    let mut run = TestRun::new("orphans", &test_config(1_000_000_000));
+    run.start("cluster", "cluster", &[]);
+    let mut obs = Observer::new(&run.name);
+    obs.wait_for("the learner to train", WAIT, |_, l| l.updates > 0);
+    let log = run.log("cluster");
+    let roles = ["replay-server", "learner", "actor-1", "eval"];
+    let pids: Vec<i32> = roles
+        .iter()
+        .map(|r| tests::role_pid(&log, r).unwrap_or_else(|| panic!("no pid for {r}:\n{log}")))
+        .collect();
+    run.signal("cluster", libc::SIGKILL);
+    assert_eq!(run.wait("cluster", Duration::from_secs(10)), None);
+    // SAFETY: signal 0 only checks that the process exists.
+    let alive = || -> Vec<i32> {
+        (pids.iter().copied())
+            .filter(|&p| unsafe { libc::kill(p, 0) } == 0)
+            .collect()
+    };
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while !alive().is_empty() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "roles {:?} outlived their launcher",
+            alive()
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // They stopped as on Ctrl-C, not by a kill: the learner wrote its final checkpoint.
+    let logs = run.dir.join(run.name.as_str()).join("logs");
+    let learner = std::fs::read_to_string(logs.join("learner.log")).unwrap();
+    assert!(
+        learner.contains("learner stopping; checkpoint written"),
+        "{learner}"
+    );
+    let left = run.leftover_files();
+    println!("files left by the roles of a killed launcher: {left:?}");
 }
