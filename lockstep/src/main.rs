@@ -29,7 +29,7 @@ use rand_chacha::ChaCha8Rng;
 use replay::{EpisodeBuffer, RateLimiter};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-use tracing::info;
+use tracing::{debug, info};
 
 #[derive(Parser)]
 #[command(about = "Single-actor synchronous training run, resumable bit for bit")]
@@ -93,7 +93,7 @@ fn run(args: Args) -> Result<()> {
         state.episode(config, &mut window)?;
         if state.episodes.is_multiple_of(args.checkpoint_every) {
             state.save(&path, config)?;
-            info!(
+            debug!(
                 episodes = state.episodes,
                 updates = state.updates,
                 "checkpoint written"
