@@ -38,8 +38,11 @@ fn checkpoint(run: &TestRun) -> std::path::PathBuf {
     run.dir.join(run.name.as_str()).join("lockstep.safetensors")
 }
 
-fn modified(path: &Path) -> Option<std::time::SystemTime> {
-    std::fs::metadata(path).and_then(|m| m.modified()).ok()
+/// The checkpoint file's inode: every checkpoint is a new file renamed into place, so it
+/// changes with each one (unlike a timestamp, whatever the file system's resolution).
+fn generation(path: &Path) -> Option<u64> {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata(path).map(|m| m.ino()).ok()
 }
 
 /// Asserts two checkpoints hold the same tensors (compared as bits) and metadata.
@@ -67,7 +70,7 @@ fn assert_same_bits(a: &Tensors, b: &Tensors) {
 /// more checkpoints; asserts it was still running (the kill interrupted it).
 fn kill_mid_run(run: &mut TestRun, label: &str, after: u32, jitter: Duration) {
     let path = checkpoint(run);
-    let (mut seen, mut last) = (0, modified(&path));
+    let (mut seen, mut last) = (0, generation(&path));
     let deadline = Instant::now() + WAIT;
     while seen < after {
         assert!(
@@ -76,7 +79,7 @@ fn kill_mid_run(run: &mut TestRun, label: &str, after: u32, jitter: Duration) {
             run.log(label)
         );
         std::thread::sleep(Duration::from_millis(2));
-        let now = modified(&path);
+        let now = generation(&path);
         if now.is_some() && now != last {
             (seen, last) = (seen + 1, now);
         }
