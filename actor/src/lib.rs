@@ -20,12 +20,7 @@ pub struct Episode {
 impl Episode {
     /// The episode's shape, as its message header states it.
     pub fn layout(&self, spec: &EnvSpec) -> EpisodeLayout {
-        EpisodeLayout {
-            len: (self.actions.len() / spec.act_dim) as u32,
-            obs_dim: spec.obs_dim as u32,
-            goal_dim: spec.goal_dim as u32,
-            act_dim: spec.act_dim as u32,
-        }
+        spec.episode_layout((self.actions.len() / spec.act_dim) as u32)
     }
 
     /// The episode as the replay server stores it.

@@ -10,7 +10,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use envs::{EnvRng, GoalEnv};
 use nets::Policy;
-use protocol::layout::{EpisodeLayout, GoalPoolLayout};
+use protocol::layout::GoalPoolLayout;
 use protocol::message::{
     ControlMessage, EvalReport, MessageHeader, MessageKind, FLAG_SKEW_FIT_GOAL,
 };
@@ -214,13 +214,8 @@ fn run(args: Args) -> Result<()> {
 
     let episodes = transport.f32_publisher(
         Channel::Episodes,
-        EpisodeLayout {
-            len: spec.max_episode_steps as u32,
-            obs_dim: spec.obs_dim as u32,
-            goal_dim: spec.goal_dim as u32,
-            act_dim: spec.act_dim as u32,
-        }
-        .payload_len(),
+        spec.episode_layout(spec.max_episode_steps as u32)
+            .payload_len(),
         2,
     )?;
     // Skew-Fit's goals, when it runs; the environment's goal sampler until the first pool.

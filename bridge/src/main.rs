@@ -13,7 +13,6 @@ mod stats;
 
 use anyhow::{anyhow, Context as _, Result};
 use clap::Parser;
-use protocol::layout::EpisodeLayout;
 use protocol::role::{shutdown_flag, stopping, CsvWriter, RoleArgs};
 use protocol::transport::{Channel, Transport};
 use routes::{inbound, outbound, Context, Delivery};
@@ -141,12 +140,7 @@ fn run(args: Args) -> Result<()> {
         bridge: role.config.bridge.clone(),
         expected: routes::Expected {
             run_id: role.run.id(),
-            episode: EpisodeLayout {
-                len: 0,
-                obs_dim: spec.obs_dim as u32,
-                goal_dim: spec.goal_dim as u32,
-                act_dim: spec.act_dim as u32,
-            },
+            episode: spec.episode_layout(0),
             max_episode_len: spec.max_episode_steps as u32,
         },
         name: format!("bridge-{name}"),

@@ -42,6 +42,33 @@ pub struct EnvSpec {
     pub max_episode_steps: usize,
 }
 
+impl EnvSpec {
+    /// The payload layout of an episode of `len` transitions (0: the dimensions alone).
+    pub fn episode_layout(&self, len: u32) -> protocol::layout::EpisodeLayout {
+        protocol::layout::EpisodeLayout {
+            len,
+            obs_dim: self.obs_dim as u32,
+            goal_dim: self.goal_dim as u32,
+            act_dim: self.act_dim as u32,
+        }
+    }
+
+    /// The layout of the run's training batches: `learner.batch_size` transitions, plus
+    /// that many subgoal candidates for RIS.
+    pub fn batch_layout(
+        &self,
+        config: &protocol::ExperimentConfig,
+    ) -> protocol::layout::BatchLayout {
+        protocol::layout::BatchLayout {
+            batch: config.learner.batch_size,
+            obs_dim: self.obs_dim as u32,
+            goal_dim: self.goal_dim as u32,
+            act_dim: self.act_dim as u32,
+            subgoals: config.subgoal_candidates(),
+        }
+    }
+}
+
 /// Reward and success of goal reaching, evaluated on batches of (achieved, desired) rows.
 ///
 /// Variant implemented (RIS, ALGORITHMS.md §2): success when each of the first `points` xy

@@ -76,13 +76,7 @@ fn run(args: Args) -> Result<()> {
     let spec = envs::make(&config.env)
         .context("building the environment")?
         .spec();
-    let layout = BatchLayout {
-        batch: config.learner.batch_size,
-        obs_dim: spec.obs_dim as u32,
-        goal_dim: spec.goal_dim as u32,
-        act_dim: spec.act_dim as u32,
-        subgoals: config.subgoal_candidates(),
-    };
+    let layout = spec.batch_layout(config);
     // Workspaces read the thread count when they are made, in the first update.
     nets::parallel::set_threads(config.learner.threads as usize);
     let mut agent = Agent::from_config(config, spec.obs_dim, spec.goal_dim, spec.act_dim)

@@ -22,7 +22,7 @@ use learner::{Agent, MetricsWindow};
 use nets::checkpoint::Tensors;
 use nets::Policy;
 use protocol::config::ExperimentConfig;
-use protocol::layout::{BatchLayout, EpisodeLayout};
+use protocol::layout::BatchLayout;
 use protocol::role::{init_logging, shutdown_flag, stopping, RoleArgs};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -173,23 +173,11 @@ impl State {
         let (o, g, a) = (spec.obs_dim, spec.goal_dim, spec.act_dim);
         let mut actor_policy = Policy::new(o, g, a, hidden, &mut init);
         actor_policy.load_flat(agent.policy_params())?;
-        let episode_dims = EpisodeLayout {
-            len: 0,
-            obs_dim: o as u32,
-            goal_dim: g as u32,
-            act_dim: a as u32,
-        };
-        let batch_layout = BatchLayout {
-            batch: config.learner.batch_size,
-            obs_dim: o as u32,
-            goal_dim: g as u32,
-            act_dim: a as u32,
-            subgoals: config.subgoal_candidates(),
-        };
+        let batch_layout = spec.batch_layout(config);
         let rc = &config.replay;
         let seed = config.run.seed;
         Ok(Self {
-            buffer: EpisodeBuffer::new(rc.capacity, episode_dims, env.goal_reward()),
+            buffer: EpisodeBuffer::new(rc.capacity, spec.episode_layout(0), env.goal_reward()),
             limiter: RateLimiter::new(
                 rc.samples_per_insert,
                 rc.min_size_to_sample,

@@ -5,7 +5,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use iceoryx2::port::ReceiveError;
 use protocol::config::ExperimentConfig;
-use protocol::layout::{BatchLayout, EpisodeLayout, GoalPoolLayout};
+use protocol::layout::{EpisodeLayout, GoalPoolLayout};
 use protocol::message::FLAG_SKEW_FIT_GOAL;
 use protocol::message::{ControlMessage, MessageHeader, MessageKind, ReplayStatus};
 use protocol::role::{init_logging, shutdown_flag, stopping, CsvWriter, RoleArgs};
@@ -63,19 +63,8 @@ fn run(args: Args) -> Result<()> {
     } = &ctx.config;
     let env = envs::make(&ctx.config.env).context("building the environment")?;
     let spec = env.spec();
-    let dims = EpisodeLayout {
-        len: 0,
-        obs_dim: spec.obs_dim as u32,
-        goal_dim: spec.goal_dim as u32,
-        act_dim: spec.act_dim as u32,
-    };
-    let batch_layout = BatchLayout {
-        batch: lc.batch_size,
-        obs_dim: dims.obs_dim,
-        goal_dim: dims.goal_dim,
-        act_dim: dims.act_dim,
-        subgoals: ctx.config.subgoal_candidates(),
-    };
+    let dims = spec.episode_layout(0);
+    let batch_layout = spec.batch_layout(&ctx.config);
     let mut buffer = EpisodeBuffer::new(rc.capacity, dims, env.goal_reward());
     let mut limiter = RateLimiter::new(
         rc.samples_per_insert,
