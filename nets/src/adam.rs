@@ -66,32 +66,23 @@ impl Adam {
         let bc2 = 1.0 - self.beta2.powi(t);
         let step_size = self.lr / bc1;
         let bc2_sqrt = bc2.sqrt();
-        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
-        for (((p, &g), m), v) in params
-            .iter_mut()
-            .zip(grads)
-            .zip(self.m.iter_mut())
-            .zip(self.v.iter_mut())
-        {
-            *m = flush_subnormal(b1 * *m + (1.0 - b1) * g);
-            *v = flush_subnormal(b2 * *v + (1.0 - b2) * g * g);
-            *p -= step_size * *m / (v.sqrt() / bc2_sqrt + eps);
-        }
+        crate::kernels::adam_update(
+            params,
+            grads,
+            &mut self.m,
+            &mut self.v,
+            (self.beta1, self.beta2, self.eps),
+            step_size,
+            bc2_sqrt,
+        );
     }
 }
 
-/// Moments of parameters whose gradients vanish decay into subnormal floats, which this
-/// CPU computes with slow microcode: measured on the Skew-Fit VAE, Adam then took 43% of a
-/// training step and the step ran 2x slower. Flushing them to 0 changes the update by less
-/// than 1e-38 relative to the moments (PyTorch keeps them; the difference is invisible).
-#[inline(always)]
-fn flush_subnormal(x: f32) -> f32 {
-    if x.abs() < f32::MIN_POSITIVE {
-        0.0
-    } else {
-        x
-    }
-}
+// Moments of parameters whose gradients vanish decay into subnormal floats, which this
+// CPU computes with slow microcode: measured on the Skew-Fit VAE, Adam then took 43% of a
+// training step and the step ran 2x slower. `kernels::adam_update` flushes them to 0, which
+// changes the update by less than 1e-38 relative to the moments (PyTorch keeps them; the
+// difference is invisible).
 
 #[cfg(test)]
 mod tests {

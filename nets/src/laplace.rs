@@ -6,7 +6,6 @@
 
 use nalgebra::DMatrix;
 use rand::Rng;
-use rand_distr::Exp1;
 
 pub const LOG_SCALE_MIN: f32 = -20.0;
 pub const LOG_SCALE_MAX: f32 = 2.0;
@@ -111,29 +110,26 @@ impl Laplace {
     }
 
     /// Writes `samples` draws per column into `out` (`dim x (samples * B)`, draw k of column j
-    /// at column `k * B + j`), by inverting the CDF of uniform noise.
+    /// at column `k * B + j`): x = loc + scale * n with n standard Laplace from 32 random
+    /// bits each ([`crate::kernels::standard_laplace`], vectorised: rand_distr's ziggurat
+    /// for Exp(1), one call per element, was 4.6% of a RIS update).
     pub fn sample_into(&self, samples: usize, rng: &mut impl Rng, out: &mut DMatrix<f32>) {
+        const CHUNK: usize = 1024;
         let b = self.batch();
         let d = self.dim;
         assert_eq!(out.shape(), (d, samples * b), "sample buffer shape");
-        // x = loc + scale * sign * e with e ~ Exp(1) (rand_distr's ziggurat: no logarithm
-        // on its fast path, which made this sampler 2% of a RIS update with the inverse
-        // CDF) and the sign from random bits drawn 32 at a time.
-        let (loc, scale) = (self.loc.as_slice(), self.scale.as_slice());
-        let (mut signs, mut left) = (0u32, 0u32);
-        for (c, col) in out.as_mut_slice().chunks_exact_mut(d).enumerate() {
-            let j = c % b;
-            for (i, o) in col.iter_mut().enumerate() {
-                if left == 0 {
-                    signs = rng.random();
-                    left = 32;
-                }
-                let e: f32 = rng.sample(Exp1);
-                let signed = if signs & 1 == 1 { e } else { -e };
-                (signs, left) = (signs >> 1, left - 1);
-                *o = loc[j * d + i] + scale[j * d + i] * signed;
-            }
+        let mut bits = [0u32; CHUNK];
+        for chunk in out.as_mut_slice().chunks_mut(CHUNK) {
+            let bits = &mut bits[..chunk.len()];
+            rng.fill(bits);
+            crate::kernels::standard_laplace(bits, chunk);
         }
+        crate::kernels::shift_and_scale_columns(
+            out.as_mut_slice(),
+            self.loc.as_slice(),
+            self.scale.as_slice(),
+            d,
+        );
     }
 }
 

@@ -15,6 +15,7 @@
 pub mod adam;
 pub mod checkpoint;
 pub mod gaussian;
+pub mod kernels;
 pub mod laplace;
 pub mod linalg;
 pub mod mlp;
@@ -37,9 +38,7 @@ pub fn polyak(target: &mut [f32], online: &[f32], tau: f32) {
         online.len(),
         "polyak: parameter counts differ"
     );
-    for (t, o) in target.iter_mut().zip(online) {
-        *t += tau * (o - *t);
-    }
+    kernels::polyak(target, online, tau);
 }
 
 #[cfg(test)]

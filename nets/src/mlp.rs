@@ -1,6 +1,7 @@
 //! Multi-layer perceptron: linear layers with ReLU between them, identity output.
 
 use crate::checkpoint::{CheckpointError, Tensors};
+use crate::kernels;
 use crate::linalg::{gemm, gemm_strided, Operand};
 use nalgebra::DMatrix;
 use rand::Rng;
@@ -362,28 +363,13 @@ impl Mlp {
                 let w = Operand::new(w, s.outputs, k);
                 gemm(1.0, w, Operand::new(x, k, n), 0.0, y, s.outputs, n);
                 if let (0, Some((_, product, first))) = (l, prefix) {
-                    let period = product.len() / s.outputs;
-                    for (j, col) in y.chunks_exact_mut(s.outputs).enumerate() {
-                        let p = (first + c0 + j) % period;
-                        let shared = &product[p * s.outputs..(p + 1) * s.outputs];
-                        for (v, q) in col.iter_mut().zip(shared) {
-                            *v += q;
-                        }
-                    }
+                    kernels::add_periodic_columns(y, product, s.outputs, first + c0);
                 }
                 let bias = &self.params[s.bias..s.bias + s.outputs];
                 if l < last {
-                    for col in y.chunks_exact_mut(s.outputs) {
-                        for (v, b) in col.iter_mut().zip(bias) {
-                            *v = (*v + b).max(0.0);
-                        }
-                    }
+                    kernels::add_bias_relu(y, bias);
                 } else {
-                    for col in y.chunks_exact_mut(s.outputs) {
-                        for (v, b) in col.iter_mut().zip(bias) {
-                            *v += b;
-                        }
-                    }
+                    kernels::add_bias(y, bias);
                 }
             }
         }
@@ -452,9 +438,7 @@ impl Mlp {
         }
         if let Some(g) = grads {
             for shard in &ws.shards {
-                for (a, d) in g.iter_mut().zip(&shard.grads) {
-                    *a += d;
-                }
+                kernels::add_assign(g, &shard.grads);
             }
         }
     }
@@ -503,12 +487,7 @@ impl Mlp {
                         s.outputs,
                         s.inputs,
                     );
-                    let db = &mut g[s.bias..s.bias + s.outputs];
-                    for col in dy.chunks_exact(s.outputs) {
-                        for (d, v) in db.iter_mut().zip(col) {
-                            *d += v;
-                        }
-                    }
+                    kernels::add_column_sums(&mut g[s.bias..s.bias + s.outputs], dy);
                 }
                 // dx = W^T dy.
                 let w = Operand::new(&self.params[s.weight..s.bias], s.outputs, s.inputs).t();
@@ -528,9 +507,7 @@ impl Mlp {
                 let dx = &mut delta_prev[..s.inputs * n];
                 gemm(1.0, w, Operand::new(dy, s.outputs, n), 0.0, dx, s.inputs, n);
                 // ReLU backward, branchless (a data-dependent branch here costs ~35%).
-                for (d, &hv) in dx.iter_mut().zip(x) {
-                    *d *= (hv > 0.0) as u8 as f32;
-                }
+                kernels::relu_backward(dx, x);
                 std::mem::swap(delta, delta_prev);
             }
         }

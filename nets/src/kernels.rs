@@ -1,0 +1,248 @@
+//! The elementwise loops of the training step, each compiled for AVX-512, AVX2 and the
+//! generic x86-64 target and chosen at run time by the CPU (`multiversion`): the default
+//! build targets SSE2, so without this every bias / ReLU pass, Adam step and Polyak
+//! average ran 4 lanes wide on a CPU with 16. Every function here is elementwise (or sums
+//! in a fixed order per element), so each version gives the same bits.
+
+use multiversion::multiversion;
+
+/// `y[:, j] = relu(y[:, j] + bias)` for every column j of the column-major `y`.
+#[multiversion(targets = "simd")]
+pub fn add_bias_relu(y: &mut [f32], bias: &[f32]) {
+    for col in y.chunks_exact_mut(bias.len()) {
+        for (v, b) in col.iter_mut().zip(bias) {
+            *v = (*v + b).max(0.0);
+        }
+    }
+}
+
+/// `y[:, j] += bias` for every column j of the column-major `y`.
+#[multiversion(targets = "simd")]
+pub fn add_bias(y: &mut [f32], bias: &[f32]) {
+    for col in y.chunks_exact_mut(bias.len()) {
+        for (v, b) in col.iter_mut().zip(bias) {
+            *v += b;
+        }
+    }
+}
+
+/// `y[:, j] += shared[:, (first + j) mod P]` with `shared` holding P columns of
+/// `y`'s height (a first-layer product shared by groups of columns).
+#[multiversion(targets = "simd")]
+pub fn add_periodic_columns(y: &mut [f32], shared: &[f32], rows: usize, first: usize) {
+    let period = shared.len() / rows;
+    for (j, col) in y.chunks_exact_mut(rows).enumerate() {
+        let p = (first + j) % period;
+        for (v, q) in col.iter_mut().zip(&shared[p * rows..(p + 1) * rows]) {
+            *v += q;
+        }
+    }
+}
+
+/// ReLU backward: `d *= (h > 0)` elementwise (branchless).
+#[multiversion(targets = "simd")]
+pub fn relu_backward(d: &mut [f32], h: &[f32]) {
+    for (d, &hv) in d.iter_mut().zip(h) {
+        *d *= (hv > 0.0) as u8 as f32;
+    }
+}
+
+/// `acc += sum_j x[:, j]` over the columns of the column-major `x` (a bias gradient),
+/// summed column after column.
+#[multiversion(targets = "simd")]
+pub fn add_column_sums(acc: &mut [f32], x: &[f32]) {
+    for col in x.chunks_exact(acc.len()) {
+        for (a, v) in acc.iter_mut().zip(col) {
+            *a += v;
+        }
+    }
+}
+
+/// `a += b` elementwise.
+#[multiversion(targets = "simd")]
+pub fn add_assign(a: &mut [f32], b: &[f32]) {
+    for (a, b) in a.iter_mut().zip(b) {
+        *a += b;
+    }
+}
+
+/// Polyak averaging: `target += tau * (online - target)`.
+#[multiversion(targets = "simd")]
+pub fn polyak(target: &mut [f32], online: &[f32], tau: f32) {
+    for (t, o) in target.iter_mut().zip(online) {
+        *t += tau * (o - *t);
+    }
+}
+
+/// The moments and parameters of one Adam step (see [`crate::Adam::step`]), with the
+/// moments flushed to 0 below the normal range (see `adam.rs`).
+#[allow(clippy::too_many_arguments)]
+#[multiversion(targets = "simd")]
+pub fn adam_update(
+    params: &mut [f32],
+    grads: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    (b1, b2, eps): (f32, f32, f32),
+    step_size: f32,
+    bc2_sqrt: f32,
+) {
+    let flush = |x: f32| if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x };
+    for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(m).zip(v) {
+        *m = flush(b1 * *m + (1.0 - b1) * g);
+        *v = flush(b2 * *v + (1.0 - b2) * g * g);
+        *p -= step_size * *m / (v.sqrt() / bc2_sqrt + eps);
+    }
+}
+
+/// Standard Laplace noise from 32 random bits each: bit 0 is the sign, bits 8..32 give
+/// u in (0, 1) (never 0), and the magnitude is -ln u ~ Exp(1).
+#[multiversion(targets = "simd")]
+pub fn standard_laplace(bits: &[u32], out: &mut [f32]) {
+    for (o, &r) in out.iter_mut().zip(bits) {
+        let u = ((r >> 8) as f32 + 0.5) * (1.0 / (1u32 << 24) as f32);
+        let e = -ln_unit(u);
+        *o = if r & 1 == 1 { e } else { -e };
+    }
+}
+
+/// `x[:, c] = loc[:, c mod B] + scale[:, c mod B] * x[:, c]` for the column-major `x` with
+/// `d` rows and `loc`, `scale` of B columns.
+#[multiversion(targets = "simd")]
+pub fn shift_and_scale_columns(x: &mut [f32], loc: &[f32], scale: &[f32], d: usize) {
+    let b = loc.len() / d;
+    for (c, col) in x.chunks_exact_mut(d).enumerate() {
+        let j = c % b;
+        let (l, s) = (&loc[j * d..(j + 1) * d], &scale[j * d..(j + 1) * d]);
+        for ((v, l), s) in col.iter_mut().zip(l).zip(s) {
+            *v = l + s * *v;
+        }
+    }
+}
+
+/// ln x for x in (0, 1], normal (no NaN / infinity / subnormal handling), written so that
+/// loops over it vectorise (libm's `logf` is a call per element): Cephes' `logf`, x = m 2^e
+/// with m in [sqrt(1/2), sqrt(2)) and a degree-9 polynomial in m - 1; within 2 ulp of
+/// `f32::ln` (tested).
+#[inline(always)]
+fn ln_unit(x: f32) -> f32 {
+    const SQRT_HALF: f32 = std::f32::consts::FRAC_1_SQRT_2;
+    let bits = x.to_bits();
+    // x = f 2^e with f in [0.5, 1).
+    let mut e = ((bits >> 23) & 0xff) as i32 - 126;
+    let f = f32::from_bits((bits & 0x007f_ffff) | 0x3f00_0000);
+    let m = if f < SQRT_HALF {
+        e -= 1;
+        f + f - 1.0
+    } else {
+        f - 1.0
+    };
+    let e = e as f32;
+    let z = m * m;
+    let mut p = 7.037_683_6e-2;
+    for c in [
+        -1.151_461e-1,
+        1.167_699_9e-1,
+        -1.242_014_1e-1,
+        1.424_932_3e-1,
+        -1.666_805_8e-1,
+        2.000_071_5e-1,
+        -2.499_999_4e-1,
+        3.333_333e-1,
+    ] {
+        p = p * m + c;
+    }
+    let mut y = p * m * z;
+    y += -2.121_944_4e-4 * e;
+    y += -0.5 * z;
+    m + y + 0.693_359_4 * e
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn random(n: usize, seed: u64) -> Vec<f32> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n).map(|_| rng.random_range(-2.0..2.0)).collect()
+    }
+
+    /// The dispatched (here AVX-512 or AVX2) versions give the bits of the plain loops.
+    #[test]
+    fn dispatched_kernels_match_scalar_loops_bit_for_bit() {
+        let (rows, cols) = (37, 11); // odd sizes: vector bodies and scalar tails both run
+        let bias = random(rows, 1);
+        let y0 = random(rows * cols, 2);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+
+        let mut y = y0.clone();
+        add_bias_relu(&mut y, &bias);
+        let want: Vec<f32> = (0..rows * cols)
+            .map(|i| (y0[i] + bias[i % rows]).max(0.0))
+            .collect();
+        assert_eq!(bits(&y), bits(&want), "add_bias_relu");
+
+        let mut sums = random(rows, 3);
+        let mut want = sums.clone();
+        add_column_sums(&mut sums, &y0);
+        for j in 0..cols {
+            for i in 0..rows {
+                want[i] += y0[j * rows + i];
+            }
+        }
+        assert_eq!(bits(&sums), bits(&want), "add_column_sums");
+
+        let n = 1001;
+        let (p0, g, m0, v0) = (random(n, 4), random(n, 5), random(n, 6), random(n, 7));
+        let v0: Vec<f32> = v0.iter().map(|x| x * x).collect();
+        let (mut p, mut m, mut v) = (p0.clone(), m0.clone(), v0.clone());
+        let h = (0.9, 0.999, 1e-8);
+        adam_update(&mut p, &g, &mut m, &mut v, h, 0.01, 0.3);
+        for i in 0..n {
+            let mi = h.0 * m0[i] + (1.0 - h.0) * g[i];
+            let vi = h.1 * v0[i] + (1.0 - h.1) * g[i] * g[i];
+            let pi = p0[i] - 0.01 * mi / (vi.sqrt() / 0.3 + h.2);
+            assert_eq!(
+                (p[i].to_bits(), m[i].to_bits(), v[i].to_bits()),
+                (pi.to_bits(), mi.to_bits(), vi.to_bits()),
+                "adam_update at {i}"
+            );
+        }
+    }
+
+    #[test]
+    fn ln_unit_is_within_two_ulp_of_std() {
+        // Every u the Laplace sampler can produce has the form (k + 0.5) 2^-24; check a
+        // dense sweep of them plus the extremes.
+        let mut worst = 0u32;
+        let ks = (0..1u32 << 24).step_by(97).chain([0, 1, (1 << 24) - 1]);
+        for k in ks {
+            let u = (k as f32 + 0.5) * (1.0 / (1u32 << 24) as f32);
+            let (got, want) = (ln_unit(u), u.ln());
+            let ulps = (got.to_bits() as i64 - want.to_bits() as i64).unsigned_abs() as u32;
+            worst = worst.max(ulps);
+        }
+        assert!(worst <= 2, "ln_unit off by {worst} ulp");
+        assert_eq!(ln_unit(1.0), 0.0);
+    }
+
+    #[test]
+    fn standard_laplace_has_the_laplace_moments() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let n = 400_000;
+        let bits: Vec<u32> = (0..n).map(|_| rng.random()).collect();
+        let mut x = vec![0.0; n];
+        standard_laplace(&bits, &mut x);
+        let mean = x.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
+        let abs = x.iter().map(|&v| v.abs() as f64).sum::<f64>() / n as f64;
+        let var = x.iter().map(|&v| (v as f64).powi(2)).sum::<f64>() / n as f64;
+        // Laplace(0, 1): mean 0, E|x| = 1, variance 2 (standard errors ~0.002 / 0.0016 / 0.01).
+        assert!(mean.abs() < 0.01, "mean {mean}");
+        assert!((abs - 1.0).abs() < 0.01, "E|x| {abs}");
+        assert!((var - 2.0).abs() < 0.05, "variance {var}");
+        let positive = x.iter().filter(|&&v| v > 0.0).count() as f64 / n as f64;
+        assert!((positive - 0.5).abs() < 0.005, "P(x > 0) = {positive}");
+    }
+}
