@@ -120,7 +120,19 @@ pub fn run<F: Fn(usize) + Sync>(tasks: usize, f: F) {
     }
     let mut helpers = match team().helpers.try_lock() {
         Ok(h) => h,
-        Err(TryLockError::WouldBlock) => return (0..tasks).for_each(f),
+        Err(TryLockError::WouldBlock) => {
+            // Every task still runs, and the first panic is re-raised after the last.
+            let mut first_panic = None;
+            for i in 0..tasks {
+                if let Err(p) = panic::catch_unwind(AssertUnwindSafe(|| f(i))) {
+                    first_panic.get_or_insert(p);
+                }
+            }
+            if let Some(p) = first_panic {
+                panic::resume_unwind(p);
+            }
+            return;
+        }
         Err(TryLockError::Poisoned(e)) => e.into_inner(),
     };
     while helpers.len() < tasks - 1 {
