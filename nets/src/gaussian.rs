@@ -80,15 +80,7 @@ impl TanhGaussian {
             (2 * a_dim, self.batch()),
             "policy output shape"
         );
-        for (col, a) in net_out
-            .as_slice()
-            .chunks_exact(2 * a_dim)
-            .zip(self.action.as_mut_slice().chunks_exact_mut(a_dim))
-        {
-            for (a, m) in a.iter_mut().zip(&col[..a_dim]) {
-                *a = m.tanh();
-            }
-        }
+        crate::kernels::tanh_of_means(net_out.as_slice(), self.action.as_mut_slice(), a_dim);
     }
 
     /// Only the distribution parameters `mean`, `log_std` (clamped) and `std`, for using the
@@ -100,17 +92,14 @@ impl TanhGaussian {
             (2 * a_dim, self.batch()),
             "policy output shape"
         );
-        let cols = net_out.as_slice().chunks_exact(2 * a_dim);
-        let mean = self.mean.as_mut_slice().chunks_exact_mut(a_dim);
-        let log_std = self.log_std.as_mut_slice().chunks_exact_mut(a_dim);
-        let std = self.std.as_mut_slice().chunks_exact_mut(a_dim);
-        for (((col, m), ls), sd) in cols.zip(mean).zip(log_std).zip(std) {
-            m.copy_from_slice(&col[..a_dim]);
-            for ((ls, sd), raw) in ls.iter_mut().zip(sd.iter_mut()).zip(&col[a_dim..]) {
-                *ls = raw.clamp(LOG_STD_MIN, LOG_STD_MAX);
-                *sd = ls.exp();
-            }
-        }
+        crate::kernels::gaussian_params(
+            net_out.as_slice(),
+            a_dim,
+            (LOG_STD_MIN, LOG_STD_MAX),
+            self.mean.as_mut_slice(),
+            self.log_std.as_mut_slice(),
+            self.std.as_mut_slice(),
+        );
     }
 
     /// Samples with the noise already in [`Self::noise`].

@@ -101,7 +101,7 @@ pub fn adam_update(
 pub fn standard_laplace(bits: &[u32], out: &mut [f32]) {
     for (o, &r) in out.iter_mut().zip(bits) {
         let u = ((r >> 8) as f32 + 0.5) * (1.0 / (1u32 << 24) as f32);
-        let e = -ln_unit(u);
+        let e = -ln_positive(u);
         *o = if r & 1 == 1 { e } else { -e };
     }
 }
@@ -120,12 +120,12 @@ pub fn shift_and_scale_columns(x: &mut [f32], loc: &[f32], scale: &[f32], d: usi
     }
 }
 
-/// ln x for x in (0, 1], normal (no NaN / infinity / subnormal handling), written so that
+/// ln x for positive normal x (no NaN / infinity / subnormal handling), written so that
 /// loops over it vectorise (libm's `logf` is a call per element): Cephes' `logf`, x = m 2^e
 /// with m in [sqrt(1/2), sqrt(2)) and a degree-9 polynomial in m - 1; within 2 ulp of
 /// `f32::ln` (tested).
 #[inline(always)]
-fn ln_unit(x: f32) -> f32 {
+pub fn ln_positive(x: f32) -> f32 {
     const SQRT_HALF: f32 = std::f32::consts::FRAC_1_SQRT_2;
     let bits = x.to_bits();
     // x = f 2^e with f in [0.5, 1).
@@ -156,6 +156,85 @@ fn ln_unit(x: f32) -> f32 {
     y += -2.121_944_4e-4 * e;
     y += -0.5 * z;
     m + y + 0.693_359_4 * e
+}
+
+/// e^x, vectorisable (Cephes' `expf`: x = n ln 2 + r, |r| <= ln 2 / 2, a degree-7
+/// polynomial in r, times 2^n). Inputs are clamped to [-87, 88] (results 1.6e-38 ..
+/// 1.7e38: normal floats, never 0 or infinity). Within 2 ulp of `f32::exp` there (tested).
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * std::f32::consts::LOG2_E + 0.5).floor();
+    // ln 2 in two parts, so that n * ln 2 is exact enough.
+    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
+    let mut p = 1.987_569_1e-4;
+    for c in [
+        1.398_199_9e-3,
+        8.333_452e-3,
+        4.166_579_6e-2,
+        1.666_666_5e-1,
+        5.0e-1,
+    ] {
+        p = p * r + c;
+    }
+    let y = p * r * r + r + 1.0;
+    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
+/// tanh x, vectorisable (Cephes' `tanhf`: an odd polynomial below |x| = 0.625, else
+/// 1 - 2 / (e^{2|x|} + 1) with the sign of x). Within 2 ulp of `f32::tanh` (tested).
+#[inline(always)]
+pub fn tanh(x: f32) -> f32 {
+    let z = x.abs();
+    let big = 1.0 - 2.0 / (exp(2.0 * z) + 1.0);
+    let zz = x * x;
+    let mut p = -5.704_988_7e-3;
+    for c in [2.063_909e-2, -5.373_971_6e-2, 1.333_144_2e-1, -3.333_328e-1] {
+        p = p * zz + c;
+    }
+    let small = p * zz * x + x;
+    if z < 0.625 {
+        small
+    } else {
+        big.copysign(x)
+    }
+}
+
+/// The Gaussian head's parameters from a network output of `2A`-row columns (mean rows,
+/// then raw log-std rows): `mean`, `log_std = clamp(raw, lo, hi)`, `std = e^log_std`, each
+/// `A x B`.
+#[multiversion(targets = "simd")]
+pub fn gaussian_params(
+    net_out: &[f32],
+    a: usize,
+    (lo, hi): (f32, f32),
+    mean: &mut [f32],
+    log_std: &mut [f32],
+    std: &mut [f32],
+) {
+    let cols = net_out.chunks_exact(2 * a);
+    let outs = mean
+        .chunks_exact_mut(a)
+        .zip(log_std.chunks_exact_mut(a))
+        .zip(std.chunks_exact_mut(a));
+    for (col, ((m, ls), sd)) in cols.zip(outs) {
+        m.copy_from_slice(&col[..a]);
+        for ((ls, sd), raw) in ls.iter_mut().zip(sd.iter_mut()).zip(&col[a..]) {
+            *ls = raw.clamp(lo, hi);
+            *sd = exp(*ls);
+        }
+    }
+}
+
+/// `action[:, j] = tanh(mean[:, j])` with the means the first `A` rows of each `2A`-row
+/// column of `net_out`.
+#[multiversion(targets = "simd")]
+pub fn tanh_of_means(net_out: &[f32], action: &mut [f32], a: usize) {
+    for (col, act) in net_out.chunks_exact(2 * a).zip(action.chunks_exact_mut(a)) {
+        for (y, &m) in act.iter_mut().zip(&col[..a]) {
+            *y = tanh(m);
+        }
+    }
 }
 
 #[cfg(test)]
@@ -212,19 +291,44 @@ mod tests {
     }
 
     #[test]
-    fn ln_unit_is_within_two_ulp_of_std() {
+    fn ln_is_within_two_ulp_of_std() {
         // Every u the Laplace sampler can produce has the form (k + 0.5) 2^-24; check a
         // dense sweep of them plus the extremes.
         let mut worst = 0u32;
         let ks = (0..1u32 << 24).step_by(97).chain([0, 1, (1 << 24) - 1]);
-        for k in ks {
-            let u = (k as f32 + 0.5) * (1.0 / (1u32 << 24) as f32);
-            let (got, want) = (ln_unit(u), u.ln());
-            let ulps = (got.to_bits() as i64 - want.to_bits() as i64).unsigned_abs() as u32;
-            worst = worst.max(ulps);
+        let us = ks.map(|k| (k as f32 + 0.5) * (1.0 / (1u32 << 24) as f32));
+        // And beyond 1 (the tanh correction's 1 - a^2 + 1e-6 reaches 1 + 1e-6).
+        let beyond = (0..10_000).map(|i| 1.0 + i as f32 * 1e-3);
+        for u in us.chain(beyond).chain([1.000_001, 1e-30, 1e30]) {
+            worst = worst.max(ulps(ln_positive(u), u.ln()));
         }
-        assert!(worst <= 2, "ln_unit off by {worst} ulp");
-        assert_eq!(ln_unit(1.0), 0.0);
+        assert!(worst <= 2, "ln_positive off by {worst} ulp");
+        assert_eq!(ln_positive(1.0), 0.0);
+    }
+
+    fn ulps(a: f32, b: f32) -> u32 {
+        (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs() as u32
+    }
+
+    #[test]
+    fn exp_and_tanh_are_within_two_ulp_of_std() {
+        let (mut worst_exp, mut worst_tanh) = (0, 0);
+        for i in 0..=2_000_000 {
+            // -87 .. 88 for exp, -10 .. 10 for tanh (both signs, zero, both branches).
+            let x = -87.0 + 175.0 * i as f32 / 2e6;
+            worst_exp = worst_exp.max(ulps(exp(x), x.exp()));
+            let t = -10.0 + 20.0 * i as f32 / 2e6;
+            worst_tanh = worst_tanh.max(ulps(tanh(t), t.tanh()));
+        }
+        for x in [
+            0.0f32, 1e-30, -1e-30, 1e-8, 0.624_999, 0.625, -0.625, 30.0, -30.0,
+        ] {
+            worst_tanh = worst_tanh.max(ulps(tanh(x), x.tanh()));
+        }
+        assert!(worst_exp <= 2, "exp off by {worst_exp} ulp");
+        assert!(worst_tanh <= 2, "tanh off by {worst_tanh} ulp");
+        assert_eq!(exp(0.0), 1.0);
+        assert!(exp(-1000.0) > 0.0 && exp(1000.0).is_finite());
     }
 
     #[test]
