@@ -26,6 +26,7 @@ use crate::twin::{Dims, TwinCritic, TwinWorkspace};
 use crate::Metrics;
 use nalgebra::DMatrix;
 use nets::checkpoint::{CheckpointError, Tensors};
+use nets::kernels;
 use nets::{
     concat_rows, critic_sizes, policy_sizes, polyak, Adam, Laplace, Mlp, MlpWorkspace, TanhGaussian,
 };
@@ -603,13 +604,13 @@ impl Ris {
                         *li = s;
                     }
                     let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                    let sum: f32 = l.iter().map(|&li| (li - max).exp()).sum();
+                    let sum: f32 = l.iter().map(|&li| kernels::exp(li - max)).sum();
                     let floor = (components as f32 * self.config.prior_eps).ln() - max;
                     // log(sum exp(l) + m eps) - log m, computed around the largest term.
                     let log_total = max + log_add_exp(sum.ln(), floor);
                     buf.log_prior[j] = log_total - (components as f32).ln();
                     for (i, &li) in l.iter().enumerate() {
-                        let r = (li - log_total).exp();
+                        let r = kernels::exp(li - log_total);
                         let c = i * b + j;
                         for k in 0..a {
                             let std = ph.std[(k, c)];
@@ -706,7 +707,8 @@ impl Ris {
         // High level: pi_H forward, V on 2 + 2k pairs, pi_H backward.
         let high = h + (2.0 + 2.0 * k) * (p + 2.0 * q) + (2.0 * h - h1);
         // Actor: policy forward, pi_H forward and the EMA policy at I subgoals (prior),
-        // both critics forward and backward to the action, policy backward.
+        // both critics forward, the smaller one's backward to the action (one critic per
+        // column), policy backward.
         // The prior's first layer multiplies the state part once per sample, not I times.
         let ema_prior = i * p - (i - 1.0) * p1 / 2.0;
         let prior = match self.config.prior {
@@ -714,7 +716,7 @@ impl Ris {
             RisPrior::EmaPolicy | RisPrior::Oracle => ema_prior,
             RisPrior::Uniform => 0.0,
         };
-        let actor = p + prior + 2.0 * q + 2.0 * q + (2.0 * p - p1);
+        let actor = p + prior + 2.0 * q + q + (2.0 * p - p1);
         batch as f64 * (critic + high + actor)
     }
 

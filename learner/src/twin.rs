@@ -28,8 +28,8 @@ pub struct TwinCritic {
 pub struct TwinWorkspace {
     ws: [MlpWorkspace; 2],
     d_q: DMatrix<f32>,
-    /// `d_q` kept only where one critic is the smaller.
-    d_masked: DMatrix<f32>,
+    /// The columns where critic i is the smaller (ties: critic 0).
+    smaller: [Vec<usize>; 2],
     /// After [`TwinCritic::min_q_action_grad`]: the gradient w.r.t. the actions (`A x B`).
     pub d_action: DMatrix<f32>,
     /// After [`TwinCritic::min_input_grad`]: the gradient w.r.t. the whole input
@@ -83,7 +83,7 @@ impl TwinCritic {
         TwinWorkspace {
             ws,
             d_q: DMatrix::zeros(1, batch),
-            d_masked: DMatrix::zeros(1, batch),
+            smaller: [Vec::with_capacity(batch), Vec::with_capacity(batch)],
             d_action: DMatrix::zeros(self.dims.act, batch),
             d_input: DMatrix::zeros(input_rows, input_cols),
         }
@@ -201,7 +201,8 @@ impl TwinCritic {
 
     /// Backpropagates the per-column coefficients in `ws.d_q` through the smaller critic of
     /// each column to the input: the rows `rows` (the action) into `ws.d_action`, or with
-    /// `None` the whole input into `ws.d_input`.
+    /// `None` the whole input into `ws.d_input`. Each critic's pass runs only on the columns
+    /// where it is the smaller (the other columns' gradient through it is 0).
     fn backward_min(&self, ws: &mut TwinWorkspace, rows: Option<std::ops::Range<usize>>) {
         let b = ws.batch();
         match &rows {
@@ -213,15 +214,13 @@ impl TwinCritic {
         for w in ws.ws.iter_mut() {
             w.set_input_grad_rows(wanted.clone());
         }
-        for i in 0..2 {
-            for j in 0..b {
-                ws.d_masked[j] = if Self::smaller_at(ws, j).0 == i {
-                    ws.d_q[j]
-                } else {
-                    0.0
-                };
-            }
-            self.nets[i].backward(&mut ws.ws[i], &ws.d_masked, None, true);
+        let mut smaller = std::mem::take(&mut ws.smaller);
+        for (i, cols) in smaller.iter_mut().enumerate() {
+            cols.clear();
+            cols.extend((0..b).filter(|&j| Self::smaller_at(ws, j).0 == i));
+        }
+        for (i, cols) in smaller.iter().enumerate() {
+            self.nets[i].input_grad_of_columns(&mut ws.ws[i], &ws.d_q, cols);
             let dx = ws.ws[i].input_grad();
             match &rows {
                 Some(r) => {
@@ -234,6 +233,7 @@ impl TwinCritic {
                 None => ws.d_input += dx,
             }
         }
+        ws.smaller = smaller;
     }
 
     pub fn update_targets(&mut self, tau: f32) {

@@ -5,6 +5,7 @@
 //! reparameterised, `u = mean + std * eps`, `a = tanh(u)`, and
 //! `log pi(a) = sum_i [log N(u_i; mean_i, std_i) - log(1 - a_i^2 + 1e-6)]`.
 
+use crate::kernels;
 use nalgebra::DMatrix;
 use rand::Rng;
 use rand_distr::StandardNormal;
@@ -80,7 +81,7 @@ impl TanhGaussian {
             (2 * a_dim, self.batch()),
             "policy output shape"
         );
-        crate::kernels::tanh_of_means(net_out.as_slice(), self.action.as_mut_slice(), a_dim);
+        kernels::tanh_of_means(net_out.as_slice(), self.action.as_mut_slice(), a_dim);
     }
 
     /// Only the distribution parameters `mean`, `log_std` (clamped) and `std`, for using the
@@ -92,7 +93,7 @@ impl TanhGaussian {
             (2 * a_dim, self.batch()),
             "policy output shape"
         );
-        crate::kernels::gaussian_params(
+        kernels::gaussian_params(
             net_out.as_slice(),
             a_dim,
             (LOG_STD_MIN, LOG_STD_MAX),
@@ -114,12 +115,14 @@ impl TanhGaussian {
                 let mean = col[i];
                 let raw = col[a_dim + i];
                 let log_std = raw.clamp(LOG_STD_MIN, LOG_STD_MAX);
-                let std = log_std.exp();
+                let std = kernels::exp(log_std);
                 let eps = self.noise[(i, j)];
                 let u = mean + std * eps;
-                let a = u.tanh();
-                log_prob +=
-                    -0.5 * eps * eps - log_std - HALF_LN_2PI - (1.0 - a * a + TANH_EPS).ln();
+                let a = kernels::tanh(u);
+                log_prob += -0.5 * eps * eps
+                    - log_std
+                    - HALF_LN_2PI
+                    - kernels::ln_positive(1.0 - a * a + TANH_EPS);
                 self.mean[(i, j)] = mean;
                 self.log_std[(i, j)] = log_std;
                 self.std[(i, j)] = std;

@@ -44,13 +44,18 @@ impl Laplace {
             (2 * d, self.batch()),
             "high-level policy output shape"
         );
+        // Same layout as the Gaussian head's (location rows, then raw log-scale rows).
+        crate::kernels::gaussian_params(
+            net_out.as_slice(),
+            d,
+            (LOG_SCALE_MIN, LOG_SCALE_MAX),
+            self.loc.as_mut_slice(),
+            self.log_scale.as_mut_slice(),
+            self.scale.as_mut_slice(),
+        );
         for j in 0..self.batch() {
             for i in 0..d {
                 let raw = net_out[(d + i, j)];
-                let ls = raw.clamp(LOG_SCALE_MIN, LOG_SCALE_MAX);
-                self.loc[(i, j)] = net_out[(i, j)];
-                self.log_scale[(i, j)] = ls;
-                self.scale[(i, j)] = ls.exp();
                 self.clamp_mask[(i, j)] = (raw > LOG_SCALE_MIN && raw < LOG_SCALE_MAX) as u8 as f32;
             }
         }

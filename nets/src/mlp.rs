@@ -443,6 +443,127 @@ impl Mlp {
         }
     }
 
+    /// The input gradient alone (no parameter gradients) of the last forward pass, through
+    /// the columns `cols` only (strictly increasing): column `cols[k]` of
+    /// [`MlpWorkspace::input_grad`] gets d loss / d input from column `cols[k]` of `d_output`
+    /// (`outputs x B`), every other column 0 (rows of [`MlpWorkspace::set_input_grad_rows`]).
+    /// Equal to [`Self::backward`] with `d_output` zeroed outside `cols`, at the cost of
+    /// `cols.len()` columns instead of B: the twin critics' min sends each column's gradient
+    /// through one critic only.
+    pub fn input_grad_of_columns(
+        &self,
+        ws: &mut MlpWorkspace,
+        d_output: &DMatrix<f32>,
+        cols: &[usize],
+    ) {
+        let b = ws.batch;
+        assert_eq!(d_output.shape(), (self.outputs(), b), "d_output shape");
+        assert!(
+            cols.windows(2).all(|w| w[0] < w[1]) && cols.last().is_none_or(|&c| c < b),
+            "columns must be increasing and below the batch size {b}"
+        );
+        assert!(
+            ws.shards[0].scratch.for_backward,
+            "backward on a forward-only workspace (made by Mlp::forward_workspace)"
+        );
+        let (n_in, n_out) = (self.inputs(), self.outputs());
+        let rows = ws.input_grad_rows.clone();
+        let shard_cols = ws.shard_cols;
+        // The shard of column c is c / shard_cols; `cols` is sorted, so each shard's share
+        // is one run of it.
+        let share = |i: usize| {
+            let lo = cols.partition_point(|&c| c < i * shard_cols);
+            let hi = cols.partition_point(|&c| c < (i + 1) * shard_cols);
+            &cols[lo..hi]
+        };
+        if ws.shards.len() == 1 {
+            let dx = ws.d_input.as_mut_slice();
+            self.input_grad_shard(
+                &mut ws.shards[0].scratch,
+                d_output.as_slice(),
+                cols,
+                0,
+                dx,
+                rows,
+            );
+            return;
+        }
+        crate::parallel::for_each_mut(&mut ws.shards, |i, shard| {
+            let start = i * shard_cols;
+            let n = shard.output.len() / n_out;
+            let dy = &d_output.as_slice()[start * n_out..(start + n) * n_out];
+            let dx = &mut shard.d_input;
+            self.input_grad_shard(&mut shard.scratch, dy, share(i), start, dx, rows.clone());
+        });
+        let dx = ws.d_input.as_mut_slice();
+        for (i, shard) in ws.shards.iter().enumerate() {
+            let start = i * shard_cols * n_in;
+            dx[start..start + shard.d_input.len()].copy_from_slice(&shard.d_input);
+        }
+    }
+
+    /// [`Self::input_grad_of_columns`] for one shard: `d_output` and `d_input` are the
+    /// shard's columns, `cols` its share of the columns counted from the batch's first,
+    /// `first` the shard's first column.
+    fn input_grad_shard(
+        &self,
+        scratch: &mut Scratch,
+        d_output: &[f32],
+        cols: &[usize],
+        first: usize,
+        d_input: &mut [f32],
+        input_rows: std::ops::Range<usize>,
+    ) {
+        let (n_in, n_out) = (self.inputs(), self.outputs());
+        for col in d_input.chunks_exact_mut(n_in) {
+            col[input_rows.clone()].fill(0.0);
+        }
+        let last = self.layers() - 1;
+        let Scratch {
+            hidden,
+            delta,
+            delta_prev,
+            ..
+        } = scratch;
+        for block in cols.chunks(BLOCK_COLS) {
+            let n = block.len();
+            // The block's columns of d loss / d output, side by side.
+            for (k, &c) in block.iter().enumerate() {
+                let c = c - first;
+                delta[k * n_out..(k + 1) * n_out]
+                    .copy_from_slice(&d_output[c * n_out..(c + 1) * n_out]);
+            }
+            for l in (1..=last).rev() {
+                let s = self.shape(l);
+                let w = Operand::new(&self.params[s.weight..s.bias], s.outputs, s.inputs).t();
+                let dy = Operand::new(&delta[..s.outputs * n], s.outputs, n);
+                let dx = &mut delta_prev[..s.inputs * n];
+                gemm(1.0, w, dy, 0.0, dx, s.inputs, n);
+                // ReLU backward with the activations of the block's columns.
+                let h = hidden[l - 1].as_slice();
+                for (k, &c) in block.iter().enumerate() {
+                    let c = c - first;
+                    let hc = &h[c * s.inputs..(c + 1) * s.inputs];
+                    kernels::relu_backward(&mut dx[k * s.inputs..(k + 1) * s.inputs], hc);
+                }
+                std::mem::swap(delta, delta_prev);
+            }
+            // First layer: only the rows asked for, into a compact block, then scattered.
+            let s = self.shape(0);
+            let r = &input_rows;
+            let w_rows = &self.params[s.weight + r.start * s.outputs..][..r.len() * s.outputs];
+            let w_rows = Operand::new(w_rows, s.outputs, r.len()).t();
+            let dy = Operand::new(&delta[..s.outputs * n], s.outputs, n);
+            let dx = &mut delta_prev[..r.len() * n];
+            gemm(1.0, w_rows, dy, 0.0, dx, r.len(), n);
+            for (k, &c) in block.iter().enumerate() {
+                let c = c - first;
+                d_input[c * n_in + r.start..c * n_in + r.end]
+                    .copy_from_slice(&dx[k * r.len()..(k + 1) * r.len()]);
+            }
+        }
+    }
+
     /// Backward pass of one shard, block by block: `input` and `d_output` are the shard's
     /// columns of the workspace input and of d loss / d output.
     fn backward_shard(
@@ -738,6 +859,50 @@ pub(crate) mod tests {
                 assert!((f[(r, j)] - p[(r, j)]).abs() < 1e-6);
             }
         }
+    }
+
+    #[test]
+    fn the_input_gradient_of_some_columns_is_the_masked_full_one() {
+        // 700 columns over 1 and 3 shards (several blocks each), all input rows and some.
+        let mut rng = rng();
+        let mlp = Mlp::new(&[7, 300, 260, 2], &mut rng);
+        let b = 700;
+        let x = random_matrix(7, b, &mut rng);
+        let d = random_matrix(2, b, &mut rng);
+        let cols: Vec<usize> = (0..b).filter(|j| (j * 7919) % 5 < 2).collect();
+        let mut masked = DMatrix::zeros(2, b);
+        for &j in &cols {
+            masked.set_column(j, &d.column(j));
+        }
+        for (threads, rows) in [(1, 0..7), (3, 0..7), (1, 2..5), (3, 2..5)] {
+            let mut full = mlp.workspace_with_threads(b, threads);
+            let mut some = mlp.workspace_with_threads(b, threads);
+            for ws in [&mut full, &mut some] {
+                ws.set_input_grad_rows(rows.clone());
+                ws.input_mut().copy_from(&x);
+                mlp.forward(ws);
+            }
+            mlp.backward(&mut full, &masked, None, true);
+            // Stale values from an earlier call must not survive in the other columns.
+            mlp.input_grad_of_columns(&mut some, &d, &(0..b).collect::<Vec<_>>());
+            mlp.input_grad_of_columns(&mut some, &d, &cols);
+            let (f, s) = (full.input_grad(), some.input_grad());
+            for j in 0..b {
+                for r in rows.clone() {
+                    let (fv, sv) = (f[(r, j)], s[(r, j)]);
+                    assert!(
+                        (fv - sv).abs() < 1e-6 * (1.0 + fv.abs()),
+                        "{threads} threads, row {r}, column {j}: {fv} vs {sv}"
+                    );
+                }
+            }
+        }
+        let mut ws = mlp.workspace_with_threads(b, 1);
+        mlp.forward(&mut ws);
+        let unsorted = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            mlp.input_grad_of_columns(&mut ws, &d, &[3, 1])
+        }));
+        assert!(unsorted.is_err(), "unsorted columns are refused");
     }
 
     #[test]
