@@ -22,14 +22,13 @@
 //! midpoint on the maze raster), and `high_level = "minimise_cost"` (pi_H minimises C
 //! directly by reparameterised gradients, without the implicit regularisation).
 
-use crate::twin::{Dims, Reuse, TwinCritic, TwinShared, TwinWorkspace};
+use crate::twin::{Dims, TwinCritic, TwinWorkspace};
 use crate::Metrics;
 use nalgebra::DMatrix;
 use nets::checkpoint::{CheckpointError, Tensors};
 use nets::kernels;
 use nets::{
-    concat_rows, critic_sizes, policy_sizes, polyak, Adam, Laplace, Mlp, MlpWorkspace, SharedRows,
-    TanhGaussian,
+    concat_rows, critic_sizes, policy_sizes, polyak, Adam, Laplace, Mlp, MlpWorkspace, TanhGaussian,
 };
 use protocol::config::{RisBaseline, RisConfig, RisHighLevel, RisPrior};
 use protocol::layout::BatchView;
@@ -66,8 +65,7 @@ struct DirectBuffers {
     noise: DMatrix<f32>,
 }
 
-/// Evaluates V(x, y) for a block of (x, y) pairs with the online actor mean and critics:
-/// pairs (s, y) (`from_state`) or (x, g) (`to_goal`), whose s or g repeats with period B.
+/// Evaluates V(x, y) for a block of (x, y) pairs with the online actor mean and critics.
 struct ValueBuffers {
     policy_ws: MlpWorkspace,
     head: TanhGaussian,
@@ -91,16 +89,7 @@ struct Buffers {
     laplace: Laplace,
     candidates: DMatrix<f32>,
     baseline_points: DMatrix<f32>,
-    /// V(s, s_g) then V(s, p_k) for the baseline points p; V(s_g, g) then V(p_k, g).
-    from_state: ValueBuffers,
-    to_goal: ValueBuffers,
-    /// The policy's first-layer products with s and g (see nets::SharedRows), for V.
-    policy_state: Vec<f32>,
-    policy_goal: Vec<f32>,
-    /// The online critics' products with s and g, for V and the actor's Q: valid while
-    /// `critic_shared_fresh` (reset at the start of every update, before its critic step).
-    critic_shared: TwinShared,
-    critic_shared_fresh: bool,
+    values: ValueBuffers,
     cost: Vec<f32>,
     weights: Vec<f32>,
     log_p: Vec<f32>,
@@ -109,8 +98,6 @@ struct Buffers {
     subgoals: DMatrix<f32>,
     direct: Option<DirectBuffers>,
     prior_ws: MlpWorkspace,
-    /// The prior's first-layer product with s, shared by the I subgoals of each s.
-    prior_state: Vec<f32>,
     prior_head: TanhGaussian,
     log_prior: Vec<f32>,
     /// log N(u_j; mean'_ij, std'_ij) of one column j over the I components.
@@ -230,23 +217,13 @@ impl Ris {
         }
         let (d, a) = (self.dim, self.act_dim);
         let i = self.config.n_subgoals as usize;
-        // V is evaluated on the candidates' two segments and on the baseline's: B + KB pairs
-        // from s and as many to g.
+        // V is evaluated on the candidates' two segments and on the baseline's: 2B + 2KB pairs.
         let k = match self.config.baseline {
             RisBaseline::Mean => 1,
             RisBaseline::Expectation => i,
         };
-        let pairs = batch + k * batch;
+        let pairs = 2 * batch + 2 * k * batch;
         let z = DMatrix::zeros;
-        let values = || ValueBuffers {
-            policy_ws: self.policy.forward_workspace(pairs),
-            head: TanhGaussian::new(a, pairs),
-            twin: self.critic.forward_workspace(pairs),
-            x: z(d, pairs),
-            y: z(d, pairs),
-            v: vec![0.0; pairs],
-        };
-        let h = self.policy.sizes()[1];
         Buffers {
             batch,
             policy_ws: self.policy.workspace(batch),
@@ -258,12 +235,14 @@ impl Ris {
             laplace: Laplace::new(d, batch),
             candidates: z(d, batch),
             baseline_points: z(d, k * batch),
-            from_state: values(),
-            to_goal: values(),
-            policy_state: vec![0.0; h * batch],
-            policy_goal: vec![0.0; h * batch],
-            critic_shared: self.critic.shared(batch),
-            critic_shared_fresh: false,
+            values: ValueBuffers {
+                policy_ws: self.policy.forward_workspace(pairs),
+                head: TanhGaussian::new(a, pairs),
+                twin: self.critic.forward_workspace(pairs),
+                x: z(d, pairs),
+                y: z(d, pairs),
+                v: vec![0.0; pairs],
+            },
             cost: vec![0.0; batch],
             weights: vec![0.0; batch],
             log_p: vec![0.0; batch],
@@ -282,9 +261,10 @@ impl Ris {
                 noise: z(d, batch),
             }),
             // The prior's input is [s_j; s_g^i] at column i * B + j: s_j is shared by the I
-            // columns of j, so its first-layer product is computed once (`prior_state`).
-            prior_ws: self.prior.forward_workspace(i * batch),
-            prior_state: vec![0.0; self.prior.sizes()[1] * batch],
+            // columns of j, so its first-layer product is computed once.
+            prior_ws: self
+                .prior
+                .forward_workspace_with_prefix(i * batch, d, batch),
             prior_head: TanhGaussian::new(a, i * batch),
             log_prior: vec![0.0; batch],
             component_log_p: vec![0.0; i],
@@ -305,9 +285,6 @@ impl Ris {
             "RIS batches carry B subgoal candidates"
         );
         let mut buf = self.buffers(b);
-        // A new batch, and the critic step below changes the critics: the products with s
-        // and g are made afresh after it, on first use.
-        buf.critic_shared_fresh = false;
         let (critic_loss, q_mean) = self.critic_step(batch, &mut buf);
         let high_loss = self.high_level_step(batch, &mut buf);
         buf.head.draw_noise(&mut self.rng);
@@ -354,48 +331,22 @@ impl Ris {
             .regress(&mut buf.twin, batch.obs, batch.action, batch.goal, &buf.y)
     }
 
-    /// The online critics' first-layer products with the batch's s and g, computed once per
-    /// critic update (V in the high-level step and Q in the actor step both use them).
-    fn share_critic_inputs(&self, batch: &BatchView, buf: &mut Buffers) {
-        if !buf.critic_shared_fresh {
-            self.critic
-                .share_state_and_goal(batch.obs, batch.goal, &mut buf.critic_shared);
-            buf.critic_shared_fresh = true;
-        }
-    }
-
-    /// V(x_k, y_k) for every column k of `vb.x`, `vb.y` into `vb.v`, where x (`from_state`)
-    /// or else y is the batch's s or g at column k mod B, whose first-layer products come
-    /// from `buf` (policy: `policy_state` / `policy_goal`; critics: `critic_shared`).
-    fn values(&self, from_state: bool, buf: &mut Buffers) {
+    /// V(x_k, y_k) for every column k of `vb.x`, `vb.y` into `vb.v`.
+    fn values(&self, vb: &mut ValueBuffers) {
         let d = self.dim;
-        let (vb, policy_shared, critic_reuse) = if from_state {
-            let shared = SharedRows {
-                rows: 0..d,
-                product: &buf.policy_state,
-            };
-            (
-                &mut buf.from_state,
-                shared,
-                Reuse::State(&buf.critic_shared),
-            )
-        } else {
-            let shared = SharedRows {
-                rows: d..2 * d,
-                product: &buf.policy_goal,
-            };
-            (&mut buf.to_goal, shared, Reuse::Goal(&buf.critic_shared))
-        };
         concat_rows(
             vb.policy_ws.input_mut(),
             &[(vb.x.as_slice(), d), (vb.y.as_slice(), d)],
         );
-        self.policy
-            .forward_sharing(&mut vb.policy_ws, &[policy_shared]);
+        self.policy.forward(&mut vb.policy_ws);
         vb.head.mean_action(vb.policy_ws.output());
-        let xay = (vb.x.as_slice(), vb.head.action.as_slice(), vb.y.as_slice());
-        self.critic
-            .online_min(&mut vb.twin, xay, critic_reuse, &mut vb.v);
+        self.critic.online_min(
+            &mut vb.twin,
+            vb.x.as_slice(),
+            vb.head.action.as_slice(),
+            vb.y.as_slice(),
+            &mut vb.v,
+        );
     }
 
     /// One step of pi_H by the configured rule. Returns its loss.
@@ -456,9 +407,13 @@ impl Ris {
         );
         self.policy.forward(&mut db.policy_ws);
         db.head.mean_action(db.policy_ws.output());
-        let xay = (db.x.as_slice(), db.head.action.as_slice(), db.y.as_slice());
-        self.critic
-            .online_min(&mut db.twin, xay, Reuse::Nothing, &mut db.v);
+        self.critic.online_min(
+            &mut db.twin,
+            db.x.as_slice(),
+            db.head.action.as_slice(),
+            db.y.as_slice(),
+            &mut db.v,
+        );
         // C = max(|clip(v1)|, |clip(v2)|): the gradient goes to the larger term, where
         // d|clip(v)|/dv = -1 inside (-100, 0) and 0 where clipped.
         let mut loss = 0.0;
@@ -523,41 +478,35 @@ impl Ris {
                     .sample_into(k, &mut self.rng, &mut buf.baseline_points)
             }
         }
-        // Pairs (s, s_g) | (s, p_k) from s and (s_g, g) | (p_k, g) to g, with p the baseline
-        // points: s and g at column c are those of sample c mod B.
+        // Pairs: (s, s_g) | (s_g, g) | (s, p_k) | (p_k, g), with p the baseline points.
+        let vb = &mut buf.values;
         let candidates = buf.candidates.as_slice();
         let points = buf.baseline_points.as_slice();
-        let (from, to) = (&mut buf.from_state, &mut buf.to_goal);
-        for c in 0..(1 + k) * b {
-            let j = c % b;
-            let other = if c < b {
-                row(candidates, c, d)
-            } else {
-                row(points, c - b, d)
-            };
-            set_column(&mut from.x, c, row(batch.obs, j, d));
-            set_column(&mut from.y, c, other);
-            set_column(&mut to.x, c, other);
-            set_column(&mut to.y, c, row(batch.goal, j, d));
+        for j in 0..b {
+            set_column(&mut vb.x, j, row(batch.obs, j, d));
+            set_column(&mut vb.y, j, row(candidates, j, d));
+            set_column(&mut vb.x, b + j, row(candidates, j, d));
+            set_column(&mut vb.y, b + j, row(batch.goal, j, d));
         }
-        self.policy
-            .first_layer_part(0..d, batch.obs, &mut buf.policy_state);
-        self.policy
-            .first_layer_part(d..2 * d, batch.goal, &mut buf.policy_goal);
-        self.share_critic_inputs(batch, buf);
-        self.values(true, buf);
-        self.values(false, buf);
+        for c in 0..k * b {
+            let j = c % b;
+            set_column(&mut vb.x, 2 * b + c, row(batch.obs, j, d));
+            set_column(&mut vb.y, 2 * b + c, row(points, c, d));
+            set_column(&mut vb.x, 2 * b + k * b + c, row(points, c, d));
+            set_column(&mut vb.y, 2 * b + k * b + c, row(batch.goal, j, d));
+        }
+        self.values(vb);
         let cost = |v1: f32, v2: f32| {
             v1.clamp(-VALUE_CLIP, 0.0)
                 .abs()
                 .max(v2.clamp(-VALUE_CLIP, 0.0).abs())
         };
-        let (from, to) = (&buf.from_state.v, &buf.to_goal.v);
+        let v = &vb.v;
         for j in 0..b {
-            buf.cost[j] = cost(from[j], to[j]);
+            buf.cost[j] = cost(v[j], v[b + j]);
             // Baseline per (s, g): C at the mean of pi_H, or its mean over k samples of pi_H.
             buf.weights[j] = (0..k)
-                .map(|s| cost(from[b + s * b + j], to[b + s * b + j]))
+                .map(|s| cost(v[2 * b + s * b + j], v[2 * b + k * b + s * b + j]))
                 .sum::<f32>()
                 / k as f32;
         }
@@ -632,19 +581,12 @@ impl Ris {
                             set_column(&mut buf.subgoals, c, &batch.goal[j * d..(j + 1) * d]);
                         }
                     }
-                    // Only the subgoal rows of the input are read: the state rows enter
-                    // through `prior_state`.
-                    let input = buf.prior_ws.input_mut();
-                    for (c, col) in input.as_mut_slice().chunks_exact_mut(2 * d).enumerate() {
-                        col[d..].copy_from_slice(row(buf.subgoals.as_slice(), c, d));
-                    }
-                    self.prior
-                        .first_layer_part(0..d, batch.obs, &mut buf.prior_state);
-                    let shared = SharedRows {
-                        rows: 0..d,
-                        product: &buf.prior_state,
-                    };
-                    self.prior.forward_sharing(&mut buf.prior_ws, &[shared]);
+                    let ws = &mut buf.prior_ws;
+                    ws.prefix_input_mut()
+                        .as_mut_slice()
+                        .copy_from_slice(batch.obs);
+                    ws.input_mut().copy_from(&buf.subgoals);
+                    self.prior.forward(&mut buf.prior_ws);
                     buf.prior_head.set_params(buf.prior_ws.output());
                 }
                 // log prior(u_j) = log((1/m) sum_i exp(l_ij) + eps), l_ij = log N(u_j; mean'_ij, std'_ij);
@@ -708,11 +650,11 @@ impl Ris {
         }
 
         // - min_i Q_i(s, tanh(u), g): gradient to the action through the smaller critic.
-        self.share_critic_inputs(batch, buf);
         let q_min_sum = self.critic.min_q_action_grad(
             &mut buf.twin,
-            (batch.obs, buf.head.action.as_slice(), batch.goal),
-            Reuse::StateAndGoal(&buf.critic_shared),
+            batch.obs,
+            buf.head.action.as_slice(),
+            batch.goal,
             -inv_b,
         );
         for j in 0..b {
@@ -762,15 +704,8 @@ impl Ris {
         };
         // Critic: a' on s', both targets, both critics forward and backward (weights only).
         let critic = p + 2.0 * q + 2.0 * q + 2.0 * (2.0 * q - q1);
-        // First-layer work per input row (policy: [x; y], critic: [x; a; y]).
-        let (d, a) = (self.dim as f64, self.act_dim as f64);
-        let (p_row, q_row) = (p1 / (2.0 * d), q1 / (2.0 * d + a));
-        // High level: pi_H forward, V on 2 + 2k pairs whose s (or g) rows come from the
-        // products with s and g (policy: made here; critics: shared with the actor step),
-        // pi_H backward.
-        let shared_products = 2.0 * d * p_row + 2.0 * (2.0 * d * q_row);
-        let pair = (p - d * p_row) + 2.0 * (q - d * q_row);
-        let high = h + (2.0 + 2.0 * k) * pair + shared_products + (2.0 * h - h1);
+        // High level: pi_H forward, V on 2 + 2k pairs, pi_H backward.
+        let high = h + (2.0 + 2.0 * k) * (p + 2.0 * q) + (2.0 * h - h1);
         // Actor: policy forward, pi_H forward and the EMA policy at I subgoals (prior),
         // both critics forward, the smaller one's backward to the action (one critic per
         // column), policy backward.
@@ -781,9 +716,7 @@ impl Ris {
             RisPrior::EmaPolicy | RisPrior::Oracle => ema_prior,
             RisPrior::Uniform => 0.0,
         };
-        // The actor's Q(s, a, g) multiplies only the action rows in the first layer.
-        let q_action_only = q - 2.0 * d * q_row;
-        let actor = p + prior + 2.0 * q_action_only + q + (2.0 * p - p1);
+        let actor = p + prior + 2.0 * q + q + (2.0 * p - p1);
         batch as f64 * (critic + high + actor)
     }
 
@@ -925,55 +858,6 @@ mod tests {
             ..RisConfig::default()
         };
         Ris::new(config, D, D, 2, &[16, 16], 3).unwrap()
-    }
-
-    /// V(x, y) for every column of (x, y), straight from the networks (no shared products).
-    fn direct_values(r: &Ris, x: &[f32], y: &[f32]) -> Vec<f32> {
-        let n = x.len() / D;
-        let mut ws = r.policy.forward_workspace(n);
-        concat_rows(ws.input_mut(), &[(x, D), (y, D)]);
-        r.policy.forward(&mut ws);
-        let mut head = TanhGaussian::new(2, n);
-        head.mean_action(ws.output());
-        let mut twin = r.critic.forward_workspace(n);
-        let mut v = vec![0.0; n];
-        let xay = (x, head.action.as_slice(), y);
-        r.critic.online_min(&mut twin, xay, Reuse::Nothing, &mut v);
-        v
-    }
-
-    #[test]
-    fn the_costs_values_from_shared_products_are_the_direct_values() {
-        for baseline in [RisBaseline::Mean, RisBaseline::Expectation] {
-            let mut rng = Rng::seed_from_u64(7);
-            let b = 9;
-            let data = random_batch(b as u32, &mut rng);
-            let batch = layout(b as u32).split(&data).unwrap();
-            let config = RisConfig {
-                baseline,
-                n_subgoals: 3,
-                ..RisConfig::default()
-            };
-            let mut r = Ris::new(config, D, D, 2, &[16, 16], 3).unwrap();
-            let mut buf = r.buffers(b);
-            // Its V pass runs before its pi_H step, which V does not depend on.
-            r.advantage_weighted_step(&batch, &mut buf);
-            for vb in [&buf.from_state, &buf.to_goal] {
-                let direct = direct_values(&r, vb.x.as_slice(), vb.y.as_slice());
-                for (c, (&got, want)) in vb.v.iter().zip(direct).enumerate() {
-                    assert!(
-                        (got - want).abs() < 1e-5,
-                        "{baseline:?} column {c}: {got} vs {want}"
-                    );
-                }
-            }
-            // The pairs are (s_j, .) and (., g_j) at column c with j = c mod B.
-            for c in 0..buf.from_state.v.len() {
-                let j = c % b;
-                assert_eq!(buf.from_state.x.column(c).as_slice(), row(batch.obs, j, D));
-                assert_eq!(buf.to_goal.y.column(c).as_slice(), row(batch.goal, j, D));
-            }
-        }
     }
 
     #[test]

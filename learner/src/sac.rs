@@ -8,7 +8,7 @@
 //!   alpha:   L_alpha = -mean_b log_alpha (log pi(a|s, g) + target_entropy)   (SB3's form)
 //!   targets: Qtarg <- tau Q + (1 - tau) Qtarg
 
-use crate::twin::{Dims, Reuse, TwinCritic, TwinWorkspace};
+use crate::twin::{Dims, TwinCritic, TwinWorkspace};
 use crate::Metrics;
 use nalgebra::DMatrix;
 use nets::checkpoint::{CheckpointError, Tensors};
@@ -178,8 +178,9 @@ impl Sac {
         // d L / d min Q = -1/B.
         let q_min_sum = self.critic.min_q_action_grad(
             &mut buf.twin,
-            (batch.obs, buf.head.action.as_slice(), batch.goal),
-            Reuse::Nothing,
+            batch.obs,
+            buf.head.action.as_slice(),
+            batch.goal,
             -inv_b,
         );
         let log_prob_sum: f32 = buf.head.log_prob.iter().sum();

@@ -4,7 +4,7 @@
 
 use nalgebra::DMatrix;
 use nets::checkpoint::{CheckpointError, Tensors};
-use nets::{concat_rows, polyak, Adam, Mlp, MlpWorkspace, SharedRows};
+use nets::{concat_rows, polyak, Adam, Mlp, MlpWorkspace};
 use rand::Rng;
 
 /// Sizes of the (s, a, g) inputs of the critics.
@@ -35,37 +35,6 @@ pub struct TwinWorkspace {
     /// After [`TwinCritic::min_input_grad`]: the gradient w.r.t. the whole input
     /// `[s; a; g]` (`(obs + act + goal) x B`).
     pub d_input: DMatrix<f32>,
-}
-
-/// The online critics' first-layer products with a batch's states and goals
-/// (`W1[:, s rows] s`, `W1[:, g rows] g` per critic; see [`nets::SharedRows`]), made by
-/// [`TwinCritic::share_state_and_goal`] and valid until the critics' next update: passes
-/// at (s, a, y) or (x, a, g) for many a, x, y then multiply only the other rows.
-pub struct TwinShared {
-    state: [Vec<f32>; 2],
-    goal: [Vec<f32>; 2],
-}
-
-/// Which inputs of a pass of the online critics come from a [`TwinShared`] (whose batch
-/// of states / goals then repeats with its period along the pass's columns).
-#[derive(Clone, Copy)]
-pub enum Reuse<'a> {
-    Nothing,
-    State(&'a TwinShared),
-    Goal(&'a TwinShared),
-    StateAndGoal(&'a TwinShared),
-}
-
-impl<'a> Reuse<'a> {
-    /// The products for the state rows and for the goal rows, where reused.
-    fn parts(self) -> (Option<&'a TwinShared>, Option<&'a TwinShared>) {
-        match self {
-            Reuse::Nothing => (None, None),
-            Reuse::State(t) => (Some(t), None),
-            Reuse::Goal(t) => (None, Some(t)),
-            Reuse::StateAndGoal(t) => (Some(t), Some(t)),
-        }
-    }
 }
 
 impl TwinWorkspace {
@@ -120,52 +89,19 @@ impl TwinCritic {
         }
     }
 
-    /// Buffers for [`Self::share_state_and_goal`] on a batch of `batch` states and goals.
-    pub fn shared(&self, batch: usize) -> TwinShared {
-        let h = self.nets[0].sizes()[1];
-        let z = || vec![0.0; h * batch];
-        TwinShared {
-            state: [z(), z()],
-            goal: [z(), z()],
-        }
-    }
-
-    /// Fills `into` with both online critics' first-layer products with `obs` and `goal`.
-    pub fn share_state_and_goal(&self, obs: &[f32], goal: &[f32], into: &mut TwinShared) {
-        let d = self.dims;
-        let goal_rows = d.obs + d.act..d.obs + d.act + d.goal;
-        for (i, net) in self.nets.iter().enumerate() {
-            net.first_layer_part(0..d.obs, obs, &mut into.state[i]);
-            net.first_layer_part(goal_rows.clone(), goal, &mut into.goal[i]);
-        }
-    }
-
     fn forward_pair(
         &self,
         targets: bool,
         ws: &mut TwinWorkspace,
-        (obs, act, goal): (&[f32], &[f32], &[f32]),
-        reuse: Reuse,
+        obs: &[f32],
+        act: &[f32],
+        goal: &[f32],
     ) {
         let d = self.dims;
         let nets = if targets { &self.targets } else { &self.nets };
-        let goal_rows = d.obs + d.act..d.obs + d.act + d.goal;
-        for (i, (net, w)) in nets.iter().zip(ws.ws.iter_mut()).enumerate() {
+        for (net, w) in nets.iter().zip(ws.ws.iter_mut()) {
             concat_rows(w.input_mut(), &[(obs, d.obs), (act, d.act), (goal, d.goal)]);
-            let (state, goal) = reuse.parts();
-            let state = state.map(|t| SharedRows {
-                rows: 0..d.obs,
-                product: &t.state[i],
-            });
-            let goal = goal.map(|t| SharedRows {
-                rows: goal_rows.clone(),
-                product: &t.goal[i],
-            });
-            match (state, goal) {
-                (None, None) => net.forward(w),
-                (Some(s), None) | (None, Some(s)) => net.forward_sharing(w, &[s]),
-                (Some(s), Some(g)) => net.forward_sharing(w, &[s, g]),
-            }
+            net.forward(w);
         }
     }
 
@@ -184,7 +120,7 @@ impl TwinCritic {
         goal: &[f32],
         out: &mut [f32],
     ) {
-        self.forward_pair(true, ws, (obs, act, goal), Reuse::Nothing);
+        self.forward_pair(true, ws, obs, act, goal);
         Self::min_into(ws, out);
     }
 
@@ -192,11 +128,12 @@ impl TwinCritic {
     pub fn online_min(
         &self,
         ws: &mut TwinWorkspace,
-        (obs, act, goal): (&[f32], &[f32], &[f32]),
-        reuse: Reuse,
+        obs: &[f32],
+        act: &[f32],
+        goal: &[f32],
         out: &mut [f32],
     ) {
-        self.forward_pair(false, ws, (obs, act, goal), reuse);
+        self.forward_pair(false, ws, obs, act, goal);
         Self::min_into(ws, out);
     }
 
@@ -210,7 +147,7 @@ impl TwinCritic {
         goal: &[f32],
         y: &[f32],
     ) -> (f32, f32) {
-        self.forward_pair(false, ws, (obs, act, goal), Reuse::Nothing);
+        self.forward_pair(false, ws, obs, act, goal);
         let inv_b = 1.0 / y.len() as f32;
         let (mut loss, mut q_sum) = (0.0, 0.0);
         for i in 0..2 {
@@ -232,11 +169,12 @@ impl TwinCritic {
     pub fn min_q_action_grad(
         &self,
         ws: &mut TwinWorkspace,
-        (obs, act, goal): (&[f32], &[f32], &[f32]),
-        reuse: Reuse,
+        obs: &[f32],
+        act: &[f32],
+        goal: &[f32],
         coeff: f32,
     ) -> f32 {
-        self.forward_pair(false, ws, (obs, act, goal), reuse);
+        self.forward_pair(false, ws, obs, act, goal);
         let q_min_sum = (0..ws.batch()).map(|j| Self::smaller_at(ws, j).1).sum();
         ws.d_q.fill(coeff);
         let action_rows = self.dims.obs..self.dims.obs + self.dims.act;
@@ -319,57 +257,5 @@ impl TwinCritic {
             self.opts[i].import(&format!("critic{}.adam", i + 1), tensors)?;
         }
         Ok(())
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use rand::SeedableRng;
-
-    #[test]
-    fn reused_state_and_goal_products_give_the_plain_passes() {
-        // 3B columns whose s and g repeat with period B, as in RIS's V and actor passes.
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-        let dims = Dims {
-            obs: 3,
-            act: 2,
-            goal: 3,
-        };
-        let critic = TwinCritic::new(&[8, 16, 16, 1], dims, 1e-3, &mut rng);
-        let (b, n) = (5, 15);
-        let random = |len: usize, rng: &mut rand_chacha::ChaCha8Rng| -> Vec<f32> {
-            (0..len).map(|_| rng.random_range(-1.0..1.0)).collect()
-        };
-        let (s, g) = (random(3 * b, &mut rng), random(3 * b, &mut rng));
-        let act = random(2 * n, &mut rng);
-        let repeat = |x: &[f32]| -> Vec<f32> { (0..n).flat_map(|c| row3(x, c % b)).collect() };
-        let (s_all, g_all) = (repeat(&s), repeat(&g));
-        let mut shared = critic.shared(b);
-        critic.share_state_and_goal(&s, &g, &mut shared);
-        let mut plain = vec![0.0; n];
-        let mut ws = critic.workspace(n);
-        critic.online_min(&mut ws, (&s_all, &act, &g_all), Reuse::Nothing, &mut plain);
-        let plain_q =
-            critic.min_q_action_grad(&mut ws, (&s_all, &act, &g_all), Reuse::Nothing, 0.5);
-        let plain_grad = ws.d_action.clone();
-        for reuse in [
-            Reuse::State(&shared),
-            Reuse::Goal(&shared),
-            Reuse::StateAndGoal(&shared),
-        ] {
-            let mut v = vec![0.0; n];
-            critic.online_min(&mut ws, (&s_all, &act, &g_all), reuse, &mut v);
-            for (a, b) in v.iter().zip(&plain) {
-                assert!((a - b).abs() < 1e-5, "{a} vs {b}");
-            }
-            let q = critic.min_q_action_grad(&mut ws, (&s_all, &act, &g_all), reuse, 0.5);
-            assert!((q - plain_q).abs() < 1e-4);
-            assert!((&ws.d_action - &plain_grad).abs().max() < 1e-5);
-        }
-    }
-
-    fn row3(x: &[f32], j: usize) -> Vec<f32> {
-        x[3 * j..3 * j + 3].to_vec()
     }
 }

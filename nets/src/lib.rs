@@ -27,7 +27,7 @@ pub use adam::Adam;
 pub use checkpoint::{CheckpointError, Tensors};
 pub use gaussian::TanhGaussian;
 pub use laplace::Laplace;
-pub use mlp::{concat_rows, Mlp, MlpWorkspace, SharedRows};
+pub use mlp::{concat_rows, Mlp, MlpWorkspace};
 pub use policy::{critic_sizes, policy_sizes, Policy};
 pub use vae::{DensityWorkspace, LikelihoodEstimator, Vae, VaeLoss, VaeTrainer};
 

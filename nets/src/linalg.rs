@@ -9,29 +9,16 @@ pub struct Operand<'a> {
     pub data: &'a [f32],
     pub rows: usize,
     pub cols: usize,
-    /// Distance between the starts of two columns (`>= rows`).
-    pub ld: usize,
     pub transposed: bool,
 }
 
 impl<'a> Operand<'a> {
     pub fn new(data: &'a [f32], rows: usize, cols: usize) -> Self {
-        Self::strided(data, rows, cols, rows)
-    }
-
-    /// The `rows x cols` block whose column j starts at `data[j * ld]`, e.g. some rows of a
-    /// taller matrix.
-    pub fn strided(data: &'a [f32], rows: usize, cols: usize, ld: usize) -> Self {
-        assert!(ld >= rows, "operand stride below its row count");
-        assert!(
-            cols == 0 || data.len() >= (cols - 1) * ld + rows,
-            "operand smaller than its shape"
-        );
+        assert!(data.len() >= rows * cols, "operand smaller than its shape");
         Self {
             data,
             rows,
             cols,
-            ld,
             transposed: false,
         }
     }
@@ -55,9 +42,9 @@ impl<'a> Operand<'a> {
     /// (row stride, column stride) of the operand as used in the product.
     fn strides(&self) -> (isize, isize) {
         if self.transposed {
-            (self.ld as isize, 1)
+            (self.rows as isize, 1)
         } else {
-            (1, self.ld as isize)
+            (1, self.rows as isize)
         }
     }
 }

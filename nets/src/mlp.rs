@@ -46,19 +46,19 @@ pub struct MlpWorkspace {
     d_input: DMatrix<f32>,
     /// The input rows whose gradient [`Mlp::backward`] computes (all unless restricted).
     input_grad_rows: std::ops::Range<usize>,
+    /// See [`Mlp::forward_workspace_with_prefix`].
+    prefix: Option<Prefix>,
     shards: Vec<Shard>,
 }
 
-/// First-layer products that several passes share: input rows `rows` of batch column c
-/// enter the first layer as column `c mod P` of `product` (`outputs of layer 0 x P`,
-/// column-major), e.g. `W1[:, rows] s_j` made once by [`Mlp::first_layer_part`] for
-/// passes at (s_j, x) with many x. [`Mlp::forward_sharing`] then multiplies only the other
-/// rows; the shared rows of the workspace input are not read by the forward pass (the
-/// backward pass's parameter gradient reads them, so fill them before a backward pass).
+/// Leading input rows shared by groups of columns: column c reads them from column
+/// `c % cols` of `input`, and the first layer's product with them is computed once per
+/// prefix column (`product`, `outputs of layer 0 x cols`).
 #[derive(Debug, Clone)]
-pub struct SharedRows<'a> {
-    pub rows: std::ops::Range<usize>,
-    pub product: &'a [f32],
+struct Prefix {
+    rows: usize,
+    input: DMatrix<f32>,
+    product: DMatrix<f32>,
 }
 
 #[derive(Debug, Clone)]
@@ -112,6 +112,16 @@ impl MlpWorkspace {
     /// rows of [`Self::set_input_grad_rows`] are written).
     pub fn input_grad(&self) -> &DMatrix<f32> {
         &self.d_input
+    }
+
+    /// The shared leading input rows of a workspace made by
+    /// [`Mlp::forward_workspace_with_prefix`] (`prefix_rows x prefix_cols`).
+    pub fn prefix_input_mut(&mut self) -> &mut DMatrix<f32> {
+        &mut self
+            .prefix
+            .as_mut()
+            .expect("a workspace made by Mlp::forward_workspace_with_prefix")
+            .input
     }
 
     /// Restricts the input gradient to `rows` (e.g. a critic's action rows, when only
@@ -194,6 +204,32 @@ impl Mlp {
         self.make_workspace(batch, crate::parallel::threads(), false)
     }
 
+    /// A forward-only workspace for inputs `[p_(c mod P); x_c]` whose first `prefix_rows`
+    /// rows repeat with period `prefix_cols` (the RIS prior: the state s_j paired with I
+    /// subgoals). [`MlpWorkspace::input_mut`] then holds only the `inputs - prefix_rows`
+    /// other rows, [`MlpWorkspace::prefix_input_mut`] the `prefix_rows x prefix_cols`
+    /// shared ones, and the first layer multiplies the shared rows once per prefix column.
+    pub fn forward_workspace_with_prefix(
+        &self,
+        batch: usize,
+        prefix_rows: usize,
+        prefix_cols: usize,
+    ) -> MlpWorkspace {
+        assert!(
+            prefix_rows < self.inputs() && prefix_cols > 0,
+            "prefix of {prefix_rows} rows x {prefix_cols} columns for {} inputs",
+            self.inputs()
+        );
+        let mut ws = self.make_workspace(batch, crate::parallel::threads(), false);
+        ws.input = DMatrix::zeros(self.inputs() - prefix_rows, batch);
+        ws.prefix = Some(Prefix {
+            rows: prefix_rows,
+            input: DMatrix::zeros(prefix_rows, prefix_cols),
+            product: DMatrix::zeros(self.sizes[1], prefix_cols),
+        });
+        ws
+    }
+
     /// A workspace whose passes use at most `threads` threads (fewer for small batches).
     pub fn workspace_with_threads(&self, batch: usize, threads: usize) -> MlpWorkspace {
         self.make_workspace(batch, threads, true)
@@ -246,72 +282,34 @@ impl Mlp {
                 DMatrix::zeros(0, 0)
             },
             input_grad_rows: 0..self.inputs(),
+            prefix: None,
             shards,
         }
     }
 
-    /// `out = W1[:, rows] x`: the first layer's product with input rows `rows` of the `P`
-    /// columns of `x` (`rows.len() x P`), for [`SharedRows`] (`out`: `outputs of layer 0 x P`).
-    pub fn first_layer_part(&self, rows: std::ops::Range<usize>, x: &[f32], out: &mut [f32]) {
-        let s = self.shape(0);
-        assert!(
-            rows.end <= s.inputs,
-            "rows {rows:?} outside the {} inputs",
-            s.inputs
-        );
-        let k = rows.len();
-        let p = x.len().checked_div(k).unwrap_or(0);
-        assert_eq!(x.len(), k * p, "first_layer_part: input size");
-        assert_eq!(out.len(), s.outputs * p, "first_layer_part: output size");
-        let w = Operand::new(
-            &self.params[s.weight + rows.start * s.outputs..][..k * s.outputs],
-            s.outputs,
-            k,
-        );
-        gemm(1.0, w, Operand::new(x, k, p), 0.0, out, s.outputs, p);
-    }
-
     /// Forward pass on `ws.input()`; the result is `ws.output()`.
     pub fn forward(&self, ws: &mut MlpWorkspace) {
-        self.forward_sharing(ws, &[]);
-    }
-
-    /// [`Self::forward`] with some input rows' first-layer products given (see
-    /// [`SharedRows`]; non-overlapping row ranges, each product at least one column).
-    pub fn forward_sharing(&self, ws: &mut MlpWorkspace, shared: &[SharedRows]) {
         let n_out = self.outputs();
         let n_in = ws.input.nrows();
-        let h = self.sizes[1];
-        for (i, sh) in shared.iter().enumerate() {
-            assert!(
-                sh.rows.start < sh.rows.end && sh.rows.end <= n_in,
-                "shared rows {:?} outside the {n_in} inputs",
-                sh.rows
+        if let Some(p) = ws.prefix.as_mut() {
+            let s = self.shape(0);
+            let w = Operand::new(
+                &self.params[s.weight..][..p.rows * s.outputs],
+                s.outputs,
+                p.rows,
             );
-            assert!(
-                !sh.product.is_empty() && sh.product.len() % h == 0,
-                "a shared product has {} values, not a positive multiple of {h}",
-                sh.product.len()
-            );
-            assert!(
-                shared[..i]
-                    .iter()
-                    .all(|o| o.rows.end <= sh.rows.start || sh.rows.end <= o.rows.start),
-                "shared row ranges overlap"
-            );
+            let cols = p.input.ncols();
+            let x = Operand::new(p.input.as_slice(), p.rows, cols);
+            gemm(1.0, w, x, 0.0, p.product.as_mut_slice(), s.outputs, cols);
         }
-        assert!(
-            shared.len() <= MAX_SHARED,
-            "at most {MAX_SHARED} shared row ranges"
-        );
+        let prefix = ws.prefix.as_ref().map(|p| (p.rows, p.product.as_slice()));
         if ws.shards.len() == 1 {
             let shard = &mut ws.shards[0];
             self.forward_shard(
                 &mut shard.scratch,
                 ws.input.as_slice(),
                 ws.output.as_mut_slice(),
-                shared,
-                0,
+                prefix.map(|(rows, product)| (rows, product, 0)),
             );
             return;
         }
@@ -319,7 +317,8 @@ impl Mlp {
         crate::parallel::for_each_mut(&mut ws.shards, |i, shard| {
             let (start, cols) = (i * shard_cols, shard.output.len() / n_out);
             let x = &input[start * n_in..(start + cols) * n_in];
-            self.forward_shard(&mut shard.scratch, x, &mut shard.output, shared, start);
+            let prefix = prefix.map(|(rows, product)| (rows, product, start));
+            self.forward_shard(&mut shard.scratch, x, &mut shard.output, prefix);
         });
         let out = ws.output.as_mut_slice();
         for (i, shard) in ws.shards.iter().enumerate() {
@@ -328,19 +327,18 @@ impl Mlp {
         }
     }
 
-    /// Forward pass of one shard whose first column is column `first` of the batch.
+    /// Forward pass of one shard. With `prefix = (rows, product, first column)`, `input`
+    /// lacks the first `rows` input rows, whose product with the first layer is column
+    /// `c mod P` of `product` for the shard's column c (counted from `first column`).
     fn forward_shard(
         &self,
         scratch: &mut Scratch,
         input: &[f32],
         output: &mut [f32],
-        shared: &[SharedRows],
-        first: usize,
+        prefix: Option<(usize, &[f32], usize)>,
     ) {
         let cols = output.len() / self.outputs();
         let last = self.layers() - 1;
-        let (own_rows, n_own) = unshared_rows(shared, self.inputs());
-        let own_rows = &own_rows[..n_own];
         for c0 in (0..cols).step_by(BLOCK_COLS) {
             let n = BLOCK_COLS.min(cols - c0);
             // Column of this block in the hidden buffers.
@@ -348,31 +346,24 @@ impl Mlp {
             for l in 0..=last {
                 let s = self.shape(l);
                 let (before, after) = scratch.hidden.split_at_mut(l.min(last));
+                // Input rows this product reads (the prefix's are added below).
+                let skip = if l == 0 { prefix.map_or(0, |p| p.0) } else { 0 };
+                let k = s.inputs - skip;
+                let x = if l == 0 {
+                    &input[c0 * k..(c0 + n) * k]
+                } else {
+                    &before[l - 1].as_slice()[h0 * s.inputs..(h0 + n) * s.inputs]
+                };
                 let y = if l == last {
                     &mut output[c0 * s.outputs..(c0 + n) * s.outputs]
                 } else {
                     &mut after[0].as_mut_slice()[h0 * s.outputs..(h0 + n) * s.outputs]
                 };
-                if l == 0 {
-                    let x = &input[c0 * s.inputs..(c0 + n) * s.inputs];
-                    for (k, r) in own_rows.iter().enumerate() {
-                        let w =
-                            &self.params[s.weight + r.start * s.outputs..][..r.len() * s.outputs];
-                        let w = Operand::new(w, s.outputs, r.len());
-                        let x = Operand::strided(&x[r.start..], r.len(), n, s.inputs);
-                        let beta = if k == 0 { 0.0 } else { 1.0 };
-                        gemm(1.0, w, x, beta, y, s.outputs, n);
-                    }
-                    if own_rows.is_empty() {
-                        y.fill(0.0);
-                    }
-                    for sh in shared {
-                        kernels::add_periodic_columns(y, sh.product, s.outputs, first + c0);
-                    }
-                } else {
-                    let x = &before[l - 1].as_slice()[h0 * s.inputs..(h0 + n) * s.inputs];
-                    let w = Operand::new(&self.params[s.weight..s.bias], s.outputs, s.inputs);
-                    gemm(1.0, w, Operand::new(x, s.inputs, n), 0.0, y, s.outputs, n);
+                let w = &self.params[s.weight + skip * s.outputs..s.bias];
+                let w = Operand::new(w, s.outputs, k);
+                gemm(1.0, w, Operand::new(x, k, n), 0.0, y, s.outputs, n);
+                if let (0, Some((_, product, first))) = (l, prefix) {
+                    kernels::add_periodic_columns(y, product, s.outputs, first + c0);
                 }
                 let bias = &self.params[s.bias..s.bias + s.outputs];
                 if l < last {
@@ -686,33 +677,6 @@ impl Mlp {
     }
 }
 
-/// Most [`SharedRows`] one pass takes (the critic's state and goal need two).
-const MAX_SHARED: usize = 3;
-
-/// The input rows outside the shared ranges, as up to `MAX_SHARED + 1` ranges in order
-/// (the array and its used length: no allocation per pass).
-fn unshared_rows(
-    shared: &[SharedRows],
-    inputs: usize,
-) -> ([std::ops::Range<usize>; MAX_SHARED + 1], usize) {
-    let mut starts = [(0, 0); MAX_SHARED];
-    for (k, sh) in shared.iter().enumerate() {
-        starts[k] = (sh.rows.start, sh.rows.end);
-    }
-    let starts = &mut starts[..shared.len()];
-    starts.sort_unstable();
-    let mut own: [std::ops::Range<usize>; MAX_SHARED + 1] = Default::default();
-    let (mut n, mut at) = (0, 0);
-    for &(lo, hi) in starts.iter().chain(&[(inputs, inputs)]) {
-        if lo > at {
-            own[n] = at..lo;
-            n += 1;
-        }
-        at = hi;
-    }
-    (own, n)
-}
-
 /// Writes column `j` of `dst` as the concatenation of row `j` of each part (row-major per
 /// sample), e.g. a critic input `[s; a; g]` from three batch fields.
 pub fn concat_rows(dst: &mut DMatrix<f32>, parts: &[(&[f32], usize)]) {
@@ -942,90 +906,28 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn shared_first_layer_rows_give_the_plain_forward_pass() {
-        // Input [p; a; q] (2 + 3 + 2 rows): p shared with period 3, q with period 5, over
-        // several blocks and two shards; then a backward pass through the shared forward.
+    fn a_shared_prefix_gives_the_same_output_as_the_full_input() {
+        // Columns [p_(c mod 3); x_c] over several blocks and two shards.
         let mut rng = rng();
-        let mlp = Mlp::new(&[7, 16, 3], &mut rng);
-        let b = 2 * BLOCK_COLS + 11;
-        let (p, q) = (random_matrix(2, 3, &mut rng), random_matrix(2, 5, &mut rng));
-        let a = random_matrix(3, b, &mut rng);
-        let mut x = DMatrix::zeros(7, b);
+        let mlp = Mlp::new(&[5, 24, 24, 2], &mut rng);
+        let (b, period) = (3 * 250, 3);
+        let p = random_matrix(2, period, &mut rng);
+        let x = random_matrix(3, b, &mut rng);
+        let mut full = mlp.workspace_with_threads(b, 2);
         for c in 0..b {
-            x.view_mut((0, c), (2, 1)).copy_from(&p.column(c % 3));
-            x.view_mut((2, c), (3, 1)).copy_from(&a.column(c));
-            x.view_mut((5, c), (2, 1)).copy_from(&q.column(c % 5));
+            for r in 0..2 {
+                full.input_mut()[(r, c)] = p[(r, c % period)];
+            }
+            for r in 0..3 {
+                full.input_mut()[(2 + r, c)] = x[(r, c)];
+            }
         }
-        let mut plain = mlp.workspace_with_threads(b, 2);
-        plain.input_mut().copy_from(&x);
-        mlp.forward(&mut plain);
-        let (mut pp, mut pq) = (vec![0.0; 16 * 3], vec![0.0; 16 * 5]);
-        mlp.first_layer_part(0..2, p.as_slice(), &mut pp);
-        mlp.first_layer_part(5..7, q.as_slice(), &mut pq);
-        let cases: [&[SharedRows]; 3] = [
-            &[SharedRows {
-                rows: 0..2,
-                product: &pp,
-            }],
-            &[SharedRows {
-                rows: 5..7,
-                product: &pq,
-            }],
-            &[
-                SharedRows {
-                    rows: 5..7,
-                    product: &pq,
-                },
-                SharedRows {
-                    rows: 0..2,
-                    product: &pp,
-                },
-            ],
-        ];
-        let d = random_matrix(3, b, &mut rng);
-        let mut g_plain = vec![0.0; mlp.params.len()];
-        mlp.backward(&mut plain, &d, Some(&mut g_plain), true);
-        for shared in cases {
-            let mut ws = mlp.workspace_with_threads(b, 2);
-            ws.input_mut().copy_from(&x);
-            mlp.forward_sharing(&mut ws, shared);
-            assert!((plain.output() - ws.output()).abs().max() < 1e-5);
-            let mut g = vec![0.0; mlp.params.len()];
-            mlp.backward(&mut ws, &d, Some(&mut g), true);
-            let worst = g
-                .iter()
-                .zip(&g_plain)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f32::max);
-            assert!(worst < 1e-4, "gradients differ by {worst}");
-            assert!((plain.input_grad() - ws.input_grad()).abs().max() < 1e-5);
-        }
-        // A forward-only workspace need not hold the shared rows at all.
-        let mut fwd = mlp.forward_workspace(b);
-        fwd.input_mut().copy_from(&x);
-        fwd.input_mut().rows_mut(0, 2).fill(f32::NAN);
-        mlp.forward_sharing(
-            &mut fwd,
-            &[SharedRows {
-                rows: 0..2,
-                product: &pp,
-            }],
-        );
-        assert!((plain.output() - fwd.output()).abs().max() < 1e-5);
-        let overlapping = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            let s = [
-                SharedRows {
-                    rows: 0..2,
-                    product: &pp,
-                },
-                SharedRows {
-                    rows: 1..3,
-                    product: &pp,
-                },
-            ];
-            mlp.forward_sharing(&mut fwd, &s)
-        }));
-        assert!(overlapping.is_err(), "overlapping shared rows are refused");
+        mlp.forward(&mut full);
+        let mut shared = mlp.forward_workspace_with_prefix(b, 2, period);
+        shared.prefix_input_mut().copy_from(&p);
+        shared.input_mut().copy_from(&x);
+        mlp.forward(&mut shared);
+        assert!((full.output() - shared.output()).abs().max() < 1e-5);
     }
 
     #[test]
