@@ -31,6 +31,8 @@ pub struct TanhGaussian {
     pub log_prob: Vec<f32>,
     /// 1 where the raw log-std was inside the clamp range (gradient passes), else 0.
     clamp_mask: DMatrix<f32>,
+    /// Each element's term of `log_prob` (scratch of the sampler).
+    log_terms: DMatrix<f32>,
 }
 
 impl TanhGaussian {
@@ -46,6 +48,7 @@ impl TanhGaussian {
             action: z(),
             log_prob: vec![0.0; batch],
             clamp_mask: z(),
+            log_terms: z(),
         }
     }
 
@@ -97,9 +100,12 @@ impl TanhGaussian {
             net_out.as_slice(),
             a_dim,
             (LOG_STD_MIN, LOG_STD_MAX),
-            self.mean.as_mut_slice(),
-            self.log_std.as_mut_slice(),
-            self.std.as_mut_slice(),
+            (
+                self.mean.as_mut_slice(),
+                self.log_std.as_mut_slice(),
+                self.std.as_mut_slice(),
+            ),
+            None,
         );
     }
 
@@ -108,29 +114,36 @@ impl TanhGaussian {
         let a_dim = self.act_dim;
         let b = self.batch();
         assert_eq!(net_out.shape(), (2 * a_dim, b), "policy output shape");
-        for j in 0..b {
-            let col = net_out.column(j);
-            let mut log_prob = 0.0;
-            for i in 0..a_dim {
-                let mean = col[i];
-                let raw = col[a_dim + i];
-                let log_std = raw.clamp(LOG_STD_MIN, LOG_STD_MAX);
-                let std = kernels::exp(log_std);
-                let eps = self.noise[(i, j)];
-                let u = mean + std * eps;
-                let a = kernels::tanh(u);
-                log_prob += -0.5 * eps * eps
-                    - log_std
-                    - HALF_LN_2PI
-                    - kernels::ln_positive(1.0 - a * a + TANH_EPS);
-                self.mean[(i, j)] = mean;
-                self.log_std[(i, j)] = log_std;
-                self.std[(i, j)] = std;
-                self.u[(i, j)] = u;
-                self.action[(i, j)] = a;
-                self.clamp_mask[(i, j)] = (raw > LOG_STD_MIN && raw < LOG_STD_MAX) as u8 as f32;
-            }
-            self.log_prob[j] = log_prob;
+        kernels::gaussian_params(
+            net_out.as_slice(),
+            a_dim,
+            (LOG_STD_MIN, LOG_STD_MAX),
+            (
+                self.mean.as_mut_slice(),
+                self.log_std.as_mut_slice(),
+                self.std.as_mut_slice(),
+            ),
+            Some(self.clamp_mask.as_mut_slice()),
+        );
+        kernels::tanh_gaussian_sample(
+            (
+                self.mean.as_slice(),
+                self.log_std.as_slice(),
+                self.std.as_slice(),
+            ),
+            self.noise.as_slice(),
+            TANH_EPS,
+            self.u.as_mut_slice(),
+            self.action.as_mut_slice(),
+            self.log_terms.as_mut_slice(),
+        );
+        // Summed per sample in element order.
+        for (lp, terms) in self
+            .log_prob
+            .iter_mut()
+            .zip(self.log_terms.as_slice().chunks_exact(a_dim))
+        {
+            *lp = terms.iter().sum();
         }
     }
 

@@ -202,15 +202,15 @@ pub fn tanh(x: f32) -> f32 {
 
 /// The Gaussian head's parameters from a network output of `2A`-row columns (mean rows,
 /// then raw log-std rows): `mean`, `log_std = clamp(raw, lo, hi)`, `std = e^log_std`, each
-/// `A x B`.
+/// `A x B`, and where asked `inside = 1` where `lo < raw < hi` (the clamp passes gradient),
+/// else 0.
 #[multiversion(targets = "simd")]
 pub fn gaussian_params(
     net_out: &[f32],
     a: usize,
     (lo, hi): (f32, f32),
-    mean: &mut [f32],
-    log_std: &mut [f32],
-    std: &mut [f32],
+    (mean, log_std, std): (&mut [f32], &mut [f32], &mut [f32]),
+    inside: Option<&mut [f32]>,
 ) {
     let cols = net_out.chunks_exact(2 * a);
     let outs = mean
@@ -223,6 +223,39 @@ pub fn gaussian_params(
             *ls = raw.clamp(lo, hi);
             *sd = exp(*ls);
         }
+    }
+    if let Some(inside) = inside {
+        for (col, ins) in net_out.chunks_exact(2 * a).zip(inside.chunks_exact_mut(a)) {
+            for (v, raw) in ins.iter_mut().zip(&col[a..]) {
+                *v = (*raw > lo && *raw < hi) as u8 as f32;
+            }
+        }
+    }
+}
+
+/// The reparameterised tanh-Gaussian sample, elementwise: `u = mean + std * noise`,
+/// `action = tanh(u)`, and each element's term of log pi(action):
+/// `-noise^2 / 2 - log_std - ln(2 pi) / 2 - ln(1 - action^2 + tanh_eps)`.
+#[allow(clippy::too_many_arguments)]
+#[multiversion(targets = "simd")]
+pub fn tanh_gaussian_sample(
+    (mean, log_std, std): (&[f32], &[f32], &[f32]),
+    noise: &[f32],
+    tanh_eps: f32,
+    u: &mut [f32],
+    action: &mut [f32],
+    log_terms: &mut [f32],
+) {
+    const HALF_LN_2PI: f32 = 0.918_938_5;
+    let params = mean.iter().zip(log_std).zip(std).zip(noise);
+    let outs = u
+        .iter_mut()
+        .zip(action.iter_mut())
+        .zip(log_terms.iter_mut());
+    for ((((m, ls), sd), e), ((u, a), t)) in params.zip(outs) {
+        *u = m + sd * e;
+        *a = tanh(*u);
+        *t = -0.5 * e * e - ls - HALF_LN_2PI - ln_positive(1.0 - *a * *a + tanh_eps);
     }
 }
 
@@ -271,6 +304,31 @@ mod tests {
             }
         }
         assert_eq!(bits(&sums), bits(&want), "add_column_sums");
+
+        let (mean, noise, log_std) = (random(101, 8), random(101, 9), random(101, 10));
+        let std: Vec<f32> = log_std.iter().map(|&l| exp(l)).collect();
+        let (mut u, mut act, mut terms) = (vec![0.0; 101], vec![0.0; 101], vec![0.0; 101]);
+        tanh_gaussian_sample(
+            (&mean, &log_std, &std),
+            &noise,
+            1e-6,
+            &mut u,
+            &mut act,
+            &mut terms,
+        );
+        for i in 0..101 {
+            let ui = mean[i] + std[i] * noise[i];
+            let ai = tanh(ui);
+            let ti = -0.5 * noise[i] * noise[i]
+                - log_std[i]
+                - 0.918_938_5
+                - ln_positive(1.0 - ai * ai + 1e-6);
+            assert_eq!(
+                (u[i].to_bits(), act[i].to_bits(), terms[i].to_bits()),
+                (ui.to_bits(), ai.to_bits(), ti.to_bits()),
+                "tanh_gaussian_sample at {i}"
+            );
+        }
 
         let n = 1001;
         let (p0, g, m0, v0) = (random(n, 4), random(n, 5), random(n, 6), random(n, 7));

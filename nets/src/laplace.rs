@@ -49,16 +49,13 @@ impl Laplace {
             net_out.as_slice(),
             d,
             (LOG_SCALE_MIN, LOG_SCALE_MAX),
-            self.loc.as_mut_slice(),
-            self.log_scale.as_mut_slice(),
-            self.scale.as_mut_slice(),
+            (
+                self.loc.as_mut_slice(),
+                self.log_scale.as_mut_slice(),
+                self.scale.as_mut_slice(),
+            ),
+            Some(self.clamp_mask.as_mut_slice()),
         );
-        for j in 0..self.batch() {
-            for i in 0..d {
-                let raw = net_out[(d + i, j)];
-                self.clamp_mask[(i, j)] = (raw > LOG_SCALE_MIN && raw < LOG_SCALE_MAX) as u8 as f32;
-            }
-        }
     }
 
     /// Log-density of column j of `x` under column j of the distribution, per column.
