@@ -87,8 +87,9 @@ impl TanhGaussian {
         kernels::tanh_of_means(net_out.as_slice(), self.action.as_mut_slice(), a_dim);
     }
 
-    /// Only the distribution parameters `mean`, `log_std` (clamped) and `std`, for using the
-    /// Gaussians as densities (the RIS prior): no sample, action or log-probability.
+    /// Only the distribution parameters `mean`, `log_std` (clamped), `std` and the clamp
+    /// mask, for using the Gaussians as densities (the RIS prior): no sample, action or
+    /// log-probability.
     pub fn set_params(&mut self, net_out: &DMatrix<f32>) {
         let a_dim = self.act_dim;
         assert_eq!(
@@ -105,26 +106,14 @@ impl TanhGaussian {
                 self.log_std.as_mut_slice(),
                 self.std.as_mut_slice(),
             ),
-            None,
+            self.clamp_mask.as_mut_slice(),
         );
     }
 
     /// Samples with the noise already in [`Self::noise`].
     pub fn sample_with_current_noise(&mut self, net_out: &DMatrix<f32>) {
         let a_dim = self.act_dim;
-        let b = self.batch();
-        assert_eq!(net_out.shape(), (2 * a_dim, b), "policy output shape");
-        kernels::gaussian_params(
-            net_out.as_slice(),
-            a_dim,
-            (LOG_STD_MIN, LOG_STD_MAX),
-            (
-                self.mean.as_mut_slice(),
-                self.log_std.as_mut_slice(),
-                self.std.as_mut_slice(),
-            ),
-            Some(self.clamp_mask.as_mut_slice()),
-        );
+        self.set_params(net_out);
         kernels::tanh_gaussian_sample(
             (
                 self.mean.as_slice(),

@@ -202,15 +202,14 @@ pub fn tanh(x: f32) -> f32 {
 
 /// The Gaussian head's parameters from a network output of `2A`-row columns (mean rows,
 /// then raw log-std rows): `mean`, `log_std = clamp(raw, lo, hi)`, `std = e^log_std`, each
-/// `A x B`, and where asked `inside = 1` where `lo < raw < hi` (the clamp passes gradient),
-/// else 0.
+/// `A x B`, and `inside = 1` where `lo < raw < hi` (the clamp passes gradient), else 0.
 #[multiversion(targets = "simd")]
 pub fn gaussian_params(
     net_out: &[f32],
     a: usize,
     (lo, hi): (f32, f32),
     (mean, log_std, std): (&mut [f32], &mut [f32], &mut [f32]),
-    inside: Option<&mut [f32]>,
+    inside: &mut [f32],
 ) {
     let cols = net_out.chunks_exact(2 * a);
     let outs = mean
@@ -224,11 +223,9 @@ pub fn gaussian_params(
             *sd = exp(*ls);
         }
     }
-    if let Some(inside) = inside {
-        for (col, ins) in net_out.chunks_exact(2 * a).zip(inside.chunks_exact_mut(a)) {
-            for (v, raw) in ins.iter_mut().zip(&col[a..]) {
-                *v = (*raw > lo && *raw < hi) as u8 as f32;
-            }
+    for (col, ins) in net_out.chunks_exact(2 * a).zip(inside.chunks_exact_mut(a)) {
+        for (v, raw) in ins.iter_mut().zip(&col[a..]) {
+            *v = (*raw > lo && *raw < hi) as u8 as f32;
         }
     }
 }

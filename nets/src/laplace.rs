@@ -54,7 +54,7 @@ impl Laplace {
                 self.log_scale.as_mut_slice(),
                 self.scale.as_mut_slice(),
             ),
-            Some(self.clamp_mask.as_mut_slice()),
+            self.clamp_mask.as_mut_slice(),
         );
     }
 
