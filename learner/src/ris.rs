@@ -38,7 +38,6 @@ type Rng = rand_chacha::ChaCha8Rng;
 
 /// C uses values clipped to [-100, 0] (about the horizon of the RIS tasks).
 const VALUE_CLIP: f32 = 100.0;
-const HALF_LN_2PI: f32 = 0.918_938_5;
 
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum RisError {
@@ -599,7 +598,7 @@ impl Ris {
                         let mut s = 0.0;
                         for k in 0..a {
                             let z = (buf.head.u[(k, j)] - ph.mean[(k, c)]) / ph.std[(k, c)];
-                            s += -0.5 * z * z - ph.log_std[(k, c)] - HALF_LN_2PI;
+                            s += -0.5 * z * z - ph.log_std[(k, c)] - kernels::HALF_LN_2PI;
                         }
                         *li = s;
                     }

@@ -12,7 +12,6 @@ use rand_distr::StandardNormal;
 
 pub const LOG_STD_MIN: f32 = -20.0;
 pub const LOG_STD_MAX: f32 = 2.0;
-const HALF_LN_2PI: f32 = 0.918_938_5;
 const TANH_EPS: f32 = 1e-6;
 
 /// Sample buffers of the head for one batch size (reused across steps).
@@ -203,7 +202,7 @@ impl TanhGaussian {
             let mut lp = 0.0;
             for i in 0..self.act_dim {
                 let e = self.noise[(i, j)];
-                lp += -0.5 * e * e - self.log_std[(i, j)] - HALF_LN_2PI;
+                lp += -0.5 * e * e - self.log_std[(i, j)] - kernels::HALF_LN_2PI;
             }
             *o = lp;
         }

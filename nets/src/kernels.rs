@@ -6,6 +6,9 @@
 
 use multiversion::multiversion;
 
+/// ln(2 pi) / 2, of the Gaussian log-density.
+pub const HALF_LN_2PI: f32 = 0.918_938_5;
+
 /// `y[:, j] = relu(y[:, j] + bias)` for every column j of the column-major `y`.
 #[multiversion(targets = "simd")]
 pub fn add_bias_relu(y: &mut [f32], bias: &[f32]) {
@@ -243,7 +246,6 @@ pub fn tanh_gaussian_sample(
     action: &mut [f32],
     log_terms: &mut [f32],
 ) {
-    const HALF_LN_2PI: f32 = 0.918_938_5;
     let params = mean.iter().zip(log_std).zip(std).zip(noise);
     let outs = u
         .iter_mut()
@@ -318,7 +320,7 @@ mod tests {
             let ai = tanh(ui);
             let ti = -0.5 * noise[i] * noise[i]
                 - log_std[i]
-                - 0.918_938_5
+                - HALF_LN_2PI
                 - ln_positive(1.0 - ai * ai + 1e-6);
             assert_eq!(
                 (u[i].to_bits(), act[i].to_bits(), terms[i].to_bits()),
