@@ -10,7 +10,7 @@ OUT_PREFIX.md; prints the table.
 import csv, re, statistics, subprocess, sys, platform, datetime, time
 
 rust_bin, anchor, out_prefix = sys.argv[1:4]
-rounds = int(sys.argv[4]) if len(sys.argv) > 4 else 3
+rounds = int(sys.argv[4]) if len(sys.argv) > 4 else 5
 configs = [(b, t) for t in (1, 2) for b in (256, 2048)]
 
 def rust(b, t):

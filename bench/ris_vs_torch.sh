@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The RIS learner update against PyTorch, side by side in one command (issue 3):
-#   bench/ris_vs_torch.sh [ROUNDS]     (about 3 minutes at 3 rounds; an idle machine helps)
+#   bench/ris_vs_torch.sh [ROUNDS]     (default 5 rounds, about 9 minutes; an idle machine helps:
+#                                        single rounds swing with the host's load, see the results)
 # Installs torch from PyPI if it is missing, builds the update benchmark, and writes
 # docs/results/ris_vs_torch.{csv,md} (OUT_PREFIX overrides).
 set -euo pipefail
@@ -13,4 +14,4 @@ for l in sys.stdin:
     if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "update" and m.get("executable"):
         print(m["executable"])')
 anchor="${ANCHOR:-../shared/anchors/torch_ris_update.py}"
-python3 bench/ris_vs_torch.py "$bin" "$anchor" "${OUT_PREFIX:-docs/results/ris_vs_torch}" "${1:-3}"
+python3 bench/ris_vs_torch.py "$bin" "$anchor" "${OUT_PREFIX:-docs/results/ris_vs_torch}" "${1:-5}"
