@@ -2,6 +2,9 @@
 
 use crate::checkpoint::{CheckpointError, Tensors};
 
+/// One thread's share of an Adam step: parameters, gradients, first and second moments.
+type Part<'a> = (&'a mut [f32], &'a [f32], &'a mut [f32], &'a mut [f32]);
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Adam {
     pub lr: f32,
@@ -66,15 +69,21 @@ impl Adam {
         let bc2 = 1.0 - self.beta2.powi(t);
         let step_size = self.lr / bc1;
         let bc2_sqrt = bc2.sqrt();
-        crate::kernels::adam_update(
-            params,
-            grads,
-            &mut self.m,
-            &mut self.v,
-            (self.beta1, self.beta2, self.eps),
-            step_size,
-            bc2_sqrt,
-        );
+        // Elementwise, so split over the threads with the same bits as one pass.
+        let (parts, len) = crate::parallel::split(params.len());
+        let mut work: [Part; crate::parallel::MAX_SPLIT] = Default::default();
+        let chunks = params
+            .chunks_mut(len)
+            .zip(grads.chunks(len))
+            .zip(self.m.chunks_mut(len))
+            .zip(self.v.chunks_mut(len));
+        for (w, (((p, g), m), v)) in work.iter_mut().zip(chunks) {
+            *w = (p, g, m, v);
+        }
+        let hyper = (self.beta1, self.beta2, self.eps);
+        crate::parallel::for_each_mut(&mut work[..parts], |_, (p, g, m, v)| {
+            crate::kernels::adam_update(p, g, m, v, hyper, step_size, bc2_sqrt)
+        });
     }
 }
 

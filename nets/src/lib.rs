@@ -38,7 +38,16 @@ pub fn polyak(target: &mut [f32], online: &[f32], tau: f32) {
         online.len(),
         "polyak: parameter counts differ"
     );
-    kernels::polyak(target, online, tau);
+    // Elementwise, so split over the threads with the same bits as one pass.
+    let (parts, len) = parallel::split(target.len());
+    let mut work: [(&mut [f32], &[f32]); parallel::MAX_SPLIT] = Default::default();
+    for (w, part) in work
+        .iter_mut()
+        .zip(target.chunks_mut(len).zip(online.chunks(len)))
+    {
+        *w = part;
+    }
+    parallel::for_each_mut(&mut work[..parts], |_, (t, o)| kernels::polyak(t, o, tau));
 }
 
 #[cfg(test)]

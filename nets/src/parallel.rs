@@ -197,6 +197,19 @@ pub fn run<F: Fn(usize) + Sync>(tasks: usize, f: F) {
     }
 }
 
+/// Long elementwise passes (Adam, Polyak) split into one part per thread from this length on;
+/// shorter ones run on the caller (a parallel region costs a few microseconds).
+pub const MIN_SPLIT: usize = 16 * 1024;
+/// Most parts such a pass is split into.
+pub const MAX_SPLIT: usize = 8;
+
+/// Into how many parts of at least [`MIN_SPLIT`] elements a pass over `len` elements splits
+/// with the current thread count, and the length of each part but the last.
+pub fn split(len: usize) -> (usize, usize) {
+    let parts = threads().min(len / MIN_SPLIT).clamp(1, MAX_SPLIT);
+    (parts, len.div_ceil(parts).max(1))
+}
+
 /// Calls `f(i, &mut items[i])` for every item, spread over `items.len()` tasks of [`run`].
 pub fn for_each_mut<T: Send, F: Fn(usize, &mut T) + Sync>(items: &mut [T], f: F) {
     struct Items<T>(*mut T);

@@ -1,0 +1,37 @@
+//! Adam and Polyak split their elementwise passes over the threads of `nets::parallel`; the
+//! result must not depend on the thread count. (Its own test binary: it sets the process-wide
+//! thread count.)
+
+use nets::{parallel, polyak, Adam};
+
+fn values(n: usize, seed: u32) -> Vec<f32> {
+    // A cheap deterministic spread of values in [-1, 1).
+    (0..n as u32)
+        .map(|i| ((i.wrapping_mul(2_654_435_761) ^ seed) % 20_000) as f32 / 10_000.0 - 1.0)
+        .collect()
+}
+
+#[test]
+fn adam_and_polyak_give_the_same_bits_with_any_thread_count() {
+    // Long enough to split into 3 parts (3 x MIN_SPLIT + a remainder).
+    let n = 3 * parallel::MIN_SPLIT + 123;
+    let run = |threads: usize| {
+        parallel::set_threads(threads);
+        assert_eq!(parallel::split(n).0, threads.min(3));
+        let mut params = values(n, 1);
+        let mut adam = Adam::new(n, 1e-3);
+        for step in 0..3 {
+            adam.step(&mut params, &values(n, 10 + step));
+        }
+        let mut target = values(n, 2);
+        polyak(&mut target, &params, 0.005);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        [bits(&params), bits(&adam.m), bits(&adam.v), bits(&target)]
+    };
+    let one = run(1);
+    for threads in [2, 3, 5] {
+        assert!(run(threads) == one, "{threads} threads changed the result");
+    }
+    let start: Vec<u32> = values(n, 1).iter().map(|x| x.to_bits()).collect();
+    assert_ne!(one[0], start, "Adam moved the parameters");
+}
