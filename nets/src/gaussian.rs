@@ -96,7 +96,7 @@ impl TanhGaussian {
             (2 * a_dim, self.batch()),
             "policy output shape"
         );
-        kernels::gaussian_params(
+        kernels::location_scale_params(
             net_out.as_slice(),
             a_dim,
             (LOG_STD_MIN, LOG_STD_MAX),

@@ -1,8 +1,9 @@
 //! The elementwise loops of the training step, each compiled for AVX-512, AVX2 and the
 //! generic x86-64 target and chosen at run time by the CPU (`multiversion`): the default
 //! build targets SSE2, so without this every bias / ReLU pass, Adam step and Polyak
-//! average ran 4 lanes wide on a CPU with 16. Every function here is elementwise (or sums
-//! in a fixed order per element), so each version gives the same bits.
+//! average ran 4 lanes wide on a CPU with 16. Every loop here is elementwise (or sums in a
+//! fixed order per element), so each version gives the same bits. The `exp`, `tanh` and
+//! `ln_positive` they use are polynomials defined here, so that the loops vectorise.
 
 use multiversion::multiversion;
 
@@ -203,32 +204,30 @@ pub fn tanh(x: f32) -> f32 {
     }
 }
 
-/// The Gaussian head's parameters from a network output of `2A`-row columns (mean rows,
-/// then raw log-std rows): `mean`, `log_std = clamp(raw, lo, hi)`, `std = e^log_std`, each
-/// `A x B`, and `inside = 1` where `lo < raw < hi` (the clamp passes gradient), else 0.
+/// A location-scale head's parameters (the Gaussian policy's, the Laplace subgoal policy's)
+/// from a network output of `2A`-row columns (location rows, then raw log-scale rows):
+/// `loc`, `log_scale = clamp(raw, lo, hi)`, `scale = e^log_scale`, each `A x B`, and
+/// `inside = 1` where `lo < raw < hi` (the clamp passes gradient), else 0.
 #[multiversion(targets = "simd")]
-pub fn gaussian_params(
+pub fn location_scale_params(
     net_out: &[f32],
     a: usize,
     (lo, hi): (f32, f32),
-    (mean, log_std, std): (&mut [f32], &mut [f32], &mut [f32]),
+    (loc, log_scale, scale): (&mut [f32], &mut [f32], &mut [f32]),
     inside: &mut [f32],
 ) {
-    let cols = net_out.chunks_exact(2 * a);
-    let outs = mean
+    let outs = loc
         .chunks_exact_mut(a)
-        .zip(log_std.chunks_exact_mut(a))
-        .zip(std.chunks_exact_mut(a));
-    for (col, ((m, ls), sd)) in cols.zip(outs) {
-        m.copy_from_slice(&col[..a]);
-        for ((ls, sd), raw) in ls.iter_mut().zip(sd.iter_mut()).zip(&col[a..]) {
+        .zip(log_scale.chunks_exact_mut(a))
+        .zip(scale.chunks_exact_mut(a))
+        .zip(inside.chunks_exact_mut(a));
+    for (col, (((l, ls), sc), ins)) in net_out.chunks_exact(2 * a).zip(outs) {
+        l.copy_from_slice(&col[..a]);
+        let params = ls.iter_mut().zip(sc.iter_mut()).zip(ins.iter_mut());
+        for (((ls, sc), ins), &raw) in params.zip(&col[a..]) {
             *ls = raw.clamp(lo, hi);
-            *sd = exp(*ls);
-        }
-    }
-    for (col, ins) in net_out.chunks_exact(2 * a).zip(inside.chunks_exact_mut(a)) {
-        for (v, raw) in ins.iter_mut().zip(&col[a..]) {
-            *v = (*raw > lo && *raw < hi) as u8 as f32;
+            *sc = exp(*ls);
+            *ins = (raw > lo && raw < hi) as u8 as f32;
         }
     }
 }

@@ -45,7 +45,7 @@ impl Laplace {
             "high-level policy output shape"
         );
         // Same layout as the Gaussian head's (location rows, then raw log-scale rows).
-        crate::kernels::gaussian_params(
+        crate::kernels::location_scale_params(
             net_out.as_slice(),
             d,
             (LOG_SCALE_MIN, LOG_SCALE_MAX),
