@@ -27,7 +27,11 @@ pub struct TwinCritic {
 /// Buffers of one batch size (a pair of workspaces and the gradient scratch).
 pub struct TwinWorkspace {
     ws: [MlpWorkspace; 2],
-    d_q: DMatrix<f32>,
+    /// Whether the two critics run as two tasks of the thread team, one critic per thread
+    /// (each workspace then single-threaded), rather than each splitting its columns.
+    paired: bool,
+    /// d loss / d Q_i per column, one row per critic.
+    d_q: [DMatrix<f32>; 2],
     /// The columns where critic i is the smaller (ties: critic 0).
     smaller: [Vec<usize>; 2],
     /// After [`TwinCritic::min_q_action_grad`]: the gradient w.r.t. the actions (`A x B`).
@@ -39,7 +43,19 @@ pub struct TwinWorkspace {
 
 impl TwinWorkspace {
     pub fn batch(&self) -> usize {
-        self.d_q.ncols()
+        self.d_q[0].ncols()
+    }
+}
+
+/// Calls `f(i, &mut items[i])` for both critics: as two tasks of the thread team when
+/// `paired`, else one after the other.
+fn for_both<T: Send>(paired: bool, items: &mut [T; 2], f: impl Fn(usize, &mut T) + Sync) {
+    if paired {
+        nets::parallel::for_each_mut(items, f);
+    } else {
+        for (i, item) in items.iter_mut().enumerate() {
+            f(i, item);
+        }
     }
 }
 
@@ -62,27 +78,51 @@ impl TwinCritic {
         }
     }
 
+    /// Buffers of one batch size, for every pass. With [`nets::parallel::threads`] at 2
+    /// the two critics run side by side, one thread each on all the columns (no gradient
+    /// reduction, half the fork-joins, products twice as wide as split columns); with
+    /// another count each critic splits its columns over the threads (the team does not
+    /// nest, so pairing would leave threads beyond two idle).
     pub fn workspace(&self, batch: usize) -> TwinWorkspace {
-        let ws = [self.nets[0].workspace(batch), self.nets[1].workspace(batch)];
-        self.twin_workspace(ws, self.nets[0].inputs())
+        let (paired, threads) = Self::thread_use();
+        let ws = [
+            self.nets[0].workspace_with_threads(batch, threads),
+            self.nets[1].workspace_with_threads(batch, threads),
+        ];
+        self.twin_workspace(ws, paired, self.nets[0].inputs())
     }
 
     /// Buffers for forward passes only ([`Self::target_min`], [`Self::online_min`]).
     pub fn forward_workspace(&self, batch: usize) -> TwinWorkspace {
+        let (paired, threads) = Self::thread_use();
         let ws = [
-            self.nets[0].forward_workspace(batch),
-            self.nets[1].forward_workspace(batch),
+            self.nets[0].forward_workspace_with_threads(batch, threads),
+            self.nets[1].forward_workspace_with_threads(batch, threads),
         ];
-        self.twin_workspace(ws, 0)
+        self.twin_workspace(ws, paired, 0)
+    }
+
+    /// (whether the critics run side by side, threads per critic) for workspaces made now.
+    fn thread_use() -> (bool, usize) {
+        match nets::parallel::threads() {
+            2 => (true, 1),
+            t => (false, t),
+        }
     }
 
     /// Wraps the two critics' workspaces; `input_rows` sizes `d_input` (0 when unused).
-    fn twin_workspace(&self, ws: [MlpWorkspace; 2], input_rows: usize) -> TwinWorkspace {
+    fn twin_workspace(
+        &self,
+        ws: [MlpWorkspace; 2],
+        paired: bool,
+        input_rows: usize,
+    ) -> TwinWorkspace {
         let batch = ws[0].batch();
         let input_cols = if input_rows == 0 { 0 } else { batch };
         TwinWorkspace {
             ws,
-            d_q: DMatrix::zeros(1, batch),
+            paired,
+            d_q: [DMatrix::zeros(1, batch), DMatrix::zeros(1, batch)],
             smaller: [Vec::with_capacity(batch), Vec::with_capacity(batch)],
             d_action: DMatrix::zeros(self.dims.act, batch),
             d_input: DMatrix::zeros(input_rows, input_cols),
@@ -99,10 +139,10 @@ impl TwinCritic {
     ) {
         let d = self.dims;
         let nets = if targets { &self.targets } else { &self.nets };
-        for (net, w) in nets.iter().zip(ws.ws.iter_mut()) {
+        for_both(ws.paired, &mut ws.ws, |i, w| {
             concat_rows(w.input_mut(), &[(obs, d.obs), (act, d.act), (goal, d.goal)]);
-            net.forward(w);
-        }
+            nets[i].forward(w);
+        });
     }
 
     fn min_into(ws: &TwinWorkspace, out: &mut [f32]) {
@@ -147,20 +187,39 @@ impl TwinCritic {
         goal: &[f32],
         y: &[f32],
     ) -> (f32, f32) {
-        self.forward_pair(false, ws, obs, act, goal);
+        let d = self.dims;
         let inv_b = 1.0 / y.len() as f32;
-        let (mut loss, mut q_sum) = (0.0, 0.0);
-        for i in 0..2 {
-            for ((&q, d), &t) in ws.ws[i].output().iter().zip(ws.d_q.iter_mut()).zip(y) {
-                let err = q - t;
-                loss += 0.5 * err * err * inv_b;
-                q_sum += q;
-                *d = err * inv_b;
-            }
-            self.grads[i].fill(0.0);
-            self.nets[i].backward(&mut ws.ws[i], &ws.d_q, Some(&mut self.grads[i]), false);
-            self.opts[i].step(&mut self.nets[i].params, &self.grads[i]);
-        }
+        let [w0, w1] = &mut ws.ws;
+        let [d0, d1] = &mut ws.d_q;
+        let [n0, n1] = &mut self.nets;
+        let [g0, g1] = &mut self.grads;
+        let [o0, o1] = &mut self.opts;
+        // Per critic: (workspace, d loss / d Q, net, gradient, optimiser, (loss, sum of Q)).
+        let mut critics = [
+            (w0, d0, n0, g0, o0, (0.0, 0.0)),
+            (w1, d1, n1, g1, o1, (0.0, 0.0)),
+        ];
+        for_both(
+            ws.paired,
+            &mut critics,
+            |_, (w, d_q, net, grads, opt, sums)| {
+                concat_rows(w.input_mut(), &[(obs, d.obs), (act, d.act), (goal, d.goal)]);
+                net.forward(w);
+                for ((&q, dq), &t) in w.output().iter().zip(d_q.iter_mut()).zip(y) {
+                    let err = q - t;
+                    sums.0 += 0.5 * err * err * inv_b;
+                    sums.1 += q;
+                    *dq = err * inv_b;
+                }
+                grads.fill(0.0);
+                net.backward(w, d_q, Some(grads), false);
+                opt.step(&mut net.params, grads);
+            },
+        );
+        let (loss, q_sum) = (
+            critics[0].5 .0 + critics[1].5 .0,
+            critics[0].5 .1 + critics[1].5 .1,
+        );
         (loss, 0.5 * q_sum * inv_b)
     }
 
@@ -176,7 +235,7 @@ impl TwinCritic {
     ) -> f32 {
         self.forward_pair(false, ws, obs, act, goal);
         let q_min_sum = (0..ws.batch()).map(|j| Self::smaller_at(ws, j).1).sum();
-        ws.d_q.fill(coeff);
+        ws.d_q.iter_mut().for_each(|d| d.fill(coeff));
         let action_rows = self.dims.obs..self.dims.obs + self.dims.act;
         self.backward_min(ws, Some(action_rows));
         q_min_sum
@@ -185,7 +244,9 @@ impl TwinCritic {
     /// After [`Self::online_min`] on `ws` (made by [`Self::workspace`]): `ws.d_input` =
     /// d/d[s; a; g] of sum_j coeff_j min_i Q_i(s_j, a_j, g_j), through the smaller critic.
     pub fn min_input_grad(&self, ws: &mut TwinWorkspace, coeff: &[f32]) {
-        ws.d_q.as_mut_slice().copy_from_slice(coeff);
+        for d in ws.d_q.iter_mut() {
+            d.as_mut_slice().copy_from_slice(coeff);
+        }
         self.backward_min(ws, None);
     }
 
@@ -219,8 +280,12 @@ impl TwinCritic {
             cols.clear();
             cols.extend((0..b).filter(|&j| Self::smaller_at(ws, j).0 == i));
         }
-        for (i, cols) in smaller.iter().enumerate() {
-            self.nets[i].input_grad_of_columns(&mut ws.ws[i], &ws.d_q, cols);
+        let [w0, w1] = &mut ws.ws;
+        let mut critics = [(w0, &ws.d_q[0]), (w1, &ws.d_q[1])];
+        for_both(ws.paired, &mut critics, |i, (w, d_q)| {
+            self.nets[i].input_grad_of_columns(w, d_q, &smaller[i]);
+        });
+        for i in 0..2 {
             let dx = ws.ws[i].input_grad();
             match &rows {
                 Some(r) => {

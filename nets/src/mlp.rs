@@ -235,6 +235,11 @@ impl Mlp {
         self.make_workspace(batch, threads, true)
     }
 
+    /// [`Self::forward_workspace`] with at most `threads` threads.
+    pub fn forward_workspace_with_threads(&self, batch: usize, threads: usize) -> MlpWorkspace {
+        self.make_workspace(batch, threads, false)
+    }
+
     fn make_workspace(&self, batch: usize, threads: usize, for_backward: bool) -> MlpWorkspace {
         let shards = threads.clamp(1, batch.div_ceil(MIN_SHARD_COLS).max(1));
         let shard_cols = batch.div_ceil(shards).max(1);
