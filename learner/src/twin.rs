@@ -194,32 +194,25 @@ impl TwinCritic {
         let [n0, n1] = &mut self.nets;
         let [g0, g1] = &mut self.grads;
         let [o0, o1] = &mut self.opts;
-        // Per critic: (workspace, d loss / d Q, net, gradient, optimiser, (loss, sum of Q)).
-        let mut critics = [
-            (w0, d0, n0, g0, o0, (0.0, 0.0)),
-            (w1, d1, n1, g1, o1, (0.0, 0.0)),
-        ];
-        for_both(
-            ws.paired,
-            &mut critics,
-            |_, (w, d_q, net, grads, opt, sums)| {
-                concat_rows(w.input_mut(), &[(obs, d.obs), (act, d.act), (goal, d.goal)]);
-                net.forward(w);
-                for ((&q, dq), &t) in w.output().iter().zip(d_q.iter_mut()).zip(y) {
-                    let err = q - t;
-                    sums.0 += 0.5 * err * err * inv_b;
-                    sums.1 += q;
-                    *dq = err * inv_b;
-                }
-                grads.fill(0.0);
-                net.backward(w, d_q, Some(grads), false);
-                opt.step(&mut net.params, grads);
-            },
-        );
-        let (loss, q_sum) = (
-            critics[0].5 .0 + critics[1].5 .0,
-            critics[0].5 .1 + critics[1].5 .1,
-        );
+        let mut critics = [(w0, d0, n0, g0, o0), (w1, d1, n1, g1, o1)];
+        for_both(ws.paired, &mut critics, |_, (w, d_q, net, grads, opt)| {
+            concat_rows(w.input_mut(), &[(obs, d.obs), (act, d.act), (goal, d.goal)]);
+            net.forward(w);
+            for ((&q, dq), &t) in w.output().iter().zip(d_q.iter_mut()).zip(y) {
+                *dq = (q - t) * inv_b;
+            }
+            grads.fill(0.0);
+            net.backward(w, d_q, Some(grads), false);
+            opt.step(&mut net.params, grads);
+        });
+        // The loss at the outputs before the step (the workspaces keep them).
+        let (mut loss, mut q_sum) = (0.0, 0.0);
+        for w in &ws.ws {
+            for (&q, &t) in w.output().iter().zip(y) {
+                loss += 0.5 * (q - t) * (q - t) * inv_b;
+                q_sum += q;
+            }
+        }
         (loss, 0.5 * q_sum * inv_b)
     }
 
