@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Merges the eval.csv of several runs (one per seed) into one CSV, plots success on the
 hard test configuration and on random training goals against environment steps (mean and
-min-max band over seeds), and writes a Markdown summary with the machine and the command."""
+min-max band over seeds), and writes a Markdown summary with the machine and the command.
+Where the maze has an increasing-horizon goal set (S, omega: RIS Figure 7), a third panel
+shows each goal's success at the last evaluation, and the summary lists it per goal."""
 import argparse
 import csv
 import os
@@ -9,6 +11,7 @@ import platform
 import statistics
 from collections import defaultdict
 
+import goal_sets as goal_set  # bench/goal_sets.py
 import matplotlib
 
 matplotlib.use("Agg")
@@ -40,7 +43,7 @@ if not rows:
     raise SystemExit("no evaluation rows found")
 
 fields = ["seed", "env_steps", "weight_version", "hard_success", "hard_final_distance",
-          "train_goal_success", "train_goal_final_distance", "episodes"]
+          "train_goal_success", "train_goal_final_distance", "episodes", "goal_set_success"]
 csv_path = os.path.join(args.out, f"{args.name}.csv")
 with open(csv_path, "w", newline="") as f:
     w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
@@ -57,7 +60,22 @@ for metric in ["hard_success", "train_goal_success", "hard_final_distance"]:
         buckets[b].append(float(r[metric]))
     by_metric[metric] = sorted(buckets.items())
 
-fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+goal_sets = goal_set.by_bucket(rows, interval)
+
+fig, axes = plt.subplots(1, 3 if goal_sets else 2, figsize=(16 if goal_sets else 11, 4))
+if goal_sets:
+    step, per_seed = goal_sets[-1]
+    goals = range(1, len(per_seed[0]) + 1)
+    mean = goal_set.mean_per_goal(per_seed)
+    lo = [m - min(s[i] for s in per_seed) for i, m in enumerate(mean)]
+    hi = [max(s[i] for s in per_seed) - m for i, m in enumerate(mean)]
+    axes[2].bar(goals, mean, yerr=[lo, hi], capsize=3)
+    axes[2].set_xticks(list(goals))
+    axes[2].set_ylim(0, 1.05)
+    axes[2].set_xlabel("goal of the increasing-horizon set (1 = closest)")
+    axes[2].set_ylabel("success rate")
+    axes[2].set_title(f"goal set at {step} steps ({len(per_seed)} seeds, min-max)")
+    axes[2].grid(alpha=0.3, axis="y")
 for ax, metrics, ylabel in [
     (axes[0], [("hard_success", "hard test (start/goal boxes)"), ("train_goal_success", "random training goals")], "success rate"),
     (axes[1], [("hard_final_distance", "hard test")], "final distance to goal"),
@@ -101,4 +119,11 @@ with open(os.path.join(args.out, f"{args.name}.md"), "w") as f:
     f.write(f"- Machine: {cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; commit {commit}\n")
     f.write(f"- Seeds: {seeds}; evaluation: deterministic policy (tanh of the mean), episodes per point in `{args.name}.csv`\n")
     f.write(f"- At {x} environment steps (mean over {n} seeds): hard-test success {hard:.2f}, training-goal success {train:.2f}\n")
+    if goal_sets:
+        step, per_seed = goal_sets[-1]
+        final_goals = ", ".join(f"{m:.2f}" for m in goal_set.mean_per_goal(per_seed))
+        solved = ["-" if at is None else f"{at / 1000:g}k" for at in goal_set.solved_from(goal_sets)]
+        f.write(f"- Increasing-horizon goal set (goal 1 closest to the start): success at {step} steps, "
+                f"mean over {len(per_seed)} seeds, per goal: {final_goals}; solved (mean >= 0.9 from then on) "
+                f"from: {', '.join(solved)} steps\n")
 print(f"wrote {csv_path}, {png_path}; final hard success {hard:.2f}, train-goal success {train:.2f} at {x} steps")

@@ -1,0 +1,33 @@
+"""Increasing-horizon goal sets (RIS Figure 7) in merged learning-curve rows: the
+`goal_set_success` column holds one success rate per goal ("1.00;0.40;..."), goal 1 closest
+to the start. Shared by plot_learning_curve.py and compare_goal_sets.py."""
+import statistics
+from collections import defaultdict
+
+
+def by_bucket(rows, interval):
+    """[(env-step bucket, [per-seed list of per-goal success])], sorted by bucket; empty
+    when the maze has no goal set."""
+    buckets = defaultdict(list)
+    for r in rows:
+        if r.get("goal_set_success"):
+            b = round(int(r["env_steps"]) / interval) * interval
+            buckets[b].append([float(v) for v in r["goal_set_success"].split(";")])
+    return sorted(buckets.items())
+
+
+def mean_per_goal(per_seed):
+    return [statistics.mean(s[i] for s in per_seed) for i in range(len(per_seed[0]))]
+
+
+def solved_from(buckets, threshold=0.9):
+    """Per goal: the first bucket from which the mean success over seeds stays >= threshold
+    to the end, or None."""
+    solved = []
+    for i in range(len(buckets[0][1][0])):
+        at = None
+        for b, per_seed in buckets:
+            ok = statistics.mean(s[i] for s in per_seed) >= threshold
+            at = (b if at is None else at) if ok else None
+        solved.append(at)
+    return solved
