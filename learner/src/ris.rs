@@ -99,8 +99,10 @@ struct Buffers {
     prior_ws: MlpWorkspace,
     prior_head: TanhGaussian,
     log_prior: Vec<f32>,
-    /// log N(u_j; mean'_ij, std'_ij) of one column j over the I components.
+    /// log N(u_j; mean'_c, std'_c) at the prior's columns c = i B + j (component i).
     component_log_p: Vec<f32>,
+    /// (u_j - mean'_c) / std'_c^2 (`A x IB`): minus the gradient of that log-density in u_j.
+    component_grad: DMatrix<f32>,
     log_pi: Vec<f32>,
     d_u: DMatrix<f32>,
     d_mean: DMatrix<f32>,
@@ -266,7 +268,8 @@ impl Ris {
                 .forward_workspace_with_prefix(i * batch, d, batch),
             prior_head: TanhGaussian::new(a, i * batch),
             log_prior: vec![0.0; batch],
-            component_log_p: vec![0.0; i],
+            component_log_p: vec![0.0; i * batch],
+            component_grad: z(a, i * batch),
             log_pi: vec![0.0; batch],
             d_u: z(a, batch),
             d_mean: z(a, batch),
@@ -588,35 +591,43 @@ impl Ris {
                     self.prior.forward(&mut buf.prior_ws);
                     buf.prior_head.set_params(buf.prior_ws.output());
                 }
-                // log prior(u_j) = log((1/m) sum_i exp(l_ij) + eps), l_ij = log N(u_j; mean'_ij, std'_ij);
-                // d/du = sum_i r_ij (-(u - mean'_ij) / std'_ij^2), r_ij = exp(l_ij) / (sum exp(l) + m eps).
+                // l_c = log N(u_j; mean'_c, std'_c) for every component column c = i B + j, and
+                // g_c = (u_j - mean'_c) / std'_c^2 = -d l_c / d u_j.
                 let ph = &buf.prior_head;
-                let l = &mut buf.component_log_p[..components];
-                for j in 0..b {
-                    for (i, li) in l.iter_mut().enumerate() {
-                        let c = i * b + j;
-                        let mut s = 0.0;
-                        for k in 0..a {
-                            let z = (buf.head.u[(k, j)] - ph.mean[(k, c)]) / ph.std[(k, c)];
-                            s += -0.5 * z * z - ph.log_std[(k, c)] - kernels::HALF_LN_2PI;
-                        }
-                        *li = s;
+                let (mean, std, log_std) =
+                    (ph.mean.as_slice(), ph.std.as_slice(), ph.log_std.as_slice());
+                let (u, g) = (buf.head.u.as_slice(), buf.component_grad.as_mut_slice());
+                for c in 0..components * b {
+                    let uj = &u[(c % b) * a..][..a];
+                    let mut sum = 0.0;
+                    for (k, e) in (c * a..(c + 1) * a).enumerate() {
+                        let inv_std = 1.0 / std[e];
+                        let z = (uj[k] - mean[e]) * inv_std;
+                        sum += -0.5 * z * z - log_std[e];
+                        g[e] = z * inv_std;
                     }
-                    let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                    let sum: f32 = l.iter().map(|&li| kernels::exp(li - max)).sum();
+                    buf.component_log_p[c] = sum - a as f32 * kernels::HALF_LN_2PI;
+                }
+                // log prior(u_j) = log((1/m) sum_i exp(l_ij) + eps), by log-sum-exp around the
+                // largest term; d/du_j = -sum_i r_ij g_ij, r_ij = exp(l_ij) / (sum_i exp(l_ij) + m eps).
+                let l = &buf.component_log_p;
+                let g = buf.component_grad.as_slice();
+                let coeff = alpha * inv_b;
+                for j in 0..b {
+                    let l_j = |i: usize| l[i * b + j];
+                    let max = (0..components).map(l_j).fold(f32::NEG_INFINITY, f32::max);
+                    let sum: f32 = (0..components).map(|i| kernels::exp(l_j(i) - max)).sum();
                     let floor = (components as f32 * self.config.prior_eps).ln() - max;
                     // log(sum exp(l) + m eps) - log m, computed around the largest term.
                     let log_total = max + log_add_exp(sum.ln(), floor);
                     buf.log_prior[j] = log_total - (components as f32).ln();
-                    for (i, &li) in l.iter().enumerate() {
-                        let r = kernels::exp(li - log_total);
-                        let c = i * b + j;
-                        for k in 0..a {
-                            let std = ph.std[(k, c)];
-                            buf.d_u[(k, j)] -= alpha
-                                * inv_b
-                                * r
-                                * (-(buf.head.u[(k, j)] - ph.mean[(k, c)]) / (std * std));
+                    let d_u = &mut buf.d_u.as_mut_slice()[j * a..][..a];
+                    for i in 0..components {
+                        // The KL term is alpha * mean_j(log pi - log prior): d/du_j of -log prior.
+                        let r = kernels::exp(l_j(i) - log_total);
+                        let g_ij = &g[(i * b + j) * a..][..a];
+                        for (d, gk) in d_u.iter_mut().zip(g_ij) {
+                            *d += coeff * r * gk;
                         }
                     }
                 }

@@ -216,19 +216,18 @@ pub fn location_scale_params(
     (loc, log_scale, scale): (&mut [f32], &mut [f32], &mut [f32]),
     inside: &mut [f32],
 ) {
-    let outs = loc
-        .chunks_exact_mut(a)
-        .zip(log_scale.chunks_exact_mut(a))
-        .zip(scale.chunks_exact_mut(a))
-        .zip(inside.chunks_exact_mut(a));
-    for (col, (((l, ls), sc), ins)) in net_out.chunks_exact(2 * a).zip(outs) {
+    // Split the columns first, then one pass over all the log-scales: a per-column loop of
+    // a (8 for the ant's actions) elements would leave most of a 16-lane vector empty.
+    let halves = loc.chunks_exact_mut(a).zip(log_scale.chunks_exact_mut(a));
+    for (col, (l, ls)) in net_out.chunks_exact(2 * a).zip(halves) {
         l.copy_from_slice(&col[..a]);
-        let params = ls.iter_mut().zip(sc.iter_mut()).zip(ins.iter_mut());
-        for (((ls, sc), ins), &raw) in params.zip(&col[a..]) {
-            *ls = raw.clamp(lo, hi);
-            *sc = exp(*ls);
-            *ins = (raw > lo && raw < hi) as u8 as f32;
-        }
+        ls.copy_from_slice(&col[a..]);
+    }
+    for ((ls, sc), ins) in log_scale.iter_mut().zip(scale.iter_mut()).zip(inside) {
+        let raw = *ls;
+        *ls = raw.clamp(lo, hi);
+        *sc = exp(*ls);
+        *ins = (raw > lo && raw < hi) as u8 as f32;
     }
 }
 
@@ -344,6 +343,37 @@ mod tests {
                 "adam_update at {i}"
             );
         }
+
+        // Head parameters: columns of [loc (a rows); raw log-scale (a rows)], a = 5.
+        let (a, cols) = (5, 13);
+        let out = random(2 * a * cols, 8);
+        let (lo, hi) = (-1.0, 1.5); // random values lie in [-2, 2): both clamps are hit
+        let mut p = [
+            vec![0.0; a * cols],
+            vec![0.0; a * cols],
+            vec![0.0; a * cols],
+        ];
+        let mut inside = vec![0.0; a * cols];
+        let [loc, log_scale, scale] = &mut p;
+        location_scale_params(&out, a, (lo, hi), (loc, log_scale, scale), &mut inside);
+        for c in 0..cols {
+            for k in 0..a {
+                let (i, raw) = (c * a + k, out[c * 2 * a + a + k]);
+                let ls = raw.clamp(lo, hi);
+                assert_eq!(
+                    [loc[i], log_scale[i], scale[i], inside[i]].map(f32::to_bits),
+                    [
+                        out[c * 2 * a + k],
+                        ls,
+                        exp(ls),
+                        (raw > lo && raw < hi) as u8 as f32
+                    ]
+                    .map(f32::to_bits),
+                    "location_scale_params at row {k}, column {c}"
+                );
+            }
+        }
+        assert!(inside.contains(&0.0) && inside.contains(&1.0));
     }
 
     #[test]
