@@ -14,7 +14,12 @@ seeds="${SEEDS:-1 2 3}"
 out="${OUT:-docs/results}"
 commit="$(git rev-parse --short HEAD)$(git diff --quiet HEAD || echo '+uncommitted')"
 cargo build --release --bins --quiet
-bin="${CARGO_TARGET_DIR:-target}/release"
+# Every seed runs a copy of the binaries of this moment: a build during the benchmark (which
+# can take an hour) would otherwise change the code between seeds. The launcher starts the
+# roles from its own folder.
+bin=$(mktemp -d "${TMPDIR:-/tmp}/learning-curve-bin.XXXXXX")
+trap 'rm -rf "$bin"' EXIT
+cp "${CARGO_TARGET_DIR:-target}"/release/{cluster,replay-server,learner,actor} "$bin"/
 python3 -c "import matplotlib" 2>/dev/null || pip install --quiet matplotlib
 mkdir -p bench-runs
 runs=()
