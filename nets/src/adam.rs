@@ -69,7 +69,8 @@ impl Adam {
         let bc2 = 1.0 - self.beta2.powi(t);
         let step_size = self.lr / bc1;
         let bc2_sqrt = bc2.sqrt();
-        // Elementwise, so split over the threads with the same bits as one pass.
+        // Elementwise (subnormal moments flushed, see the kernel), so split over the threads
+        // with the same bits as one pass.
         let (parts, len) = crate::parallel::split(params.len());
         let mut work: [Part; crate::parallel::MAX_SPLIT] = Default::default();
         let chunks = params
@@ -86,12 +87,6 @@ impl Adam {
         });
     }
 }
-
-// Moments of parameters whose gradients vanish decay into subnormal floats, which this
-// CPU computes with slow microcode: measured on the Skew-Fit VAE, Adam then took 43% of a
-// training step and the step ran 2x slower. `kernels::adam_update` flushes them to 0, which
-// changes the update by less than 1e-38 relative to the moments (PyTorch keeps them; the
-// difference is invisible).
 
 #[cfg(test)]
 mod tests {

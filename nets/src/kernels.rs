@@ -79,7 +79,11 @@ pub fn polyak(target: &mut [f32], online: &[f32], tau: f32) {
 }
 
 /// The moments and parameters of one Adam step (see [`crate::Adam::step`]), with the
-/// moments flushed to 0 below the normal range (see `adam.rs`).
+/// moments flushed to 0 below the normal range. Why: moments of parameters whose gradients
+/// vanish decay into subnormal floats, which this CPU computes with slow microcode (measured
+/// on the Skew-Fit VAE, Adam then took 43% of a training step and the step ran 2x slower);
+/// the flush changes the update by less than 1e-38 relative to the moments (PyTorch keeps
+/// them; the difference is invisible).
 #[allow(clippy::too_many_arguments)]
 #[multiversion(targets = "simd")]
 pub fn adam_update(

@@ -89,6 +89,16 @@ impl MlpWorkspace {
         self.batch
     }
 
+    /// Copies the shards' input gradients side by side into [`Self::input_grad`].
+    fn gather_input_grads(&mut self) {
+        let n_in = self.d_input.nrows();
+        let dx = self.d_input.as_mut_slice();
+        for (i, shard) in self.shards.iter().enumerate() {
+            let start = i * self.shard_cols * n_in;
+            dx[start..start + shard.d_input.len()].copy_from_slice(&shard.d_input);
+        }
+    }
+
     /// Number of shards (threads) the passes are split over.
     pub fn shards(&self) -> usize {
         self.shards.len()
@@ -435,11 +445,7 @@ impl Mlp {
         });
         // Gather in shard order: input gradients side by side, parameter gradients summed.
         if input_grad {
-            let dx = ws.d_input.as_mut_slice();
-            for (i, shard) in ws.shards.iter().enumerate() {
-                let start = i * shard_cols * n_in;
-                dx[start..start + shard.d_input.len()].copy_from_slice(&shard.d_input);
-            }
+            ws.gather_input_grads();
         }
         if let Some(g) = grads {
             for shard in &ws.shards {
@@ -471,7 +477,7 @@ impl Mlp {
             ws.shards[0].scratch.for_backward,
             "backward on a forward-only workspace (made by Mlp::forward_workspace)"
         );
-        let (n_in, n_out) = (self.inputs(), self.outputs());
+        let n_out = self.outputs();
         let rows = ws.input_grad_rows.clone();
         let shard_cols = ws.shard_cols;
         // The shard of column c is c / shard_cols; `cols` is sorted, so each shard's share
@@ -500,11 +506,7 @@ impl Mlp {
             let dx = &mut shard.d_input;
             self.input_grad_shard(&mut shard.scratch, dy, share(i), start, dx, rows.clone());
         });
-        let dx = ws.d_input.as_mut_slice();
-        for (i, shard) in ws.shards.iter().enumerate() {
-            let start = i * shard_cols * n_in;
-            dx[start..start + shard.d_input.len()].copy_from_slice(&shard.d_input);
-        }
+        ws.gather_input_grads();
     }
 
     /// [`Self::input_grad_of_columns`] for one shard: `d_output` and `d_input` are the
