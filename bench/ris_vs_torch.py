@@ -4,14 +4,26 @@
 batch 256 and 2048, 1 and 2 threads on both sides, interleaved rounds in one command.
 
 usage: bench/ris_vs_torch.py RUST_BENCH_BINARY ANCHOR_SCRIPT OUT_PREFIX [ROUNDS]
-(bench/ris_vs_torch.sh builds the binary and calls this.) Writes OUT_PREFIX.csv and
-OUT_PREFIX.md; prints the table.
+(bench/ris_vs_torch.sh builds the binary and calls this.) CONFIGS="256x1,2048x2" measures
+only those batch x thread pairs (default: batch 256 and 2048 at 1 and 2 threads). Writes
+OUT_PREFIX.csv (medians), OUT_PREFIX_rounds.csv (every round), OUT_PREFIX.md and
+OUT_PREFIX.png (each round's speed-up against the host's sgemm rate then); prints the table.
 """
-import csv, re, statistics, subprocess, sys, platform, datetime, time
+import csv, os, random, re, statistics, subprocess, sys, platform, datetime, time
 
 rust_bin, anchor, out_prefix = sys.argv[1:4]
 rounds = int(sys.argv[4]) if len(sys.argv) > 4 else 5
-configs = [(b, t) for t in (1, 2) for b in (256, 2048)]
+
+def parse_configs(text):
+    try:
+        pairs = [tuple(int(v) for v in c.split("x")) for c in text.split(",")]
+    except ValueError:
+        pairs = []
+    if not pairs or any(len(p) != 2 or min(p) < 1 for p in pairs):
+        sys.exit(f"ris_vs_torch: CONFIGS={text!r}: expected BATCHxTHREADS[,...], e.g. 256x1,2048x2")
+    return pairs
+
+configs = parse_configs(os.environ.get("CONFIGS", "256x1,2048x1,256x2,2048x2"))
 
 def rust(b, t):
     out = subprocess.run([rust_bin, str(b), "--threads", str(t), "--only", "state 31"],
@@ -66,13 +78,30 @@ for r in range(rounds):
         samples[c]["rust"].append(ms); samples[c]["gflops"].append(gf); samples[c]["torch"].append(tm)
         print(f"round {r + 1}/{rounds} batch {c[0]} threads {c[1]}: rust {ms:.1f} ms, torch {tm:.1f} ms", file=sys.stderr)
 
+def median_interval(xs, level=0.9, resamples=4000):
+    """Percentile-bootstrap interval of the median (seeded: the same rounds give the same
+    interval)."""
+    rng = random.Random(0)
+    meds = sorted(statistics.median(rng.choices(xs, k=len(xs))) for _ in range(resamples))
+    lo, hi = (1 - level) / 2, (1 + level) / 2
+    return meds[int(lo * resamples)], meds[min(int(hi * resamples), resamples - 1)]
+
+with open(out_prefix + "_rounds.csv", "w", newline="") as f:
+    w = csv.writer(f)
+    w.writerow(["round", "batch", "threads", "rust_first", "rust_ms", "torch_ms", "speedup", "sgemm_gflops"])
+    for (b, t), s in samples.items():
+        for r, (rm, tm, sg) in enumerate(zip(s["rust"], s["torch"], s["sgemm"])):
+            w.writerow([r + 1, b, t, int(r % 2 == 0), rm, tm, round(tm / rm, 3), round(sg, 1)])
+
 rows = []
 for (b, t), s in samples.items():
     rust_ms, torch_ms = statistics.median(s["rust"]), statistics.median(s["torch"])
     ratios = [tm / rm for tm, rm in zip(s["torch"], s["rust"])]
+    ci_lo, ci_hi = median_interval(ratios)
     rows.append(dict(batch=b, threads=t, rust_ms=round(rust_ms, 2), torch_ms=round(torch_ms, 2),
                      speedup=round(statistics.median(ratios), 2),
                      speedup_min=round(min(ratios), 2), speedup_max=round(max(ratios), 2),
+                     speedup_ci90_low=round(ci_lo, 2), speedup_ci90_high=round(ci_hi, 2),
                      rust_gflops=round(statistics.median(s["gflops"]), 1),
                      sgemm_gflops=round(statistics.median(s["sgemm"]), 1),
                      sgemm_fraction=round(statistics.median(g / m for g, m in zip(s["gflops"], s["sgemm"])), 2)))
@@ -83,11 +112,13 @@ with open(out_prefix + ".csv", "w", newline="") as f:
 import torch as _t
 cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
 commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+command = " ".join(([f"CONFIGS={os.environ['CONFIGS']}"] if "CONFIGS" in os.environ else [])
+                   + ["bench/ris_vs_torch.sh", str(rounds)])
 lines = [
     "# RIS learner update: Rust vs PyTorch",
     "",
     f"Measured {datetime.date.today()} on {cpu} ({subprocess.run(['nproc'], capture_output=True, text=True).stdout.strip()} cores), "
-    f"commit {commit}, torch {_t.__version__}; command: `bench/ris_vs_torch.sh` ({rounds} interleaved rounds, "
+    f"commit {commit}, torch {_t.__version__}; command: `{command}` ({rounds} interleaved rounds, "
     f"medians; the speed-up is the median over rounds of torch time / Rust time measured back to back, "
     f"each run after a {PAUSE_S} s pause, the order of the two alternating between rounds).",
     "Shapes: state 31, action 8 (the ant), networks [256, 256], I = 10 subgoals, one full RIS iteration",
@@ -96,12 +127,28 @@ lines = [
     "The update's rate counts only its matrix products (`Ris::update_flops`); the sgemm rate is",
     "PyTorch/MKL's 256x256 by 256x2048 product at the same thread count, measured in each round.",
     "",
-    "| batch | threads | Rust ms | PyTorch ms | speed-up (min-max) | Rust GFLOP/s | sgemm GFLOP/s | fraction of sgemm |",
-    "|---|---|---|---|---|---|---|---|",
+    "| batch | threads | Rust ms | PyTorch ms | speed-up (min-max) | 90% interval of the median | Rust GFLOP/s | sgemm GFLOP/s | fraction of sgemm |",
+    "|---|---|---|---|---|---|---|---|---|",
 ]
 for r in rows:
     lines.append(f"| {r['batch']} | {r['threads']} | {r['rust_ms']} | {r['torch_ms']} | "
-                 f"{r['speedup']}x ({r['speedup_min']}-{r['speedup_max']}) | {r['rust_gflops']} | "
+                 f"{r['speedup']}x ({r['speedup_min']}-{r['speedup_max']}) | "
+                 f"{r['speedup_ci90_low']}-{r['speedup_ci90_high']} | {r['rust_gflops']} | "
                  f"{r['sgemm_gflops']} | {r['sgemm_fraction']} |")
+lines += ["", "(90% interval: percentile bootstrap over the rounds. Every round: "
+          f"`{os.path.basename(out_prefix)}_rounds.csv`; plot: `{os.path.basename(out_prefix)}.png`.)"]
 open(out_prefix + ".md", "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))
+
+import matplotlib
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+fig, ax = plt.subplots(figsize=(6.4, 4.2))
+for (b, t), s in samples.items():
+    ax.scatter(s["sgemm"], [tm / rm for tm, rm in zip(s["torch"], s["rust"])],
+               label=f"batch {b}, {t} thread{'s' if t > 1 else ''}")
+ax.axhline(2.0, color="grey", lw=0.8, ls="--"); ax.axhline(1.5, color="grey", lw=0.8, ls=":")
+ax.set_xlabel("sgemm GFLOP/s in the round (MKL, the host's speed then)")
+ax.set_ylabel("speed-up: PyTorch ms / Rust ms")
+ax.set_title(f"RIS update, Rust vs PyTorch ({rounds} rounds, commit {commit})")
+ax.legend(fontsize=8); fig.tight_layout(); fig.savefig(out_prefix + ".png", dpi=120)

@@ -2,11 +2,13 @@
 # The RIS learner update against PyTorch, side by side in one command (issue 3):
 #   bench/ris_vs_torch.sh [ROUNDS]     (default 5 rounds, about 9 minutes; an idle machine helps:
 #                                        single rounds swing with the host's load, see the results)
-# Installs torch from PyPI if it is missing, builds the update benchmark, and writes
-# docs/results/ris_vs_torch.{csv,md} (OUT_PREFIX overrides).
+#   CONFIGS=256x1 bench/ris_vs_torch.sh 20   (only batch 256 at one thread, 20 rounds)
+# Installs torch (and matplotlib) from PyPI if missing, builds the update benchmark, and writes
+# docs/results/ris_vs_torch.{csv,md,png} and ris_vs_torch_rounds.csv (OUT_PREFIX overrides).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -c "import torch" 2>/dev/null || python3 -m pip install --quiet torch
+python3 -c "import matplotlib" 2>/dev/null || python3 -m pip install --quiet matplotlib
 bin=$(cargo bench -p learner --bench update --no-run --message-format=json 2>/dev/null \
   | python3 -c 'import json,sys
 for l in sys.stdin:
