@@ -12,7 +12,10 @@ OUT_PREFIX.png (each round's speed-up against the host's sgemm rate then); print
 import csv, os, random, re, statistics, subprocess, sys, platform, datetime, time
 
 rust_bin, anchor, out_prefix = sys.argv[1:4]
-rounds = int(sys.argv[4]) if len(sys.argv) > 4 else 5
+rounds = sys.argv[4] if len(sys.argv) > 4 else "5"
+if not rounds.isdigit() or int(rounds) < 1:
+    sys.exit(f"ris_vs_torch: ROUNDS={rounds!r}: expected a positive whole number")
+rounds = int(rounds)
 
 def parse_configs(text):
     try:
@@ -65,7 +68,7 @@ def sgemm(b, t):
                          capture_output=True, text=True).stdout
     return float(out.strip())
 
-samples = {c: {"rust": [], "torch": [], "gflops": [], "sgemm": []} for c in configs}
+samples = {c: {"rust": [], "torch": [], "ratio": [], "gflops": [], "sgemm": []} for c in configs}
 for r in range(rounds):
     for c in configs:
         if r % 2 == 0:
@@ -76,6 +79,7 @@ for r in range(rounds):
             ms, gf = paused(rust, *c)
         samples[c]["sgemm"].append(paused(sgemm, *c))
         samples[c]["rust"].append(ms); samples[c]["gflops"].append(gf); samples[c]["torch"].append(tm)
+        samples[c]["ratio"].append(tm / ms)
         print(f"round {r + 1}/{rounds} batch {c[0]} threads {c[1]}: rust {ms:.1f} ms, torch {tm:.1f} ms", file=sys.stderr)
 
 def median_interval(xs, level=0.9, resamples=4000):
@@ -90,13 +94,13 @@ with open(out_prefix + "_rounds.csv", "w", newline="") as f:
     w = csv.writer(f)
     w.writerow(["round", "batch", "threads", "rust_first", "rust_ms", "torch_ms", "speedup", "sgemm_gflops"])
     for (b, t), s in samples.items():
-        for r, (rm, tm, sg) in enumerate(zip(s["rust"], s["torch"], s["sgemm"])):
-            w.writerow([r + 1, b, t, int(r % 2 == 0), rm, tm, round(tm / rm, 3), round(sg, 1)])
+        for r, (rm, tm, q, sg) in enumerate(zip(s["rust"], s["torch"], s["ratio"], s["sgemm"])):
+            w.writerow([r + 1, b, t, int(r % 2 == 0), rm, tm, round(q, 3), round(sg, 1)])
 
 rows = []
 for (b, t), s in samples.items():
     rust_ms, torch_ms = statistics.median(s["rust"]), statistics.median(s["torch"])
-    ratios = [tm / rm for tm, rm in zip(s["torch"], s["rust"])]
+    ratios = s["ratio"]
     ci_lo, ci_hi = median_interval(ratios)
     rows.append(dict(batch=b, threads=t, rust_ms=round(rust_ms, 2), torch_ms=round(torch_ms, 2),
                      speedup=round(statistics.median(ratios), 2),
@@ -145,8 +149,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 fig, ax = plt.subplots(figsize=(6.4, 4.2))
 for (b, t), s in samples.items():
-    ax.scatter(s["sgemm"], [tm / rm for tm, rm in zip(s["torch"], s["rust"])],
-               label=f"batch {b}, {t} thread{'s' if t > 1 else ''}")
+    ax.scatter(s["sgemm"], s["ratio"], label=f"batch {b}, {t} thread{'s' if t > 1 else ''}")
 ax.axhline(2.0, color="grey", lw=0.8, ls="--"); ax.axhline(1.5, color="grey", lw=0.8, ls=":")
 ax.set_xlabel("sgemm GFLOP/s in the round (MKL, the host's speed then)")
 ax.set_ylabel("speed-up: PyTorch ms / Rust ms")
