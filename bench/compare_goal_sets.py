@@ -31,9 +31,7 @@ for k, item in enumerate(series):
                          marker="o", label=label)[0]
     unsolved = [g for g, s in zip(goals, solved) if s is None]
     ax_steps.plot(unsolved, [budget] * len(unsolved), "x", color=line.get_color(), markersize=9)
-    mean = goal_set.mean_per_goal(per_seed)
-    lo = [m - min(s[i] for s in per_seed) for i, m in enumerate(mean)]
-    hi = [max(s[i] for s in per_seed) - m for i, m in enumerate(mean)]
+    mean, lo, hi = goal_set.spread_per_goal(per_seed)
     xs = [g - 0.4 + width * (k + 0.5) for g in goals]
     ax_final.bar(xs, mean, width, yerr=[lo, hi], capsize=2, label=f"{label} ({len(per_seed)} seeds)")
     print(f"{label}: solved from {solved}; success at {budget}: {[round(m, 2) for m in mean]}")

@@ -20,6 +20,14 @@ def mean_per_goal(per_seed):
     return [statistics.mean(s[i] for s in per_seed) for i in range(len(per_seed[0]))]
 
 
+def spread_per_goal(per_seed):
+    """(mean, mean - min, max - mean) per goal over seeds: bar heights and error bars."""
+    mean = mean_per_goal(per_seed)
+    lo = [m - min(s[i] for s in per_seed) for i, m in enumerate(mean)]
+    hi = [max(s[i] for s in per_seed) - m for i, m in enumerate(mean)]
+    return mean, lo, hi
+
+
 def solved_from(buckets, threshold=0.9):
     """Per goal: the first bucket from which the mean success over seeds stays >= threshold
     to the end, or None."""

@@ -66,9 +66,7 @@ fig, axes = plt.subplots(1, 3 if goal_sets else 2, figsize=(16 if goal_sets else
 if goal_sets:
     step, per_seed = goal_sets[-1]
     goals = range(1, len(per_seed[0]) + 1)
-    mean = goal_set.mean_per_goal(per_seed)
-    lo = [m - min(s[i] for s in per_seed) for i, m in enumerate(mean)]
-    hi = [max(s[i] for s in per_seed) - m for i, m in enumerate(mean)]
+    mean, lo, hi = goal_set.spread_per_goal(per_seed)
     axes[2].bar(goals, mean, yerr=[lo, hi], capsize=3)
     axes[2].set_xticks(list(goals))
     axes[2].set_ylim(0, 1.05)
