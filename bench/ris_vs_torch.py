@@ -8,6 +8,9 @@ usage: bench/ris_vs_torch.py RUST_BENCH_BINARY ANCHOR_SCRIPT OUT_PREFIX [ROUNDS]
 only those batch x thread pairs (default: batch 256 and 2048 at 1 and 2 threads). Writes
 OUT_PREFIX.csv (medians), OUT_PREFIX_rounds.csv (every round), OUT_PREFIX.md and
 OUT_PREFIX.png (each round's speed-up against the host's sgemm rate then); prints the table.
+BACKENDS="gemm,mkl" times the Rust update once per library of its products in every round
+(`gemm`: the gemm crate, the default; `mkl`: Intel MKL from GCRL_MKL_LIB), each against the
+same round's PyTorch time.
 """
 import csv, os, random, re, statistics, subprocess, sys, platform, datetime, time
 
@@ -27,10 +30,22 @@ def parse_configs(text):
     return pairs
 
 configs = parse_configs(os.environ.get("CONFIGS", "256x1,2048x1,256x2,2048x2"))
+backends = os.environ.get("BACKENDS", "gemm").split(",")
+if not backends or any(bk not in ("gemm", "mkl") for bk in backends) or len(set(backends)) < len(backends):
+    sys.exit(f"ris_vs_torch: BACKENDS={os.environ['BACKENDS']!r}: expected gemm, mkl or gemm,mkl")
+if "mkl" in backends and not os.environ.get("GCRL_MKL_LIB"):
+    sys.exit("ris_vs_torch: BACKENDS has mkl but GCRL_MKL_LIB is not set (deploy/install-mkl.sh)")
+BACKEND_NAME = {"gemm": "gemm crate", "mkl": "mkl"}
 
-def rust(b, t):
+def rust(b, t, backend):
+    env = dict(os.environ)
+    if backend != "mkl":
+        env.pop("GCRL_MKL_LIB", None)
     out = subprocess.run([rust_bin, str(b), "--threads", str(t), "--only", "state 31"],
-                         check=True, capture_output=True, text=True).stdout
+                         check=True, capture_output=True, text=True, env=env).stdout
+    used = re.search(r"matrix products: (.*)", out).group(1).strip()
+    if used != BACKEND_NAME[backend]:
+        sys.exit(f"ris_vs_torch: asked for {backend}, the benchmark ran on {used}")
     m = re.search(r"median\s+([\d.]+) ms.*?([\d.]+) GFLOP/s", out)
     return float(m.group(1)), float(m.group(2))
 
@@ -68,19 +83,26 @@ def sgemm(b, t):
                          capture_output=True, text=True).stdout
     return float(out.strip())
 
-samples = {c: {"rust": [], "torch": [], "ratio": [], "gflops": [], "sgemm": []} for c in configs}
+# One entry per (batch, threads, backend); PyTorch's time of the round is repeated in each.
+samples = {(c, bk): {"rust": [], "torch": [], "ratio": [], "gflops": [], "sgemm": [], "order": []}
+           for c in configs for bk in backends}
+sides = [("rust", bk) for bk in backends] + [("torch", None)]
 for r in range(rounds):
+    # The order of the sides rotates from round to round.
+    order = sides[r % len(sides):] + sides[:r % len(sides)]
     for c in configs:
-        if r % 2 == 0:
-            ms, gf = paused(rust, *c)
-            tm = paused(torch, *c)
-        else:
-            tm = paused(torch, *c)
-            ms, gf = paused(rust, *c)
-        samples[c]["sgemm"].append(paused(sgemm, *c))
-        samples[c]["rust"].append(ms); samples[c]["gflops"].append(gf); samples[c]["torch"].append(tm)
-        samples[c]["ratio"].append(tm / ms)
-        print(f"round {r + 1}/{rounds} batch {c[0]} threads {c[1]}: rust {ms:.1f} ms, torch {tm:.1f} ms", file=sys.stderr)
+        got = {side: paused(rust, *c, side[1]) if side[0] == "rust" else paused(torch, *c)
+               for side in order}
+        sg = paused(sgemm, *c)
+        tm = got[("torch", None)]
+        for bk in backends:
+            s = samples[(c, bk)]
+            ms, gf = got[("rust", bk)]
+            s["sgemm"].append(sg); s["rust"].append(ms); s["gflops"].append(gf); s["torch"].append(tm)
+            s["ratio"].append(tm / ms); s["order"].append(" ".join(x[1] or x[0] for x in order))
+        print(f"round {r + 1}/{rounds} batch {c[0]} threads {c[1]}: "
+              + ", ".join(f"rust/{bk} {got[('rust', bk)][0]:.1f} ms" for bk in backends)
+              + f", torch {tm:.1f} ms", file=sys.stderr)
 
 def median_interval(xs, level=0.9, resamples=4000):
     """Percentile-bootstrap interval of the median (seeded: the same rounds give the same
@@ -92,17 +114,17 @@ def median_interval(xs, level=0.9, resamples=4000):
 
 with open(out_prefix + "_rounds.csv", "w", newline="") as f:
     w = csv.writer(f)
-    w.writerow(["round", "batch", "threads", "rust_first", "rust_ms", "torch_ms", "speedup", "sgemm_gflops"])
-    for (b, t), s in samples.items():
-        for r, (rm, tm, q, sg) in enumerate(zip(s["rust"], s["torch"], s["ratio"], s["sgemm"])):
-            w.writerow([r + 1, b, t, int(r % 2 == 0), rm, tm, round(q, 3), round(sg, 1)])
+    w.writerow(["round", "batch", "threads", "backend", "order", "rust_ms", "torch_ms", "speedup", "sgemm_gflops"])
+    for ((b, t), bk), s in samples.items():
+        for r, (o, rm, tm, q, sg) in enumerate(zip(s["order"], s["rust"], s["torch"], s["ratio"], s["sgemm"])):
+            w.writerow([r + 1, b, t, bk, o, rm, tm, round(q, 3), round(sg, 1)])
 
 rows = []
-for (b, t), s in samples.items():
+for ((b, t), bk), s in samples.items():
     rust_ms, torch_ms = statistics.median(s["rust"]), statistics.median(s["torch"])
     ratios = s["ratio"]
     ci_lo, ci_hi = median_interval(ratios)
-    rows.append(dict(batch=b, threads=t, rust_ms=round(rust_ms, 2), torch_ms=round(torch_ms, 2),
+    rows.append(dict(batch=b, threads=t, backend=bk, rust_ms=round(rust_ms, 2), torch_ms=round(torch_ms, 2),
                      speedup=round(statistics.median(ratios), 2),
                      speedup_min=round(min(ratios), 2), speedup_max=round(max(ratios), 2),
                      speedup_ci90_low=round(ci_lo, 2), speedup_ci90_high=round(ci_hi, 2),
@@ -116,7 +138,7 @@ with open(out_prefix + ".csv", "w", newline="") as f:
 import torch as _t
 cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
 commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-command = " ".join(([f"CONFIGS={os.environ['CONFIGS']}"] if "CONFIGS" in os.environ else [])
+command = " ".join([f"{v}={os.environ[v]}" for v in ("CONFIGS", "BACKENDS") if v in os.environ]
                    + ["bench/ris_vs_torch.sh", str(rounds)])
 lines = [
     "# RIS learner update: Rust vs PyTorch",
@@ -124,18 +146,20 @@ lines = [
     f"Measured {datetime.date.today()} on {cpu} ({subprocess.run(['nproc'], capture_output=True, text=True).stdout.strip()} cores), "
     f"commit {commit}, torch {_t.__version__}; command: `{command}` ({rounds} interleaved rounds, "
     f"medians; the speed-up is the median over rounds of torch time / Rust time measured back to back, "
-    f"each run after a {PAUSE_S} s pause, the order of the two alternating between rounds).",
+    f"each run after a {PAUSE_S} s pause, the order of the sides rotating between rounds).",
+    "GEMM: the library the Rust update's products ran on (`gemm`: the gemm crate; `mkl`: Intel MKL,",
+    "the library PyTorch's products run on, loaded from GCRL_MKL_LIB).",
     "Shapes: state 31, action 8 (the ant), networks [256, 256], I = 10 subgoals, one full RIS iteration",
     "(critic, high-level policy, actor, Polyak) on a synthetic batch.",
     "",
     "The update's rate counts only its matrix products (`Ris::update_flops`); the sgemm rate is",
     "PyTorch/MKL's 256x256 by 256x2048 product at the same thread count, measured in each round.",
     "",
-    "| batch | threads | Rust ms | PyTorch ms | speed-up (min-max) | 90% interval of the median | Rust GFLOP/s | sgemm GFLOP/s | fraction of sgemm |",
-    "|---|---|---|---|---|---|---|---|---|",
+    "| batch | threads | GEMM | Rust ms | PyTorch ms | speed-up (min-max) | 90% interval of the median | Rust GFLOP/s | sgemm GFLOP/s | fraction of sgemm |",
+    "|---|---|---|---|---|---|---|---|---|---|",
 ]
 for r in rows:
-    lines.append(f"| {r['batch']} | {r['threads']} | {r['rust_ms']} | {r['torch_ms']} | "
+    lines.append(f"| {r['batch']} | {r['threads']} | {r['backend']} | {r['rust_ms']} | {r['torch_ms']} | "
                  f"{r['speedup']}x ({r['speedup_min']}-{r['speedup_max']}) | "
                  f"{r['speedup_ci90_low']}-{r['speedup_ci90_high']} | {r['rust_gflops']} | "
                  f"{r['sgemm_gflops']} | {r['sgemm_fraction']} |")
@@ -148,8 +172,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 fig, ax = plt.subplots(figsize=(6.4, 4.2))
-for (b, t), s in samples.items():
-    ax.scatter(s["sgemm"], s["ratio"], label=f"batch {b}, {t} thread{'s' if t > 1 else ''}")
+for ((b, t), bk), s in samples.items():
+    ax.scatter(s["sgemm"], s["ratio"], label=f"batch {b}, {t} thread{'s' if t > 1 else ''}, {bk}")
 ax.axhline(2.0, color="grey", lw=0.8, ls="--"); ax.axhline(1.5, color="grey", lw=0.8, ls=":")
 ax.set_xlabel("sgemm GFLOP/s in the round (MKL, the host's speed then)")
 ax.set_ylabel("speed-up: PyTorch ms / Rust ms")

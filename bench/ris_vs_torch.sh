@@ -3,6 +3,9 @@
 #   bench/ris_vs_torch.sh [ROUNDS]     (default 5 rounds, about 9 minutes; an idle machine helps:
 #                                        single rounds swing with the host's load, see the results)
 #   CONFIGS=256x1 bench/ris_vs_torch.sh 20   (only batch 256 at one thread, 20 rounds)
+#   BACKENDS=gemm,mkl bench/ris_vs_torch.sh  (the Rust side twice a round: products on the
+#                                        gemm crate and on Intel MKL, fetched by
+#                                        deploy/install-mkl.sh unless GCRL_MKL_LIB is set)
 # Installs torch (and matplotlib) from PyPI if missing, builds the update benchmark, and writes
 # docs/results/ris_vs_torch.{csv,md,png} and ris_vs_torch_rounds.csv (OUT_PREFIX overrides).
 set -euo pipefail
@@ -15,5 +18,11 @@ for l in sys.stdin:
     m = json.loads(l)
     if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "update" and m.get("executable"):
         print(m["executable"])')
+if [[ ",${BACKENDS:-gemm}," == *,mkl,* ]]; then
+  GCRL_MKL_LIB="${GCRL_MKL_LIB:-$(deploy/install-mkl.sh)}"; export GCRL_MKL_LIB
+  # The MKL products against nalgebra's before any timing.
+  cargo test --release --quiet -p nets --test mkl -- --ignored >/dev/null \
+    || { echo "ris_vs_torch: MKL's products are wrong (cargo test -p nets --test mkl -- --ignored)" >&2; exit 1; }
+fi
 anchor="${ANCHOR:-../shared/anchors/torch_ris_update.py}"
 python3 bench/ris_vs_torch.py "$bin" "$anchor" "${OUT_PREFIX:-docs/results/ris_vs_torch}" "${1:-5}"

@@ -5,7 +5,8 @@
 //! point mazes (state 2, action 2) and RIS on both the point mazes and the ant's shapes
 //! (state 31, action 8, as in `shared/anchors/torch_ris_update.py`); networks [256, 256].
 //! With T threads the networks split their batches over T threads (`nets::parallel`). Also prints the update's FLOP count and rate (RIS at the
-//! ant's shapes), to compare with the machine's sgemm rate.
+//! ant's shapes), to compare with the machine's sgemm rate. With `GCRL_MKL_LIB` set
+//! (`deploy/install-mkl.sh`) the products run on Intel MKL instead of the `gemm` crate.
 
 use learner::{Metrics, Ris, Sac};
 use protocol::config::{RisConfig, SacConfig};
@@ -83,6 +84,13 @@ fn main() {
         eprintln!("update bench: {e}");
         std::process::exit(2)
     });
+    match nets::linalg::use_mkl_from_env() {
+        Ok(_) => println!("matrix products: {}", nets::linalg::backend()),
+        Err(e) => {
+            eprintln!("update bench: GCRL_MKL_LIB: {e}");
+            std::process::exit(2)
+        }
+    }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut cases = Vec::new();
     for &threads in &args.threads {

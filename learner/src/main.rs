@@ -79,6 +79,9 @@ fn run(args: Args) -> Result<()> {
     let layout = spec.batch_layout(config);
     // Workspaces read the thread count when they are made, in the first update.
     nets::parallel::set_threads(config.learner.threads as usize);
+    if let Some(path) = nets::linalg::use_mkl_from_env().context("GCRL_MKL_LIB")? {
+        info!(path = %path.display(), "matrix products on Intel MKL");
+    }
     let mut agent = Agent::from_config(config, spec.obs_dim, spec.goal_dim, spec.act_dim)
         .context("building the learner's networks")?;
     // Figure 4's subgoal metric, for RIS in the mazes (point mass or ant).

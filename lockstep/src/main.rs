@@ -63,6 +63,9 @@ fn run(args: Args) -> Result<()> {
         bail!("skew_fit.enabled: the synchronous mode does not run Skew-Fit (use the cluster)");
     }
     nets::parallel::set_threads(config.learner.threads as usize);
+    if let Some(path) = nets::linalg::use_mkl_from_env().context("GCRL_MKL_LIB")? {
+        info!(path = %path.display(), "matrix products on Intel MKL");
+    }
     let path = ctx.run_path.join(CHECKPOINT);
     let mut state = State::new(config)?;
     let resumed_from = if args.resume && path.exists() {

@@ -1,7 +1,20 @@
 //! The one GEMM entry point of the crate, on column-major slices with arbitrary strides (so
-//! transposes cost nothing). It calls the `gemm` crate's AVX-512 kernels: measured on this
-//! project's machine they run the networks' products 1.3-1.7x faster than `matrixmultiply`
-//! (the crate nalgebra uses), and batch-1 inference ~8x faster (`cargo bench -p nets --bench gemm`).
+//! transposes cost nothing). By default it calls the `gemm` crate's AVX-512 kernels: measured
+//! on this project's machine they run the networks' products 1.3-1.7x faster than
+//! `matrixmultiply` (the crate nalgebra uses), and batch-1 inference ~8x faster (`cargo bench
+//! -p nets --bench gemm`).
+//!
+//! Optionally a process hands its products to Intel MKL's `cblas_sgemm` instead ([`use_mkl`],
+//! or [`use_mkl_from_env`] with `GCRL_MKL_LIB`; `deploy/install-mkl.sh` fetches the library
+//! from PyPI). MKL is the library PyTorch's CPU build runs its products on; measured here in
+//! the RIS update at batch 256 (one thread, same minutes) it ran the 256 x 256 x 256 products
+//! at ~118 GFLOP/s against the crate's ~105 and the 16-row output layers at ~80 against ~58.
+//! It is loaded at run time (`dlopen`), not linked, so that the default build, the tests and
+//! CI need nothing outside crates.io; MKL runs in its sequential layer (the network code
+//! splits work over its own threads, `crate::parallel`).
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 
 /// A column-major `rows x cols` operand, optionally read transposed.
 #[derive(Clone, Copy)]
@@ -49,6 +62,129 @@ impl<'a> Operand<'a> {
     }
 }
 
+/// Errors of selecting the MKL backend.
+#[derive(Debug, thiserror::Error)]
+pub enum BlasError {
+    #[error("loading MKL from {path} (run deploy/install-mkl.sh, or unset GCRL_MKL_LIB)")]
+    Load {
+        path: PathBuf,
+        source: libloading::Error,
+    },
+    #[error("{path} has no symbol `{symbol}`: not Intel MKL's runtime library (libmkl_rt)")]
+    Symbol {
+        path: PathBuf,
+        symbol: &'static str,
+        source: libloading::Error,
+    },
+    #[error("MKL from {path} could not switch to its sequential threading layer")]
+    ThreadingLayer { path: PathBuf },
+    #[error("MKL from {path} computed a wrong test product ({got:?}, expected {expected:?}): an ILP64 build or a different interface layer?")]
+    WrongProduct {
+        path: PathBuf,
+        got: [f32; 4],
+        expected: [f32; 4],
+    },
+}
+
+/// `cblas_sgemm(layout, trans_a, trans_b, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc)` of the
+/// LP64 interface.
+type CblasSgemm = unsafe extern "C" fn(
+    i32,
+    i32,
+    i32,
+    i32,
+    i32,
+    i32,
+    f32,
+    *const f32,
+    i32,
+    *const f32,
+    i32,
+    f32,
+    *mut f32,
+    i32,
+);
+
+const CBLAS_COL_MAJOR: i32 = 102;
+const CBLAS_NO_TRANS: i32 = 111;
+const CBLAS_TRANS: i32 = 112;
+const MKL_THREADING_SEQUENTIAL: i32 = 1;
+
+/// MKL's `cblas_sgemm` once [`use_mkl`] succeeded; every product goes through it from then on.
+static MKL_SGEMM: OnceLock<CblasSgemm> = OnceLock::new();
+
+/// The library running the products now: `"mkl"` or `"gemm crate"`.
+pub fn backend() -> &'static str {
+    if MKL_SGEMM.get().is_some() {
+        "mkl"
+    } else {
+        "gemm crate"
+    }
+}
+
+/// Runs every product of the process on MKL's `cblas_sgemm` from `path` (`libmkl_rt.so.2`),
+/// in its sequential layer, after checking one small product against the `gemm` crate. Call
+/// it before the first product (workspaces do not care; results differ in the last bits
+/// from the default backend). A second call once MKL is in use does nothing.
+pub fn use_mkl(path: &Path) -> Result<(), BlasError> {
+    if MKL_SGEMM.get().is_some() {
+        return Ok(());
+    }
+    let p = || path.to_path_buf();
+    // SAFETY: loading runs the library's initialisers; MKL's are sound to run at any time.
+    // The library is leaked, so the function pointers taken from it stay valid for the
+    // rest of the process, and they are called with the C signatures MKL documents.
+    let sgemm = unsafe {
+        let lib = libloading::Library::new(path)
+            .map_err(|source| BlasError::Load { path: p(), source })?;
+        let lib: &'static libloading::Library = Box::leak(Box::new(lib));
+        let symbol = |symbol: &'static str| {
+            move |source| BlasError::Symbol {
+                path: p(),
+                symbol,
+                source,
+            }
+        };
+        let set_layer = *lib
+            .get::<unsafe extern "C" fn(i32) -> i32>(b"MKL_Set_Threading_Layer\0")
+            .map_err(symbol("MKL_Set_Threading_Layer"))?;
+        if set_layer(MKL_THREADING_SEQUENTIAL) != MKL_THREADING_SEQUENTIAL {
+            return Err(BlasError::ThreadingLayer { path: p() });
+        }
+        *lib.get::<CblasSgemm>(b"cblas_sgemm\0")
+            .map_err(symbol("cblas_sgemm"))?
+    };
+    // [1 3; 2 4] * [5 7; 6 8], column-major, by MKL and by the crate.
+    let (a, b) = ([1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]);
+    let (mut got, mut expected) = ([0.0f32; 4], [0.0f32; 4]);
+    let (ao, bo) = (Operand::new(&a, 2, 2), Operand::new(&b, 2, 2));
+    // SAFETY: 2 x 2 operands and output with leading dimension 2, as declared.
+    unsafe { call_mkl(sgemm, 1.0, ao, bo, 0.0, &mut got, 2, 2, 2) };
+    crate_gemm(1.0, ao, bo, 0.0, &mut expected, 2, 2, 2);
+    if got != expected {
+        return Err(BlasError::WrongProduct {
+            path: p(),
+            got,
+            expected,
+        });
+    }
+    let _ = MKL_SGEMM.set(sgemm);
+    Ok(())
+}
+
+/// [`use_mkl`] with the path in the environment variable `GCRL_MKL_LIB`, when it is set and
+/// not empty; returns the path used (`None`: the `gemm` crate stays).
+pub fn use_mkl_from_env() -> Result<Option<PathBuf>, BlasError> {
+    match std::env::var_os("GCRL_MKL_LIB") {
+        Some(path) if !path.is_empty() => {
+            let path = PathBuf::from(path);
+            use_mkl(&path)?;
+            Ok(Some(path))
+        }
+        _ => Ok(None),
+    }
+}
+
 /// `c = alpha * a * b + beta * c` with `c` a column-major `m x n` matrix.
 pub fn gemm(alpha: f32, a: Operand, b: Operand, beta: f32, c: &mut [f32], m: usize, n: usize) {
     gemm_strided(alpha, a, b, beta, c, m, n, m)
@@ -78,6 +214,70 @@ pub fn gemm_strided(
         n == 0 || c.len() >= (n - 1) * ldc + m,
         "gemm output too small"
     );
+    match MKL_SGEMM.get() {
+        // SAFETY: the asserts above bound every index of the three operands as declared.
+        Some(&sgemm) => unsafe { call_mkl(sgemm, alpha, a, b, beta, c, m, n, ldc) },
+        None => crate_gemm(alpha, a, b, beta, c, m, n, ldc),
+    }
+}
+
+/// [`gemm_strided`] on MKL, its shapes checked by the caller.
+///
+/// # Safety
+/// `a`, `b` and the `m x n` block of `c` with leading dimension `ldc` must hold every element
+/// the product touches, and `sgemm` must be MKL's LP64 `cblas_sgemm`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn call_mkl(
+    sgemm: CblasSgemm,
+    alpha: f32,
+    a: Operand,
+    b: Operand,
+    beta: f32,
+    c: &mut [f32],
+    m: usize,
+    n: usize,
+    ldc: usize,
+) {
+    let int = |v: usize| i32::try_from(v).expect("gemm dimension beyond i32");
+    let trans = |o: &Operand| {
+        if o.transposed {
+            CBLAS_TRANS
+        } else {
+            CBLAS_NO_TRANS
+        }
+    };
+    // A column-major operand of `rows` rows has leading dimension `rows` (BLAS wants >= 1).
+    sgemm(
+        CBLAS_COL_MAJOR,
+        trans(&a),
+        trans(&b),
+        int(m),
+        int(n),
+        int(a.shape().1),
+        alpha,
+        a.data.as_ptr(),
+        int(a.rows.max(1)),
+        b.data.as_ptr(),
+        int(b.rows.max(1)),
+        beta,
+        c.as_mut_ptr(),
+        int(ldc.max(1)),
+    )
+}
+
+/// [`gemm_strided`] on the `gemm` crate, its shapes checked by the caller.
+#[allow(clippy::too_many_arguments)]
+fn crate_gemm(
+    alpha: f32,
+    a: Operand,
+    b: Operand,
+    beta: f32,
+    c: &mut [f32],
+    m: usize,
+    n: usize,
+    ldc: usize,
+) {
+    let ak = a.shape().1;
     let (rsa, csa) = a.strides();
     let (rsb, csb) = b.strides();
     // SAFETY: the asserts above guarantee that every index the kernel touches,
@@ -113,6 +313,34 @@ pub fn gemm_strided(
 mod tests {
     use super::*;
     use nalgebra::DMatrix;
+
+    #[test]
+    fn a_missing_or_foreign_mkl_library_is_a_clear_error() {
+        let err = use_mkl(Path::new("/nonexistent/libmkl_rt.so.2")).unwrap_err();
+        assert!(matches!(err, BlasError::Load { .. }), "{err}");
+        assert!(
+            err.to_string().contains("/nonexistent/libmkl_rt.so.2"),
+            "{err}"
+        );
+        // A real shared library without MKL's symbols (glibc's maths library).
+        let libm = ["/lib/x86_64-linux-gnu/libm.so.6", "/usr/lib64/libm.so.6"]
+            .into_iter()
+            .map(Path::new)
+            .find(|p| p.exists())
+            .expect("libm on this system");
+        let err = use_mkl(libm).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                BlasError::Symbol {
+                    symbol: "MKL_Set_Threading_Layer",
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        assert_eq!(backend(), "gemm crate");
+    }
 
     #[test]
     fn matches_nalgebra_for_every_transpose_combination() {

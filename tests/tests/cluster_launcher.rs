@@ -110,6 +110,18 @@ fn bad_configs_and_flags_fail_with_a_named_reason() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("batchsize"));
+    let mkl = TestRun::new("badmkl", "");
+    let out = Command::new(bin_dir().join("learner"))
+        .args(mkl.role_args())
+        .env("GCRL_MKL_LIB", "/nonexistent/libmkl_rt.so.2")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("GCRL_MKL_LIB") && stderr.contains("/nonexistent/libmkl_rt.so.2"),
+        "{stderr}"
+    );
     let out = Command::new(bin_dir().join("actor"))
         .args(["--config", "x.toml", "--bogus-flag"])
         .output()
