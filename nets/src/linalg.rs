@@ -323,11 +323,15 @@ mod tests {
             "{err}"
         );
         // A real shared library without MKL's symbols (glibc's maths library).
-        let libm = ["/lib/x86_64-linux-gnu/libm.so.6", "/usr/lib64/libm.so.6"]
-            .into_iter()
-            .map(Path::new)
-            .find(|p| p.exists())
-            .expect("libm on this system");
+        let libm = [
+            "/lib/x86_64-linux-gnu/libm.so.6",
+            "/usr/lib64/libm.so.6",
+            "/usr/lib/libm.so.6",
+        ]
+        .into_iter()
+        .map(Path::new)
+        .find(|p| p.exists())
+        .expect("libm on this system");
         let err = use_mkl(libm).unwrap_err();
         assert!(
             matches!(
