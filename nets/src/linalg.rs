@@ -78,6 +78,8 @@ pub enum BlasError {
     },
     #[error("MKL from {path} could not switch to its sequential threading layer")]
     ThreadingLayer { path: PathBuf },
+    #[error("MKL from {path} refused its strict reproducible mode (MKL_CBWR_Set returned {code})")]
+    Reproducibility { path: PathBuf, code: i32 },
     #[error("MKL from {path} computed a wrong test product ({got:?}, expected {expected:?}): an ILP64 build or a different interface layer?")]
     WrongProduct {
         path: PathBuf,
@@ -109,6 +111,13 @@ const CBLAS_COL_MAJOR: i32 = 102;
 const CBLAS_NO_TRANS: i32 = 111;
 const CBLAS_TRANS: i32 = 112;
 const MKL_THREADING_SEQUENTIAL: i32 = 1;
+/// Strict conditional numerical reproducibility on the CPU's own code branch: the same bits
+/// from run to run whatever the arrays' alignment (without it MKL's results may depend on
+/// where the allocator put a buffer, which would break lockstep's bit-for-bit resume).
+/// Measured here: no cost in the RIS update (0.97x, 8 alternated rounds, noise).
+const MKL_CBWR_AUTO: i32 = 2;
+const MKL_CBWR_STRICT: i32 = 0x10000;
+const MKL_CBWR_SUCCESS: i32 = 0;
 
 /// MKL's `cblas_sgemm` once [`use_mkl`] succeeded; every product goes through it from then on.
 static MKL_SGEMM: OnceLock<CblasSgemm> = OnceLock::new();
@@ -123,7 +132,7 @@ pub fn backend() -> &'static str {
 }
 
 /// Runs every product of the process on MKL's `cblas_sgemm` from `path` (`libmkl_rt.so.2`),
-/// in its sequential layer, after checking one small product against the `gemm` crate. Call
+/// in its sequential layer and strict reproducible mode, after checking one small product against the `gemm` crate. Call
 /// it before the first product (workspaces do not care; results differ in the last bits
 /// from the default backend). A second call once MKL is in use does nothing.
 pub fn use_mkl(path: &Path) -> Result<(), BlasError> {
@@ -151,16 +160,31 @@ pub fn use_mkl(path: &Path) -> Result<(), BlasError> {
         if set_layer(MKL_THREADING_SEQUENTIAL) != MKL_THREADING_SEQUENTIAL {
             return Err(BlasError::ThreadingLayer { path: p() });
         }
+        let cbwr_set = *lib
+            .get::<unsafe extern "C" fn(i32) -> i32>(b"MKL_CBWR_Set\0")
+            .map_err(symbol("MKL_CBWR_Set"))?;
+        let code = cbwr_set(MKL_CBWR_AUTO | MKL_CBWR_STRICT);
+        if code != MKL_CBWR_SUCCESS {
+            return Err(BlasError::Reproducibility { path: p(), code });
+        }
         *lib.get::<CblasSgemm>(b"cblas_sgemm\0")
             .map_err(symbol("cblas_sgemm"))?
     };
     // [1 3; 2 4] * [5 7; 6 8], column-major, by MKL and by the crate.
     let (a, b) = ([1.0, 2.0, 3.0, 4.0], [5.0, 6.0, 7.0, 8.0]);
     let (mut got, mut expected) = ([0.0f32; 4], [0.0f32; 4]);
-    let (ao, bo) = (Operand::new(&a, 2, 2), Operand::new(&b, 2, 2));
-    // SAFETY: 2 x 2 operands and output with leading dimension 2, as declared.
-    unsafe { call_mkl(sgemm, 1.0, ao, bo, 0.0, &mut got, 2, 2, 2) };
-    crate_gemm(1.0, ao, bo, 0.0, &mut expected, 2, 2, 2);
+    let product = Product::new(
+        1.0,
+        Operand::new(&a, 2, 2),
+        Operand::new(&b, 2, 2),
+        0.0,
+        2,
+        2,
+        2,
+    );
+    // SAFETY: `sgemm` is the library's `cblas_sgemm` symbol.
+    unsafe { product.on_mkl(sgemm, &mut got) };
+    product.on_gemm_crate(&mut expected);
     if got != expected {
         return Err(BlasError::WrongProduct {
             path: p(),
@@ -203,109 +227,127 @@ pub fn gemm_strided(
     n: usize,
     ldc: usize,
 ) {
-    let (am, ak) = a.shape();
-    let (bk, bn) = b.shape();
-    assert!(
-        am == m && bn == n && ak == bk,
-        "gemm shapes ({am}x{ak})*({bk}x{bn}) -> {m}x{n}"
-    );
-    assert!(ldc >= m, "gemm output stride below its row count");
-    assert!(
-        n == 0 || c.len() >= (n - 1) * ldc + m,
-        "gemm output too small"
-    );
+    let product = Product::new(alpha, a, b, beta, m, n, ldc);
     match MKL_SGEMM.get() {
-        // SAFETY: the asserts above bound every index of the three operands as declared.
-        Some(&sgemm) => unsafe { call_mkl(sgemm, alpha, a, b, beta, c, m, n, ldc) },
-        None => crate_gemm(alpha, a, b, beta, c, m, n, ldc),
+        // SAFETY: the pointer was taken from MKL's `cblas_sgemm` by `use_mkl`.
+        Some(&sgemm) => unsafe { product.on_mkl(sgemm, c) },
+        None => product.on_gemm_crate(c),
     }
 }
 
-/// [`gemm_strided`] on MKL, its shapes checked by the caller.
-///
-/// # Safety
-/// `a`, `b` and the `m x n` block of `c` with leading dimension `ldc` must hold every element
-/// the product touches, and `sgemm` must be MKL's LP64 `cblas_sgemm`.
-#[allow(clippy::too_many_arguments)]
-unsafe fn call_mkl(
-    sgemm: CblasSgemm,
+/// One product `c = alpha * a * b + beta * c` into an `m x n` block with leading dimension
+/// `ldc`, its shapes checked.
+struct Product<'a> {
     alpha: f32,
-    a: Operand,
-    b: Operand,
+    a: Operand<'a>,
+    b: Operand<'a>,
     beta: f32,
-    c: &mut [f32],
     m: usize,
     n: usize,
+    k: usize,
     ldc: usize,
-) {
-    let int = |v: usize| i32::try_from(v).expect("gemm dimension beyond i32");
-    let trans = |o: &Operand| {
-        if o.transposed {
-            CBLAS_TRANS
-        } else {
-            CBLAS_NO_TRANS
-        }
-    };
-    // A column-major operand of `rows` rows has leading dimension `rows` (BLAS wants >= 1).
-    sgemm(
-        CBLAS_COL_MAJOR,
-        trans(&a),
-        trans(&b),
-        int(m),
-        int(n),
-        int(a.shape().1),
-        alpha,
-        a.data.as_ptr(),
-        int(a.rows.max(1)),
-        b.data.as_ptr(),
-        int(b.rows.max(1)),
-        beta,
-        c.as_mut_ptr(),
-        int(ldc.max(1)),
-    )
 }
 
-/// [`gemm_strided`] on the `gemm` crate, its shapes checked by the caller.
-#[allow(clippy::too_many_arguments)]
-fn crate_gemm(
-    alpha: f32,
-    a: Operand,
-    b: Operand,
-    beta: f32,
-    c: &mut [f32],
-    m: usize,
-    n: usize,
-    ldc: usize,
-) {
-    let ak = a.shape().1;
-    let (rsa, csa) = a.strides();
-    let (rsb, csb) = b.strides();
-    // SAFETY: the asserts above guarantee that every index the kernel touches,
-    // i*rs + j*cs for i < rows and j < cols, lies inside the three slices, and `c` does not
-    // alias `a` or `b` (it is borrowed mutably).
-    // Note the crate's convention: dst = alpha_dst * dst + beta_prod * lhs * rhs.
-    unsafe {
-        gemm::gemm(
+impl<'a> Product<'a> {
+    fn new(
+        alpha: f32,
+        a: Operand<'a>,
+        b: Operand<'a>,
+        beta: f32,
+        m: usize,
+        n: usize,
+        ldc: usize,
+    ) -> Self {
+        let (am, ak) = a.shape();
+        let (bk, bn) = b.shape();
+        assert!(
+            am == m && bn == n && ak == bk,
+            "gemm shapes ({am}x{ak})*({bk}x{bn}) -> {m}x{n}"
+        );
+        assert!(ldc >= m, "gemm output stride below its row count");
+        Self {
+            alpha,
+            a,
+            b,
+            beta,
             m,
             n,
-            ak,
-            c.as_mut_ptr(),
-            ldc as isize,
-            1,
-            beta != 0.0,
-            a.data.as_ptr(),
-            csa,
-            rsa,
-            b.data.as_ptr(),
-            csb,
-            rsb,
-            beta,
-            alpha,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
+            k: ak,
+            ldc,
+        }
+    }
+
+    /// Panics unless `c` holds the whole output block.
+    fn check_output(&self, c: &[f32]) {
+        assert!(
+            self.n == 0 || c.len() >= (self.n - 1) * self.ldc + self.m,
+            "gemm output too small"
         );
+    }
+
+    /// # Safety
+    /// `sgemm` must be MKL's LP64 `cblas_sgemm`.
+    unsafe fn on_mkl(&self, sgemm: CblasSgemm, c: &mut [f32]) {
+        self.check_output(c);
+        let int = |v: usize| i32::try_from(v).expect("gemm dimension beyond i32");
+        let trans = |o: &Operand| {
+            if o.transposed {
+                CBLAS_TRANS
+            } else {
+                CBLAS_NO_TRANS
+            }
+        };
+        // A column-major operand of `rows` rows has leading dimension `rows` (BLAS wants
+        // >= 1); `Operand::new` and `new` bound every element the product reads or writes.
+        sgemm(
+            CBLAS_COL_MAJOR,
+            trans(&self.a),
+            trans(&self.b),
+            int(self.m),
+            int(self.n),
+            int(self.k),
+            self.alpha,
+            self.a.data.as_ptr(),
+            int(self.a.rows.max(1)),
+            self.b.data.as_ptr(),
+            int(self.b.rows.max(1)),
+            self.beta,
+            c.as_mut_ptr(),
+            int(self.ldc.max(1)),
+        )
+    }
+
+    fn on_gemm_crate(&self, c: &mut [f32]) {
+        self.check_output(c);
+        let (rsa, csa) = self.a.strides();
+        let (rsb, csb) = self.b.strides();
+        // SAFETY: `Operand::new`, `new` and `check_output` guarantee that every index the
+        // kernel touches, i*rs + j*cs for i < rows and j < cols, lies inside the three
+        // slices, and `c` does not alias `a` or `b` (it is borrowed mutably).
+        // Note the crate's convention: dst = alpha_dst * dst + beta_prod * lhs * rhs.
+        unsafe {
+            gemm::gemm(
+                self.m,
+                self.n,
+                self.k,
+                c.as_mut_ptr(),
+                self.ldc as isize,
+                1,
+                self.beta != 0.0,
+                self.a.data.as_ptr(),
+                csa,
+                rsa,
+                self.b.data.as_ptr(),
+                csb,
+                rsb,
+                self.beta,
+                self.alpha,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            );
+        }
     }
 }
 
