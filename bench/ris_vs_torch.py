@@ -12,7 +12,9 @@ BACKENDS="gemm,mkl" times the Rust update once per library of its products in ev
 (`gemm`: the gemm crate, the default; `mkl`: Intel MKL from GCRL_MKL_LIB), each against the
 same round's PyTorch time.
 """
-import csv, os, random, re, statistics, subprocess, sys, platform, datetime, time
+import csv, os, re, statistics, subprocess, sys, platform, datetime, time
+
+from pool_rounds import median_interval
 
 rust_bin, anchor, out_prefix = sys.argv[1:4]
 rounds = sys.argv[4] if len(sys.argv) > 4 else "5"
@@ -103,14 +105,6 @@ for r in range(rounds):
         print(f"round {r + 1}/{rounds} batch {c[0]} threads {c[1]}: "
               + ", ".join(f"rust/{bk} {got[('rust', bk)][0]:.1f} ms" for bk in backends)
               + f", torch {tm:.1f} ms", file=sys.stderr)
-
-def median_interval(xs, level=0.9, resamples=4000):
-    """Percentile-bootstrap interval of the median (seeded: the same rounds give the same
-    interval)."""
-    rng = random.Random(0)
-    meds = sorted(statistics.median(rng.choices(xs, k=len(xs))) for _ in range(resamples))
-    lo, hi = (1 - level) / 2, (1 + level) / 2
-    return meds[int(lo * resamples)], meds[min(int(hi * resamples), resamples - 1)]
 
 with open(out_prefix + "_rounds.csv", "w", newline="") as f:
     w = csv.writer(f)

@@ -132,9 +132,10 @@ pub fn backend() -> &'static str {
 }
 
 /// Runs every product of the process on MKL's `cblas_sgemm` from `path` (`libmkl_rt.so.2`),
-/// in its sequential layer and strict reproducible mode, after checking one small product against the `gemm` crate. Call
-/// it before the first product (workspaces do not care; results differ in the last bits
-/// from the default backend). A second call once MKL is in use does nothing.
+/// in its sequential layer and strict reproducible mode, after checking one small product
+/// against the `gemm` crate. Call it before the first product (workspaces do not care;
+/// results differ in the last bits from the default backend). A second call once MKL is in
+/// use does nothing.
 pub fn use_mkl(path: &Path) -> Result<(), BlasError> {
     if MKL_SGEMM.get().is_some() {
         return Ok(());
