@@ -45,7 +45,8 @@ def rust(b, t, backend):
         env.pop("GCRL_MKL_LIB", None)
     out = subprocess.run([rust_bin, str(b), "--threads", str(t), "--only", "state 31"],
                          check=True, capture_output=True, text=True, env=env).stdout
-    used = re.search(r"matrix products: (.*)", out).group(1).strip()
+    used = re.search(r"matrix products: (.*)", out)
+    used = used.group(1).strip() if used else "an unknown library (no 'matrix products:' line)"
     if used != BACKEND_NAME[backend]:
         sys.exit(f"ris_vs_torch: asked for {backend}, the benchmark ran on {used}")
     m = re.search(r"median\s+([\d.]+) ms.*?([\d.]+) GFLOP/s", out)

@@ -4,7 +4,7 @@
 # backend (nets/src/linalg.rs):
 #   export GCRL_MKL_LIB=$(deploy/install-mkl.sh)
 # Only the libraries that single-precision GEMM in MKL's sequential layer loads are kept
-# (~330 MB of the ~550 MB wheel). Idempotent; MKL_DIR overrides the folder
+# (~280 MB of the ~550 MB unpacked wheel). Idempotent; MKL_DIR overrides the folder
 # (default ~/.cache/gcrl-mkl/VERSION).
 set -euo pipefail
 version="${MKL_VERSION:-2025.3.1}"
