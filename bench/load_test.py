@@ -1,4 +1,4 @@
-"""Load test (issue 6): many more actors than cores through the real launcher. Samples every
+"""Load test: many more actors than cores through the real launcher. Samples every
 process's memory (VmRSS, VmHWM from /proc) while it runs, then reads the replay server's
 replay.csv: the samples-per-insert achieved against the target, and the depth of each
 queue. Writes OUT/load_test.{csv,md,png}.

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """RIS learner update: this project's Rust update vs the PyTorch anchor
-(shared/anchors/torch_ris_update.py), same shapes (state 31, action 8, [256, 256]),
+(bench/torch_ris_update.py), same shapes (state 31, action 8, [256, 256]),
 batch 256 and 2048, 1 and 2 threads on both sides, interleaved rounds in one command.
 
 usage: bench/ris_vs_torch.py RUST_BENCH_BINARY ANCHOR_SCRIPT OUT_PREFIX [ROUNDS]

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The RIS learner update against PyTorch, side by side in one command (issue 3):
+# The RIS learner update against PyTorch (bench/torch_ris_update.py), side by side in one command:
 #   bench/ris_vs_torch.sh [ROUNDS]     (default 5 rounds, about 9 minutes; an idle machine helps:
 #                                        single rounds swing with the host's load, see the results)
 #   CONFIGS=256x1 bench/ris_vs_torch.sh 20   (only batch 256 at one thread, 20 rounds)
@@ -24,5 +24,5 @@ if [[ ",${BACKENDS:-gemm}," == *,mkl,* ]]; then
   cargo test --release --quiet -p nets --test mkl -- --ignored >/dev/null \
     || { echo "ris_vs_torch: MKL's products are wrong (cargo test -p nets --test mkl -- --ignored)" >&2; exit 1; }
 fi
-anchor="${ANCHOR:-../shared/anchors/torch_ris_update.py}"
+anchor="${ANCHOR:-bench/torch_ris_update.py}"
 python3 bench/ris_vs_torch.py "$bin" "$anchor" "${OUT_PREFIX:-docs/results/ris_vs_torch}" "${1:-5}"

@@ -7,5 +7,5 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export ROBUSTNESS_ITERS="${ITERS:-2000000}"
 start=$(date +%s)
-cargo test --release -p protocol -p nets --test robustness -- --nocapture
+cargo test --release -p wire -p nets --test robustness -- --nocapture
 echo "robustness: $ROBUSTNESS_ITERS mutations per target, no panic, $(( $(date +%s) - start )) s"

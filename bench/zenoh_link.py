@@ -1,4 +1,4 @@
-"""Actors across a network link vs the same actors local (issue 7). Two network namespaces
+"""Actors across a network link vs the same actors local. Two network namespaces
 joined by a veth pair stand for two hosts (the actor host also gets its own /dev/shm); the
 hub runs replay server + learner (+ the hub bridge), the actor host N actors (+ the remote
 bridge). For each placement of the actors (local over iceoryx2 / remote over zenoh) and

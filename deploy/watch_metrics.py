@@ -27,9 +27,17 @@ config.insert_json5("scouting/multicast/enabled", "false")
 FIELDS = {
     "replay": ["inserted_transitions", "inserted_episodes", "sampled_batches", "recent_success",
                "rejected_messages", "newest_policy_version"],
-    "learner": ["updates", "weight_version", "critic_loss", "actor_loss", "updates_per_s"],
+    "learner": ["updates", "weight_version", "updates_per_s", "scalars.critic_loss", "scalars.actor_loss"],
     "eval": ["env_steps", "weight_version", "hard_success", "train_goal_success"],
 }
+
+
+def field(metrics, key):
+    """A top-level field, or `scalars.NAME` from the learner's named scalars."""
+    if key.startswith("scalars."):
+        return dict(metrics.get("scalars", [])).get(key.split(".", 1)[1])
+    return metrics.get(key)
+
 
 with zenoh.open(config) as session:
     subscriber = session.declare_subscriber(f"gcrl/{args.run}/metrics/*")
@@ -41,9 +49,9 @@ with zenoh.open(config) as session:
         except (ValueError, UnicodeDecodeError) as e:
             print(f"{kind}: not JSON ({e})", file=sys.stderr)
             continue
+        values = {k: field(metrics, k) for k in FIELDS.get(kind, sorted(metrics))}
         shown = " ".join(
-            f"{k}={metrics[k]:.4g}" if isinstance(metrics.get(k), float) else f"{k}={metrics.get(k)}"
-            for k in FIELDS.get(kind, sorted(metrics)))
+            f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in values.items())
         print(f"{kind:8s} {shown}", flush=True)
         seen += 1
         if args.count and seen >= args.count:

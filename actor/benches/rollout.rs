@@ -31,7 +31,7 @@ fn steps_per_s(
 }
 
 fn main() {
-    let config = protocol::config::EnvConfig::default();
+    let config = config::EnvConfig::default();
     let mut env = envs::make(&config).unwrap();
     let mut rng = EnvRng::seed_from_u64(0);
     let mut policy = nets::Policy::new(2, 2, 2, &[256, 256], &mut rng);

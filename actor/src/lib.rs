@@ -1,11 +1,11 @@
 //! The actor's rollout logic, independent of any transport (the binary ships its episodes).
 
 use anyhow::{Context, Result};
+use config::ActorStart;
 use envs::{EnvRng, EnvSpec, GoalEnv, Task};
 use nets::Policy;
-use protocol::config::ActorStart;
-use protocol::layout::{EpisodeLayout, EpisodeView};
 use rand::{Rng, SeedableRng};
+use wire::layout::{EpisodeLayout, EpisodeView};
 
 /// One episode's data, laid out as the episode payload.
 pub struct Episode {
@@ -123,7 +123,7 @@ mod tests {
     use super::*;
 
     fn env() -> Box<dyn GoalEnv> {
-        envs::make(&protocol::config::EnvConfig::default()).unwrap()
+        envs::make(&config::EnvConfig::default()).unwrap()
     }
 
     #[test]

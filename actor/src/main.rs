@@ -10,15 +10,13 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use envs::{EnvRng, GoalEnv};
 use nets::Policy;
-use protocol::layout::GoalPoolLayout;
-use protocol::message::{
-    ControlMessage, EvalReport, MessageHeader, MessageKind, FLAG_SKEW_FIT_GOAL,
-};
-use protocol::role::{shutdown_flag, stopping, RoleArgs};
-use protocol::transport::{Channel, F32Subscriber, Transport};
 use rand::{Rng, SeedableRng};
 use std::time::{Duration, Instant};
 use tracing::{info, warn};
+use transport::role::{shutdown_flag, stopping, RoleArgs};
+use transport::{Channel, F32Subscriber, Transport};
+use wire::layout::GoalPoolLayout;
+use wire::message::{ControlMessage, EvalReport, MessageHeader, MessageKind, FLAG_SKEW_FIT_GOAL};
 
 #[derive(Parser)]
 #[command(about = "Actor of a goal-conditioned RL run")]
@@ -41,7 +39,7 @@ struct Args {
 }
 
 fn main() {
-    protocol::role::init_logging();
+    transport::role::init_logging();
     if let Err(e) = run(Args::parse()) {
         tracing::error!("actor failed: {e:#}");
         std::process::exit(1);
@@ -61,7 +59,7 @@ impl LocalPolicy {
     fn refresh(&mut self, weights: &F32Subscriber) -> Result<()> {
         while let Some(sample) = weights.receive().context("receiving weights")? {
             let header = sample.user_header();
-            let checked = protocol::message::check_weights(header, sample.payload(), self.run_id)
+            let checked = wire::message::check_weights(header, sample.payload(), self.run_id)
                 .map_err(|e| e.to_string())
                 .and_then(|()| {
                     self.policy
@@ -147,7 +145,7 @@ fn run(args: Args) -> Result<()> {
     let spec = env.spec();
     let actor_id = args.id.unwrap_or(std::process::id() as u64);
     // A new incarnation every start, so the replay server tells a restarted actor apart.
-    let incarnation = protocol::unix_nanos() ^ ((std::process::id() as u64) << 40);
+    let incarnation = wire::unix_nanos() ^ ((std::process::id() as u64) << 40);
     let mut rng = EnvRng::seed_from_u64(
         config.run.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ actor_id ^ incarnation,
     );
@@ -234,7 +232,7 @@ fn run(args: Args) -> Result<()> {
     let mut report = args
         .report
         .as_deref()
-        .map(|p| protocol::role::CsvWriter::create(p, "incarnation,sequence,transitions"))
+        .map(|p| transport::role::CsvWriter::create(p, "incarnation,sequence,transitions"))
         .transpose()
         .context("opening the episode report")?;
     let (mut own_steps, mut sent, mut sequence) = (0u64, 0u64, 0u64);
@@ -291,7 +289,7 @@ fn run(args: Args) -> Result<()> {
             header.sequence = sequence;
             header.model_version = local.version.unwrap_or(0);
             header.flags = flags;
-            header.sent_unix_ns = protocol::unix_nanos();
+            header.sent_unix_ns = wire::unix_nanos();
             match sample.send() {
                 Ok(recipients) if recipients > 0 => break true,
                 Ok(_) => {
@@ -348,7 +346,7 @@ fn run(args: Args) -> Result<()> {
 fn evaluate(
     env: &mut dyn GoalEnv,
     local: &mut LocalPolicy,
-    config: &protocol::ExperimentConfig,
+    config: &config::ExperimentConfig,
     env_steps: u64,
     rng: &mut EnvRng,
 ) -> Result<EvalReport> {

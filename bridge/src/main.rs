@@ -13,12 +13,12 @@ mod stats;
 
 use anyhow::{anyhow, Context as _, Result};
 use clap::Parser;
-use protocol::role::{shutdown_flag, stopping, CsvWriter, RoleArgs};
-use protocol::transport::{Channel, Transport};
 use routes::{inbound, outbound, Context, Delivery};
 use std::path::PathBuf;
 use std::time::Duration;
 use tracing::info;
+use transport::role::{shutdown_flag, stopping, CsvWriter, RoleArgs};
+use transport::{Channel, Transport};
 use zenoh::Wait;
 
 #[derive(Parser)]
@@ -44,7 +44,7 @@ struct Args {
 }
 
 fn main() {
-    protocol::role::init_logging();
+    transport::role::init_logging();
     if let Err(e) = run(Args::parse()) {
         tracing::error!("bridge failed: {e:#}");
         std::process::exit(1);
@@ -124,7 +124,7 @@ fn run(args: Args) -> Result<()> {
         link::Side::Hub { .. } => "hub".into(),
         link::Side::Remote { .. } => format!("remote-{}", std::process::id()),
     });
-    protocol::RunName::new(&name).map_err(|e| anyhow!("--name: {e}"))?;
+    config::RunName::new(&name).map_err(|e| anyhow!("--name: {e}"))?;
     let zenoh_config = link::zenoh_config(&side, args.zenoh_config.as_deref())?;
     let env = envs::make(&role.config.env).context("building the environment")?;
     let spec = env.spec();

@@ -15,19 +15,19 @@
 use crate::flow::{Admission, Deliveries, EpisodeSequences, SendWindow, WeightThrottle};
 use crate::stats::Stats;
 use anyhow::{anyhow, Context as _, Result};
+use config::{BridgeConfig, RunName};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{ipc, ZeroCopySend};
-use protocol::layout::{EpisodeLayout, GoalPoolLayout};
-use protocol::message::{check_control, check_weights, ControlMessage, MessageHeader};
-use protocol::message::{MessageKind, ValidationError};
-use protocol::role::stopping;
-use protocol::transport::{Channel, Transport, TransportError};
-use protocol::wire::{self, WireError};
-use protocol::{config::BridgeConfig, RunName};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 use tracing::{info, warn};
+use transport::role::stopping;
+use transport::{Channel, Transport, TransportError};
+use wire::layout::{EpisodeLayout, GoalPoolLayout};
+use wire::link::{self, WireError};
+use wire::message::{check_control, check_weights, ControlMessage, MessageHeader};
+use wire::message::{MessageKind, ValidationError};
 use zenoh::handlers::{FifoChannel, RingChannel};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
@@ -494,10 +494,10 @@ impl Acknowledger {
         let message = ControlMessage::Delivered {
             episodes: self.deliveries.acks(Instant::now()),
         };
-        let payload = protocol::encode_control(&message);
+        let payload = wire::encode_control(&message);
         let mut header = MessageHeader::new(MessageKind::Control, ctx.run.id(), 0, 0);
         header.sequence = self.sequence;
-        header.sent_unix_ns = protocol::unix_nanos();
+        header.sent_unix_ns = wire::unix_nanos();
         header.dims[0] = payload.len() as u32;
         self.sequence += 1;
         if let Err(e) = self.publisher.put(wire::encode(&header, &payload)).wait() {
@@ -636,7 +636,7 @@ const RESEND_AFTER: Duration = Duration::from_secs(30);
 #[cfg(test)]
 mod tests {
     use super::*;
-    use protocol::message::{encode_control, EvalReport, LearnerStatus};
+    use wire::message::{encode_control, EvalReport, LearnerStatus};
 
     const RUN: u64 = 77;
 
@@ -725,7 +725,7 @@ mod tests {
         for cut in [
             0,
             10,
-            protocol::wire::HEADER_BYTES,
+            wire::link::HEADER_BYTES,
             bytes.len() - 4,
             bytes.len() - 1,
         ] {
@@ -776,7 +776,7 @@ mod tests {
         );
         h.kind = MessageKind::Goals as u32;
         assert_eq!(check(Channel::Weights, &h, &[0.1]), "kind");
-        h.dims = protocol::layout::GoalPoolLayout {
+        h.dims = wire::layout::GoalPoolLayout {
             count: 2,
             goal_dim: 2,
         }

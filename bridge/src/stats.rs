@@ -1,11 +1,11 @@
 //! Counters of one bridge, shared by its threads, written once a second to
 //! `runs/<run>/bridge-<name>.csv` and logged when the bridge stops.
 
-use protocol::message::ValidationError;
-use protocol::role::CsvWriter;
-use protocol::transport::Channel;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use tracing::warn;
+use transport::role::CsvWriter;
+use transport::Channel;
+use wire::message::ValidationError;
 
 /// The channels that cross the link.
 pub const BRIDGED: [Channel; 6] = [
@@ -144,7 +144,7 @@ impl Stats {
     }
 
     pub fn write_row(&self, csv: &mut CsvWriter) -> std::io::Result<()> {
-        let mut row = vec![format!("{:.3}", protocol::unix_nanos() as f64 * 1e-9)];
+        let mut row = vec![format!("{:.3}", wire::unix_nanos() as f64 * 1e-9)];
         for c in &self.channels {
             for v in [
                 &c.sent,

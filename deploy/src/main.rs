@@ -11,14 +11,14 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use protocol::message::ControlMessage;
-use protocol::role::{init_logging, CsvWriter, RoleArgs};
-use protocol::transport::{Channel, Transport};
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 use tokio::process::{Child, Command};
 use tracing::{error, info, warn};
+use transport::role::{init_logging, CsvWriter, RoleArgs};
+use transport::{Channel, Transport};
+use wire::message::ControlMessage;
 
 #[derive(Parser)]
 #[command(about = "Start and supervise a local training cluster")]
@@ -286,8 +286,8 @@ async fn run(args: Args) -> Result<()> {
                 hard_success = r.hard_success;
             }
         }
-        let r: &protocol::ReplayStatus = &replay;
-        let l: &protocol::LearnerStatus = &learner;
+        let r: &wire::ReplayStatus = &replay;
+        let l: &wire::LearnerStatus = &learner;
         info!(
             env_steps = r.inserted_transitions,
             episodes = r.inserted_episodes,
@@ -321,7 +321,7 @@ async fn run(args: Args) -> Result<()> {
     drop((replay_status, learner_status, evals));
     let cleaned = transport.cleanup_dead_nodes();
     drop(transport);
-    let removed = protocol::transport::remove_run_files(&ctx.run);
+    let removed = transport::remove_run_files(&ctx.run);
     info!(cleaned, removed, dir = %ctx.run_path.display(), "run stopped");
     outcome
 }
@@ -329,7 +329,7 @@ async fn run(args: Args) -> Result<()> {
 /// Restarts dead roles after their backoff; errors once a core role is past its limit.
 fn supervise(
     roles: &mut Vec<Role>,
-    run: &protocol::config::RunConfig,
+    run: &config::RunConfig,
     bin_dir: &Path,
     log_dir: &Path,
 ) -> Result<()> {

@@ -1,7 +1,8 @@
 //! The RIS quadruped ant on rapier3d: a torso sphere with four two-segment legs, eight
 //! torque-driven hinges, in one of the mazes (walls are static boxes).
 //!
-//! Body (ENVIRONMENTS.md, from the MuJoCo model of the RIS reference code): torso sphere of
+//! Body (the MuJoCo model of the public RIS reference code, github.com/elliotchanesane31/RIS,
+//! whose ant mazes come from the LEAP code: RIS paper appendix C): torso sphere of
 //! radius 0.25; per leg a fixed "aux" capsule (0 -> 0.2 d), a thigh (0.2 d -> 0.4 d) and a
 //! shin (0.4 d -> 0.8 d), d = (+-1, +-1, 0), capsule radius 0.08; hips turn about z within
 //! +-30 deg, ankles about the horizontal axis across the leg within [30, 70] deg (sign per
@@ -21,8 +22,9 @@
 //!   detection: 1.4x the speed of 0.03 s x 5 with 8 substeps (`cargo bench -p envs --bench
 //!   throughput`, interleaved), which alone ran at 0.96x MuJoCo's Ant-v5. Both are
 //!   configurable (`[env] physics_dt`, `frame_skip`).
-//! - **Impulse joints, not multibody joints**: faster here (PERFORMANCE.md: 4-5x per
-//!   physics step) and no worse at holding limits; the joints stretch by millimetres.
+//! - **Impulse joints, not multibody joints**: 4-5x faster per physics step (measured on
+//!   this project's machine with rapier3d 0.36, one thread: 30-35k physics steps/s against
+//!   ~7.5k/s) and no worse at holding limits; the joints stretch by millimetres.
 //! - **Orientation encoding**: the first two columns of the torso's rotation matrix (6
 //!   numbers, continuous) in place of MuJoCo's quaternion (4 numbers, double cover).
 //! - **Joint order**: hip 1, ankle 1, ..., hip 4, ankle 4 (MuJoCo's qpos order) for both
@@ -35,7 +37,7 @@
 use rapier3d::prelude::*;
 
 use crate::maze::{Maze, Rect};
-use crate::{action_entry, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task};
+use crate::{action_entry, EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task};
 
 /// Observation = achieved goal = goal layout: xy, z, orientation (6), joint angles (8),
 /// torso linear and angular velocity (6), joint velocities (8).
@@ -406,14 +408,36 @@ impl AntMaze {
     }
 }
 
+fn spec(max_episode_steps: usize) -> EnvSpec {
+    EnvSpec {
+        obs_dim: OBS_DIM,
+        goal_dim: OBS_DIM,
+        act_dim: ACT_DIM,
+        max_episode_steps,
+    }
+}
+
+fn goal_bounds(maze: &Maze) -> Vec<(f32, f32)> {
+    let b = maze.center_bounds();
+    let mut bounds = vec![(b.x[0], b.x[1]), (b.y[0], b.y[1]), (0.0, 1.5)];
+    bounds.extend([(-1.0, 1.0); 6]);
+    bounds.extend([(-1.3, 1.3); 8]);
+    bounds.extend([(-10.0, 10.0); 14]);
+    bounds
+}
+
+/// The ant maze's dimensions, reward and goal bounds, without building its physics.
+pub fn describe(maze: &Maze, max_episode_steps: Option<u32>) -> EnvDescription {
+    EnvDescription {
+        spec: spec(max_episode_steps.unwrap_or(MAX_EPISODE_STEPS) as usize),
+        goal_reward: GoalReward::xy(OBS_DIM, SUCCESS_RADIUS),
+        goal_bounds: goal_bounds(maze),
+    }
+}
+
 impl GoalEnv for AntMaze {
     fn spec(&self) -> EnvSpec {
-        EnvSpec {
-            obs_dim: OBS_DIM,
-            goal_dim: OBS_DIM,
-            act_dim: ACT_DIM,
-            max_episode_steps: self.max_episode_steps,
-        }
+        spec(self.max_episode_steps)
     }
 
     fn goal_reward(&self) -> GoalReward {
@@ -421,12 +445,7 @@ impl GoalEnv for AntMaze {
     }
 
     fn goal_bounds(&self) -> Vec<(f32, f32)> {
-        let b = self.maze.center_bounds();
-        let mut bounds = vec![(b.x[0], b.x[1]), (b.y[0], b.y[1]), (0.0, 1.5)];
-        bounds.extend([(-1.0, 1.0); 6]);
-        bounds.extend([(-1.3, 1.3); 8]);
-        bounds.extend([(-10.0, 10.0); 14]);
-        bounds
+        goal_bounds(&self.maze)
     }
 
     fn sample_task(&self, rng: &mut EnvRng) -> Task {

@@ -1,6 +1,6 @@
-//! Four Rooms, the Skew-Fit oracle experiment's world (thesis §3.2.4 and C.2.4;
-//! ENVIRONMENTS.md): a 2-D point in the classic four-rooms layout with a near-perfect
-//! goal-reaching "policy".
+//! Four Rooms, the Skew-Fit oracle experiment's world (thesis §3.2.4, Figure 3.11, and
+//! appendices C.2.3.2 and C.2.4): a 2-D point in the classic four-rooms layout with a
+//! near-perfect goal-reaching "policy".
 //!
 //! Variant implemented: the world is 11 x 11 units (the thesis' main text; its appendix says
 //! 20 x 20) made of 1 x 1 cells, the layout of Sutton, Precup and Singh's four rooms without

@@ -14,7 +14,7 @@ pub use maze::{Maze, MazeError, Rect, TaskBoxes};
 pub use point_maze::PointMaze;
 pub use push::PushAndReach;
 
-use protocol::config::{EnvConfig, EnvKind};
+use config::{EnvConfig, EnvKind};
 
 /// The random number generator every environment uses (seedable, reproducible).
 pub type EnvRng = rand_chacha::ChaCha8Rng;
@@ -44,8 +44,8 @@ pub struct EnvSpec {
 
 impl EnvSpec {
     /// The payload layout of an episode of `len` transitions (0: the dimensions alone).
-    pub fn episode_layout(&self, len: u32) -> protocol::layout::EpisodeLayout {
-        protocol::layout::EpisodeLayout {
+    pub fn episode_layout(&self, len: u32) -> wire::layout::EpisodeLayout {
+        wire::layout::EpisodeLayout {
             len,
             obs_dim: self.obs_dim as u32,
             goal_dim: self.goal_dim as u32,
@@ -55,11 +55,8 @@ impl EnvSpec {
 
     /// The layout of the run's training batches: `learner.batch_size` transitions, plus
     /// that many subgoal candidates for RIS.
-    pub fn batch_layout(
-        &self,
-        config: &protocol::ExperimentConfig,
-    ) -> protocol::layout::BatchLayout {
-        protocol::layout::BatchLayout {
+    pub fn batch_layout(&self, config: &config::ExperimentConfig) -> wire::layout::BatchLayout {
+        wire::layout::BatchLayout {
             batch: config.learner.batch_size,
             obs_dim: self.obs_dim as u32,
             goal_dim: self.goal_dim as u32,
@@ -71,7 +68,7 @@ impl EnvSpec {
 
 /// Reward and success of goal reaching, evaluated on batches of (achieved, desired) rows.
 ///
-/// Variant implemented (RIS, ALGORITHMS.md §2): success when each of the first `points` xy
+/// Variant implemented (RIS paper §3.1 and appendix C): success when each of the first `points` xy
 /// pairs of the goal (coordinates 2k, 2k + 1) is within `success_radius` of its target
 /// (mazes: one point, the agent's xy; push-and-reach: two, hand and puck); reward -1 on every
 /// transition, including the one that reaches the goal. The episode's done flag is the
@@ -205,6 +202,42 @@ pub fn grid_entropy(
 }
 
 /// Builds the environment a config describes.
+/// What the roles that never step an environment (replay server, learner, bridge) need to
+/// know of it: dimensions, the goal reward they recompute for relabelled goals, and the
+/// goal bounds Skew-Fit normalises with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvDescription {
+    pub spec: EnvSpec,
+    pub goal_reward: GoalReward,
+    pub goal_bounds: Vec<(f32, f32)>,
+}
+
+/// The configured environment's [`EnvDescription`], from its config alone: no physics world
+/// is built (only the maze file is read).
+pub fn describe(config: &EnvConfig) -> Result<EnvDescription, EnvError> {
+    Ok(match config.kind {
+        EnvKind::PointMaze => {
+            let env = PointMaze::new(
+                Maze::resolve(&config.maze)?,
+                config.step_size,
+                config.max_episode_steps,
+            );
+            EnvDescription {
+                spec: env.spec(),
+                goal_reward: env.goal_reward(),
+                goal_bounds: env.goal_bounds(),
+            }
+        }
+        EnvKind::AntMaze => ant::describe(&Maze::resolve(&config.maze)?, config.max_episode_steps),
+        EnvKind::PushAndReach => push::describe(config.max_episode_steps),
+    })
+}
+
+/// The configured environment's dimensions (see [`describe`]).
+pub fn spec(config: &EnvConfig) -> Result<EnvSpec, EnvError> {
+    Ok(describe(config)?.spec)
+}
+
 pub fn make(config: &EnvConfig) -> Result<Box<dyn GoalEnv>, EnvError> {
     match config.kind {
         EnvKind::PointMaze => {
@@ -250,11 +283,7 @@ mod tests {
 
     #[test]
     fn make_builds_every_kind_from_its_config() {
-        let config = |text: &str| {
-            protocol::config::ExperimentConfig::from_toml(text)
-                .unwrap()
-                .env
-        };
+        let config = |text: &str| config::ExperimentConfig::from_toml(text).unwrap().env;
         let point = make(&config("[env]\nmaze = \"S\"\n")).unwrap();
         assert_eq!((point.spec().obs_dim, point.spec().act_dim), (2, 2));
         let ant = make(&config(
@@ -264,6 +293,17 @@ mod tests {
         assert_eq!(ant.spec().obs_dim, 31);
         assert_eq!(ant.spec().max_episode_steps, 50);
         let push = make(&config("[env]\nkind = \"push_and_reach\"\n")).unwrap();
+        // Every kind's description, made without physics, matches the built environment.
+        for (text, env) in [
+            ("[env]\nmaze = \"S\"\n", &point),
+            ("[env]\nkind = \"ant_maze\"\nmaze = \"U\"\nframe_skip = 2\nmax_episode_steps = 50\n", &ant),
+            ("[env]\nkind = \"push_and_reach\"\n", &push),
+        ] {
+            let d = describe(&config(text)).unwrap();
+            assert_eq!(d.spec, env.spec(), "{text}");
+            assert_eq!(d.goal_reward, env.goal_reward(), "{text}");
+            assert_eq!(d.goal_bounds, env.goal_bounds(), "{text}");
+        }
         assert_eq!(
             (push.spec().obs_dim, push.spec().max_episode_steps),
             (4, 100)

@@ -347,7 +347,7 @@ mod tests {
         let o = Maze::resolve("omega").unwrap();
         assert_eq!(o.walls.len(), 4);
         assert_eq!(o.goal_set.as_ref().unwrap().centers.len(), 7);
-        // Every wall edge lies on the 0.25 grid, as the spec promises.
+        // Every wall edge lies on the 0.25 grid (envs/mazes/U.toml), so the 0.25 raster is exact.
         for m in all() {
             for w in m.walls.iter().chain([&m.interior]) {
                 for v in w.x.iter().chain(&w.y) {

@@ -1,7 +1,7 @@
 //! Push-and-reach on rapier3d (Skew-Fit/RIG's Sawyer task, without the arm): a hand moves in
 //! the 40 cm x 20 cm table plane by position control (at most 2 cm per axis per step) and can
 //! push a puck of radius 4 cm; the goal is a pair of targets, one for the hand and one for the
-//! puck, reached when both are within 5 cm (ENVIRONMENTS.md).
+//! puck, reached when both are within 5 cm (RIS paper appendix C; thesis appendix D.2.2.2).
 //!
 //! Model: the table is a fixed box (top at z = 0) with a rim of walls that keeps the puck's
 //! centre on the table rectangle; the puck is a dynamic cylinder (half height 2 cm, 0.1 kg)
@@ -16,7 +16,7 @@
 use rapier3d::prelude::*;
 
 use crate::maze::Rect;
-use crate::{action_entry, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task};
+use crate::{action_entry, EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task};
 
 pub const OBS_DIM: usize = 4;
 pub const ACT_DIM: usize = 2;
@@ -245,27 +245,36 @@ fn goal_of(hand: [f32; 2], puck: [f32; 2]) -> Vec<f32> {
     vec![hand[0], hand[1], puck[0], puck[1]]
 }
 
-impl GoalEnv for PushAndReach {
-    fn spec(&self) -> EnvSpec {
-        EnvSpec {
+/// Push-and-reach's dimensions, reward and goal bounds, without building its physics.
+pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
+    let (x, y) = ((TABLE.x[0], TABLE.x[1]), (TABLE.y[0], TABLE.y[1]));
+    EnvDescription {
+        spec: EnvSpec {
             obs_dim: OBS_DIM,
             goal_dim: OBS_DIM,
             act_dim: ACT_DIM,
-            max_episode_steps: self.max_episode_steps,
-        }
-    }
-
-    fn goal_reward(&self) -> GoalReward {
-        GoalReward {
+            max_episode_steps: max_episode_steps.unwrap_or(MAX_EPISODE_STEPS) as usize,
+        },
+        goal_reward: GoalReward {
             goal_dim: OBS_DIM,
             points: 2,
             success_radius: SUCCESS_RADIUS,
-        }
+        },
+        goal_bounds: vec![x, y, x, y],
+    }
+}
+
+impl GoalEnv for PushAndReach {
+    fn spec(&self) -> EnvSpec {
+        describe(Some(self.max_episode_steps as u32)).spec
+    }
+
+    fn goal_reward(&self) -> GoalReward {
+        describe(None).goal_reward
     }
 
     fn goal_bounds(&self) -> Vec<(f32, f32)> {
-        let (x, y) = ((TABLE.x[0], TABLE.x[1]), (TABLE.y[0], TABLE.y[1]));
-        vec![x, y, x, y]
+        describe(None).goal_bounds
     }
 
     fn sample_task(&self, rng: &mut EnvRng) -> Task {

@@ -289,7 +289,8 @@ mod tests {
                 "{name}: path {len} vs straight {straight}"
             );
             assert!(path.iter().all(|&p| m.is_free(p)));
-            // Horizon: about 3x the shortest path in steps of 0.5 (ENVIRONMENTS.md).
+            // Horizon: about 3x the shortest path in steps of 0.5, so that the hard test is
+            // reachable (this project's choice: docs/DESIGN.md, "Point-mass mazes").
             let steps = len / 0.5;
             let ratio = m.max_episode_steps as f32 / steps;
             eprintln!(

@@ -5,7 +5,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use protocol::{decode_control, encode_control};
+use wire::{decode_control, encode_control};
 
 fuzz_target!(|data: &[u8]| {
     if let Ok(message) = decode_control(data) {

@@ -3,18 +3,18 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use protocol::layout::{EpisodeLayout, GoalPoolLayout};
-use protocol::message::{check_control, check_weights};
-use protocol::wire;
+use wire::layout::{EpisodeLayout, GoalPoolLayout};
+use wire::message::{check_control, check_weights};
+use wire::link;
 
 const RUN: u64 = 0x5eed;
 
 fuzz_target!(|data: &[u8]| {
-    let Ok((original, payload)) = wire::decode(data) else {
+    let Ok((original, payload)) = link::decode(data) else {
         return;
     };
     // Encoding what was decoded gives the same bytes back.
-    assert_eq!(wire::encode(&original, payload), data);
+    assert_eq!(link::encode(&original, payload), data);
     let mut header = original;
     // Let the fuzzer reach past the run-id check: the first byte picks our run id.
     if data.first().is_some_and(|b| b & 1 == 1) {

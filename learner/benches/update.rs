@@ -3,16 +3,16 @@
 //! [--threads 1,2] [--only NAME]` (default batch sizes 256 and 2048, one thread; `--only`
 //! keeps the cases whose name contains NAME, e.g. `--only "state 31"`). Shapes: SAC on the
 //! point mazes (state 2, action 2) and RIS on both the point mazes and the ant's shapes
-//! (state 31, action 8, as in `shared/anchors/torch_ris_update.py`); networks [256, 256].
+//! (state 31, action 8, as in `bench/torch_ris_update.py`); networks [256, 256].
 //! With T threads the networks split their batches over T threads (`nets::parallel`). Also prints the update's FLOP count and rate (RIS at the
 //! ant's shapes), to compare with the machine's sgemm rate. With `GCRL_MKL_LIB` set
 //! (`deploy/install-mkl.sh`) the products run on Intel MKL instead of the `gemm` crate.
 
-use learner::{Metrics, Ris, Sac};
-use protocol::config::{RisConfig, SacConfig};
-use protocol::layout::BatchLayout;
+use config::{RisConfig, SacConfig};
+use learner::{Ris, Sac, Scalars};
 use rand::{Rng, SeedableRng};
 use std::time::Instant;
+use wire::layout::BatchLayout;
 
 fn batch(b: u32, dim: u32, act: u32, rng: &mut impl Rng) -> (BatchLayout, Vec<f32>) {
     let l = BatchLayout {
@@ -34,7 +34,7 @@ fn batch(b: u32, dim: u32, act: u32, rng: &mut impl Rng) -> (BatchLayout, Vec<f3
 /// One benchmarked configuration.
 struct Case {
     name: String,
-    update: Box<dyn FnMut(&protocol::layout::BatchView) -> Metrics>,
+    update: Box<dyn FnMut(&wire::layout::BatchView) -> Scalars>,
     threads: usize,
     layout: BatchLayout,
     data: Vec<f32>,
@@ -110,9 +110,7 @@ fn main() {
                 let (layout, data) = batch(b, dim, act, &mut rng);
                 let (d, a) = (dim as usize, act as usize);
                 let mut flops = None;
-                let update: Box<dyn FnMut(&protocol::layout::BatchView) -> Metrics> = if algo
-                    == "SAC"
-                {
+                let update: Box<dyn FnMut(&wire::layout::BatchView) -> Scalars> = if algo == "SAC" {
                     let mut sac = Sac::new(SacConfig::default(), d, d, a, &[256, 256], 1);
                     Box::new(move |batch| sac.update(batch))
                 } else {

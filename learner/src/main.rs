@@ -1,21 +1,22 @@
-//! learner: consumes batches from the replay server, runs SAC updates, publishes policy
-//! weights every K updates (latest value: late-joining actors get them at once), logs
-//! losses / entropy coefficient / updates per second / weight version, and records the
-//! evaluation reports of eval actors.
+//! learner: consumes batches from the replay server, runs the configured method's updates
+//! (any registered in `learner::algorithms`: SAC + HER, RIS and its ablations), publishes
+//! policy weights every K updates (latest value: late-joining actors get them at once), logs
+//! the method's scalars (losses, entropy, ...), updates per second and weight version, and
+//! records the evaluation reports of eval actors.
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use learner::probe::{SubgoalProbe, SubgoalQuality};
-use learner::{Agent, Metrics, MetricsWindow};
+use config::EnvKind;
+use learner::probe::SubgoalProbe;
+use learner::{Algorithm, EnvDims, Scalars, ScalarsWindow};
 use nets::checkpoint::Tensors;
-use protocol::config::EnvKind;
-use protocol::layout::BatchLayout;
-use protocol::message::{ControlMessage, LearnerStatus, MessageHeader, MessageKind};
-use protocol::role::{init_logging, shutdown_flag, stopping, CsvWriter, RoleArgs};
-use protocol::transport::{Channel, F32Publisher, Transport};
-use std::collections::HashMap;
 use std::time::{Duration, Instant};
 use tracing::{info, warn};
+use transport::report::{percentile, Rejections};
+use transport::role::{init_logging, shutdown_flag, stopping, CsvWriter, RoleArgs};
+use transport::{Channel, F32Publisher, Transport};
+use wire::layout::BatchLayout;
+use wire::message::{ControlMessage, LearnerStatus, MessageHeader, MessageKind};
 
 #[derive(Parser)]
 #[command(about = "Learner of a goal-conditioned RL run")]
@@ -54,7 +55,7 @@ fn publish_weights(
     header.model_version = version;
     header.sequence = version;
     header.dims[0] = params.len() as u32;
-    header.sent_unix_ns = protocol::unix_nanos();
+    header.sent_unix_ns = wire::unix_nanos();
     sample
         .write_from_slice(params)
         .send()
@@ -62,54 +63,49 @@ fn publish_weights(
     Ok(())
 }
 
-fn percentile(values: &mut [f32], q: f32) -> f32 {
-    if values.is_empty() {
-        return f32::NAN;
-    }
-    values.sort_by(|a, b| a.total_cmp(b));
-    values[((values.len() - 1) as f32 * q).round() as usize]
-}
-
 fn run(args: Args) -> Result<()> {
     let ctx = args.role.resolve()?;
     let config = &ctx.config;
-    let spec = envs::make(&config.env)
-        .context("building the environment")?
-        .spec();
+    let spec = envs::spec(&config.env).context("the environment's dimensions")?;
     let layout = spec.batch_layout(config);
     // Workspaces read the thread count when they are made, in the first update.
     nets::parallel::set_threads(config.learner.threads as usize);
     if let Some(path) = nets::linalg::use_mkl_from_env().context("GCRL_MKL_LIB")? {
         info!(path = %path.display(), "matrix products on Intel MKL");
     }
-    let mut agent = Agent::from_config(config, spec.obs_dim, spec.goal_dim, spec.act_dim)
-        .context("building the learner's networks")?;
+    let dims = EnvDims {
+        obs: spec.obs_dim,
+        goal: spec.goal_dim,
+        act: spec.act_dim,
+    };
+    let mut agent = learner::build(config, dims).context("building the learner's networks")?;
     // Figure 4's subgoal metric, for RIS in the mazes (point mass or ant).
     let state_of_xy: Option<fn([f32; 2]) -> Vec<f32>> = match config.env.kind {
         EnvKind::PointMaze => Some(|xy| xy.to_vec()),
         EnvKind::AntMaze => Some(|xy| envs::ant::goal_state(xy).to_vec()),
         EnvKind::PushAndReach => None,
     };
-    let probe = match (&agent, state_of_xy) {
-        (Agent::Ris(_), Some(state)) => {
+    let probe = match (agent.subgoals(), state_of_xy) {
+        (Some(_), Some(state)) => {
             let maze = envs::Maze::resolve(&config.env.maze)
                 .context("loading the maze for the subgoal probe")?;
             Some(SubgoalProbe::new(&maze, 64, config.run.seed, state))
         }
         _ => None,
     };
-    let incarnation = protocol::unix_nanos() ^ ((std::process::id() as u64) << 32);
+    let incarnation = wire::unix_nanos() ^ ((std::process::id() as u64) << 32);
 
     let stop = shutdown_flag()?;
     let transport = Transport::open(&ctx.run, "learner")?;
     let batches = transport.f32_subscriber(Channel::Batches)?;
-    let weights = transport.f32_publisher(Channel::Weights, agent.policy_params().len(), 2)?;
+    let weights =
+        transport.f32_publisher(Channel::Weights, agent.actor_params().policy.len(), 2)?;
     let mut acks = transport.control_publisher(Channel::BatchAcks)?;
     let status_pub = transport.control_publisher(Channel::LearnerStatus)?;
     let evals = transport.control_subscriber(Channel::Eval)?;
     let learner_csv = CsvWriter::create(
         &ctx.run_path.join("learner.csv"),
-        "unix_s,updates,weight_version,critic_loss,actor_loss,alpha,entropy,q_mean,high_loss,kl,subgoal_error,subgoal_in_bounds,updates_per_s,handoff_us_p50,handoff_us_p90,wait_fraction,rejected",
+        &LearnerRow::header(agent.scalar_names(), probe.is_some()),
     )?;
     let mut eval_csv = CsvWriter::create(
         &ctx.run_path.join("eval.csv"),
@@ -117,7 +113,7 @@ fn run(args: Args) -> Result<()> {
     )?;
     let run_id = ctx.run.id();
     let checkpoint_path = ctx.run_path.join("learner.safetensors");
-    let save = |agent: &Agent, updates: u64, weight_version: u64| -> Result<()> {
+    let save = |agent: &dyn Algorithm, updates: u64, weight_version: u64| -> Result<()> {
         let mut t = Tensors::default();
         agent.export(&mut t);
         t.metadata.insert("updates".into(), updates.to_string());
@@ -150,22 +146,27 @@ fn run(args: Args) -> Result<()> {
     } else if args.resume {
         info!(path = %checkpoint_path.display(), "no checkpoint to resume from: starting afresh");
     }
-    publish_weights(&weights, agent.policy_params(), run_id, weight_version)?;
+    publish_weights(
+        &weights,
+        agent.actor_params().policy,
+        run_id,
+        weight_version,
+    )?;
     acks.send(&ControlMessage::Consumed {
         incarnation,
         batches: 0,
     })?;
-    info!(run = %ctx.run, params = agent.policy_params().len(), batch = layout.batch, train = !args.no_train, "learner ready");
+    info!(run = %ctx.run, params = agent.actor_params().policy.len(), batch = layout.batch, train = !args.no_train, "learner ready");
 
-    let mut rejected: HashMap<&'static str, u64> = HashMap::new();
+    let mut rejected = Rejections::new("batch");
     let mut reporter = Reporter {
         status_pub,
         csv: learner_csv,
         every: Duration::from_secs_f32(config.learner.log_every_s),
         window_start: Instant::now(),
         window_updates: 0,
-        window_metrics: MetricsWindow::default(),
-        last_metrics: Metrics::default(),
+        window_scalars: ScalarsWindow::default(),
+        last_scalars: None,
         handoff_us: Vec::new(),
         waited: Duration::ZERO,
     };
@@ -187,7 +188,7 @@ fn run(args: Args) -> Result<()> {
                 reporter.waited += wait_started.elapsed();
             }
             Some(sample) => {
-                let now = protocol::unix_nanos();
+                let now = wire::unix_nanos();
                 let header = *sample.user_header();
                 let checked = header
                     .check(MessageKind::Batch, run_id)
@@ -203,16 +204,12 @@ fn run(args: Args) -> Result<()> {
                             .handoff_us
                             .push(now.saturating_sub(header.sent_unix_ns) as f32 * 1e-3);
                         if !args.no_train {
-                            reporter.window_metrics.add(&agent.update(&batch));
+                            reporter.window_scalars.add(&agent.update(&batch));
                         }
                         !args.no_train
                     }
                     Err(e) => {
-                        let n = rejected.entry(e.reason()).or_default();
-                        *n += 1;
-                        if n.is_power_of_two() {
-                            warn!(reason = e.reason(), count = *n, "rejected batch: {e}");
-                        }
+                        rejected.count(e.reason(), &e);
                         false
                     }
                 };
@@ -226,11 +223,16 @@ fn run(args: Args) -> Result<()> {
                     reporter.window_updates += 1;
                     if updates % config.learner.publish_every as u64 == 0 {
                         weight_version = updates;
-                        publish_weights(&weights, agent.policy_params(), run_id, weight_version)?;
+                        publish_weights(
+                            &weights,
+                            agent.actor_params().policy,
+                            run_id,
+                            weight_version,
+                        )?;
                     }
                     let every = config.learner.checkpoint_every;
                     if every > 0 && updates % every == 0 {
-                        save(&agent, updates, weight_version)?;
+                        save(agent.as_ref(), updates, weight_version)?;
                     }
                 }
             }
@@ -239,16 +241,16 @@ fn run(args: Args) -> Result<()> {
             updates,
             consumed,
             weight_version,
-            rejected: rejected.values().sum(),
+            rejected: rejected.total(),
         };
-        reporter.tick(&agent, probe.as_ref(), &counters)?;
+        reporter.tick(agent.as_ref(), probe.as_ref(), &counters)?;
     }
     poll_evals(&evals, &mut eval_csv)?;
-    save(&agent, updates, weight_version)?;
+    save(agent.as_ref(), updates, weight_version)?;
     info!(
         updates,
         consumed,
-        rejected = rejected.values().sum::<u64>(),
+        rejected = rejected.total(),
         weight_version,
         "learner stopping; checkpoint written"
     );
@@ -264,98 +266,135 @@ struct Counters {
     rejected: u64,
 }
 
-/// Periodic metrics: a CSV row, a status message and a log line per window; losses and
-/// other per-update scalars are means over the window's updates.
+/// One row of `learner.csv`: the counters, the method's scalars under their own names,
+/// the subgoal probe's numbers (methods with subgoals) and the window's rates.
+struct LearnerRow<'a> {
+    updates: u64,
+    weight_version: u64,
+    scalars: &'a [(String, f32)],
+    updates_per_s: f32,
+    handoff_us_p50: f32,
+    handoff_us_p90: f32,
+    wait_fraction: f32,
+    rejected: u64,
+}
+
+impl LearnerRow<'_> {
+    fn header(scalar_names: &[&str], probe: bool) -> String {
+        let mut columns = vec!["unix_s", "updates", "weight_version"];
+        columns.extend_from_slice(scalar_names);
+        if probe {
+            columns.extend_from_slice(&["subgoal_error", "subgoal_in_bounds"]);
+        }
+        columns.extend_from_slice(&[
+            "updates_per_s",
+            "handoff_us_p50",
+            "handoff_us_p90",
+            "wait_fraction",
+            "rejected",
+        ]);
+        columns.join(",")
+    }
+
+    fn fields(&self) -> Vec<String> {
+        let mut f = vec![
+            format!("{:.3}", wire::unix_nanos() as f64 * 1e-9),
+            self.updates.to_string(),
+            self.weight_version.to_string(),
+        ];
+        f.extend(self.scalars.iter().map(|(_, v)| format!("{v:.5}")));
+        f.extend([
+            format!("{:.1}", self.updates_per_s),
+            format!("{:.1}", self.handoff_us_p50),
+            format!("{:.1}", self.handoff_us_p90),
+            format!("{:.3}", self.wait_fraction),
+            self.rejected.to_string(),
+        ]);
+        f
+    }
+}
+
+/// Periodic metrics: a CSV row, a status message and a log line per window; the method's
+/// scalars are means over the window's updates.
 struct Reporter {
-    status_pub: protocol::transport::ControlPublisher,
+    status_pub: transport::ControlPublisher,
     csv: CsvWriter,
     every: Duration,
     window_start: Instant,
     window_updates: u64,
-    /// Means over the window's updates; the last window's stand in for an idle window.
-    window_metrics: MetricsWindow,
-    last_metrics: Metrics,
+    window_scalars: ScalarsWindow,
+    /// The last window's means, standing in for an idle window; `None` before any update.
+    last_scalars: Option<Scalars>,
     handoff_us: Vec<f32>,
     waited: Duration,
 }
 
 impl Reporter {
-    fn tick(&mut self, agent: &Agent, probe: Option<&SubgoalProbe>, c: &Counters) -> Result<()> {
-        let Counters {
-            updates,
-            consumed,
-            weight_version,
-            rejected,
-        } = *c;
+    fn tick(
+        &mut self,
+        agent: &dyn Algorithm,
+        probe: Option<&SubgoalProbe>,
+        c: &Counters,
+    ) -> Result<()> {
         let elapsed = self.window_start.elapsed();
         if elapsed < self.every {
             return Ok(());
         }
-        if let Some(mean) = self.window_metrics.take() {
-            self.last_metrics = mean;
+        if let Some(mean) = self.window_scalars.take() {
+            self.last_scalars = Some(mean);
         }
-        let m = self.last_metrics;
-        let subgoals = match (probe, agent.as_ris()) {
-            (Some(p), Some(ris)) => p.measure(ris),
-            _ => SubgoalQuality {
-                mean_error: f32::NAN,
-                in_bounds: f32::NAN,
-            },
-        };
+        // Before the first update every scalar is NaN (its column still exists).
+        let mut scalars: Vec<(String, f32)> = agent
+            .scalar_names()
+            .iter()
+            .map(|&n| {
+                let v = self.last_scalars.as_ref().and_then(|s| s.get(n));
+                (n.to_string(), v.unwrap_or(f32::NAN))
+            })
+            .collect();
+        if let (Some(p), Some(high_level)) = (probe, agent.subgoals()) {
+            let q = p.measure(high_level);
+            scalars.push(("subgoal_error".into(), q.mean_error));
+            scalars.push(("subgoal_in_bounds".into(), q.in_bounds));
+        }
         let secs = elapsed.as_secs_f32();
         let updates_per_s = self.window_updates as f32 / secs;
         let wait_fraction = self.waited.as_secs_f32() / secs;
         let p50 = percentile(&mut self.handoff_us, 0.5);
         let p90 = percentile(&mut self.handoff_us, 0.9);
-        self.status_pub
-            .send(&ControlMessage::Learner(LearnerStatus {
-                updates,
-                consumed_batches: consumed,
-                weight_version,
-                critic_loss: m.critic_loss,
-                actor_loss: m.actor_loss,
-                alpha: m.alpha,
-                entropy: m.entropy,
-                updates_per_s,
-                high_loss: m.high_loss,
-                kl: m.kl,
-                subgoal_error: subgoals.mean_error,
-                subgoal_in_bounds: subgoals.in_bounds,
-            }))?;
-        self.csv.row(&[
-            format!("{:.3}", protocol::unix_nanos() as f64 * 1e-9),
-            updates.to_string(),
-            weight_version.to_string(),
-            format!("{:.5}", m.critic_loss),
-            format!("{:.5}", m.actor_loss),
-            format!("{:.5}", m.alpha),
-            format!("{:.4}", m.entropy),
-            format!("{:.4}", m.q_mean),
-            format!("{:.5}", m.high_loss),
-            format!("{:.5}", m.kl),
-            format!("{:.4}", subgoals.mean_error),
-            format!("{:.4}", subgoals.in_bounds),
-            format!("{updates_per_s:.1}"),
-            format!("{p50:.1}"),
-            format!("{p90:.1}"),
-            format!("{wait_fraction:.3}"),
-            rejected.to_string(),
-        ])?;
+        let row = LearnerRow {
+            updates: c.updates,
+            weight_version: c.weight_version,
+            scalars: &scalars,
+            updates_per_s,
+            handoff_us_p50: p50,
+            handoff_us_p90: p90,
+            wait_fraction,
+            rejected: c.rejected,
+        };
+        self.csv.row(&row.fields())?;
+        let scalar = |name: &str| row.scalars.iter().find(|(n, _)| n == name).map(|&(_, v)| v);
         info!(
-            updates,
-            weight_version,
-            consumed,
-            critic_loss = m.critic_loss,
-            actor_loss = m.actor_loss,
-            alpha = m.alpha,
-            entropy = m.entropy,
-            high_loss = m.high_loss,
-            subgoal_error = subgoals.mean_error,
+            updates = c.updates,
+            weight_version = c.weight_version,
+            consumed = c.consumed,
+            critic_loss = scalar("critic_loss"),
+            actor_loss = scalar("actor_loss"),
+            high_loss = scalar("high_loss"),
+            subgoal_error = scalar("subgoal_error"),
             updates_per_s,
             handoff_us_p50 = p50,
             wait_fraction,
             "learner progress"
         );
+        self.status_pub
+            .send(&ControlMessage::Learner(LearnerStatus {
+                updates: c.updates,
+                consumed_batches: c.consumed,
+                weight_version: c.weight_version,
+                updates_per_s,
+                scalars,
+            }))?;
         self.window_start = Instant::now();
         self.window_updates = 0;
         self.handoff_us.clear();
@@ -364,7 +403,7 @@ impl Reporter {
     }
 }
 
-fn poll_evals(evals: &protocol::transport::ControlSubscriber, csv: &mut CsvWriter) -> Result<()> {
+fn poll_evals(evals: &transport::ControlSubscriber, csv: &mut CsvWriter) -> Result<()> {
     while let Some(message) = evals.receive()? {
         match message {
             Ok(ControlMessage::Eval(r)) => {
@@ -377,7 +416,7 @@ fn poll_evals(evals: &protocol::transport::ControlSubscriber, csv: &mut CsvWrite
                     "evaluation"
                 );
                 csv.row(&[
-                    format!("{:.3}", protocol::unix_nanos() as f64 * 1e-9),
+                    format!("{:.3}", wire::unix_nanos() as f64 * 1e-9),
                     r.env_steps.to_string(),
                     r.weight_version.to_string(),
                     format!("{:.4}", r.hard_success),

@@ -5,7 +5,7 @@
 //! states are made from xy positions by a function (point mazes: the xy itself; ant mazes:
 //! the ant's reset pose there, `envs::ant::goal_state`).
 
-use crate::Ris;
+use crate::PredictSubgoals;
 use envs::raster::Raster;
 use envs::{EnvRng, Maze};
 use rand::SeedableRng;
@@ -65,8 +65,8 @@ impl SubgoalProbe {
         self.midpoints.is_empty()
     }
 
-    pub fn measure(&self, ris: &Ris) -> SubgoalQuality {
-        let predicted = ris.predict_subgoals(&self.obs, &self.goal);
+    pub fn measure(&self, high_level: &dyn PredictSubgoals) -> SubgoalQuality {
+        let predicted = high_level.predict_subgoals(&self.obs, &self.goal);
         let (mut error, mut inside) = (0.0, 0usize);
         for (p, m) in predicted.chunks_exact(self.dim).zip(&self.midpoints) {
             error += ((p[0] - m[0]).powi(2) + (p[1] - m[1]).powi(2)).sqrt();
@@ -83,7 +83,8 @@ impl SubgoalProbe {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use protocol::config::RisConfig;
+    use crate::Ris;
+    use config::RisConfig;
 
     #[test]
     fn probe_pairs_are_far_apart_and_an_untrained_policy_is_measured() {

@@ -4,8 +4,19 @@
 
 use nalgebra::DMatrix;
 use nets::checkpoint::{CheckpointError, Tensors};
-use nets::{concat_rows, polyak, Adam, Mlp, MlpWorkspace};
+use nets::{concat_rows, polyak, Adam, Mlp, MlpWorkspace, TanhGaussian};
 use rand::Rng;
+use wire::layout::BatchView;
+
+/// Whether the Bellman target subtracts the next action's entropy bonus.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EntropyTerm {
+    /// SAC: min_i Qtarg_i(s', a', g) - alpha log pi(a' | s', g).
+    Soft(f32),
+    /// RIS (paper Eq. 7): min_i Qtarg_i(s', a', g) alone; its policy regularisation is the
+    /// KL to the subgoal prior, in the actor loss only.
+    None,
+}
 
 /// Sizes of the (s, a, g) inputs of the critics.
 #[derive(Debug, Clone, Copy)]
@@ -175,6 +186,37 @@ impl TwinCritic {
     ) {
         self.forward_pair(false, ws, obs, act, goal);
         Self::min_into(ws, out);
+    }
+
+    /// The twin critics' Bellman target with a' ~ pi(.|s', g) drawn here (the policy's
+    /// workspace and head keep the draw):
+    ///   y_j = r_j + gamma (1 - done_j) (min_i Qtarg_i(s'_j, a'_j, g_j) [- alpha log pi(a'_j)])
+    #[allow(clippy::too_many_arguments)]
+    pub fn bellman_target(
+        &self,
+        ws: &mut TwinWorkspace,
+        (policy, policy_ws, head): (&Mlp, &mut MlpWorkspace, &mut TanhGaussian),
+        rng: &mut impl Rng,
+        batch: &BatchView,
+        gamma: f32,
+        entropy: EntropyTerm,
+        y: &mut [f32],
+    ) {
+        let d = self.dims;
+        concat_rows(
+            policy_ws.input_mut(),
+            &[(batch.next_obs, d.obs), (batch.goal, d.goal)],
+        );
+        policy.forward(policy_ws);
+        head.sample(policy_ws.output(), rng);
+        self.target_min(ws, batch.next_obs, head.action.as_slice(), batch.goal, y);
+        for (j, y) in y.iter_mut().enumerate() {
+            let next_v = match entropy {
+                EntropyTerm::Soft(alpha) => *y - alpha * head.log_prob[j],
+                EntropyTerm::None => *y,
+            };
+            *y = batch.reward[j] + gamma * (1.0 - batch.done[j]) * next_v;
+        }
     }
 
     /// One Adam step of each critic on L = 0.5 sum_i mean_b (Q_i(s, a, g) - y)^2.

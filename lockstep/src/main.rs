@@ -2,7 +2,7 @@
 //! the cluster's roles run concurrently, with the same library code: the actor's training
 //! episode (`actor::run_training_episode`), the replay server's whole-episode insert, HER
 //! relabelling and rate limiter (`replay::EpisodeBuffer`, `replay::RateLimiter`), and the
-//! learner's updates (`learner::Agent`). After each episode it draws every batch the rate
+//! learner's updates (`learner::Algorithm`). After each episode it draws every batch the rate
 //! limiter allows and trains on it at once; the actor's copy of the policy takes the
 //! learner's weights every `learner.publish_every` updates, as a published version.
 //!
@@ -17,19 +17,19 @@
 use actor::{run_training_episode, training_task, Behaviour};
 use anyhow::{bail, ensure, Context, Result};
 use clap::Parser;
+use config::ExperimentConfig;
 use envs::{EnvRng, EnvSpec, GoalEnv};
-use learner::{Agent, MetricsWindow};
+use learner::{Algorithm, EnvDims, ScalarsWindow};
 use nets::checkpoint::Tensors;
 use nets::Policy;
-use protocol::config::ExperimentConfig;
-use protocol::layout::BatchLayout;
-use protocol::role::{init_logging, shutdown_flag, stopping, RoleArgs};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use replay::{EpisodeBuffer, RateLimiter};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use tracing::{debug, info};
+use transport::role::{init_logging, shutdown_flag, stopping, RoleArgs};
+use wire::layout::BatchLayout;
 
 #[derive(Parser)]
 #[command(about = "Single-actor synchronous training run, resumable bit for bit")]
@@ -89,7 +89,7 @@ fn run(args: Args) -> Result<()> {
 
     let stop = shutdown_flag()?;
     let started = Instant::now();
-    let mut window = MetricsWindow::default();
+    let mut window = ScalarsWindow::default();
     let mut last_log = Instant::now();
     info!(run = %ctx.run, algorithm = ?config.algorithm.name, env_steps = config.run.env_steps, "lockstep run ready");
     while state.env_steps() < config.run.env_steps && !stopping(&stop) {
@@ -109,7 +109,7 @@ fn run(args: Args) -> Result<()> {
                 env_steps = state.env_steps(),
                 updates = state.updates,
                 recent_success = state.buffer.recent_success(100),
-                critic_loss = m.map(|m| m.critic_loss),
+                critic_loss = m.and_then(|m| m.get("critic_loss")),
                 "lockstep progress"
             );
             last_log = Instant::now();
@@ -149,7 +149,7 @@ fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
 struct State {
     env: Box<dyn GoalEnv>,
     spec: EnvSpec,
-    agent: Agent,
+    agent: Box<dyn Algorithm>,
     /// The actor's copy of the policy: the newest published weights.
     actor_policy: Policy,
     weight_version: u64,
@@ -168,14 +168,18 @@ impl State {
     fn new(config: &ExperimentConfig) -> Result<Self> {
         let env = envs::make(&config.env).context("building the environment")?;
         let spec = env.spec();
-        let agent = Agent::from_config(config, spec.obs_dim, spec.goal_dim, spec.act_dim)
-            .context("building the learner's networks")?;
+        let dims = EnvDims {
+            obs: spec.obs_dim,
+            goal: spec.goal_dim,
+            act: spec.act_dim,
+        };
+        let agent = learner::build(config, dims).context("building the learner's networks")?;
         let hidden = &config.algorithm.hidden;
         // Initial values are overwritten by the learner's weights (version 0) below.
         let mut init = EnvRng::seed_from_u64(0);
         let (o, g, a) = (spec.obs_dim, spec.goal_dim, spec.act_dim);
         let mut actor_policy = Policy::new(o, g, a, hidden, &mut init);
-        actor_policy.load_flat(agent.policy_params())?;
+        actor_policy.load_flat(agent.actor_params().policy)?;
         let batch_layout = spec.batch_layout(config);
         let rc = &config.replay;
         let seed = config.run.seed;
@@ -206,7 +210,7 @@ impl State {
 
     /// One episode by the actor, stored by the replay server, then every update the rate
     /// limiter allows.
-    fn episode(&mut self, config: &ExperimentConfig, window: &mut MetricsWindow) -> Result<()> {
+    fn episode(&mut self, config: &ExperimentConfig, window: &mut ScalarsWindow) -> Result<()> {
         let task = training_task(self.env.as_ref(), config.actor.start, &mut self.actor_rng);
         let behaviour = if self.env_steps() < config.actor.random_steps {
             Behaviour::Random
@@ -237,7 +241,8 @@ impl State {
             window.add(&self.agent.update(&batch));
             self.updates += 1;
             if self.updates.is_multiple_of(publish_every) {
-                self.actor_policy.load_flat(self.agent.policy_params())?;
+                self.actor_policy
+                    .load_flat(self.agent.actor_params().policy)?;
                 self.weight_version = self.updates;
             }
         }

@@ -1,4 +1,4 @@
-//! The tanh-squashed diagonal Gaussian policy head (SAC / RIS, ALGORITHMS.md §1).
+//! The tanh-squashed diagonal Gaussian policy head (SAC / RIS: RIS paper §3.4 and appendix B).
 //!
 //! The policy network outputs `2A x B`: rows `0..A` the mean, rows `A..2A` the log-std,
 //! clamped to [-20, 2] (zero gradient outside, as `torch.clamp`). Sampling is

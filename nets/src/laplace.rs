@@ -1,6 +1,6 @@
 //! The diagonal Laplace head of the high-level (subgoal) policy pi_H(s_g | s, g) of RIS
-//! (ALGORITHMS.md §1): the network outputs `2D x B`, rows `0..D` the location, rows `D..2D`
-//! the log-scale, clamped to [-20, 2] (zero gradient outside).
+//! (RIS paper §3.4 and appendix B): the network outputs `2D x B`, rows `0..D` the location,
+//! rows `D..2D` the log-scale, clamped to [-20, 2] (zero gradient outside).
 //!
 //!   log p(x) = sum_d [-ln 2 - log_scale_d - |x_d - loc_d| / scale_d]
 

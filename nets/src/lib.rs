@@ -7,10 +7,11 @@
 //! of its parameters in one flat `Vec<f32>` (per layer the weight as a column-major
 //! `out x in` matrix, then the bias; checkpoints transpose to PyTorch's `[out, in]`
 //! row-major), which makes Adam, Polyak averaging, weight broadcast and checkpoints
-//! loops over one slice. Why no autograd framework: measured on this project's machine,
-//! candle and burn were 2-4x slower than hand-written passes at these shapes (see the
-//! issue tracker and PERFORMANCE.md), and every pass here is checked against finite
-//! differences in unit tests.
+//! loops over one slice. Why no autograd framework: on this project's machine, before this
+//! crate was written, a twin-critic update (60-256-256-1 x 2, MSE, Adam, one thread) took
+//! a median 2.5 ms at batch 256 and 22 ms at 2048 written by hand on the `gemm` crate,
+//! 4.7 and 40 ms on burn-flex 0.22 (about 2x) and 8.1 and 64 ms on candle 0.11 (about 3x);
+//! and every pass here is checked against finite differences in unit tests.
 
 pub mod adam;
 pub mod checkpoint;

@@ -1,9 +1,9 @@
 //! A beta-VAE over low-dimensional states: Skew-Fit's density model q_phi (thesis §3.2.3 and
-//! appendix C.2.3.1; ALGORITHMS.md §5).
+//! appendix C.2.3.1).
 //!
-//! - Encoder q(z | x) = N(mu(x), diag var(x)), the variance floored as in the reference code:
-//!   log var = log(min_var) + |raw| (the thesis' RIG variant fixes the posterior variance
-//!   instead; the floor is what the issue and the reference implementation use).
+//! - Encoder q(z | x) = N(mu(x), diag var(x)), the variance floored as in the rlkit
+//!   reference code: log var = log(min_var) + |raw| (the thesis' RIG variant fixes the
+//!   posterior variance instead).
 //! - Decoder p(x | z) = N(mu_dec(z), sigma_x^2 I) with a fixed variance (an MSE loss).
 //! - Prior p(z) = N(0, I); training minimises -log p(x | z) + beta KL(q(z | x) || p(z)) with the
 //!   reparameterisation z = mu + sigma * eps, averaged over the batch.

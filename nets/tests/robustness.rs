@@ -1,4 +1,4 @@
-//! Mutation test of checkpoint decoding (see protocol/tests/robustness.rs for the method):
+//! Mutation test of checkpoint decoding (see wire/tests/robustness.rs for the method):
 //! `Tensors::from_bytes` answers `Ok` or `Err` for any mutation of a valid checkpoint, never
 //! panics, and whatever it accepts carries exactly the original content (the checksum).
 

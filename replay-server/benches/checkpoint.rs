@@ -4,9 +4,9 @@
 //!   cargo bench -p replay-server --bench checkpoint
 
 use envs::GoalReward;
-use protocol::layout::EpisodeLayout;
 use replay::EpisodeBuffer;
 use std::time::Instant;
+use wire::layout::EpisodeLayout;
 
 fn main() {
     let dims = EpisodeLayout {

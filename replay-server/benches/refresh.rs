@@ -3,8 +3,8 @@
 //! of one chunk: the longest the replay server's loop waits for a refresh at a time.
 //!   cargo bench -p replay-server --bench refresh -- [STATES...]   (default 100000 1000000)
 
+use config::SkewFitConfig;
 use nets::linalg::Operand;
-use protocol::config::SkewFitConfig;
 use rand::{Rng, SeedableRng};
 use replay::density::{DensityModel, Model};
 use std::time::Instant;

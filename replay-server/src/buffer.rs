@@ -2,19 +2,19 @@
 //! Episodes occupy contiguous (modulo capacity) ranges; when space is needed the oldest
 //! whole episodes are evicted, so a stored episode is never truncated.
 //!
-//! HER relabelling happens at sample time (ALGORITHMS.md §4): each sampled transition keeps
+//! HER relabelling happens at sample time (RIS paper appendix B, "Experience relabelling": 20% own goal, 40% buffer, 40% future): each sampled transition keeps
 //! its own goal, or takes the achieved goal of a transition drawn uniformly from the buffer,
 //! or of a future transition j of its own episode with j uniform over [t, T-1] (0-based, so
 //! j = t relabels with its own next state: immediate success). Reward and done are then
 //! recomputed for the chosen goal with the environment's vectorised functions.
 
 use crate::SumTree;
+use config::HerFractions;
 use envs::GoalReward;
 use nets::{CheckpointError, Tensors};
-use protocol::config::HerFractions;
-use protocol::layout::{BatchViewMut, EpisodeLayout, EpisodeView};
 use rand::Rng;
 use std::collections::VecDeque;
+use wire::layout::{BatchViewMut, EpisodeLayout, EpisodeView};
 
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum InsertError {
@@ -455,8 +455,8 @@ impl EpisodeBuffer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use protocol::layout::BatchLayout;
     use rand::SeedableRng;
+    use wire::layout::BatchLayout;
 
     const DIMS: EpisodeLayout = EpisodeLayout {
         len: 0,

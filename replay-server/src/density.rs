@@ -1,4 +1,4 @@
-//! Skew-Fit's density model and weights (thesis §3.2.2-3.2.3; ALGORITHMS.md §5), shared by
+//! Skew-Fit's density model and weights (thesis §3.2.2-3.2.3 and appendix C.2.3.1), shared by
 //! the replay server and the four-rooms oracle experiment.
 //!
 //! - States are goal-space rows (what goals are made of), mapped affinely from the
@@ -9,8 +9,8 @@
 //!   p_skewed = w / sum(w) (sampling importance resampling through a [`SumTree`]).
 
 use crate::sum_tree::SumTree;
+use config::{SkewFitConfig, SkewFitEstimator};
 use nets::{DensityWorkspace, LikelihoodEstimator, Vae, VaeLoss, VaeTrainer};
-use protocol::config::{SkewFitConfig, SkewFitEstimator};
 use rand::Rng;
 
 /// A state weight's exponent relative to the reference may exceed 0 by at most this much (a

@@ -3,18 +3,18 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use config::ExperimentConfig;
 use iceoryx2::port::ReceiveError;
-use protocol::config::ExperimentConfig;
-use protocol::layout::{EpisodeLayout, GoalPoolLayout};
-use protocol::message::FLAG_SKEW_FIT_GOAL;
-use protocol::message::{ControlMessage, MessageHeader, MessageKind, ReplayStatus};
-use protocol::role::{init_logging, shutdown_flag, stopping, CsvWriter, RoleArgs};
-use protocol::transport::{Channel, F32Publisher, Transport};
 use rand::SeedableRng;
 use replay::{EpisodeBuffer, RateLimiter, SkewFit};
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::time::{Duration, Instant};
 use tracing::{info, warn};
+use transport::role::{init_logging, shutdown_flag, stopping, CsvWriter, RoleArgs};
+use transport::{Channel, F32Publisher, Transport};
+use wire::layout::{EpisodeLayout, GoalPoolLayout};
+use wire::message::FLAG_SKEW_FIT_GOAL;
+use wire::message::{ControlMessage, MessageHeader, MessageKind, ReplayStatus};
 
 /// Batches the learner may hold (sent but not yet consumed); the rest wait here, prefetched.
 const LEARNER_QUEUE: u64 = 2;
@@ -302,7 +302,7 @@ fn run(args: Args) -> Result<()> {
             let Some(mut sample) = prefetched.pop_front() else {
                 break;
             };
-            sample.user_header_mut().sent_unix_ns = protocol::unix_nanos();
+            sample.user_header_mut().sent_unix_ns = wire::unix_nanos();
             sample.send().context("sending a batch")?;
             sent += 1;
             busy = true;
@@ -360,7 +360,7 @@ fn run(args: Args) -> Result<()> {
             let fill_median = median(&mut fill_us);
             let lag = LagSummary::of(&mut policy_lags);
             csv.row(&[
-                format!("{:.3}", protocol::unix_nanos() as f64 * 1e-9),
+                format!("{:.3}", wire::unix_nanos() as f64 * 1e-9),
                 status.inserted_transitions.to_string(),
                 status.inserted_episodes.to_string(),
                 status.stored_transitions.to_string(),
@@ -577,7 +577,7 @@ fn publish_goals(
     header.dims = layout.to_dims();
     header.model_version = version;
     header.sequence = sequence;
-    header.sent_unix_ns = protocol::unix_nanos();
+    header.sent_unix_ns = wire::unix_nanos();
     sample.send().context("sending exploration goals")?;
     Ok(())
 }

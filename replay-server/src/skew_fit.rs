@@ -1,5 +1,5 @@
 //! Skew-Fit in the replay server: the goal distribution p_skewed over the stored states
-//! (thesis §3.2, ALGORITHMS.md §5), kept as one weight per physical slot of the
+//! (thesis §3.2.2, "Variance Reduction", and appendix C.2.3.4), kept as one weight per physical slot of the
 //! [`EpisodeBuffer`] in a [`SumTree`].
 //!
 //! Work is cut into small units that the server's loop runs between its other duties
@@ -23,7 +23,7 @@
 use crate::buffer::{EpisodeBuffer, Inserted};
 use crate::density::{skew_weight, weight_reference, DensityModel, Model};
 use crate::sum_tree::SumTree;
-use protocol::config::{SkewFitConfig, SkewFitGoals};
+use config::{SkewFitConfig, SkewFitGoals};
 use rand::Rng;
 use std::time::Instant;
 
@@ -409,8 +409,8 @@ impl SkewFit {
 mod tests {
     use super::*;
     use envs::GoalReward;
-    use protocol::layout::EpisodeLayout;
     use rand::SeedableRng;
+    use wire::layout::EpisodeLayout;
 
     const DIMS: EpisodeLayout = EpisodeLayout {
         len: 0,

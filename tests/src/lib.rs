@@ -5,12 +5,12 @@
 //! The role binaries must be built first (`cargo build --release --bins`; the project's
 //! test script does it).
 
-use protocol::message::{ControlMessage, LearnerStatus, ReplayStatus};
-use protocol::transport::{Channel, ControlSubscriber, Transport};
-use protocol::RunName;
+use config::RunName;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+use transport::{Channel, ControlSubscriber, Transport};
+use wire::message::{ControlMessage, LearnerStatus, ReplayStatus};
 
 /// Directory of the workspace's binaries for the profile this test was built with.
 pub fn bin_dir() -> PathBuf {
@@ -190,9 +190,9 @@ impl TestRun {
     }
 
     /// Shared-memory and iceoryx2 files of this run that still exist, except the domain's
-    /// persistent node counter that iceoryx2 keeps by design (see `protocol::transport::run_files`).
+    /// persistent node counter that iceoryx2 keeps by design (see `transport::run_files`).
     pub fn leftover_files(&self) -> Vec<PathBuf> {
-        protocol::transport::run_files(&self.name)
+        transport::run_files(&self.name)
             .into_iter()
             .filter(|p| !p.to_string_lossy().ends_with(".global_mgmt"))
             .collect()
@@ -205,7 +205,7 @@ impl Drop for TestRun {
             let _ = child.kill();
             let _ = child.wait();
         }
-        protocol::transport::remove_run_files(&self.name);
+        transport::remove_run_files(&self.name);
     }
 }
 

@@ -37,7 +37,7 @@ fn episodes_batches_and_weights_flow_and_actors_come_and_go() {
     });
     // Both actors are served fairly while the rate limiter throttles inserts: over the next
     // stretch of the run, the late actor delivers about as many episodes as the first.
-    let count = |r: &protocol::ReplayStatus, id: u64| {
+    let count = |r: &wire::ReplayStatus, id: u64| {
         r.episodes_by_actor
             .iter()
             .find(|e| e.0 == id)

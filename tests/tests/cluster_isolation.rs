@@ -1,11 +1,11 @@
 //! Two runs side by side on one machine never see each other: each replay server counts
 //! only its own actors, and a message stamped with another run's id is rejected and counted.
 
-use protocol::layout::EpisodeLayout;
-use protocol::message::{MessageHeader, MessageKind};
-use protocol::transport::{Channel, Transport};
 use std::time::Duration;
 use tests::{test_config, Observer, TestRun};
+use transport::{Channel, Transport};
+use wire::layout::EpisodeLayout;
+use wire::message::{MessageHeader, MessageKind};
 
 const WAIT: Duration = Duration::from_secs(90);
 

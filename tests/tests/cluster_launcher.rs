@@ -70,7 +70,7 @@ fn launcher_trains_to_its_budget_and_cleans_up() {
     }
     assert!(ckpt.get("policy.0.weight", &[32, 4]).is_ok());
     // The launcher is the last one out: it removes even the domain's node counter.
-    let all = protocol::transport::run_files(&run.name);
+    let all = transport::run_files(&run.name);
     assert!(all.is_empty(), "{all:?}");
 }
 
@@ -165,7 +165,7 @@ fn ctrl_c_stops_every_role_and_removes_the_runs_shared_memory() {
         std::thread::sleep(std::time::Duration::from_millis(200));
     }
     assert!(
-        !protocol::transport::run_files(&run.name).is_empty(),
+        !transport::run_files(&run.name).is_empty(),
         "a running cluster has shared memory"
     );
     // SAFETY: plain syscall on our child.
@@ -180,7 +180,7 @@ fn ctrl_c_stops_every_role_and_removes_the_runs_shared_memory() {
             "{role} did not exit cleanly:\n{stderr}"
         );
     }
-    let left = protocol::transport::run_files(&run.name);
+    let left = transport::run_files(&run.name);
     assert!(left.is_empty(), "{left:?}");
 }
 

@@ -5,11 +5,11 @@
 //! would let it send more than the learner's queue holds, and block), and training goes on
 //! with finite losses.
 
-use protocol::layout::BatchLayout;
-use protocol::message::{MessageHeader, MessageKind};
-use protocol::transport::{Channel, Transport};
 use std::time::Duration;
 use tests::{test_config, Observer, TestRun};
+use transport::{Channel, Transport};
+use wire::layout::BatchLayout;
+use wire::message::{MessageHeader, MessageKind};
 
 const WAIT: Duration = Duration::from_secs(90);
 
@@ -78,7 +78,17 @@ fn malformed_batches_are_rejected_counted_and_do_not_disturb_training() {
     obs.wait_for("training after the flood", WAIT, |r, l| {
         l.updates >= updates + 100 && r.sampled_batches >= sampled + 100
     });
-    assert!(obs.last_learner.critic_loss.is_finite() && obs.last_learner.actor_loss.is_finite());
+    assert!(
+        obs.last_learner
+            .scalar("critic_loss")
+            .unwrap_or(f32::NAN)
+            .is_finite()
+            && obs
+                .last_learner
+                .scalar("actor_loss")
+                .unwrap_or(f32::NAN)
+                .is_finite()
+    );
     // learner.csv reports the rejections (a row every 0.5 s).
     std::thread::sleep(Duration::from_secs(2));
     let csv = std::fs::read_to_string(run.dir.join(run.name.as_str()).join("learner.csv")).unwrap();

@@ -5,11 +5,11 @@
 //! with the environment's own goals, never flags an episode as Skew-Fit's, and reports its
 //! count of rejected pools when it stops.
 
-use protocol::layout::{GoalPoolLayout, MAX_GOAL_POOL};
-use protocol::message::{MessageHeader, MessageKind};
-use protocol::transport::{Channel, Transport};
 use std::time::Duration;
 use tests::{test_config, Observer, TestRun};
+use transport::{Channel, Transport};
+use wire::layout::{GoalPoolLayout, MAX_GOAL_POOL};
+use wire::message::{MessageHeader, MessageKind};
 
 const WAIT: Duration = Duration::from_secs(90);
 

@@ -3,11 +3,11 @@
 //! payload; NaN and infinity; oversized) are each rejected and counted by the replay server,
 //! none is stored, and training goes on with the real actor's episodes.
 
-use protocol::layout::EpisodeLayout;
-use protocol::message::{MessageHeader, MessageKind};
-use protocol::transport::{Channel, Transport};
 use std::time::Duration;
 use tests::{test_config, Observer, TestRun};
+use transport::{Channel, Transport};
+use wire::layout::EpisodeLayout;
+use wire::message::{MessageHeader, MessageKind};
 
 const WAIT: Duration = Duration::from_secs(90);
 /// Values of the oversized episode's payload (10 000 transitions); the publisher's segment is

@@ -3,10 +3,10 @@
 //! version the learner never reaches, are rejected by the actor, which keeps the learner's
 //! weights and keeps collecting; its count of rejected weights is in its log at the stop.
 
-use protocol::message::{MessageHeader, MessageKind};
-use protocol::transport::{Channel, Transport};
 use std::time::Duration;
 use tests::{test_config, Observer, TestRun};
+use transport::{Channel, Transport};
+use wire::message::{MessageHeader, MessageKind};
 
 const WAIT: Duration = Duration::from_secs(90);
 const HOSTILE_VERSION: u64 = 1 << 40;

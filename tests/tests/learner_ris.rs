@@ -23,15 +23,31 @@ fn a_short_ris_run_trains_the_high_level_policy() {
     assert!(trained.len() >= 3, "too few status reports: {trained:?}");
     for s in &trained {
         assert!(
-            s.high_loss.is_finite() && s.kl.is_finite() && s.critic_loss.is_finite(),
+            s.scalar("high_loss").unwrap_or(f32::NAN).is_finite()
+                && s.scalar("kl").unwrap_or(f32::NAN).is_finite()
+                && s.scalar("critic_loss").unwrap_or(f32::NAN).is_finite(),
             "{s:?}"
         );
-        assert!(s.subgoal_error.is_finite(), "{s:?}");
-        assert!(s.subgoal_in_bounds >= 0.95, "subgoals left the maze: {s:?}");
+        assert!(
+            s.scalar("subgoal_error").unwrap_or(f32::NAN).is_finite(),
+            "{s:?}"
+        );
+        assert!(
+            s.scalar("subgoal_in_bounds").unwrap_or(f32::NAN) >= 0.95,
+            "subgoals left the maze: {s:?}"
+        );
     }
     // Window means (one batch's weighted NLL is too noisy to compare).
-    let first = trained.first().unwrap().high_loss;
-    let last = trained.last().unwrap().high_loss;
+    let first = trained
+        .first()
+        .unwrap()
+        .scalar("high_loss")
+        .unwrap_or(f32::NAN);
+    let last = trained
+        .last()
+        .unwrap()
+        .scalar("high_loss")
+        .unwrap_or(f32::NAN);
     assert!(
         last < 0.8 * first,
         "high-level loss did not fall by a fifth: {first} -> {last}"

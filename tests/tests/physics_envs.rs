@@ -23,15 +23,25 @@ fn runs_through_the_cluster(tag: &str, algorithm: &str, env: &str) {
         r.newest_policy_version > 0
     });
     let l = &obs.last_learner;
+    let scalar = |name: &str| l.scalar(name).unwrap_or(f32::NAN);
     assert!(
-        l.critic_loss.is_finite() && l.actor_loss.is_finite(),
+        scalar("critic_loss").is_finite() && scalar("actor_loss").is_finite(),
         "{l:?}"
     );
     if algorithm == "ris" {
-        assert!(l.high_loss.is_finite() && l.kl.is_finite(), "{l:?}");
-        // The Figure-4 subgoal probe runs on the ant's full states too.
         assert!(
-            l.subgoal_error.is_finite() && l.subgoal_in_bounds >= 0.0,
+            scalar("high_loss").is_finite() && scalar("kl").is_finite(),
+            "{l:?}"
+        );
+        // The Figure-4 subgoal probe runs on the ant's full states too.
+        // (A NaN fails both.)
+        let (error, in_bounds) = (scalar("subgoal_error"), scalar("subgoal_in_bounds"));
+        assert!(error > 0.0 && error.is_finite(), "{l:?}");
+        assert!((0.0..=1.0).contains(&in_bounds), "{l:?}");
+    } else {
+        // SAC reports its own scalars only: no columns of another method.
+        assert!(
+            l.scalar("high_loss").is_none() && l.scalar("subgoal_error").is_none(),
             "{l:?}"
         );
     }

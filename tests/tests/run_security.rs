@@ -17,7 +17,7 @@ fn a_runs_files_are_private_to_its_user() {
         r.inserted_episodes >= 3 && l.updates > 0
     });
     let me = std::fs::metadata("/proc/self").unwrap().uid();
-    let files = protocol::transport::run_files(&run.name);
+    let files = transport::run_files(&run.name);
     assert!(files.len() > 10, "a running cluster has files: {files:?}");
     for path in &files {
         let Ok(meta) = std::fs::symlink_metadata(path) else {

@@ -25,7 +25,7 @@ goal_pool = 64
 "#
 }
 
-fn skew_goal_episodes(r: &protocol::ReplayStatus, id: u64) -> u64 {
+fn skew_goal_episodes(r: &wire::ReplayStatus, id: u64) -> u64 {
     r.skew_goal_episodes_by_actor
         .iter()
         .find(|e| e.0 == id)
@@ -59,7 +59,7 @@ fn density_model_trains_and_actors_get_exploration_goals_again_after_a_restart()
     });
     // Before the first model the actor fell back to the environment's goals: its first
     // episodes (at least the 300 transitions before the first round) are not flagged.
-    let episodes = |r: &protocol::ReplayStatus, id: u64| {
+    let episodes = |r: &wire::ReplayStatus, id: u64| {
         r.episodes_by_actor
             .iter()
             .find(|e| e.0 == id)

@@ -12,8 +12,8 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
+use config::{SkewFitConfig, SkewFitGoals};
 use envs::four_rooms::FourRooms;
-use protocol::config::{SkewFitConfig, SkewFitGoals};
 use rand::SeedableRng;
 use replay::density::{rebuild_weights, DensityModel, Model};
 use replay::SumTree;
@@ -58,7 +58,7 @@ struct Args {
 }
 
 fn main() {
-    protocol::role::init_logging();
+    transport::role::init_logging();
     if let Err(e) = run(Args::parse()) {
         tracing::error!("skewfit-four-rooms failed: {e:#}");
         std::process::exit(1);

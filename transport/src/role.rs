@@ -1,8 +1,7 @@
 //! What every role binary does the same way: command-line arguments naming the config and
 //! the run, logging through `tracing`, and a shutdown flag set by SIGINT / SIGTERM.
 
-use crate::config::{ConfigError, ExperimentConfig};
-use crate::run::{RunName, RunNameError};
+use config::{ConfigError, ExperimentConfig, RunName, RunNameError};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

@@ -1,24 +1,18 @@
-//! The contract between the roles of a run: the experiment config every role reads, the
-//! `#[repr(C)]` header that precedes every shared-memory payload, run-scoped service names,
-//! the validation applied to every received message, and the iceoryx2 services themselves
-//! (opened with identical quality-of-service settings by every role).
+//! The wire format between the roles of a run: the `#[repr(C)]` header that precedes every
+//! shared-memory payload, the payload layouts, the validation applied to every received
+//! message, and the byte encoding used across network links. No transport here: the
+//! `transport` crate sends and receives these over iceoryx2 (feature `iceoryx2` makes the
+//! header a zero-copy type).
 
-pub mod config;
 pub mod layout;
+pub mod link;
 pub mod message;
-pub mod role;
-pub mod run;
-pub mod transport;
-pub mod wire;
 
-pub use config::{ConfigError, ExperimentConfig};
 pub use layout::{BatchLayout, EpisodeLayout, LayoutError};
 pub use message::{
     decode_control, encode_control, ControlMessage, EvalReport, LearnerStatus, MessageHeader,
     MessageKind, ReplayStatus, ValidationError, PROTOCOL_VERSION,
 };
-pub use run::{RunName, RunNameError};
-pub use transport::{Transport, TransportError};
 
 /// Wall-clock time in nanoseconds since the Unix epoch (used to time hand-offs between
 /// processes on one host).

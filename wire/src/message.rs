@@ -2,6 +2,7 @@
 //! (status, evaluation), and the checks every receiver applies before trusting a message.
 
 use crate::layout::LayoutError;
+#[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
@@ -30,8 +31,12 @@ pub const FLAG_SKEW_FIT_GOAL: u32 = 1;
 ///
 /// `dims` holds the shapes of the payload; their meaning depends on `kind` (see
 /// [`crate::layout`]). The payload length itself is checked against them on receipt.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("gcrl::MessageHeader")]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("gcrl::MessageHeader")
+)]
 #[repr(C)]
 pub struct MessageHeader {
     pub magic: u32,
@@ -39,7 +44,7 @@ pub struct MessageHeader {
     pub kind: u32,
     /// Kind-specific flags (episodes: [`FLAG_SKEW_FIT_GOAL`]).
     pub flags: u32,
-    /// [`crate::RunName::id`] of the sender's run.
+    /// `RunName::id` (the `config` crate) of the sender's run.
     pub run_id: u64,
     /// Actor id, or 0 for single-instance roles.
     pub sender_id: u64,
@@ -116,7 +121,7 @@ pub enum ValidationError {
     #[error("weights carry {got} parameters, the policy has {expected}")]
     WeightCount { got: usize, expected: usize },
     #[error(transparent)]
-    Wire(#[from] crate::wire::WireError),
+    Wire(#[from] crate::link::WireError),
 }
 
 impl ValidationError {
@@ -198,18 +203,20 @@ pub struct LearnerStatus {
     /// Batches consumed so far; the replay server's prefetch credit is derived from it.
     pub consumed_batches: u64,
     pub weight_version: u64,
-    pub critic_loss: f32,
-    pub actor_loss: f32,
-    pub alpha: f32,
-    pub entropy: f32,
     pub updates_per_s: f32,
-    /// RIS only (NaN otherwise): the high-level policy's loss and the KL to the prior.
-    pub high_loss: f32,
-    pub kl: f32,
-    /// RIS on point mazes (NaN otherwise): mean distance of pi_H's subgoals to the oracle
-    /// midpoints of a fixed probe set, and the fraction of them inside the maze.
-    pub subgoal_error: f32,
-    pub subgoal_in_bounds: f32,
+    /// The method's named scalars (window means: losses, entropy, ...), in its order, then
+    /// the subgoal probe's (`subgoal_error`, `subgoal_in_bounds`) for methods with subgoals.
+    pub scalars: Vec<(String, f32)>,
+}
+
+impl LearnerStatus {
+    /// The scalar called `name`, if the method reports one.
+    pub fn scalar(&self, name: &str) -> Option<f32> {
+        self.scalars
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|&(_, v)| v)
+    }
 }
 
 /// One evaluation round of an eval actor.

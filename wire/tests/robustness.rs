@@ -5,12 +5,12 @@
 //! own validation. Iterations per target: `ROBUSTNESS_ITERS` (default 20 000, seeded, a few
 //! seconds); `bench/robustness.sh` runs them longer.
 
-use protocol::config::ExperimentConfig;
-use protocol::layout::{BatchLayout, EpisodeLayout, GoalPoolLayout};
-use protocol::message::{
+use config::ExperimentConfig;
+use rand::{Rng, SeedableRng};
+use wire::layout::{BatchLayout, EpisodeLayout, GoalPoolLayout};
+use wire::message::{
     decode_control, encode_control, ControlMessage, EvalReport, LearnerStatus, ReplayStatus,
 };
-use rand::{Rng, SeedableRng};
 
 fn iterations() -> usize {
     std::env::var("ROBUSTNESS_ITERS")

@@ -1,6 +1,7 @@
-//! Soft actor-critic with automatic entropy tuning (Haarnoja et al. 2018), goal-conditioned,
-//! trained on HER-relabelled batches (ALGORITHMS.md §3). One call of [`Sac::update`] is one
-//! iteration, in CleanRL's order: critic, actor, temperature, then Polyak targets.
+//! Soft actor-critic with automatic entropy tuning (Haarnoja et al. 2018, "Soft Actor-Critic
+//! Algorithms and Applications" §5), goal-conditioned and trained on HER-relabelled batches:
+//! the RIS paper's SAC + HER baseline (§4.1 and appendix D). One call of [`Sac::update`] is one iteration,
+//! in CleanRL's order: critic, actor, temperature, then Polyak targets.
 //!
 //!   critic:  y = r + gamma (1 - done) (min_i Qtarg_i(s', a', g) - alpha log pi(a'|s', g)),
 //!            a' ~ pi(.|s', g);  L_Q = 0.5 sum_i mean_b (Q_i(s, a, g) - y)^2
@@ -8,16 +9,36 @@
 //!   alpha:   L_alpha = -mean_b log_alpha (log pi(a|s, g) + target_entropy)   (SB3's form)
 //!   targets: Qtarg <- tau Q + (1 - tau) Qtarg
 
-use crate::twin::{Dims, TwinCritic, TwinWorkspace};
-use crate::Metrics;
+use super::{ActorParams, Algorithm, AlgorithmError, EnvDims, Scalars};
+use crate::twin::{Dims, EntropyTerm, TwinCritic, TwinWorkspace};
+use config::algorithms::{sac::SacConfig, BatchSpec};
+use config::ExperimentConfig;
 use nalgebra::DMatrix;
 use nets::checkpoint::{CheckpointError, Tensors};
 use nets::{concat_rows, critic_sizes, policy_sizes, Adam, Mlp, MlpWorkspace, TanhGaussian};
-use protocol::config::SacConfig;
-use protocol::layout::BatchView;
 use rand::SeedableRng;
+use wire::layout::BatchView;
 
 type Rng = rand_chacha::ChaCha8Rng;
+
+/// The registry's constructor.
+pub fn build(
+    config: &ExperimentConfig,
+    dims: EnvDims,
+    seed: u64,
+) -> Result<Box<dyn Algorithm>, AlgorithmError> {
+    let sac = Sac::new(
+        config.sac.clone(),
+        dims.obs,
+        dims.goal,
+        dims.act,
+        &config.algorithm.hidden,
+        seed,
+    );
+    Ok(Box::new(sac))
+}
+
+const SCALARS: &[&str] = &["critic_loss", "actor_loss", "alpha", "entropy", "q_mean"];
 
 /// Per-batch-size buffers; rebuilt only when the batch size changes.
 struct Buffers {
@@ -105,32 +126,24 @@ impl Sac {
     }
 
     /// One SAC iteration on a batch.
-    pub fn update(&mut self, batch: &BatchView) -> Metrics {
+    pub fn update(&mut self, batch: &BatchView) -> Scalars {
         let b = batch.reward.len();
         let mut buf = self.buffers(b);
-        let (od, gd) = (self.obs_dim, self.goal_dim);
         let alpha = self.alpha();
         let gamma = self.config.gamma;
         let inv_b = 1.0 / b as f32;
 
-        // ---- Critic: regress both Q_i(s, a, g) onto the soft Bellman target y.
-        concat_rows(
-            buf.policy_ws.input_mut(),
-            &[(batch.next_obs, od), (batch.goal, gd)],
-        );
-        self.policy.forward(&mut buf.policy_ws);
-        buf.head.sample(buf.policy_ws.output(), &mut self.rng);
-        self.critic.target_min(
+        // ---- Critic: regress both Q_i(s, a, g) onto the soft Bellman target
+        //      y = r + gamma (1 - done) (min_i Qtarg_i(s', a', g) - alpha log pi(a'|s', g)).
+        self.critic.bellman_target(
             &mut buf.twin,
-            batch.next_obs,
-            buf.head.action.as_slice(),
-            batch.goal,
+            (&self.policy, &mut buf.policy_ws, &mut buf.head),
+            &mut self.rng,
+            batch,
+            gamma,
+            EntropyTerm::Soft(alpha),
             &mut buf.y,
         );
-        for j in 0..b {
-            let soft_v = buf.y[j] - alpha * buf.head.log_prob[j];
-            buf.y[j] = batch.reward[j] + gamma * (1.0 - batch.done[j]) * soft_v;
-        }
         let (critic_loss, q_mean) =
             self.critic
                 .regress(&mut buf.twin, batch.obs, batch.action, batch.goal, &buf.y);
@@ -152,14 +165,13 @@ impl Sac {
         self.critic.update_targets(self.config.tau);
 
         self.buffers = Some(buf);
-        Metrics {
-            critic_loss,
-            actor_loss,
-            alpha: self.alpha(),
-            entropy: -mean_log_prob,
-            q_mean,
-            ..Metrics::default()
-        }
+        Scalars::new(&[
+            ("critic_loss", critic_loss),
+            ("actor_loss", actor_loss),
+            ("alpha", self.alpha()),
+            ("entropy", -mean_log_prob),
+            ("q_mean", q_mean),
+        ])
     }
 
     /// Actor loss mean_b(alpha log pi(a|s,g) - min_i Q_i(s, a, g)) at the noise in
@@ -219,11 +231,39 @@ impl Sac {
     }
 }
 
+impl Algorithm for Sac {
+    fn batch_spec(&self) -> BatchSpec {
+        BatchSpec::default()
+    }
+
+    fn scalar_names(&self) -> &'static [&'static str] {
+        SCALARS
+    }
+
+    fn update(&mut self, batch: &BatchView) -> Scalars {
+        Sac::update(self, batch)
+    }
+
+    fn actor_params(&self) -> ActorParams<'_> {
+        ActorParams {
+            policy: &self.policy.params,
+        }
+    }
+
+    fn export(&self, out: &mut Tensors) {
+        Sac::export(self, out)
+    }
+
+    fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
+        Sac::import(self, tensors)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use protocol::layout::BatchLayout;
     use rand::Rng as _;
+    use wire::layout::BatchLayout;
 
     fn layout(b: u32) -> BatchLayout {
         BatchLayout {
@@ -307,11 +347,10 @@ mod tests {
         let mut head = TanhGaussian::new(2, 32);
         head.sample(ws.output(), &mut probe.rng);
         let expected = critic_loss(&before, &batch, head.action.as_slice(), &head.log_prob);
-        let m = sac.update(&batch);
+        let loss = sac.update(&batch).get("critic_loss").unwrap();
         assert!(
-            (m.critic_loss - expected).abs() < 1e-4 * expected.max(1.0),
-            "{} vs {expected}",
-            m.critic_loss
+            (loss - expected).abs() < 1e-4 * expected.max(1.0),
+            "{loss} vs {expected}"
         );
     }
 
@@ -338,14 +377,18 @@ mod tests {
         // With done = 1 everywhere the target is exactly r = -1: Q must converge to -1.
         let mut rng = Rng::seed_from_u64(9);
         let mut sac = Sac::new(SacConfig::default(), 2, 2, 2, &[32, 32], 1);
-        let mut last = Metrics::default();
+        let mut last = Scalars::default();
         for _ in 0..400 {
             let mut data = random_batch(64, &mut rng);
             layout(64).split_mut(&mut data).unwrap().done.fill(1.0);
             last = sac.update(&layout(64).split(&data).unwrap());
         }
-        assert!((last.q_mean + 1.0).abs() < 0.05, "q_mean {}", last.q_mean);
-        assert!(last.critic_loss < 1e-2, "critic loss {}", last.critic_loss);
+        let (q_mean, critic_loss) = (
+            last.get("q_mean").unwrap(),
+            last.get("critic_loss").unwrap(),
+        );
+        assert!((q_mean + 1.0).abs() < 0.05, "q_mean {q_mean}");
+        assert!(critic_loss < 1e-2, "critic loss {critic_loss}");
     }
 
     #[test]

@@ -1,18 +1,21 @@
 //! The run's iceoryx2 services, opened with one set of quality-of-service settings so that
 //! every role (and every test) agrees on them.
 //!
-//! Settings that matter (measured on this project's machine, see the issue tracker):
+//! Settings that matter (each channel's semantics: `docs/DESIGN.md`, "Roles and channels"):
 //! services that must not lose data disable safe overflow and publishers retry until
 //! delivered; latest-value services (weights, status) keep a history of one so that a late
 //! joiner gets the current value at once; dynamic slices use power-of-two reallocation.
 
-use crate::message::{check_control, encode_control, ControlMessage, MessageHeader};
-use crate::message::{MessageKind, ValidationError};
-use crate::RunName;
+pub mod report;
+pub mod role;
+
+use config::RunName;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+use wire::message::{check_control, encode_control, ControlMessage, MessageHeader};
+use wire::message::{MessageKind, ValidationError};
 
 pub type F32Publisher = Publisher<ipc::Service, [f32], MessageHeader>;
 pub type F32Subscriber = Subscriber<ipc::Service, [f32], MessageHeader>;
@@ -64,11 +67,11 @@ pub enum Channel {
     Batches,
     /// learner -> actors: flat policy parameters, latest value only.
     Weights,
-    /// replay -> anyone: [`crate::ReplayStatus`], latest value.
+    /// replay -> anyone: [`wire::message::ReplayStatus`], latest value.
     ReplayStatus,
-    /// learner -> anyone: [`crate::LearnerStatus`], latest value.
+    /// learner -> anyone: [`wire::message::LearnerStatus`], latest value.
     LearnerStatus,
-    /// eval actors -> learner and launcher: [`crate::EvalReport`], lossless.
+    /// eval actors -> learner and launcher: [`wire::message::EvalReport`], lossless.
     Eval,
     /// learner -> replay: batches consumed so far (latest value; the replay's send credit).
     BatchAcks,
@@ -387,7 +390,7 @@ impl ControlPublisher {
         let header = sample.user_header_mut();
         *header = MessageHeader::new(MessageKind::Control, self.run_id, 0, 0);
         header.sequence = self.sequence;
-        header.sent_unix_ns = crate::unix_nanos();
+        header.sent_unix_ns = wire::unix_nanos();
         header.dims[0] = bytes.len() as u32;
         self.sequence += 1;
         sample

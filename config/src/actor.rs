@@ -1,0 +1,68 @@
+//! `[actor]` and `[eval]`: how training actors act and how evaluation actors measure.
+
+use crate::{invalid, ConfigError};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActorConfig {
+    /// Uniform random actions for the first this many environment steps of the run.
+    pub random_steps: u64,
+    /// Act with tanh(mean) instead of sampling (training actors sample by default).
+    pub deterministic: bool,
+    /// Where training episodes start: the environment's training distribution, or the
+    /// hard test configuration's start region (exploration from one place, as Skew-Fit's
+    /// experiments do).
+    pub start: ActorStart,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ActorStart {
+    Training,
+    HardTest,
+}
+
+impl Default for ActorConfig {
+    fn default() -> Self {
+        Self {
+            random_steps: 10_000,
+            deterministic: false,
+            start: ActorStart::Training,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    /// Evaluate every this many stored environment steps.
+    pub interval_env_steps: u64,
+    /// Episodes on the maze's hard test configuration per evaluation.
+    pub hard_episodes: u32,
+    /// Episodes on random training goals per evaluation.
+    pub train_goal_episodes: u32,
+    /// Episodes per goal of the maze's increasing-horizon goal set (if it has one).
+    pub goal_set_episodes: u32,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self {
+            interval_env_steps: 5_000,
+            hard_episodes: 20,
+            train_goal_episodes: 20,
+            goal_set_episodes: 5,
+        }
+    }
+}
+
+impl EvalConfig {
+    /// Checks every range of this section; errors name the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.interval_env_steps == 0 {
+            return Err(invalid("eval.interval_env_steps", "must be positive"));
+        }
+        Ok(())
+    }
+}

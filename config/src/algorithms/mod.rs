@@ -1,0 +1,61 @@
+//! `[algorithm]` and the methods' own sections, one file per method. Adding a method: a
+//! section file here, a variant of [`AlgorithmName`] (its config name), a field of
+//! [`crate::ExperimentConfig`], and its learner folder.
+
+pub mod ris;
+pub mod sac;
+
+use crate::{invalid, ConfigError};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct AlgorithmConfig {
+    pub name: AlgorithmName,
+    /// Hidden layer sizes of every network (policy and critics).
+    pub hidden: Vec<usize>,
+}
+
+impl Default for AlgorithmConfig {
+    fn default() -> Self {
+        Self {
+            name: AlgorithmName::Sac,
+            hidden: vec![256, 256],
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum AlgorithmName {
+    /// Soft actor-critic with automatic entropy tuning (+ HER relabelling in replay).
+    Sac,
+    /// Reinforcement learning with Imagined Subgoals (Chane-Sane et al. 2021).
+    Ris,
+}
+
+impl AlgorithmName {
+    /// Every method, for registries and tests that must cover all of them.
+    pub const ALL: &'static [AlgorithmName] = &[AlgorithmName::Sac, AlgorithmName::Ris];
+}
+
+/// What a method's training batches carry beyond (s, a, r, s', done, g); the replay server
+/// fills what is asked for and the learner checks it on receipt.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BatchSpec {
+    /// B stored states per batch as subgoal candidates (RIS's high-level policy).
+    pub subgoal_candidates: bool,
+}
+
+impl AlgorithmConfig {
+    /// Checks every range of this section; errors name the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return Err(invalid(
+                "algorithm.hidden",
+                "needs at least one layer, all sizes positive",
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,68 @@
+//! `[sac]`: soft actor-critic with automatic entropy tuning (the SAC + HER baseline).
+
+use super::BatchSpec;
+use crate::{invalid, ConfigError};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SacConfig {
+    pub gamma: f32,
+    /// Polyak coefficient of the target critics.
+    pub tau: f32,
+    pub critic_lr: f32,
+    pub actor_lr: f32,
+    pub alpha_lr: f32,
+    pub initial_alpha: f32,
+    /// Entropy target; `None` means -dim(A).
+    pub target_entropy: Option<f32>,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        // gamma, tau and learning rates as in the RIS paper's SAC baseline (appendix D, Table 1).
+        Self {
+            gamma: 0.99,
+            tau: 0.005,
+            critic_lr: 1e-3,
+            actor_lr: 1e-3,
+            alpha_lr: 1e-3,
+            initial_alpha: 0.1,
+            target_entropy: None,
+        }
+    }
+}
+
+impl SacConfig {
+    /// What this method's batches carry.
+    pub fn batch_spec(&self) -> BatchSpec {
+        BatchSpec::default()
+    }
+
+    /// Checks every range of this section; errors name the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let s = self;
+        if !(0.0..=1.0).contains(&s.gamma) {
+            return Err(invalid("sac.gamma", "must lie in [0, 1]"));
+        }
+        if !(s.tau > 0.0 && s.tau <= 1.0) {
+            return Err(invalid("sac.tau", "must lie in (0, 1]"));
+        }
+        for (field, lr) in [
+            ("sac.critic_lr", s.critic_lr),
+            ("sac.actor_lr", s.actor_lr),
+            ("sac.alpha_lr", s.alpha_lr),
+            ("sac.initial_alpha", s.initial_alpha),
+        ] {
+            if !(lr.is_finite() && lr > 0.0) {
+                return Err(invalid(field, "must be a positive number"));
+            }
+        }
+        if let Some(t) = s.target_entropy {
+            if !t.is_finite() {
+                return Err(invalid("sac.target_entropy", "must be finite"));
+            }
+        }
+        Ok(())
+    }
+}

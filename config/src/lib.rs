@@ -1,0 +1,275 @@
+//! The experiment config: one TOML file read by every role of a run, one section per
+//! concern, each in its own module and validating itself; what spans sections is checked
+//! here. Unknown keys are an error; every numeric range is checked before any process
+//! starts, and errors name the offending field. Defaults are the RIS paper's where it gives
+//! one (its appendix D, Table 1).
+
+pub mod actor;
+pub mod algorithms;
+pub mod bridge;
+pub mod env;
+pub mod learner;
+pub mod replay;
+pub mod run;
+pub mod run_name;
+pub mod skew_fit;
+
+pub use actor::{ActorConfig, ActorStart, EvalConfig};
+pub use algorithms::ris::{RisBaseline, RisConfig, RisHighLevel, RisPrior};
+pub use algorithms::sac::SacConfig;
+pub use algorithms::{AlgorithmConfig, AlgorithmName, BatchSpec};
+pub use bridge::BridgeConfig;
+pub use env::{EnvConfig, EnvKind};
+pub use learner::LearnerConfig;
+pub use replay::{HerFractions, ReplayConfig};
+pub use run::RunConfig;
+pub use run_name::{RunName, RunNameError};
+pub use skew_fit::{SkewFitConfig, SkewFitEstimator, SkewFitGoals};
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("config {path} is not valid: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("config field `{field}` is invalid: {reason}")]
+    Invalid { field: &'static str, reason: String },
+}
+
+pub(crate) fn invalid(field: &'static str, reason: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        field,
+        reason: reason.into(),
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExperimentConfig {
+    pub run: RunConfig,
+    pub env: EnvConfig,
+    pub algorithm: AlgorithmConfig,
+    pub sac: SacConfig,
+    pub ris: RisConfig,
+    pub learner: LearnerConfig,
+    pub replay: ReplayConfig,
+    pub actor: ActorConfig,
+    pub eval: EvalConfig,
+    pub skew_fit: SkewFitConfig,
+    pub bridge: BridgeConfig,
+}
+
+impl ExperimentConfig {
+    /// Reads, parses and validates a config file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(&text).map_err(|e| match e {
+            ConfigError::Parse { message, .. } => ConfigError::Parse {
+                path: path.to_path_buf(),
+                message,
+            },
+            other => other,
+        })
+    }
+
+    /// Parses and validates TOML text.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let config: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: PathBuf::from("<text>"),
+            message: e.to_string(),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// What the configured method's batches carry (its section says).
+    pub fn batch_spec(&self) -> BatchSpec {
+        match self.algorithm.name {
+            AlgorithmName::Sac => self.sac.batch_spec(),
+            AlgorithmName::Ris => self.ris.batch_spec(),
+        }
+    }
+
+    /// Subgoal candidates each training batch carries: B when the method asks for them.
+    pub fn subgoal_candidates(&self) -> u32 {
+        if self.batch_spec().subgoal_candidates {
+            self.learner.batch_size
+        } else {
+            0
+        }
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("config is always serialisable")
+    }
+
+    /// Checks every range; the first violation is returned with its field name.
+    /// Checks every section, then what spans sections; the first violation is returned
+    /// with its field name.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.run.validate()?;
+        self.env.validate()?;
+        self.algorithm.validate()?;
+        self.sac.validate()?;
+        self.ris.validate()?;
+        self.learner.validate()?;
+        self.replay.validate()?;
+        self.bridge.validate()?;
+        self.eval.validate()?;
+        self.skew_fit.validate()?;
+        let r = &self.ris;
+        if self.algorithm.name == AlgorithmName::Ris
+            && r.prior == RisPrior::Oracle
+            && self.env.kind != EnvKind::PointMaze
+        {
+            return Err(invalid(
+                "ris.prior",
+                "\"oracle\" needs env.kind = \"point_maze\" (oracle subgoals are xy positions)",
+            ));
+        }
+        let (l, r) = (&self.learner, &self.replay);
+        let needed = (2.0 * r.samples_per_insert.max(1.0)).max(l.batch_size as f64);
+        if !(r.error_buffer.is_finite() && r.error_buffer >= needed) {
+            return Err(invalid(
+                "replay.error_buffer",
+                format!(
+                    "{} would deadlock the rate limiter: it must be at least \
+                     max(2 * max(1, samples_per_insert), batch_size) = {needed}",
+                    r.error_buffer
+                ),
+            ));
+        }
+        if r.min_size_to_sample < l.batch_size as u64 {
+            return Err(invalid(
+                "replay.min_size_to_sample",
+                "must be at least learner.batch_size",
+            ));
+        }
+        if r.min_size_to_sample as u128 > r.capacity as u128 {
+            return Err(invalid(
+                "replay.min_size_to_sample",
+                "exceeds replay.capacity: sampling would never start",
+            ));
+        }
+        let h = &r.her;
+        if h.skewed > 0.0 && !self.skew_fit.enabled {
+            return Err(invalid(
+                "replay.her.skewed",
+                "relabels with Skew-Fit goals: set skew_fit.enabled = true",
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_shipped_config_is_valid() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/configs");
+        let mut seen = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                ExperimentConfig::from_toml(&text)
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                seen += 1;
+            }
+        }
+        assert!(seen >= 5, "found only {seen} configs in {dir}");
+    }
+
+    #[test]
+    fn defaults_are_valid_and_round_trip() {
+        let c = ExperimentConfig::default();
+        c.validate().unwrap();
+        let back = ExperimentConfig::from_toml(&c.to_toml()).unwrap();
+        assert_eq!(c, back);
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected_with_their_name() {
+        let err = ExperimentConfig::from_toml("[replay]\ncapacityy = 5\n").unwrap_err();
+        assert!(err.to_string().contains("capacityy"), "{err}");
+        let err = ExperimentConfig::from_toml("[nonsense]\n").unwrap_err();
+        assert!(err.to_string().contains("nonsense"), "{err}");
+    }
+
+    #[test]
+    fn bad_ranges_name_their_field() {
+        let cases = [
+            ("[replay.her]\noriginal = 0.5\n", "replay.her"),
+            ("[replay]\nerror_buffer = 10.0\n", "replay.error_buffer"),
+            (
+                "[replay]\nmin_size_to_sample = 1\n",
+                "replay.min_size_to_sample",
+            ),
+            ("[sac]\ngamma = 1.5\n", "sac.gamma"),
+            ("[learner]\nbatch_size = 0\n", "learner.batch_size"),
+            ("[learner]\nthreads = 0\n", "learner.threads"),
+            ("[run]\nrestart_limit = 1000\n", "run.restart_limit"),
+            ("[run]\nrestart_backoff_s = -1.0\n", "run.restart_backoff_s"),
+            ("[run]\nname = \"a b\"\n", "run.name"),
+            ("[env]\nstep_size = -1.0\n", "env.step_size"),
+            (
+                "[env]\nkind = \"ant_maze\"\nphysics_dt = 0.0\n",
+                "env.physics_dt",
+            ),
+            (
+                "[env]\nkind = \"ant_maze\"\nframe_skip = 0\n",
+                "env.frame_skip",
+            ),
+            ("[env]\nphysics_dt = 0.01\n", "env.physics_dt"),
+            ("[ris]\nlambda = 0.0\n", "ris.lambda"),
+            ("[ris]\nn_subgoals = 0\n", "ris.n_subgoals"),
+            ("[skew_fit]\nalpha = 0.5\n", "skew_fit.alpha"),
+            ("[skew_fit]\nhidden = []\n", "skew_fit.hidden"),
+            (
+                "[skew_fit]\nmin_posterior_var = 0.0\n",
+                "skew_fit.min_posterior_var",
+            ),
+            (
+                "[skew_fit]\nlikelihood_samples = 0\n",
+                "skew_fit.likelihood_samples",
+            ),
+            ("[skew_fit]\nevery = 0\n", "skew_fit.every"),
+            (
+                "[bridge]\nweights_every_s = -1.0\n",
+                "bridge.weights_every_s",
+            ),
+            (
+                "[bridge]\nepisodes_in_flight = 0\n",
+                "bridge.episodes_in_flight",
+            ),
+            (
+                "[replay.her]\nbuffer = 0.2\nskewed = 0.2\n",
+                "replay.her.skewed",
+            ),
+        ];
+        for (text, field) in cases {
+            let err = ExperimentConfig::from_toml(text).unwrap_err();
+            assert!(
+                matches!(&err, ConfigError::Invalid { field: f, .. } if *f == field),
+                "{text}: {err}"
+            );
+        }
+    }
+
+    #[test]
+    fn wrong_types_are_parse_errors() {
+        let err = ExperimentConfig::from_toml("[learner]\nbatch_size = \"big\"\n").unwrap_err();
+        assert!(matches!(err, ConfigError::Parse { .. }), "{err}");
+    }
+}
