@@ -11,12 +11,14 @@ use clap::Parser;
 use envs::{EnvRng, GoalEnv};
 use nets::Policy;
 use rand::{Rng, SeedableRng};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 use tracing::{info, warn};
-use transport::role::{shutdown_flag, stopping, RoleArgs};
-use transport::{Channel, F32Subscriber, Transport};
+use transport::report::warn_rejected;
+use transport::role::{shutdown_flag, stopping, RoleArgs, RoleContext};
+use transport::{Channel, EpisodeMeta, EpisodePublisher, F32Subscriber, Transport};
 use wire::layout::GoalPoolLayout;
-use wire::message::{ControlMessage, EvalReport, MessageHeader, MessageKind, FLAG_SKEW_FIT_GOAL};
+use wire::message::{ControlMessage, EvalReport, FLAG_SKEW_FIT_GOAL};
 
 #[derive(Parser)]
 #[command(about = "Actor of a goal-conditioned RL run")]
@@ -69,12 +71,8 @@ impl LocalPolicy {
             match checked {
                 Ok(()) => self.version = Some(header.model_version),
                 Err(e) => {
-                    // Counted always, logged at powers of two: a hostile flood must not
-                    // become a log flood.
                     self.rejected += 1;
-                    if self.rejected.is_power_of_two() {
-                        warn!(rejected = self.rejected, "rejected weights: {e}");
-                    }
+                    warn_rejected("weights", self.rejected, "invalid", &e);
                 }
             }
         }
@@ -119,9 +117,7 @@ impl GoalPool {
                 }
                 Err(e) => {
                     self.rejected += 1;
-                    if self.rejected.is_power_of_two() {
-                        warn!(rejected = self.rejected, "rejected exploration goals: {e}");
-                    }
+                    warn_rejected("exploration goals", self.rejected, e.reason(), &e);
                 }
             }
         }
@@ -138,183 +134,195 @@ impl GoalPool {
     }
 }
 
+/// What evaluation and training actors share: the environment, the policy copy and the
+/// run's view of its progress.
+struct Actor {
+    ctx: RoleContext,
+    env: Box<dyn GoalEnv>,
+    spec: envs::EnvSpec,
+    id: u64,
+    /// A new incarnation every start, so the replay server tells a restarted actor apart.
+    incarnation: u64,
+    rng: EnvRng,
+    local: LocalPolicy,
+    transport: Transport,
+    weights: F32Subscriber,
+    replay_status: transport::ControlSubscriber,
+    /// Transitions the replay server reports inserted (the run's step count).
+    run_steps: u64,
+    stop: std::sync::Arc<AtomicBool>,
+}
+
 fn run(args: Args) -> Result<()> {
     let ctx = args.role.resolve()?;
-    let config = &ctx.config;
-    let mut env = envs::make(&config.env).context("building the environment")?;
+    let env = envs::make(&ctx.config.env).context("building the environment")?;
     let spec = env.spec();
-    let actor_id = args.id.unwrap_or(std::process::id() as u64);
-    // A new incarnation every start, so the replay server tells a restarted actor apart.
+    let id = args.id.unwrap_or(std::process::id() as u64);
     let incarnation = wire::unix_nanos() ^ ((std::process::id() as u64) << 40);
     let mut rng = EnvRng::seed_from_u64(
-        config.run.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ actor_id ^ incarnation,
+        ctx.config.run.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ id ^ incarnation,
     );
-    let mut local = LocalPolicy {
+    let local = LocalPolicy {
         policy: Policy::new(
             spec.obs_dim,
             spec.goal_dim,
             spec.act_dim,
-            &config.algorithm.hidden,
+            &ctx.config.algorithm.hidden,
             &mut rng,
         ),
         version: None,
         run_id: ctx.run.id(),
         rejected: 0,
     };
-
     let stop = shutdown_flag()?;
     let role = if args.eval {
-        format!("eval-{actor_id}")
+        format!("eval-{id}")
     } else {
-        format!("actor-{actor_id}")
+        format!("actor-{id}")
     };
     let transport = Transport::open(&ctx.run, &role)?;
-    let weights = transport.f32_subscriber(Channel::Weights)?;
-    let replay_status = transport.control_subscriber(Channel::ReplayStatus)?;
-    let mut run_steps = 0u64;
-    let refresh_run_steps = |run_steps: &mut u64| -> Result<()> {
-        if let Some(ControlMessage::Replay(s)) = replay_status.latest()? {
-            *run_steps = (*run_steps).max(s.inserted_transitions);
-        }
-        Ok(())
+    let mut actor = Actor {
+        weights: transport.f32_subscriber(Channel::Weights)?,
+        replay_status: transport.control_subscriber(Channel::ReplayStatus)?,
+        transport,
+        env,
+        spec,
+        id,
+        incarnation,
+        rng,
+        local,
+        run_steps: 0,
+        stop,
+        ctx,
     };
-    info!(run = %ctx.run, actor_id, eval = args.eval, "actor ready");
-
+    info!(run = %actor.ctx.run, actor_id = id, eval = args.eval, "actor ready");
     if args.eval {
-        let mut reports = transport.control_publisher(Channel::Eval)?;
-        let interval = config.eval.interval_env_steps;
-        let mut next_eval = interval;
-        let mut rounds = 0u64;
-        while !stopping(&stop) && args.max_episodes.is_none_or(|m| rounds < m) {
-            refresh_run_steps(&mut run_steps)?;
-            local.refresh(&weights)?;
-            if run_steps < next_eval || local.version.is_none() {
-                std::thread::sleep(Duration::from_millis(20));
-                continue;
-            }
-            let started = Instant::now();
-            let report = evaluate(env.as_mut(), &mut local, config, run_steps, &mut rng)?;
-            info!(
-                env_steps = run_steps,
-                weight_version = report.weight_version,
-                hard_success = report.hard_success,
-                hard_final_distance = report.hard_final_distance,
-                train_goal_success = report.train_goal_success,
-                seconds = started.elapsed().as_secs_f32(),
-                "evaluation"
-            );
-            reports.send(&ControlMessage::Eval(report))?;
-            rounds += 1;
-            next_eval = (run_steps / interval + 1) * interval;
+        evaluation_loop(&mut actor, args.max_episodes)
+    } else {
+        training_loop(&mut actor, args.max_episodes, args.report.as_deref())
+    }
+}
+
+impl Actor {
+    /// The newest weights and the run's step count.
+    fn refresh(&mut self) -> Result<()> {
+        if let Some(ControlMessage::Replay(s)) = self.replay_status.latest()? {
+            self.run_steps = self.run_steps.max(s.inserted_transitions);
         }
-        return Ok(());
+        self.local.refresh(&self.weights)
     }
 
-    let episodes = transport.f32_publisher(
-        Channel::Episodes,
-        spec.episode_layout(spec.max_episode_steps as u32)
-            .payload_len(),
-        2,
+    fn stopping(&self) -> bool {
+        stopping(&self.stop)
+    }
+}
+
+/// Every `eval.interval_env_steps` stored steps (once weights arrived): one evaluation round,
+/// reported on the eval channel.
+fn evaluation_loop(a: &mut Actor, max_rounds: Option<u64>) -> Result<()> {
+    let mut reports = a.transport.control_publisher(Channel::Eval)?;
+    let interval = a.ctx.config.eval.interval_env_steps;
+    let mut next_eval = interval;
+    let mut rounds = 0u64;
+    while !a.stopping() && max_rounds.is_none_or(|m| rounds < m) {
+        a.refresh()?;
+        if a.run_steps < next_eval || a.local.version.is_none() {
+            std::thread::sleep(Duration::from_millis(20));
+            continue;
+        }
+        let started = Instant::now();
+        let report = evaluate(
+            a.env.as_mut(),
+            &mut a.local,
+            &a.ctx.config,
+            a.run_steps,
+            &mut a.rng,
+        )?;
+        info!(
+            env_steps = a.run_steps,
+            weight_version = report.weight_version,
+            hard_success = report.hard_success,
+            hard_final_distance = report.hard_final_distance,
+            train_goal_success = report.train_goal_success,
+            seconds = started.elapsed().as_secs_f32(),
+            "evaluation"
+        );
+        reports.send(&ControlMessage::Eval(report))?;
+        rounds += 1;
+        next_eval = (a.run_steps / interval + 1) * interval;
+    }
+    Ok(())
+}
+
+/// Training episodes, each shipped whole to the replay server (resent until it takes it).
+fn training_loop(
+    a: &mut Actor,
+    max_episodes: Option<u64>,
+    report_path: Option<&std::path::Path>,
+) -> Result<()> {
+    let config = a.ctx.config.clone();
+    let spec = a.spec;
+    let episodes = a.transport.episode_publisher(
+        spec.episode_layout(0),
+        spec.max_episode_steps as u32,
+        a.id,
+        a.incarnation,
     )?;
     // Skew-Fit's goals, when it runs; the environment's goal sampler until the first pool.
     let goal_service = config
         .skew_fit
         .enabled
-        .then(|| transport.f32_subscriber(Channel::Goals))
+        .then(|| a.transport.f32_subscriber(Channel::Goals))
         .transpose()?;
     let mut pool = GoalPool {
         goals: Vec::new(),
         goal_dim: spec.goal_dim,
         version: 0,
-        run_id: ctx.run.id(),
+        run_id: a.ctx.run.id(),
         rejected: 0,
     };
-    let mut report = args
-        .report
-        .as_deref()
+    let mut report = report_path
         .map(|p| transport::role::CsvWriter::create(p, "incarnation,sequence,transitions"))
         .transpose()
         .context("opening the episode report")?;
     let (mut own_steps, mut sent, mut sequence) = (0u64, 0u64, 0u64);
     let (mut window_start, mut window_steps) = (Instant::now(), 0u64);
-    while !stopping(&stop) && args.max_episodes.is_none_or(|m| sent < m) {
-        refresh_run_steps(&mut run_steps)?;
-        local.refresh(&weights)?;
-        let mut task = training_task(env.as_ref(), config.actor.start, &mut rng);
+    while !a.stopping() && max_episodes.is_none_or(|m| sent < m) {
+        a.refresh()?;
+        let mut task = training_task(a.env.as_ref(), config.actor.start, &mut a.rng);
         let mut flags = 0;
         if let Some(subscriber) = goal_service.as_ref() {
             pool.refresh(subscriber)?;
-            if let Some(goal) = pool.draw(&mut rng) {
+            if let Some(goal) = pool.draw(&mut a.rng) {
                 task.goal = goal;
                 flags |= FLAG_SKEW_FIT_GOAL;
             }
         }
         // The run's step count: what replay holds, or this actor's own if it is further along.
-        let behaviour =
-            if run_steps.max(own_steps) < config.actor.random_steps || local.version.is_none() {
-                Behaviour::Random
-            } else {
-                Behaviour::Policy {
-                    policy: &mut local.policy,
-                    deterministic: config.actor.deterministic,
-                }
-            };
-        let random = matches!(behaviour, Behaviour::Random);
-        let ep = run_training_episode(env.as_mut(), &task, behaviour, &mut rng)?;
-        let layout = ep.layout(&spec);
-        let len = layout.len as usize;
-        // iceoryx2 reports how many subscribers took the sample: 0 means the replay server did
-        // not (not connected yet, gone, or its used-chunk list full: iceoryx2 issue #1511,
-        // measured here with a fast publisher). Resend until it does: an episode is never
-        // dropped on the way, and a missing replay server holds the actor back.
-        let mut undelivered = 0u64;
-        let delivered = loop {
-            if stopping(&stop) {
-                break false; // never ship an episode while being told to stop mid-way
-            }
-            let mut sample = episodes
-                .loan_slice_uninit(layout.payload_len())
-                .context("loaning an episode sample")?
-                .write_from_fn(|_| 0.0);
-            {
-                let v = layout.split_mut(sample.payload_mut())?;
-                v.observations.copy_from_slice(&ep.observations);
-                v.achieved_goals.copy_from_slice(&ep.achieved);
-                v.actions.copy_from_slice(&ep.actions);
-                v.desired_goal.copy_from_slice(&ep.goal);
-            }
-            let header = sample.user_header_mut();
-            *header = MessageHeader::new(MessageKind::Episode, ctx.run.id(), actor_id, incarnation);
-            header.dims = layout.to_dims();
-            header.sequence = sequence;
-            header.model_version = local.version.unwrap_or(0);
-            header.flags = flags;
-            header.sent_unix_ns = wire::unix_nanos();
-            match sample.send() {
-                Ok(recipients) if recipients > 0 => break true,
-                Ok(_) => {
-                    undelivered += 1;
-                    if undelivered.is_power_of_two() && undelivered >= 64 {
-                        warn!(
-                            attempts = undelivered,
-                            "no replay server takes episodes yet; retrying"
-                        );
-                    }
-                    std::thread::sleep(Duration::from_millis(2));
-                }
-                Err(e) if stopping(&stop) => {
-                    info!("stopping with one undelivered episode (the replay server left first): {e:?}");
-                    break false;
-                }
-                Err(e) => return Err(anyhow::anyhow!("sending an episode: {e:?}")),
+        let random_phase = a.run_steps.max(own_steps) < config.actor.random_steps;
+        let behaviour = if random_phase || a.local.version.is_none() {
+            Behaviour::Random
+        } else {
+            Behaviour::Policy {
+                policy: &mut a.local.policy,
+                deterministic: config.actor.deterministic,
             }
         };
-        if !delivered {
+        let random = matches!(behaviour, Behaviour::Random);
+        let ep = run_training_episode(a.env.as_mut(), &task, behaviour, &mut a.rng)?;
+        let layout = ep.layout(&spec);
+        let len = layout.len as usize;
+        let meta = EpisodeMeta {
+            sequence,
+            model_version: a.local.version.unwrap_or(0),
+            flags,
+        };
+        if !send_episode(a, &episodes, &ep, layout, meta)? {
             break;
         }
         if let Some(r) = report.as_mut() {
             r.row(&[
-                incarnation.to_string(),
+                a.incarnation.to_string(),
                 sequence.to_string(),
                 len.to_string(),
             ])
@@ -326,7 +334,7 @@ fn run(args: Args) -> Result<()> {
         window_steps += len as u64;
         if window_start.elapsed() >= Duration::from_secs(5) {
             let steps_per_s = window_steps as f32 / window_start.elapsed().as_secs_f32();
-            info!(episodes = sent, env_steps = own_steps, steps_per_s, weight_version = ?local.version, random, density_version = pool.version, "actor progress");
+            info!(episodes = sent, env_steps = own_steps, steps_per_s, weight_version = ?a.local.version, random, density_version = pool.version, "actor progress");
             window_start = Instant::now();
             window_steps = 0;
         }
@@ -334,11 +342,49 @@ fn run(args: Args) -> Result<()> {
     info!(
         episodes = sent,
         env_steps = own_steps,
-        rejected_weights = local.rejected,
+        rejected_weights = a.local.rejected,
         rejected_goals = pool.rejected,
         "actor stopping"
     );
     Ok(())
+}
+
+/// Ships one episode, resending until the replay server takes it. iceoryx2 reports how
+/// many subscribers took the sample: 0 means the replay server did not (not connected yet,
+/// gone, or its used-chunk list full: iceoryx2 issue #1511, measured here with a fast
+/// publisher). An episode is never dropped on the way, and a missing replay server holds
+/// the actor back. `Ok(false)`: not delivered because the actor is stopping.
+fn send_episode(
+    a: &Actor,
+    episodes: &EpisodePublisher,
+    ep: &actor::Episode,
+    layout: wire::layout::EpisodeLayout,
+    meta: EpisodeMeta,
+) -> Result<bool> {
+    let mut undelivered = 0u64;
+    loop {
+        if a.stopping() {
+            return Ok(false); // never ship an episode while being told to stop mid-way
+        }
+        match episodes.send(layout, &ep.view(), meta) {
+            Ok(recipients) if recipients > 0 => return Ok(true),
+            Ok(_) => {
+                undelivered += 1;
+                if undelivered.is_power_of_two() && undelivered >= 64 {
+                    warn!(
+                        attempts = undelivered,
+                        "no replay server takes episodes yet; retrying"
+                    );
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            Err(e) if a.stopping() => {
+                info!("stopping with one undelivered episode (the replay server left first): {e}");
+                return Ok(false);
+            }
+            Err(e) => return Err(e).context("sending an episode"),
+        }
+    }
 }
 
 /// Deterministic-policy episodes on the hard test configuration and on training tasks

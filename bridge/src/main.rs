@@ -126,8 +126,7 @@ fn run(args: Args) -> Result<()> {
     });
     config::RunName::new(&name).map_err(|e| anyhow!("--name: {e}"))?;
     let zenoh_config = link::zenoh_config(&side, args.zenoh_config.as_deref())?;
-    let env = envs::make(&role.config.env).context("building the environment")?;
-    let spec = env.spec();
+    let spec = envs::spec(&role.config.env).context("the environment's dimensions")?;
     let stop = shutdown_flag()?;
     let session = zenoh::open(zenoh_config)
         .wait()

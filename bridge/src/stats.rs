@@ -3,6 +3,7 @@
 
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use tracing::warn;
+use transport::report::warn_rejected;
 use transport::role::CsvWriter;
 use transport::Channel;
 use wire::message::ValidationError;
@@ -68,14 +69,7 @@ impl Stats {
     /// Counts a rejected message; logs it at powers of two (a flood must not flood the log).
     pub fn reject(&self, channel: Channel, e: &ValidationError) {
         let n = self.channels[index(channel)].rejected.fetch_add(1, Relaxed) + 1;
-        if n.is_power_of_two() {
-            warn!(
-                channel = channel.name(),
-                rejected = n,
-                reason = e.reason(),
-                "rejected a message: {e}"
-            );
-        }
+        warn_rejected(channel.name(), n, e.reason(), e);
     }
 
     pub fn send_error(&self, channel: Channel, e: &str) {

@@ -37,7 +37,9 @@
 use rapier3d::prelude::*;
 
 use crate::maze::{Maze, Rect};
-use crate::{action_entry, EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task};
+use crate::{
+    action_entry, EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task, TaskSampler,
+};
 
 /// Observation = achieved goal = goal layout: xy, z, orientation (6), joint angles (8),
 /// torso linear and angular velocity (6), joint velocities (8).
@@ -426,12 +428,21 @@ fn goal_bounds(maze: &Maze) -> Vec<(f32, f32)> {
     bounds
 }
 
+/// A training task: the ant's reset pose at a free cell, and a goal at another.
+pub(crate) fn task(maze: &Maze, rng: &mut EnvRng) -> Task {
+    Task {
+        start: AntMaze::start(maze.sample_free(rng), rng),
+        goal: goal_state(maze.sample_free(rng)).to_vec(),
+    }
+}
+
 /// The ant maze's dimensions, reward and goal bounds, without building its physics.
 pub fn describe(maze: &Maze, max_episode_steps: Option<u32>) -> EnvDescription {
     EnvDescription {
         spec: spec(max_episode_steps.unwrap_or(MAX_EPISODE_STEPS) as usize),
         goal_reward: GoalReward::xy(OBS_DIM, SUCCESS_RADIUS),
         goal_bounds: goal_bounds(maze),
+        tasks: TaskSampler::AntMaze(maze.clone()),
     }
 }
 
@@ -449,10 +460,7 @@ impl GoalEnv for AntMaze {
     }
 
     fn sample_task(&self, rng: &mut EnvRng) -> Task {
-        Task {
-            start: Self::start(self.maze.sample_free(rng), rng),
-            goal: goal_state(self.maze.sample_free(rng)).to_vec(),
-        }
+        task(&self.maze, rng)
     }
 
     fn sample_hard_task(&self, rng: &mut EnvRng) -> Task {

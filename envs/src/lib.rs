@@ -205,11 +205,32 @@ pub fn grid_entropy(
 /// What the roles that never step an environment (replay server, learner, bridge) need to
 /// know of it: dimensions, the goal reward they recompute for relabelled goals, and the
 /// goal bounds Skew-Fit normalises with.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct EnvDescription {
     pub spec: EnvSpec,
     pub goal_reward: GoalReward,
     pub goal_bounds: Vec<(f32, f32)>,
+    /// The training tasks' distribution (what [`GoalEnv::sample_task`] draws).
+    pub tasks: TaskSampler,
+}
+
+/// Draws an environment's training tasks without building it: the same draws, from the
+/// same generator, as its [`GoalEnv::sample_task`].
+#[derive(Debug, Clone)]
+pub enum TaskSampler {
+    PointMaze(Maze),
+    AntMaze(Maze),
+    PushAndReach,
+}
+
+impl TaskSampler {
+    pub fn sample(&self, rng: &mut EnvRng) -> Task {
+        match self {
+            TaskSampler::PointMaze(maze) => point_maze::task(maze, rng),
+            TaskSampler::AntMaze(maze) => ant::task(maze, rng),
+            TaskSampler::PushAndReach => push::task(rng),
+        }
+    }
 }
 
 /// The configured environment's [`EnvDescription`], from its config alone: no physics world
@@ -217,15 +238,13 @@ pub struct EnvDescription {
 pub fn describe(config: &EnvConfig) -> Result<EnvDescription, EnvError> {
     Ok(match config.kind {
         EnvKind::PointMaze => {
-            let env = PointMaze::new(
-                Maze::resolve(&config.maze)?,
-                config.step_size,
-                config.max_episode_steps,
-            );
+            let maze = Maze::resolve(&config.maze)?;
+            let env = PointMaze::new(maze.clone(), config.step_size, config.max_episode_steps);
             EnvDescription {
                 spec: env.spec(),
                 goal_reward: env.goal_reward(),
                 goal_bounds: env.goal_bounds(),
+                tasks: TaskSampler::PointMaze(maze),
             }
         }
         EnvKind::AntMaze => ant::describe(&Maze::resolve(&config.maze)?, config.max_episode_steps),
@@ -303,6 +322,10 @@ mod tests {
             assert_eq!(d.spec, env.spec(), "{text}");
             assert_eq!(d.goal_reward, env.goal_reward(), "{text}");
             assert_eq!(d.goal_bounds, env.goal_bounds(), "{text}");
+            let (mut r1, mut r2) = (EnvRng::seed_from_u64(3), EnvRng::seed_from_u64(3));
+            for _ in 0..5 {
+                assert_eq!(d.tasks.sample(&mut r1), env.sample_task(&mut r2), "{text}");
+            }
         }
         assert_eq!(
             (push.spec().obs_dim, push.spec().max_episode_steps),

@@ -51,6 +51,14 @@ fn point(values: &[f32], what: &'static str) -> Result<[f32; 2], EnvError> {
     }
 }
 
+/// A training task: start and goal uniform over the maze's free space.
+pub(crate) fn task(maze: &Maze, rng: &mut EnvRng) -> Task {
+    Task {
+        start: maze.sample_free(rng).to_vec(),
+        goal: maze.sample_free(rng).to_vec(),
+    }
+}
+
 impl GoalEnv for PointMaze {
     fn spec(&self) -> EnvSpec {
         EnvSpec {
@@ -71,10 +79,7 @@ impl GoalEnv for PointMaze {
     }
 
     fn sample_task(&self, rng: &mut EnvRng) -> Task {
-        Task {
-            start: self.maze.sample_free(rng).to_vec(),
-            goal: self.maze.sample_free(rng).to_vec(),
-        }
+        task(&self.maze, rng)
     }
 
     fn sample_hard_task(&self, rng: &mut EnvRng) -> Task {

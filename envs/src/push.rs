@@ -16,7 +16,9 @@
 use rapier3d::prelude::*;
 
 use crate::maze::Rect;
-use crate::{action_entry, EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task};
+use crate::{
+    action_entry, EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task, TaskSampler,
+};
 
 pub const OBS_DIM: usize = 4;
 pub const ACT_DIM: usize = 2;
@@ -245,6 +247,14 @@ fn goal_of(hand: [f32; 2], puck: [f32; 2]) -> Vec<f32> {
     vec![hand[0], hand[1], puck[0], puck[1]]
 }
 
+/// A training task: hand and puck anywhere on the table (apart), goals likewise.
+pub(crate) fn task(rng: &mut EnvRng) -> Task {
+    Task {
+        start: PushAndReach::sample_start(TABLE, TABLE, rng),
+        goal: goal_of(TABLE.sample(rng), TABLE.sample(rng)),
+    }
+}
+
 /// Push-and-reach's dimensions, reward and goal bounds, without building its physics.
 pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
     let (x, y) = ((TABLE.x[0], TABLE.x[1]), (TABLE.y[0], TABLE.y[1]));
@@ -261,6 +271,7 @@ pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
             success_radius: SUCCESS_RADIUS,
         },
         goal_bounds: vec![x, y, x, y],
+        tasks: TaskSampler::PushAndReach,
     }
 }
 
@@ -278,10 +289,7 @@ impl GoalEnv for PushAndReach {
     }
 
     fn sample_task(&self, rng: &mut EnvRng) -> Task {
-        Task {
-            start: Self::sample_start(TABLE, TABLE, rng),
-            goal: goal_of(TABLE.sample(rng), TABLE.sample(rng)),
-        }
+        task(rng)
     }
 
     fn sample_hard_task(&self, rng: &mut EnvRng) -> Task {

@@ -14,9 +14,9 @@ use std::time::{Duration, Instant};
 use tracing::{info, warn};
 use transport::report::{percentile, Rejections};
 use transport::role::{init_logging, shutdown_flag, stopping, CsvWriter, RoleArgs};
-use transport::{Channel, F32Publisher, Transport};
+use transport::{Channel, Transport};
 use wire::layout::BatchLayout;
-use wire::message::{ControlMessage, LearnerStatus, MessageHeader, MessageKind};
+use wire::message::{ControlMessage, LearnerStatus, MessageKind};
 
 #[derive(Parser)]
 #[command(about = "Learner of a goal-conditioned RL run")]
@@ -39,28 +39,6 @@ fn main() {
         tracing::error!("learner failed: {e:#}");
         std::process::exit(1);
     }
-}
-
-fn publish_weights(
-    publisher: &F32Publisher,
-    params: &[f32],
-    run_id: u64,
-    version: u64,
-) -> Result<()> {
-    let mut sample = publisher
-        .loan_slice_uninit(params.len())
-        .context("loaning a weights sample")?;
-    let header = sample.user_header_mut();
-    *header = MessageHeader::new(MessageKind::Weights, run_id, 0, 0);
-    header.model_version = version;
-    header.sequence = version;
-    header.dims[0] = params.len() as u32;
-    header.sent_unix_ns = wire::unix_nanos();
-    sample
-        .write_from_slice(params)
-        .send()
-        .context("sending weights")?;
-    Ok(())
 }
 
 fn run(args: Args) -> Result<()> {
@@ -98,8 +76,7 @@ fn run(args: Args) -> Result<()> {
     let stop = shutdown_flag()?;
     let transport = Transport::open(&ctx.run, "learner")?;
     let batches = transport.f32_subscriber(Channel::Batches)?;
-    let weights =
-        transport.f32_publisher(Channel::Weights, agent.actor_params().policy.len(), 2)?;
+    let weights = transport.weights_publisher(agent.actor_params().policy.len())?;
     let mut acks = transport.control_publisher(Channel::BatchAcks)?;
     let status_pub = transport.control_publisher(Channel::LearnerStatus)?;
     let evals = transport.control_subscriber(Channel::Eval)?;
@@ -146,12 +123,7 @@ fn run(args: Args) -> Result<()> {
     } else if args.resume {
         info!(path = %checkpoint_path.display(), "no checkpoint to resume from: starting afresh");
     }
-    publish_weights(
-        &weights,
-        agent.actor_params().policy,
-        run_id,
-        weight_version,
-    )?;
+    weights.publish(agent.actor_params().policy, weight_version)?;
     acks.send(&ControlMessage::Consumed {
         incarnation,
         batches: 0,
@@ -223,12 +195,7 @@ fn run(args: Args) -> Result<()> {
                     reporter.window_updates += 1;
                     if updates % config.learner.publish_every as u64 == 0 {
                         weight_version = updates;
-                        publish_weights(
-                            &weights,
-                            agent.actor_params().policy,
-                            run_id,
-                            weight_version,
-                        )?;
+                        weights.publish(agent.actor_params().policy, weight_version)?;
                     }
                     let every = config.learner.checkpoint_every;
                     if every > 0 && updates % every == 0 {

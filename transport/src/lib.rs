@@ -7,6 +7,11 @@
 //! joiner gets the current value at once; dynamic slices use power-of-two reallocation.
 
 pub mod report;
+pub mod senders;
+
+pub use senders::{
+    BatchPublisher, EpisodeMeta, EpisodePublisher, GoalPoolPublisher, WeightsPublisher,
+};
 pub mod role;
 
 use config::RunName;
@@ -14,6 +19,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+use iceoryx2::sample_mut::SampleMut;
 use wire::message::{check_control, encode_control, ControlMessage, MessageHeader};
 use wire::message::{MessageKind, ValidationError};
 
@@ -22,6 +28,8 @@ pub type F32Subscriber = Subscriber<ipc::Service, [f32], MessageHeader>;
 pub type BytePublisher = Publisher<ipc::Service, [u8], MessageHeader>;
 pub type ByteSubscriber = Subscriber<ipc::Service, [u8], MessageHeader>;
 pub type F32Sample = Sample<ipc::Service, [f32], MessageHeader>;
+/// A loaned, written sample not yet sent.
+pub type F32SampleMut = SampleMut<ipc::Service, [f32], MessageHeader>;
 
 /// Most processes (actors, tools, tests) one run supports per service.
 pub const MAX_PARTICIPANTS: usize = 128;
@@ -50,7 +58,11 @@ pub enum TransportError {
     },
 }
 
-fn ipc_err(operation: &'static str, service: &str, e: impl std::fmt::Debug) -> TransportError {
+pub(crate) fn ipc_err(
+    operation: &'static str,
+    service: &str,
+    e: impl std::fmt::Debug,
+) -> TransportError {
     TransportError::Ipc {
         operation,
         service: service.to_string(),

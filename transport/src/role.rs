@@ -88,9 +88,16 @@ pub fn stopping(flag: &AtomicBool) -> bool {
     flag.load(Ordering::Relaxed)
 }
 
+/// A CSV row whose column names sit next to their values: the header comes from the names.
+pub trait CsvRow {
+    fn columns(&self) -> Vec<(&'static str, String)>;
+}
+
 /// Appends rows to a CSV file, writing the header when the file is new.
 pub struct CsvWriter {
     file: std::io::BufWriter<std::fs::File>,
+    /// The header's names, for files made with [`CsvWriter::create_for`].
+    names: Vec<&'static str>,
 }
 
 impl CsvWriter {
@@ -105,7 +112,25 @@ impl CsvWriter {
         if fresh {
             writeln!(file, "{header}")?;
         }
-        Ok(Self { file })
+        Ok(Self {
+            file,
+            names: Vec::new(),
+        })
+    }
+
+    /// A file whose header is the column names of `example` (any row of the kind written).
+    pub fn create_for(path: &std::path::Path, example: &impl CsvRow) -> std::io::Result<Self> {
+        let names: Vec<_> = example.columns().into_iter().map(|(n, _)| n).collect();
+        let mut writer = Self::create(path, &names.join(","))?;
+        writer.names = names;
+        Ok(writer)
+    }
+
+    /// Appends `row`, whose columns must be those of the header.
+    pub fn write(&mut self, row: &impl CsvRow) -> std::io::Result<()> {
+        let (names, values): (Vec<_>, Vec<_>) = row.columns().into_iter().unzip();
+        debug_assert_eq!(names, self.names, "a row's columns must match the header");
+        self.row(&values)
     }
 
     pub fn row(&mut self, fields: &[String]) -> std::io::Result<()> {
