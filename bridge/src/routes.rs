@@ -85,12 +85,12 @@ impl Element for f32 {
         Payload::F32(values)
     }
     fn encode(header: &MessageHeader, values: &[f32]) -> Vec<u8> {
-        wire::encode_f32(header, values)
+        link::encode_f32(header, values)
     }
     fn decode(bytes: &[u8], out: &mut Vec<f32>) -> Result<MessageHeader, WireError> {
-        let (header, payload) = wire::decode(bytes)?;
-        out.resize(wire::f32_len(payload)?, 0.0);
-        wire::read_f32(payload, out);
+        let (header, payload) = link::decode(bytes)?;
+        out.resize(link::f32_len(payload)?, 0.0);
+        link::read_f32(payload, out);
         Ok(header)
     }
 }
@@ -112,10 +112,10 @@ impl Element for u8 {
         Payload::Bytes(values)
     }
     fn encode(header: &MessageHeader, values: &[u8]) -> Vec<u8> {
-        wire::encode(header, values)
+        link::encode(header, values)
     }
     fn decode(bytes: &[u8], out: &mut Vec<u8>) -> Result<MessageHeader, WireError> {
-        let (header, payload) = wire::decode(bytes)?;
+        let (header, payload) = link::decode(bytes)?;
         out.clear();
         out.extend_from_slice(payload);
         Ok(header)
@@ -500,7 +500,7 @@ impl Acknowledger {
         header.sent_unix_ns = wire::unix_nanos();
         header.dims[0] = payload.len() as u32;
         self.sequence += 1;
-        if let Err(e) = self.publisher.put(wire::encode(&header, &payload)).wait() {
+        if let Err(e) = self.publisher.put(link::encode(&header, &payload)).wait() {
             ctx.stats.send_error(Channel::Episodes, &e.to_string());
         }
         (self.dirty, self.last) = (false, Instant::now());
@@ -556,7 +556,7 @@ pub fn outbound_episodes(ctx: &Context) -> Result<()> {
             .map_err(|e| anyhow!("receiving episode acks: {e}"))?
         {
             let bytes = sample.payload().to_bytes();
-            let checked = wire::decode(&bytes)
+            let checked = link::decode(&bytes)
                 .map_err(ValidationError::from)
                 .and_then(|(h, p)| check_control(&h, p, ctx.run.id()));
             match checked {
@@ -618,7 +618,7 @@ pub fn outbound_episodes(ctx: &Context) -> Result<()> {
                 continue;
             }
             let id = (header.sender_id, header.incarnation, header.sequence);
-            put(window.push(id, wire::encode_f32(&header, sample.payload()), now));
+            put(window.push(id, link::encode_f32(&header, sample.payload()), now));
         }
         if !worked {
             std::thread::sleep(Duration::from_millis(1));

@@ -10,7 +10,8 @@
 //!
 //! Needs the bridge binary (`cargo build --release -p bridge`), so the default suite lists
 //! it as ignored; `deploy/test.sh --zenoh` builds the bridge and runs it. Where network
-//! namespaces cannot be made (no root, no iproute2 / util-linux) it prints SKIPPED and why.
+//! namespaces cannot be made (no root, no iproute2 / util-linux) it fails and says why: a
+//! run that asked for this test must not pass without it.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -157,13 +158,6 @@ fn bridge_stats(path: &std::path::Path) -> std::collections::HashMap<String, u64
         .collect()
 }
 
-/// Says why the test does not run, on the terminal itself (the test harness captures
-/// `eprintln!` of passing tests).
-fn skip(why: &str) {
-    use std::io::Write;
-    let _ = writeln!(std::io::stderr(), "SKIPPED zenoh_netns: {why}");
-}
-
 #[test]
 #[ignore = "needs the zenoh bridge and root: deploy/test.sh --zenoh runs it"]
 fn actors_in_another_namespace_train_through_the_bridge_and_survive_a_cut_link() {
@@ -171,13 +165,9 @@ fn actors_in_another_namespace_train_through_the_bridge_and_survive_a_cut_link()
         bin_dir().join("bridge").exists(),
         "the bridge binary is not built: cargo build --release -p bridge (deploy/test.sh --zenoh does)"
     );
-    let hosts = match Hosts::create() {
-        Ok(h) => h,
-        Err(e) => {
-            skip(&format!("cannot create network namespaces here: {e}"));
-            return;
-        }
-    };
+    let hosts = Hosts::create().unwrap_or_else(|e| {
+        panic!("cannot create network namespaces here (needs root, iproute2, util-linux): {e}")
+    });
     let mut run = TestRun::new("zenoh", &test_config(1_000_000));
     let zenoh_config = run.dir.join("zenoh.json5");
     std::fs::write(&zenoh_config, ZENOH_CONFIG).unwrap();
