@@ -217,7 +217,29 @@ impl TanhGaussian {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::gradcheck::{check, Tolerance};
     use crate::mlp::tests::{random_matrix, rng};
+
+    /// Finite differences of `loss` (after sampling with the current noise) in each network
+    /// output against `grad`.
+    fn check_outputs(
+        head: &mut TanhGaussian,
+        out: &DMatrix<f32>,
+        grad: &DMatrix<f32>,
+        loss: impl Fn(&TanhGaussian) -> f64,
+    ) {
+        let tol = Tolerance {
+            abs: 3e-3,
+            rel: 1e-2,
+        };
+        let mut o = out.clone();
+        let (rows, cols) = out.shape();
+        check(o.as_mut_slice(), grad.as_slice(), 1e-3, tol, |o| {
+            head.sample_with_current_noise(&DMatrix::from_column_slice(rows, cols, o));
+            loss(head)
+        })
+        .unwrap_or_else(|m| panic!("network output {m}"));
+    }
 
     #[test]
     fn log_prob_matches_the_change_of_variables_formula() {
@@ -272,22 +294,7 @@ mod tests {
         }
         let mut grad = DMatrix::zeros(2 * a_dim, b);
         head.backward_partials(&d_u, &d_mean, &d_ls, &mut grad);
-        let eps = 1e-3;
-        for k in 0..out.len() {
-            let mut o = out.clone();
-            o[k] += eps;
-            head.sample_with_current_noise(&o);
-            let up = loss(&head);
-            o[k] -= 2.0 * eps;
-            head.sample_with_current_noise(&o);
-            let down = loss(&head);
-            let fd = (up - down) / (2.0 * eps as f64);
-            assert!(
-                (fd - grad[k] as f64).abs() < 3e-3 + 1e-2 * fd.abs(),
-                "output {k}: fd {fd} vs {}",
-                grad[k]
-            );
-        }
+        check_outputs(&mut head, &out, &grad, loss);
     }
 
     #[test]
@@ -326,21 +333,6 @@ mod tests {
         };
         let mut grad = DMatrix::zeros(2 * a_dim, b);
         head.backward(&r, &c, &mut grad);
-        let eps = 1e-3;
-        for k in 0..out.len() {
-            let mut o = out.clone();
-            o[k] += eps;
-            head.sample_with_current_noise(&o);
-            let up = loss(&head);
-            o[k] -= 2.0 * eps;
-            head.sample_with_current_noise(&o);
-            let down = loss(&head);
-            let fd = (up - down) / (2.0 * eps as f64);
-            assert!(
-                (fd - grad[k] as f64).abs() < 3e-3 + 1e-2 * fd.abs(),
-                "output {k}: fd {fd} vs {}",
-                grad[k]
-            );
-        }
+        check_outputs(&mut head, &out, &grad, loss);
     }
 }

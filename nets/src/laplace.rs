@@ -138,6 +138,7 @@ impl Laplace {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::gradcheck::{check, Tolerance};
     use crate::mlp::tests::{random_matrix, rng};
 
     #[test]
@@ -176,20 +177,15 @@ mod tests {
         loss(&mut l, &out);
         let mut grad = DMatrix::zeros(2 * d, b);
         l.log_prob_backward(&x, &c, &mut grad);
-        let eps = 1e-3;
-        for k in 0..out.len() {
-            let mut o = out.clone();
-            o[k] += eps;
-            let up = loss(&mut l, &o);
-            o[k] -= 2.0 * eps;
-            let down = loss(&mut l, &o);
-            let fd = (up - down) / (2.0 * eps as f64);
-            assert!(
-                (fd - grad[k] as f64).abs() < 2e-3 + 1e-2 * fd.abs(),
-                "output {k}: fd {fd} vs {}",
-                grad[k]
-            );
-        }
+        let tol = Tolerance {
+            abs: 2e-3,
+            rel: 1e-2,
+        };
+        let mut o = out.clone();
+        check(o.as_mut_slice(), grad.as_slice(), 1e-3, tol, |o| {
+            loss(&mut l, &DMatrix::from_column_slice(2 * d, b, o))
+        })
+        .unwrap_or_else(|m| panic!("network output {m}"));
     }
 
     #[test]

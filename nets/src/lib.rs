@@ -11,11 +11,13 @@
 //! crate was written, a twin-critic update (60-256-256-1 x 2, MSE, Adam, one thread) took
 //! a median 2.5 ms at batch 256 and 22 ms at 2048 written by hand on the `gemm` crate,
 //! 4.7 and 40 ms on burn-flex 0.22 (about 2x) and 8.1 and 64 ms on candle 0.11 (about 3x);
-//! and every pass here is checked against finite differences in unit tests.
+//! and every pass here is checked against finite differences in unit tests ([`gradcheck`],
+//! which the learner's tests use too).
 
 pub mod adam;
 pub mod checkpoint;
 pub mod gaussian;
+pub mod gradcheck;
 pub mod kernels;
 pub mod laplace;
 pub mod linalg;

@@ -705,6 +705,7 @@ pub fn concat_rows(dst: &mut DMatrix<f32>, parts: &[(&[f32], usize)]) {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::gradcheck::{check_in, Tolerance};
     use rand::SeedableRng;
 
     pub fn rng() -> rand_chacha::ChaCha8Rng {
@@ -762,35 +763,29 @@ pub(crate) mod tests {
         let mut grads = vec![0.0; mlp.params.len()];
         mlp.backward(&mut ws, &r, Some(&mut grads), true);
         let input_grad = ws.input_grad().clone();
-        let eps = 1e-3;
-        for (i, &grad) in grads.iter().enumerate() {
-            let orig = mlp.params[i];
-            mlp.params[i] = orig + eps;
-            let up = loss(&mlp, &mut ws, &r);
-            mlp.params[i] = orig - eps;
-            let down = loss(&mlp, &mut ws, &r);
-            mlp.params[i] = orig;
-            let fd = (up - down) / (2.0 * eps as f64);
-            assert!(
-                (fd - grad as f64).abs() < 2e-3 + 1e-2 * fd.abs(),
-                "param {i}: fd {fd} vs {grad}"
-            );
-        }
-        for k in 0..x.len() {
-            let mut xp = x.clone();
-            xp[k] += eps;
-            ws.input_mut().copy_from(&xp);
-            let up = loss(&mlp, &mut ws, &r);
-            xp[k] -= 2.0 * eps;
-            ws.input_mut().copy_from(&xp);
-            let down = loss(&mlp, &mut ws, &r);
-            let fd = (up - down) / (2.0 * eps as f64);
-            assert!(
-                (fd - input_grad[k] as f64).abs() < 2e-3 + 1e-2 * fd.abs(),
-                "input {k}: fd {fd} vs {}",
-                input_grad[k]
-            );
-        }
+        let tol = Tolerance {
+            abs: 2e-3,
+            rel: 1e-2,
+        };
+        check_in(
+            &mut mlp,
+            |m| &mut m.params[..],
+            &grads,
+            1e-3,
+            tol,
+            |m| loss(m, &mut ws, &r),
+        )
+        .unwrap_or_else(|m| panic!("param {m}"));
+        check_in(
+            &mut ws,
+            |ws| ws.input_mut().as_mut_slice(),
+            input_grad.as_slice(),
+            1e-3,
+            tol,
+            |ws| loss(&mlp, ws, &r),
+        )
+        .unwrap_or_else(|m| panic!("input {m}"));
+        assert_eq!(ws.input(), &x, "the input is restored");
     }
 
     #[test]

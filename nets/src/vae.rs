@@ -375,6 +375,7 @@ impl VaeTrainer {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::gradcheck::{check_in, Tolerance};
     use rand::SeedableRng;
 
     fn rng(seed: u64) -> rand_chacha::ChaCha8Rng {
@@ -395,34 +396,29 @@ mod tests {
         }
         t.loss_and_gradients();
         let (enc_g, dec_g) = (t.encoder_grads.clone(), t.decoder_grads.clone());
-        let eps = 1e-3;
-        let mut check = |which: usize, i: usize, analytic: f32| {
-            fn param(t: &mut VaeTrainer, which: usize, i: usize) -> &mut f32 {
-                if which == 0 {
-                    &mut t.vae.encoder.params[i]
-                } else {
-                    &mut t.vae.decoder.params[i]
-                }
-            }
-            let orig = *param(&mut t, which, i);
-            *param(&mut t, which, i) = orig + eps;
-            let up = t.loss_and_gradients().loss as f64;
-            *param(&mut t, which, i) = orig - eps;
-            let down = t.loss_and_gradients().loss as f64;
-            *param(&mut t, which, i) = orig;
-            let fd = (up - down) / (2.0 * eps as f64);
-            assert!(
-                (fd - analytic as f64).abs() < 3e-3 + 2e-2 * fd.abs(),
-                "{} param {i}: fd {fd} vs {analytic}",
-                ["encoder", "decoder"][which]
-            );
+        let tol = Tolerance {
+            abs: 3e-3,
+            rel: 2e-2,
         };
-        for (i, &g) in enc_g.iter().enumerate() {
-            check(0, i, g);
-        }
-        for (i, &g) in dec_g.iter().enumerate() {
-            check(1, i, g);
-        }
+        let loss = |t: &mut VaeTrainer| t.loss_and_gradients().loss as f64;
+        check_in(
+            &mut t,
+            |t| &mut t.vae.encoder.params[..],
+            &enc_g,
+            1e-3,
+            tol,
+            loss,
+        )
+        .unwrap_or_else(|m| panic!("encoder param {m}"));
+        check_in(
+            &mut t,
+            |t| &mut t.vae.decoder.params[..],
+            &dec_g,
+            1e-3,
+            tol,
+            loss,
+        )
+        .unwrap_or_else(|m| panic!("decoder param {m}"));
     }
 
     /// A linear-Gaussian VAE: x = W z + b + N(0, s^2 I) with W's columns orthogonal, so the

@@ -262,6 +262,7 @@ impl Algorithm for Sac {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nets::gradcheck::{check_in, Tolerance};
     use rand::Rng as _;
     use wire::layout::BatchLayout;
 
@@ -438,24 +439,22 @@ mod tests {
         buf.head.noise.apply(|e| *e = e.clamp(-1.5, 1.5));
         sac.actor_loss_and_grad(&batch, &mut buf);
         let grad = sac.policy_grads.clone();
-        let eps = 1e-3;
-        let mut checked = 0;
-        for (i, &g) in grad.iter().enumerate() {
-            let orig = sac.policy.params[i];
-            sac.policy.params[i] = orig + eps;
-            let up = sac.actor_loss_and_grad(&batch, &mut buf) as f64;
-            sac.policy.params[i] = orig - eps;
-            let down = sac.actor_loss_and_grad(&batch, &mut buf) as f64;
-            sac.policy.params[i] = orig;
-            let fd = (up - down) / (2.0 * eps as f64);
-            assert!(
-                (fd - g as f64).abs() < 2e-3 + 2e-2 * fd.abs(),
-                "policy param {i}: finite difference {fd} vs backward {g}"
-            );
-            checked += (g != 0.0) as usize;
-        }
+        let tol = Tolerance {
+            abs: 2e-3,
+            rel: 2e-2,
+        };
+        check_in(
+            &mut sac,
+            |s| &mut s.policy.params[..],
+            &grad,
+            1e-3,
+            tol,
+            |s| s.actor_loss_and_grad(&batch, &mut buf) as f64,
+        )
+        .unwrap_or_else(|m| panic!("policy param {m}"));
+        let nonzero = grad.iter().filter(|&&g| g != 0.0).count();
         assert!(
-            checked > grad.len() / 2,
+            nonzero > grad.len() / 2,
             "most parameters should get a gradient"
         );
     }
