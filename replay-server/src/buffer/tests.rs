@@ -1,0 +1,307 @@
+use super::*;
+use rand::SeedableRng;
+use wire::layout::BatchLayout;
+
+const DIMS: EpisodeLayout = EpisodeLayout {
+    len: 0,
+    obs_dim: 2,
+    goal_dim: 2,
+    act_dim: 2,
+};
+const REWARD: GoalReward = GoalReward::xy(2, 0.5);
+
+/// An episode walking along x from `x0` in unit steps; the goal is far away.
+fn episode(x0: f32, len: u32) -> (EpisodeLayout, Vec<f32>) {
+    let layout = EpisodeLayout { len, ..DIMS };
+    let mut data = vec![0.0; layout.payload_len()];
+    let v = layout.split_mut(&mut data).unwrap();
+    for t in 0..=len as usize {
+        v.observations[2 * t] = x0 + t as f32;
+        v.achieved_goals[2 * t] = x0 + t as f32;
+    }
+    for t in 0..len as usize {
+        v.actions[2 * t] = 1.0;
+    }
+    v.desired_goal.copy_from_slice(&[1000.0, 1000.0]);
+    (layout, data)
+}
+
+fn batch_layout(batch: u32, subgoals: u32) -> BatchLayout {
+    BatchLayout {
+        batch,
+        obs_dim: 2,
+        goal_dim: 2,
+        act_dim: 2,
+        subgoals,
+    }
+}
+
+fn insert(buf: &mut EpisodeBuffer, x0: f32, len: u32) {
+    let (l, d) = episode(x0, len);
+    buf.insert(l, &l.split(&d).unwrap(), 1, 1).unwrap();
+}
+
+fn sample(
+    buf: &mut EpisodeBuffer,
+    her: &HerFractions,
+    b: u32,
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> (Vec<f32>, RelabelCounts) {
+    let l = batch_layout(b, 0);
+    let mut data = vec![0.0; l.payload_len()];
+    let c = buf.sample(her, rng, l.split_mut(&mut data).unwrap(), None);
+    (data, c)
+}
+
+#[test]
+fn eviction_removes_whole_oldest_episodes() {
+    let mut buf = EpisodeBuffer::new(10, DIMS, REWARD);
+    insert(&mut buf, 0.0, 4);
+    insert(&mut buf, 100.0, 4);
+    assert_eq!(buf.len(), 8);
+    insert(&mut buf, 200.0, 4); // needs 4, has 2: evicts the first episode only
+    assert_eq!(buf.len(), 8);
+    assert_eq!(buf.stored_episodes(), 2);
+    let starts: Vec<usize> = buf.episodes().map(|e| e.start).collect();
+    assert_eq!(starts, vec![4, 8]); // the third wrapped around the ring
+                                    // Every stored transition belongs to the 2nd or 3rd episode, and stays contiguous.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let her = HerFractions {
+        original: 0.0,
+        buffer: 0.0,
+        future: 1.0,
+        skewed: 0.0,
+    };
+    let (data, _) = sample(&mut buf, &her, 512, &mut rng);
+    let l = batch_layout(512, 0);
+    let v = l.split(&data).unwrap();
+    for k in 0..512 {
+        let x = v.obs[2 * k];
+        assert!(
+            (100.0..104.0).contains(&x) || (200.0..204.0).contains(&x),
+            "{x}"
+        );
+        assert_eq!(v.next_obs[2 * k], x + 1.0);
+        // future goals come from the same episode, at or after s'.
+        let gx = v.goal[2 * k];
+        assert!(
+            gx >= x + 1.0 && gx <= (x / 100.0).floor() * 100.0 + 4.0,
+            "{x} -> {gx}"
+        );
+    }
+    assert_eq!(
+        buf.insert(
+            EpisodeLayout { len: 11, ..DIMS },
+            &episode(0.0, 11).0.split(&episode(0.0, 11).1).unwrap(),
+            1,
+            1
+        ),
+        Err(InsertError::TooLong {
+            len: 11,
+            capacity: 10
+        })
+    );
+}
+
+#[test]
+fn subgoal_candidates_are_stored_states() {
+    let mut buf = EpisodeBuffer::new(100, DIMS, REWARD);
+    insert(&mut buf, 0.0, 10);
+    insert(&mut buf, 50.0, 10);
+    let l = batch_layout(64, 64);
+    let mut data = vec![0.0; l.payload_len()];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    buf.sample(
+        &HerFractions::default(),
+        &mut rng,
+        l.split_mut(&mut data).unwrap(),
+        None,
+    );
+    let v = l.split(&data).unwrap();
+    let mut seen = std::collections::HashSet::new();
+    for s in v.subgoals.chunks(2) {
+        // Stored observations: x in 0..10 or 50..60, integral, y = 0.
+        assert!(
+            s[1] == 0.0
+                && s[0].fract() == 0.0
+                && ((0.0..10.0).contains(&s[0]) || (50.0..60.0).contains(&s[0])),
+            "{s:?}"
+        );
+        seen.insert(s[0] as i32);
+    }
+    assert!(
+        seen.len() > 10,
+        "candidates should spread over the buffer: {seen:?}"
+    );
+}
+
+#[test]
+fn her_fractions_hold_over_many_batches() {
+    let mut buf = EpisodeBuffer::new(10_000, DIMS, REWARD);
+    for e in 0..50 {
+        insert(&mut buf, e as f32 * 1000.0, 100);
+    }
+    let her = HerFractions::default();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let mut total = RelabelCounts::default();
+    let (mut own_goal, mut n) = (0usize, 0usize);
+    for _ in 0..200 {
+        let (data, c) = sample(&mut buf, &her, 256, &mut rng);
+        total.original += c.original;
+        total.buffer += c.buffer;
+        total.future += c.future;
+        let l = batch_layout(256, 0);
+        let v = l.split(&data).unwrap();
+        own_goal += v.goal.chunks(2).filter(|g| g[0] == 1000.0).count();
+        n += 256;
+    }
+    let frac = |c: usize| c as f64 / n as f64;
+    // 51,200 draws: the standard error of a fraction near 0.4 is ~0.002.
+    assert!((frac(total.original) - 0.2).abs() < 0.01, "{total:?}");
+    assert!((frac(total.buffer) - 0.4).abs() < 0.01, "{total:?}");
+    assert!((frac(total.future) - 0.4).abs() < 0.01, "{total:?}");
+    // The goals themselves show it: the own goal (1000, 1000) appears exactly as counted.
+    assert_eq!(own_goal, total.original);
+}
+
+#[test]
+fn skewed_goals_follow_the_given_weights() {
+    let mut buf = EpisodeBuffer::new(100, DIMS, REWARD);
+    insert(&mut buf, 0.0, 10);
+    insert(&mut buf, 50.0, 10);
+    let her = HerFractions {
+        original: 0.0,
+        buffer: 0.0,
+        future: 0.0,
+        skewed: 1.0,
+    };
+    // All weight on slot 13: the second episode's 4th transition, next state x = 54.
+    let mut tree = SumTree::new(100);
+    tree.set(13, 2.0);
+    let l = batch_layout(256, 0);
+    let mut data = vec![0.0; l.payload_len()];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let c = buf.sample(&her, &mut rng, l.split_mut(&mut data).unwrap(), Some(&tree));
+    assert_eq!(c.skewed, 256);
+    let v = l.split(&data).unwrap();
+    assert!(
+        v.goal.chunks(2).all(|g| g == [54.0, 0.0]),
+        "{:?}",
+        &v.goal[..8]
+    );
+    // Without weights, the skewed share falls back to uniform buffer states.
+    let c = buf.sample(&her, &mut rng, l.split_mut(&mut data).unwrap(), None);
+    assert_eq!(c.skewed, 256);
+    let v = l.split(&data).unwrap();
+    let distinct: std::collections::HashSet<i32> = v.goal.chunks(2).map(|g| g[0] as i32).collect();
+    assert!(distinct.len() > 10, "{distinct:?}");
+}
+
+#[test]
+fn contents_round_trip_through_a_checkpoint_and_bad_ones_are_refused() {
+    let mut buf = EpisodeBuffer::new(30, DIMS, REWARD);
+    for e in 0..5 {
+        insert(&mut buf, e as f32 * 100.0, 8); // wraps: 40 > 30, the oldest evicted
+    }
+    let mut t = Tensors::default();
+    buf.export(&mut t);
+    let t = Tensors::from_bytes(&t.to_bytes(), "mem").unwrap();
+    let mut back = EpisodeBuffer::new(30, DIMS, REWARD);
+    back.import(&t).unwrap();
+    assert_eq!(
+        (back.len(), back.stored_episodes()),
+        (buf.len(), buf.stored_episodes())
+    );
+    assert_eq!(back.inserted_transitions(), 40);
+    // The same transitions in the same order, and future relabelling still in-episode.
+    let (mut a, mut b) = (Tensors::default(), Tensors::default());
+    buf.export(&mut a);
+    back.export(&mut b);
+    assert_eq!(a, b);
+    let her = HerFractions {
+        original: 0.0,
+        buffer: 0.0,
+        future: 1.0,
+        skewed: 0.0,
+    };
+    let (data, _) = sample(
+        &mut back,
+        &her,
+        256,
+        &mut rand_chacha::ChaCha8Rng::seed_from_u64(6),
+    );
+    let l = batch_layout(256, 0);
+    let v = l.split(&data).unwrap();
+    for k in 0..256 {
+        let (x, gx) = (v.obs[2 * k], v.goal[2 * k]);
+        assert!(
+            gx > x && gx <= (x / 100.0).floor() * 100.0 + 8.0,
+            "{x} -> {gx}"
+        );
+    }
+    // Too big for a smaller buffer, or inconsistent: refused, and nothing changes.
+    let mut small = EpisodeBuffer::new(10, DIMS, REWARD);
+    assert!(small.import(&t).is_err());
+    assert!(small.is_empty());
+    let mut wrong = t.clone();
+    wrong.metadata.insert("episodes".into(), "8:1:1:1;x".into());
+    assert!(back.import(&wrong).is_err());
+    wrong
+        .metadata
+        .insert("inserted_transitions".into(), "3".into());
+    assert!(EpisodeBuffer::new(30, DIMS, REWARD).import(&wrong).is_err());
+}
+
+#[test]
+fn future_index_is_uniform_over_t_to_end() {
+    let mut buf = EpisodeBuffer::new(100, DIMS, REWARD);
+    insert(&mut buf, 0.0, 10);
+    let her = HerFractions {
+        original: 0.0,
+        buffer: 0.0,
+        future: 1.0,
+        skewed: 0.0,
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    // For transitions at t = 6 (obs x = 6), the goal x must be uniform over {7, 8, 9, 10}.
+    let mut hist = [0usize; 4];
+    for _ in 0..400 {
+        let (data, _) = sample(&mut buf, &her, 256, &mut rng);
+        let l = batch_layout(256, 0);
+        let v = l.split(&data).unwrap();
+        for k in 0..256 {
+            if v.obs[2 * k] == 6.0 {
+                hist[(v.goal[2 * k] - 7.0) as usize] += 1;
+            }
+        }
+    }
+    let n: usize = hist.iter().sum();
+    for h in hist {
+        assert!((h as f64 / n as f64 - 0.25).abs() < 0.03, "{hist:?}");
+    }
+}
+
+#[test]
+fn rewards_and_dones_are_recomputed_for_the_relabelled_goal() {
+    let mut buf = EpisodeBuffer::new(1000, DIMS, REWARD);
+    insert(&mut buf, 0.0, 50);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let (data, _) = sample(&mut buf, &HerFractions::default(), 1024, &mut rng);
+    let l = batch_layout(1024, 0);
+    let v = l.split(&data).unwrap();
+    let (mut dones, mut not_done) = (0, 0);
+    for k in 0..1024 {
+        assert_eq!(v.reward[k], -1.0);
+        let d = ((v.next_obs[2 * k] - v.goal[2 * k]).powi(2)
+            + (v.next_obs[2 * k + 1] - v.goal[2 * k + 1]).powi(2))
+        .sqrt();
+        assert_eq!(v.done[k], (d < 0.5) as u8 as f32, "distance {d}");
+        if v.done[k] == 1.0 {
+            dones += 1
+        } else {
+            not_done += 1
+        }
+    }
+    assert!(dones > 0 && not_done > 0);
+    assert_eq!(buf.recent_success(10), 0.0);
+}
