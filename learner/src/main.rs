@@ -10,11 +10,12 @@ use config::EnvKind;
 use learner::probe::SubgoalProbe;
 use learner::{Algorithm, EnvDims, Scalars, ScalarsWindow};
 use nets::checkpoint::Tensors;
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use tracing::{info, warn};
 use transport::report::{percentile, Rejections};
-use transport::role::{init_logging, shutdown_flag, stopping, CsvWriter, RoleArgs};
-use transport::{Channel, Transport};
+use transport::role::{init_logging, shutdown_flag, stopping, CsvWriter, RoleArgs, RoleContext};
+use transport::{Channel, ControlPublisher, F32Subscriber, Transport, WeightsPublisher};
 use wire::layout::BatchLayout;
 use wire::message::{ControlMessage, LearnerStatus, MessageKind};
 
@@ -43,189 +44,245 @@ fn main() {
 
 fn run(args: Args) -> Result<()> {
     let ctx = args.role.resolve()?;
-    let config = &ctx.config;
-    let spec = envs::spec(&config.env).context("the environment's dimensions")?;
-    let layout = spec.batch_layout(config);
-    // Workspaces read the thread count when they are made, in the first update.
-    nets::parallel::set_threads(config.learner.threads as usize);
-    if let Some(path) = nets::linalg::use_mkl_from_env().context("GCRL_MKL_LIB")? {
-        info!(path = %path.display(), "matrix products on Intel MKL");
-    }
-    let dims = EnvDims {
-        obs: spec.obs_dim,
-        goal: spec.goal_dim,
-        act: spec.act_dim,
-    };
-    let mut agent = learner::build(config, dims).context("building the learner's networks")?;
-    // Figure 4's subgoal metric, for RIS in the mazes (point mass or ant).
-    let state_of_xy: Option<fn([f32; 2]) -> Vec<f32>> = match config.env.kind {
-        EnvKind::PointMaze => Some(|xy| xy.to_vec()),
-        EnvKind::AntMaze => Some(|xy| envs::ant::goal_state(xy).to_vec()),
-        EnvKind::PushAndReach => None,
-    };
-    let probe = match (agent.subgoals(), state_of_xy) {
-        (Some(_), Some(state)) => {
-            let maze = envs::Maze::resolve(&config.env.maze)
-                .context("loading the maze for the subgoal probe")?;
-            Some(SubgoalProbe::new(&maze, 64, config.run.seed, state))
-        }
-        _ => None,
-    };
-    let incarnation = wire::unix_nanos() ^ ((std::process::id() as u64) << 32);
-
     let stop = shutdown_flag()?;
-    let transport = Transport::open(&ctx.run, "learner")?;
-    let batches = transport.f32_subscriber(Channel::Batches)?;
-    let weights = transport.weights_publisher(agent.actor_params().policy.len())?;
-    let mut acks = transport.control_publisher(Channel::BatchAcks)?;
-    let status_pub = transport.control_publisher(Channel::LearnerStatus)?;
-    let evals = transport.control_subscriber(Channel::Eval)?;
-    let learner_csv = CsvWriter::create(
-        &ctx.run_path.join("learner.csv"),
-        &LearnerRow::header(agent.scalar_names(), probe.is_some()),
-    )?;
+    let mut learner = Learner::new(&ctx, !args.no_train)?;
+    // Subscribed before the first weights go out: evaluations follow them.
+    let evals = learner.transport.control_subscriber(Channel::Eval)?;
     let mut eval_csv = CsvWriter::create(
         &ctx.run_path.join("eval.csv"),
         "unix_s,env_steps,weight_version,hard_success,hard_final_distance,train_goal_success,train_goal_final_distance,episodes,goal_set_success",
     )?;
-    let run_id = ctx.run.id();
-    let checkpoint_path = ctx.run_path.join("learner.safetensors");
-    let save = |agent: &dyn Algorithm, updates: u64, weight_version: u64| -> Result<()> {
-        let mut t = Tensors::default();
-        agent.export(&mut t);
-        t.metadata.insert("updates".into(), updates.to_string());
-        t.metadata
-            .insert("weight_version".into(), weight_version.to_string());
-        t.save(&checkpoint_path)
-            .context("writing the learner checkpoint")?;
-        Ok(())
-    };
+    if args.resume {
+        learner.resume()?;
+    }
+    learner.announce()?;
+    info!(run = %ctx.run, params = learner.agent.actor_params().policy.len(), batch = learner.layout.batch, train = learner.train, "learner ready");
+    while !stopping(&stop) {
+        poll_evals(&evals, &mut eval_csv)?;
+        learner.step()?;
+    }
+    poll_evals(&evals, &mut eval_csv)?;
+    learner.save()?;
+    let c = learner.counters;
+    info!(
+        updates = c.updates,
+        consumed = c.consumed,
+        rejected = learner.rejected.total(),
+        weight_version = c.weight_version,
+        "learner stopping; checkpoint written"
+    );
+    Ok(())
+}
 
-    let (mut updates, mut consumed, mut weight_version) = (0u64, 0u64, 0u64);
-    if args.resume && checkpoint_path.exists() {
-        let t = Tensors::load(&checkpoint_path).context("resuming")?;
-        agent
+/// The learner's loop state: the method, its ports, its counters and its reporter.
+struct Learner {
+    agent: Box<dyn Algorithm>,
+    probe: Option<SubgoalProbe>,
+    layout: BatchLayout,
+    run_id: u64,
+    /// Tells this process's acks from an earlier learner's (the replay server's credit).
+    incarnation: u64,
+    train: bool,
+    publish_every: u64,
+    checkpoint_every: u64,
+    checkpoint_path: PathBuf,
+    transport: Transport,
+    batches: F32Subscriber,
+    weights: WeightsPublisher,
+    acks: ControlPublisher,
+    counters: Counters,
+    rejected: Rejections,
+    reporter: Reporter,
+    last_ack_resend: Instant,
+}
+
+impl Learner {
+    fn new(ctx: &RoleContext, train: bool) -> Result<Self> {
+        let config = &ctx.config;
+        let spec = envs::spec(&config.env).context("the environment's dimensions")?;
+        // Workspaces read the thread count when they are made, in the first update.
+        nets::parallel::set_threads(config.learner.threads as usize);
+        if let Some(path) = nets::linalg::use_mkl_from_env().context("GCRL_MKL_LIB")? {
+            info!(path = %path.display(), "matrix products on Intel MKL");
+        }
+        let dims = EnvDims {
+            obs: spec.obs_dim,
+            goal: spec.goal_dim,
+            act: spec.act_dim,
+        };
+        let agent = learner::build(config, dims).context("building the learner's networks")?;
+        // Figure 4's subgoal metric, for methods with subgoals in the mazes (point or ant).
+        let state_of_xy: Option<fn([f32; 2]) -> Vec<f32>> = match config.env.kind {
+            EnvKind::PointMaze => Some(|xy| xy.to_vec()),
+            EnvKind::AntMaze => Some(|xy| envs::ant::goal_state(xy).to_vec()),
+            EnvKind::PushAndReach => None,
+        };
+        let probe = match (agent.subgoals(), state_of_xy) {
+            (Some(_), Some(state)) => {
+                let maze = envs::Maze::resolve(&config.env.maze)
+                    .context("loading the maze for the subgoal probe")?;
+                Some(SubgoalProbe::new(&maze, 64, config.run.seed, state))
+            }
+            _ => None,
+        };
+        let transport = Transport::open(&ctx.run, "learner")?;
+        let csv = CsvWriter::create(
+            &ctx.run_path.join("learner.csv"),
+            &LearnerRow::header(agent.scalar_names(), probe.is_some()),
+        )?;
+        Ok(Self {
+            layout: spec.batch_layout(config),
+            run_id: ctx.run.id(),
+            incarnation: wire::unix_nanos() ^ ((std::process::id() as u64) << 32),
+            train,
+            publish_every: config.learner.publish_every as u64,
+            checkpoint_every: config.learner.checkpoint_every,
+            checkpoint_path: ctx.run_path.join("learner.safetensors"),
+            batches: transport.f32_subscriber(Channel::Batches)?,
+            weights: transport.weights_publisher(agent.actor_params().policy.len())?,
+            acks: transport.control_publisher(Channel::BatchAcks)?,
+            counters: Counters::default(),
+            rejected: Rejections::new("batch"),
+            reporter: Reporter {
+                status_pub: transport.control_publisher(Channel::LearnerStatus)?,
+                csv,
+                every: Duration::from_secs_f32(config.learner.log_every_s),
+                window_start: Instant::now(),
+                window_updates: 0,
+                window_scalars: ScalarsWindow::default(),
+                last_scalars: None,
+                handoff_us: Vec::new(),
+                waited: Duration::ZERO,
+            },
+            last_ack_resend: Instant::now(),
+            transport,
+            agent,
+            probe,
+        })
+    }
+
+    /// Continues from the run's checkpoint, if there is one (networks, optimiser moments,
+    /// generators, update and weight-version counters).
+    fn resume(&mut self) -> Result<()> {
+        let path = &self.checkpoint_path;
+        if !path.exists() {
+            info!(path = %path.display(), "no checkpoint to resume from: starting afresh");
+            return Ok(());
+        }
+        let t = Tensors::load(path).context("resuming")?;
+        self.agent
             .import(&t)
-            .with_context(|| format!("resuming from {}", checkpoint_path.display()))?;
+            .with_context(|| format!("resuming from {}", path.display()))?;
         let counter = |key: &str| -> Result<u64> {
             t.metadata
                 .get(key)
                 .and_then(|v| v.parse().ok())
-                .with_context(|| {
-                    format!(
-                        "resuming: {} lacks a valid `{key}`",
-                        checkpoint_path.display()
-                    )
-                })
+                .with_context(|| format!("resuming: {} lacks a valid `{key}`", path.display()))
         };
-        (updates, weight_version) = (counter("updates")?, counter("weight_version")?);
-        info!(updates, weight_version, path = %checkpoint_path.display(), "resumed from the checkpoint");
-    } else if args.resume {
-        info!(path = %checkpoint_path.display(), "no checkpoint to resume from: starting afresh");
+        let c = &mut self.counters;
+        (c.updates, c.weight_version) = (counter("updates")?, counter("weight_version")?);
+        info!(updates = c.updates, weight_version = c.weight_version, path = %path.display(), "resumed from the checkpoint");
+        Ok(())
     }
-    weights.publish(agent.actor_params().policy, weight_version)?;
-    acks.send(&ControlMessage::Consumed {
-        incarnation,
-        batches: 0,
-    })?;
-    info!(run = %ctx.run, params = agent.actor_params().policy.len(), batch = layout.batch, train = !args.no_train, "learner ready");
 
-    let mut rejected = Rejections::new("batch");
-    let mut reporter = Reporter {
-        status_pub,
-        csv: learner_csv,
-        every: Duration::from_secs_f32(config.learner.log_every_s),
-        window_start: Instant::now(),
-        window_updates: 0,
-        window_scalars: ScalarsWindow::default(),
-        last_scalars: None,
-        handoff_us: Vec::new(),
-        waited: Duration::ZERO,
-    };
-    let mut last_ack_resend = Instant::now();
-    while !stopping(&stop) {
-        poll_evals(&evals, &mut eval_csv)?;
+    /// The current weights, and a first ack that starts the replay server's credit.
+    fn announce(&mut self) -> Result<()> {
+        let version = self.counters.weight_version;
+        self.weights
+            .publish(self.agent.actor_params().policy, version)?;
+        self.send_ack()
+    }
+
+    fn send_ack(&mut self) -> Result<()> {
+        self.acks.send(&ControlMessage::Consumed {
+            incarnation: self.incarnation,
+            batches: self.counters.consumed,
+        })?;
+        Ok(())
+    }
+
+    /// Takes one batch (or waits briefly for one), then reports when a window is over.
+    fn step(&mut self) -> Result<()> {
         let wait_started = Instant::now();
-        match batches.receive().context("receiving batches")? {
+        match self.batches.receive().context("receiving batches")? {
             None => {
                 // Re-announce the count now and then: the lossy ack may have been missed.
-                if last_ack_resend.elapsed() > Duration::from_millis(200) {
-                    acks.send(&ControlMessage::Consumed {
-                        incarnation,
-                        batches: consumed,
-                    })?;
-                    last_ack_resend = Instant::now();
+                if self.last_ack_resend.elapsed() > Duration::from_millis(200) {
+                    self.send_ack()?;
+                    self.last_ack_resend = Instant::now();
                 }
                 std::thread::sleep(Duration::from_micros(50));
-                reporter.waited += wait_started.elapsed();
+                self.reporter.waited += wait_started.elapsed();
             }
             Some(sample) => {
-                let now = wire::unix_nanos();
                 let header = *sample.user_header();
+                let handoff_us =
+                    wire::unix_nanos().saturating_sub(header.sent_unix_ns) as f32 * 1e-3;
                 let checked = header
-                    .check(MessageKind::Batch, run_id)
-                    .and_then(|()| Ok(BatchLayout::from_dims(&header.dims, layout)?))
+                    .check(MessageKind::Batch, self.run_id)
+                    .and_then(|()| Ok(BatchLayout::from_dims(&header.dims, self.layout)?))
                     .and_then(|l| l.validate(sample.payload()));
                 let trained = match checked {
                     Ok(batch) => {
                         // Only valid batches count toward the replay server's credit: a
                         // flood of malformed ones from another publisher must not make it
                         // send more than this learner's queue holds (its send would block).
-                        consumed += 1;
-                        reporter
-                            .handoff_us
-                            .push(now.saturating_sub(header.sent_unix_ns) as f32 * 1e-3);
-                        if !args.no_train {
-                            reporter.window_scalars.add(&agent.update(&batch));
+                        self.counters.consumed += 1;
+                        self.reporter.handoff_us.push(handoff_us);
+                        if self.train {
+                            let scalars = self.agent.update(&batch);
+                            self.reporter.window_scalars.add(&scalars);
                         }
-                        !args.no_train
+                        self.train
                     }
                     Err(e) => {
-                        rejected.count(e.reason(), &e);
+                        self.rejected.count(e.reason(), &e);
                         false
                     }
                 };
                 drop(sample);
-                acks.send(&ControlMessage::Consumed {
-                    incarnation,
-                    batches: consumed,
-                })?;
+                self.send_ack()?;
                 if trained {
-                    updates += 1;
-                    reporter.window_updates += 1;
-                    if updates % config.learner.publish_every as u64 == 0 {
-                        weight_version = updates;
-                        weights.publish(agent.actor_params().policy, weight_version)?;
-                    }
-                    let every = config.learner.checkpoint_every;
-                    if every > 0 && updates % every == 0 {
-                        save(agent.as_ref(), updates, weight_version)?;
-                    }
+                    self.after_update()?;
                 }
             }
         }
-        let counters = Counters {
-            updates,
-            consumed,
-            weight_version,
-            rejected: rejected.total(),
-        };
-        reporter.tick(agent.as_ref(), probe.as_ref(), &counters)?;
+        self.counters.rejected = self.rejected.total();
+        self.reporter
+            .tick(self.agent.as_ref(), self.probe.as_ref(), &self.counters)
     }
-    poll_evals(&evals, &mut eval_csv)?;
-    save(agent.as_ref(), updates, weight_version)?;
-    info!(
-        updates,
-        consumed,
-        rejected = rejected.total(),
-        weight_version,
-        "learner stopping; checkpoint written"
-    );
-    Ok(())
+
+    /// Publishes every `publish_every` updates and checkpoints every `checkpoint_every`.
+    fn after_update(&mut self) -> Result<()> {
+        let c = &mut self.counters;
+        c.updates += 1;
+        self.reporter.window_updates += 1;
+        if c.updates.is_multiple_of(self.publish_every) {
+            c.weight_version = c.updates;
+            self.weights
+                .publish(self.agent.actor_params().policy, c.weight_version)?;
+        }
+        if self.checkpoint_every > 0 && self.counters.updates.is_multiple_of(self.checkpoint_every)
+        {
+            self.save()?;
+        }
+        Ok(())
+    }
+
+    fn save(&self) -> Result<()> {
+        let mut t = Tensors::default();
+        self.agent.export(&mut t);
+        let c = &self.counters;
+        t.metadata.insert("updates".into(), c.updates.to_string());
+        t.metadata
+            .insert("weight_version".into(), c.weight_version.to_string());
+        t.save(&self.checkpoint_path)
+            .context("writing the learner checkpoint")
+    }
 }
 
 /// The learner's running counts, as reported.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Default)]
 struct Counters {
     updates: u64,
     consumed: u64,
