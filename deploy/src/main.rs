@@ -16,6 +16,7 @@ use std::process::Stdio;
 use std::time::{Duration, Instant};
 use tokio::process::{Child, Command};
 use tracing::{error, info, warn};
+use transport::claim::RunClaim;
 use transport::role::{init_logging, CsvWriter, RoleArgs};
 use transport::{Channel, Transport};
 use wire::message::ControlMessage;
@@ -119,7 +120,8 @@ fn spawn(bin_dir: &Path, recipe: &Recipe, restart: bool, log_dir: &Path) -> Resu
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
         .stderr(log)
-        .kill_on_drop(true);
+        .kill_on_drop(true)
+        .env(transport::claim::OWNER_ENV, std::process::id().to_string());
     // A launcher that is killed (SIGKILL, OOM) cannot stop its roles; the kernel tells each
     // of them with a SIGTERM instead, and they stop as on Ctrl-C (the learner and the
     // replay server write their checkpoints). The runtime is single-threaded, so the thread
@@ -148,6 +150,9 @@ fn spawn(bin_dir: &Path, recipe: &Recipe, restart: bool, log_dir: &Path) -> Resu
 
 async fn run(args: Args) -> Result<()> {
     let ctx = args.role.resolve()?;
+    // Before anything of the run is written or opened: a second run of this name must not
+    // share its services (the claim dies with this process).
+    let _claim = RunClaim::acquire(&ctx.run, "launcher")?;
     let mut config = ctx.config.clone();
     if let Some(a) = args.actors {
         config.run.actors = a;

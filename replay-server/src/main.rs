@@ -8,6 +8,7 @@ use anyhow::Result;
 use clap::Parser;
 use std::time::Duration;
 use tracing::info;
+use transport::claim::RunClaim;
 use transport::role::{init_logging, shutdown_flag, stopping, RoleArgs};
 
 #[derive(Parser)]
@@ -31,6 +32,9 @@ fn main() {
 
 fn run(args: Args) -> Result<()> {
     let ctx = args.role.resolve()?;
+    // Started alone, the replay server claims the run's name (under a launcher, the
+    // launcher holds the claim).
+    let _claim = RunClaim::acquire_unless_owned(&ctx.run, "replay-server")?;
     let stop = shutdown_flag()?;
     let mut server = server::ReplayServer::new(&ctx, args.resume)?;
     let (rc, lc) = (&ctx.config.replay, &ctx.config.learner);

@@ -6,6 +6,7 @@
 //! delivered; latest-value services (weights, status) keep a history of one so that a late
 //! joiner gets the current value at once; dynamic slices use power-of-two reallocation.
 
+pub mod claim;
 pub mod report;
 pub mod senders;
 
