@@ -1,6 +1,6 @@
 //! `[learner]`: batch size, publishing, logging, checkpoints, threads.
 
-use crate::{invalid, ConfigError};
+use crate::{invalid, ConfigError, EnvKind};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -13,10 +13,10 @@ pub struct LearnerConfig {
     pub log_every_s: f32,
     /// Write a checkpoint every this many updates (0 = only at the end).
     pub checkpoint_every: u64,
-    /// Threads one update splits its batches over (`nets::parallel`). Keep 1 when the
-    /// learner shares the cores with actors and the replay server: extra threads spin
-    /// between the parallel parts of an update.
-    pub threads: u32,
+    /// Threads one update splits its batches over (`nets::parallel`): a number, or
+    /// `"auto"` (the default): the machine's cores less the whole cores the run's other
+    /// roles on it need ([`crate::ExperimentConfig::learner_threads`]).
+    pub threads: Threads,
 }
 
 impl Default for LearnerConfig {
@@ -26,7 +26,7 @@ impl Default for LearnerConfig {
             publish_every: 10,
             log_every_s: 5.0,
             checkpoint_every: 0,
-            threads: 1,
+            threads: Threads::Auto,
         }
     }
 }
@@ -41,8 +41,13 @@ impl LearnerConfig {
         if l.publish_every == 0 {
             return Err(invalid("learner.publish_every", "must be positive"));
         }
-        if !(1..=256).contains(&self.threads) {
-            return Err(invalid("learner.threads", "must be between 1 and 256"));
+        if let Threads::Count(n) = self.threads {
+            if !(1..=256).contains(&n) {
+                return Err(invalid(
+                    "learner.threads",
+                    "must be \"auto\" or between 1 and 256",
+                ));
+            }
         }
         if !(l.log_every_s.is_finite() && l.log_every_s > 0.0) {
             return Err(invalid("learner.log_every_s", "must be a positive number"));
@@ -50,3 +55,54 @@ impl LearnerConfig {
         Ok(())
     }
 }
+
+/// `learner.threads`: `"auto"` or a number of threads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Threads {
+    Auto,
+    Count(u32),
+}
+
+impl Serialize for Threads {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Threads::Auto => s.serialize_str("auto"),
+            Threads::Count(n) => s.serialize_u32(*n),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Threads {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Count(u32),
+            Name(String),
+        }
+        match Raw::deserialize(d)? {
+            Raw::Count(n) => Ok(Threads::Count(n)),
+            Raw::Name(name) if name == "auto" => Ok(Threads::Auto),
+            Raw::Name(other) => Err(serde::de::Error::custom(format!(
+                "expected \"auto\" or a number of threads, got \"{other}\""
+            ))),
+        }
+    }
+}
+
+/// Cores one training actor uses at a run's pace (the learner's update rate sets it).
+/// Measured (CPU time from /proc over 30 s of a default cluster with 2 learner threads,
+/// Intel Xeon, 2 cores): point maze 0.010 at 279 env steps/s, push-and-reach 0.018 at 221,
+/// ant maze 0.098 at 360; each rounded up with room for a faster learner.
+pub fn actor_cores(kind: EnvKind) -> f32 {
+    match kind {
+        EnvKind::PointMaze => 0.02,
+        EnvKind::AntMaze => 0.15,
+        EnvKind::PushAndReach => 0.03,
+    }
+}
+
+/// The evaluation actor (measured as above: 0.008 point maze, 0.010 push, 0.104 ant).
+pub const EVAL_ACTOR_CORES: f32 = 0.1;
+/// The replay server (measured as above: 0.14-0.16 in all three).
+pub const REPLAY_SERVER_CORES: f32 = 0.2;

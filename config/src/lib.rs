@@ -20,7 +20,7 @@ pub use algorithms::sac::SacConfig;
 pub use algorithms::{AlgorithmConfig, AlgorithmName, BatchSpec};
 pub use bridge::BridgeConfig;
 pub use env::{EnvConfig, EnvKind};
-pub use learner::LearnerConfig;
+pub use learner::{LearnerConfig, Threads};
 pub use replay::{HerFractions, ReplayConfig};
 pub use run::RunConfig;
 pub use run_name::{RunName, RunNameError};
@@ -105,6 +105,23 @@ impl ExperimentConfig {
             self.learner.batch_size
         } else {
             0
+        }
+    }
+
+    /// The learner's threads on a machine of `cores` cores: the configured number, or for
+    /// `"auto"` the cores less the whole cores the run's other roles on the same machine
+    /// need (its training actors, one evaluation actor, the replay server), at least one.
+    /// A share of a core left over is not held back: the learner's helper threads spin only
+    /// between the parallel parts of an update, and the others run in between.
+    pub fn learner_threads(&self, cores: usize) -> usize {
+        match self.learner.threads {
+            Threads::Count(n) => n as usize,
+            Threads::Auto => {
+                let need = self.run.actors as f32 * learner::actor_cores(self.env.kind)
+                    + learner::EVAL_ACTOR_CORES
+                    + learner::REPLAY_SERVER_CORES;
+                cores.saturating_sub(need.floor() as usize).clamp(1, 256)
+            }
         }
     }
 
@@ -271,5 +288,32 @@ mod tests {
     fn wrong_types_are_parse_errors() {
         let err = ExperimentConfig::from_toml("[learner]\nbatch_size = \"big\"\n").unwrap_err();
         assert!(matches!(err, ConfigError::Parse { .. }), "{err}");
+    }
+
+    #[test]
+    fn learner_threads_are_auto_by_default_and_leave_the_other_roles_whole_cores() {
+        let parse = |t: &str| ExperimentConfig::from_toml(t).unwrap();
+        let default = ExperimentConfig::default();
+        assert_eq!(default.learner.threads, Threads::Auto);
+        // 1 point-maze actor, the eval actor and the replay server need well under a core.
+        assert_eq!(default.learner_threads(2), 2);
+        assert_eq!(default.learner_threads(1), 1);
+        // Ant actors are heavier: eight of them take whole cores from the learner.
+        let ants = parse("[run]\nactors = 8\n[env]\nkind = \"ant_maze\"\nmaze = \"U\"\n");
+        assert!(ants.learner_threads(16) < 16 && ants.learner_threads(16) >= 1);
+        assert_eq!(ants.learner_threads(2), 1, "at least one thread");
+        // An explicit number wins; "auto" round-trips as text.
+        let two = parse("[learner]\nthreads = 3\n");
+        assert_eq!(
+            (two.learner.threads, two.learner_threads(64)),
+            (Threads::Count(3), 3)
+        );
+        assert_eq!(
+            parse("[learner]\nthreads = \"auto\"\n").learner.threads,
+            Threads::Auto
+        );
+        assert!(default.to_toml().contains("threads = \"auto\""));
+        let err = ExperimentConfig::from_toml("[learner]\nthreads = \"many\"\n").unwrap_err();
+        assert!(err.to_string().contains("\"auto\" or a number"), "{err}");
     }
 }

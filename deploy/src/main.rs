@@ -164,6 +164,19 @@ async fn run(args: Args) -> Result<()> {
         config.run.seed = s;
     }
     config.validate()?;
+    // "auto" threads are decided here, for the run's roles on this machine, and written
+    // into the effective config that every role reads.
+    if config.learner.threads == config::Threads::Auto {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = config.learner_threads(cores);
+        info!(
+            threads,
+            cores,
+            actors = config.run.actors,
+            "learner threads: auto (the cores less what the actors and the replay server need)"
+        );
+        config.learner.threads = config::Threads::Count(threads as u32);
+    }
     // Fail before starting anything if the environment cannot be built (e.g. a bad maze).
     envs::make(&config.env).with_context(|| format!("env (maze `{}`)", config.env.maze))?;
     // The effective config lives in the run directory: attached actors read the same one.

@@ -101,7 +101,10 @@ impl Learner {
         let config = &ctx.config;
         let spec = envs::spec(&config.env).context("the environment's dimensions")?;
         // Workspaces read the thread count when they are made, in the first update.
-        nets::parallel::set_threads(config.learner.threads as usize);
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = config.learner_threads(cores);
+        info!(threads, cores, setting = ?config.learner.threads, "learner threads");
+        nets::parallel::set_threads(threads);
         if let Some(path) = nets::linalg::use_mkl_from_env().context("GCRL_MKL_LIB")? {
             info!(path = %path.display(), "matrix products on Intel MKL");
         }

@@ -62,7 +62,13 @@ fn run(args: Args) -> Result<()> {
     if config.skew_fit.enabled {
         bail!("skew_fit.enabled: the synchronous mode does not run Skew-Fit (use the cluster)");
     }
-    nets::parallel::set_threads(config.learner.threads as usize);
+    // The run must be a function of its config alone, and the products' sums depend on
+    // the thread count: "auto" means one thread here, whatever the machine.
+    let threads = match config.learner.threads {
+        config::Threads::Count(n) => n as usize,
+        config::Threads::Auto => 1,
+    };
+    nets::parallel::set_threads(threads);
     if let Some(path) = nets::linalg::use_mkl_from_env().context("GCRL_MKL_LIB")? {
         info!(path = %path.display(), "matrix products on Intel MKL");
     }
