@@ -1,11 +1,24 @@
 //! The actor's rollout logic, independent of any transport (the binary ships its episodes).
 
 use anyhow::{Context, Result};
-use config::ActorStart;
+use config::{ActorPolicy, ActorStart, ExperimentConfig};
 use envs::{EnvRng, EnvSpec, GoalEnv, Task};
-use nets::Policy;
+use nets::{Policy, PolicyHead};
 use rand::{Rng, SeedableRng};
 use wire::layout::{EpisodeLayout, EpisodeView};
+
+/// The policy the configured method's actors run, with fresh parameters (the learner's
+/// weights replace them).
+pub fn new_policy(config: &ExperimentConfig, spec: &EnvSpec, rng: &mut EnvRng) -> Policy {
+    let head = match config.actor_policy() {
+        ActorPolicy::TanhGaussian => PolicyHead::TanhGaussian,
+        ActorPolicy::Deterministic { exploration_noise } => PolicyHead::Deterministic {
+            noise_std: exploration_noise,
+        },
+    };
+    let (o, g, a) = (spec.obs_dim, spec.goal_dim, spec.act_dim);
+    Policy::with_head(o, g, a, &config.algorithm.hidden, head, rng)
+}
 
 /// One episode's data, laid out as the episode payload.
 pub struct Episode {

@@ -163,13 +163,7 @@ fn run(args: Args) -> Result<()> {
         ctx.config.run.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ id ^ incarnation,
     );
     let local = LocalPolicy {
-        policy: Policy::new(
-            spec.obs_dim,
-            spec.goal_dim,
-            spec.act_dim,
-            &ctx.config.algorithm.hidden,
-            &mut rng,
-        ),
+        policy: actor::new_policy(&ctx.config, &spec, &mut rng),
         version: None,
         run_id: ctx.run.id(),
         rejected: 0,

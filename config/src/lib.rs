@@ -17,7 +17,8 @@ pub mod skew_fit;
 pub use actor::{ActorConfig, ActorStart, EvalConfig};
 pub use algorithms::ris::{RisBaseline, RisConfig, RisHighLevel, RisPrior};
 pub use algorithms::sac::SacConfig;
-pub use algorithms::{AlgorithmConfig, AlgorithmName, BatchSpec};
+pub use algorithms::td3::Td3Config;
+pub use algorithms::{ActorPolicy, AlgorithmConfig, AlgorithmName, BatchSpec};
 pub use bridge::BridgeConfig;
 pub use env::{EnvConfig, EnvKind};
 pub use learner::{LearnerConfig, Threads};
@@ -57,6 +58,7 @@ pub struct ExperimentConfig {
     pub algorithm: AlgorithmConfig,
     pub sac: SacConfig,
     pub ris: RisConfig,
+    pub td3: Td3Config,
     pub learner: LearnerConfig,
     pub replay: ReplayConfig,
     pub actor: ActorConfig,
@@ -96,6 +98,15 @@ impl ExperimentConfig {
         match self.algorithm.name {
             AlgorithmName::Sac => self.sac.batch_spec(),
             AlgorithmName::Ris => self.ris.batch_spec(),
+            AlgorithmName::Td3 => self.td3.batch_spec(),
+        }
+    }
+
+    /// What the configured method's actors run.
+    pub fn actor_policy(&self) -> ActorPolicy {
+        match self.algorithm.name {
+            AlgorithmName::Sac | AlgorithmName::Ris => ActorPolicy::TanhGaussian,
+            AlgorithmName::Td3 => self.td3.actor_policy(),
         }
     }
 
@@ -138,6 +149,7 @@ impl ExperimentConfig {
         self.algorithm.validate()?;
         self.sac.validate()?;
         self.ris.validate()?;
+        self.td3.validate()?;
         self.learner.validate()?;
         self.replay.validate()?;
         self.bridge.validate()?;

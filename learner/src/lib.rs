@@ -8,6 +8,7 @@ pub mod twin;
 
 pub use algorithms::ris::Ris;
 pub use algorithms::sac::Sac;
+pub use algorithms::td3::Td3;
 pub use algorithms::{
     build, ActorParams, Algorithm, AlgorithmError, EnvDims, PredictSubgoals, Scalars, ScalarsWindow,
 };

@@ -276,6 +276,39 @@ impl TwinCritic {
         q_min_sum
     }
 
+    /// Forward of the online critic Q1 alone at (s, a, g), then `ws.d_action = coeff *
+    /// d Q1 / d a` per column (TD3's actor follows Q1, Fujimoto et al. 2018 Algorithm 1).
+    /// Returns sum_j Q1(s_j, a_j, g_j).
+    pub fn q1_action_grad(
+        &self,
+        ws: &mut TwinWorkspace,
+        obs: &[f32],
+        act: &[f32],
+        goal: &[f32],
+        coeff: f32,
+    ) -> f32 {
+        let d = self.dims;
+        let b = ws.batch();
+        let w = &mut ws.ws[0];
+        concat_rows(w.input_mut(), &[(obs, d.obs), (act, d.act), (goal, d.goal)]);
+        self.nets[0].forward(w);
+        let q_sum = w.output().iter().sum();
+        ws.d_q[0].fill(coeff);
+        let rows = d.obs..d.obs + d.act;
+        w.set_input_grad_rows(rows.clone());
+        let all = &mut ws.smaller[0];
+        all.clear();
+        all.extend(0..b);
+        self.nets[0].input_grad_of_columns(w, &ws.d_q[0], all);
+        let dx = w.input_grad();
+        for j in 0..b {
+            for (k, row) in rows.clone().enumerate() {
+                ws.d_action[(k, j)] = dx[(row, j)];
+            }
+        }
+        q_sum
+    }
+
     /// After [`Self::online_min`] on `ws` (made by [`Self::workspace`]): `ws.d_input` =
     /// d/d[s; a; g] of sum_j coeff_j min_i Q_i(s_j, a_j, g_j), through the smaller critic.
     pub fn min_input_grad(&self, ws: &mut TwinWorkspace, coeff: &[f32]) {

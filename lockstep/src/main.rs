@@ -180,11 +180,9 @@ impl State {
             act: spec.act_dim,
         };
         let agent = learner::build(config, dims).context("building the learner's networks")?;
-        let hidden = &config.algorithm.hidden;
         // Initial values are overwritten by the learner's weights (version 0) below.
         let mut init = EnvRng::seed_from_u64(0);
-        let (o, g, a) = (spec.obs_dim, spec.goal_dim, spec.act_dim);
-        let mut actor_policy = Policy::new(o, g, a, hidden, &mut init);
+        let mut actor_policy = actor::new_policy(config, &spec, &mut init);
         actor_policy.load_flat(agent.actor_params().policy)?;
         let batch_layout = spec.batch_layout(config);
         let rc = &config.replay;

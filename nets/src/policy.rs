@@ -1,5 +1,6 @@
-//! The goal-conditioned Gaussian policy pi(a | s, g) as the actors run it: one MLP on
-//! concat(s, g) with a tanh-Gaussian head, evaluated one observation at a time.
+//! The goal-conditioned policy pi(a | s, g) as the actors run it: one MLP on concat(s, g)
+//! with a tanh-Gaussian head (SAC, RIS) or a deterministic tanh head with Gaussian
+//! exploration noise (TD3), evaluated one observation at a time.
 
 use crate::gaussian::TanhGaussian;
 use crate::mlp::{concat_rows, Mlp, MlpWorkspace};
@@ -31,11 +32,32 @@ pub fn critic_sizes(
     sizes
 }
 
+/// How the policy network's outputs become an action.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PolicyHead {
+    /// `2 A` outputs (mean, log-std) of a tanh-squashed Gaussian.
+    TanhGaussian,
+    /// `A` outputs u, the action tanh(u); exploring, tanh(u) + N(0, noise_std^2) per
+    /// coordinate, clipped to [-1, 1] (TD3, Fujimoto et al. 2018, §6.1).
+    Deterministic { noise_std: f32 },
+}
+
+impl PolicyHead {
+    /// The network's output size for `act_dim` actions.
+    pub fn outputs(self, act_dim: usize) -> usize {
+        match self {
+            PolicyHead::TanhGaussian => 2 * act_dim,
+            PolicyHead::Deterministic { .. } => act_dim,
+        }
+    }
+}
+
 pub struct Policy {
     pub net: Mlp,
     obs_dim: usize,
     goal_dim: usize,
     ws: MlpWorkspace,
+    kind: PolicyHead,
     head: TanhGaussian,
 }
 
@@ -54,9 +76,31 @@ impl Policy {
         hidden: &[usize],
         rng: &mut impl Rng,
     ) -> Self {
-        let net = Mlp::new(&policy_sizes(obs_dim, goal_dim, act_dim, hidden), rng);
+        Self::with_head(
+            obs_dim,
+            goal_dim,
+            act_dim,
+            hidden,
+            PolicyHead::TanhGaussian,
+            rng,
+        )
+    }
+
+    /// A policy with the given head (its network's last layer sized for it).
+    pub fn with_head(
+        obs_dim: usize,
+        goal_dim: usize,
+        act_dim: usize,
+        hidden: &[usize],
+        kind: PolicyHead,
+        rng: &mut impl Rng,
+    ) -> Self {
+        let mut sizes = policy_sizes(obs_dim, goal_dim, act_dim, hidden);
+        *sizes.last_mut().expect("sizes end with the output") = kind.outputs(act_dim);
+        let net = Mlp::new(&sizes, rng);
         let ws = net.workspace(1);
         Self {
+            kind,
             net,
             obs_dim,
             goal_dim,
@@ -97,12 +141,26 @@ impl Policy {
             &[(obs, self.obs_dim), (goal, self.goal_dim)],
         );
         self.net.forward(&mut self.ws);
-        if deterministic {
-            self.head.deterministic(self.ws.output());
-        } else {
-            self.head.sample(self.ws.output(), rng);
+        match self.kind {
+            PolicyHead::TanhGaussian => {
+                if deterministic {
+                    self.head.deterministic(self.ws.output());
+                } else {
+                    self.head.sample(self.ws.output(), rng);
+                }
+                action.copy_from_slice(self.head.action.as_slice());
+            }
+            PolicyHead::Deterministic { noise_std } => {
+                for (a, &u) in action.iter_mut().zip(self.ws.output().as_slice()) {
+                    let noise = if deterministic {
+                        0.0
+                    } else {
+                        noise_std * rng.sample::<f32, _>(rand_distr::StandardNormal)
+                    };
+                    *a = (u.tanh() + noise).clamp(-1.0, 1.0);
+                }
+            }
         }
-        action.copy_from_slice(self.head.action.as_slice());
     }
 }
 
@@ -131,5 +189,38 @@ mod tests {
                 got: 3
             })
         );
+    }
+
+    #[test]
+    fn a_deterministic_head_acts_tanh_of_the_output_and_explores_around_it() {
+        let mut rng = rng();
+        let head = PolicyHead::Deterministic { noise_std: 0.1 };
+        let mut p = Policy::with_head(2, 2, 3, &[8], head, &mut rng);
+        assert_eq!(p.net.outputs(), 3);
+        let (obs, goal) = ([0.5, -1.0], [1.0, 2.0]);
+        let mut ws = p.net.workspace(1);
+        concat_rows(ws.input_mut(), &[(&obs, 2), (&goal, 2)]);
+        p.net.forward(&mut ws);
+        let expected: Vec<f32> = ws.output().iter().map(|u| u.tanh()).collect();
+        let mut a = [0.0; 3];
+        p.act(&obs, &goal, true, &mut rng, &mut a);
+        assert_eq!(a.to_vec(), expected);
+        let (mut sum, n) = ([0.0f64; 3], 2000);
+        for _ in 0..n {
+            p.act(&obs, &goal, false, &mut rng, &mut a);
+            assert!(a.iter().all(|v| v.abs() <= 1.0));
+            for (s, &v) in sum.iter_mut().zip(&a) {
+                *s += f64::from(v);
+            }
+        }
+        for (k, s) in sum.iter().enumerate() {
+            let mean = s / n as f64;
+            // Clipping at +-1 biases the mean a little where tanh(u) is near the bound.
+            assert!(
+                (mean - f64::from(expected[k])).abs() < 0.02,
+                "{k}: {mean} vs {}",
+                expected[k]
+            );
+        }
     }
 }

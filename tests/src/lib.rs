@@ -35,7 +35,7 @@ pub fn test_config(env_steps: u64) -> String {
     test_config_for("sac", env_steps)
 }
 
-/// [`test_config`] for a given algorithm (`sac` or `ris`).
+/// [`test_config`] for a given method (`sac`, `ris`, `td3`).
 pub fn test_config_for(algorithm: &str, env_steps: u64) -> String {
     format!(
         r#"

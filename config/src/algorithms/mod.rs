@@ -4,6 +4,7 @@
 
 pub mod ris;
 pub mod sac;
+pub mod td3;
 
 use crate::{invalid, ConfigError};
 use serde::{Deserialize, Serialize};
@@ -32,11 +33,23 @@ pub enum AlgorithmName {
     Sac,
     /// Reinforcement learning with Imagined Subgoals (Chane-Sane et al. 2021).
     Ris,
+    /// Twin delayed DDPG (Fujimoto et al. 2018), the base of TDM and LEAP.
+    Td3,
 }
 
 impl AlgorithmName {
     /// Every method, for registries and tests that must cover all of them.
-    pub const ALL: &'static [AlgorithmName] = &[AlgorithmName::Sac, AlgorithmName::Ris];
+    pub const ALL: &'static [AlgorithmName] =
+        &[AlgorithmName::Sac, AlgorithmName::Ris, AlgorithmName::Td3];
+}
+
+/// What actors run with the weights the learner publishes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ActorPolicy {
+    /// A tanh-squashed Gaussian (`2 A` network outputs); training actors sample it.
+    TanhGaussian,
+    /// tanh of the network's `A` outputs; training actors add N(0, exploration_noise^2).
+    Deterministic { exploration_noise: f32 },
 }
 
 /// What a method's training batches carry beyond (s, a, r, s', done, g); the replay server

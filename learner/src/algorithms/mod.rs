@@ -5,6 +5,7 @@
 
 pub mod ris;
 pub mod sac;
+pub mod td3;
 
 use config::algorithms::{AlgorithmName, BatchSpec};
 use config::ExperimentConfig;
@@ -73,6 +74,7 @@ type Constructor =
 const REGISTRY: &[(AlgorithmName, Constructor)] = &[
     (AlgorithmName::Sac, sac::build),
     (AlgorithmName::Ris, ris::build),
+    (AlgorithmName::Td3, td3::build),
 ];
 
 /// The configured method with fresh networks (seeded from `run.seed`).

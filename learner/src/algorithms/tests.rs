@@ -128,7 +128,7 @@ fn batches(n: usize, seed: u64) -> (wire::layout::BatchLayout, Vec<Vec<f32>>) {
 
 #[test]
 fn a_resumed_agent_trains_bit_for_bit_like_an_uninterrupted_one() {
-    for name in ["sac", "ris"] {
+    for name in ["sac", "ris", "td3"] {
         let text = format!("[algorithm]\nname = \"{name}\"\nhidden = [8]\n");
         let config = ExperimentConfig::from_toml(&text).unwrap();
         let (l, data) = batches(6, 3);
