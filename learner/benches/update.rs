@@ -9,7 +9,7 @@
 //! (`deploy/install-mkl.sh`) the products run on Intel MKL instead of the `gemm` crate.
 
 use config::{RisConfig, SacConfig};
-use learner::{Ris, Sac, Scalars};
+use learner::{Algorithm, Ris, Sac, Scalars};
 use rand::{Rng, SeedableRng};
 use std::time::Instant;
 use wire::layout::BatchLayout;

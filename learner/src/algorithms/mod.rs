@@ -6,6 +6,8 @@
 pub mod ris;
 pub mod sac;
 pub mod td3;
+#[cfg(test)]
+mod test_batches;
 
 use config::algorithms::{AlgorithmName, BatchSpec};
 use config::ExperimentConfig;

@@ -315,39 +315,6 @@ impl Ris {
         }
     }
 
-    /// One RIS iteration on a batch that carries subgoal candidates (B stored states).
-    pub fn update(&mut self, batch: &BatchView) -> Scalars {
-        let b = batch.reward.len();
-        assert_eq!(
-            batch.subgoals.len(),
-            b * self.dim,
-            "RIS batches carry B subgoal candidates"
-        );
-        let mut buf = self.buffers(b);
-        let (critic_loss, q_mean) = self.critic_step(batch, &mut buf);
-        let high_loss = self.high_level_step(batch, &mut buf);
-        buf.head.draw_noise(&mut self.rng);
-        let (actor_loss, kl) = self.actor_loss_and_grad(batch, &mut buf, true);
-        self.policy_opt
-            .step(&mut self.policy.params, &self.policy_grads);
-        self.critic.update_targets(self.config.tau);
-        polyak(&mut self.prior.params, &self.policy.params, self.config.tau);
-        let mut log_pi = std::mem::take(&mut buf.log_pi);
-        buf.head.pre_tanh_log_prob(&mut log_pi);
-        let entropy = -log_pi.iter().sum::<f32>() / b as f32;
-        buf.log_pi = log_pi;
-        self.buffers = Some(buf);
-        Scalars::new(&[
-            ("critic_loss", critic_loss),
-            ("actor_loss", actor_loss),
-            ("alpha", self.config.alpha),
-            ("entropy", entropy),
-            ("q_mean", q_mean),
-            ("high_loss", high_loss),
-            ("kl", kl),
-        ])
-    }
-
     /// Floating-point operations of the matrix products of one [`Self::update`] at batch
     /// size `batch` (a multiply-add counts 2; bias, activation and optimiser work are left
     /// out). Divided by the update's time this is the rate to hold against sgemm's.
@@ -383,29 +350,6 @@ impl Ris {
         };
         let actor = p + prior + 2.0 * q + q + (2.0 * p - p1);
         batch as f64 * (critic + high + actor)
-    }
-
-    /// Every network as named tensors (PyTorch layout), with the optimiser moments and the
-    /// noise generator's position (everything a resumed run needs).
-    pub fn export(&self, out: &mut Tensors) {
-        self.policy.export("policy", out);
-        self.policy_opt.export("policy.adam", out);
-        self.prior.export("policy_ema", out);
-        self.high.export("high_policy", out);
-        self.high_opt.export("high_policy.adam", out);
-        self.critic.export(out);
-        out.insert_rng("rng", &self.rng);
-    }
-
-    pub fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
-        self.policy.import("policy", tensors)?;
-        self.policy_opt.import("policy.adam", tensors)?;
-        self.prior.import("policy_ema", tensors)?;
-        self.high.import("high_policy", tensors)?;
-        self.high_opt.import("high_policy.adam", tensors)?;
-        self.critic.import(tensors)?;
-        self.rng = tensors.rng("rng")?;
-        Ok(())
     }
 
     /// The deterministic subgoal (location of pi_H) for each column of (s, g).
@@ -455,8 +399,37 @@ impl Algorithm for Ris {
         SCALARS
     }
 
+    /// One RIS iteration on a batch that carries subgoal candidates (B stored states).
     fn update(&mut self, batch: &BatchView) -> Scalars {
-        Ris::update(self, batch)
+        let b = batch.reward.len();
+        assert_eq!(
+            batch.subgoals.len(),
+            b * self.dim,
+            "RIS batches carry B subgoal candidates"
+        );
+        let mut buf = self.buffers(b);
+        let (critic_loss, q_mean) = self.critic_step(batch, &mut buf);
+        let high_loss = self.high_level_step(batch, &mut buf);
+        buf.head.draw_noise(&mut self.rng);
+        let (actor_loss, kl) = self.actor_loss_and_grad(batch, &mut buf, true);
+        self.policy_opt
+            .step(&mut self.policy.params, &self.policy_grads);
+        self.critic.update_targets(self.config.tau);
+        polyak(&mut self.prior.params, &self.policy.params, self.config.tau);
+        let mut log_pi = std::mem::take(&mut buf.log_pi);
+        buf.head.pre_tanh_log_prob(&mut log_pi);
+        let entropy = -log_pi.iter().sum::<f32>() / b as f32;
+        buf.log_pi = log_pi;
+        self.buffers = Some(buf);
+        Scalars::new(&[
+            ("critic_loss", critic_loss),
+            ("actor_loss", actor_loss),
+            ("alpha", self.config.alpha),
+            ("entropy", entropy),
+            ("q_mean", q_mean),
+            ("high_loss", high_loss),
+            ("kl", kl),
+        ])
     }
 
     fn actor_params(&self) -> ActorParams<'_> {
@@ -465,12 +438,27 @@ impl Algorithm for Ris {
         }
     }
 
+    /// Every network as named tensors (PyTorch layout), with the optimiser moments and the
+    /// noise generator's position (everything a resumed run needs).
     fn export(&self, out: &mut Tensors) {
-        Ris::export(self, out)
+        self.policy.export("policy", out);
+        self.policy_opt.export("policy.adam", out);
+        self.prior.export("policy_ema", out);
+        self.high.export("high_policy", out);
+        self.high_opt.export("high_policy.adam", out);
+        self.critic.export(out);
+        out.insert_rng("rng", &self.rng);
     }
 
     fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
-        Ris::import(self, tensors)
+        self.policy.import("policy", tensors)?;
+        self.policy_opt.import("policy.adam", tensors)?;
+        self.prior.import("policy_ema", tensors)?;
+        self.high.import("high_policy", tensors)?;
+        self.high_opt.import("high_policy.adam", tensors)?;
+        self.critic.import(tensors)?;
+        self.rng = tensors.rng("rng")?;
+        Ok(())
     }
 
     fn subgoals(&self) -> Option<&dyn PredictSubgoals> {

@@ -1,7 +1,16 @@
 use super::*;
+use crate::algorithms::test_batches;
 use nets::gradcheck::{check_in, Tolerance};
 use rand::Rng as _;
 use wire::layout::BatchLayout;
+
+fn layout(b: u32) -> BatchLayout {
+    test_batches::layout(b, b)
+}
+
+fn random_batch(b: u32, rng: &mut Rng) -> Vec<f32> {
+    test_batches::random_batch(layout(b), 0.0, rng)
+}
 
 const D: usize = 2;
 
@@ -10,36 +19,6 @@ const FD_TOL: Tolerance = Tolerance {
     abs: 2e-3,
     rel: 2e-2,
 };
-
-fn layout(b: u32) -> BatchLayout {
-    BatchLayout {
-        batch: b,
-        obs_dim: D as u32,
-        goal_dim: D as u32,
-        act_dim: 2,
-        subgoals: b,
-    }
-}
-
-fn random_batch(b: u32, rng: &mut Rng) -> Vec<f32> {
-    let l = layout(b);
-    let mut data = vec![0.0; l.payload_len()];
-    let v = l.split_mut(&mut data).unwrap();
-    for x in v
-        .obs
-        .iter_mut()
-        .chain(v.next_obs.iter_mut())
-        .chain(v.goal.iter_mut())
-        .chain(v.subgoals.iter_mut())
-    {
-        *x = rng.random_range(-3.0..3.0);
-    }
-    for x in v.action.iter_mut() {
-        *x = rng.random_range(-1.0..1.0);
-    }
-    v.reward.fill(-1.0);
-    data
-}
 
 fn ris(prior: RisPrior) -> Ris {
     let config = RisConfig {

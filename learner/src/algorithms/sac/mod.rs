@@ -125,8 +125,53 @@ impl Sac {
         }
     }
 
+    /// Actor loss mean_b(alpha log pi(a|s,g) - min_i Q_i(s, a, g)) at the noise in
+    /// `buf.head.noise`, with its gradient w.r.t. the policy parameters left in
+    /// `self.policy_grads` (the critics are held fixed).
+    fn actor_loss_and_grad(&mut self, batch: &BatchView, buf: &mut Buffers) -> f32 {
+        let b = batch.reward.len();
+        let alpha = self.alpha();
+        let inv_b = 1.0 / b as f32;
+        concat_rows(
+            buf.policy_ws.input_mut(),
+            &[(batch.obs, self.obs_dim), (batch.goal, self.goal_dim)],
+        );
+        self.policy.forward(&mut buf.policy_ws);
+        buf.head.sample_with_current_noise(buf.policy_ws.output());
+        // d L / d min Q = -1/B.
+        let q_min_sum = self.critic.min_q_action_grad(
+            &mut buf.twin,
+            batch.obs,
+            buf.head.action.as_slice(),
+            batch.goal,
+            -inv_b,
+        );
+        let log_prob_sum: f32 = buf.head.log_prob.iter().sum();
+        buf.d_log_prob.fill(alpha * inv_b);
+        buf.head
+            .backward(&buf.twin.d_action, &buf.d_log_prob, &mut buf.d_policy_out);
+        self.policy_grads.fill(0.0);
+        self.policy.backward(
+            &mut buf.policy_ws,
+            &buf.d_policy_out,
+            Some(&mut self.policy_grads),
+            false,
+        );
+        (alpha * log_prob_sum - q_min_sum) * inv_b
+    }
+}
+
+impl Algorithm for Sac {
+    fn batch_spec(&self) -> BatchSpec {
+        BatchSpec::default()
+    }
+
+    fn scalar_names(&self) -> &'static [&'static str] {
+        SCALARS
+    }
+
     /// One SAC iteration on a batch.
-    pub fn update(&mut self, batch: &BatchView) -> Scalars {
+    fn update(&mut self, batch: &BatchView) -> Scalars {
         let b = batch.reward.len();
         let mut buf = self.buffers(b);
         let alpha = self.alpha();
@@ -174,44 +219,15 @@ impl Sac {
         ])
     }
 
-    /// Actor loss mean_b(alpha log pi(a|s,g) - min_i Q_i(s, a, g)) at the noise in
-    /// `buf.head.noise`, with its gradient w.r.t. the policy parameters left in
-    /// `self.policy_grads` (the critics are held fixed).
-    fn actor_loss_and_grad(&mut self, batch: &BatchView, buf: &mut Buffers) -> f32 {
-        let b = batch.reward.len();
-        let alpha = self.alpha();
-        let inv_b = 1.0 / b as f32;
-        concat_rows(
-            buf.policy_ws.input_mut(),
-            &[(batch.obs, self.obs_dim), (batch.goal, self.goal_dim)],
-        );
-        self.policy.forward(&mut buf.policy_ws);
-        buf.head.sample_with_current_noise(buf.policy_ws.output());
-        // d L / d min Q = -1/B.
-        let q_min_sum = self.critic.min_q_action_grad(
-            &mut buf.twin,
-            batch.obs,
-            buf.head.action.as_slice(),
-            batch.goal,
-            -inv_b,
-        );
-        let log_prob_sum: f32 = buf.head.log_prob.iter().sum();
-        buf.d_log_prob.fill(alpha * inv_b);
-        buf.head
-            .backward(&buf.twin.d_action, &buf.d_log_prob, &mut buf.d_policy_out);
-        self.policy_grads.fill(0.0);
-        self.policy.backward(
-            &mut buf.policy_ws,
-            &buf.d_policy_out,
-            Some(&mut self.policy_grads),
-            false,
-        );
-        (alpha * log_prob_sum - q_min_sum) * inv_b
+    fn actor_params(&self) -> ActorParams<'_> {
+        ActorParams {
+            policy: &self.policy.params,
+        }
     }
 
     /// Every network and the temperature as named tensors (PyTorch layout), with the
     /// optimiser moments and the noise generator's position (everything a resumed run needs).
-    pub fn export(&self, out: &mut Tensors) {
+    fn export(&self, out: &mut Tensors) {
         self.policy.export("policy", out);
         self.policy_opt.export("policy.adam", out);
         self.critic.export(out);
@@ -220,7 +236,7 @@ impl Sac {
         out.insert_rng("rng", &self.rng);
     }
 
-    pub fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
+    fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
         self.policy.import("policy", tensors)?;
         self.policy_opt.import("policy.adam", tensors)?;
         self.critic.import(tensors)?;
@@ -231,71 +247,18 @@ impl Sac {
     }
 }
 
-impl Algorithm for Sac {
-    fn batch_spec(&self) -> BatchSpec {
-        BatchSpec::default()
-    }
-
-    fn scalar_names(&self) -> &'static [&'static str] {
-        SCALARS
-    }
-
-    fn update(&mut self, batch: &BatchView) -> Scalars {
-        Sac::update(self, batch)
-    }
-
-    fn actor_params(&self) -> ActorParams<'_> {
-        ActorParams {
-            policy: &self.policy.params,
-        }
-    }
-
-    fn export(&self, out: &mut Tensors) {
-        Sac::export(self, out)
-    }
-
-    fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
-        Sac::import(self, tensors)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::algorithms::test_batches;
     use nets::gradcheck::{check_in, Tolerance};
-    use rand::Rng as _;
-    use wire::layout::BatchLayout;
 
-    fn layout(b: u32) -> BatchLayout {
-        BatchLayout {
-            batch: b,
-            obs_dim: 2,
-            goal_dim: 2,
-            act_dim: 2,
-            subgoals: 0,
-        }
+    fn layout(b: u32) -> wire::layout::BatchLayout {
+        test_batches::layout(b, 0)
     }
 
     fn random_batch(b: u32, rng: &mut Rng) -> Vec<f32> {
-        let l = layout(b);
-        let mut data = vec![0.0; l.payload_len()];
-        let v = l.split_mut(&mut data).unwrap();
-        for x in v
-            .obs
-            .iter_mut()
-            .chain(v.next_obs.iter_mut())
-            .chain(v.goal.iter_mut())
-        {
-            *x = rng.random_range(-3.0..3.0);
-        }
-        for x in v.action.iter_mut() {
-            *x = rng.random_range(-1.0..1.0);
-        }
-        v.reward.fill(-1.0);
-        for d in v.done.iter_mut() {
-            *d = (rng.random::<f32>() < 0.1) as u8 as f32;
-        }
-        data
+        test_batches::random_batch(layout(b), 0.1, rng)
     }
 
     /// Critic loss on a batch without updating anything, recomputed from scratch.

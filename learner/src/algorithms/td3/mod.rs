@@ -113,48 +113,6 @@ impl Td3 {
         }
     }
 
-    /// One TD3 iteration on a batch.
-    pub fn update(&mut self, batch: &BatchView) -> Scalars {
-        let mut buf = self.buffers(batch.reward.len());
-
-        // ---- Critic: regress both Q_i(s, a, g) onto the clipped double-Q target.
-        self.target_actions(batch, &mut buf);
-        self.critic.target_min(
-            &mut buf.twin,
-            batch.next_obs,
-            buf.action.as_slice(),
-            batch.goal,
-            &mut buf.y,
-        );
-        let gamma = self.config.gamma;
-        for (j, y) in buf.y.iter_mut().enumerate() {
-            *y = batch.reward[j] + gamma * (1.0 - batch.done[j]) * *y;
-        }
-        let (critic_loss, q_mean) =
-            self.critic
-                .regress(&mut buf.twin, batch.obs, batch.action, batch.goal, &buf.y);
-
-        // ---- Every d iterations: actor on Q_1, then Polyak targets (critics and policy).
-        self.delay_phase = (self.delay_phase + 1) % self.config.policy_delay;
-        if self.delay_phase == 0 {
-            self.last_actor_loss = self.actor_loss_and_grad(batch, &mut buf);
-            self.policy_opt
-                .step(&mut self.policy.params, &self.policy_grads);
-            self.critic.update_targets(self.config.tau);
-            polyak(
-                &mut self.target_policy.params,
-                &self.policy.params,
-                self.config.tau,
-            );
-        }
-        self.buffers = Some(buf);
-        Scalars::new(&[
-            ("critic_loss", critic_loss),
-            ("actor_loss", self.last_actor_loss),
-            ("q_mean", q_mean),
-        ])
-    }
-
     /// `buf.action` = clip(tanh(mu'(s', g)) + clip(eps, -c, c), -1, 1): target policy
     /// smoothing (§5.3).
     fn target_actions(&mut self, batch: &BatchView, buf: &mut Buffers) {
@@ -210,30 +168,6 @@ impl Td3 {
         );
         -q_sum * inv_b
     }
-
-    /// Every network, the optimiser moments, the noise generator's position and the
-    /// delay phase (everything a resumed run needs; checkpoints hold finite numbers only).
-    pub fn export(&self, out: &mut Tensors) {
-        self.policy.export("policy", out);
-        self.policy_opt.export("policy.adam", out);
-        self.target_policy.export("policy_target", out);
-        self.critic.export(out);
-        out.insert_scalar("td3.delay_phase", self.delay_phase as f32);
-        out.insert_rng("rng", &self.rng);
-    }
-
-    pub fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
-        self.policy.import("policy", tensors)?;
-        self.policy_opt.import("policy.adam", tensors)?;
-        self.target_policy.import("policy_target", tensors)?;
-        self.critic.import(tensors)?;
-        let phase = tensors.scalar("td3.delay_phase")?;
-        self.delay_phase = (phase as u32) % self.config.policy_delay;
-        // A reported number, not training state: the next actor step sets it again.
-        self.last_actor_loss = f32::NAN;
-        self.rng = tensors.rng("rng")?;
-        Ok(())
-    }
 }
 
 impl Algorithm for Td3 {
@@ -245,8 +179,46 @@ impl Algorithm for Td3 {
         SCALARS
     }
 
+    /// One TD3 iteration on a batch.
     fn update(&mut self, batch: &BatchView) -> Scalars {
-        Td3::update(self, batch)
+        let mut buf = self.buffers(batch.reward.len());
+
+        // ---- Critic: regress both Q_i(s, a, g) onto the clipped double-Q target.
+        self.target_actions(batch, &mut buf);
+        self.critic.target_min(
+            &mut buf.twin,
+            batch.next_obs,
+            buf.action.as_slice(),
+            batch.goal,
+            &mut buf.y,
+        );
+        let gamma = self.config.gamma;
+        for (j, y) in buf.y.iter_mut().enumerate() {
+            *y = batch.reward[j] + gamma * (1.0 - batch.done[j]) * *y;
+        }
+        let (critic_loss, q_mean) =
+            self.critic
+                .regress(&mut buf.twin, batch.obs, batch.action, batch.goal, &buf.y);
+
+        // ---- Every d iterations: actor on Q_1, then Polyak targets (critics and policy).
+        self.delay_phase = (self.delay_phase + 1) % self.config.policy_delay;
+        if self.delay_phase == 0 {
+            self.last_actor_loss = self.actor_loss_and_grad(batch, &mut buf);
+            self.policy_opt
+                .step(&mut self.policy.params, &self.policy_grads);
+            self.critic.update_targets(self.config.tau);
+            polyak(
+                &mut self.target_policy.params,
+                &self.policy.params,
+                self.config.tau,
+            );
+        }
+        self.buffers = Some(buf);
+        Scalars::new(&[
+            ("critic_loss", critic_loss),
+            ("actor_loss", self.last_actor_loss),
+            ("q_mean", q_mean),
+        ])
     }
 
     fn actor_params(&self) -> ActorParams<'_> {
@@ -255,12 +227,28 @@ impl Algorithm for Td3 {
         }
     }
 
+    /// Every network, the optimiser moments, the noise generator's position and the
+    /// delay phase (everything a resumed run needs; checkpoints hold finite numbers only).
     fn export(&self, out: &mut Tensors) {
-        Td3::export(self, out)
+        self.policy.export("policy", out);
+        self.policy_opt.export("policy.adam", out);
+        self.target_policy.export("policy_target", out);
+        self.critic.export(out);
+        out.insert_scalar("td3.delay_phase", self.delay_phase as f32);
+        out.insert_rng("rng", &self.rng);
     }
 
     fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
-        Td3::import(self, tensors)
+        self.policy.import("policy", tensors)?;
+        self.policy_opt.import("policy.adam", tensors)?;
+        self.target_policy.import("policy_target", tensors)?;
+        self.critic.import(tensors)?;
+        let phase = tensors.scalar("td3.delay_phase")?;
+        self.delay_phase = (phase as u32) % self.config.policy_delay;
+        // A reported number, not training state: the next actor step sets it again.
+        self.last_actor_loss = f32::NAN;
+        self.rng = tensors.rng("rng")?;
+        Ok(())
     }
 }
 

@@ -1,4 +1,5 @@
 use super::*;
+use crate::algorithms::test_batches;
 use nets::gradcheck::{check_in, Tolerance};
 use wire::layout::BatchLayout;
 
@@ -9,35 +10,11 @@ const DIMS: EnvDims = EnvDims {
 };
 
 fn layout(b: u32) -> BatchLayout {
-    BatchLayout {
-        batch: b,
-        obs_dim: 2,
-        goal_dim: 2,
-        act_dim: 2,
-        subgoals: 0,
-    }
+    test_batches::layout(b, 0)
 }
 
 fn random_batch(b: u32, rng: &mut Rng) -> Vec<f32> {
-    let l = layout(b);
-    let mut data = vec![0.0; l.payload_len()];
-    let v = l.split_mut(&mut data).unwrap();
-    for x in v
-        .obs
-        .iter_mut()
-        .chain(v.next_obs.iter_mut())
-        .chain(v.goal.iter_mut())
-    {
-        *x = rng.random_range(-3.0..3.0);
-    }
-    for x in v.action.iter_mut() {
-        *x = rng.random_range(-1.0..1.0);
-    }
-    v.reward.fill(-1.0);
-    for d in v.done.iter_mut() {
-        *d = (rng.random::<f32>() < 0.2) as u8 as f32;
-    }
-    data
+    test_batches::random_batch(layout(b), 0.2, rng)
 }
 
 fn td3(seed: u64) -> Td3 {
