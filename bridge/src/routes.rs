@@ -3,7 +3,7 @@
 //!
 //! | channel | direction | over the link |
 //! |---|---|---|
-//! | episodes | remote -> hub | lossless: a window of unacknowledged episodes ([`outbound_episodes`], [`crate::flow::SendWindow`]), resent after a broken session, repeats dropped by the hub |
+//! | episodes | remote -> hub | lossless: a window of unacknowledged episodes ([`outbound_episodes`], [`wire::delivery::SendWindow`]), resent after a broken session, repeats dropped by the hub |
 //! | eval | remote -> hub | lossless: zenoh `Block` congestion control; nothing is taken from the actors while no hub subscribes |
 //! | weights | hub -> remote | latest-only, throttled ([`crate::flow::WeightThrottle`]) |
 //! | goals, replay-status, learner-status | hub -> remote | latest value (`Drop` when the link is congested: the next value replaces it) |
@@ -12,7 +12,7 @@
 //! id, shapes, lengths, finite values, decodable control payloads of the channel's type);
 //! rejected ones are counted and never republished. Batches and batch acks never cross.
 
-use crate::flow::{Admission, Deliveries, EpisodeSequences, SendWindow, WeightThrottle};
+use crate::flow::WeightThrottle;
 use crate::stats::Stats;
 use anyhow::{anyhow, Context as _, Result};
 use config::{BridgeConfig, RunName};
@@ -24,6 +24,7 @@ use std::time::{Duration, Instant};
 use tracing::{info, warn};
 use transport::role::stopping;
 use transport::{Channel, Transport, TransportError};
+use wire::delivery::{Admission, Deliveries, EpisodeSequences, SendWindow};
 use wire::layout::{EpisodeLayout, GoalPoolLayout};
 use wire::link::{self, WireError};
 use wire::message::{check_control, check_weights, ControlMessage, MessageHeader};
@@ -481,7 +482,7 @@ impl Acknowledger {
         })
     }
 
-    fn delivered(&mut self, id: crate::flow::EpisodeId) {
+    fn delivered(&mut self, id: wire::delivery::EpisodeId) {
         self.deliveries.record(id, Instant::now());
         self.dirty = true;
     }
@@ -529,7 +530,8 @@ pub fn outbound_episodes(ctx: &Context) -> Result<()> {
         .with(RingChannel::new(4))
         .wait()
         .map_err(|e| anyhow!("declaring the episode-acks subscriber: {e}"))?;
-    let mut window = SendWindow::new(ctx.bridge.episodes_in_flight as usize, Instant::now());
+    let mut window: SendWindow =
+        SendWindow::new(ctx.bridge.episodes_in_flight as usize, Instant::now());
     let put = |bytes: &[u8]| match publisher.put(bytes.to_vec()).wait() {
         Ok(()) => ctx.stats.sent(channel, bytes.len()),
         Err(e) => ctx.stats.send_error(channel, &e.to_string()),
@@ -592,7 +594,7 @@ pub fn outbound_episodes(ctx: &Context) -> Result<()> {
         let reconnected = linked && !was_linked;
         if reconnected && !window.is_empty() || linked && window.stalled(now, RESEND_AFTER) {
             let n = window.len();
-            window.resend(now).for_each(put);
+            window.resend(now).for_each(|bytes| put(bytes));
             ctx.stats.resent(n as u64);
             info!(
                 episodes = n,

@@ -4,6 +4,7 @@
 //! `transport` crate sends and receives these over iceoryx2 (feature `iceoryx2` makes the
 //! header a zero-copy type).
 
+pub mod delivery;
 pub mod layout;
 pub mod link;
 pub mod message;
