@@ -17,6 +17,7 @@ use tracing::{info, warn};
 use transport::report::warn_rejected;
 use transport::role::{shutdown_flag, stopping, RoleArgs, RoleContext};
 use transport::{Channel, EpisodeMeta, EpisodePublisher, F32Subscriber, Transport};
+use wire::delivery::SendWindow;
 use wire::layout::GoalPoolLayout;
 use wire::message::{ControlMessage, EvalReport, FLAG_SKEW_FIT_GOAL};
 
@@ -34,8 +35,9 @@ struct Args {
     /// Stop after this many episodes (default: run until stopped).
     #[arg(long)]
     max_episodes: Option<u64>,
-    /// Append `incarnation,sequence,transitions` to this CSV for every episode the replay
-    /// server took (for accounting checks: what actors report complete must be stored).
+    /// Append `incarnation,sequence,transitions,obs_crc32` to this CSV for every episode the
+    /// replay server acknowledged as durable (accounting checks: what actors report must be
+    /// stored, exactly once).
     #[arg(long)]
     report: Option<std::path::PathBuf>,
 }
@@ -276,9 +278,16 @@ fn training_loop(
         rejected: 0,
     };
     let mut report = report_path
-        .map(|p| transport::role::CsvWriter::create(p, "incarnation,sequence,transitions"))
+        .map(|p| {
+            transport::role::CsvWriter::create(p, "incarnation,sequence,transitions,obs_crc32")
+        })
         .transpose()
         .context("opening the episode report")?;
+    let mut delivery = Delivery {
+        acks: a.transport.control_subscriber(Channel::EpisodeAcks)?,
+        window: SendWindow::new(config.actor.unacked_episodes as usize, Instant::now()),
+        server: None,
+    };
     let (mut own_steps, mut sent, mut sequence) = (0u64, 0u64, 0u64);
     let (mut window_start, mut window_steps) = (Instant::now(), 0u64);
     while !a.stopping() && max_episodes.is_none_or(|m| sent < m) {
@@ -314,13 +323,14 @@ fn training_loop(
         if !send_episode(a, &episodes, &ep, layout, meta)? {
             break;
         }
-        if let Some(r) = report.as_mut() {
-            r.row(&[
-                a.incarnation.to_string(),
-                sequence.to_string(),
-                len.to_string(),
-            ])
-            .context("writing the episode report")?;
+        let id = (a.id, a.incarnation, sequence);
+        delivery.window.push(id, (ep, layout, meta), Instant::now());
+        // Room for the next one: what the replay server holds durably leaves the window.
+        while !delivery.absorb(a, &episodes, report.as_mut())? {
+            if a.stopping() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
         }
         sequence += 1;
         sent += 1;
@@ -333,14 +343,108 @@ fn training_loop(
             window_steps = 0;
         }
     }
+    // A clean stop waits a little for the acknowledgement of what is in flight (reported
+    // then); what is still unacknowledged after it may or may not be stored.
+    let deadline = Instant::now() + Duration::from_secs(3);
+    while !delivery.window.is_empty() && Instant::now() < deadline {
+        delivery.absorb(a, &episodes, report.as_mut())?;
+        std::thread::sleep(Duration::from_millis(5));
+    }
     info!(
         episodes = sent,
         env_steps = own_steps,
+        unacknowledged = delivery.window.len(),
         rejected_weights = a.local.rejected,
         rejected_goals = pool.rejected,
         "actor stopping"
     );
     Ok(())
+}
+
+/// An actor's episodes that the replay server has not yet acknowledged as durable, kept to
+/// be sent again to a restarted server (which drops what it already holds).
+struct Delivery {
+    acks: transport::ControlSubscriber,
+    window: SendWindow<(actor::Episode, wire::layout::EpisodeLayout, EpisodeMeta)>,
+    /// The replay server incarnation whose acknowledgements arrive.
+    server: Option<u64>,
+}
+
+/// Without any acknowledgement for this long, the window is sent again (the acks of a new
+/// replay server may have been missed).
+const RESEND_AFTER: Duration = Duration::from_secs(10);
+
+/// CRC-32 of the states s_0 .. s_{T-1} of an episode as little-endian bytes (what the
+/// replay server stores as its transitions' `obs`): a content check for accounting tests.
+fn observations_crc(ep: &actor::Episode, layout: &wire::layout::EpisodeLayout) -> u32 {
+    let n = layout.len as usize * layout.obs_dim as usize;
+    let mut h = crc32fast::Hasher::new();
+    for v in &ep.observations[..n] {
+        h.update(&v.to_le_bytes());
+    }
+    h.finalize()
+}
+
+impl Delivery {
+    /// Takes the newest acknowledgement: acknowledged episodes leave the window (and are
+    /// reported), and a new replay server incarnation gets the rest again. Returns whether
+    /// the window has room.
+    fn absorb(
+        &mut self,
+        a: &Actor,
+        episodes: &EpisodePublisher,
+        mut report: Option<&mut transport::role::CsvWriter>,
+    ) -> Result<bool> {
+        let now = Instant::now();
+        if let Some(ControlMessage::Durable {
+            server,
+            episodes: acked,
+        }) = self.acks.latest()?
+        {
+            let mut written = Ok(());
+            self.window.acknowledge_with(
+                &acked,
+                now,
+                |(_, incarnation, sequence), (ep, layout, _)| {
+                    if let (Some(r), Ok(())) = (report.as_mut(), &written) {
+                        written = r.row(&[
+                            incarnation.to_string(),
+                            sequence.to_string(),
+                            layout.len.to_string(),
+                            observations_crc(&ep, &layout).to_string(),
+                        ]);
+                    }
+                },
+            );
+            written.context("writing the episode report")?;
+            let restarted = self.server.is_some_and(|s| s != server);
+            self.server = Some(server);
+            if restarted && !self.window.is_empty() {
+                info!(
+                    episodes = self.window.len(),
+                    "a new replay server: sending the unacknowledged episodes again"
+                );
+                self.resend(a, episodes, now)?;
+            }
+        }
+        if self.window.stalled(now, RESEND_AFTER) && !self.window.has_room() {
+            info!(
+                episodes = self.window.len(),
+                "no acknowledgement for a while: sending the window again"
+            );
+            self.resend(a, episodes, now)?;
+        }
+        Ok(self.window.has_room())
+    }
+
+    fn resend(&mut self, a: &Actor, episodes: &EpisodePublisher, now: Instant) -> Result<()> {
+        for (ep, layout, meta) in self.window.resend(now) {
+            if !send_episode(a, episodes, ep, *layout, *meta)? {
+                break;
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Ships one episode, resending until the replay server takes it. iceoryx2 reports how

@@ -74,6 +74,11 @@ fn jobs<'a>(ctx: &'a Context, side: &link::Side) -> Vec<(&'static str, Job<'a>)>
                 "goals out",
                 Box::new(move || outbound::<f32>(ctx, Channel::Goals, Latest, true, false)),
             ),
+            // The replay server's durable acknowledgements, for the remote actors' windows.
+            (
+                "episode acks out",
+                Box::new(move || outbound::<u8>(ctx, Channel::EpisodeAcks, Latest, true, false)),
+            ),
             (
                 "replay status out",
                 Box::new(move || outbound::<u8>(ctx, Channel::ReplayStatus, Latest, true, true)),
@@ -104,6 +109,10 @@ fn jobs<'a>(ctx: &'a Context, side: &link::Side) -> Vec<(&'static str, Job<'a>)>
             (
                 "goals in",
                 Box::new(move || inbound::<f32>(ctx, Channel::Goals, Latest)),
+            ),
+            (
+                "episode acks in",
+                Box::new(move || inbound::<u8>(ctx, Channel::EpisodeAcks, Latest)),
             ),
             (
                 "replay status in",

@@ -177,6 +177,7 @@ impl Expected {
                 let fits = matches!(
                     (channel, &message),
                     (Channel::ReplayStatus, ControlMessage::Replay(_))
+                        | (Channel::EpisodeAcks, ControlMessage::Durable { .. })
                         | (Channel::LearnerStatus, ControlMessage::Learner(_))
                         | (Channel::Eval, ControlMessage::Eval(_))
                 );
@@ -308,9 +309,9 @@ pub fn outbound<T: Element>(
                             ControlMessage::Replay(s) => serde_json::to_string(&s),
                             ControlMessage::Learner(s) => serde_json::to_string(&s),
                             ControlMessage::Eval(s) => serde_json::to_string(&s),
-                            ControlMessage::Consumed { .. } | ControlMessage::Delivered { .. } => {
-                                continue
-                            }
+                            ControlMessage::Consumed { .. }
+                            | ControlMessage::Delivered { .. }
+                            | ControlMessage::Durable { .. } => continue,
                         }?;
                         let _ = p
                             .put(text)
@@ -420,6 +421,8 @@ pub fn inbound<T: Element>(ctx: &Context, channel: Channel, delivery: Delivery) 
                     continue;
                 }
                 Admission::New { missing } => ctx.stats.missing(missing),
+                // `admit` passes gaps on (counted above); the replay server orders them.
+                Admission::OutOfOrder { .. } => {}
             }
         }
         let mut attempts = 0u64;

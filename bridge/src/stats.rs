@@ -9,8 +9,9 @@ use transport::Channel;
 use wire::message::ValidationError;
 
 /// The channels that cross the link.
-pub const BRIDGED: [Channel; 6] = [
+pub const BRIDGED: [Channel; 7] = [
     Channel::Episodes,
+    Channel::EpisodeAcks,
     Channel::Eval,
     Channel::Weights,
     Channel::Goals,

@@ -14,6 +14,9 @@ pub struct ActorConfig {
     /// hard test configuration's start region (exploration from one place, as Skew-Fit's
     /// experiments do).
     pub start: ActorStart,
+    /// Episodes an actor keeps until the replay server acknowledges them as durable (it
+    /// sends them again to a restarted server); with that many waiting it blocks.
+    pub unacked_episodes: u32,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
@@ -29,7 +32,18 @@ impl Default for ActorConfig {
             random_steps: 10_000,
             deterministic: false,
             start: ActorStart::Training,
+            unacked_episodes: 16,
         }
+    }
+}
+
+impl ActorConfig {
+    /// Checks every range of this section; errors name the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if !(1..=1024).contains(&self.unacked_episodes) {
+            return Err(invalid("actor.unacked_episodes", "must lie in 1..=1024"));
+        }
+        Ok(())
     }
 }
 

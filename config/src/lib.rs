@@ -152,6 +152,7 @@ impl ExperimentConfig {
         self.td3.validate()?;
         self.learner.validate()?;
         self.replay.validate()?;
+        self.actor.validate()?;
         self.bridge.validate()?;
         self.eval.validate()?;
         self.skew_fit.validate()?;

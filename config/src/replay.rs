@@ -45,6 +45,15 @@ pub struct ReplayConfig {
     /// Seconds between checkpoints of the stored episodes (`replay.safetensors`, the
     /// previous one kept as `replay.prev.safetensors`); 0: only at a clean stop.
     pub checkpoint_every_s: f32,
+    /// Log every stored episode (`replay-wal/` in the run directory) before acknowledging
+    /// it as durable; a restarted server replays the log after its checkpoint.
+    pub wal: bool,
+    /// Group commit: the longest an appended episode waits before the log is written
+    /// through and the episode acknowledged (milliseconds).
+    pub wal_commit_ms: f32,
+    /// Whether a commit waits for the disk (`fdatasync`); without it a crash of the process
+    /// loses nothing, a crash of the machine may lose the last commits.
+    pub wal_fsync: bool,
 }
 
 impl Default for ReplayConfig {
@@ -57,6 +66,9 @@ impl Default for ReplayConfig {
             error_buffer: 256.0 * 1000.0,
             prefetch: 4,
             checkpoint_every_s: 300.0,
+            wal: true,
+            wal_commit_ms: 10.0,
+            wal_fsync: true,
         }
     }
 }
@@ -99,6 +111,12 @@ impl ReplayConfig {
             return Err(invalid(
                 "replay.checkpoint_every_s",
                 "must be a non-negative number of seconds",
+            ));
+        }
+        if !(r.wal_commit_ms.is_finite() && (0.0..=1000.0).contains(&r.wal_commit_ms)) {
+            return Err(invalid(
+                "replay.wal_commit_ms",
+                "must lie in [0, 1000] milliseconds",
             ));
         }
         if r.prefetch == 0 || r.prefetch > 64 {

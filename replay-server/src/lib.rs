@@ -8,6 +8,7 @@ pub mod density;
 pub mod rate_limiter;
 pub mod skew_fit;
 pub mod sum_tree;
+pub mod wal;
 
 pub use buffer::{EpisodeBuffer, InsertError, Inserted};
 pub use credit::SendCredit;

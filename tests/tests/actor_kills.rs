@@ -1,6 +1,7 @@
 //! Fault injection: actors SIGKILLed every few seconds while training (and started again
-//! under the same id, each time a new incarnation). Every episode an actor reported as taken
-//! by the replay server is stored whole, nothing else is stored, and training never stalls.
+//! under the same id, each time a new incarnation). Every episode an actor reported as held
+//! durably by the replay server is stored whole; beyond those only the killed actors'
+//! unacknowledged windows may be stored; and training never stalls.
 
 use std::collections::HashSet;
 use std::time::{Duration, Instant};
@@ -85,8 +86,12 @@ fn killed_actors_lose_nothing_they_reported_and_training_goes_on() {
         r.inserted_transitions
     );
     assert!(kills >= 10 && incarnations.len() >= kills);
-    assert_eq!(r.inserted_transitions, reported_transitions, "{r:?}");
-    assert_eq!(r.inserted_episodes, reported_episodes, "{r:?}");
+    // Nothing acknowledged is lost; a killed actor may leave at most its window stored but
+    // unreported (it died before the acknowledgement reached it).
+    let window = 16 * kills as u64;
+    assert!(r.inserted_episodes >= reported_episodes, "{r:?}");
+    assert!(r.inserted_transitions >= reported_transitions, "{r:?}");
+    assert!(r.inserted_episodes - reported_episodes <= window, "{r:?}");
     assert_eq!(
         r.stored_transitions, r.inserted_transitions,
         "capacity not reached"

@@ -1,6 +1,7 @@
 //! The replay server survives SIGKILL: the launcher restarts it, it restores its newest
 //! intact checkpoint, and the learner and the actors carry on with it. A bit-flipped
-//! checkpoint is reported and the previous one used instead.
+//! checkpoint is reported and the previous one used instead, and the log after it brings
+//! back everything stored since.
 
 use std::time::Duration;
 use tests::{test_config, Observer, TestRun};
@@ -68,6 +69,10 @@ fn a_corrupt_replay_checkpoint_is_reported_and_the_previous_one_used() {
     std::thread::sleep(Duration::from_secs(2)); // two generations of checkpoints
     run.signal("actor-1", libc::SIGTERM);
     assert_eq!(run.wait("actor-1", WAIT), Some(0));
+    // A status published after the actor's last episodes were stored (once a second).
+    std::thread::sleep(Duration::from_millis(1500));
+    obs.wait_for("a status after the actor stopped", WAIT, |_, _| true);
+    let stored_at_stop = obs.last_replay.inserted_transitions;
     run.signal("replay", libc::SIGTERM);
     assert_eq!(run.wait("replay", WAIT), Some(0), "{}", run.log("replay"));
     let dir = run.dir.join(run.name.as_str());
@@ -98,8 +103,13 @@ fn a_corrupt_replay_checkpoint_is_reported_and_the_previous_one_used() {
         )),
         "expected the previous checkpoint's {expected} transitions:\n{log}"
     );
+    // The previous checkpoint, then the log after it: everything stored at the stop.
+    assert!(
+        log.contains("replayed the replay log after the checkpoint"),
+        "{log}"
+    );
     obs.wait_for("its status", WAIT, |r, _| {
-        r.inserted_transitions == expected
+        r.inserted_transitions == stored_at_stop
     });
     drop(obs);
     run.stop_all_cleanly();

@@ -91,6 +91,9 @@ pub enum Channel {
     /// replay -> actors: a pool of Skew-Fit exploration goals, latest value (an actor that
     /// joins or restarts gets the current pool at once).
     Goals,
+    /// replay -> actors: the episodes the replay server holds durably (logged), per actor
+    /// incarnation the highest sequence, latest value ([`wire::message::ControlMessage::Durable`]).
+    EpisodeAcks,
 }
 
 struct Qos {
@@ -112,6 +115,7 @@ impl Channel {
             Self::Eval => "eval",
             Self::BatchAcks => "batch-acks",
             Self::Goals => "goals",
+            Self::EpisodeAcks => "episode-acks",
         }
     }
 
@@ -140,7 +144,8 @@ impl Channel {
             | Self::ReplayStatus
             | Self::LearnerStatus
             | Self::BatchAcks
-            | Self::Goals => Qos {
+            | Self::Goals
+            | Self::EpisodeAcks => Qos {
                 lossless: false,
                 history: 1,
                 buffer: 1,

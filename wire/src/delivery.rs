@@ -16,11 +16,49 @@ pub struct EpisodeSequences {
 
 #[derive(Debug, PartialEq, Eq)]
 pub enum Admission {
-    New { missing: u64 },
+    New {
+        missing: u64,
+    },
     Duplicate,
+    /// ([`EpisodeSequences::admit_next`]) Not the next one of its incarnation: an earlier
+    /// episode is missing and this one waits for it to be sent again.
+    OutOfOrder {
+        expected: u64,
+    },
 }
 
 impl EpisodeSequences {
+    /// (actor, incarnation, highest sequence) of every incarnation seen, in no order.
+    pub fn entries(&self) -> impl Iterator<Item = EpisodeId> + '_ {
+        self.last.iter().map(|(&(a, i), &s)| (a, i, s))
+    }
+
+    /// Sequences as [`Self::entries`] listed them.
+    pub fn from_entries(entries: impl IntoIterator<Item = EpisodeId>) -> Self {
+        Self {
+            last: entries.into_iter().map(|(a, i, s)| ((a, i), s)).collect(),
+        }
+    }
+
+    /// Admits only the next episode of its incarnation (sequence 0 for an incarnation never
+    /// seen): a receiver that acknowledges the highest sequence it holds must hold every
+    /// one below it, so a gap (episodes lost with a crashed receiver) is refused until the
+    /// sender fills it by sending its window again, in order.
+    pub fn admit_next(&mut self, sender: u64, incarnation: u64, sequence: u64) -> Admission {
+        let expected = self
+            .last
+            .get(&(sender, incarnation))
+            .map_or(0, |&last| last + 1);
+        match sequence.cmp(&expected) {
+            std::cmp::Ordering::Less => Admission::Duplicate,
+            std::cmp::Ordering::Greater => Admission::OutOfOrder { expected },
+            std::cmp::Ordering::Equal => {
+                self.last.insert((sender, incarnation), sequence);
+                Admission::New { missing: 0 }
+            }
+        }
+    }
+
     pub fn admit(&mut self, sender: u64, incarnation: u64, sequence: u64) -> Admission {
         match self.last.insert((sender, incarnation), sequence) {
             // First sight of this incarnation: earlier episodes may have come through an
@@ -90,18 +128,36 @@ impl<T> SendWindow<T> {
         &self.in_flight.back().expect("just pushed").1
     }
 
-    /// Drops every episode at or below an acknowledged sequence of its incarnation; returns
-    /// how many left the window.
-    pub fn acknowledge(&mut self, acks: &[EpisodeId], now: Instant) -> usize {
+    /// [`Self::acknowledge`], handing each episode that leaves the window to `left`.
+    pub fn acknowledge_with(
+        &mut self,
+        acks: &[EpisodeId],
+        now: Instant,
+        mut left: impl FnMut(EpisodeId, T),
+    ) -> usize {
         let highest: HashMap<(u64, u64), u64> = acks.iter().map(|&(a, i, s)| ((a, i), s)).collect();
-        let before = self.in_flight.len();
-        self.in_flight
-            .retain(|((a, i, s), _)| highest.get(&(*a, *i)).is_none_or(|h| s > h));
-        let removed = before - self.in_flight.len();
+        let acked = |&(a, i, s): &EpisodeId| highest.get(&(a, i)).is_some_and(|&h| s <= h);
+        let mut kept = VecDeque::with_capacity(self.in_flight.len());
+        let mut removed = 0;
+        for (id, payload) in self.in_flight.drain(..) {
+            if acked(&id) {
+                left(id, payload);
+                removed += 1;
+            } else {
+                kept.push_back((id, payload));
+            }
+        }
+        self.in_flight = kept;
         if removed > 0 {
             self.last_progress = now;
         }
         removed
+    }
+
+    /// Drops every episode at or below an acknowledged sequence of its incarnation; returns
+    /// how many left the window.
+    pub fn acknowledge(&mut self, acks: &[EpisodeId], now: Instant) -> usize {
+        self.acknowledge_with(acks, now, |_, _| {})
     }
 
     /// Whether nothing was acknowledged for `after` while episodes wait: then they are sent
@@ -218,5 +274,18 @@ mod tests {
         d.record((2, 9, 0), t0 + 5 * s);
         assert_eq!(d.acks(t0 + 5 * s), vec![(1, 7, 3), (2, 9, 0)]);
         assert_eq!(d.acks(t0 + 12 * s), vec![(2, 9, 0)]);
+    }
+
+    #[test]
+    fn in_order_admission_refuses_gaps_until_they_are_filled() {
+        let mut s = EpisodeSequences::default();
+        assert_eq!(s.admit_next(1, 9, 1), Admission::OutOfOrder { expected: 0 });
+        assert_eq!(s.admit_next(1, 9, 0), Admission::New { missing: 0 });
+        assert_eq!(s.admit_next(1, 9, 0), Admission::Duplicate);
+        assert_eq!(s.admit_next(1, 9, 3), Admission::OutOfOrder { expected: 1 });
+        for q in 1..=3 {
+            assert_eq!(s.admit_next(1, 9, q), Admission::New { missing: 0 });
+        }
+        assert_eq!(s.entries().collect::<Vec<_>>(), [(1, 9, 3)]);
     }
 }

@@ -250,6 +250,13 @@ pub enum ControlMessage {
     Delivered {
         episodes: Vec<(u64, u64, u64)>,
     },
+    /// Replay server (identified by its incarnation) -> actors: per (actor id, incarnation),
+    /// the highest episode sequence number it holds durably; actors resend what is above it
+    /// to a new server incarnation.
+    Durable {
+        server: u64,
+        episodes: Vec<(u64, u64, u64)>,
+    },
 }
 
 impl ControlMessage {
@@ -261,6 +268,7 @@ impl ControlMessage {
             Self::Eval(_) => "eval",
             Self::Consumed { .. } => "consumed",
             Self::Delivered { .. } => "delivered",
+            Self::Durable { .. } => "durable",
         }
     }
 }

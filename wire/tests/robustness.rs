@@ -129,6 +129,10 @@ fn control_message_decoding_never_panics() {
         ControlMessage::Delivered {
             episodes: vec![(1, u64::MAX, 3), (2, 5, 0)],
         },
+        ControlMessage::Durable {
+            server: 9,
+            episodes: vec![(1, 2, 3)],
+        },
     ];
     let encoded: Vec<Vec<u8>> = messages.iter().map(encode_control).collect();
     for (m, e) in messages.iter().zip(&encoded) {

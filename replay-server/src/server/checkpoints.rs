@@ -56,6 +56,7 @@ impl Checkpoints {
         limiter: &RateLimiter,
         skew: Option<&SkewFit>,
         generators: [(&str, &rand_chacha::ChaCha8Rng); 2],
+        metadata: &[(&str, String)],
     ) -> Result<()> {
         debug_assert!(self.writing.is_none(), "one checkpoint write at a time");
         let started = Instant::now();
@@ -71,6 +72,9 @@ impl Checkpoints {
             .insert("limiter_samples".into(), samples.to_string());
         for (key, generator) in generators {
             t.insert_rng(key, generator);
+        }
+        for (key, value) in metadata {
+            t.metadata.insert(key.to_string(), value.clone());
         }
         let copy_ms = started.elapsed().as_secs_f32() * 1e3;
         let (current, previous, stored) =

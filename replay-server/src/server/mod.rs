@@ -11,6 +11,7 @@ use config::ExperimentConfig;
 use iceoryx2::port::ReceiveError;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use replay::wal::{EpisodeOrigin, Wal};
 use replay::{EpisodeBuffer, RateLimiter, SendCredit, SkewFit};
 use report::{LagSummary, ReplayRow};
 use std::collections::{BTreeMap, HashSet, VecDeque};
@@ -21,12 +22,18 @@ use transport::role::{CsvWriter, RoleContext};
 use transport::{BatchPublisher, Channel, ControlPublisher, ControlSubscriber, F32Sample};
 use transport::{F32SampleMut, GoalPoolPublisher};
 use transport::{F32Subscriber, Transport};
+use wire::delivery::{Admission, Deliveries, EpisodeSequences};
 use wire::layout::{EpisodeLayout, GoalPoolLayout};
 use wire::message::FLAG_SKEW_FIT_GOAL;
 use wire::message::{ControlMessage, MessageKind, ReplayStatus};
 
 /// Batches the learner may hold (sent but not yet consumed); the rest wait here, prefetched.
 const LEARNER_QUEUE: u64 = 2;
+
+/// Checkpoint metadata: the first log segment a checkpoint does not hold, and the highest
+/// episode sequence stored per actor incarnation (`actor:incarnation:sequence;...`).
+const WAL_SEGMENT: &str = "wal_segment";
+const SEQUENCES: &str = "episode_sequences";
 
 /// The run's stored episodes and the generators that sample them.
 struct Store {
@@ -37,6 +44,26 @@ struct Store {
     /// Skew-Fit draws from its own generator, so that batches do not depend on its schedule.
     skew_rng: ChaCha8Rng,
     skew: Option<SkewFit>,
+    /// Per actor incarnation, the highest episode sequence stored: repeats (an actor's
+    /// resends to a restarted server) are dropped.
+    sequences: EpisodeSequences,
+}
+
+/// The write-ahead log and what it acknowledges.
+struct Durability {
+    wal: Option<Wal>,
+    /// Episodes stored and not yet acknowledged (waiting for the log's commit).
+    unacknowledged: Vec<(u64, u64, u64)>,
+    since: Option<Instant>,
+    commit_after: Duration,
+    /// What the replay server holds durably, per actor incarnation.
+    deliveries: Deliveries,
+    /// The segment of the checkpoint being written, and of the newest one written: the
+    /// log is kept from the older one (`replay.prev.safetensors` may be what loads).
+    writing_segment: Option<u64>,
+    newest_segment: u64,
+    repeats: u64,
+    out_of_order: u64,
 }
 
 /// The iceoryx2 ports of the replay server.
@@ -50,6 +77,9 @@ struct Ports {
     weights: F32Subscriber,
     status: ControlPublisher,
     goals: Option<GoalPoolPublisher>,
+    /// This process's acknowledgements of durable episodes ([`Channel::EpisodeAcks`]).
+    durable: ControlPublisher,
+    incarnation: u64,
 }
 
 /// Counts since start, and what one status window collects.
@@ -84,6 +114,7 @@ pub struct ReplayServer {
     /// Batches written ahead, in shared memory, waiting for the learner's credit.
     prefetched: VecDeque<F32SampleMut>,
     credit: SendCredit,
+    durability: Durability,
     rejections: Rejections,
     counters: Counters,
     csv: CsvWriter,
@@ -103,7 +134,16 @@ impl ReplayServer {
         let batch_layout = spec.batch_layout(&config);
         let checkpoints = Checkpoints::new(&ctx.run_path);
         let restored = resume.then(|| checkpoints.newest_intact()).flatten();
-        let store = Store::new(&config, &env, restored.as_ref())?;
+        let mut store = Store::new(&config, &env, restored.as_ref())?;
+        let mut counters = Counters::default();
+        let durability = Durability::open(
+            &config,
+            &ctx.run_path,
+            resume,
+            restored.as_ref(),
+            &mut store,
+            &mut counters,
+        )?;
         let coverage_uniform = {
             let mut r = ChaCha8Rng::seed_from_u64(0);
             let points: Vec<(f32, f32)> = (0..20_000)
@@ -128,6 +168,8 @@ impl ReplayServer {
                 .as_ref()
                 .map(|_| transport.goal_pool_publisher(goal_pool))
                 .transpose()?,
+            durable: transport.control_publisher(Channel::EpisodeAcks)?,
+            incarnation: wire::unix_nanos() ^ ((std::process::id() as u64) << 40),
             transport,
         };
         let csv = CsvWriter::create_for(&ctx.run_path.join("replay.csv"), &ReplayRow::default())?;
@@ -143,8 +185,9 @@ impl ReplayServer {
             pending: VecDeque::new(),
             prefetched: VecDeque::new(),
             credit: SendCredit::new(LEARNER_QUEUE),
+            durability,
             rejections: Rejections::new("message"),
-            counters: Counters::default(),
+            counters,
             csv,
             checkpoints,
             last_status: Instant::now(),
@@ -158,6 +201,7 @@ impl ReplayServer {
         let mut busy = self.ingest()?;
         self.track_learner_version()?;
         busy |= self.insert_pending()?;
+        self.commit_if_due()?;
         busy |= self.prefetch()?;
         busy |= self.hand_over()?;
         busy |= self.skew_fit_work();
@@ -219,41 +263,61 @@ impl ReplayServer {
     /// Stores taken episodes in arrival order as the rate limiter lets inserts through.
     fn insert_pending(&mut self) -> Result<bool> {
         let mut busy = false;
-        let Store {
-            buffer,
-            limiter,
-            skew,
-            skew_rng,
-            ..
-        } = &mut self.store;
-        while !self.pending.is_empty() && limiter.can_insert() {
+        while !self.pending.is_empty() && self.store.limiter.can_insert() {
             let (layout, sample) = self.pending.pop_front().expect("not empty");
-            let header = sample.user_header();
-            let view = layout.split(sample.payload())?;
-            match buffer.insert(layout, &view, header.sender_id, header.incarnation) {
-                Ok(inserted) => {
-                    if let Some(skew) = skew.as_mut() {
-                        skew.on_insert(buffer, &inserted, skew_rng);
-                    }
-                    let c = &mut self.counters;
-                    if header.flags & FLAG_SKEW_FIT_GOAL != 0 {
-                        *c.skew_goal_episodes.entry(header.sender_id).or_insert(0) += 1;
-                    }
-                    limiter.record_insert(layout.len as u64);
-                    c.incarnations
-                        .insert((header.sender_id, header.incarnation));
-                    *c.episodes_by_actor.entry(header.sender_id).or_insert(0) += 1;
-                    c.newest_policy_version = c.newest_policy_version.max(header.model_version);
-                    // Policy lag (Sample Factory's metric): learner updates between the
-                    // weights that collected the episode and the learner's newest.
-                    let lag = c.learner_version.saturating_sub(header.model_version);
-                    c.policy_lags.push(lag as f32);
+            let h = sample.user_header();
+            let origin = EpisodeOrigin {
+                sender_id: h.sender_id,
+                incarnation: h.incarnation,
+                sequence: h.sequence,
+                model_version: h.model_version,
+                flags: h.flags,
+            };
+            busy = true;
+            match self.store.admit(origin) {
+                Admission::New { .. } => {}
+                // An actor's resend of what this server (or its predecessor) already holds.
+                Admission::Duplicate => {
+                    self.durability.repeats += 1;
+                    continue;
                 }
+                // An earlier episode of its incarnation died with a crashed server: the
+                // actor sends its window again, in order, once it sees this server's acks.
+                Admission::OutOfOrder { .. } => {
+                    self.durability.out_of_order += 1;
+                    continue;
+                }
+            }
+            let view = layout.split(sample.payload())?;
+            match self.store.insert(origin, layout, &view, &mut self.counters) {
+                Ok(()) => self.durability.log(origin, layout, sample.payload())?,
                 Err(e) => self.rejections.count("insert", &e),
             }
-            busy = true;
         }
         Ok(busy)
+    }
+
+    /// Group commit: once the oldest unacknowledged episode waited `replay.wal_commit_ms`,
+    /// the log is written through and the episodes acknowledged as durable.
+    fn commit_if_due(&mut self) -> Result<()> {
+        self.commit(false)
+    }
+
+    /// Commits the log (`force`: whatever the waiting episodes' age) and acknowledges.
+    fn commit(&mut self, force: bool) -> Result<()> {
+        if self.durability.commit(force)? {
+            self.publish_durable()?;
+        }
+        Ok(())
+    }
+
+    fn publish_durable(&mut self) -> Result<()> {
+        let episodes = self.durability.deliveries.acks(Instant::now());
+        self.ports.durable.send(&ControlMessage::Durable {
+            server: self.ports.incarnation,
+            episodes,
+        })?;
+        Ok(())
     }
 
     /// Keeps the prefetch queue full of ready batches, written in place in shared memory.
@@ -328,6 +392,7 @@ impl ReplayServer {
 
     /// Exploration goals, status, metrics, dead-node cleanup (once a second).
     fn report(&mut self) -> Result<()> {
+        self.publish_durable()?;
         let goal_entropy = self.publish_goals()?;
         let (s, c) = (&self.store, &mut self.counters);
         let status = ReplayStatus {
@@ -409,23 +474,40 @@ impl ReplayServer {
             && self.last_checkpoint.elapsed().as_secs_f32() >= every
             && self.checkpoints.idle()?
         {
-            self.store.checkpoint(&mut self.checkpoints)?;
+            self.durability.checkpoint_written()?;
+            self.checkpoint()?;
             self.last_checkpoint = Instant::now();
         }
         Ok(())
     }
 
+    /// Starts a checkpoint of the state now: the log moves to a new segment first, which
+    /// the checkpoint names as where a restart replays from.
+    fn checkpoint(&mut self) -> Result<()> {
+        self.commit(true)?;
+        let segment = self.durability.rotate()?;
+        let metadata = [
+            (WAL_SEGMENT, segment.to_string()),
+            (SEQUENCES, encode_sequences(&self.store.sequences)),
+        ];
+        self.store.checkpoint(&mut self.checkpoints, &metadata)
+    }
+
     /// A last checkpoint, written whole before returning, and the run's leftovers removed.
     pub fn finish(mut self) -> Result<()> {
         self.checkpoints.finish()?;
-        self.store.checkpoint(&mut self.checkpoints)?;
+        self.durability.checkpoint_written()?;
+        self.checkpoint()?;
         self.checkpoints.finish()?;
+        self.durability.checkpoint_written()?;
         // Resources of processes that died since the last round would outlive the run.
         let cleaned = self.ports.transport.cleanup_dead_nodes();
         info!(
             inserted = self.store.buffer.inserted_transitions(),
             batches = self.counters.sampled_batches,
             rejected = self.rejections.total(),
+            repeats = self.durability.repeats,
+            out_of_order = self.durability.out_of_order,
             cleaned,
             "replay server stopping"
         );
@@ -507,17 +589,222 @@ impl Store {
                 skew.on_insert(&buffer, &all, &mut skew_rng);
             }
         }
+        let sequences = match restored.and_then(|t| t.metadata.get(SEQUENCES)) {
+            Some(text) => {
+                decode_sequences(text).context("the replay checkpoint's episode sequences")?
+            }
+            None => EpisodeSequences::default(),
+        };
         Ok(Self {
             buffer,
             limiter,
             rng,
             skew_rng,
             skew,
+            sequences,
         })
     }
 
-    fn checkpoint(&self, checkpoints: &mut Checkpoints) -> Result<()> {
-        let generators = [(BATCH_RNG, &self.rng), (SKEW_RNG, &self.skew_rng)];
-        checkpoints.start(&self.buffer, &self.limiter, self.skew.as_ref(), generators)
+    /// In order per actor incarnation (the acknowledgements name the highest sequence held,
+    /// so everything below it must be held too).
+    fn admit(&mut self, o: EpisodeOrigin) -> Admission {
+        self.sequences
+            .admit_next(o.sender_id, o.incarnation, o.sequence)
     }
+
+    /// Stores an admitted episode and counts it.
+    fn insert(
+        &mut self,
+        o: EpisodeOrigin,
+        layout: EpisodeLayout,
+        view: &wire::layout::EpisodeView,
+        c: &mut Counters,
+    ) -> Result<(), replay::InsertError> {
+        let inserted = self
+            .buffer
+            .insert(layout, view, o.sender_id, o.incarnation)?;
+        if let Some(skew) = self.skew.as_mut() {
+            skew.on_insert(&self.buffer, &inserted, &mut self.skew_rng);
+        }
+        if o.flags & FLAG_SKEW_FIT_GOAL != 0 {
+            *c.skew_goal_episodes.entry(o.sender_id).or_insert(0) += 1;
+        }
+        self.limiter.record_insert(layout.len as u64);
+        c.incarnations.insert((o.sender_id, o.incarnation));
+        *c.episodes_by_actor.entry(o.sender_id).or_insert(0) += 1;
+        c.newest_policy_version = c.newest_policy_version.max(o.model_version);
+        // Policy lag (Sample Factory's metric): learner updates between the weights that
+        // collected the episode and the learner's newest.
+        let lag = c.learner_version.saturating_sub(o.model_version);
+        c.policy_lags.push(lag as f32);
+        Ok(())
+    }
+
+    fn checkpoint(&self, checkpoints: &mut Checkpoints, metadata: &[(&str, String)]) -> Result<()> {
+        let generators = [(BATCH_RNG, &self.rng), (SKEW_RNG, &self.skew_rng)];
+        checkpoints.start(
+            &self.buffer,
+            &self.limiter,
+            self.skew.as_ref(),
+            generators,
+            metadata,
+        )
+    }
+}
+
+impl Durability {
+    /// Opens the run's log. Resuming, it replays the episodes logged after the restored
+    /// checkpoint into `store` (repeats dropped, a torn last record dropped); starting
+    /// afresh, an old log is removed.
+    fn open(
+        config: &ExperimentConfig,
+        run_path: &std::path::Path,
+        resume: bool,
+        restored: Option<&nets::Tensors>,
+        store: &mut Store,
+        counters: &mut Counters,
+    ) -> Result<Self> {
+        let rc = &config.replay;
+        let mut d = Self {
+            wal: None,
+            unacknowledged: Vec::new(),
+            since: None,
+            commit_after: Duration::from_secs_f32(rc.wal_commit_ms * 1e-3),
+            deliveries: Deliveries::new(Duration::from_secs(600)),
+            writing_segment: None,
+            newest_segment: 0,
+            repeats: 0,
+            out_of_order: 0,
+        };
+        let dir = run_path.join("replay-wal");
+        if !rc.wal {
+            return Ok(d);
+        }
+        if !resume && dir.exists() {
+            std::fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
+        }
+        let from = restored
+            .and_then(|t| t.metadata.get(WAL_SEGMENT))
+            .map(|v| v.parse::<u64>())
+            .transpose()
+            .context("the replay checkpoint's wal_segment")?
+            .unwrap_or(0);
+        let (wal, records, recovery) = Wal::open(&dir, from, rc.wal_fsync)?;
+        let mut replayed = 0;
+        for r in &records {
+            if store.admit(r.origin) != (Admission::New { missing: 0 }) {
+                d.repeats += 1;
+                continue;
+            }
+            let view = r.layout.split(&r.payload)?;
+            match store.insert(r.origin, r.layout, &view, counters) {
+                Ok(()) => {
+                    let o = r.origin;
+                    d.deliveries
+                        .record((o.sender_id, o.incarnation, o.sequence), Instant::now());
+                    replayed += 1;
+                }
+                Err(e) => warn!("a logged episode does not fit the buffer: {e}"),
+            }
+        }
+        if resume {
+            info!(
+                from_segment = from,
+                segments = recovery.segments,
+                replayed,
+                repeats = d.repeats,
+                dropped_bytes = recovery.dropped_bytes,
+                "replayed the replay log after the checkpoint"
+            );
+        }
+        if recovery.dropped_bytes > 0 {
+            warn!(
+                bytes = recovery.dropped_bytes,
+                "dropped a torn or corrupt end of the replay log"
+            );
+        }
+        d.newest_segment = from;
+        d.wal = Some(wal);
+        Ok(d)
+    }
+
+    /// Appends a stored episode; it is acknowledged after the next commit.
+    fn log(&mut self, o: EpisodeOrigin, layout: EpisodeLayout, payload: &[f32]) -> Result<()> {
+        if let Some(wal) = self.wal.as_mut() {
+            wal.append(o, layout, payload)?;
+        }
+        self.unacknowledged
+            .push((o.sender_id, o.incarnation, o.sequence));
+        self.since.get_or_insert_with(Instant::now);
+        Ok(())
+    }
+
+    /// Commits once the oldest waiting episode waited `commit_after` (at once with
+    /// `force`); returns whether episodes became durable.
+    fn commit(&mut self, force: bool) -> Result<bool> {
+        let Some(since) = self.since else {
+            return Ok(false);
+        };
+        if !force && since.elapsed() < self.commit_after {
+            return Ok(false);
+        }
+        if let Some(wal) = self.wal.as_mut() {
+            wal.commit()?;
+        }
+        let now = Instant::now();
+        for id in self.unacknowledged.drain(..) {
+            self.deliveries.record(id, now);
+        }
+        self.since = None;
+        Ok(true)
+    }
+
+    /// A new segment for a checkpoint about to be taken; returns its number.
+    fn rotate(&mut self) -> Result<u64> {
+        let segment = match self.wal.as_mut() {
+            Some(wal) => wal.rotate()?,
+            None => 0,
+        };
+        self.writing_segment = Some(segment);
+        Ok(segment)
+    }
+
+    /// After a checkpoint write finished: the log before the previous checkpoint's segment
+    /// is no longer needed (both checkpoints hold it).
+    fn checkpoint_written(&mut self) -> Result<()> {
+        let Some(segment) = self.writing_segment.take() else {
+            return Ok(());
+        };
+        if let Some(wal) = self.wal.as_ref() {
+            wal.remove_before(self.newest_segment)?;
+        }
+        self.newest_segment = segment;
+        Ok(())
+    }
+}
+
+fn encode_sequences(s: &EpisodeSequences) -> String {
+    let mut entries: Vec<_> = s.entries().collect();
+    entries.sort_unstable();
+    entries
+        .iter()
+        .map(|(a, i, q)| format!("{a}:{i}:{q}"))
+        .collect::<Vec<_>>()
+        .join(";")
+}
+
+fn decode_sequences(text: &str) -> Result<EpisodeSequences> {
+    let mut entries = Vec::new();
+    for item in text.split(';').filter(|t| !t.is_empty()) {
+        let parts: Vec<&str> = item.split(':').collect();
+        let [a, i, q] = parts.as_slice() else {
+            anyhow::bail!("`{item}` is not actor:incarnation:sequence");
+        };
+        let num = |v: &str| {
+            v.parse::<u64>()
+                .with_context(|| format!("`{item}`: `{v}` is not a number"))
+        };
+        entries.push((num(a)?, num(i)?, num(q)?));
+    }
+    Ok(EpisodeSequences::from_entries(entries))
 }

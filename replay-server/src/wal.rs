@@ -1,0 +1,277 @@
+//! The replay server's write-ahead log: every stored episode is appended to a segment file
+//! before the server acknowledges it as durable; a checkpoint starts a new segment and the
+//! segments its predecessor covers are removed; a restarted server loads its checkpoint and
+//! replays the segments from the one the checkpoint names.
+//!
+//! A record is `magic u32 | payload bytes u32 | crc32 of the payload u32 | payload`, all
+//! little-endian; the payload is the episode's sender, incarnation, sequence, weight
+//! version, flags and shape (4 u64, 5 u32) followed by its `f32` data. Reading stops at the
+//! first record that is short, has another magic, or fails its checksum (a write torn by a
+//! crash): that record and anything after it in its segment are dropped, never half-loaded.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use wire::layout::EpisodeLayout;
+
+const MAGIC: u32 = 0x4c41_5747; // "GWAL"
+const HEADER: usize = 12;
+const META: usize = 4 * 8 + 5 * 4;
+/// Larger records are not believed (a corrupt length field).
+const MAX_RECORD: usize = 256 << 20;
+
+#[derive(Debug, thiserror::Error)]
+pub enum WalError {
+    #[error("replay log {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+/// Who sent an episode and with what, as its message header said.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EpisodeOrigin {
+    pub sender_id: u64,
+    pub incarnation: u64,
+    pub sequence: u64,
+    pub model_version: u64,
+    pub flags: u32,
+}
+
+/// One logged episode, as read back.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WalRecord {
+    pub origin: EpisodeOrigin,
+    pub layout: EpisodeLayout,
+    pub payload: Vec<f32>,
+}
+
+/// What reading the log found.
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
+pub struct Recovery {
+    pub segments: usize,
+    pub records: usize,
+    /// Bytes dropped at the end of segments (torn or corrupt records).
+    pub dropped_bytes: usize,
+}
+
+pub struct Wal {
+    dir: PathBuf,
+    segment: u64,
+    file: BufWriter<File>,
+    /// Records appended since the last commit.
+    uncommitted: usize,
+    fsync: bool,
+}
+
+fn segment_path(dir: &Path, n: u64) -> PathBuf {
+    dir.join(format!("{n:010}.wal"))
+}
+
+/// The segment numbers in `dir`, ascending.
+fn segments(dir: &Path) -> std::io::Result<Vec<u64>> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir(dir)? {
+        let name = entry?.file_name();
+        let name = name.to_string_lossy();
+        if let Some(n) = name.strip_suffix(".wal").and_then(|n| n.parse().ok()) {
+            found.push(n);
+        }
+    }
+    found.sort_unstable();
+    Ok(found)
+}
+
+impl Wal {
+    /// Opens the log in `dir` (created if missing): reads every record of the segments
+    /// numbered `from` and above, oldest first, and starts a new segment after the newest
+    /// for appends. With `fsync`, each commit waits for the disk.
+    pub fn open(
+        dir: &Path,
+        from: u64,
+        fsync: bool,
+    ) -> Result<(Self, Vec<WalRecord>, Recovery), WalError> {
+        let io = |source| WalError::Io {
+            path: dir.to_path_buf(),
+            source,
+        };
+        std::fs::create_dir_all(dir).map_err(io)?;
+        let mut records = Vec::new();
+        let mut recovery = Recovery::default();
+        let existing = segments(dir).map_err(io)?;
+        for &n in existing.iter().filter(|&&n| n >= from) {
+            let path = segment_path(dir, n);
+            let bytes = std::fs::read(&path).map_err(|source| WalError::Io { path, source })?;
+            let (read, used) = decode_all(&bytes);
+            recovery.segments += 1;
+            recovery.records += read.len();
+            recovery.dropped_bytes += bytes.len() - used;
+            records.extend(read);
+        }
+        let segment = existing.last().map_or(from, |&n| (n + 1).max(from));
+        let wal = Self {
+            file: Self::create(dir, segment)?,
+            dir: dir.to_path_buf(),
+            segment,
+            uncommitted: 0,
+            fsync,
+        };
+        Ok((wal, records, recovery))
+    }
+
+    fn create(dir: &Path, n: u64) -> Result<BufWriter<File>, WalError> {
+        let path = segment_path(dir, n);
+        let file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(|source| WalError::Io { path, source })?;
+        Ok(BufWriter::with_capacity(1 << 20, file))
+    }
+
+    /// The segment appends go to.
+    pub fn segment(&self) -> u64 {
+        self.segment
+    }
+
+    /// Records appended and not yet committed.
+    pub fn uncommitted(&self) -> usize {
+        self.uncommitted
+    }
+
+    /// Appends one episode (buffered: durable after the next [`Self::commit`]).
+    pub fn append(
+        &mut self,
+        origin: EpisodeOrigin,
+        layout: EpisodeLayout,
+        payload: &[f32],
+    ) -> Result<(), WalError> {
+        let bytes = encode(origin, layout, payload);
+        self.file.write_all(&bytes).map_err(|e| self.err(e))?;
+        self.uncommitted += 1;
+        Ok(())
+    }
+
+    /// Writes what was appended through to the file (and to the disk with `fsync`); returns
+    /// how many records became durable.
+    pub fn commit(&mut self) -> Result<usize, WalError> {
+        if self.uncommitted == 0 {
+            return Ok(0);
+        }
+        self.file.flush().map_err(|e| self.err(e))?;
+        if self.fsync {
+            self.file.get_ref().sync_data().map_err(|e| self.err(e))?;
+        }
+        Ok(std::mem::take(&mut self.uncommitted))
+    }
+
+    /// Commits and starts the next segment; returns its number: a checkpoint of the state
+    /// now holds everything in the segments before it.
+    pub fn rotate(&mut self) -> Result<u64, WalError> {
+        self.commit()?;
+        self.segment += 1;
+        self.file = Self::create(&self.dir, self.segment)?;
+        Ok(self.segment)
+    }
+
+    /// Removes the segments numbered below `segment` (a checkpoint covers them).
+    pub fn remove_before(&self, segment: u64) -> Result<usize, WalError> {
+        let io = |source| WalError::Io {
+            path: self.dir.clone(),
+            source,
+        };
+        let mut removed = 0;
+        for n in segments(&self.dir).map_err(io)? {
+            if n < segment {
+                std::fs::remove_file(segment_path(&self.dir, n)).map_err(io)?;
+                removed += 1;
+            }
+        }
+        Ok(removed)
+    }
+
+    fn err(&self, source: std::io::Error) -> WalError {
+        WalError::Io {
+            path: segment_path(&self.dir, self.segment),
+            source,
+        }
+    }
+}
+
+fn encode(o: EpisodeOrigin, l: EpisodeLayout, payload: &[f32]) -> Vec<u8> {
+    let mut body = Vec::with_capacity(META + 4 * payload.len());
+    for v in [o.sender_id, o.incarnation, o.sequence, o.model_version] {
+        body.extend_from_slice(&v.to_le_bytes());
+    }
+    for v in [o.flags, l.len, l.obs_dim, l.goal_dim, l.act_dim] {
+        body.extend_from_slice(&v.to_le_bytes());
+    }
+    for v in payload {
+        body.extend_from_slice(&v.to_le_bytes());
+    }
+    let mut out = Vec::with_capacity(HEADER + body.len());
+    out.extend_from_slice(&MAGIC.to_le_bytes());
+    out.extend_from_slice(&(body.len() as u32).to_le_bytes());
+    out.extend_from_slice(&crc32fast::hash(&body).to_le_bytes());
+    out.extend_from_slice(&body);
+    out
+}
+
+/// The intact records at the start of `bytes`, and how many bytes they span.
+fn decode_all(bytes: &[u8]) -> (Vec<WalRecord>, usize) {
+    let (mut records, mut at) = (Vec::new(), 0);
+    while let Some((record, len)) = decode(&bytes[at..]) {
+        records.push(record);
+        at += len;
+    }
+    (records, at)
+}
+
+fn decode(bytes: &[u8]) -> Option<(WalRecord, usize)> {
+    let u32_at = |b: &[u8], i: usize| u32::from_le_bytes(b[i..i + 4].try_into().unwrap());
+    let u64_at = |b: &[u8], i: usize| u64::from_le_bytes(b[i..i + 8].try_into().unwrap());
+    if bytes.len() < HEADER || u32_at(bytes, 0) != MAGIC {
+        return None;
+    }
+    let len = u32_at(bytes, 4) as usize;
+    if !(META..=MAX_RECORD).contains(&len) || bytes.len() < HEADER + len {
+        return None;
+    }
+    let body = &bytes[HEADER..HEADER + len];
+    if crc32fast::hash(body) != u32_at(bytes, 8) {
+        return None;
+    }
+    let origin = EpisodeOrigin {
+        sender_id: u64_at(body, 0),
+        incarnation: u64_at(body, 8),
+        sequence: u64_at(body, 16),
+        model_version: u64_at(body, 24),
+        flags: u32_at(body, 32),
+    };
+    let layout = EpisodeLayout {
+        len: u32_at(body, 36),
+        obs_dim: u32_at(body, 40),
+        goal_dim: u32_at(body, 44),
+        act_dim: u32_at(body, 48),
+    };
+    let data = &body[META..];
+    if !data.len().is_multiple_of(4) || data.len() / 4 != layout.payload_len() {
+        return None;
+    }
+    let payload = data
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    Some((
+        WalRecord {
+            origin,
+            layout,
+            payload,
+        },
+        HEADER + len,
+    ))
+}
+
+#[cfg(test)]
+mod tests;
