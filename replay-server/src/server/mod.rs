@@ -3,15 +3,17 @@
 //! any work (an idle round sleeps briefly).
 
 mod checkpoints;
+mod durability;
 mod report;
 
 use anyhow::{Context, Result};
 use checkpoints::{Checkpoints, BATCH_RNG, SKEW_RNG};
 use config::ExperimentConfig;
+use durability::{decode_sequences, encode_sequences, Durability};
 use iceoryx2::port::ReceiveError;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use replay::wal::{EpisodeOrigin, Wal};
+use replay::wal::EpisodeOrigin;
 use replay::{EpisodeBuffer, RateLimiter, SendCredit, SkewFit};
 use report::{LagSummary, ReplayRow};
 use std::collections::{BTreeMap, HashSet, VecDeque};
@@ -22,7 +24,7 @@ use transport::role::{CsvWriter, RoleContext};
 use transport::{BatchPublisher, Channel, ControlPublisher, ControlSubscriber, F32Sample};
 use transport::{F32SampleMut, GoalPoolPublisher};
 use transport::{F32Subscriber, Transport};
-use wire::delivery::{Admission, Deliveries, EpisodeSequences};
+use wire::delivery::{Admission, EpisodeSequences};
 use wire::layout::{EpisodeLayout, GoalPoolLayout};
 use wire::message::FLAG_SKEW_FIT_GOAL;
 use wire::message::{ControlMessage, MessageKind, ReplayStatus};
@@ -47,23 +49,6 @@ struct Store {
     /// Per actor incarnation, the highest episode sequence stored: repeats (an actor's
     /// resends to a restarted server) are dropped.
     sequences: EpisodeSequences,
-}
-
-/// The write-ahead log and what it acknowledges.
-struct Durability {
-    wal: Option<Wal>,
-    /// Episodes stored and not yet acknowledged (waiting for the log's commit).
-    unacknowledged: Vec<(u64, u64, u64)>,
-    since: Option<Instant>,
-    commit_after: Duration,
-    /// What the replay server holds durably, per actor incarnation.
-    deliveries: Deliveries,
-    /// The segment of the checkpoint being written, and of the newest one written: the
-    /// log is kept from the older one (`replay.prev.safetensors` may be what loads).
-    writing_segment: Option<u64>,
-    newest_segment: u64,
-    repeats: u64,
-    out_of_order: u64,
 }
 
 /// The iceoryx2 ports of the replay server.
@@ -650,161 +635,4 @@ impl Store {
             metadata,
         )
     }
-}
-
-impl Durability {
-    /// Opens the run's log. Resuming, it replays the episodes logged after the restored
-    /// checkpoint into `store` (repeats dropped, a torn last record dropped); starting
-    /// afresh, an old log is removed.
-    fn open(
-        config: &ExperimentConfig,
-        run_path: &std::path::Path,
-        resume: bool,
-        restored: Option<&nets::Tensors>,
-        store: &mut Store,
-        counters: &mut Counters,
-    ) -> Result<Self> {
-        let rc = &config.replay;
-        let mut d = Self {
-            wal: None,
-            unacknowledged: Vec::new(),
-            since: None,
-            commit_after: Duration::from_secs_f32(rc.wal_commit_ms * 1e-3),
-            deliveries: Deliveries::new(Duration::from_secs(600)),
-            writing_segment: None,
-            newest_segment: 0,
-            repeats: 0,
-            out_of_order: 0,
-        };
-        let dir = run_path.join("replay-wal");
-        if !rc.wal {
-            return Ok(d);
-        }
-        if !resume && dir.exists() {
-            std::fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
-        }
-        let from = restored
-            .and_then(|t| t.metadata.get(WAL_SEGMENT))
-            .map(|v| v.parse::<u64>())
-            .transpose()
-            .context("the replay checkpoint's wal_segment")?
-            .unwrap_or(0);
-        let (wal, records, recovery) = Wal::open(&dir, from, rc.wal_fsync)?;
-        let mut replayed = 0;
-        for r in &records {
-            if store.admit(r.origin) != (Admission::New { missing: 0 }) {
-                d.repeats += 1;
-                continue;
-            }
-            let view = r.layout.split(&r.payload)?;
-            match store.insert(r.origin, r.layout, &view, counters) {
-                Ok(()) => {
-                    let o = r.origin;
-                    d.deliveries
-                        .record((o.sender_id, o.incarnation, o.sequence), Instant::now());
-                    replayed += 1;
-                }
-                Err(e) => warn!("a logged episode does not fit the buffer: {e}"),
-            }
-        }
-        if resume {
-            info!(
-                from_segment = from,
-                segments = recovery.segments,
-                replayed,
-                repeats = d.repeats,
-                dropped_bytes = recovery.dropped_bytes,
-                "replayed the replay log after the checkpoint"
-            );
-        }
-        if recovery.dropped_bytes > 0 {
-            warn!(
-                bytes = recovery.dropped_bytes,
-                "dropped a torn or corrupt end of the replay log"
-            );
-        }
-        d.newest_segment = from;
-        d.wal = Some(wal);
-        Ok(d)
-    }
-
-    /// Appends a stored episode; it is acknowledged after the next commit.
-    fn log(&mut self, o: EpisodeOrigin, layout: EpisodeLayout, payload: &[f32]) -> Result<()> {
-        if let Some(wal) = self.wal.as_mut() {
-            wal.append(o, layout, payload)?;
-        }
-        self.unacknowledged
-            .push((o.sender_id, o.incarnation, o.sequence));
-        self.since.get_or_insert_with(Instant::now);
-        Ok(())
-    }
-
-    /// Commits once the oldest waiting episode waited `commit_after` (at once with
-    /// `force`); returns whether episodes became durable.
-    fn commit(&mut self, force: bool) -> Result<bool> {
-        let Some(since) = self.since else {
-            return Ok(false);
-        };
-        if !force && since.elapsed() < self.commit_after {
-            return Ok(false);
-        }
-        if let Some(wal) = self.wal.as_mut() {
-            wal.commit()?;
-        }
-        let now = Instant::now();
-        for id in self.unacknowledged.drain(..) {
-            self.deliveries.record(id, now);
-        }
-        self.since = None;
-        Ok(true)
-    }
-
-    /// A new segment for a checkpoint about to be taken; returns its number.
-    fn rotate(&mut self) -> Result<u64> {
-        let segment = match self.wal.as_mut() {
-            Some(wal) => wal.rotate()?,
-            None => 0,
-        };
-        self.writing_segment = Some(segment);
-        Ok(segment)
-    }
-
-    /// After a checkpoint write finished: the log before the previous checkpoint's segment
-    /// is no longer needed (both checkpoints hold it).
-    fn checkpoint_written(&mut self) -> Result<()> {
-        let Some(segment) = self.writing_segment.take() else {
-            return Ok(());
-        };
-        if let Some(wal) = self.wal.as_ref() {
-            wal.remove_before(self.newest_segment)?;
-        }
-        self.newest_segment = segment;
-        Ok(())
-    }
-}
-
-fn encode_sequences(s: &EpisodeSequences) -> String {
-    let mut entries: Vec<_> = s.entries().collect();
-    entries.sort_unstable();
-    entries
-        .iter()
-        .map(|(a, i, q)| format!("{a}:{i}:{q}"))
-        .collect::<Vec<_>>()
-        .join(";")
-}
-
-fn decode_sequences(text: &str) -> Result<EpisodeSequences> {
-    let mut entries = Vec::new();
-    for item in text.split(';').filter(|t| !t.is_empty()) {
-        let parts: Vec<&str> = item.split(':').collect();
-        let [a, i, q] = parts.as_slice() else {
-            anyhow::bail!("`{item}` is not actor:incarnation:sequence");
-        };
-        let num = |v: &str| {
-            v.parse::<u64>()
-                .with_context(|| format!("`{item}`: `{v}` is not a number"))
-        };
-        entries.push((num(a)?, num(i)?, num(q)?));
-    }
-    Ok(EpisodeSequences::from_entries(entries))
 }
