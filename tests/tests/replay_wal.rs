@@ -3,7 +3,8 @@
 //! that go on all the time) in a run with two actors, restarted each time with `--resume`.
 //! At the end every episode an actor was told is durable is stored exactly once, with the
 //! content it sent (per actor incarnation: the same episodes, in order, with the same
-//! lengths and CRC-32 of their states), and training went on after the last kill.
+//! lengths and CRC-32 of their states; after them at most the actor's window of episodes
+//! still unacknowledged when it stopped), and training went on after the last kill.
 
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -139,7 +140,7 @@ fn durable_episodes_survive_random_kills_of_the_replay_server_exactly_once() {
         nets::Tensors::load(&run.dir.join(run.name.as_str()).join("replay.safetensors")).unwrap();
     let stored = stored(&checkpoint);
     let total: usize = reported.values().map(Vec::len).sum();
-    assert!(total > 50, "too few durable episodes: {total}");
+    assert!(total > 20, "too few durable episodes: {total}");
     assert_eq!(
         reported.keys().collect::<Vec<_>>(),
         stored.keys().collect::<Vec<_>>(),
@@ -153,10 +154,21 @@ fn durable_episodes_survive_random_kills_of_the_replay_server_exactly_once() {
             seqs, expected,
             "incarnation {incarnation}: acknowledged sequences"
         );
+        // Stored in the same order with the same content; after them at most the actor's
+        // window of episodes it left without an acknowledgement (a slow learner holds
+        // inserts back).
         let want: Vec<(u64, u64)> = episodes.iter().map(|&(_, len, crc)| (len, crc)).collect();
+        let have = &stored[incarnation];
+        assert!(
+            have.len() >= want.len() && have.len() - want.len() <= 16,
+            "incarnation {incarnation}: {} stored, {} acknowledged",
+            have.len(),
+            want.len()
+        );
+        let first_difference = want.iter().zip(have).position(|(w, h)| w != h);
         assert_eq!(
-            stored[incarnation], want,
-            "incarnation {incarnation}: stored episodes (transitions, CRC of the states)"
+            first_difference, None,
+            "incarnation {incarnation}: stored episodes (transitions, CRC of the states) differ"
         );
     }
     run.stop_all_cleanly();

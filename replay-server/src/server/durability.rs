@@ -92,6 +92,12 @@ impl Durability {
                 "replayed the replay log after the checkpoint"
             );
         }
+        // Everything the checkpoint and the log hold is durable: acknowledge it all (an
+        // actor's resend of it is dropped as a repeat, and must not wait forever).
+        let now = Instant::now();
+        for id in store.sequences.entries() {
+            d.deliveries.record(id, now);
+        }
         if recovery.dropped_bytes > 0 {
             warn!(
                 bytes = recovery.dropped_bytes,
