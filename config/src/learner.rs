@@ -91,9 +91,10 @@ impl<'de> Deserialize<'de> for Threads {
 }
 
 /// Cores one training actor uses at a run's pace (the learner's update rate sets it).
-/// Measured (CPU time from /proc over 30 s of a default cluster with 2 learner threads,
-/// Intel Xeon, 2 cores): point maze 0.010 at 279 env steps/s, push-and-reach 0.018 at 221,
-/// ant maze 0.098 at 360; each rounded up with room for a faster learner.
+/// Measured with `bench/role_cores.sh CONFIG 2 30` (CPU time from /proc over 30 s of a
+/// cluster with 2 learner threads, Intel Xeon, 2 cores): point maze 0.010 at 279 env
+/// steps/s, push-and-reach 0.018 at 221, ant maze 0.098 at 360; each rounded up with room
+/// for a faster learner.
 pub fn actor_cores(kind: EnvKind) -> f32 {
     match kind {
         EnvKind::PointMaze => 0.02,
