@@ -50,6 +50,14 @@ pub(crate) fn invalid(field: &'static str, reason: impl Into<String>) -> ConfigE
     }
 }
 
+/// The first of `fields` that is not a finite positive number, as an error naming it.
+pub(crate) fn all_positive(fields: &[(&'static str, f32)]) -> Result<(), ConfigError> {
+    match fields.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+        Some(&(field, _)) => Err(invalid(field, "must be a positive number")),
+        None => Ok(()),
+    }
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct ExperimentConfig {

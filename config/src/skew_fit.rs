@@ -1,6 +1,6 @@
 //! `[skew_fit]`: Skew-Fit's learned goal distribution in the replay server.
 
-use crate::{invalid, ConfigError};
+use crate::{all_positive, invalid, ConfigError};
 use serde::{Deserialize, Serialize};
 
 /// How Skew-Fit estimates log q(x) from its N importance weights.
@@ -104,14 +104,10 @@ impl SkewFitConfig {
         if !(self.beta.is_finite() && self.beta >= 0.0) {
             return Err(invalid("skew_fit.beta", "must be a non-negative number"));
         }
-        for (field, v) in [
+        all_positive(&[
             ("skew_fit.decoder_std", self.decoder_std),
             ("skew_fit.lr", self.lr),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(invalid(field, "must be a positive number"));
-            }
-        }
+        ])?;
         if !(self.min_posterior_var.is_finite()
             && self.min_posterior_var > 0.0
             && self.min_posterior_var <= 1.0)

@@ -2,7 +2,7 @@
 //! §4.2, Figure 5).
 
 use super::BatchSpec;
-use crate::{invalid, ConfigError};
+use crate::{all_positive, invalid, ConfigError};
 use serde::{Deserialize, Serialize};
 
 /// The baseline of the high-level policy's advantage.
@@ -106,7 +106,7 @@ impl RisConfig {
         if !(r.tau > 0.0 && r.tau <= 1.0) {
             return Err(invalid("ris.tau", "must lie in (0, 1]"));
         }
-        for (field, v) in [
+        all_positive(&[
             ("ris.alpha", r.alpha),
             ("ris.lambda", r.lambda),
             ("ris.critic_lr", r.critic_lr),
@@ -114,11 +114,7 @@ impl RisConfig {
             ("ris.high_lr", r.high_lr),
             ("ris.prior_eps", r.prior_eps),
             ("ris.oracle_scale", r.oracle_scale),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(invalid(field, "must be a positive number"));
-            }
-        }
+        ])?;
         if r.n_subgoals == 0 || r.n_subgoals > 256 {
             return Err(invalid("ris.n_subgoals", "must lie in 1..=256"));
         }

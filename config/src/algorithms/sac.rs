@@ -1,7 +1,7 @@
 //! `[sac]`: soft actor-critic with automatic entropy tuning (the SAC + HER baseline).
 
 use super::BatchSpec;
-use crate::{invalid, ConfigError};
+use crate::{all_positive, invalid, ConfigError};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -48,16 +48,12 @@ impl SacConfig {
         if !(s.tau > 0.0 && s.tau <= 1.0) {
             return Err(invalid("sac.tau", "must lie in (0, 1]"));
         }
-        for (field, lr) in [
+        all_positive(&[
             ("sac.critic_lr", s.critic_lr),
             ("sac.actor_lr", s.actor_lr),
             ("sac.alpha_lr", s.alpha_lr),
             ("sac.initial_alpha", s.initial_alpha),
-        ] {
-            if !(lr.is_finite() && lr > 0.0) {
-                return Err(invalid(field, "must be a positive number"));
-            }
-        }
+        ])?;
         if let Some(t) = s.target_entropy {
             if !t.is_finite() {
                 return Err(invalid("sac.target_entropy", "must be finite"));

@@ -3,7 +3,7 @@
 //! (thesis §4.1) and LEAP.
 
 use super::{ActorPolicy, BatchSpec};
-use crate::{invalid, ConfigError};
+use crate::{all_positive, invalid, ConfigError};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -63,14 +63,10 @@ impl Td3Config {
         if !(self.tau > 0.0 && self.tau <= 1.0) {
             return Err(invalid("td3.tau", "must lie in (0, 1]"));
         }
-        for (field, lr) in [
+        all_positive(&[
             ("td3.critic_lr", self.critic_lr),
             ("td3.actor_lr", self.actor_lr),
-        ] {
-            if !(lr.is_finite() && lr > 0.0) {
-                return Err(invalid(field, "must be a positive number"));
-            }
-        }
+        ])?;
         for (field, v) in [
             ("td3.policy_noise", self.policy_noise),
             ("td3.noise_clip", self.noise_clip),

@@ -44,6 +44,17 @@ impl Ris {
         );
     }
 
+    /// `high_grads` = the gradient of L_H in pi_H's parameters, from `buf.d_high_out`.
+    fn high_backward(&mut self, buf: &mut Buffers) {
+        self.high_grads.fill(0.0);
+        self.high.backward(
+            &mut buf.high_ws,
+            &buf.d_high_out,
+            Some(&mut self.high_grads),
+            false,
+        );
+    }
+
     /// One step of pi_H by the configured rule. Returns its loss.
     pub(super) fn high_level_step(&mut self, batch: &BatchView, buf: &mut Buffers) -> f32 {
         match self.config.high_level {
@@ -117,13 +128,7 @@ impl Ris {
         }
         buf.laplace
             .log_prob_backward(&buf.candidates, &buf.log_p_coeff, &mut buf.d_high_out);
-        self.high_grads.fill(0.0);
-        self.high.backward(
-            &mut buf.high_ws,
-            &buf.d_high_out,
-            Some(&mut self.high_grads),
-            false,
-        );
+        self.high_backward(buf);
         self.high_opt.step(&mut self.high.params, &self.high_grads);
         loss
     }
@@ -215,13 +220,7 @@ impl Ris {
         }
         buf.laplace
             .sample_backward(&buf.candidates, &db.d_subgoal, &mut buf.d_high_out);
-        self.high_grads.fill(0.0);
-        self.high.backward(
-            &mut buf.high_ws,
-            &buf.d_high_out,
-            Some(&mut self.high_grads),
-            false,
-        );
+        self.high_backward(buf);
         loss
     }
 }
