@@ -18,7 +18,7 @@ fn steps_per_s(
         while t.elapsed().as_secs_f64() < 0.5 {
             let task = env.sample_task(rng);
             let mut r = EnvRng::seed_from_u64(rng.random());
-            steps += run_episode(env, &task, |o, g, a| choose(o, g, a, &mut r))
+            steps += run_episode(env, &task, |_, o, g, a| choose(o, g, a, &mut r))
                 .unwrap()
                 .actions
                 .len()
@@ -39,7 +39,7 @@ fn main() {
         a.iter_mut().for_each(|v| *v = r.random_range(-1.0..=1.0))
     });
     let sampled = steps_per_s(env.as_mut(), &mut rng, |o, g, a, r| {
-        policy.act(o, g, false, r, a)
+        policy.act(o, g, 0, false, r, a)
     });
     println!("point U-maze actor, 1 thread: {random:.0} steps/s with random actions, {sampled:.0} steps/s with the [256,256] policy (sampled), median of 5 x 0.5 s");
 }

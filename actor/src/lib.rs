@@ -1,7 +1,7 @@
 //! The actor's rollout logic, independent of any transport (the binary ships its episodes).
 
 use anyhow::{Context, Result};
-use config::{ActorPolicy, ActorStart, ExperimentConfig};
+use config::{ActionHead, ActorPolicy, ActorStart, ExperimentConfig};
 use envs::{EnvRng, EnvSpec, GoalEnv, Task};
 use nets::{Policy, PolicyHead};
 use rand::{Rng, SeedableRng};
@@ -10,14 +10,20 @@ use wire::layout::{EpisodeLayout, EpisodeView};
 /// The policy the configured method's actors run, with fresh parameters (the learner's
 /// weights replace them).
 pub fn new_policy(config: &ExperimentConfig, spec: &EnvSpec, rng: &mut EnvRng) -> Policy {
-    let head = match config.actor_policy() {
-        ActorPolicy::TanhGaussian => PolicyHead::TanhGaussian,
-        ActorPolicy::Deterministic { exploration_noise } => PolicyHead::Deterministic {
+    let ActorPolicy { head, max_horizon } = config.actor_policy();
+    let head = match head {
+        ActionHead::TanhGaussian => PolicyHead::TanhGaussian,
+        ActionHead::Deterministic { exploration_noise } => PolicyHead::Deterministic {
             noise_std: exploration_noise,
         },
     };
-    let (o, g, a) = (spec.obs_dim, spec.goal_dim, spec.act_dim);
-    Policy::with_head(o, g, a, &config.algorithm.hidden, head, rng)
+    let (o, g, a, hidden) = (
+        spec.obs_dim,
+        spec.goal_dim,
+        spec.act_dim,
+        &config.algorithm.hidden,
+    );
+    Policy::with_horizon(o, g, a, hidden, head, max_horizon, rng)
 }
 
 /// One episode's data, laid out as the episode payload.
@@ -82,7 +88,7 @@ pub fn run_training_episode(
 ) -> Result<Episode> {
     let mut noise = EnvRng::seed_from_u64(rng.random());
     match behaviour {
-        Behaviour::Random => run_episode(env, task, |_, _, action| {
+        Behaviour::Random => run_episode(env, task, |_, _, _, action| {
             for a in action.iter_mut() {
                 *a = noise.random_range(-1.0..=1.0);
             }
@@ -90,18 +96,18 @@ pub fn run_training_episode(
         Behaviour::Policy {
             policy,
             deterministic,
-        } => run_episode(env, task, |obs, goal, action| {
-            policy.act(obs, goal, deterministic, &mut noise, action)
+        } => run_episode(env, task, |step, obs, goal, action| {
+            policy.act(obs, goal, step, deterministic, &mut noise, action)
         }),
     }
 }
 
-/// Runs one episode of `task`, choosing actions with `choose(obs, goal, action)`; it ends
-/// at success or after the environment's horizon.
+/// Runs one episode of `task`, choosing actions with `choose(step, obs, goal, action)`; it
+/// ends at success or after the environment's horizon.
 pub fn run_episode(
     env: &mut dyn GoalEnv,
     task: &Task,
-    mut choose: impl FnMut(&[f32], &[f32], &mut [f32]),
+    mut choose: impl FnMut(usize, &[f32], &[f32], &mut [f32]),
 ) -> Result<Episode> {
     env.reset(task).context("resetting the environment")?;
     let spec = env.spec();
@@ -114,8 +120,8 @@ pub fn run_episode(
         final_distance: 0.0,
     };
     let mut action = vec![0.0; spec.act_dim];
-    for _ in 0..spec.max_episode_steps {
-        choose(env.observation(), env.desired_goal(), &mut action);
+    for step in 0..spec.max_episode_steps {
+        choose(step, env.observation(), env.desired_goal(), &mut action);
         env.step(&action);
         ep.actions.extend_from_slice(&action);
         ep.observations.extend_from_slice(env.observation());

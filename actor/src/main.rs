@@ -516,8 +516,8 @@ fn evaluate(
             let policy = &mut local.policy;
             // The deterministic policy draws no noise; the generator is only a formality.
             let mut unused = EnvRng::seed_from_u64(0);
-            let ep = run_episode(&mut *env, &task, |o, g, a| {
-                policy.act(o, g, true, &mut unused, a)
+            let ep = run_episode(&mut *env, &task, |t, o, g, a| {
+                policy.act(o, g, t, true, &mut unused, a)
             })?;
             successes += ep.success as u32;
             distance += ep.final_distance;

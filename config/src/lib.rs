@@ -18,7 +18,8 @@ pub use actor::{ActorConfig, ActorStart, EvalConfig};
 pub use algorithms::ris::{RisBaseline, RisConfig, RisHighLevel, RisPrior};
 pub use algorithms::sac::SacConfig;
 pub use algorithms::td3::Td3Config;
-pub use algorithms::{ActorPolicy, AlgorithmConfig, AlgorithmName, BatchSpec};
+pub use algorithms::tdm::TdmConfig;
+pub use algorithms::{ActionHead, ActorPolicy, AlgorithmConfig, AlgorithmName, BatchSpec};
 pub use bridge::BridgeConfig;
 pub use env::{EnvConfig, EnvKind};
 pub use learner::{LearnerConfig, Threads};
@@ -67,6 +68,7 @@ pub struct ExperimentConfig {
     pub sac: SacConfig,
     pub ris: RisConfig,
     pub td3: Td3Config,
+    pub tdm: TdmConfig,
     pub learner: LearnerConfig,
     pub replay: ReplayConfig,
     pub actor: ActorConfig,
@@ -107,14 +109,19 @@ impl ExperimentConfig {
             AlgorithmName::Sac => self.sac.batch_spec(),
             AlgorithmName::Ris => self.ris.batch_spec(),
             AlgorithmName::Td3 => self.td3.batch_spec(),
+            AlgorithmName::Tdm => self.tdm.batch_spec(),
         }
     }
 
     /// What the configured method's actors run.
     pub fn actor_policy(&self) -> ActorPolicy {
         match self.algorithm.name {
-            AlgorithmName::Sac | AlgorithmName::Ris => ActorPolicy::TanhGaussian,
+            AlgorithmName::Sac | AlgorithmName::Ris => ActorPolicy {
+                head: ActionHead::TanhGaussian,
+                max_horizon: 0,
+            },
             AlgorithmName::Td3 => self.td3.actor_policy(),
+            AlgorithmName::Tdm => self.tdm.actor_policy(&self.td3),
         }
     }
 
@@ -158,6 +165,7 @@ impl ExperimentConfig {
         self.sac.validate()?;
         self.ris.validate()?;
         self.td3.validate()?;
+        self.tdm.validate()?;
         self.learner.validate()?;
         self.replay.validate()?;
         self.actor.validate()?;
@@ -272,6 +280,8 @@ mod tests {
             ("[env]\nphysics_dt = 0.01\n", "env.physics_dt"),
             ("[ris]\nlambda = 0.0\n", "ris.lambda"),
             ("[ris]\nn_subgoals = 0\n", "ris.n_subgoals"),
+            ("[tdm]\nmax_horizon = 0\n", "tdm.max_horizon"),
+            ("[tdm]\nreward_scale = 0.0\n", "tdm.reward_scale"),
             ("[skew_fit]\nalpha = 0.5\n", "skew_fit.alpha"),
             ("[skew_fit]\nhidden = []\n", "skew_fit.hidden"),
             (

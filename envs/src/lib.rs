@@ -54,7 +54,7 @@ impl EnvSpec {
     }
 
     /// The layout of the run's training batches: `learner.batch_size` transitions, plus
-    /// that many subgoal candidates for RIS.
+    /// that many subgoal candidates for RIS and the horizons for TDM.
     pub fn batch_layout(&self, config: &config::ExperimentConfig) -> wire::layout::BatchLayout {
         wire::layout::BatchLayout {
             batch: config.learner.batch_size,
@@ -62,6 +62,7 @@ impl EnvSpec {
             goal_dim: self.goal_dim as u32,
             act_dim: self.act_dim as u32,
             subgoals: config.subgoal_candidates(),
+            max_horizon: config.batch_spec().max_horizon,
         }
     }
 }

@@ -21,6 +21,7 @@ fn batch(b: u32, dim: u32, act: u32, rng: &mut impl Rng) -> (BatchLayout, Vec<f3
         goal_dim: dim,
         act_dim: act,
         subgoals: b,
+        max_horizon: 0,
     };
     let mut data: Vec<f32> = (0..l.payload_len())
         .map(|_| rng.random_range(-1.0..1.0))

@@ -238,8 +238,13 @@ impl State {
         let publish_every = u64::from(config.learner.publish_every);
         while self.limiter.can_sample(batch_size) {
             let out = self.batch_layout.split_mut(&mut self.batch)?;
-            self.buffer
-                .sample(&config.replay.her, &mut self.replay_rng, out, None);
+            self.buffer.sample(
+                &config.replay.her,
+                self.batch_layout.max_horizon,
+                &mut self.replay_rng,
+                out,
+                None,
+            );
             self.limiter.record_sample(batch_size);
             let batch = self.batch_layout.split(&self.batch)?;
             window.add(&self.agent.update(&batch));

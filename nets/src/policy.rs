@@ -1,6 +1,7 @@
 //! The goal-conditioned policy pi(a | s, g) as the actors run it: one MLP on concat(s, g)
 //! with a tanh-Gaussian head (SAC, RIS) or a deterministic tanh head with Gaussian
-//! exploration noise (TD3), evaluated one observation at a time.
+//! exploration noise (TD3), evaluated one observation at a time. A TDM policy
+//! pi(a | s, g, tau) also reads the horizon tau, counted down within the episode.
 
 use crate::gaussian::TanhGaussian;
 use crate::mlp::{concat_rows, Mlp, MlpWorkspace};
@@ -52,10 +53,19 @@ impl PolicyHead {
     }
 }
 
+/// The horizon a TDM policy conditions on at step `step` of an episode: tau_max at the
+/// first step, one less at each next one, back to tau_max after 0 (thesis §4.1; the
+/// rollout of LEAP's and rlkit's code).
+pub fn countdown(max_horizon: u32, step: usize) -> u32 {
+    max_horizon - (step % (max_horizon as usize + 1)) as u32
+}
+
 pub struct Policy {
     pub net: Mlp,
     obs_dim: usize,
     goal_dim: usize,
+    /// > 0: the network's last input is the horizon [`countdown`] gives.
+    max_horizon: u32,
     ws: MlpWorkspace,
     kind: PolicyHead,
     head: TanhGaussian,
@@ -95,7 +105,21 @@ impl Policy {
         kind: PolicyHead,
         rng: &mut impl Rng,
     ) -> Self {
-        let mut sizes = policy_sizes(obs_dim, goal_dim, act_dim, hidden);
+        Self::with_horizon(obs_dim, goal_dim, act_dim, hidden, kind, 0, rng)
+    }
+
+    /// A policy on (s, g, tau) when `max_horizon > 0` (TDM), else on (s, g).
+    pub fn with_horizon(
+        obs_dim: usize,
+        goal_dim: usize,
+        act_dim: usize,
+        hidden: &[usize],
+        kind: PolicyHead,
+        max_horizon: u32,
+        rng: &mut impl Rng,
+    ) -> Self {
+        let horizon_inputs = usize::from(max_horizon > 0);
+        let mut sizes = policy_sizes(obs_dim, goal_dim + horizon_inputs, act_dim, hidden);
         *sizes.last_mut().expect("sizes end with the output") = kind.outputs(act_dim);
         let net = Mlp::new(&sizes, rng);
         let ws = net.workspace(1);
@@ -104,6 +128,7 @@ impl Policy {
             net,
             obs_dim,
             goal_dim,
+            max_horizon,
             ws,
             head: TanhGaussian::new(act_dim, 1),
         }
@@ -125,20 +150,28 @@ impl Policy {
         Ok(())
     }
 
-    /// Writes an action for (obs, goal) into `action`: a sample, or tanh(mean).
+    /// Writes an action for (obs, goal) at step `step` of the episode into `action`: a
+    /// sample, or tanh(mean) (`step` sets a TDM policy's horizon; others ignore it).
     pub fn act(
         &mut self,
         obs: &[f32],
         goal: &[f32],
+        step: usize,
         deterministic: bool,
         rng: &mut impl Rng,
         action: &mut [f32],
     ) {
         debug_assert_eq!(obs.len(), self.obs_dim);
         debug_assert_eq!(goal.len(), self.goal_dim);
+        let tau = [countdown(self.max_horizon, step) as f32];
+        let horizon_inputs = usize::from(self.max_horizon > 0);
         concat_rows(
             self.ws.input_mut(),
-            &[(obs, self.obs_dim), (goal, self.goal_dim)],
+            &[
+                (obs, self.obs_dim),
+                (goal, self.goal_dim),
+                (&tau[..horizon_inputs], horizon_inputs),
+            ],
         );
         self.net.forward(&mut self.ws);
         match self.kind {
@@ -175,11 +208,11 @@ mod tests {
         let mut p = Policy::new(2, 2, 2, &[8, 8], &mut rng);
         let mut a = [0.0; 2];
         let mut b = [0.0; 2];
-        p.act(&[1.0, 2.0], &[0.0, 0.0], true, &mut rng, &mut a);
-        p.act(&[1.0, 2.0], &[0.0, 0.0], true, &mut rng, &mut b);
+        p.act(&[1.0, 2.0], &[0.0, 0.0], 0, true, &mut rng, &mut a);
+        p.act(&[1.0, 2.0], &[0.0, 0.0], 0, true, &mut rng, &mut b);
         assert_eq!(a, b);
         for _ in 0..100 {
-            p.act(&[1.0, 2.0], &[0.0, 0.0], false, &mut rng, &mut a);
+            p.act(&[1.0, 2.0], &[0.0, 0.0], 0, false, &mut rng, &mut a);
             assert!(a.iter().all(|v| v.abs() <= 1.0));
         }
         assert_eq!(
@@ -203,11 +236,11 @@ mod tests {
         p.net.forward(&mut ws);
         let expected: Vec<f32> = ws.output().iter().map(|u| u.tanh()).collect();
         let mut a = [0.0; 3];
-        p.act(&obs, &goal, true, &mut rng, &mut a);
+        p.act(&obs, &goal, 0, true, &mut rng, &mut a);
         assert_eq!(a.to_vec(), expected);
         let (mut sum, n) = ([0.0f64; 3], 2000);
         for _ in 0..n {
-            p.act(&obs, &goal, false, &mut rng, &mut a);
+            p.act(&obs, &goal, 0, false, &mut rng, &mut a);
             assert!(a.iter().all(|v| v.abs() <= 1.0));
             for (s, &v) in sum.iter_mut().zip(&a) {
                 *s += f64::from(v);
@@ -221,6 +254,31 @@ mod tests {
                 "{k}: {mean} vs {}",
                 expected[k]
             );
+        }
+    }
+
+    #[test]
+    fn the_horizon_counts_down_from_its_maximum_and_wraps() {
+        let taus: Vec<u32> = (0..7).map(|t| countdown(2, t)).collect();
+        assert_eq!(taus, [2, 1, 0, 2, 1, 0, 2]);
+        assert_eq!(countdown(0, 5), 0);
+    }
+
+    #[test]
+    fn a_horizon_policy_reads_the_countdown_as_its_last_input() {
+        let mut rng = rng();
+        let head = PolicyHead::Deterministic { noise_std: 0.0 };
+        let mut p = Policy::with_horizon(2, 2, 2, &[8], head, 3, &mut rng);
+        assert_eq!(p.net.inputs(), 5);
+        let (obs, goal) = ([0.5, -1.0], [1.0, 2.0]);
+        let mut ws = p.net.workspace(1);
+        let mut a = [0.0; 2];
+        for (step, tau) in [(0, 3.0), (1, 2.0), (4, 3.0), (7, 0.0)] {
+            concat_rows(ws.input_mut(), &[(&obs, 2), (&goal, 2), (&[tau], 1)]);
+            p.net.forward(&mut ws);
+            let expected: Vec<f32> = ws.output().iter().map(|u| u.tanh()).collect();
+            p.act(&obs, &goal, step, true, &mut rng, &mut a);
+            assert_eq!(a.to_vec(), expected, "step {step}");
         }
     }
 }

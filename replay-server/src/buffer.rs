@@ -386,9 +386,12 @@ impl EpisodeBuffer {
     /// Fills `out` with a relabelled batch (its length decides the batch size). `skewed`
     /// weighs the physical slots for the `her.skewed` goals (Skew-Fit's p_skewed); without
     /// it, or while all its weights are 0, those goals come from the whole buffer uniformly.
+    /// When `out` has room for horizons (TDM), each transition gets tau ~ U{0..=max_horizon}
+    /// (thesis appendix D.1.1.1) and its next state's achieved goal.
     pub fn sample(
         &mut self,
         her: &HerFractions,
+        max_horizon: u32,
         rng: &mut impl Rng,
         out: BatchViewMut,
         skewed: Option<&SumTree>,
@@ -438,6 +441,12 @@ impl EpisodeBuffer {
         self.reward
             .is_success(&self.sampled_achieved, out.goal, out.done);
         self.sample_states(rng, out.subgoals);
+        if !out.horizon.is_empty() {
+            for tau in out.horizon.iter_mut() {
+                *tau = rng.random_range(0..=max_horizon) as f32;
+            }
+            out.next_achieved.copy_from_slice(&self.sampled_achieved);
+        }
         counts
     }
 

@@ -182,7 +182,9 @@ impl EpisodeLayout {
 /// Shapes of one training batch of `batch` transitions with recomputed rewards and dones.
 ///
 /// Payload: obs `B x obs`, action `B x act`, reward `B`, next_obs `B x obs`, goal `B x goal`,
-/// done `B`, then `subgoals x obs` subgoal candidates (RIS; 0 for SAC).
+/// done `B`, then `subgoals x obs` subgoal candidates (RIS; 0 for SAC), then, when
+/// `max_horizon > 0` (TDM), the horizons `B` (integers in `0..=max_horizon`) and the next
+/// states' achieved goals `B x goal`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct BatchLayout {
     pub batch: u32,
@@ -190,6 +192,8 @@ pub struct BatchLayout {
     pub goal_dim: u32,
     pub act_dim: u32,
     pub subgoals: u32,
+    /// The largest horizon tau a batch carries; 0 when it carries none.
+    pub max_horizon: u32,
 }
 
 pub struct BatchView<'a> {
@@ -200,6 +204,10 @@ pub struct BatchView<'a> {
     pub goal: &'a [f32],
     pub done: &'a [f32],
     pub subgoals: &'a [f32],
+    /// tau per transition (empty without horizons).
+    pub horizon: &'a [f32],
+    /// The achieved goal of each next state, `B x goal` (empty without horizons).
+    pub next_achieved: &'a [f32],
 }
 
 pub struct BatchViewMut<'a> {
@@ -210,17 +218,21 @@ pub struct BatchViewMut<'a> {
     pub goal: &'a mut [f32],
     pub done: &'a mut [f32],
     pub subgoals: &'a mut [f32],
+    pub horizon: &'a mut [f32],
+    pub next_achieved: &'a mut [f32],
 }
 
 impl BatchLayout {
-    fn sizes(&self) -> [usize; 7] {
+    fn sizes(&self) -> [usize; 9] {
         let (b, o, g, a) = (
             self.batch as usize,
             self.obs_dim as usize,
             self.goal_dim as usize,
             self.act_dim as usize,
         );
-        [b * o, b * a, b, b * o, b * g, b, self.subgoals as usize * o]
+        let h = usize::from(self.max_horizon > 0);
+        let s = self.subgoals as usize * o;
+        [b * o, b * a, b, b * o, b * g, b, s, h * b, h * b * g]
     }
 
     pub fn payload_len(&self) -> usize {
@@ -234,7 +246,7 @@ impl BatchLayout {
             self.goal_dim,
             self.act_dim,
             self.subgoals,
-            0,
+            self.max_horizon,
             0,
             0,
         ]
@@ -248,6 +260,7 @@ impl BatchLayout {
             goal_dim: dims[2],
             act_dim: dims[3],
             subgoals: dims[4],
+            max_horizon: dims[5],
         };
         for (field, g, e) in [
             ("batch", got.batch, expected.batch),
@@ -255,6 +268,7 @@ impl BatchLayout {
             ("goal_dim", got.goal_dim, expected.goal_dim),
             ("act_dim", got.act_dim, expected.act_dim),
             ("subgoals", got.subgoals, expected.subgoals),
+            ("max_horizon", got.max_horizon, expected.max_horizon),
         ] {
             if g != e {
                 return Err(LayoutError::Dimension {
@@ -269,13 +283,15 @@ impl BatchLayout {
 
     pub fn split<'a>(&self, payload: &'a [f32]) -> Result<BatchView<'a>, LayoutError> {
         self.check_len(payload.len())?;
-        let [s0, s1, s2, s3, s4, s5, _] = self.sizes();
+        let [s0, s1, s2, s3, s4, s5, s6, s7, _] = self.sizes();
         let (obs, rest) = payload.split_at(s0);
         let (action, rest) = rest.split_at(s1);
         let (reward, rest) = rest.split_at(s2);
         let (next_obs, rest) = rest.split_at(s3);
         let (goal, rest) = rest.split_at(s4);
-        let (done, subgoals) = rest.split_at(s5);
+        let (done, rest) = rest.split_at(s5);
+        let (subgoals, rest) = rest.split_at(s6);
+        let (horizon, next_achieved) = rest.split_at(s7);
         Ok(BatchView {
             obs,
             action,
@@ -284,18 +300,22 @@ impl BatchLayout {
             goal,
             done,
             subgoals,
+            horizon,
+            next_achieved,
         })
     }
 
     pub fn split_mut<'a>(&self, payload: &'a mut [f32]) -> Result<BatchViewMut<'a>, LayoutError> {
         self.check_len(payload.len())?;
-        let [s0, s1, s2, s3, s4, s5, _] = self.sizes();
+        let [s0, s1, s2, s3, s4, s5, s6, s7, _] = self.sizes();
         let (obs, rest) = payload.split_at_mut(s0);
         let (action, rest) = rest.split_at_mut(s1);
         let (reward, rest) = rest.split_at_mut(s2);
         let (next_obs, rest) = rest.split_at_mut(s3);
         let (goal, rest) = rest.split_at_mut(s4);
-        let (done, subgoals) = rest.split_at_mut(s5);
+        let (done, rest) = rest.split_at_mut(s5);
+        let (subgoals, rest) = rest.split_at_mut(s6);
+        let (horizon, next_achieved) = rest.split_at_mut(s7);
         Ok(BatchViewMut {
             obs,
             action,
@@ -304,14 +324,24 @@ impl BatchLayout {
             goal,
             done,
             subgoals,
+            horizon,
+            next_achieved,
         })
     }
 
-    /// Full validation of a received batch: length and finiteness of every value.
+    /// Full validation of a received batch: length, finiteness of every value, and the
+    /// horizons whole numbers in `0..=max_horizon`.
     pub fn validate<'a>(&self, payload: &'a [f32]) -> Result<BatchView<'a>, ValidationError> {
         self.check_len(payload.len())?;
         check_finite("batch", payload)?;
-        Ok(self.split(payload)?)
+        let view = self.split(payload)?;
+        let max = self.max_horizon;
+        let bad = |t: &f32| !(0.0..=max as f32).contains(t) || t.fract() != 0.0;
+        if let Some(index) = view.horizon.iter().position(bad) {
+            let got = view.horizon[index];
+            return Err(ValidationError::Horizon { got, index, max });
+        }
+        Ok(view)
     }
 
     fn check_len(&self, got: usize) -> Result<(), LayoutError> {
@@ -370,12 +400,46 @@ mod tests {
             goal_dim: 2,
             act_dim: 2,
             subgoals: 4,
+            max_horizon: 0,
         };
         assert_eq!(BatchLayout::from_dims(&l.to_dims(), l), Ok(l));
         let mut payload = vec![0.0; l.payload_len()];
         let v = l.split_mut(&mut payload).unwrap();
+        assert!(v.horizon.is_empty() && v.next_achieved.is_empty());
         v.done[3] = 1.0;
         assert_eq!(payload[4 * 2 + 4 * 2 + 4 + 4 * 2 + 4 * 2 + 3], 1.0);
+    }
+
+    #[test]
+    fn horizons_follow_the_subgoals_and_must_be_whole_numbers_up_to_the_maximum() {
+        let l = BatchLayout {
+            batch: 3,
+            obs_dim: 2,
+            goal_dim: 2,
+            act_dim: 1,
+            subgoals: 0,
+            max_horizon: 5,
+        };
+        assert_eq!(l.payload_len(), 3 * (2 + 1 + 1 + 2 + 2 + 1) + 3 + 3 * 2);
+        assert_eq!(BatchLayout::from_dims(&l.to_dims(), l), Ok(l));
+        let other = BatchLayout {
+            max_horizon: 6,
+            ..l
+        };
+        assert!(BatchLayout::from_dims(&other.to_dims(), l).is_err());
+        let mut payload = vec![0.0; l.payload_len()];
+        let v = l.split_mut(&mut payload).unwrap();
+        v.horizon.copy_from_slice(&[0.0, 5.0, 2.0]);
+        v.next_achieved[5] = 7.0;
+        assert_eq!(payload[3 * 9..3 * 9 + 3], [0.0, 5.0, 2.0]);
+        assert_eq!(*payload.last().unwrap(), 7.0);
+        assert!(l.validate(&payload).is_ok());
+        for bad in [6.0, -1.0, 2.5] {
+            payload[3 * 9 + 1] = bad;
+            let err = l.validate(&payload).err().unwrap();
+            assert_eq!(err.reason(), "horizon", "{bad}");
+            assert!(err.to_string().contains("index 1"), "{err}");
+        }
     }
 }
 

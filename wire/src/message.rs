@@ -120,6 +120,8 @@ pub enum ValidationError {
     Decode(String),
     #[error("weights carry {got} parameters, the policy has {expected}")]
     WeightCount { got: usize, expected: usize },
+    #[error("batch horizon {got} at index {index} is not a whole number in 0..={max}")]
+    Horizon { got: f32, index: usize, max: u32 },
     #[error(transparent)]
     Wire(#[from] crate::link::WireError),
 }
@@ -137,6 +139,7 @@ impl ValidationError {
             Self::ControlTooLarge(_) => "too_large",
             Self::Decode(_) => "decode",
             Self::WeightCount { .. } => "weight_count",
+            Self::Horizon { .. } => "horizon",
             Self::Wire(_) => "wire",
         }
     }

@@ -5,6 +5,7 @@
 pub mod ris;
 pub mod sac;
 pub mod td3;
+pub mod tdm;
 
 use crate::{invalid, ConfigError};
 use serde::{Deserialize, Serialize};
@@ -35,17 +36,32 @@ pub enum AlgorithmName {
     Ris,
     /// Twin delayed DDPG (Fujimoto et al. 2018), the base of TDM and LEAP.
     Td3,
+    /// Temporal difference models (Pong et al. 2018; thesis §4.1) on TD3.
+    Tdm,
 }
 
 impl AlgorithmName {
     /// Every method, for registries and tests that must cover all of them.
-    pub const ALL: &'static [AlgorithmName] =
-        &[AlgorithmName::Sac, AlgorithmName::Ris, AlgorithmName::Td3];
+    pub const ALL: &'static [AlgorithmName] = &[
+        AlgorithmName::Sac,
+        AlgorithmName::Ris,
+        AlgorithmName::Td3,
+        AlgorithmName::Tdm,
+    ];
 }
 
 /// What actors run with the weights the learner publishes.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ActorPolicy {
+pub struct ActorPolicy {
+    pub head: ActionHead,
+    /// TDM's horizon input: the policy is pi(s, g, tau), tau counting down from
+    /// `max_horizon` by one per step and wrapping back to it after 0 (0: no horizon input).
+    pub max_horizon: u32,
+}
+
+/// How the policy network's outputs become an action.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ActionHead {
     /// A tanh-squashed Gaussian (`2 A` network outputs); training actors sample it.
     TanhGaussian,
     /// tanh of the network's `A` outputs; training actors add N(0, exploration_noise^2).
@@ -58,6 +74,9 @@ pub enum ActorPolicy {
 pub struct BatchSpec {
     /// B stored states per batch as subgoal candidates (RIS's high-level policy).
     pub subgoal_candidates: bool,
+    /// TDM: a horizon tau ~ U{0..=max_horizon} per transition and the next state's
+    /// achieved goal (0: neither).
+    pub max_horizon: u32,
 }
 
 impl AlgorithmConfig {

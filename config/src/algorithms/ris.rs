@@ -94,6 +94,7 @@ impl RisConfig {
     pub fn batch_spec(&self) -> BatchSpec {
         BatchSpec {
             subgoal_candidates: true,
+            ..BatchSpec::default()
         }
     }
 

@@ -2,7 +2,7 @@
 //! ICML 2018), goal-conditioned and trained on HER-relabelled batches; the base of TDM
 //! (thesis §4.1) and LEAP.
 
-use super::{ActorPolicy, BatchSpec};
+use super::{ActionHead, ActorPolicy, BatchSpec};
 use crate::{all_positive, invalid, ConfigError};
 use serde::{Deserialize, Serialize};
 
@@ -50,8 +50,11 @@ impl Td3Config {
 
     /// A deterministic tanh policy with Gaussian exploration noise.
     pub fn actor_policy(&self) -> ActorPolicy {
-        ActorPolicy::Deterministic {
-            exploration_noise: self.exploration_noise,
+        ActorPolicy {
+            head: ActionHead::Deterministic {
+                exploration_noise: self.exploration_noise,
+            },
+            max_horizon: 0,
         }
     }
 

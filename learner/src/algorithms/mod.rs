@@ -6,6 +6,7 @@
 pub mod ris;
 pub mod sac;
 pub mod td3;
+pub mod tdm;
 #[cfg(test)]
 mod test_batches;
 
@@ -77,6 +78,7 @@ const REGISTRY: &[(AlgorithmName, Constructor)] = &[
     (AlgorithmName::Sac, sac::build),
     (AlgorithmName::Ris, ris::build),
     (AlgorithmName::Td3, td3::build),
+    (AlgorithmName::Tdm, tdm::build),
 ];
 
 /// The configured method with fresh networks (seeded from `run.seed`).

@@ -11,6 +11,7 @@ pub fn layout(b: u32, subgoals: u32) -> BatchLayout {
         goal_dim: 2,
         act_dim: 2,
         subgoals,
+        max_horizon: 0,
     }
 }
 

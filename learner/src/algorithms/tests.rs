@@ -40,8 +40,8 @@ fn every_method_is_registered_and_reports_the_scalars_it_names() {
             config.batch_spec(),
             "{name:?}: batch spec"
         );
-        let (l, data) = batches(1, 0);
-        let scalars = agent.update(&l.split(&data[0]).unwrap());
+        let (l, data) = batches_for(agent.batch_spec(), 1, 0);
+        let scalars = agent.update(&l.validate(&data[0]).unwrap());
         let names: Vec<_> = scalars.iter().map(|(n, _)| n).collect();
         assert_eq!(names, agent.scalar_names(), "{name:?}");
     }
@@ -102,15 +102,25 @@ fn config(ris: &str, maze: &str) -> ExperimentConfig {
     ExperimentConfig::from_toml(&text).unwrap()
 }
 
-/// Random batches (the same for a given seed).
+/// Random batches (the same for a given seed), with subgoal candidates.
 fn batches(n: usize, seed: u64) -> (wire::layout::BatchLayout, Vec<Vec<f32>>) {
+    let spec = BatchSpec {
+        subgoal_candidates: true,
+        ..BatchSpec::default()
+    };
+    batches_for(spec, n, seed)
+}
+
+/// Random batches of 8 transitions carrying what `spec` asks for.
+fn batches_for(spec: BatchSpec, n: usize, seed: u64) -> (wire::layout::BatchLayout, Vec<Vec<f32>>) {
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
     let l = wire::layout::BatchLayout {
         batch: 8,
         obs_dim: 2,
         goal_dim: 2,
         act_dim: 2,
-        subgoals: 8,
+        subgoals: if spec.subgoal_candidates { 8 } else { 0 },
+        max_horizon: spec.max_horizon,
     };
     let data = (0..n)
         .map(|_| {
@@ -120,6 +130,9 @@ fn batches(n: usize, seed: u64) -> (wire::layout::BatchLayout, Vec<Vec<f32>>) {
             let v = l.split_mut(&mut d).unwrap();
             v.reward.fill(-1.0);
             v.done.iter_mut().for_each(|x| *x = (*x > 1.5) as u8 as f32);
+            for (k, tau) in v.horizon.iter_mut().enumerate() {
+                *tau = (k as u32 % (spec.max_horizon + 1)) as f32;
+            }
             d
         })
         .collect();
@@ -179,6 +192,7 @@ fn the_oracle_prior_is_built_from_the_configured_maze() {
         goal_dim: 2,
         act_dim: 2,
         subgoals: 4,
+        max_horizon: 0,
     };
     let mut data: Vec<f32> = (0..l.payload_len())
         .map(|_| rand::Rng::random_range(&mut rng, -2.0..2.0))

@@ -33,6 +33,7 @@ fn batch_layout(batch: u32, subgoals: u32) -> BatchLayout {
         goal_dim: 2,
         act_dim: 2,
         subgoals,
+        max_horizon: 0,
     }
 }
 
@@ -49,7 +50,7 @@ fn sample(
 ) -> (Vec<f32>, RelabelCounts) {
     let l = batch_layout(b, 0);
     let mut data = vec![0.0; l.payload_len()];
-    let c = buf.sample(her, rng, l.split_mut(&mut data).unwrap(), None);
+    let c = buf.sample(her, 0, rng, l.split_mut(&mut data).unwrap(), None);
     (data, c)
 }
 
@@ -113,6 +114,7 @@ fn subgoal_candidates_are_stored_states() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
     buf.sample(
         &HerFractions::default(),
+        0,
         &mut rng,
         l.split_mut(&mut data).unwrap(),
         None,
@@ -181,7 +183,13 @@ fn skewed_goals_follow_the_given_weights() {
     let l = batch_layout(256, 0);
     let mut data = vec![0.0; l.payload_len()];
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-    let c = buf.sample(&her, &mut rng, l.split_mut(&mut data).unwrap(), Some(&tree));
+    let c = buf.sample(
+        &her,
+        0,
+        &mut rng,
+        l.split_mut(&mut data).unwrap(),
+        Some(&tree),
+    );
     assert_eq!(c.skewed, 256);
     let v = l.split(&data).unwrap();
     assert!(
@@ -190,7 +198,7 @@ fn skewed_goals_follow_the_given_weights() {
         &v.goal[..8]
     );
     // Without weights, the skewed share falls back to uniform buffer states.
-    let c = buf.sample(&her, &mut rng, l.split_mut(&mut data).unwrap(), None);
+    let c = buf.sample(&her, 0, &mut rng, l.split_mut(&mut data).unwrap(), None);
     assert_eq!(c.skewed, 256);
     let v = l.split(&data).unwrap();
     let distinct: std::collections::HashSet<i32> = v.goal.chunks(2).map(|g| g[0] as i32).collect();
@@ -304,4 +312,41 @@ fn rewards_and_dones_are_recomputed_for_the_relabelled_goal() {
     }
     assert!(dones > 0 && not_done > 0);
     assert_eq!(buf.recent_success(10), 0.0);
+}
+
+#[test]
+fn horizons_are_uniform_whole_numbers_and_next_achieved_goals_come_with_them() {
+    let mut buf = EpisodeBuffer::new(100, DIMS, REWARD);
+    // Achieved goals apart from the observations (y = 7), so the two cannot be confused.
+    let (l, mut d) = episode(0.0, 20);
+    let v = l.split_mut(&mut d).unwrap();
+    for t in 0..=20 {
+        v.achieved_goals[2 * t + 1] = 7.0;
+    }
+    buf.insert(l, &l.split(&d).unwrap(), 1, 1).unwrap();
+    let l = BatchLayout {
+        max_horizon: 4,
+        ..batch_layout(2000, 0)
+    };
+    let mut data = vec![0.0; l.payload_len()];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+    let her = HerFractions::default();
+    buf.sample(&her, 4, &mut rng, l.split_mut(&mut data).unwrap(), None);
+    let v = l.validate(&data).unwrap();
+    let mut counts = [0usize; 5];
+    for &tau in v.horizon {
+        counts[tau as usize] += 1;
+    }
+    // 2000 draws of U{0..=4}: about 400 each.
+    assert!(
+        counts.iter().all(|&c| (300..500).contains(&c)),
+        "{counts:?}"
+    );
+    for k in 0..2000 {
+        let (next, achieved) = (
+            &v.next_obs[2 * k..2 * k + 2],
+            &v.next_achieved[2 * k..2 * k + 2],
+        );
+        assert_eq!(achieved, [next[0], 7.0], "transition {k}");
+    }
 }

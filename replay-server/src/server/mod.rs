@@ -313,11 +313,13 @@ impl ReplayServer {
         while self.prefetched.len() < rc.prefetch as usize && s.limiter.can_sample(batch) {
             let started = Instant::now();
             let sampler = s.skew.as_ref().and_then(SkewFit::sampler);
+            let max_horizon = self.config.batch_spec().max_horizon;
             let sample = self
                 .ports
                 .batches
                 .prepare(self.counters.sampled_batches, |view| {
-                    s.buffer.sample(&rc.her, &mut s.rng, view, sampler);
+                    s.buffer
+                        .sample(&rc.her, max_horizon, &mut s.rng, view, sampler);
                 })
                 .context("writing a batch")?;
             self.counters.sampled_batches += 1;

@@ -390,9 +390,7 @@ impl PredictSubgoals for Ris {
 
 impl Algorithm for Ris {
     fn batch_spec(&self) -> BatchSpec {
-        BatchSpec {
-            subgoal_candidates: true,
-        }
+        self.config.batch_spec()
     }
 
     fn scalar_names(&self) -> &'static [&'static str] {

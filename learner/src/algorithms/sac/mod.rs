@@ -383,7 +383,7 @@ mod tests {
         let mut policy = nets::Policy::new(2, 2, 2, &[32, 32], &mut rng);
         policy.load_flat(&sac.policy.params).unwrap();
         let mut a = [0.0; 2];
-        policy.act(&[0.5, 0.5], &[1.0, -1.0], true, &mut rng, &mut a);
+        policy.act(&[0.5, 0.5], &[1.0, -1.0], 0, true, &mut rng, &mut a);
         assert!(
             a[0] > 0.8,
             "deterministic action {a:?} should push the rewarded coordinate up"

@@ -202,7 +202,7 @@ fn the_actor_moves_toward_the_critics_preferred_action() {
     let mut policy = nets::Policy::with_head(2, 2, 2, &[32, 32], head, &mut rng);
     policy.load_flat(t.actor_params().policy).unwrap();
     let mut a = [0.0; 2];
-    policy.act(&[0.5, 0.5], &[1.0, -1.0], true, &mut rng, &mut a);
+    policy.act(&[0.5, 0.5], &[1.0, -1.0], 0, true, &mut rng, &mut a);
     assert!(
         a[0] > 0.8,
         "action {a:?} should push the rewarded coordinate up"
