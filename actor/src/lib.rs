@@ -1,5 +1,7 @@
 //! The actor's rollout logic, independent of any transport (the binary ships its episodes).
 
+pub mod leap;
+
 use anyhow::{Context, Result};
 use config::{ActionHead, ActorPolicy, ActorStart, ExperimentConfig};
 use envs::{EnvRng, EnvSpec, GoalEnv, Task};

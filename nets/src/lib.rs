@@ -15,6 +15,7 @@
 //! which the learner's tests use too).
 
 pub mod adam;
+pub mod cem;
 pub mod checkpoint;
 pub mod gaussian;
 pub mod gradcheck;

@@ -1,0 +1,258 @@
+//! LEAP's subgoal planner (Nasiriany, Pong, Lin & Levine 2019; thesis §4.2, appendix
+//! D.2): K subgoals chosen in a VAE's latent space by the cross-entropy method, each
+//! candidate plan scored with the TDM critic,
+//!
+//!   cost(z_1..z_K) = max_k D(x_k, x_{k+1}, t_k) - lambda sum_k log N(z_k; 0, I),
+//!   x_0 = s, x_k = psi(z_k) (the decoder mean), x_{K+1} = g,
+//!
+//! where D(x, y, t) = -V(x, y, t) = ||Q(x, pi(x, y, t), y, t)||_1 is the distance the
+//! critic predicts from x to y in t steps (the l_inf norm over segments of the thesis; V
+//! reduced as -||Q||_1 as in LEAP's code). The constant of log N is dropped: it does not move
+//! the minimum. Every candidate's segments go through the policy and the critic as one batch
+//! of `samples x (K + 1)` columns per CEM iteration, and its decoded subgoals through the
+//! decoder as one of `samples x K`.
+//!
+//! LEAP plans in the state space of the critic's goals, so states and goals must have the
+//! same layout (the point mazes: xy).
+
+use nets::cem::{Cem, CemConfig};
+use nets::{concat_rows, Mlp, MlpWorkspace};
+use rand::Rng;
+
+/// The networks a plan is scored with: TDM's policy pi(s, g, tau) and vector critic
+/// f(s, a, g, tau) (Q_j = -|f_j - g_j|), and the state VAE's decoder mean psi(z).
+pub struct PlannerNets {
+    pub policy: Mlp,
+    pub critic: Mlp,
+    pub decoder: Mlp,
+}
+
+/// One planning problem's sizes and weights.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlannerConfig {
+    /// K, the number of subgoals.
+    pub subgoals: usize,
+    /// Weight of the latents' prior log-density in the cost (thesis appendix D.2.1.3).
+    pub lambda: f32,
+    /// The CEM's first distribution is N(0, initial_std^2 I) (LEAP's code: 1.5).
+    pub initial_std: f32,
+    pub cem: CemConfig,
+}
+
+/// A plan: the decoded subgoals and the latents they came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// K subgoal states, row-major.
+    pub subgoals: Vec<f32>,
+    pub cost: f32,
+    /// The CEM's last distribution over the K latents (warm start of the next replan).
+    pub mean: Vec<f32>,
+    pub std: Vec<f32>,
+}
+
+pub struct SubgoalPlanner {
+    config: PlannerConfig,
+    cem: Cem,
+    scorer: Scorer,
+}
+
+/// The networks and the buffers of one population's segments.
+struct Scorer {
+    nets: PlannerNets,
+    /// State (= goal) dimension, action dimension, latent dimension, K, lambda.
+    dim: usize,
+    act: usize,
+    latent: usize,
+    subgoals: usize,
+    lambda: f32,
+    decoder_ws: MlpWorkspace,
+    policy_ws: MlpWorkspace,
+    critic_ws: MlpWorkspace,
+    /// Per segment column: its start state, end state, horizon and the policy's action.
+    starts: Vec<f32>,
+    ends: Vec<f32>,
+    taus: Vec<f32>,
+    actions: Vec<f32>,
+}
+
+impl SubgoalPlanner {
+    pub fn new(nets: PlannerNets, config: PlannerConfig) -> Self {
+        let latent = nets.decoder.inputs();
+        let dim = nets.decoder.outputs();
+        let act = nets.policy.outputs();
+        let k = config.subgoals;
+        assert!(k > 0, "a plan has at least one subgoal");
+        assert_eq!(
+            nets.policy.inputs(),
+            2 * dim + 1,
+            "policy reads (s, g, tau)"
+        );
+        assert_eq!(
+            nets.critic.inputs(),
+            2 * dim + act + 1,
+            "critic reads (s, a, g, tau)"
+        );
+        assert_eq!(nets.critic.outputs(), dim, "a vector critic over the goal");
+        let p = config.cem.samples;
+        let segments = p * (k + 1);
+        Self {
+            cem: Cem::new(k * latent, config.cem),
+            scorer: Scorer {
+                decoder_ws: nets.decoder.forward_workspace(p * k),
+                policy_ws: nets.policy.forward_workspace(segments),
+                critic_ws: nets.critic.forward_workspace(segments),
+                starts: vec![0.0; segments * dim],
+                ends: vec![0.0; segments * dim],
+                taus: vec![0.0; segments],
+                actions: vec![0.0; segments * act],
+                nets,
+                dim,
+                act,
+                latent,
+                subgoals: k,
+                lambda: config.lambda,
+            },
+            config,
+        }
+    }
+
+    pub fn nets_mut(&mut self) -> &mut PlannerNets {
+        &mut self.scorer.nets
+    }
+
+    /// Plans K subgoals from `state` to `goal`; segment k is given the horizon `taus[k]`
+    /// (K + 1 of them). `warm` is a previous plan's latent distribution over these K
+    /// subgoals (LEAP's code warm-starts a replan from the rest of the plan).
+    pub fn plan(
+        &mut self,
+        state: &[f32],
+        goal: &[f32],
+        taus: &[u32],
+        warm: Option<(&[f32], &[f32])>,
+        rng: &mut impl Rng,
+    ) -> Plan {
+        let (k, l) = (self.config.subgoals, self.scorer.latent);
+        assert_eq!(taus.len(), k + 1, "one horizon per segment");
+        let (fresh_mean, fresh_std) = (vec![0.0; k * l], vec![self.config.initial_std; k * l]);
+        let (mean, std) = warm.unwrap_or((&fresh_mean, &fresh_std));
+        let scorer = &mut self.scorer;
+        let r = self.cem.minimise(mean, std, rng, |population, costs| {
+            scorer.costs(state, goal, taus, population, costs)
+        });
+        Plan {
+            subgoals: self.scorer.decode(&r.best),
+            cost: r.best_cost,
+            mean: r.mean,
+            std: r.std,
+        }
+    }
+
+    /// The cost of every plan of `population` (rows of K latents) into `costs`.
+    pub fn costs(
+        &mut self,
+        state: &[f32],
+        goal: &[f32],
+        taus: &[u32],
+        population: &[f32],
+        costs: &mut [f32],
+    ) {
+        self.scorer.costs(state, goal, taus, population, costs)
+    }
+
+    /// FLOPs of the matrix products of one CEM iteration (2 per multiply-add).
+    pub fn iteration_flops(&self) -> f64 {
+        let products = |net: &Mlp| {
+            net.sizes()
+                .windows(2)
+                .map(|w| 2.0 * (w[0] * w[1]) as f64)
+                .sum::<f64>()
+        };
+        let nets = &self.scorer.nets;
+        let (p, k) = (self.config.cem.samples as f64, self.config.subgoals as f64);
+        p * k * products(&nets.decoder)
+            + p * (k + 1.0) * (products(&nets.policy) + products(&nets.critic))
+    }
+}
+
+impl Scorer {
+    /// The decoder means of one plan's K latents, row-major.
+    fn decode(&mut self, latents: &[f32]) -> Vec<f32> {
+        let mut ws = self.nets.decoder.forward_workspace(self.subgoals);
+        ws.input_mut().as_mut_slice().copy_from_slice(latents);
+        self.nets.decoder.forward(&mut ws);
+        ws.output().as_slice().to_vec()
+    }
+
+    fn costs(
+        &mut self,
+        state: &[f32],
+        goal: &[f32],
+        taus: &[u32],
+        population: &[f32],
+        costs: &mut [f32],
+    ) {
+        let (d, a, k) = (self.dim, self.act, self.subgoals);
+        let p = costs.len();
+        // The population's rows are K latents each: as columns, one latent per column.
+        self.decoder_ws
+            .input_mut()
+            .as_mut_slice()
+            .copy_from_slice(population);
+        self.nets.decoder.forward(&mut self.decoder_ws);
+        let decoded = self.decoder_ws.output().as_slice();
+        // Segment c = i (K + 1) + j runs from x_j to x_{j+1} of plan i.
+        for i in 0..p {
+            for j in 0..=k {
+                let c = i * (k + 1) + j;
+                let start = if j == 0 {
+                    state
+                } else {
+                    &decoded[(i * k + j - 1) * d..(i * k + j) * d]
+                };
+                let end = if j == k {
+                    goal
+                } else {
+                    &decoded[(i * k + j) * d..(i * k + j + 1) * d]
+                };
+                self.starts[c * d..(c + 1) * d].copy_from_slice(start);
+                self.ends[c * d..(c + 1) * d].copy_from_slice(end);
+                self.taus[c] = taus[j] as f32;
+            }
+        }
+        concat_rows(
+            self.policy_ws.input_mut(),
+            &[(&self.starts, d), (&self.ends, d), (&self.taus, 1)],
+        );
+        self.nets.policy.forward(&mut self.policy_ws);
+        for (a, &u) in self.actions.iter_mut().zip(self.policy_ws.output().iter()) {
+            *a = u.tanh();
+        }
+        concat_rows(
+            self.critic_ws.input_mut(),
+            &[
+                (&self.starts, d),
+                (&self.actions, a),
+                (&self.ends, d),
+                (&self.taus, 1),
+            ],
+        );
+        self.nets.critic.forward(&mut self.critic_ws);
+        let f = self.critic_ws.output().as_slice();
+        let lambda = self.lambda;
+        for (i, cost) in costs.iter_mut().enumerate() {
+            let longest = (0..=k)
+                .map(|j| {
+                    let c = i * (k + 1) + j;
+                    let (f, end) = (&f[c * d..(c + 1) * d], &self.ends[c * d..(c + 1) * d]);
+                    f.iter().zip(end).map(|(f, y)| (f - y).abs()).sum::<f32>()
+                })
+                .fold(f32::NEG_INFINITY, f32::max);
+            let z = &population[i * k * self.latent..(i + 1) * k * self.latent];
+            // -lambda sum_k log N(z_k; 0, I) = lambda / 2 ||z||^2 + const.
+            *cost = longest + 0.5 * lambda * z.iter().map(|z| z * z).sum::<f32>();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,123 @@
+use super::*;
+use rand::{Rng as _, SeedableRng};
+
+type Rng = rand_chacha::ChaCha8Rng;
+
+fn rng(seed: u64) -> Rng {
+    Rng::seed_from_u64(seed)
+}
+
+/// Weight (out, in) of layer `l` of `net` (column-major `outputs x inputs`, then the bias).
+fn set_weight(net: &mut Mlp, l: usize, out: usize, input: usize, value: f32) {
+    let offset = Mlp::count_params(&net.sizes()[..=l]);
+    let outputs = net.sizes()[l + 1];
+    net.params[offset + out + input * outputs] = value;
+}
+
+/// A [n, 2n, n] ReLU net with zero biases computing its first `n` inputs' identity through
+/// relu(x) - relu(-x), reading `n` of its `inputs`.
+fn identity_of_first(inputs: usize, n: usize) -> Mlp {
+    let mut net = Mlp::new(&[inputs, 2 * n, n], &mut rng(0));
+    net.params.fill(0.0);
+    for k in 0..n {
+        set_weight(&mut net, 0, 2 * k, k, 1.0);
+        set_weight(&mut net, 0, 2 * k + 1, k, -1.0);
+        set_weight(&mut net, 1, k, 2 * k, 1.0);
+        set_weight(&mut net, 1, k, 2 * k + 1, -1.0);
+    }
+    net
+}
+
+fn config(samples: usize, subgoals: usize, lambda: f32) -> PlannerConfig {
+    PlannerConfig {
+        subgoals,
+        lambda,
+        initial_std: 1.5,
+        cem: CemConfig {
+            samples,
+            ..CemConfig::LEAP
+        },
+    }
+}
+
+/// Outputs of `net` at one input column.
+fn forward(net: &Mlp, input: &[f32]) -> Vec<f32> {
+    let mut ws = net.forward_workspace(1);
+    ws.input_mut().as_mut_slice().copy_from_slice(input);
+    net.forward(&mut ws);
+    ws.output().as_slice().to_vec()
+}
+
+#[test]
+fn the_cost_is_the_longest_predicted_segment_plus_the_latent_prior() {
+    // Random networks; every plan's cost written out one segment at a time.
+    let (d, a, l, k, p) = (2, 2, 3, 2, 5);
+    let mut r = rng(1);
+    let nets = PlannerNets {
+        policy: Mlp::new(&[2 * d + 1, 8, a], &mut r),
+        critic: Mlp::new(&[2 * d + a + 1, 8, d], &mut r),
+        decoder: Mlp::new(&[l, 8, d], &mut r),
+    };
+    let lambda = 0.3;
+    let mut planner = SubgoalPlanner::new(nets, config(p, k, lambda));
+    let (s, g, taus) = ([0.5, -1.0], [2.0, 1.5], [4, 2, 7]);
+    let population: Vec<f32> = (0..p * k * l).map(|_| r.random_range(-2.0..2.0)).collect();
+    let mut costs = vec![0.0; p];
+    planner.costs(&s, &g, &taus, &population, &mut costs);
+    let nets = &planner.scorer.nets;
+    for i in 0..p {
+        let z = &population[i * k * l..(i + 1) * k * l];
+        let mut points = vec![s.to_vec()];
+        points.extend(z.chunks(l).map(|z| forward(&nets.decoder, z)));
+        points.push(g.to_vec());
+        let mut longest = f64::NEG_INFINITY;
+        for j in 0..=k {
+            let (x, y, tau) = (&points[j], &points[j + 1], taus[j] as f32);
+            let u = forward(&nets.policy, &[x[0], x[1], y[0], y[1], tau]);
+            let act: Vec<f32> = u.iter().map(|u| u.tanh()).collect();
+            let f = forward(&nets.critic, &[x[0], x[1], act[0], act[1], y[0], y[1], tau]);
+            // D = ||Q||_1 with Q_j = -|f_j - y_j|.
+            let dist: f64 = (0..d).map(|m| f64::from((f[m] - y[m]).abs())).sum();
+            longest = longest.max(dist);
+        }
+        let prior: f64 = z.iter().map(|&z| 0.5 * f64::from(z * z)).sum();
+        let expected = longest + f64::from(lambda) * prior;
+        assert!(
+            (f64::from(costs[i]) - expected).abs() < 1e-4 * expected.max(1.0),
+            "plan {i}: {} vs {expected}",
+            costs[i]
+        );
+    }
+}
+
+#[test]
+fn with_an_exact_distance_critic_the_plan_spaces_its_subgoals_evenly() {
+    // The critic predicts f = the segment's start, so D(x, y) = ||x - y||_1, and the
+    // decoder is the identity on a 2-d latent: the best 3 subgoals from (0, 0) to (4, 0)
+    // split the line into 4 segments of length 1.
+    let nets = PlannerNets {
+        policy: Mlp::new(&[5, 4, 2], &mut rng(2)),
+        critic: identity_of_first(7, 2),
+        decoder: identity_of_first(2, 2),
+    };
+    let mut planner = SubgoalPlanner::new(nets, config(1000, 3, 1e-4));
+    let plan = planner.plan(&[0.0, 0.0], &[4.0, 0.0], &[5, 5, 5, 5], None, &mut rng(3));
+    for (j, x) in plan.subgoals.chunks(2).enumerate() {
+        let want = (j + 1) as f32;
+        assert!(
+            (x[0] - want).abs() < 0.15 && x[1].abs() < 0.15,
+            "subgoal {j}: {x:?} (plan {:?})",
+            plan.subgoals
+        );
+    }
+    assert!((plan.cost - 1.0).abs() < 0.1, "cost {}", plan.cost);
+    // Warm-started from its own result, a replan stays there.
+    let warm = (&plan.mean[..], &plan.std[..]);
+    let again = planner.plan(&[0.0, 0.0], &[4.0, 0.0], &[5; 4], Some(warm), &mut rng(4));
+    assert!(
+        again.cost <= plan.cost + 0.05,
+        "{} vs {}",
+        again.cost,
+        plan.cost
+    );
+}
