@@ -15,8 +15,9 @@ pub fn layout(b: u32, subgoals: u32) -> BatchLayout {
     }
 }
 
-/// A batch of `l`: states, goals and subgoal candidates uniform in [-3, 3], actions in
-/// [-1, 1], reward -1, and done with probability `done` (no draws when it is 0).
+/// A batch of `l`: states, goals, subgoal candidates and next achieved goals uniform in
+/// [-3, 3], actions in [-1, 1], horizons uniform in `0..=l.max_horizon`, reward -1, and done
+/// with probability `done` (no draws when it is 0).
 pub fn random_batch(l: BatchLayout, done: f32, rng: &mut impl Rng) -> Vec<f32> {
     let mut data = vec![0.0; l.payload_len()];
     let v = l.split_mut(&mut data).unwrap();
@@ -26,11 +27,15 @@ pub fn random_batch(l: BatchLayout, done: f32, rng: &mut impl Rng) -> Vec<f32> {
         .chain(v.next_obs.iter_mut())
         .chain(v.goal.iter_mut())
         .chain(v.subgoals.iter_mut())
+        .chain(v.next_achieved.iter_mut())
     {
         *x = rng.random_range(-3.0..3.0);
     }
     for x in v.action.iter_mut() {
         *x = rng.random_range(-1.0..1.0);
+    }
+    for tau in v.horizon.iter_mut() {
+        *tau = rng.random_range(0..=l.max_horizon) as f32;
     }
     v.reward.fill(-1.0);
     if done > 0.0 {

@@ -200,14 +200,13 @@ impl Tdm {
         }
         for i in 0..2 {
             let ws = &mut buf.target_ws[i];
-            concat_rows(
-                ws.input_mut(),
-                &[
-                    (batch.next_obs, d.obs),
-                    (buf.action.as_slice(), d.act),
-                    (batch.goal, d.goal),
-                    (&buf.tau_next, 1),
-                ],
+            critic_input(
+                ws,
+                d,
+                batch.next_obs,
+                buf.action.as_slice(),
+                batch.goal,
+                &buf.tau_next,
             );
             self.target_critics[i].forward(ws);
             let vector = self.config.vector;
@@ -263,15 +262,7 @@ impl Tdm {
         let d = self.dims;
         let inv_b = 1.0 / buf.batch as f32;
         let ws = &mut buf.critic_ws[i];
-        concat_rows(
-            ws.input_mut(),
-            &[
-                (batch.obs, d.obs),
-                (batch.action, d.act),
-                (batch.goal, d.goal),
-                (batch.horizon, 1),
-            ],
-        );
+        critic_input(ws, d, batch.obs, batch.action, batch.goal, batch.horizon);
         self.critics[i].forward(ws);
         structured_q(
             self.config.vector,
@@ -311,14 +302,13 @@ impl Tdm {
             *a = u.tanh();
         }
         let ws = &mut buf.critic_ws[0];
-        concat_rows(
-            ws.input_mut(),
-            &[
-                (batch.obs, d.obs),
-                (buf.action.as_slice(), d.act),
-                (batch.goal, d.goal),
-                (batch.horizon, 1),
-            ],
+        critic_input(
+            ws,
+            d,
+            batch.obs,
+            buf.action.as_slice(),
+            batch.goal,
+            batch.horizon,
         );
         self.critics[0].forward(ws);
         structured_q(
@@ -352,6 +342,21 @@ impl Tdm {
         );
         -q_sum / b as f64
     }
+}
+
+/// A critic's input columns [s; a; g; tau].
+fn critic_input(
+    ws: &mut MlpWorkspace,
+    d: EnvDims,
+    obs: &[f32],
+    act: &[f32],
+    goal: &[f32],
+    tau: &[f32],
+) {
+    concat_rows(
+        ws.input_mut(),
+        &[(obs, d.obs), (act, d.act), (goal, d.goal), (tau, 1)],
+    );
 }
 
 /// The critics' structure: `q = -|f - g|` per coordinate for the vector TDM (thesis

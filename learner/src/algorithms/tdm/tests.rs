@@ -1,4 +1,5 @@
 use super::*;
+use crate::algorithms::test_batches;
 use nets::gradcheck::{check_in, Tolerance};
 use wire::layout::BatchLayout;
 
@@ -20,29 +21,8 @@ fn layout(b: u32) -> BatchLayout {
     }
 }
 
-/// States, goals and next achieved goals uniform in [-3, 3], actions in [-1, 1], horizons
-/// uniform in 0..=MAX_HORIZON.
 fn random_batch(b: u32, rng: &mut Rng) -> Vec<f32> {
-    let l = layout(b);
-    let mut data = vec![0.0; l.payload_len()];
-    let v = l.split_mut(&mut data).unwrap();
-    for x in v
-        .obs
-        .iter_mut()
-        .chain(v.next_obs.iter_mut())
-        .chain(v.goal.iter_mut())
-        .chain(v.next_achieved.iter_mut())
-    {
-        *x = rng.random_range(-3.0..3.0);
-    }
-    for x in v.action.iter_mut() {
-        *x = rng.random_range(-1.0..1.0);
-    }
-    for tau in v.horizon.iter_mut() {
-        *tau = rng.random_range(0..=MAX_HORIZON) as f32;
-    }
-    v.reward.fill(-1.0);
-    data
+    test_batches::random_batch(layout(b), 0.0, rng)
 }
 
 fn tdm(vector: bool, seed: u64) -> Tdm {
