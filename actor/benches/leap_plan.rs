@@ -12,7 +12,7 @@ use actor::run_episode;
 use envs::EnvRng;
 use nets::cem::CemConfig;
 use nets::linalg::{gemm, Operand};
-use nets::{Mlp, Policy, PolicyHead};
+use nets::{Policy, PolicyHead};
 use rand::SeedableRng;
 use std::time::Instant;
 
@@ -34,13 +34,7 @@ fn time(rounds: usize, mut f: impl FnMut()) -> f64 {
     )
 }
 
-fn planner(k: usize, rng: &mut EnvRng) -> SubgoalPlanner {
-    let (d, a, l) = (2, 2, 8);
-    let nets = PlannerNets {
-        policy: Mlp::new(&[2 * d + 1, 400, 300, a], rng),
-        critic: Mlp::new(&[2 * d + a + 1, 400, 300, d], rng),
-        decoder: Mlp::new(&[l, 64, 128, 64, d], rng),
-    };
+fn planner(nets: &PlannerNets, k: usize) -> SubgoalPlanner {
     let config = PlannerConfig {
         subgoals: k,
         lambda: 0.1,
@@ -75,11 +69,12 @@ fn main() {
     });
     let gemm_rate = 2.0 * (m * kk * n) as f64 / gemm_s;
 
-    let mut p = planner(k, &mut rng);
-    let flops = 15.0 * p.iteration_flops();
+    let nets = PlannerNets::new(2, 2, &[400, 300], &[64, 128, 64], 8, &mut rng);
+    let mut p = planner(&nets, k);
+    let flops = 15.0 * p.iteration_flops(&nets);
     let taus = vec![16; k + 1];
     let replan_s = time(5, || {
-        p.plan(&s, &g, &taus, None, &mut rng);
+        p.plan(&nets, &s, &g, &taus, None, &mut rng);
     });
     let rate = flops / replan_s;
     println!(
@@ -97,10 +92,10 @@ fn main() {
     // An episode replans with K, K - 1, ..., 1 subgoals (the last segment needs no plan).
     let per_episode_s: f64 = (1..=k)
         .map(|kk| {
-            let mut p = planner(kk, &mut rng);
+            let mut p = planner(&nets, kk);
             let taus = vec![16; kk + 1];
             time(3, || {
-                p.plan(&s, &g, &taus, None, &mut rng);
+                p.plan(&nets, &s, &g, &taus, None, &mut rng);
             })
         })
         .sum();

@@ -15,9 +15,14 @@
 //! LEAP plans in the state space of the critic's goals, so states and goals must have the
 //! same layout (the point mazes: xy).
 
+use crate::{run_episode, Episode};
+use anyhow::Result;
+use config::ExperimentConfig;
+use envs::{EnvSpec, GoalEnv, Task};
 use nets::cem::{Cem, CemConfig};
 use nets::{concat_rows, Mlp, MlpWorkspace};
 use rand::Rng;
+use std::time::{Duration, Instant};
 
 /// The networks a plan is scored with: TDM's policy pi(s, g, tau) and vector critic
 /// f(s, a, g, tau) (Q_j = -|f_j - g_j|), and the state VAE's decoder mean psi(z).
@@ -25,6 +30,47 @@ pub struct PlannerNets {
     pub policy: Mlp,
     pub critic: Mlp,
     pub decoder: Mlp,
+}
+
+impl PlannerNets {
+    /// Fresh networks of LEAP's shapes on states (= goals) of `dim` coordinates: the TDM
+    /// policy `[2 dim + 1, hidden..., act]`, the vector critic `[2 dim + act + 1,
+    /// hidden..., dim]` and the decoder `[latent, vae_hidden..., dim]`.
+    pub fn new(
+        dim: usize,
+        act: usize,
+        hidden: &[usize],
+        vae_hidden: &[usize],
+        latent: usize,
+        rng: &mut impl Rng,
+    ) -> Self {
+        let sizes = |first: usize, middle: &[usize], last: usize| {
+            let mut s = vec![first];
+            s.extend_from_slice(middle);
+            s.push(last);
+            s
+        };
+        Self {
+            policy: Mlp::new(&sizes(2 * dim + 1, hidden, act), rng),
+            critic: Mlp::new(&sizes(2 * dim + act + 1, hidden, dim), rng),
+            decoder: Mlp::new(&sizes(latent, vae_hidden, dim), rng),
+        }
+    }
+
+    /// Parameters the weights carry after the policy's: the critic's, then the decoder's.
+    pub fn planner_params(&self) -> usize {
+        self.critic.params.len() + self.decoder.params.len()
+    }
+
+    /// Loads a weight broadcast: the policy's parameters, then [`Self::planner_params`]
+    /// more (the caller checked the total).
+    pub fn load(&mut self, weights: &[f32]) {
+        let (p, c) = (self.policy.params.len(), self.critic.params.len());
+        assert_eq!(weights.len(), p + self.planner_params(), "weight count");
+        self.policy.params.copy_from_slice(&weights[..p]);
+        self.critic.params.copy_from_slice(&weights[p..p + c]);
+        self.decoder.params.copy_from_slice(&weights[p + c..]);
+    }
 }
 
 /// One planning problem's sizes and weights.
@@ -50,15 +96,15 @@ pub struct Plan {
     pub std: Vec<f32>,
 }
 
+/// A planner for K subgoals: the CEM and the buffers of one population's segments (the
+/// networks are passed to [`SubgoalPlanner::plan`], so planners for several K share them).
 pub struct SubgoalPlanner {
     config: PlannerConfig,
     cem: Cem,
     scorer: Scorer,
 }
 
-/// The networks and the buffers of one population's segments.
 struct Scorer {
-    nets: PlannerNets,
     /// State (= goal) dimension, action dimension, latent dimension, K, lambda.
     dim: usize,
     act: usize,
@@ -76,7 +122,7 @@ struct Scorer {
 }
 
 impl SubgoalPlanner {
-    pub fn new(nets: PlannerNets, config: PlannerConfig) -> Self {
+    pub fn new(nets: &PlannerNets, config: PlannerConfig) -> Self {
         let latent = nets.decoder.inputs();
         let dim = nets.decoder.outputs();
         let act = nets.policy.outputs();
@@ -105,7 +151,6 @@ impl SubgoalPlanner {
                 ends: vec![0.0; segments * dim],
                 taus: vec![0.0; segments],
                 actions: vec![0.0; segments * act],
-                nets,
                 dim,
                 act,
                 latent,
@@ -116,8 +161,9 @@ impl SubgoalPlanner {
         }
     }
 
-    pub fn nets_mut(&mut self) -> &mut PlannerNets {
-        &mut self.scorer.nets
+    /// K, the number of subgoals this planner chooses.
+    pub fn subgoals(&self) -> usize {
+        self.config.subgoals
     }
 
     /// Plans K subgoals from `state` to `goal`; segment k is given the horizon `taus[k]`
@@ -125,6 +171,7 @@ impl SubgoalPlanner {
     /// subgoals (LEAP's code warm-starts a replan from the rest of the plan).
     pub fn plan(
         &mut self,
+        nets: &PlannerNets,
         state: &[f32],
         goal: &[f32],
         taus: &[u32],
@@ -137,10 +184,10 @@ impl SubgoalPlanner {
         let (mean, std) = warm.unwrap_or((&fresh_mean, &fresh_std));
         let scorer = &mut self.scorer;
         let r = self.cem.minimise(mean, std, rng, |population, costs| {
-            scorer.costs(state, goal, taus, population, costs)
+            scorer.costs(nets, state, goal, taus, population, costs)
         });
         Plan {
-            subgoals: self.scorer.decode(&r.best),
+            subgoals: decode(nets, &r.best, k),
             cost: r.best_cost,
             mean: r.mean,
             std: r.std,
@@ -150,41 +197,43 @@ impl SubgoalPlanner {
     /// The cost of every plan of `population` (rows of K latents) into `costs`.
     pub fn costs(
         &mut self,
+        nets: &PlannerNets,
         state: &[f32],
         goal: &[f32],
         taus: &[u32],
         population: &[f32],
         costs: &mut [f32],
     ) {
-        self.scorer.costs(state, goal, taus, population, costs)
+        self.scorer
+            .costs(nets, state, goal, taus, population, costs)
     }
 
     /// FLOPs of the matrix products of one CEM iteration (2 per multiply-add).
-    pub fn iteration_flops(&self) -> f64 {
+    pub fn iteration_flops(&self, nets: &PlannerNets) -> f64 {
         let products = |net: &Mlp| {
             net.sizes()
                 .windows(2)
                 .map(|w| 2.0 * (w[0] * w[1]) as f64)
                 .sum::<f64>()
         };
-        let nets = &self.scorer.nets;
         let (p, k) = (self.config.cem.samples as f64, self.config.subgoals as f64);
         p * k * products(&nets.decoder)
             + p * (k + 1.0) * (products(&nets.policy) + products(&nets.critic))
     }
 }
 
-impl Scorer {
-    /// The decoder means of one plan's K latents, row-major.
-    fn decode(&mut self, latents: &[f32]) -> Vec<f32> {
-        let mut ws = self.nets.decoder.forward_workspace(self.subgoals);
-        ws.input_mut().as_mut_slice().copy_from_slice(latents);
-        self.nets.decoder.forward(&mut ws);
-        ws.output().as_slice().to_vec()
-    }
+/// The decoder means of one plan's `k` latents, row-major.
+fn decode(nets: &PlannerNets, latents: &[f32], k: usize) -> Vec<f32> {
+    let mut ws = nets.decoder.forward_workspace(k);
+    ws.input_mut().as_mut_slice().copy_from_slice(latents);
+    nets.decoder.forward(&mut ws);
+    ws.output().as_slice().to_vec()
+}
 
+impl Scorer {
     fn costs(
         &mut self,
+        nets: &PlannerNets,
         state: &[f32],
         goal: &[f32],
         taus: &[u32],
@@ -198,7 +247,7 @@ impl Scorer {
             .input_mut()
             .as_mut_slice()
             .copy_from_slice(population);
-        self.nets.decoder.forward(&mut self.decoder_ws);
+        nets.decoder.forward(&mut self.decoder_ws);
         let decoded = self.decoder_ws.output().as_slice();
         // Segment c = i (K + 1) + j runs from x_j to x_{j+1} of plan i.
         for i in 0..p {
@@ -223,7 +272,7 @@ impl Scorer {
             self.policy_ws.input_mut(),
             &[(&self.starts, d), (&self.ends, d), (&self.taus, 1)],
         );
-        self.nets.policy.forward(&mut self.policy_ws);
+        nets.policy.forward(&mut self.policy_ws);
         for (a, &u) in self.actions.iter_mut().zip(self.policy_ws.output().iter()) {
             *a = u.tanh();
         }
@@ -236,7 +285,7 @@ impl Scorer {
                 (&self.taus, 1),
             ],
         );
-        self.nets.critic.forward(&mut self.critic_ws);
+        nets.critic.forward(&mut self.critic_ws);
         let f = self.critic_ws.output().as_slice();
         let lambda = self.lambda;
         for (i, cost) in costs.iter_mut().enumerate() {
@@ -251,6 +300,122 @@ impl Scorer {
             // -lambda sum_k log N(z_k; 0, I) = lambda / 2 ||z||^2 + const.
             *cost = longest + 0.5 * lambda * z.iter().map(|z| z * z).sum::<f32>();
         }
+    }
+}
+
+/// LEAP's acting (thesis §4.2, Algorithm 5): the planner's networks from the weights, one
+/// planner per subgoal count, and the segment length `tau_max + 1`. An episode plans K
+/// subgoals at its start, follows subgoal k with pi(s, x_k, tau), tau counting down from
+/// tau_max to 0, and at each segment's end replans the K - k subgoals still ahead,
+/// warm-started from the rest of the previous plan; after the last subgoal it pursues the
+/// goal itself with the same countdown.
+pub struct LeapAgent {
+    pub nets: PlannerNets,
+    /// `planners[k - 1]` plans k subgoals.
+    planners: Vec<SubgoalPlanner>,
+    max_horizon: u32,
+    policy_ws: MlpWorkspace,
+}
+
+/// What one planned episode spent on planning.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PlanningStats {
+    pub replans: u32,
+    pub planning: Duration,
+}
+
+impl LeapAgent {
+    /// LEAP's networks and planners for the run's config (`[leap]`, `[tdm]`, the
+    /// algorithm's hidden sizes); states and goals share one layout (config-checked).
+    pub fn new(config: &ExperimentConfig, spec: &EnvSpec, rng: &mut impl Rng) -> Self {
+        let l = &config.leap;
+        let nets = Self::networks(config, spec, rng);
+        let planners = (1..=l.subgoals as usize)
+            .map(|k| {
+                let planner = PlannerConfig {
+                    subgoals: k,
+                    lambda: l.lambda,
+                    initial_std: l.cem_initial_std,
+                    cem: CemConfig {
+                        samples: l.cem_samples as usize,
+                        iterations: l.cem_iterations as usize,
+                        elite_fraction: l.cem_elite_fraction,
+                    },
+                };
+                SubgoalPlanner::new(&nets, planner)
+            })
+            .collect();
+        Self {
+            policy_ws: nets.policy.forward_workspace(1),
+            nets,
+            planners,
+            max_horizon: config.tdm.max_horizon,
+        }
+    }
+
+    /// Fresh networks of the planner's shapes (what a weight broadcast fills).
+    pub fn networks(config: &ExperimentConfig, spec: &EnvSpec, rng: &mut impl Rng) -> PlannerNets {
+        let l = &config.leap;
+        PlannerNets::new(
+            spec.goal_dim,
+            spec.act_dim,
+            &config.algorithm.hidden,
+            &l.vae_hidden,
+            l.vae_latent as usize,
+            rng,
+        )
+    }
+
+    /// Runs one deterministic planned episode of `task`.
+    pub fn episode(
+        &mut self,
+        env: &mut dyn GoalEnv,
+        task: &Task,
+        rng: &mut impl Rng,
+    ) -> Result<(Episode, PlanningStats)> {
+        let Self {
+            nets,
+            planners,
+            max_horizon,
+            policy_ws,
+        } = self;
+        let (segment, k_max, d) = (
+            *max_horizon as usize + 1,
+            planners.len(),
+            nets.critic.outputs(),
+        );
+        let mut stats = PlanningStats::default();
+        let mut plan: Option<Plan> = None;
+        let mut target = vec![0.0; d];
+        let episode = run_episode(env, task, |t, obs, goal, action| {
+            if t % segment == 0 {
+                let left = k_max.saturating_sub(t / segment);
+                if left == 0 {
+                    target.copy_from_slice(goal);
+                } else {
+                    let started = Instant::now();
+                    // The rest of the previous plan: its latents after the first subgoal's.
+                    let latent = nets.decoder.inputs();
+                    let warm = plan
+                        .as_ref()
+                        .filter(|p| p.mean.len() == (left + 1) * latent)
+                        .map(|p| (&p.mean[latent..], &p.std[latent..]));
+                    let taus = vec![*max_horizon; left + 1];
+                    let next = planners[left - 1].plan(nets, obs, goal, &taus, warm, rng);
+                    target.copy_from_slice(&next.subgoals[..d]);
+                    plan = Some(next);
+                    stats.replans += 1;
+                    stats.planning += started.elapsed();
+                }
+            }
+            let tau = [(*max_horizon as usize - t % segment) as f32];
+            concat_rows(policy_ws.input_mut(), &[(obs, d), (&target, d), (&tau, 1)]);
+            nets.policy.forward(policy_ws);
+            for (a, &u) in action.iter_mut().zip(policy_ws.output().iter()) {
+                *a = u.tanh();
+            }
+        })?;
+        Ok((episode, stats))
     }
 }
 

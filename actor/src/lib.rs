@@ -12,7 +12,9 @@ use wire::layout::{EpisodeLayout, EpisodeView};
 /// The policy the configured method's actors run, with fresh parameters (the learner's
 /// weights replace them).
 pub fn new_policy(config: &ExperimentConfig, spec: &EnvSpec, rng: &mut EnvRng) -> Policy {
-    let ActorPolicy { head, max_horizon } = config.actor_policy();
+    let ActorPolicy {
+        head, max_horizon, ..
+    } = config.actor_policy();
     let head = match head {
         ActionHead::TanhGaussian => PolicyHead::TanhGaussian,
         ActionHead::Deterministic { exploration_noise } => PolicyHead::Deterministic {

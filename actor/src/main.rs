@@ -5,6 +5,7 @@
 //! (tanh of the mean) every `eval.interval_env_steps` stored steps and reports success rate
 //! and final distance. Actors may join or leave a running cluster at any time.
 
+use actor::leap::{LeapAgent, PlanningStats};
 use actor::{run_episode, run_training_episode, training_task, Behaviour};
 use anyhow::{Context, Result};
 use clap::Parser;
@@ -53,6 +54,10 @@ fn main() {
 /// The policy copy plus the weight version it holds.
 struct LocalPolicy {
     policy: Policy,
+    /// Parameters the weights carry after the policy's (a planning method's networks).
+    planner_params: usize,
+    /// LEAP's planner, in the evaluation actor of a LEAP run.
+    leap: Option<LeapAgent>,
     version: Option<u64>,
     run_id: u64,
     rejected: u64,
@@ -63,13 +68,31 @@ impl LocalPolicy {
     fn refresh(&mut self, weights: &F32Subscriber) -> Result<()> {
         while let Some(sample) = weights.receive().context("receiving weights")? {
             let header = sample.user_header();
-            let checked = wire::message::check_weights(header, sample.payload(), self.run_id)
+            let payload = sample.payload();
+            let n = self.policy.param_count();
+            let checked = wire::message::check_weights(header, payload, self.run_id)
                 .map_err(|e| e.to_string())
                 .and_then(|()| {
+                    let expected = n + self.planner_params;
+                    if payload.len() == expected {
+                        Ok(())
+                    } else {
+                        Err(format!(
+                            "weights carry {} parameters, this actor's networks have {expected}",
+                            payload.len()
+                        ))
+                    }
+                })
+                .and_then(|()| {
                     self.policy
-                        .load_flat(sample.payload())
+                        .load_flat(&payload[..n])
                         .map_err(|e| e.to_string())
                 });
+            if checked.is_ok() {
+                if let Some(leap) = self.leap.as_mut() {
+                    leap.nets.load(payload);
+                }
+            }
             match checked {
                 Ok(()) => self.version = Some(header.model_version),
                 Err(e) => {
@@ -164,8 +187,16 @@ fn run(args: Args) -> Result<()> {
     let mut rng = EnvRng::seed_from_u64(
         ctx.config.run.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ id ^ incarnation,
     );
+    let plans = ctx.config.actor_policy().plans;
     let local = LocalPolicy {
         policy: actor::new_policy(&ctx.config, &spec, &mut rng),
+        planner_params: if plans {
+            LeapAgent::networks(&ctx.config, &spec, &mut rng).planner_params()
+        } else {
+            0
+        },
+        // Training actors act with the TDM policy alone; the evaluation actor plans.
+        leap: (plans && args.eval).then(|| LeapAgent::new(&ctx.config, &spec, &mut rng)),
         version: None,
         run_id: ctx.run.id(),
         rejected: 0,
@@ -495,6 +526,7 @@ fn evaluate(
     rng: &mut EnvRng,
 ) -> Result<EvalReport> {
     let goals = env.goal_set_len();
+    let mut planning = PlanningStats::default();
     /// Which task distribution an evaluation draws from.
     #[derive(Clone, Copy)]
     enum Tasks {
@@ -513,12 +545,22 @@ fn evaluate(
                 Tasks::Training => training_task(&*env, config.actor.start, rng),
                 Tasks::GoalSet(i) => env.sample_goal_set_task(i, rng).context("goal-set task")?,
             };
-            let policy = &mut local.policy;
-            // The deterministic policy draws no noise; the generator is only a formality.
-            let mut unused = EnvRng::seed_from_u64(0);
-            let ep = run_episode(&mut *env, &task, |t, o, g, a| {
-                policy.act(o, g, t, true, &mut unused, a)
-            })?;
+            let ep = match local.leap.as_mut() {
+                Some(leap) => {
+                    let (ep, stats) = leap.episode(&mut *env, &task, rng)?;
+                    planning.replans += stats.replans;
+                    planning.planning += stats.planning;
+                    ep
+                }
+                None => {
+                    let policy = &mut local.policy;
+                    // The deterministic policy draws no noise; the generator is a formality.
+                    let mut unused = EnvRng::seed_from_u64(0);
+                    run_episode(&mut *env, &task, |t, o, g, a| {
+                        policy.act(o, g, t, true, &mut unused, a)
+                    })?
+                }
+            };
             successes += ep.success as u32;
             distance += ep.final_distance;
         }
@@ -531,6 +573,14 @@ fn evaluate(
     let goal_set_success = (0..goals)
         .map(|i| measure(Tasks::GoalSet(i), e.goal_set_episodes).map(|r| r.0))
         .collect::<Result<Vec<_>>>()?;
+    if planning.replans > 0 {
+        info!(
+            replans = planning.replans,
+            planning_s = planning.planning.as_secs_f32(),
+            ms_per_replan = planning.planning.as_secs_f32() * 1e3 / planning.replans as f32,
+            "LEAP planning in this evaluation"
+        );
+    }
     Ok(EvalReport {
         weight_version: local.version.unwrap_or(0),
         env_steps,

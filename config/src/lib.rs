@@ -15,6 +15,7 @@ pub mod run_name;
 pub mod skew_fit;
 
 pub use actor::{ActorConfig, ActorStart, EvalConfig};
+pub use algorithms::leap::LeapConfig;
 pub use algorithms::ris::{RisBaseline, RisConfig, RisHighLevel, RisPrior};
 pub use algorithms::sac::SacConfig;
 pub use algorithms::td3::Td3Config;
@@ -69,6 +70,7 @@ pub struct ExperimentConfig {
     pub ris: RisConfig,
     pub td3: Td3Config,
     pub tdm: TdmConfig,
+    pub leap: LeapConfig,
     pub learner: LearnerConfig,
     pub replay: ReplayConfig,
     pub actor: ActorConfig,
@@ -109,7 +111,7 @@ impl ExperimentConfig {
             AlgorithmName::Sac => self.sac.batch_spec(),
             AlgorithmName::Ris => self.ris.batch_spec(),
             AlgorithmName::Td3 => self.td3.batch_spec(),
-            AlgorithmName::Tdm => self.tdm.batch_spec(),
+            AlgorithmName::Tdm | AlgorithmName::Leap => self.tdm.batch_spec(),
         }
     }
 
@@ -119,9 +121,14 @@ impl ExperimentConfig {
             AlgorithmName::Sac | AlgorithmName::Ris => ActorPolicy {
                 head: ActionHead::TanhGaussian,
                 max_horizon: 0,
+                plans: false,
             },
             AlgorithmName::Td3 => self.td3.actor_policy(),
             AlgorithmName::Tdm => self.tdm.actor_policy(&self.td3),
+            AlgorithmName::Leap => ActorPolicy {
+                plans: true,
+                ..self.tdm.actor_policy(&self.td3)
+            },
         }
     }
 
@@ -166,6 +173,7 @@ impl ExperimentConfig {
         self.ris.validate()?;
         self.td3.validate()?;
         self.tdm.validate()?;
+        self.leap.validate()?;
         self.learner.validate()?;
         self.replay.validate()?;
         self.actor.validate()?;
@@ -180,6 +188,14 @@ impl ExperimentConfig {
             return Err(invalid(
                 "ris.prior",
                 "\"oracle\" needs env.kind = \"point_maze\" (oracle subgoals are xy positions)",
+            ));
+        }
+        if self.algorithm.name == AlgorithmName::Leap && self.env.kind != EnvKind::PointMaze {
+            return Err(invalid(
+                "algorithm.name",
+                "\"leap\" plans subgoals as states that are also goals: it needs env.kind = \
+                 \"point_maze\" (states = goals = xy); the ant's and push-and-reach's states \
+                 are not goals",
             ));
         }
         let (l, r) = (&self.learner, &self.replay);
@@ -282,6 +298,16 @@ mod tests {
             ("[ris]\nn_subgoals = 0\n", "ris.n_subgoals"),
             ("[tdm]\nmax_horizon = 0\n", "tdm.max_horizon"),
             ("[tdm]\nreward_scale = 0.0\n", "tdm.reward_scale"),
+            ("[leap]\nsubgoals = 0\n", "leap.subgoals"),
+            (
+                "[leap]\ncem_elite_fraction = 0.0\n",
+                "leap.cem_elite_fraction",
+            ),
+            ("[leap]\nvae_hidden = []\n", "leap.vae_hidden"),
+            (
+                "[algorithm]\nname = \"leap\"\n[env]\nkind = \"ant_maze\"\nmaze = \"U\"\n",
+                "algorithm.name",
+            ),
             ("[skew_fit]\nalpha = 0.5\n", "skew_fit.alpha"),
             ("[skew_fit]\nhidden = []\n", "skew_fit.hidden"),
             (

@@ -56,7 +56,7 @@ fn run(args: Args) -> Result<()> {
         learner.resume()?;
     }
     learner.announce()?;
-    info!(run = %ctx.run, params = learner.agent.actor_params().policy.len(), batch = learner.layout.batch, train = learner.train, "learner ready");
+    info!(run = %ctx.run, params = learner.agent.actor_params().count(), batch = learner.layout.batch, train = learner.train, "learner ready");
     while !stopping(&stop) {
         poll_evals(&evals, &mut eval_csv)?;
         learner.step()?;
@@ -142,7 +142,7 @@ impl Learner {
             checkpoint_every: config.learner.checkpoint_every,
             checkpoint_path: ctx.run_path.join("learner.safetensors"),
             batches: transport.f32_subscriber(Channel::Batches)?,
-            weights: transport.weights_publisher(agent.actor_params().policy.len())?,
+            weights: transport.weights_publisher(agent.actor_params().count())?,
             acks: transport.control_publisher(Channel::BatchAcks)?,
             counters: Counters::default(),
             rejected: Rejections::new("batch"),
@@ -192,7 +192,7 @@ impl Learner {
     fn announce(&mut self) -> Result<()> {
         let version = self.counters.weight_version;
         self.weights
-            .publish(self.agent.actor_params().policy, version)?;
+            .publish(&self.agent.actor_params().parts(), version)?;
         self.send_ack()
     }
 
@@ -263,7 +263,7 @@ impl Learner {
         if c.updates.is_multiple_of(self.publish_every) {
             c.weight_version = c.updates;
             self.weights
-                .publish(self.agent.actor_params().policy, c.weight_version)?;
+                .publish(&self.agent.actor_params().parts(), c.weight_version)?;
         }
         if self.checkpoint_every > 0 && self.counters.updates.is_multiple_of(self.checkpoint_every)
         {

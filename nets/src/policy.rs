@@ -134,6 +134,11 @@ impl Policy {
         }
     }
 
+    /// The largest horizon the policy reads (0: none).
+    pub fn max_horizon(&self) -> u32 {
+        self.max_horizon
+    }
+
     pub fn param_count(&self) -> usize {
         self.net.params.len()
     }
@@ -151,7 +156,8 @@ impl Policy {
     }
 
     /// Writes an action for (obs, goal) at step `step` of the episode into `action`: a
-    /// sample, or tanh(mean) (`step` sets a TDM policy's horizon; others ignore it).
+    /// sample, or tanh(mean) (`step` sets a TDM policy's horizon through [`countdown`];
+    /// others ignore it).
     pub fn act(
         &mut self,
         obs: &[f32],
@@ -161,9 +167,24 @@ impl Policy {
         rng: &mut impl Rng,
         action: &mut [f32],
     ) {
+        let tau = countdown(self.max_horizon, step);
+        self.act_with_horizon(obs, goal, tau, deterministic, rng, action)
+    }
+
+    /// [`Self::act`] with the horizon tau given (a TDM policy following a planned subgoal);
+    /// a policy without a horizon input ignores it.
+    pub fn act_with_horizon(
+        &mut self,
+        obs: &[f32],
+        goal: &[f32],
+        tau: u32,
+        deterministic: bool,
+        rng: &mut impl Rng,
+        action: &mut [f32],
+    ) {
         debug_assert_eq!(obs.len(), self.obs_dim);
         debug_assert_eq!(goal.len(), self.goal_dim);
-        let tau = [countdown(self.max_horizon, step) as f32];
+        let tau = [tau as f32];
         let horizon_inputs = usize::from(self.max_horizon > 0);
         concat_rows(
             self.ws.input_mut(),

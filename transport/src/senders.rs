@@ -101,23 +101,28 @@ impl Transport {
 }
 
 impl WeightsPublisher {
-    /// Publishes `params` as weight version `version`.
-    pub fn publish(&self, params: &[f32], version: u64) -> Result<(), TransportError> {
+    /// Publishes the concatenation of `parts` (a method's actor networks, in order) as
+    /// weight version `version`.
+    pub fn publish(&self, parts: &[&[f32]], version: u64) -> Result<(), TransportError> {
         let channel = Channel::Weights.name();
+        let len: usize = parts.iter().map(|p| p.len()).sum();
         let mut sample = self
             .publisher
-            .loan_slice_uninit(params.len())
-            .map_err(|e| ipc_err("loan", channel, e))?;
+            .loan_slice_uninit(len)
+            .map_err(|e| ipc_err("loan", channel, e))?
+            .write_from_fn(|_| 0.0);
         let header = sample.user_header_mut();
         *header = MessageHeader::new(MessageKind::Weights, self.run_id, 0, 0);
         header.model_version = version;
         header.sequence = version;
-        header.dims[0] = params.len() as u32;
+        header.dims[0] = len as u32;
         header.sent_unix_ns = wire::unix_nanos();
-        sample
-            .write_from_slice(params)
-            .send()
-            .map_err(|e| ipc_err("send", channel, e))?;
+        let mut at = 0;
+        for part in parts {
+            sample.payload_mut()[at..at + part.len()].copy_from_slice(part);
+            at += part.len();
+        }
+        sample.send().map_err(|e| ipc_err("send", channel, e))?;
         Ok(())
     }
 }

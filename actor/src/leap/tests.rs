@@ -59,12 +59,11 @@ fn the_cost_is_the_longest_predicted_segment_plus_the_latent_prior() {
         decoder: Mlp::new(&[l, 8, d], &mut r),
     };
     let lambda = 0.3;
-    let mut planner = SubgoalPlanner::new(nets, config(p, k, lambda));
+    let mut planner = SubgoalPlanner::new(&nets, config(p, k, lambda));
     let (s, g, taus) = ([0.5, -1.0], [2.0, 1.5], [4, 2, 7]);
     let population: Vec<f32> = (0..p * k * l).map(|_| r.random_range(-2.0..2.0)).collect();
     let mut costs = vec![0.0; p];
-    planner.costs(&s, &g, &taus, &population, &mut costs);
-    let nets = &planner.scorer.nets;
+    planner.costs(&nets, &s, &g, &taus, &population, &mut costs);
     for i in 0..p {
         let z = &population[i * k * l..(i + 1) * k * l];
         let mut points = vec![s.to_vec()];
@@ -100,8 +99,9 @@ fn with_an_exact_distance_critic_the_plan_spaces_its_subgoals_evenly() {
         critic: identity_of_first(7, 2),
         decoder: identity_of_first(2, 2),
     };
-    let mut planner = SubgoalPlanner::new(nets, config(1000, 3, 1e-4));
-    let plan = planner.plan(&[0.0, 0.0], &[4.0, 0.0], &[5, 5, 5, 5], None, &mut rng(3));
+    let mut planner = SubgoalPlanner::new(&nets, config(1000, 3, 1e-4));
+    let (s, g) = ([0.0, 0.0], [4.0, 0.0]);
+    let plan = planner.plan(&nets, &s, &g, &[5; 4], None, &mut rng(3));
     for (j, x) in plan.subgoals.chunks(2).enumerate() {
         let want = (j + 1) as f32;
         assert!(
@@ -113,11 +113,32 @@ fn with_an_exact_distance_critic_the_plan_spaces_its_subgoals_evenly() {
     assert!((plan.cost - 1.0).abs() < 0.1, "cost {}", plan.cost);
     // Warm-started from its own result, a replan stays there.
     let warm = (&plan.mean[..], &plan.std[..]);
-    let again = planner.plan(&[0.0, 0.0], &[4.0, 0.0], &[5; 4], Some(warm), &mut rng(4));
+    let again = planner.plan(&nets, &s, &g, &[5; 4], Some(warm), &mut rng(4));
     assert!(
         again.cost <= plan.cost + 0.05,
         "{} vs {}",
         again.cost,
         plan.cost
     );
+}
+
+#[test]
+fn a_weight_broadcast_fills_policy_critic_and_decoder_in_that_order() {
+    let mut nets = PlannerNets::new(2, 2, &[8], &[4], 3, &mut rng(5));
+    let (p, c, d) = (
+        nets.policy.params.len(),
+        nets.critic.params.len(),
+        nets.decoder.params.len(),
+    );
+    assert_eq!(nets.planner_params(), c + d);
+    assert_eq!((nets.policy.inputs(), nets.critic.inputs()), (5, 7));
+    assert_eq!(
+        (nets.critic.outputs(), nets.decoder.sizes()),
+        (2, &[3, 4, 2][..])
+    );
+    let weights: Vec<f32> = (0..p + c + d).map(|i| i as f32).collect();
+    nets.load(&weights);
+    assert_eq!(nets.policy.params[0], 0.0);
+    assert_eq!(nets.critic.params[0], p as f32);
+    assert_eq!(*nets.decoder.params.last().unwrap(), (p + c + d - 1) as f32);
 }

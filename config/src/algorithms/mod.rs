@@ -2,6 +2,7 @@
 //! section file here, a variant of [`AlgorithmName`] (its config name), a field of
 //! [`crate::ExperimentConfig`], and its learner folder.
 
+pub mod leap;
 pub mod ris;
 pub mod sac;
 pub mod td3;
@@ -38,6 +39,9 @@ pub enum AlgorithmName {
     Td3,
     /// Temporal difference models (Pong et al. 2018; thesis §4.1) on TD3.
     Tdm,
+    /// Latent embeddings for abstracted planning (Nasiriany et al. 2019; thesis §4.2):
+    /// TDM plus a state VAE, planning subgoals in the evaluation actor.
+    Leap,
 }
 
 impl AlgorithmName {
@@ -47,6 +51,7 @@ impl AlgorithmName {
         AlgorithmName::Ris,
         AlgorithmName::Td3,
         AlgorithmName::Tdm,
+        AlgorithmName::Leap,
     ];
 }
 
@@ -57,6 +62,9 @@ pub struct ActorPolicy {
     /// TDM's horizon input: the policy is pi(s, g, tau), tau counting down from
     /// `max_horizon` by one per step and wrapping back to it after 0 (0: no horizon input).
     pub max_horizon: u32,
+    /// LEAP: the weights also carry the planner's networks (`[leap]` gives their shapes),
+    /// and the evaluation actor plans subgoals with them.
+    pub plans: bool,
 }
 
 /// How the policy network's outputs become an action.

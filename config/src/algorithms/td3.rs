@@ -55,6 +55,7 @@ impl Td3Config {
                 exploration_noise: self.exploration_noise,
             },
             max_horizon: 0,
+            plans: false,
         }
     }
 

@@ -48,6 +48,7 @@ impl TdmConfig {
                 exploration_noise: td3.exploration_noise,
             },
             max_horizon: self.max_horizon,
+            plans: false,
         }
     }
 

@@ -3,6 +3,7 @@
 //! its paper's equations (CleanRL's single-file style), its config section lives in the
 //! `config` crate (`config::algorithms`), and registering it is one line in [`REGISTRY`].
 
+pub mod leap;
 pub mod ris;
 pub mod sac;
 pub mod td3;
@@ -31,11 +32,35 @@ pub enum AlgorithmError {
     Maze(#[from] envs::MazeError),
 }
 
-/// What actors run, as flat parameter vectors. The policy always; a method that plans in
-/// the actor (LEAP's critic, RIG's encoder) adds its networks here.
-#[derive(Debug, Clone, Copy)]
+/// What actors run, as flat parameter vectors: the policy always; a method that plans in
+/// the actor adds its networks after it (LEAP: its critic, then its VAE's decoder). The
+/// weights message carries them in this order, one after the other.
+#[derive(Debug, Clone)]
 pub struct ActorParams<'a> {
     pub policy: &'a [f32],
+    pub planner: Vec<&'a [f32]>,
+}
+
+impl<'a> ActorParams<'a> {
+    /// The policy alone.
+    pub fn policy(policy: &'a [f32]) -> Self {
+        Self {
+            policy,
+            planner: Vec::new(),
+        }
+    }
+
+    /// Every part, in the weights message's order.
+    pub fn parts(&self) -> Vec<&'a [f32]> {
+        let mut parts = vec![self.policy];
+        parts.extend(self.planner.iter().copied());
+        parts
+    }
+
+    /// Parameters in all (the weights message's length).
+    pub fn count(&self) -> usize {
+        self.parts().iter().map(|p| p.len()).sum()
+    }
 }
 
 /// A learner-side method: an update on one batch, the parameters actors run, and the whole
@@ -79,6 +104,7 @@ const REGISTRY: &[(AlgorithmName, Constructor)] = &[
     (AlgorithmName::Ris, ris::build),
     (AlgorithmName::Td3, td3::build),
     (AlgorithmName::Tdm, tdm::build),
+    (AlgorithmName::Leap, leap::build),
 ];
 
 /// The configured method with fresh networks (seeded from `run.seed`).

@@ -34,6 +34,7 @@ fn every_method_is_registered_and_reports_the_scalars_it_names() {
         let mut config = ExperimentConfig::default();
         config.algorithm.name = name;
         config.algorithm.hidden = vec![8];
+        config.learner.batch_size = 8;
         let mut agent = build(&config, DIMS).unwrap();
         assert_eq!(
             agent.batch_spec(),
@@ -65,9 +66,7 @@ impl Algorithm for Counter {
         Scalars::new(&[("updates", self.updates[0])])
     }
     fn actor_params(&self) -> ActorParams<'_> {
-        ActorParams {
-            policy: &self.updates,
-        }
+        ActorParams::policy(&self.updates)
     }
     fn export(&self, out: &mut Tensors) {
         out.insert_scalar("updates", self.updates[0]);

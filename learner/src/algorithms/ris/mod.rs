@@ -431,9 +431,7 @@ impl Algorithm for Ris {
     }
 
     fn actor_params(&self) -> ActorParams<'_> {
-        ActorParams {
-            policy: &self.policy.params,
-        }
+        ActorParams::policy(&self.policy.params)
     }
 
     /// Every network as named tensors (PyTorch layout), with the optimiser moments and the

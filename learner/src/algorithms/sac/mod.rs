@@ -220,9 +220,7 @@ impl Algorithm for Sac {
     }
 
     fn actor_params(&self) -> ActorParams<'_> {
-        ActorParams {
-            policy: &self.policy.params,
-        }
+        ActorParams::policy(&self.policy.params)
     }
 
     /// Every network and the temperature as named tensors (PyTorch layout), with the

@@ -222,9 +222,7 @@ impl Algorithm for Td3 {
     }
 
     fn actor_params(&self) -> ActorParams<'_> {
-        ActorParams {
-            policy: &self.policy.params,
-        }
+        ActorParams::policy(&self.policy.params)
     }
 
     /// Every network, the optimiser moments, the noise generator's position and the

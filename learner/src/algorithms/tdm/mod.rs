@@ -426,9 +426,7 @@ impl Algorithm for Tdm {
     }
 
     fn actor_params(&self) -> ActorParams<'_> {
-        ActorParams {
-            policy: &self.policy.params,
-        }
+        ActorParams::policy(&self.policy.params)
     }
 
     /// Every network, the optimiser moments, the noise generator's position and the

@@ -1,0 +1,91 @@
+//! `[leap]`: latent embeddings for abstracted planning (Nasiriany, Pong, Lin & Levine,
+//! NeurIPS 2019; thesis §4.2): TDM (`[tdm]`, `[td3]`) trained as usual, a state VAE trained
+//! by the learner on the first `vae_updates` batches and then frozen, and a planner in the
+//! evaluation actor that chooses `subgoals` latent subgoals by the cross-entropy method and
+//! follows each for one TDM horizon (`tdm.max_horizon + 1` steps).
+
+use crate::{all_positive, invalid, ConfigError};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct LeapConfig {
+    /// K, the subgoals of an episode's first plan; each replan at a segment's end plans one
+    /// fewer (the RIS paper's Table 2: 11 for the mazes, 3 for manipulation).
+    pub subgoals: u32,
+    /// Weight of the latents' prior log-density in the plan's cost (thesis appendix
+    /// D.2.1.3 and the RIS paper's re-implementation: 0.1 for navigation).
+    pub lambda: f32,
+    /// CEM population, iterations and elite fraction (thesis appendix D.2.3.2).
+    pub cem_samples: u32,
+    pub cem_iterations: u32,
+    pub cem_elite_fraction: f32,
+    /// Std of the CEM's first distribution N(0, std^2 I) over the latents (LEAP's code).
+    pub cem_initial_std: f32,
+    /// The state VAE: the RIS paper's ant VAE, an MLP [64, 128, 64] with 8 latents and an
+    /// MSE reconstruction (a fixed-variance Gaussian decoder of std `vae_decoder_std`).
+    pub vae_hidden: Vec<usize>,
+    pub vae_latent: u32,
+    pub vae_beta: f32,
+    pub vae_decoder_std: f32,
+    pub vae_lr: f32,
+    /// The learner trains the VAE on the states of its first this many batches, then
+    /// freezes it ("pretrained" in the RIS paper).
+    pub vae_updates: u64,
+}
+
+impl Default for LeapConfig {
+    fn default() -> Self {
+        Self {
+            subgoals: 11,
+            lambda: 0.1,
+            cem_samples: 1000,
+            cem_iterations: 15,
+            cem_elite_fraction: 0.05,
+            cem_initial_std: 1.5,
+            vae_hidden: vec![64, 128, 64],
+            vae_latent: 8,
+            vae_beta: 1.0,
+            vae_decoder_std: 0.15,
+            vae_lr: 1e-3,
+            vae_updates: 10_000,
+        }
+    }
+}
+
+impl LeapConfig {
+    /// Checks every range of this section; errors name the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if !(1..=64).contains(&self.subgoals) {
+            return Err(invalid("leap.subgoals", "must lie in 1..=64"));
+        }
+        if !(1..=100_000).contains(&self.cem_samples) {
+            return Err(invalid("leap.cem_samples", "must lie in 1..=100000"));
+        }
+        if !(1..=1000).contains(&self.cem_iterations) {
+            return Err(invalid("leap.cem_iterations", "must lie in 1..=1000"));
+        }
+        let f = self.cem_elite_fraction;
+        if !(f.is_finite() && f > 0.0 && f <= 1.0) {
+            return Err(invalid("leap.cem_elite_fraction", "must lie in (0, 1]"));
+        }
+        if !(self.lambda.is_finite() && self.lambda >= 0.0) {
+            return Err(invalid("leap.lambda", "must be a finite number >= 0"));
+        }
+        if self.vae_hidden.is_empty() || self.vae_hidden.contains(&0) {
+            return Err(invalid(
+                "leap.vae_hidden",
+                "needs at least one layer, all sizes positive",
+            ));
+        }
+        if !(1..=256).contains(&self.vae_latent) {
+            return Err(invalid("leap.vae_latent", "must lie in 1..=256"));
+        }
+        all_positive(&[
+            ("leap.cem_initial_std", self.cem_initial_std),
+            ("leap.vae_beta", self.vae_beta),
+            ("leap.vae_decoder_std", self.vae_decoder_std),
+            ("leap.vae_lr", self.vae_lr),
+        ])
+    }
+}

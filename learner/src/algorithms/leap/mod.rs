@@ -1,0 +1,141 @@
+//! LEAP, the learner's half (Nasiriany, Pong, Lin & Levine, NeurIPS 2019; thesis §4.2):
+//! TDM exactly as `algorithms::tdm` trains it, plus the state VAE the planner searches in.
+//! The RIS paper pre-trains that VAE and freezes it; here the learner trains it on the
+//! states of its first `leap.vae_updates` batches (the replay server's uniform draws of
+//! stored states) and then freezes it:
+//!
+//!   every update:            TDM's critic, actor and target steps on the batch
+//!   first vae_updates ones:  one beta-VAE step on the batch's states s (MSE decoder)
+//!
+//! The actors receive the TDM policy, then the planner's networks: the critic f_1 and the
+//! decoder mean psi (`actor::leap` plans with them; training actors act with the policy
+//! alone, as TDM's do).
+
+use super::tdm::Tdm;
+use super::{ActorParams, Algorithm, AlgorithmError, EnvDims, Scalars};
+use config::algorithms::BatchSpec;
+use config::ExperimentConfig;
+use nets::checkpoint::{CheckpointError, Tensors};
+use nets::{Vae, VaeTrainer};
+use rand::SeedableRng;
+use wire::layout::BatchView;
+
+type Rng = rand_chacha::ChaCha8Rng;
+
+/// The registry's constructor.
+pub fn build(
+    config: &ExperimentConfig,
+    dims: EnvDims,
+    seed: u64,
+) -> Result<Box<dyn Algorithm>, AlgorithmError> {
+    Ok(Box::new(Leap::new(config, dims, seed)))
+}
+
+const SCALARS: &[&str] = &[
+    "critic_loss",
+    "actor_loss",
+    "q_mean",
+    "terminal_fraction",
+    "vae_loss",
+];
+
+pub struct Leap {
+    pub tdm: Tdm,
+    pub vae: VaeTrainer,
+    /// VAE steps still to take; 0: frozen.
+    vae_updates_left: u64,
+    /// The last VAE loss (reported as it was once frozen).
+    last_vae_loss: f32,
+    rng: Rng,
+}
+
+impl Leap {
+    pub fn new(config: &ExperimentConfig, dims: EnvDims, seed: u64) -> Self {
+        let l = &config.leap;
+        let tdm = Tdm::new(
+            config.tdm.clone(),
+            config.td3.clone(),
+            dims,
+            &config.algorithm.hidden,
+            seed,
+        );
+        let mut rng = Rng::seed_from_u64(seed ^ 0x0056_4145);
+        // The posterior variance floor of the rlkit VAE (1e-3), as Skew-Fit's.
+        let vae = Vae::new(
+            dims.obs,
+            &l.vae_hidden,
+            l.vae_latent as usize,
+            l.vae_beta,
+            l.vae_decoder_std,
+            1e-3,
+            &mut rng,
+        );
+        let batch = config.learner.batch_size as usize;
+        Self {
+            tdm,
+            vae: VaeTrainer::new(vae, batch, l.vae_lr),
+            vae_updates_left: l.vae_updates,
+            last_vae_loss: f32::NAN,
+            rng,
+        }
+    }
+
+    /// Whether the VAE is frozen.
+    pub fn vae_frozen(&self) -> bool {
+        self.vae_updates_left == 0
+    }
+}
+
+impl Algorithm for Leap {
+    fn batch_spec(&self) -> BatchSpec {
+        self.tdm.batch_spec()
+    }
+
+    fn scalar_names(&self) -> &'static [&'static str] {
+        SCALARS
+    }
+
+    fn update(&mut self, batch: &BatchView) -> Scalars {
+        let tdm = self.tdm.update(batch);
+        if self.vae_updates_left > 0 {
+            // The learner checked the batch against the run's layout: B = learner.batch_size.
+            assert_eq!(batch.reward.len(), self.vae.batch(), "batch size");
+            self.vae
+                .input_mut()
+                .as_mut_slice()
+                .copy_from_slice(batch.obs);
+            self.last_vae_loss = self.vae.step(&mut self.rng).loss;
+            self.vae_updates_left -= 1;
+        }
+        let mut scalars: Vec<(&'static str, f32)> = tdm.iter().collect();
+        scalars.push(("vae_loss", self.last_vae_loss));
+        Scalars::new(&scalars)
+    }
+
+    /// The TDM policy, then the planner's critic f_1 and the VAE's decoder.
+    fn actor_params(&self) -> ActorParams<'_> {
+        ActorParams {
+            policy: &self.tdm.policy.params,
+            planner: vec![&self.tdm.critics[0].params, &self.vae.vae.decoder.params],
+        }
+    }
+
+    fn export(&self, out: &mut Tensors) {
+        self.tdm.export(out);
+        self.vae.export("vae", out);
+        out.insert_scalar("leap.vae_updates_left", self.vae_updates_left as f32);
+        out.insert_rng("leap.rng", &self.rng);
+    }
+
+    fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
+        self.tdm.import(tensors)?;
+        self.vae.import("vae", tensors)?;
+        self.vae_updates_left = tensors.scalar("leap.vae_updates_left")? as u64;
+        self.last_vae_loss = f32::NAN;
+        self.rng = tensors.rng("leap.rng")?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests;

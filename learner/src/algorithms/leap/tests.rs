@@ -1,0 +1,112 @@
+use super::*;
+use crate::algorithms::test_batches;
+use wire::layout::BatchLayout;
+
+const DIMS: EnvDims = EnvDims {
+    obs: 2,
+    goal: 2,
+    act: 2,
+};
+
+fn config(vae_updates: u64) -> ExperimentConfig {
+    let text = format!(
+        "[algorithm]\nname = \"leap\"\nhidden = [16, 16]\n[learner]\nbatch_size = 32\n\
+         [replay]\nmin_size_to_sample = 32\n[tdm]\nmax_horizon = 4\n\
+         [leap]\nvae_hidden = [16]\nvae_latent = 3\nvae_updates = {vae_updates}\n"
+    );
+    ExperimentConfig::from_toml(&text).unwrap()
+}
+
+fn layout() -> BatchLayout {
+    BatchLayout {
+        max_horizon: 4,
+        ..test_batches::layout(32, 0)
+    }
+}
+
+fn batches(n: usize, seed: u64) -> Vec<Vec<f32>> {
+    let mut rng = Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| test_batches::random_batch(layout(), 0.0, &mut rng))
+        .collect()
+}
+
+#[test]
+fn its_tdm_trains_bit_for_bit_like_tdm_alone_and_the_vae_freezes_after_its_updates() {
+    let c = config(3);
+    let mut leap = Leap::new(&c, DIMS, 7);
+    let mut tdm = Tdm::new(c.tdm.clone(), c.td3.clone(), DIMS, &c.algorithm.hidden, 7);
+    let mut decoders = vec![leap.vae.vae.decoder.params.clone()];
+    for (i, data) in batches(6, 1).iter().enumerate() {
+        let batch = layout().validate(data).unwrap();
+        let s = leap.update(&batch);
+        let alone = tdm.update(&batch);
+        for (name, v) in alone.iter() {
+            // Bit for bit (NaN, the actor loss before its first delayed step, included).
+            let got = s.get(name).unwrap();
+            assert_eq!(got.to_bits(), v.to_bits(), "update {i}: {name}");
+        }
+        assert!(s.get("vae_loss").unwrap().is_finite(), "update {i}");
+        assert_eq!(leap.vae_frozen(), i >= 2, "update {i}");
+        decoders.push(leap.vae.vae.decoder.params.clone());
+    }
+    assert_eq!(leap.tdm.critics, tdm.critics);
+    assert_eq!(leap.tdm.policy, tdm.policy);
+    // Three VAE steps moved the decoder; after them it stays put.
+    assert!(decoders[0] != decoders[1] && decoders[2] != decoders[3]);
+    assert!(decoders[3..].windows(2).all(|w| w[0] == w[1]));
+}
+
+#[test]
+fn actors_get_the_policy_then_the_planners_critic_and_decoder() {
+    let leap = Leap::new(&config(1), DIMS, 1);
+    let p = leap.actor_params();
+    assert_eq!(p.policy, &leap.tdm.policy.params[..]);
+    assert_eq!(p.planner.len(), 2);
+    assert_eq!(p.planner[0], &leap.tdm.critics[0].params[..]);
+    assert_eq!(p.planner[1], &leap.vae.vae.decoder.params[..]);
+    let parts = p.parts();
+    assert_eq!(parts.len(), 3);
+    assert_eq!(p.count(), parts.iter().map(|x| x.len()).sum::<usize>());
+    // The decoder maps the latents back to states.
+    let sizes = leap.vae.vae.decoder.sizes();
+    assert_eq!((sizes[0], *sizes.last().unwrap()), (3, 2));
+}
+
+#[test]
+fn the_vae_learns_the_batches_states() {
+    let c = config(400);
+    let mut leap = Leap::new(&c, DIMS, 2);
+    let data = batches(400, 3);
+    let mut losses = Vec::new();
+    for d in &data {
+        let s = leap.update(&layout().validate(d).unwrap());
+        losses.push(s.get("vae_loss").unwrap());
+    }
+    let mean = |xs: &[f32]| xs.iter().sum::<f32>() / xs.len() as f32;
+    let (first, last) = (mean(&losses[..20]), mean(&losses[380..]));
+    assert!(last < first - 1.0, "VAE loss {first} -> {last}");
+}
+
+#[test]
+fn checkpoint_round_trip_keeps_the_vaes_schedule() {
+    let c = config(5);
+    let mut a = Leap::new(&c, DIMS, 1);
+    let data = batches(3, 4);
+    for d in &data {
+        a.update(&layout().validate(d).unwrap());
+    }
+    let mut saved = Tensors::default();
+    a.export(&mut saved);
+    let mut b = Leap::new(&c, DIMS, 9);
+    b.import(&Tensors::from_bytes(&saved.to_bytes(), "mem").unwrap())
+        .unwrap();
+    assert_eq!(b.vae_updates_left, 2);
+    assert_eq!(a.vae.vae, b.vae.vae);
+    // Both continue identically.
+    for d in batches(3, 5) {
+        let batch = layout().validate(&d).unwrap();
+        assert_eq!(a.update(&batch), b.update(&batch));
+    }
+    assert!(a.vae_frozen() && b.vae_frozen());
+}
