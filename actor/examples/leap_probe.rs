@@ -1,0 +1,97 @@
+//! Probes a LEAP run's checkpoint offline: success of the evaluation actor's planned
+//! episodes against the TDM policy alone (countdown, no subgoals) on hard-test and training
+//! tasks, and one hard task's plan (its cost, its subgoals, and whether each is free space).
+//!   cargo run --release -p actor --example leap_probe -- RUN_DIR [EPISODES]
+//! RUN_DIR holds the run's `config.toml` and `learner.safetensors`.
+
+use actor::leap::{LeapAgent, PlannerConfig, SubgoalPlanner};
+use actor::{run_episode, training_task};
+use anyhow::{Context, Result};
+use config::ExperimentConfig;
+use envs::maze::Maze;
+use envs::EnvRng;
+use nets::cem::CemConfig;
+use nets::checkpoint::Tensors;
+use nets::{Policy, PolicyHead};
+use rand::SeedableRng;
+use std::path::PathBuf;
+
+fn main() -> Result<()> {
+    let mut args = std::env::args().skip(1);
+    let dir = PathBuf::from(
+        args.next()
+            .context("usage: leap_probe RUN_DIR [EPISODES]")?,
+    );
+    let episodes: u32 = args.next().map_or(Ok(20), |a| a.parse())?;
+    let config = ExperimentConfig::from_file(&dir.join("config.toml"))?;
+    let tensors = Tensors::load(&dir.join("learner.safetensors"))?;
+    let mut env = envs::make(&config.env)?;
+    let spec = env.spec();
+    let mut rng = EnvRng::seed_from_u64(7);
+    let mut leap = LeapAgent::new(&config, &spec, &mut rng);
+    leap.nets.policy.import("policy", &tensors)?;
+    leap.nets.critic.import("critic1", &tensors)?;
+    leap.nets.decoder.import("vae.decoder", &tensors)?;
+    let head = PolicyHead::Deterministic { noise_std: 0.0 };
+    let tau_max = config.tdm.max_horizon;
+    let mut policy =
+        Policy::with_horizon(2, 2, 2, &config.algorithm.hidden, head, tau_max, &mut rng);
+    policy.load_flat(&leap.nets.policy.params)?;
+    let maze = Maze::resolve(&config.env.maze)?;
+
+    for hard in [true, false] {
+        let (mut planned, mut alone) = (0, 0);
+        for _ in 0..episodes {
+            let task = if hard {
+                env.sample_hard_task(&mut rng)
+            } else {
+                training_task(env.as_ref(), config.actor.start, &mut rng)
+            };
+            planned += leap.episode(env.as_mut(), &task, &mut rng)?.0.success as u32;
+            let mut unused = EnvRng::seed_from_u64(0);
+            let ep = run_episode(env.as_mut(), &task, |t, o, g, a| {
+                policy.act(o, g, t, true, &mut unused, a)
+            })?;
+            alone += ep.success as u32;
+        }
+        let what = if hard { "hard test" } else { "training tasks" };
+        println!("{what}: planned {planned}/{episodes}, TDM policy alone {alone}/{episodes}");
+    }
+
+    let task = env.sample_hard_task(&mut rng);
+    let k = config.leap.subgoals as usize;
+    let mut planner = SubgoalPlanner::new(
+        &leap.nets,
+        PlannerConfig {
+            subgoals: k,
+            lambda: config.leap.lambda,
+            initial_std: config.leap.cem_initial_std,
+            cem: CemConfig {
+                samples: config.leap.cem_samples as usize,
+                iterations: config.leap.cem_iterations as usize,
+                elite_fraction: config.leap.cem_elite_fraction,
+            },
+        },
+    );
+    let taus = vec![tau_max; k + 1];
+    let plan = planner.plan(&leap.nets, &task.start, &task.goal, &taus, None, &mut rng);
+    println!(
+        "hard task {:?} -> {:?}: plan cost {:.2}",
+        task.start, task.goal, plan.cost
+    );
+    let mut points = vec![[task.start[0], task.start[1]]];
+    points.extend(plan.subgoals.chunks(2).map(|x| [x[0], x[1]]));
+    points.push([task.goal[0], task.goal[1]]);
+    // The plan's cost is the critic's largest predicted segment distance; beside it, each
+    // segment's straight L1 length and whether its end is free space.
+    for (j, w) in points.windows(2).enumerate() {
+        let l1 = (w[0][0] - w[1][0]).abs() + (w[0][1] - w[1][1]).abs();
+        println!(
+            "  segment {j}: {:?} -> {:?}, L1 {l1:.2}, end free: {}",
+            w[0],
+            w[1],
+            maze.is_free(w[1])
+        );
+    }
+    Ok(())
+}
