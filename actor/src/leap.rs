@@ -63,13 +63,20 @@ impl PlannerNets {
     }
 
     /// Loads a weight broadcast: the policy's parameters, then [`Self::planner_params`]
-    /// more (the caller checked the total).
-    pub fn load(&mut self, weights: &[f32]) {
+    /// more.
+    pub fn load(&mut self, weights: &[f32]) -> Result<(), nets::policy::ParamCountError> {
         let (p, c) = (self.policy.params.len(), self.critic.params.len());
-        assert_eq!(weights.len(), p + self.planner_params(), "weight count");
+        let expected = p + self.planner_params();
+        if weights.len() != expected {
+            return Err(nets::policy::ParamCountError {
+                expected,
+                got: weights.len(),
+            });
+        }
         self.policy.params.copy_from_slice(&weights[..p]);
         self.critic.params.copy_from_slice(&weights[p..p + c]);
         self.decoder.params.copy_from_slice(&weights[p + c..]);
+        Ok(())
     }
 }
 
@@ -295,7 +302,11 @@ impl Scorer {
                     let (f, end) = (&f[c * d..(c + 1) * d], &self.ends[c * d..(c + 1) * d]);
                     f.iter().zip(end).map(|(f, y)| (f - y).abs()).sum::<f32>()
                 })
-                .fold(f32::NEG_INFINITY, f32::max);
+                // A NaN segment makes the plan's cost NaN (ranked last), not ignored.
+                .fold(
+                    f32::NEG_INFINITY,
+                    |m, x| if x.is_nan() { x } else { m.max(x) },
+                );
             let z = &population[i * k * self.latent..(i + 1) * k * self.latent];
             // -lambda sum_k log N(z_k; 0, I) = lambda / 2 ||z||^2 + const.
             *cost = longest + 0.5 * lambda * z.iter().map(|z| z * z).sum::<f32>();
@@ -307,13 +318,15 @@ impl Scorer {
 /// planner per subgoal count, and the segment length `tau_max + 1`. An episode plans K
 /// subgoals at its start, follows subgoal k with pi(s, x_k, tau), tau counting down from
 /// tau_max to 0, and at each segment's end replans the K - k subgoals still ahead,
-/// warm-started from the rest of the previous plan; after the last subgoal it pursues the
-/// goal itself with the same countdown.
+/// warm-started from the rest of the previous plan (its mean, the first spread); after the
+/// last subgoal it pursues the goal itself with the same countdown.
 pub struct LeapAgent {
     pub nets: PlannerNets,
     /// `planners[k - 1]` plans k subgoals.
     planners: Vec<SubgoalPlanner>,
     max_horizon: u32,
+    /// The CEM's first std, also the spread of a warm-started replan.
+    initial_std: f32,
     policy_ws: MlpWorkspace,
 }
 
@@ -350,6 +363,7 @@ impl LeapAgent {
             nets,
             planners,
             max_horizon: config.tdm.max_horizon,
+            initial_std: l.cem_initial_std,
         }
     }
 
@@ -377,6 +391,7 @@ impl LeapAgent {
             nets,
             planners,
             max_horizon,
+            initial_std,
             policy_ws,
         } = self;
         let (segment, k_max, d) = (
@@ -394,12 +409,15 @@ impl LeapAgent {
                     target.copy_from_slice(goal);
                 } else {
                     let started = Instant::now();
-                    // The rest of the previous plan: its latents after the first subgoal's.
+                    // The rest of the previous plan: the mean of its latents after the first
+                    // subgoal's, with the first distribution's spread (the last refit's has
+                    // shrunk around the old plan and could not follow where the agent is).
                     let latent = nets.decoder.inputs();
+                    let spread = vec![*initial_std; left * latent];
                     let warm = plan
                         .as_ref()
                         .filter(|p| p.mean.len() == (left + 1) * latent)
-                        .map(|p| (&p.mean[latent..], &p.std[latent..]));
+                        .map(|p| (&p.mean[latent..], &spread[..]));
                     let taus = vec![*max_horizon; left + 1];
                     let next = planners[left - 1].plan(nets, obs, goal, &taus, warm, rng);
                     target.copy_from_slice(&next.subgoals[..d]);

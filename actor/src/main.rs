@@ -83,16 +83,15 @@ impl LocalPolicy {
                         ))
                     }
                 })
+                .and_then(|()| match self.leap.as_mut() {
+                    Some(leap) => leap.nets.load(payload).map_err(|e| e.to_string()),
+                    None => Ok(()),
+                })
                 .and_then(|()| {
                     self.policy
                         .load_flat(&payload[..n])
                         .map_err(|e| e.to_string())
                 });
-            if checked.is_ok() {
-                if let Some(leap) = self.leap.as_mut() {
-                    leap.nets.load(payload);
-                }
-            }
             match checked {
                 Ok(()) => self.version = Some(header.model_version),
                 Err(e) => {

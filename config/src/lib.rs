@@ -198,6 +198,12 @@ impl ExperimentConfig {
                  are not goals",
             ));
         }
+        if self.algorithm.name == AlgorithmName::Leap && !self.tdm.vector {
+            return Err(invalid(
+                "tdm.vector",
+                "\"leap\" plans with the vector critic's distances: set tdm.vector = true",
+            ));
+        }
         let (l, r) = (&self.learner, &self.replay);
         let needed = (2.0 * r.samples_per_insert.max(1.0)).max(l.batch_size as f64);
         if !(r.error_buffer.is_finite() && r.error_buffer >= needed) {
@@ -308,6 +314,15 @@ mod tests {
                 "[algorithm]\nname = \"leap\"\n[env]\nkind = \"ant_maze\"\nmaze = \"U\"\n",
                 "algorithm.name",
             ),
+            (
+                "[algorithm]\nname = \"leap\"\n[tdm]\nvector = false\n",
+                "tdm.vector",
+            ),
+            (
+                "[leap]\ncem_samples = 100000\nsubgoals = 64\n",
+                "leap.cem_samples",
+            ),
+            ("[leap]\nvae_updates = 100000000\n", "leap.vae_updates"),
             ("[skew_fit]\nalpha = 0.5\n", "skew_fit.alpha"),
             ("[skew_fit]\nhidden = []\n", "skew_fit.hidden"),
             (

@@ -50,6 +50,11 @@ pub struct SkewFitConfig {
     pub estimator: SkewFitEstimator,
     /// States per density-estimate pass of a refresh (one unit of work between batches).
     pub refresh_chunk: usize,
+    /// Threads a refresh chunk's columns are split over. 1 by default: on a small machine the
+    /// learner's threads take the other cores, and a second spinning team beside theirs
+    /// slows both; on a machine with cores to spare, 2 halves a refresh
+    /// (`docs/results/skewfit_refresh.md`).
+    pub refresh_threads: usize,
     pub warmup_steps: u64,
     pub warmup_every: u64,
     pub warmup_batches: u32,
@@ -75,6 +80,7 @@ impl Default for SkewFitConfig {
             likelihood_samples: 10,
             estimator: SkewFitEstimator::LogSumExp,
             refresh_chunk: 256,
+            refresh_threads: 1,
             warmup_steps: 5000,
             warmup_every: 500,
             warmup_batches: 1000,
@@ -118,6 +124,7 @@ impl SkewFitConfig {
             ("skew_fit.batch_size", self.batch_size, 65_536),
             ("skew_fit.likelihood_samples", self.likelihood_samples, 4096),
             ("skew_fit.refresh_chunk", self.refresh_chunk, 65_536),
+            ("skew_fit.refresh_threads", self.refresh_threads, 256),
             ("skew_fit.goal_pool", self.goal_pool as usize, 4096),
         ] {
             if !(1..=max).contains(&v) {

@@ -99,16 +99,29 @@ impl Vae {
         mlp(&self.encoder) + n as u64 * mlp(&self.decoder)
     }
 
-    /// Workspaces for density estimates of up to `chunk` states at a time with `n` latents.
+    /// Workspaces for density estimates of up to `chunk` states at a time with `n` latents,
+    /// split over [`crate::parallel::threads`] threads.
     pub fn density_workspace(&self, chunk: usize, n: usize) -> DensityWorkspace {
+        self.density_workspace_with_threads(chunk, n, crate::parallel::threads())
+    }
+
+    /// [`Self::density_workspace`] with its columns split over `threads` threads.
+    pub fn density_workspace_with_threads(
+        &self,
+        chunk: usize,
+        n: usize,
+        threads: usize,
+    ) -> DensityWorkspace {
         assert!(
             chunk > 0 && n > 0,
             "density workspace needs chunk > 0 and n > 0"
         );
         DensityWorkspace {
             n,
-            encoder: self.encoder.forward_workspace(chunk),
-            decoder: self.decoder.forward_workspace(chunk * n),
+            encoder: self.encoder.forward_workspace_with_threads(chunk, threads),
+            decoder: self
+                .decoder
+                .forward_workspace_with_threads(chunk * n, threads),
             eps: DMatrix::zeros(self.latent, chunk * n),
             log_w: vec![0.0; chunk * n],
         }

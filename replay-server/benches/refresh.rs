@@ -1,7 +1,9 @@
 //! Time of a full Skew-Fit refresh (log q of every stored state) at the default density
 //! model (thesis sizes: [400, 300], latent 8, N = 10 importance samples, chunks of 256), and
 //! of one chunk: the longest the replay server's loop waits for a refresh at a time.
-//!   cargo bench -p replay-server --bench refresh -- [STATES...]   (default 100000 1000000)
+//!   cargo bench -p replay-server --bench refresh -- [--threads T] [--chunk C] [STATES...]
+//! (default 1 thread, chunks of 256, 100000 and 1000000 states). The fraction of GEMM is
+//! over the rate of T cores at the dominant product, measured in the same process.
 
 use config::SkewFitConfig;
 use nets::linalg::Operand;
@@ -10,17 +12,33 @@ use replay::density::{DensityModel, Model};
 use std::time::Instant;
 
 fn main() {
-    let counts: Vec<usize> = std::env::args()
-        .skip(1)
-        .filter(|a| !a.starts_with("--"))
-        .map(|a| a.parse().expect("state counts are integers"))
-        .collect();
+    let (mut counts, mut threads, mut chunk) = (Vec::new(), 1usize, 256usize);
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        let mut value = |flag: &str| -> usize {
+            let v = args
+                .next()
+                .unwrap_or_else(|| panic!("{flag} needs a value"));
+            v.parse()
+                .unwrap_or_else(|_| panic!("{flag} takes a whole number, not {v}"))
+        };
+        match a.as_str() {
+            "--threads" => threads = value("--threads"),
+            "--chunk" => chunk = value("--chunk"),
+            "--bench" => {}
+            _ => counts.push(a.parse().expect("state counts are whole numbers")),
+        }
+    }
     let counts = if counts.is_empty() {
         vec![100_000, 1_000_000]
     } else {
         counts
     };
-    let config = SkewFitConfig::default();
+    let config = SkewFitConfig {
+        refresh_threads: threads,
+        refresh_chunk: chunk,
+        ..SkewFitConfig::default()
+    };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut model = DensityModel::new(&config, &[(-10.0, 10.0), (-10.0, 10.0)], &mut rng);
     let flops_per_state = model.likelihood_flops() as f64;
@@ -48,26 +66,38 @@ fn main() {
     }
     let chunk_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
     // The machine's rate at the refresh's dominant product (the decoder's 300 x 400 layer on
-    // chunk x N columns), measured in the same process: the baseline of the ratio below.
+    // chunk x N columns) on `threads` cores: that many single-threaded products side by
+    // side, each on its share of the columns, measured in the same process; the best of 5
+    // rounds (this machine is shared: the best is the steadiest estimate of what it can do).
     let (m, k, n) = (300, 400, chunk * config.likelihood_samples);
     let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-0.1..0.1)).collect();
     let b: Vec<f32> = (0..k * n).map(|_| rng.random_range(-0.1..0.1)).collect();
+    let cols = n.div_ceil(threads);
     let mut c = vec![0.0f32; m * n];
-    let gemm = |c: &mut [f32]| {
-        let (a, b) = (Operand::new(&a, m, k), Operand::new(&b, k, n));
-        nets::linalg::gemm(1.0, a, b, 0.0, c, m, n)
+    let gemm_round = |c: &mut [f32]| {
+        let t = Instant::now();
+        std::thread::scope(|s| {
+            for (i, part) in c.chunks_mut(m * cols).enumerate() {
+                let (a, b) = (&a, &b[i * cols * k..]);
+                s.spawn(move || {
+                    let w = part.len() / m;
+                    for _ in 0..reps {
+                        let (a, b) = (Operand::new(a, m, k), Operand::new(b, k, w));
+                        nets::linalg::gemm(1.0, a, b, 0.0, part, m, w);
+                    }
+                });
+            }
+        });
+        2.0 * (m * k * n) as f64 * reps as f64 / t.elapsed().as_secs_f64() * 1e-9
     };
-    gemm(&mut c);
-    let t = Instant::now();
-    for _ in 0..reps {
-        gemm(&mut c);
-    }
-    let gemm_gflops = 2.0 * (m * k * n) as f64 * reps as f64 / t.elapsed().as_secs_f64() * 1e-9;
+    let gemm_gflops = (0..5).map(|_| gemm_round(&mut c)).fold(0.0, f64::max);
     println!(
         "config: hidden {:?}, latent {}, N = {}, chunk {chunk}",
         config.hidden, config.latent, config.likelihood_samples
     );
-    println!("GEMM baseline ({m}x{k} by {k}x{n}): {gemm_gflops:.1} GFLOP/s");
+    println!(
+        "GEMM baseline ({m}x{k} by {k}x{n} on {threads} cores): {gemm_gflops:.1} GFLOP/s"
+    );
     println!("one chunk of {chunk} states: {chunk_ms:.2} ms");
     println!("states,seconds,us_per_state,gflops,fraction_of_gemm");
     for &n in &counts {

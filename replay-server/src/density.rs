@@ -94,7 +94,11 @@ impl DensityModel {
             config.min_posterior_var,
             rng,
         );
-        let density_ws = vae.density_workspace(config.refresh_chunk, config.likelihood_samples);
+        let density_ws = vae.density_workspace_with_threads(
+            config.refresh_chunk,
+            config.likelihood_samples,
+            config.refresh_threads,
+        );
         Self {
             published: vae.clone(),
             trainer: VaeTrainer::new(vae, config.batch_size, config.lr),
@@ -253,6 +257,7 @@ pub fn rebuild_weights(tree: &mut SumTree, log_q: &[f32], alpha: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::SeedableRng;
 
     #[test]
     fn weights_favour_rare_states_and_peak_at_one() {
@@ -269,6 +274,36 @@ mod tests {
         // A much rarer newcomer is capped, not infinite.
         assert_eq!(skew_weight(-1e6, -1.0, 3.0), (MAX_LOG_WEIGHT as f64).exp());
         assert_eq!(skew_weight(f32::NAN, -1.0, 3.0), 0.0);
+    }
+
+    #[test]
+    fn a_refresh_split_over_two_threads_estimates_what_one_thread_does() {
+        let bounds = [(-10.0, 10.0), (-10.0, 10.0)];
+        let model = |threads| {
+            let config = SkewFitConfig {
+                hidden: vec![64, 64],
+                refresh_chunk: 300,
+                refresh_threads: threads,
+                ..SkewFitConfig::default()
+            };
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+            DensityModel::new(&config, &bounds, &mut rng)
+        };
+        let (mut one, mut two) = (model(1), model(2));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let states: Vec<f32> = (0..2 * 1000)
+            .map(|_| rng.random_range(-10.0..10.0))
+            .collect();
+        let (mut a, mut b) = (vec![0.0; 1000], vec![0.0; 1000]);
+        let seeded = || rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        one.log_likelihood_all(Model::Published, &states, &mut seeded(), &mut a);
+        two.log_likelihood_all(Model::Published, &states, &mut seeded(), &mut b);
+        for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert!(
+                (x - y).abs() <= 1e-4 * x.abs().max(1.0),
+                "state {i}: {x} vs {y}"
+            );
+        }
     }
 
     #[test]

@@ -87,6 +87,11 @@ fn the_cost_is_the_longest_predicted_segment_plus_the_latent_prior() {
             costs[i]
         );
     }
+    // A critic that says NaN makes every plan's cost NaN (the CEM ranks those last).
+    let mut broken = nets;
+    broken.critic.params.iter_mut().for_each(|p| *p = f32::NAN);
+    planner.costs(&broken, &s, &g, &taus, &population, &mut costs);
+    assert!(costs.iter().all(|c| c.is_nan()), "{costs:?}");
 }
 
 #[test]
@@ -137,7 +142,8 @@ fn a_weight_broadcast_fills_policy_critic_and_decoder_in_that_order() {
         (2, &[3, 4, 2][..])
     );
     let weights: Vec<f32> = (0..p + c + d).map(|i| i as f32).collect();
-    nets.load(&weights);
+    nets.load(&weights).unwrap();
+    assert!(nets.load(&weights[1..]).is_err());
     assert_eq!(nets.policy.params[0], 0.0);
     assert_eq!(nets.critic.params[0], p as f32);
     assert_eq!(*nets.decoder.params.last().unwrap(), (p + c + d - 1) as f32);

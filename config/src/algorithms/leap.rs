@@ -7,6 +7,9 @@
 use crate::{all_positive, invalid, ConfigError};
 use serde::{Deserialize, Serialize};
 
+/// The most segment columns the evaluation actor's planners may hold (about 1 GB).
+pub const MAX_PLANNER_COLUMNS: u64 = 20_000_000;
+
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct LeapConfig {
@@ -61,6 +64,24 @@ impl LeapConfig {
         }
         if !(1..=100_000).contains(&self.cem_samples) {
             return Err(invalid("leap.cem_samples", "must lie in 1..=100000"));
+        }
+        // The planners for 1..=K subgoals keep sum_k samples (k + 1) segment columns.
+        let (p, k) = (self.cem_samples as u64, self.subgoals as u64);
+        if p * (k + 1) * (k + 2) / 2 > MAX_PLANNER_COLUMNS {
+            return Err(invalid(
+                "leap.cem_samples",
+                format!(
+                    "cem_samples x (subgoals + 1)(subgoals + 2) / 2 = {} segment columns \
+                     exceeds {MAX_PLANNER_COLUMNS}: use fewer samples or subgoals",
+                    p * (k + 1) * (k + 2) / 2
+                ),
+            ));
+        }
+        if self.vae_updates > 1 << 24 {
+            return Err(invalid(
+                "leap.vae_updates",
+                "must be at most 2^24 (16777216)",
+            ));
         }
         if !(1..=1000).contains(&self.cem_iterations) {
             return Err(invalid("leap.cem_iterations", "must lie in 1..=1000"));

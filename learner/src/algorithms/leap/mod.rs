@@ -44,7 +44,8 @@ pub struct Leap {
     pub vae: VaeTrainer,
     /// VAE steps still to take; 0: frozen.
     vae_updates_left: u64,
-    /// The last VAE loss (reported as it was once frozen).
+    /// The last VAE loss (reported as it was once the VAE is frozen; NaN before its first
+    /// step).
     last_vae_loss: f32,
     rng: Rng,
 }
@@ -123,7 +124,9 @@ impl Algorithm for Leap {
     fn export(&self, out: &mut Tensors) {
         self.tdm.export(out);
         self.vae.export("vae", out);
+        // Exact: config bounds vae_updates to 2^24.
         out.insert_scalar("leap.vae_updates_left", self.vae_updates_left as f32);
+        out.insert_scalar("leap.last_vae_loss", self.last_vae_loss);
         out.insert_rng("leap.rng", &self.rng);
     }
 
@@ -131,7 +134,7 @@ impl Algorithm for Leap {
         self.tdm.import(tensors)?;
         self.vae.import("vae", tensors)?;
         self.vae_updates_left = tensors.scalar("leap.vae_updates_left")? as u64;
-        self.last_vae_loss = f32::NAN;
+        self.last_vae_loss = tensors.scalar("leap.last_vae_loss")?;
         self.rng = tensors.rng("leap.rng")?;
         Ok(())
     }
