@@ -95,9 +95,7 @@ fn main() {
         "config: hidden {:?}, latent {}, N = {}, chunk {chunk}",
         config.hidden, config.latent, config.likelihood_samples
     );
-    println!(
-        "GEMM baseline ({m}x{k} by {k}x{n} on {threads} cores): {gemm_gflops:.1} GFLOP/s"
-    );
+    println!("GEMM baseline ({m}x{k} by {k}x{n} on {threads} cores): {gemm_gflops:.1} GFLOP/s");
     println!("one chunk of {chunk} states: {chunk_ms:.2} ms");
     println!("states,seconds,us_per_state,gflops,fraction_of_gemm");
     for &n in &counts {
