@@ -123,11 +123,7 @@ impl Td3 {
             &[(batch.next_obs, d.obs), (batch.goal, d.goal)],
         );
         self.target_policy.forward(ws);
-        let (sigma, clip) = (self.config.policy_noise, self.config.noise_clip);
-        for (a, &u) in buf.action.iter_mut().zip(ws.output().iter()) {
-            let eps: f32 = sigma * self.rng.sample::<f32, _>(rand_distr::StandardNormal);
-            *a = (u.tanh() + eps.clamp(-clip, clip)).clamp(-1.0, 1.0);
-        }
+        smoothed_actions(&self.config, ws.output(), &mut self.rng, &mut buf.action);
     }
 
     /// Actor loss -mean_b Q_1(s, tanh(mu(s, g)), g), its gradient w.r.t. the policy's
@@ -167,6 +163,22 @@ impl Td3 {
             false,
         );
         -q_sum * inv_b
+    }
+}
+
+/// `action` = clip(tanh(u) + clip(eps, -c, c), -1, 1) for the target policy's outputs u,
+/// eps ~ N(0, policy_noise^2) per coordinate: TD3's target policy smoothing (§5.3), shared
+/// with TDM.
+pub(super) fn smoothed_actions(
+    config: &Td3Config,
+    outputs: &DMatrix<f32>,
+    rng: &mut Rng,
+    action: &mut DMatrix<f32>,
+) {
+    let (sigma, clip) = (config.policy_noise, config.noise_clip);
+    for (a, &u) in action.iter_mut().zip(outputs.iter()) {
+        let eps: f32 = sigma * rng.sample::<f32, _>(rand_distr::StandardNormal);
+        *a = (u.tanh() + eps.clamp(-clip, clip)).clamp(-1.0, 1.0);
     }
 }
 

@@ -20,6 +20,7 @@
 //! y = -r_s sum_j |s'_j - g_j| at tau = 0 and bootstrapped the same way otherwise. tau
 //! enters both networks as a raw whole number (thesis appendix D.1.1).
 
+use super::td3::smoothed_actions;
 use super::{ActorParams, Algorithm, EnvDims, Scalars};
 use crate::algorithms::AlgorithmError;
 use config::algorithms::{td3::Td3Config, tdm::TdmConfig, BatchSpec};
@@ -27,7 +28,7 @@ use config::ExperimentConfig;
 use nalgebra::DMatrix;
 use nets::checkpoint::{CheckpointError, Tensors};
 use nets::{concat_rows, polyak, Adam, Mlp, MlpWorkspace, PolicyHead};
-use rand::{Rng as _, SeedableRng};
+use rand::SeedableRng;
 use wire::layout::BatchView;
 
 type Rng = rand_chacha::ChaCha8Rng;
@@ -193,11 +194,7 @@ impl Tdm {
             ],
         );
         self.target_policy.forward(ws);
-        let (sigma, clip) = (self.td3.policy_noise, self.td3.noise_clip);
-        for (a, &u) in buf.action.iter_mut().zip(ws.output().iter()) {
-            let eps: f32 = sigma * self.rng.sample::<f32, _>(rand_distr::StandardNormal);
-            *a = (u.tanh() + eps.clamp(-clip, clip)).clamp(-1.0, 1.0);
-        }
+        smoothed_actions(&self.td3, ws.output(), &mut self.rng, &mut buf.action);
         for i in 0..2 {
             let ws = &mut buf.target_ws[i];
             critic_input(

@@ -1,6 +1,7 @@
 use super::*;
 use crate::algorithms::test_batches;
 use nets::gradcheck::{check_in, Tolerance};
+use rand::Rng as _;
 use wire::layout::BatchLayout;
 
 const DIMS: EnvDims = EnvDims {
