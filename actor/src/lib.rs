@@ -61,11 +61,27 @@ impl Episode {
 pub enum Behaviour<'a> {
     /// Uniform in [-1, 1] per dimension (the run's first `actor.random_steps` steps).
     Random,
-    /// The actor's copy of the policy: sampled, or tanh of its mean when `deterministic`.
+    /// The actor's copy of the policy: sampled, or tanh of its mean when `deterministic`;
+    /// each step's action is uniform instead with probability `random_action_prob`, and
+    /// then the previous step's with probability `repeat_action_prob`.
     Policy {
         policy: &'a mut Policy,
         deterministic: bool,
+        random_action_prob: f32,
+        repeat_action_prob: f32,
     },
+}
+
+impl<'a> Behaviour<'a> {
+    /// The policy, acting as `[actor]` says (after its random steps).
+    pub fn configured(policy: &'a mut Policy, actor: &config::ActorConfig) -> Self {
+        Behaviour::Policy {
+            policy,
+            deterministic: actor.deterministic,
+            random_action_prob: actor.random_action_prob,
+            repeat_action_prob: actor.repeat_action_prob,
+        }
+    }
 }
 
 /// A task of the training distribution, its start chosen by `actor.start`.
@@ -100,14 +116,28 @@ pub fn run_training_episode(
         Behaviour::Policy {
             policy,
             deterministic,
+            random_action_prob,
+            repeat_action_prob,
         } => run_episode(env, task, |step, obs, goal, action| {
-            policy.act(obs, goal, step, deterministic, &mut noise, action)
+            // No draws at probability 0, so runs without them keep their streams.
+            // `action` still holds the previous step's action.
+            if step > 0 && repeat_action_prob > 0.0 && noise.random::<f32>() < repeat_action_prob {
+                return;
+            }
+            if random_action_prob > 0.0 && noise.random::<f32>() < random_action_prob {
+                action
+                    .iter_mut()
+                    .for_each(|a| *a = noise.random_range(-1.0..=1.0));
+            } else {
+                policy.act(obs, goal, step, deterministic, &mut noise, action)
+            }
         }),
     }
 }
 
 /// Runs one episode of `task`, choosing actions with `choose(step, obs, goal, action)`; it
-/// ends at success or after the environment's horizon.
+/// ends after the environment's horizon, or at success where the environment ends there.
+/// Its success is whether it ended at the goal (within the radius).
 pub fn run_episode(
     env: &mut dyn GoalEnv,
     task: &Task,
@@ -130,11 +160,11 @@ pub fn run_episode(
         ep.actions.extend_from_slice(&action);
         ep.observations.extend_from_slice(env.observation());
         ep.achieved.extend_from_slice(env.achieved_goal());
-        if env.is_success() {
-            ep.success = true;
+        if env.ends_at_success() && env.is_success() {
             break;
         }
     }
+    ep.success = env.is_success();
     ep.final_distance = env
         .goal_reward()
         .distance(env.achieved_goal(), env.desired_goal());
@@ -186,10 +216,12 @@ mod tests {
             ActorStart::HardTest,
             &mut EnvRng::seed_from_u64(2),
         );
-        let mut run = |seed: u64, deterministic: bool| {
+        let mut run_repeating = |policy: &mut Policy, seed: u64, det: bool, p: f32, repeat: f32| {
             let behaviour = Behaviour::Policy {
-                policy: &mut policy,
-                deterministic,
+                policy,
+                deterministic: det,
+                random_action_prob: p,
+                repeat_action_prob: repeat,
             };
             run_training_episode(
                 env.as_mut(),
@@ -200,7 +232,33 @@ mod tests {
             .unwrap()
             .actions
         };
-        assert_ne!(run(1, false), run(2, false));
-        assert_eq!(run(1, true), run(2, true));
+        let mut run_with = |policy: &mut Policy, seed: u64, det: bool, p: f32| {
+            run_repeating(policy, seed, det, p, 0.0)
+        };
+        let p = &mut policy;
+        assert_ne!(run_with(p, 1, false, 0.0), run_with(p, 2, false, 0.0));
+        assert_eq!(run_with(p, 1, true, 0.0), run_with(p, 2, true, 0.0));
+        // With all weights 0 the deterministic policy's action is exactly 0: random actions
+        // replace it on about the stated fraction of steps.
+        policy.load_flat(&vec![0.0; policy.param_count()]).unwrap();
+        let mixed = run_with(&mut policy, 3, true, 0.3);
+        let n = mixed.len() / 2;
+        let replaced = mixed.chunks(2).filter(|a| a != &[0.0, 0.0]).count();
+        let fraction = replaced as f32 / n as f32;
+        assert!(
+            n >= 50 && (0.2..0.4).contains(&fraction),
+            "{replaced} of {n}"
+        );
+        // All random, each step repeating the previous action with probability 0.5.
+        let repeating = run_repeating(&mut policy, 4, true, 1.0, 0.5);
+        let steps: Vec<&[f32]> = repeating.chunks(2).collect();
+        let repeats = steps.windows(2).filter(|w| w[0] == w[1]).count();
+        let fraction = repeats as f32 / (steps.len() - 1) as f32;
+        assert!(
+            (0.35..0.65).contains(&fraction),
+            "{repeats} of {}",
+            steps.len()
+        );
+        assert!(mixed.iter().all(|a| (-1.0..=1.0).contains(a)));
     }
 }

@@ -179,13 +179,14 @@ struct Actor {
 
 fn run(args: Args) -> Result<()> {
     let ctx = args.role.resolve()?;
-    let env = envs::make(&ctx.config.env).context("building the environment")?;
+    let mut env = envs::make(&ctx.config.env).context("building the environment")?;
     let spec = env.spec();
     let id = args.id.unwrap_or(std::process::id() as u64);
     let incarnation = wire::unix_nanos() ^ ((std::process::id() as u64) << 40);
     let mut rng = EnvRng::seed_from_u64(
         ctx.config.run.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ id ^ incarnation,
     );
+    env.reseed(rng.random());
     let plans = ctx.config.actor_policy().plans;
     let local = LocalPolicy {
         policy: actor::new_policy(&ctx.config, &spec, &mut rng),
@@ -336,10 +337,7 @@ fn training_loop(
         let behaviour = if random_phase || a.local.version.is_none() {
             Behaviour::Random
         } else {
-            Behaviour::Policy {
-                policy: &mut a.local.policy,
-                deterministic: config.actor.deterministic,
-            }
+            Behaviour::configured(&mut a.local.policy, &config.actor)
         };
         let random = matches!(behaviour, Behaviour::Random);
         let ep = run_training_episode(a.env.as_mut(), &task, behaviour, &mut a.rng)?;

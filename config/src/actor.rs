@@ -17,6 +17,12 @@ pub struct ActorConfig {
     /// Episodes an actor keeps until the replay server acknowledges them as durable (it
     /// sends them again to a restarted server); with that many waiting it blocks.
     pub unacked_episodes: u32,
+    /// After `random_steps`, each step's action is uniform in [-1, 1] with this
+    /// probability instead of the policy's (the ODAC chapter's 2-D exploration: 0.3).
+    pub random_action_prob: f32,
+    /// After `random_steps`, each step repeats the previous step's action instead with
+    /// this probability (the ODAC code's 2-D exploration: 0.5).
+    pub repeat_action_prob: f32,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
@@ -33,6 +39,8 @@ impl Default for ActorConfig {
             deterministic: false,
             start: ActorStart::Training,
             unacked_episodes: 16,
+            random_action_prob: 0.0,
+            repeat_action_prob: 0.0,
         }
     }
 }
@@ -42,6 +50,12 @@ impl ActorConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         if !(1..=1024).contains(&self.unacked_episodes) {
             return Err(invalid("actor.unacked_episodes", "must lie in 1..=1024"));
+        }
+        if !(0.0..=1.0).contains(&self.random_action_prob) {
+            return Err(invalid("actor.random_action_prob", "must lie in [0, 1]"));
+        }
+        if !(0.0..1.0).contains(&self.repeat_action_prob) {
+            return Err(invalid("actor.repeat_action_prob", "must lie in [0, 1)"));
         }
         Ok(())
     }

@@ -6,8 +6,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct EnvConfig {
-    /// Environment family: `point_maze`, `ant_maze` (rapier3d quadruped) or
-    /// `push_and_reach` (rapier3d hand and puck; ignores `maze`).
+    /// Environment family: `point_maze`, `ant_maze` (rapier3d quadruped),
+    /// `push_and_reach` (rapier3d hand and puck; ignores `maze`) or `box_2d` (ODAC's point
+    /// around a box; ignores `maze` and `step_size`).
     pub kind: EnvKind,
     /// A built-in maze (`U`, `S`, `Pi`, `omega`) or a path to a maze TOML file.
     pub maze: String,
@@ -20,6 +21,18 @@ pub struct EnvConfig {
     pub physics_dt: Option<f32>,
     /// Physics steps per environment step (physics environments; ant 3, push-and-reach 5).
     pub frame_skip: Option<u32>,
+    /// The reward the replay server computes for (relabelled) goals: `sparse`, -1 on every
+    /// step (RIS and HER), or `distance`, minus the goal distance (the ODAC chapter's "SAC
+    /// with a hand-crafted reward" baseline). Either way, done is the success.
+    pub reward: RewardKind,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardKind {
+    #[default]
+    Sparse,
+    Distance,
 }
 
 impl Default for EnvConfig {
@@ -31,6 +44,7 @@ impl Default for EnvConfig {
             step_size: 0.5,
             physics_dt: None,
             frame_skip: None,
+            reward: RewardKind::Sparse,
         }
     }
 }
@@ -41,6 +55,8 @@ pub enum EnvKind {
     PointMaze,
     AntMaze,
     PushAndReach,
+    #[serde(rename = "box_2d")]
+    Box2d,
 }
 
 impl EnvConfig {
@@ -55,7 +71,7 @@ impl EnvConfig {
         if !(self.step_size.is_finite() && self.step_size > 0.0) {
             return Err(invalid("env.step_size", "must be a positive number"));
         }
-        let physics = self.kind != EnvKind::PointMaze;
+        let physics = matches!(self.kind, EnvKind::AntMaze | EnvKind::PushAndReach);
         if let Some(dt) = self.physics_dt {
             if !physics {
                 return Err(invalid(

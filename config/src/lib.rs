@@ -16,13 +16,14 @@ pub mod skew_fit;
 
 pub use actor::{ActorConfig, ActorStart, EvalConfig};
 pub use algorithms::leap::LeapConfig;
+pub use algorithms::odac::{OdacConfig, OdacModel};
 pub use algorithms::ris::{RisBaseline, RisConfig, RisHighLevel, RisPrior};
 pub use algorithms::sac::SacConfig;
 pub use algorithms::td3::Td3Config;
 pub use algorithms::tdm::TdmConfig;
 pub use algorithms::{ActionHead, ActorPolicy, AlgorithmConfig, AlgorithmName, BatchSpec};
 pub use bridge::BridgeConfig;
-pub use env::{EnvConfig, EnvKind};
+pub use env::{EnvConfig, EnvKind, RewardKind};
 pub use learner::{LearnerConfig, Threads};
 pub use replay::{HerFractions, ReplayConfig};
 pub use run::RunConfig;
@@ -71,6 +72,7 @@ pub struct ExperimentConfig {
     pub td3: Td3Config,
     pub tdm: TdmConfig,
     pub leap: LeapConfig,
+    pub odac: OdacConfig,
     pub learner: LearnerConfig,
     pub replay: ReplayConfig,
     pub actor: ActorConfig,
@@ -112,13 +114,14 @@ impl ExperimentConfig {
             AlgorithmName::Ris => self.ris.batch_spec(),
             AlgorithmName::Td3 => self.td3.batch_spec(),
             AlgorithmName::Tdm | AlgorithmName::Leap => self.tdm.batch_spec(),
+            AlgorithmName::Odac => self.odac.batch_spec(),
         }
     }
 
     /// What the configured method's actors run.
     pub fn actor_policy(&self) -> ActorPolicy {
         match self.algorithm.name {
-            AlgorithmName::Sac | AlgorithmName::Ris => ActorPolicy {
+            AlgorithmName::Sac | AlgorithmName::Ris | AlgorithmName::Odac => ActorPolicy {
                 head: ActionHead::TanhGaussian,
                 max_horizon: 0,
                 plans: false,
@@ -174,6 +177,7 @@ impl ExperimentConfig {
         self.td3.validate()?;
         self.tdm.validate()?;
         self.leap.validate()?;
+        self.odac.validate()?;
         self.learner.validate()?;
         self.replay.validate()?;
         self.actor.validate()?;

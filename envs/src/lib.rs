@@ -3,6 +3,7 @@
 //! functions that the replay server uses to relabel goals without an environment instance.
 
 pub mod ant;
+pub mod box_2d;
 pub mod four_rooms;
 pub mod maze;
 pub mod point_maze;
@@ -10,11 +11,12 @@ pub mod push;
 pub mod raster;
 
 pub use ant::AntMaze;
+pub use box_2d::Box2d;
 pub use maze::{Maze, MazeError, Rect, TaskBoxes};
 pub use point_maze::PointMaze;
 pub use push::PushAndReach;
 
-use config::{EnvConfig, EnvKind};
+use config::{EnvConfig, EnvKind, RewardKind};
 
 /// The random number generator every environment uses (seedable, reproducible).
 pub type EnvRng = rand_chacha::ChaCha8Rng;
@@ -54,7 +56,7 @@ impl EnvSpec {
     }
 
     /// The layout of the run's training batches: `learner.batch_size` transitions, plus
-    /// that many subgoal candidates for RIS and the horizons for TDM.
+    /// what the method's [`config::algorithms::BatchSpec`] asks for.
     pub fn batch_layout(&self, config: &config::ExperimentConfig) -> wire::layout::BatchLayout {
         wire::layout::BatchLayout {
             batch: config.learner.batch_size,
@@ -63,6 +65,7 @@ impl EnvSpec {
             act_dim: self.act_dim as u32,
             subgoals: config.subgoal_candidates(),
             max_horizon: config.batch_spec().max_horizon,
+            achieved: config.batch_spec().achieved_goals,
         }
     }
 }
@@ -72,13 +75,15 @@ impl EnvSpec {
 /// Variant implemented (RIS paper §3.1 and appendix C): success when each of the first `points` xy
 /// pairs of the goal (coordinates 2k, 2k + 1) is within `success_radius` of its target
 /// (mazes: one point, the agent's xy; push-and-reach: two, hand and puck); reward -1 on every
-/// transition, including the one that reaches the goal. The episode's done flag is the
-/// success.
+/// transition, including the one that reaches the goal (`RewardKind::Sparse`), or minus
+/// [`GoalReward::distance`] (`RewardKind::Distance`, the ODAC chapter's hand-crafted
+/// baseline). The episode's done flag is the success.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GoalReward {
     pub goal_dim: usize,
     pub points: usize,
     pub success_radius: f32,
+    pub kind: RewardKind,
 }
 
 impl GoalReward {
@@ -88,6 +93,7 @@ impl GoalReward {
             goal_dim,
             points: 1,
             success_radius,
+            kind: RewardKind::Sparse,
         }
     }
 
@@ -116,11 +122,24 @@ impl GoalReward {
         }
     }
 
-    /// `out[i]` = the reward of row i (-1 everywhere for the RIS convention).
+    /// `out[i]` = the reward of row i: -1 everywhere for the RIS convention, minus the
+    /// distance for the dense one.
     pub fn compute_reward(&self, achieved: &[f32], desired: &[f32], out: &mut [f32]) {
-        debug_assert_eq!(achieved.len(), out.len() * self.goal_dim);
-        debug_assert_eq!(desired.len(), out.len() * self.goal_dim);
-        out.fill(-1.0);
+        let g = self.goal_dim;
+        debug_assert_eq!(achieved.len(), out.len() * g);
+        debug_assert_eq!(desired.len(), out.len() * g);
+        match self.kind {
+            RewardKind::Sparse => out.fill(-1.0),
+            RewardKind::Distance => {
+                for ((o, a), d) in out
+                    .iter_mut()
+                    .zip(achieved.chunks_exact(g))
+                    .zip(desired.chunks_exact(g))
+                {
+                    *o = -self.distance(a, d);
+                }
+            }
+        }
     }
 }
 
@@ -166,6 +185,15 @@ pub trait GoalEnv: Send {
     fn observation(&self) -> &[f32];
     fn achieved_goal(&self) -> &[f32];
     fn desired_goal(&self) -> &[f32];
+    /// Whether an episode ends when it reaches its goal (the RIS tasks) or always runs for
+    /// the whole horizon (the ODAC chapter's, which give no termination).
+    fn ends_at_success(&self) -> bool {
+        true
+    }
+    /// Seeds the environment's own randomness, if it has any (Box 2D's action noise).
+    fn reseed(&mut self, seed: u64) {
+        let _ = seed;
+    }
     fn is_success(&self) -> bool {
         let r = self.goal_reward();
         r.distance(self.achieved_goal(), self.desired_goal()) < r.success_radius
@@ -222,6 +250,7 @@ pub enum TaskSampler {
     PointMaze(Maze),
     AntMaze(Maze),
     PushAndReach,
+    Box2d,
 }
 
 impl TaskSampler {
@@ -230,14 +259,15 @@ impl TaskSampler {
             TaskSampler::PointMaze(maze) => point_maze::task(maze, rng),
             TaskSampler::AntMaze(maze) => ant::task(maze, rng),
             TaskSampler::PushAndReach => push::task(rng),
+            TaskSampler::Box2d => box_2d::task(),
         }
     }
 }
 
 /// The configured environment's [`EnvDescription`], from its config alone: no physics world
-/// is built (only the maze file is read).
+/// is built (only the maze file is read). Its goal reward is of the configured kind.
 pub fn describe(config: &EnvConfig) -> Result<EnvDescription, EnvError> {
-    Ok(match config.kind {
+    let mut description = match config.kind {
         EnvKind::PointMaze => {
             let maze = Maze::resolve(&config.maze)?;
             let env = PointMaze::new(maze.clone(), config.step_size, config.max_episode_steps);
@@ -250,7 +280,10 @@ pub fn describe(config: &EnvConfig) -> Result<EnvDescription, EnvError> {
         }
         EnvKind::AntMaze => ant::describe(&Maze::resolve(&config.maze)?, config.max_episode_steps),
         EnvKind::PushAndReach => push::describe(config.max_episode_steps),
-    })
+        EnvKind::Box2d => box_2d::describe(config.max_episode_steps),
+    };
+    description.goal_reward.kind = config.reward;
+    Ok(description)
 }
 
 /// The configured environment's dimensions (see [`describe`]).
@@ -294,6 +327,7 @@ pub fn make(config: &EnvConfig) -> Result<Box<dyn GoalEnv>, EnvError> {
                 config.max_episode_steps,
             )))
         }
+        EnvKind::Box2d => Ok(Box::new(Box2d::new(config.max_episode_steps))),
     }
 }
 

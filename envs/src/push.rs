@@ -19,6 +19,7 @@ use crate::maze::Rect;
 use crate::{
     action_entry, EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task, TaskSampler,
 };
+use config::RewardKind;
 
 pub const OBS_DIM: usize = 4;
 pub const ACT_DIM: usize = 2;
@@ -269,6 +270,7 @@ pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
             goal_dim: OBS_DIM,
             points: 2,
             success_radius: SUCCESS_RADIUS,
+            kind: RewardKind::Sparse,
         },
         goal_bounds: vec![x, y, x, y],
         tasks: TaskSampler::PushAndReach,

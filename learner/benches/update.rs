@@ -22,6 +22,7 @@ fn batch(b: u32, dim: u32, act: u32, rng: &mut impl Rng) -> (BatchLayout, Vec<f3
         act_dim: act,
         subgoals: b,
         max_horizon: 0,
+        achieved: false,
     };
     let mut data: Vec<f32> = (0..l.payload_len())
         .map(|_| rng.random_range(-1.0..1.0))

@@ -188,6 +188,32 @@ impl TwinCritic {
         Self::min_into(ws, out);
     }
 
+    /// min_i Qtarg_i(s', a', g) per column into `q_min`, with a' ~ pi(.|s', g) drawn here
+    /// (the policy's workspace and head keep the draw and its log pi).
+    pub fn next_target_min(
+        &self,
+        ws: &mut TwinWorkspace,
+        (policy, policy_ws, head): (&Mlp, &mut MlpWorkspace, &mut TanhGaussian),
+        rng: &mut impl Rng,
+        batch: &BatchView,
+        q_min: &mut [f32],
+    ) {
+        let d = self.dims;
+        concat_rows(
+            policy_ws.input_mut(),
+            &[(batch.next_obs, d.obs), (batch.goal, d.goal)],
+        );
+        policy.forward(policy_ws);
+        head.sample(policy_ws.output(), rng);
+        self.target_min(
+            ws,
+            batch.next_obs,
+            head.action.as_slice(),
+            batch.goal,
+            q_min,
+        );
+    }
+
     /// The twin critics' Bellman target with a' ~ pi(.|s', g) drawn here (the policy's
     /// workspace and head keep the draw):
     ///   y_j = r_j + gamma (1 - done_j) (min_i Qtarg_i(s'_j, a'_j, g_j) [- alpha log pi(a'_j)])
@@ -202,14 +228,7 @@ impl TwinCritic {
         entropy: EntropyTerm,
         y: &mut [f32],
     ) {
-        let d = self.dims;
-        concat_rows(
-            policy_ws.input_mut(),
-            &[(batch.next_obs, d.obs), (batch.goal, d.goal)],
-        );
-        policy.forward(policy_ws);
-        head.sample(policy_ws.output(), rng);
-        self.target_min(ws, batch.next_obs, head.action.as_slice(), batch.goal, y);
+        self.next_target_min(ws, (policy, policy_ws, &mut *head), rng, batch, y);
         for (j, y) in y.iter_mut().enumerate() {
             let next_v = match entropy {
                 EntropyTerm::Soft(alpha) => *y - alpha * head.log_prob[j],

@@ -172,7 +172,10 @@ struct State {
 impl State {
     /// A fresh run; the generators are seeded from `run.seed` as the roles seed theirs.
     fn new(config: &ExperimentConfig) -> Result<Self> {
-        let env = envs::make(&config.env).context("building the environment")?;
+        let mut env = envs::make(&config.env).context("building the environment")?;
+        env.reseed(config.run.seed ^ 0x454e_5653);
+        // The configured reward (the environment's own is always the sparse one).
+        let goal_reward = envs::describe(&config.env)?.goal_reward;
         let spec = env.spec();
         let dims = EnvDims {
             obs: spec.obs_dim,
@@ -188,7 +191,7 @@ impl State {
         let rc = &config.replay;
         let seed = config.run.seed;
         Ok(Self {
-            buffer: EpisodeBuffer::new(rc.capacity, spec.episode_layout(0), env.goal_reward()),
+            buffer: EpisodeBuffer::new(rc.capacity, spec.episode_layout(0), goal_reward),
             limiter: RateLimiter::new(
                 rc.samples_per_insert,
                 rc.min_size_to_sample,
@@ -219,10 +222,7 @@ impl State {
         let behaviour = if self.env_steps() < config.actor.random_steps {
             Behaviour::Random
         } else {
-            Behaviour::Policy {
-                policy: &mut self.actor_policy,
-                deterministic: config.actor.deterministic,
-            }
+            Behaviour::configured(&mut self.actor_policy, &config.actor)
         };
         let ep = run_training_episode(self.env.as_mut(), &task, behaviour, &mut self.actor_rng)?;
         let layout = ep.layout(&self.spec);

@@ -63,6 +63,8 @@ pub struct EpisodeBuffer {
     next_obs: Vec<f32>,
     action: Vec<f32>,
     achieved_next: Vec<f32>,
+    /// The achieved goal of each slot's own state.
+    achieved: Vec<f32>,
     desired: Vec<f32>,
     /// Transitions after this one in its episode (T - 1 - t).
     remaining: Vec<u32>,
@@ -94,6 +96,7 @@ impl EpisodeBuffer {
             next_obs: vec![0.0; capacity * o],
             action: vec![0.0; capacity * a],
             achieved_next: vec![0.0; capacity * g],
+            achieved: vec![0.0; capacity * g],
             desired: vec![0.0; capacity * g],
             remaining: vec![0; capacity],
             episodes: VecDeque::new(),
@@ -192,6 +195,8 @@ impl EpisodeBuffer {
             self.action[i * a..(i + 1) * a].copy_from_slice(&ep.actions[t * a..(t + 1) * a]);
             self.achieved_next[i * g..(i + 1) * g]
                 .copy_from_slice(&ep.achieved_goals[(t + 1) * g..(t + 2) * g]);
+            self.achieved[i * g..(i + 1) * g]
+                .copy_from_slice(&ep.achieved_goals[t * g..(t + 1) * g]);
             self.desired[i * g..(i + 1) * g].copy_from_slice(ep.desired_goal);
             self.remaining[i] = (t_len - 1 - t) as u32;
         }
@@ -270,6 +275,7 @@ impl EpisodeBuffer {
             vec![n, g],
             gather(&self.achieved_next, g),
         );
+        out.insert("achieved".into(), vec![n, g], gather(&self.achieved, g));
         out.insert("desired".into(), vec![n, g], gather(&self.desired, g));
         let episodes: Vec<String> = self
             .episodes
@@ -338,6 +344,7 @@ impl EpisodeBuffer {
             (t.get("next_obs", &[n, o])?, o),
             (t.get("action", &[n, a])?, a),
             (t.get("achieved_next", &[n, g])?, g),
+            (t.get("achieved", &[n, g])?, g),
             (t.get("desired", &[n, g])?, g),
         ];
         let counter = |key: &str| -> Result<u64, CheckpointError> {
@@ -357,6 +364,7 @@ impl EpisodeBuffer {
             &mut self.next_obs,
             &mut self.action,
             &mut self.achieved_next,
+            &mut self.achieved,
             &mut self.desired,
         ]) {
             dst[..n * width].copy_from_slice(src);
@@ -387,7 +395,7 @@ impl EpisodeBuffer {
     /// weighs the physical slots for the `her.skewed` goals (Skew-Fit's p_skewed); without
     /// it, or while all its weights are 0, those goals come from the whole buffer uniformly.
     /// When `out` has room for horizons (TDM), each transition gets tau ~ U{0..=max_horizon}
-    /// (thesis appendix D.1.1.1) and its next state's achieved goal.
+    /// (thesis appendix D.1.1.1); when it has room for achieved goals, those of s' and s.
     pub fn sample(
         &mut self,
         her: &HerFractions,
@@ -410,6 +418,10 @@ impl EpisodeBuffer {
         for k in 0..b {
             let i = self.physical(rng.random_range(0..self.size));
             out.obs[k * o..(k + 1) * o].copy_from_slice(&self.obs[i * o..(i + 1) * o]);
+            if !out.achieved.is_empty() {
+                out.achieved[k * g..(k + 1) * g]
+                    .copy_from_slice(&self.achieved[i * g..(i + 1) * g]);
+            }
             out.next_obs[k * o..(k + 1) * o].copy_from_slice(&self.next_obs[i * o..(i + 1) * o]);
             out.action[k * a..(k + 1) * a].copy_from_slice(&self.action[i * a..(i + 1) * a]);
             self.sampled_achieved[k * g..(k + 1) * g]
@@ -441,10 +453,10 @@ impl EpisodeBuffer {
         self.reward
             .is_success(&self.sampled_achieved, out.goal, out.done);
         self.sample_states(rng, out.subgoals);
-        if !out.horizon.is_empty() {
-            for tau in out.horizon.iter_mut() {
-                *tau = rng.random_range(0..=max_horizon) as f32;
-            }
+        for tau in out.horizon.iter_mut() {
+            *tau = rng.random_range(0..=max_horizon) as f32;
+        }
+        if !out.next_achieved.is_empty() {
             out.next_achieved.copy_from_slice(&self.sampled_achieved);
         }
         counts

@@ -31,6 +31,7 @@ fn malformed_batches_are_rejected_counted_and_do_not_disturb_training() {
         act_dim: 2,
         subgoals: 0,
         max_horizon: 0,
+        achieved: false,
     };
     let transport = Transport::open(&run.name, "hostile").unwrap();
     let publisher = transport

@@ -183,8 +183,9 @@ impl EpisodeLayout {
 ///
 /// Payload: obs `B x obs`, action `B x act`, reward `B`, next_obs `B x obs`, goal `B x goal`,
 /// done `B`, then `subgoals x obs` subgoal candidates (RIS; 0 for SAC), then, when
-/// `max_horizon > 0` (TDM), the horizons `B` (integers in `0..=max_horizon`) and the next
-/// states' achieved goals `B x goal`.
+/// `max_horizon > 0` (TDM), the horizons `B` (integers in `0..=max_horizon`), then, when
+/// `achieved` (TDM, ODAC), the next states' achieved goals `B x goal` and the states' own
+/// `B x goal`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct BatchLayout {
     pub batch: u32,
@@ -194,6 +195,8 @@ pub struct BatchLayout {
     pub subgoals: u32,
     /// The largest horizon tau a batch carries; 0 when it carries none.
     pub max_horizon: u32,
+    /// Whether a batch carries the achieved goals of s' and of s.
+    pub achieved: bool,
 }
 
 pub struct BatchView<'a> {
@@ -206,8 +209,10 @@ pub struct BatchView<'a> {
     pub subgoals: &'a [f32],
     /// tau per transition (empty without horizons).
     pub horizon: &'a [f32],
-    /// The achieved goal of each next state, `B x goal` (empty without horizons).
+    /// The achieved goal of each next state, `B x goal` (empty without `achieved`).
     pub next_achieved: &'a [f32],
+    /// The achieved goal of each state, `B x goal` (empty without `achieved`).
+    pub achieved: &'a [f32],
 }
 
 pub struct BatchViewMut<'a> {
@@ -220,10 +225,11 @@ pub struct BatchViewMut<'a> {
     pub subgoals: &'a mut [f32],
     pub horizon: &'a mut [f32],
     pub next_achieved: &'a mut [f32],
+    pub achieved: &'a mut [f32],
 }
 
 impl BatchLayout {
-    fn sizes(&self) -> [usize; 9] {
+    fn sizes(&self) -> [usize; 10] {
         let (b, o, g, a) = (
             self.batch as usize,
             self.obs_dim as usize,
@@ -232,7 +238,8 @@ impl BatchLayout {
         );
         let h = usize::from(self.max_horizon > 0);
         let s = self.subgoals as usize * o;
-        [b * o, b * a, b, b * o, b * g, b, s, h * b, h * b * g]
+        let ag = usize::from(self.achieved) * b * g;
+        [b * o, b * a, b, b * o, b * g, b, s, h * b, ag, ag]
     }
 
     pub fn payload_len(&self) -> usize {
@@ -247,7 +254,7 @@ impl BatchLayout {
             self.act_dim,
             self.subgoals,
             self.max_horizon,
-            0,
+            u32::from(self.achieved),
             0,
         ]
     }
@@ -261,6 +268,7 @@ impl BatchLayout {
             act_dim: dims[3],
             subgoals: dims[4],
             max_horizon: dims[5],
+            achieved: dims[6] != 0,
         };
         for (field, g, e) in [
             ("batch", got.batch, expected.batch),
@@ -269,6 +277,7 @@ impl BatchLayout {
             ("act_dim", got.act_dim, expected.act_dim),
             ("subgoals", got.subgoals, expected.subgoals),
             ("max_horizon", got.max_horizon, expected.max_horizon),
+            ("achieved", dims[6], expected.achieved.into()),
         ] {
             if g != e {
                 return Err(LayoutError::Dimension {
@@ -283,7 +292,7 @@ impl BatchLayout {
 
     pub fn split<'a>(&self, payload: &'a [f32]) -> Result<BatchView<'a>, LayoutError> {
         self.check_len(payload.len())?;
-        let [s0, s1, s2, s3, s4, s5, s6, s7, _] = self.sizes();
+        let [s0, s1, s2, s3, s4, s5, s6, s7, s8, _] = self.sizes();
         let (obs, rest) = payload.split_at(s0);
         let (action, rest) = rest.split_at(s1);
         let (reward, rest) = rest.split_at(s2);
@@ -291,7 +300,8 @@ impl BatchLayout {
         let (goal, rest) = rest.split_at(s4);
         let (done, rest) = rest.split_at(s5);
         let (subgoals, rest) = rest.split_at(s6);
-        let (horizon, next_achieved) = rest.split_at(s7);
+        let (horizon, rest) = rest.split_at(s7);
+        let (next_achieved, achieved) = rest.split_at(s8);
         Ok(BatchView {
             obs,
             action,
@@ -302,12 +312,13 @@ impl BatchLayout {
             subgoals,
             horizon,
             next_achieved,
+            achieved,
         })
     }
 
     pub fn split_mut<'a>(&self, payload: &'a mut [f32]) -> Result<BatchViewMut<'a>, LayoutError> {
         self.check_len(payload.len())?;
-        let [s0, s1, s2, s3, s4, s5, s6, s7, _] = self.sizes();
+        let [s0, s1, s2, s3, s4, s5, s6, s7, s8, _] = self.sizes();
         let (obs, rest) = payload.split_at_mut(s0);
         let (action, rest) = rest.split_at_mut(s1);
         let (reward, rest) = rest.split_at_mut(s2);
@@ -315,7 +326,8 @@ impl BatchLayout {
         let (goal, rest) = rest.split_at_mut(s4);
         let (done, rest) = rest.split_at_mut(s5);
         let (subgoals, rest) = rest.split_at_mut(s6);
-        let (horizon, next_achieved) = rest.split_at_mut(s7);
+        let (horizon, rest) = rest.split_at_mut(s7);
+        let (next_achieved, achieved) = rest.split_at_mut(s8);
         Ok(BatchViewMut {
             obs,
             action,
@@ -326,6 +338,7 @@ impl BatchLayout {
             subgoals,
             horizon,
             next_achieved,
+            achieved,
         })
     }
 
@@ -401,11 +414,12 @@ mod tests {
             act_dim: 2,
             subgoals: 4,
             max_horizon: 0,
+            achieved: false,
         };
         assert_eq!(BatchLayout::from_dims(&l.to_dims(), l), Ok(l));
         let mut payload = vec![0.0; l.payload_len()];
         let v = l.split_mut(&mut payload).unwrap();
-        assert!(v.horizon.is_empty() && v.next_achieved.is_empty());
+        assert!(v.horizon.is_empty() && v.next_achieved.is_empty() && v.achieved.is_empty());
         v.done[3] = 1.0;
         assert_eq!(payload[4 * 2 + 4 * 2 + 4 + 4 * 2 + 4 * 2 + 3], 1.0);
     }
@@ -419,8 +433,9 @@ mod tests {
             act_dim: 1,
             subgoals: 0,
             max_horizon: 5,
+            achieved: true,
         };
-        assert_eq!(l.payload_len(), 3 * (2 + 1 + 1 + 2 + 2 + 1) + 3 + 3 * 2);
+        assert_eq!(l.payload_len(), 3 * (2 + 1 + 1 + 2 + 2 + 1) + 3 + 2 * 3 * 2);
         assert_eq!(BatchLayout::from_dims(&l.to_dims(), l), Ok(l));
         let other = BatchLayout {
             max_horizon: 6,
@@ -431,8 +446,16 @@ mod tests {
         let v = l.split_mut(&mut payload).unwrap();
         v.horizon.copy_from_slice(&[0.0, 5.0, 2.0]);
         v.next_achieved[5] = 7.0;
+        v.achieved[5] = 8.0;
         assert_eq!(payload[3 * 9..3 * 9 + 3], [0.0, 5.0, 2.0]);
-        assert_eq!(*payload.last().unwrap(), 7.0);
+        assert_eq!(payload[3 * 9 + 3 + 5], 7.0);
+        assert_eq!(*payload.last().unwrap(), 8.0);
+        let without = BatchLayout {
+            achieved: false,
+            ..l
+        };
+        assert!(BatchLayout::from_dims(&without.to_dims(), l).is_err());
+        assert_eq!(without.payload_len(), l.payload_len() - 2 * 3 * 2);
         assert!(l.validate(&payload).is_ok());
         for bad in [6.0, -1.0, 2.5] {
             payload[3 * 9 + 1] = bad;

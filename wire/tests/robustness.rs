@@ -161,6 +161,7 @@ fn payload_layouts_never_panic_on_any_shape_or_length() {
         act_dim: 2,
         subgoals: 4,
         max_horizon: 0,
+        achieved: false,
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let pick = |rng: &mut rand_chacha::ChaCha8Rng| match rng.random_range(0..4) {

@@ -3,6 +3,7 @@
 //! [`crate::ExperimentConfig`], and its learner folder.
 
 pub mod leap;
+pub mod odac;
 pub mod ris;
 pub mod sac;
 pub mod td3;
@@ -42,6 +43,9 @@ pub enum AlgorithmName {
     /// Latent embeddings for abstracted planning (Nasiriany et al. 2019; thesis §4.2):
     /// TDM plus a state VAE, planning subgoals in the evaluation actor.
     Leap,
+    /// Outcome-driven actor-critic (Rudner, Pong et al. 2021; thesis §2.3): SAC with
+    /// rewards and discounts from a learned model of the next achieved goal.
+    Odac,
 }
 
 impl AlgorithmName {
@@ -52,6 +56,7 @@ impl AlgorithmName {
         AlgorithmName::Td3,
         AlgorithmName::Tdm,
         AlgorithmName::Leap,
+        AlgorithmName::Odac,
     ];
 }
 
@@ -82,9 +87,10 @@ pub enum ActionHead {
 pub struct BatchSpec {
     /// B stored states per batch as subgoal candidates (RIS's high-level policy).
     pub subgoal_candidates: bool,
-    /// TDM: a horizon tau ~ U{0..=max_horizon} per transition and the next state's
-    /// achieved goal (0: neither).
+    /// TDM: a horizon tau ~ U{0..=max_horizon} per transition (0: none).
     pub max_horizon: u32,
+    /// The achieved goals of s' and of s per transition (TDM's targets, ODAC's model).
+    pub achieved_goals: bool,
 }
 
 impl AlgorithmConfig {

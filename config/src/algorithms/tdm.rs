@@ -37,6 +37,7 @@ impl TdmConfig {
     pub fn batch_spec(&self) -> BatchSpec {
         BatchSpec {
             max_horizon: self.max_horizon,
+            achieved_goals: true,
             ..BatchSpec::default()
         }
     }

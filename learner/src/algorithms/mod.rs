@@ -4,6 +4,7 @@
 //! `config` crate (`config::algorithms`), and registering it is one line in [`REGISTRY`].
 
 pub mod leap;
+pub mod odac;
 pub mod ris;
 pub mod sac;
 pub mod td3;
@@ -105,6 +106,7 @@ const REGISTRY: &[(AlgorithmName, Constructor)] = &[
     (AlgorithmName::Td3, td3::build),
     (AlgorithmName::Tdm, tdm::build),
     (AlgorithmName::Leap, leap::build),
+    (AlgorithmName::Odac, odac::build),
 ];
 
 /// The configured method with fresh networks (seeded from `run.seed`).
@@ -139,11 +141,15 @@ impl Scalars {
 }
 
 /// The mean of each scalar over a reporting window: one update's losses are too noisy to
-/// read (RIS's advantage weights put most of a batch's weight on a few candidates).
+/// read (RIS's advantage weights put most of a batch's weight on a few candidates). A NaN
+/// means "not measured by this update" (TD3's actor loss before its first delayed step)
+/// and is left out of its scalar's mean.
 #[derive(Debug, Default)]
 pub struct ScalarsWindow {
     names: Vec<&'static str>,
     sums: Vec<f64>,
+    /// Finite values added per scalar.
+    counts: Vec<u64>,
     count: u64,
 }
 
@@ -152,10 +158,14 @@ impl ScalarsWindow {
         if self.count == 0 {
             self.names = s.0.iter().map(|&(n, _)| n).collect();
             self.sums = vec![0.0; s.0.len()];
+            self.counts = vec![0; s.0.len()];
         }
         debug_assert!(s.0.iter().map(|&(n, _)| n).eq(self.names.iter().copied()));
-        for (sum, &(_, x)) in self.sums.iter_mut().zip(&s.0) {
-            *sum += f64::from(x);
+        for ((sum, count), &(_, x)) in self.sums.iter_mut().zip(&mut self.counts).zip(&s.0) {
+            if !x.is_nan() {
+                *sum += f64::from(x);
+                *count += 1;
+            }
         }
         self.count += 1;
     }
@@ -164,13 +174,17 @@ impl ScalarsWindow {
     pub fn take(&mut self) -> Option<Scalars> {
         let n = std::mem::take(&mut self.count);
         let sums = std::mem::take(&mut self.sums);
+        let counts = std::mem::take(&mut self.counts);
         let names = std::mem::take(&mut self.names);
         (n > 0).then(|| {
             Scalars(
                 names
                     .into_iter()
-                    .zip(sums)
-                    .map(|(name, sum)| (name, (sum / n as f64) as f32))
+                    .zip(sums.into_iter().zip(counts))
+                    .map(|(name, (sum, k))| {
+                        let mean = if k > 0 { sum / k as f64 } else { f64::NAN };
+                        (name, mean as f32)
+                    })
                     .collect(),
             )
         })

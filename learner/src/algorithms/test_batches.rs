@@ -12,10 +12,11 @@ pub fn layout(b: u32, subgoals: u32) -> BatchLayout {
         act_dim: 2,
         subgoals,
         max_horizon: 0,
+        achieved: false,
     }
 }
 
-/// A batch of `l`: states, goals, subgoal candidates and next achieved goals uniform in
+/// A batch of `l`: states, goals, subgoal candidates and achieved goals uniform in
 /// [-3, 3], actions in [-1, 1], horizons uniform in `0..=l.max_horizon`, reward -1, and done
 /// with probability `done` (no draws when it is 0).
 pub fn random_batch(l: BatchLayout, done: f32, rng: &mut impl Rng) -> Vec<f32> {
@@ -42,6 +43,10 @@ pub fn random_batch(l: BatchLayout, done: f32, rng: &mut impl Rng) -> Vec<f32> {
         for d in v.done.iter_mut() {
             *d = (rng.random::<f32>() < done) as u8 as f32;
         }
+    }
+    // Drawn last, so that the other fields' draws do not depend on the layout's flags.
+    for x in v.achieved.iter_mut() {
+        *x = rng.random_range(-3.0..3.0);
     }
     data
 }

@@ -26,6 +26,18 @@ fn a_scalars_window_reports_the_mean_and_starts_afresh() {
     assert_eq!(w.take(), None);
     w.add(&at(5.0));
     assert_eq!(w.take().unwrap().get("critic_loss"), Some(5.0));
+    // NaN (not measured by that update) is left out of the mean; all NaN stays NaN.
+    let actor = |x: f32| Scalars::new(&[("actor_loss", x), ("critic_loss", 1.0)]);
+    w.add(&actor(f32::NAN));
+    w.add(&actor(4.0));
+    w.add(&actor(2.0));
+    let m = w.take().unwrap();
+    assert_eq!(
+        (m.get("actor_loss"), m.get("critic_loss")),
+        (Some(3.0), Some(1.0))
+    );
+    w.add(&actor(f32::NAN));
+    assert!(w.take().unwrap().get("actor_loss").unwrap().is_nan());
 }
 
 #[test]
@@ -120,6 +132,7 @@ fn batches_for(spec: BatchSpec, n: usize, seed: u64) -> (wire::layout::BatchLayo
         act_dim: 2,
         subgoals: if spec.subgoal_candidates { 8 } else { 0 },
         max_horizon: spec.max_horizon,
+        achieved: spec.achieved_goals,
     };
     let data = (0..n)
         .map(|_| {
@@ -192,6 +205,7 @@ fn the_oracle_prior_is_built_from_the_configured_maze() {
         act_dim: 2,
         subgoals: 4,
         max_horizon: 0,
+        achieved: false,
     };
     let mut data: Vec<f32> = (0..l.payload_len())
         .map(|_| rand::Rng::random_range(&mut rng, -2.0..2.0))

@@ -34,6 +34,7 @@ fn batch_layout(batch: u32, subgoals: u32) -> BatchLayout {
         act_dim: 2,
         subgoals,
         max_horizon: 0,
+        achieved: false,
     }
 }
 
@@ -315,7 +316,7 @@ fn rewards_and_dones_are_recomputed_for_the_relabelled_goal() {
 }
 
 #[test]
-fn horizons_are_uniform_whole_numbers_and_next_achieved_goals_come_with_them() {
+fn horizons_are_uniform_whole_numbers_and_achieved_goals_are_those_of_s_and_s_next() {
     let mut buf = EpisodeBuffer::new(100, DIMS, REWARD);
     // Achieved goals apart from the observations (y = 7), so the two cannot be confused.
     let (l, mut d) = episode(0.0, 20);
@@ -326,6 +327,7 @@ fn horizons_are_uniform_whole_numbers_and_next_achieved_goals_come_with_them() {
     buf.insert(l, &l.split(&d).unwrap(), 1, 1).unwrap();
     let l = BatchLayout {
         max_horizon: 4,
+        achieved: true,
         ..batch_layout(2000, 0)
     };
     let mut data = vec![0.0; l.payload_len()];
@@ -348,5 +350,7 @@ fn horizons_are_uniform_whole_numbers_and_next_achieved_goals_come_with_them() {
             &v.next_achieved[2 * k..2 * k + 2],
         );
         assert_eq!(achieved, [next[0], 7.0], "transition {k}");
+        let (obs, achieved) = (&v.obs[2 * k..2 * k + 2], &v.achieved[2 * k..2 * k + 2]);
+        assert_eq!(achieved, [obs[0], 7.0], "transition {k}");
     }
 }

@@ -20,6 +20,7 @@ fn config(vae_updates: u64) -> ExperimentConfig {
 fn layout() -> BatchLayout {
     BatchLayout {
         max_horizon: 4,
+        achieved: true,
         ..test_batches::layout(32, 0)
     }
 }

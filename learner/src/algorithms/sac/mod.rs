@@ -10,7 +10,7 @@
 //!   targets: Qtarg <- tau Q + (1 - tau) Qtarg
 
 use super::{ActorParams, Algorithm, AlgorithmError, EnvDims, Scalars};
-use crate::twin::{Dims, EntropyTerm, TwinCritic, TwinWorkspace};
+use crate::twin::{Dims, TwinCritic, TwinWorkspace};
 use config::algorithms::{sac::SacConfig, BatchSpec};
 use config::ExperimentConfig;
 use nalgebra::DMatrix;
@@ -40,12 +40,22 @@ pub fn build(
 
 const SCALARS: &[&str] = &["critic_loss", "actor_loss", "alpha", "entropy", "q_mean"];
 
+/// What a critic target needs at (s', g), per transition, for a' ~ pi(.|s', g).
+pub struct NextValues<'a> {
+    /// min_i Qtarg_i(s', a', g).
+    pub q_min: &'a [f32],
+    /// log pi(a' | s', g).
+    pub log_prob: &'a [f32],
+    pub alpha: f32,
+}
+
 /// Per-batch-size buffers; rebuilt only when the batch size changes.
 struct Buffers {
     batch: usize,
     policy_ws: MlpWorkspace,
     twin: TwinWorkspace,
     head: TanhGaussian,
+    q_min: Vec<f32>,
     y: Vec<f32>,
     d_policy_out: DMatrix<f32>,
     d_log_prob: Vec<f32>,
@@ -63,7 +73,7 @@ pub struct Sac {
     policy_opt: Adam,
     alpha_opt: Adam,
     policy_grads: Vec<f32>,
-    rng: Rng,
+    pub(crate) rng: Rng,
     buffers: Option<Buffers>,
 }
 
@@ -118,6 +128,7 @@ impl Sac {
                 policy_ws: self.policy.workspace(batch),
                 twin: self.critic.workspace(batch),
                 head: TanhGaussian::new(self.act_dim, batch),
+                q_min: vec![0.0; batch],
                 y: vec![0.0; batch],
                 d_policy_out: DMatrix::zeros(2 * self.act_dim, batch),
                 d_log_prob: vec![0.0; batch],
@@ -159,34 +170,34 @@ impl Sac {
         );
         (alpha * log_prob_sum - q_min_sum) * inv_b
     }
-}
 
-impl Algorithm for Sac {
-    fn batch_spec(&self) -> BatchSpec {
-        BatchSpec::default()
-    }
-
-    fn scalar_names(&self) -> &'static [&'static str] {
-        SCALARS
-    }
-
-    /// One SAC iteration on a batch.
-    fn update(&mut self, batch: &BatchView) -> Scalars {
+    /// One iteration (critic, actor, temperature, targets) whose critic regresses onto the
+    /// target `target` writes from the next state's values; SAC's own is the soft Bellman
+    /// target, ODAC's its outcome-driven one.
+    pub fn update_with_target(
+        &mut self,
+        batch: &BatchView,
+        target: impl FnOnce(NextValues<'_>, &mut [f32]),
+    ) -> Scalars {
         let b = batch.reward.len();
         let mut buf = self.buffers(b);
         let alpha = self.alpha();
-        let gamma = self.config.gamma;
         let inv_b = 1.0 / b as f32;
 
-        // ---- Critic: regress both Q_i(s, a, g) onto the soft Bellman target
-        //      y = r + gamma (1 - done) (min_i Qtarg_i(s', a', g) - alpha log pi(a'|s', g)).
-        self.critic.bellman_target(
+        // ---- Critic: regress both Q_i(s, a, g) onto the target, from a' ~ pi(.|s', g).
+        self.critic.next_target_min(
             &mut buf.twin,
             (&self.policy, &mut buf.policy_ws, &mut buf.head),
             &mut self.rng,
             batch,
-            gamma,
-            EntropyTerm::Soft(alpha),
+            &mut buf.q_min,
+        );
+        target(
+            NextValues {
+                q_min: &buf.q_min,
+                log_prob: &buf.head.log_prob,
+                alpha,
+            },
             &mut buf.y,
         );
         let (critic_loss, q_mean) =
@@ -217,6 +228,28 @@ impl Algorithm for Sac {
             ("entropy", -mean_log_prob),
             ("q_mean", q_mean),
         ])
+    }
+}
+
+impl Algorithm for Sac {
+    fn batch_spec(&self) -> BatchSpec {
+        BatchSpec::default()
+    }
+
+    fn scalar_names(&self) -> &'static [&'static str] {
+        SCALARS
+    }
+
+    /// One SAC iteration on a batch.
+    fn update(&mut self, batch: &BatchView) -> Scalars {
+        let gamma = self.config.gamma;
+        // y = r + gamma (1 - done) (min_i Qtarg_i(s', a', g) - alpha log pi(a'|s', g)).
+        self.update_with_target(batch, |next, y| {
+            for (j, y) in y.iter_mut().enumerate() {
+                let next_v = next.q_min[j] - next.alpha * next.log_prob[j];
+                *y = batch.reward[j] + gamma * (1.0 - batch.done[j]) * next_v;
+            }
+        })
     }
 
     fn actor_params(&self) -> ActorParams<'_> {

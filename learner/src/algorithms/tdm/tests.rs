@@ -19,6 +19,7 @@ fn layout(b: u32) -> BatchLayout {
         act_dim: 2,
         subgoals: 0,
         max_horizon: MAX_HORIZON,
+        achieved: true,
     }
 }
 
