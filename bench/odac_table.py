@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
-"""The ODAC chapter's Box 2D comparison from merged learning-curve CSVs (written by
-plot_learning_curve.py): the hard-test final distance x 100, normalised by the start's
-distance to the goal (thesis Table 2.1 normalises it to 1 at the start of training), mean
-and min-max over seeds against environment steps (log scale), and the table of final values
-(mean and standard error over seeds at the last evaluation) beside the thesis'.
-usage: bench/odac_table.py --out PREFIX --commit C --command CMD NAME=CSV [NAME=CSV ...]"""
+"""The ODAC chapter's comparison from merged learning-curve CSVs (written by
+plot_learning_curve.py): the hard-test final distance x 100, normalised by the hard test's
+start-to-goal distance (thesis Table 2.1 normalises it to 1 at the start of training), mean
+and min-max over seeds against environment steps (log scale), hard-test success, and the
+table of final values (mean and standard error over seeds at the last evaluation) beside
+the thesis'.
+usage: bench/odac_table.py --task box2d|point-u --out PREFIX --commit C --command CMD
+       NAME=CSV [NAME=CSV ...]"""
 import argparse
 import csv
 import math
@@ -17,10 +19,13 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-# Box 2D's start (-3.5, -2) to its goal (3.5, 2).
-START_DISTANCE = math.hypot(7.0, 4.0)
+# The hard test's straight-line start-to-goal distance: Box 2D from (-3.5, -2) to (3.5, 2);
+# the point U-maze between the centres of its start and goal boxes, (-2.25, 7.5) and
+# (2.25, 7.5) on either side of the inner wall (envs/mazes/U.toml).
+START_DISTANCE = {"box2d": math.hypot(7.0, 4.0), "point-u": 4.5}
+TITLE = {"box2d": "Box 2D", "point-u": "the point U-maze"}
 # Thesis Table 2.1, 2-D row: mean (standard error) over 4 seeds, distance x 100.
-THESIS = {
+THESIS_BOX2D = {
     "odac": "1.7 (1.2)",
     "odac-fixed-model": "1.2 (.14)",
     "odac-fixed-discount": "1.0 (.24)",
@@ -31,28 +36,33 @@ THESIS = {
 
 ap = argparse.ArgumentParser()
 ap.add_argument("series", nargs="+")
+ap.add_argument("--task", required=True, choices=sorted(START_DISTANCE))
 ap.add_argument("--out", required=True, help="path prefix of the .png and .md written")
 ap.add_argument("--commit", required=True)
 ap.add_argument("--command", required=True)
 args = ap.parse_args()
+start_distance = START_DISTANCE[args.task]
+thesis = THESIS_BOX2D if args.task == "box2d" else {}
 
-fig, ax = plt.subplots(figsize=(7, 4.2))
+fig, (ax, ax_success) = plt.subplots(1, 2, figsize=(12, 4.2))
 table = []
 for item in args.series:
     label, path = item.split("=", 1)
     rows = list(csv.DictReader(open(path)))
     per_seed = defaultdict(list)
     for r in rows:
-        d = 100.0 * float(r["hard_final_distance"]) / START_DISTANCE
+        d = 100.0 * float(r["hard_final_distance"]) / start_distance
         per_seed[r["seed"]].append((int(r["env_steps"]), d, float(r["hard_success"])))
     # Evaluations land at slightly different steps per seed: bucket by the eval interval.
-    buckets = defaultdict(list)
-    for points in per_seed.values():
-        for step, d, _ in points:
-            buckets[round(step / 2500) * 2500].append(d)
-    xs = sorted(buckets)
-    ax.plot(xs, [statistics.mean(buckets[x]) for x in xs], label=label)
-    ax.fill_between(xs, [min(buckets[x]) for x in xs], [max(buckets[x]) for x in xs], alpha=0.15)
+    for axis, column in [(ax, 1), (ax_success, 2)]:
+        buckets = defaultdict(list)
+        for points in per_seed.values():
+            for point in points:
+                buckets[round(point[0] / 2500) * 2500].append(point[column])
+        xs = sorted(buckets)
+        axis.plot(xs, [statistics.mean(buckets[x]) for x in xs], label=label)
+        lo, hi = [min(buckets[x]) for x in xs], [max(buckets[x]) for x in xs]
+        axis.fill_between(xs, lo, hi, alpha=0.15)
     finals = [points[-1][1] for points in per_seed.values()]
     successes = [points[-1][2] for points in per_seed.values()]
     mean = statistics.mean(finals)
@@ -60,11 +70,15 @@ for item in args.series:
     last = min(points[-1][0] for points in per_seed.values())
     table.append((label, mean, se, statistics.mean(successes), last, len(finals)))
 ax.set_yscale("log")
-ax.set_xlabel("environment steps")
 ax.set_ylabel("final distance x 100 (normalised)")
-ax.set_title("Box 2D: hard-test final distance, mean and min-max over seeds")
-ax.grid(alpha=0.3, which="both")
+ax.set_title(f"{TITLE[args.task]}: hard-test final distance")
+ax_success.set_ylabel("hard-test success rate")
+ax_success.set_title(f"{TITLE[args.task]}: hard-test success")
+for axis in (ax, ax_success):
+    axis.set_xlabel("environment steps")
+    axis.grid(alpha=0.3, which="both")
 ax.legend(fontsize=8)
+fig.suptitle("mean and min-max over seeds, deterministic policy")
 fig.tight_layout()
 fig.savefig(args.out + ".png", dpi=110)
 
@@ -75,17 +89,16 @@ for line in open("/proc/cpuinfo"):
         break
 name = os.path.basename(args.out)
 with open(args.out + ".md", "w") as f:
-    f.write("# ODAC on Box 2D: thesis Table 2.1 (2-D row) and Figure 2.4\n\n")
+    f.write(f"# ODAC on {TITLE[args.task]}: thesis Table 2.1 and Figure 2.4\n\n")
     f.write(f"![final distance]({name}.png)\n\n")
     f.write(f"- Command: `{args.command}`\n")
     f.write(f"- Machine: {cpu}, {os.cpu_count()} cores; commit {args.commit}\n")
-    f.write("- Metric: distance to the goal after the 100-step episode of the deterministic "
-            "policy (environment noise on), x 100 / 8.06 (the start's distance), 20 episodes "
-            "per evaluation; the table gives the last evaluation, mean (standard error) over "
-            "seeds\n")
-    f.write("- Per-seed curves and configs: `box2d_<variant>.md` beside this page\n\n")
-    f.write("| variant | final distance x 100 | success (within 0.6) | at steps | seeds | thesis Table 2.1 |\n")
+    f.write("- Metric: the hard test's distance to the goal at the end of each episode of the "
+            f"deterministic policy, x 100 / {start_distance:.2f} (the start's distance); the "
+            "table gives the last evaluation, mean (standard error) over seeds\n")
+    f.write(f"- Per-seed curves and configs: `{name}_<variant>.md` beside this page\n\n")
+    f.write("| variant | final distance x 100 | hard-test success | at steps | seeds | thesis Table 2.1 |\n")
     f.write("|---|---|---|---|---|---|\n")
     for label, mean, se, success, last, n in table:
-        f.write(f"| {label} | {mean:.2f} ({se:.2f}) | {success:.2f} | {last} | {n} | {THESIS.get(label, '')} |\n")
+        f.write(f"| {label} | {mean:.2f} ({se:.2f}) | {success:.2f} | {last} | {n} | {thesis.get(label, '-')} |\n")
 print(f"wrote {args.out}.md and {args.out}.png")

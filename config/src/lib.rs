@@ -277,6 +277,10 @@ mod tests {
         assert!(err.to_string().contains("capacityy"), "{err}");
         let err = ExperimentConfig::from_toml("[nonsense]\n").unwrap_err();
         assert!(err.to_string().contains("nonsense"), "{err}");
+        let err = ExperimentConfig::from_toml("[env]\nreward = \"dense\"\n").unwrap_err();
+        assert!(err.to_string().contains("dense"), "{err}");
+        let err = ExperimentConfig::from_toml("[odac]\nmodel = \"flow\"\n").unwrap_err();
+        assert!(err.to_string().contains("flow"), "{err}");
     }
 
     #[test]
@@ -327,6 +331,28 @@ mod tests {
                 "leap.cem_samples",
             ),
             ("[leap]\nvae_updates = 100000000\n", "leap.vae_updates"),
+            ("[odac]\nprior_continue = 1.0\n", "odac.prior_continue"),
+            ("[odac]\nmodel_hidden = [0]\n", "odac.model_hidden"),
+            ("[odac]\nmodel_lr = 0.0\n", "odac.model_lr"),
+            ("[odac]\nmax_log_std = 50.0\n", "odac.max_log_std"),
+            ("[odac]\nlaplace_scale = -1.0\n", "odac.laplace_scale"),
+            ("[odac]\nfixed_scale = inf\n", "odac.fixed_scale"),
+            (
+                "[odac]\nreward_scale_rate = 1.5\n",
+                "odac.reward_scale_rate",
+            ),
+            (
+                "[actor]\nrandom_action_prob = 1.5\n",
+                "actor.random_action_prob",
+            ),
+            (
+                "[actor]\nrepeat_action_prob = 1.0\n",
+                "actor.repeat_action_prob",
+            ),
+            (
+                "[env]\nkind = \"box_2d\"\nframe_skip = 2\n",
+                "env.frame_skip",
+            ),
             ("[skew_fit]\nalpha = 0.5\n", "skew_fit.alpha"),
             ("[skew_fit]\nhidden = []\n", "skew_fit.hidden"),
             (

@@ -348,11 +348,14 @@ mod tests {
         assert_eq!(ant.spec().obs_dim, 31);
         assert_eq!(ant.spec().max_episode_steps, 50);
         let push = make(&config("[env]\nkind = \"push_and_reach\"\n")).unwrap();
+        let box_2d = make(&config("[env]\nkind = \"box_2d\"\n")).unwrap();
+        assert_eq!(box_2d.spec().max_episode_steps, 100);
         // Every kind's description, made without physics, matches the built environment.
         for (text, env) in [
             ("[env]\nmaze = \"S\"\n", &point),
             ("[env]\nkind = \"ant_maze\"\nmaze = \"U\"\nframe_skip = 2\nmax_episode_steps = 50\n", &ant),
             ("[env]\nkind = \"push_and_reach\"\n", &push),
+            ("[env]\nkind = \"box_2d\"\n", &box_2d),
         ] {
             let d = describe(&config(text)).unwrap();
             assert_eq!(d.spec, env.spec(), "{text}");
@@ -372,6 +375,31 @@ mod tests {
             "[env]\nkind = \"ant_maze\"\nmaze = \"nowhere.toml\"\n"
         ))
         .is_err());
+    }
+
+    #[test]
+    fn the_configured_reward_is_sparse_or_minus_the_distance() {
+        let config = |text: &str| config::ExperimentConfig::from_toml(text).unwrap().env;
+        let sparse = describe(&config("[env]\nmaze = \"U\"\n"))
+            .unwrap()
+            .goal_reward;
+        let dense = describe(&config("[env]\nmaze = \"U\"\nreward = \"distance\"\n"))
+            .unwrap()
+            .goal_reward;
+        let (achieved, desired) = ([0.0, 0.0, 1.0, 1.0], [3.0, 4.0, 1.0, 1.2]);
+        let mut out = [0.0; 2];
+        sparse.compute_reward(&achieved, &desired, &mut out);
+        assert_eq!(out, [-1.0, -1.0]);
+        dense.compute_reward(&achieved, &desired, &mut out);
+        assert!(
+            (out[0] + 5.0).abs() < 1e-6 && (out[1] + 0.2).abs() < 1e-6,
+            "{out:?}"
+        );
+        // Success (the done flag) is the same for both.
+        let (mut a, mut b) = ([0.0; 2], [0.0; 2]);
+        sparse.is_success(&achieved, &desired, &mut a);
+        dense.is_success(&achieved, &desired, &mut b);
+        assert_eq!((a, b), ([0.0, 1.0], [0.0, 1.0]));
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! `[odac]`: outcome-driven actor-critic (Rudner, Pong et al. 2021; thesis §2.3): SAC whose
 //! rewards and discounts come from a learned model p(g | s, a) of where one step leads,
-//! instead of from the environment. SAC's own hyper-parameters come from `[sac]`.
+//! instead of from the environment. SAC's own hyper-parameters come from `[sac]`, all but
+//! `sac.gamma`: ODAC's discount is the dynamic q(Delta = 0), capped at `prior_continue`.
 
 use super::BatchSpec;
 use crate::{all_positive, invalid, ConfigError};
