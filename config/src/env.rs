@@ -7,8 +7,9 @@ use serde::{Deserialize, Serialize};
 #[serde(deny_unknown_fields, default)]
 pub struct EnvConfig {
     /// Environment family: `point_maze`, `ant_maze` (rapier3d quadruped),
-    /// `push_and_reach` (rapier3d hand and puck; ignores `maze`) or `box_2d` (ODAC's point
-    /// around a box; ignores `maze` and `step_size`).
+    /// `push_and_reach` (rapier3d hand and puck; ignores `maze`), `box_2d` (ODAC's point
+    /// around a box) or `flat_world` (DisCo RL's agent and 4 objects); the last two ignore
+    /// `maze` and `step_size`.
     pub kind: EnvKind,
     /// A built-in maze (`U`, `S`, `Pi`, `omega`) or a path to a maze TOML file.
     pub maze: String,
@@ -57,6 +58,7 @@ pub enum EnvKind {
     PushAndReach,
     #[serde(rename = "box_2d")]
     Box2d,
+    FlatWorld,
 }
 
 impl EnvConfig {

@@ -97,7 +97,7 @@ impl<'de> Deserialize<'de> for Threads {
 /// for a faster learner.
 pub fn actor_cores(kind: EnvKind) -> f32 {
     match kind {
-        EnvKind::PointMaze | EnvKind::Box2d => 0.02,
+        EnvKind::PointMaze | EnvKind::Box2d | EnvKind::FlatWorld => 0.02,
         EnvKind::AntMaze => 0.15,
         EnvKind::PushAndReach => 0.03,
     }

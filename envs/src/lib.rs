@@ -4,6 +4,8 @@
 
 pub mod ant;
 pub mod box_2d;
+pub mod distribution;
+pub mod flat_world;
 pub mod four_rooms;
 pub mod maze;
 pub mod point_maze;
@@ -12,6 +14,7 @@ pub mod raster;
 
 pub use ant::AntMaze;
 pub use box_2d::Box2d;
+pub use flat_world::FlatWorld;
 pub use maze::{Maze, MazeError, Rect, TaskBoxes};
 pub use point_maze::PointMaze;
 pub use push::PushAndReach;
@@ -251,6 +254,7 @@ pub enum TaskSampler {
     AntMaze(Maze),
     PushAndReach,
     Box2d,
+    FlatWorld,
 }
 
 impl TaskSampler {
@@ -260,6 +264,7 @@ impl TaskSampler {
             TaskSampler::AntMaze(maze) => ant::task(maze, rng),
             TaskSampler::PushAndReach => push::task(rng),
             TaskSampler::Box2d => box_2d::task(),
+            TaskSampler::FlatWorld => flat_world::task(rng),
         }
     }
 }
@@ -281,6 +286,7 @@ pub fn describe(config: &EnvConfig) -> Result<EnvDescription, EnvError> {
         EnvKind::AntMaze => ant::describe(&Maze::resolve(&config.maze)?, config.max_episode_steps),
         EnvKind::PushAndReach => push::describe(config.max_episode_steps),
         EnvKind::Box2d => box_2d::describe(config.max_episode_steps),
+        EnvKind::FlatWorld => flat_world::describe(config.max_episode_steps),
     };
     description.goal_reward.kind = config.reward;
     Ok(description)
@@ -328,6 +334,7 @@ pub fn make(config: &EnvConfig) -> Result<Box<dyn GoalEnv>, EnvError> {
             )))
         }
         EnvKind::Box2d => Ok(Box::new(Box2d::new(config.max_episode_steps))),
+        EnvKind::FlatWorld => Ok(Box::new(FlatWorld::new(config.max_episode_steps))),
     }
 }
 
@@ -349,6 +356,8 @@ mod tests {
         assert_eq!(ant.spec().max_episode_steps, 50);
         let push = make(&config("[env]\nkind = \"push_and_reach\"\n")).unwrap();
         let box_2d = make(&config("[env]\nkind = \"box_2d\"\n")).unwrap();
+        let flat = make(&config("[env]\nkind = \"flat_world\"\n")).unwrap();
+        assert_eq!((flat.spec().obs_dim, flat.spec().act_dim), (10, 3));
         assert_eq!(box_2d.spec().max_episode_steps, 100);
         // Every kind's description, made without physics, matches the built environment.
         for (text, env) in [
@@ -356,6 +365,7 @@ mod tests {
             ("[env]\nkind = \"ant_maze\"\nmaze = \"U\"\nframe_skip = 2\nmax_episode_steps = 50\n", &ant),
             ("[env]\nkind = \"push_and_reach\"\n", &push),
             ("[env]\nkind = \"box_2d\"\n", &box_2d),
+            ("[env]\nkind = \"flat_world\"\n", &flat),
         ] {
             let d = describe(&config(text)).unwrap();
             assert_eq!(d.spec, env.spec(), "{text}");

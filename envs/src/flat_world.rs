@@ -1,0 +1,316 @@
+//! Flat World, DisCo RL's two-dimensional pick-and-place world (thesis §5.1.4 and appendix
+//! E.1.2): an agent and 4 objects in an enclosed 8 x 8 square. The action moves the agent
+//! by at most 1 unit per axis and its third entry grabs: when positive, the agent picks up
+//! the closest object within 1 unit (ties to the lowest index) unless it holds one already;
+//! when not positive, it drops what it holds. A held object moves rigidly with the agent.
+//!
+//! Variant implemented: the square is [-4, 4]^2; the state lists the 4 objects' xy first
+//! and the agent's last (so the objects are the goal's first 4 xy pairs, which
+//! [`GoalReward`]'s success checks); a move is clipped so that the agent and what it holds
+//! stay inside. Starts and final goals put everything uniformly at random (Table E.1:
+//! "objects in random positions"); success is every object within 1 unit of its place in
+//! the final goal, and [`objects_placed`] counts them (the thesis' Flat World metric).
+//! The episode runs its whole horizon (100, Table E.3).
+
+use crate::{
+    action_entry, EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task, TaskSampler,
+};
+use rand::Rng;
+
+pub const OBJECTS: usize = 4;
+/// Objects' xy, then the agent's.
+pub const STATE_DIM: usize = 2 * OBJECTS + 2;
+pub const ACT_DIM: usize = 3;
+/// Half-width of the world.
+pub const HALF: f32 = 4.0;
+/// Largest move per axis and step, and the reach of a grab.
+pub const MAX_STEP: f32 = 1.0;
+pub const GRAB_RADIUS: f32 = 1.0;
+/// An object counts as placed within this distance of its goal.
+pub const SUCCESS_RADIUS: f32 = 1.0;
+pub const MAX_EPISODE_STEPS: usize = 100;
+
+pub struct FlatWorld {
+    max_episode_steps: usize,
+    state: [f32; STATE_DIM],
+    goal: [f32; STATE_DIM],
+    held: Option<usize>,
+}
+
+/// Everything uniformly in the square.
+fn random_state(rng: &mut EnvRng) -> Vec<f32> {
+    (0..STATE_DIM)
+        .map(|_| rng.random_range(-HALF..HALF))
+        .collect()
+}
+
+pub(crate) fn task(rng: &mut EnvRng) -> Task {
+    Task {
+        start: random_state(rng),
+        goal: random_state(rng),
+    }
+}
+
+pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
+    EnvDescription {
+        spec: EnvSpec {
+            obs_dim: STATE_DIM,
+            goal_dim: STATE_DIM,
+            act_dim: ACT_DIM,
+            max_episode_steps: max_episode_steps.map_or(MAX_EPISODE_STEPS, |n| n as usize),
+        },
+        goal_reward: GoalReward {
+            points: OBJECTS,
+            ..GoalReward::xy(STATE_DIM, SUCCESS_RADIUS)
+        },
+        goal_bounds: vec![(-HALF, HALF); STATE_DIM],
+        tasks: TaskSampler::FlatWorld,
+    }
+}
+
+/// How many of the objects in `state` lie within 1 unit of their place in `goal`.
+pub fn objects_placed(state: &[f32], goal: &[f32]) -> usize {
+    (0..OBJECTS)
+        .filter(|&k| {
+            let (dx, dy) = (
+                state[2 * k] - goal[2 * k],
+                state[2 * k + 1] - goal[2 * k + 1],
+            );
+            (dx * dx + dy * dy).sqrt() < SUCCESS_RADIUS
+        })
+        .count()
+}
+
+impl FlatWorld {
+    pub fn new(max_episode_steps: Option<u32>) -> Self {
+        Self {
+            max_episode_steps: describe(max_episode_steps).spec.max_episode_steps,
+            state: [0.0; STATE_DIM],
+            goal: [0.0; STATE_DIM],
+            held: None,
+        }
+    }
+
+    /// The object the agent holds.
+    pub fn held(&self) -> Option<usize> {
+        self.held
+    }
+
+    fn agent(&self) -> [f32; 2] {
+        [self.state[2 * OBJECTS], self.state[2 * OBJECTS + 1]]
+    }
+
+    /// The closest object within reach, ties to the lowest index.
+    fn reachable(&self) -> Option<usize> {
+        let a = self.agent();
+        (0..OBJECTS)
+            .map(|k| {
+                let (dx, dy) = (self.state[2 * k] - a[0], self.state[2 * k + 1] - a[1]);
+                (k, (dx * dx + dy * dy).sqrt())
+            })
+            .filter(|&(_, d)| d <= GRAB_RADIUS)
+            .fold(None, |best: Option<(usize, f32)>, (k, d)| match best {
+                Some((_, bd)) if bd <= d => best,
+                _ => Some((k, d)),
+            })
+            .map(|(k, _)| k)
+    }
+}
+
+fn state_of(values: &[f32], what: &'static str) -> Result<[f32; STATE_DIM], EnvError> {
+    let s: [f32; STATE_DIM] = values.try_into().map_err(|_| EnvError::Shape {
+        what,
+        got: values.len(),
+        expected: STATE_DIM,
+    })?;
+    if s.iter().any(|v| !(v.is_finite() && v.abs() <= HALF)) {
+        return Err(EnvError::NotFree(what));
+    }
+    Ok(s)
+}
+
+impl GoalEnv for FlatWorld {
+    fn spec(&self) -> EnvSpec {
+        describe(Some(self.max_episode_steps as u32)).spec
+    }
+
+    fn goal_reward(&self) -> GoalReward {
+        describe(None).goal_reward
+    }
+
+    fn goal_bounds(&self) -> Vec<(f32, f32)> {
+        describe(None).goal_bounds
+    }
+
+    fn sample_task(&self, rng: &mut EnvRng) -> Task {
+        task(rng)
+    }
+
+    fn sample_hard_task(&self, rng: &mut EnvRng) -> Task {
+        task(rng)
+    }
+
+    fn reset(&mut self, task: &Task) -> Result<(), EnvError> {
+        self.state = state_of(&task.start, "start")?;
+        self.goal = state_of(&task.goal, "goal")?;
+        self.held = None;
+        Ok(())
+    }
+
+    fn step(&mut self, action: &[f32]) {
+        self.held = if action_entry(action, 2) > 0.0 {
+            self.held.or_else(|| self.reachable())
+        } else {
+            None
+        };
+        let a = self.agent();
+        // Clip the move so that the agent, and what it holds, stay inside.
+        let mut delta = [0, 1].map(|i| MAX_STEP * action_entry(action, i));
+        for (i, d) in delta.iter_mut().enumerate() {
+            let mut lo = -HALF - a[i];
+            let mut hi = HALF - a[i];
+            if let Some(k) = self.held {
+                lo = lo.max(-HALF - self.state[2 * k + i]);
+                hi = hi.min(HALF - self.state[2 * k + i]);
+            }
+            *d = d.clamp(lo, hi);
+        }
+        for (i, d) in delta.into_iter().enumerate() {
+            self.state[2 * OBJECTS + i] += d;
+            if let Some(k) = self.held {
+                self.state[2 * k + i] += d;
+            }
+        }
+    }
+
+    fn ends_at_success(&self) -> bool {
+        false
+    }
+
+    fn observation(&self) -> &[f32] {
+        &self.state
+    }
+
+    fn achieved_goal(&self) -> &[f32] {
+        &self.state
+    }
+
+    fn desired_goal(&self) -> &[f32] {
+        &self.goal
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// Objects at (-3, -3), (0, 0), (0.5, 0), (3, 3); the agent at `agent`.
+    fn world(agent: [f32; 2]) -> FlatWorld {
+        let mut w = FlatWorld::new(None);
+        let mut start = vec![-3.0, -3.0, 0.0, 0.0, 0.5, 0.0, 3.0, 3.0];
+        start.extend(agent);
+        w.reset(&Task {
+            goal: start.clone(),
+            start,
+        })
+        .unwrap();
+        w
+    }
+
+    #[test]
+    fn grabbing_takes_the_closest_object_in_reach_and_carries_it_rigidly() {
+        let mut w = world([0.4, 0.0]);
+        // Object 2 at (0.5, 0) is closer than object 1 at (0, 0).
+        w.step(&[0.0, 0.0, 1.0]);
+        assert_eq!(w.held(), Some(2));
+        w.step(&[0.5, 1.0, 1.0]);
+        let s = w.observation();
+        assert_eq!((s[8], s[9]), (0.9, 1.0));
+        assert_eq!((s[4], s[5]), (1.0, 1.0), "held object keeps its offset");
+        assert_eq!((s[2], s[3]), (0.0, 0.0), "others stay");
+        // Dropping leaves it; a grab out of reach takes nothing.
+        w.step(&[0.0, 0.0, -0.5]);
+        assert_eq!(w.held(), None);
+        w.step(&[1.0, 1.0, 0.0]);
+        w.step(&[1.0, 1.0, 1.0]);
+        assert_eq!(
+            w.held(),
+            None,
+            "nothing within 1 of {:?}",
+            &w.observation()[8..]
+        );
+        assert_eq!(&w.observation()[4..6], &[1.0, 1.0]);
+        // Equal distances: the lowest index wins; holding one, a grab keeps it.
+        let mut w = world([0.25, 0.0]);
+        w.step(&[0.0, 0.0, 1.0]);
+        assert_eq!(w.held(), Some(1));
+        w.step(&[0.25, 0.0, 1.0]);
+        assert_eq!(w.held(), Some(1));
+    }
+
+    #[test]
+    fn walls_stop_the_agent_and_what_it_holds() {
+        let mut w = world([3.5, 3.0]);
+        w.step(&[0.0, 0.0, 1.0]);
+        assert_eq!(w.held(), Some(3));
+        // The held object at (3, 3) can move 1 in y; the agent only 1 in y as well, 0.5 in x.
+        w.step(&[1.0, 1.0, 1.0]);
+        let s = w.observation();
+        assert_eq!((s[8], s[9]), (4.0, 4.0));
+        assert_eq!((s[6], s[7]), (3.5, 4.0));
+        for _ in 0..5 {
+            w.step(&[1.0, 1.0, 1.0]);
+        }
+        assert!(w.observation().iter().all(|v| v.abs() <= HALF));
+    }
+
+    #[test]
+    fn placed_objects_are_counted_and_success_needs_all_four() {
+        let goal = [0.0, 0.0, 1.0, 1.0, 2.0, 2.0, 3.0, 3.0, -4.0, -4.0];
+        let mut state = goal;
+        state[8] = 4.0; // the agent is not part of the goal's success
+        assert_eq!(objects_placed(&state, &goal), 4);
+        state[0] = 1.1;
+        state[3] = 2.5;
+        assert_eq!(objects_placed(&state, &goal), 2);
+        let mut w = FlatWorld::new(None);
+        w.reset(&Task {
+            start: goal.to_vec(),
+            goal: goal.to_vec(),
+        })
+        .unwrap();
+        assert!(w.is_success());
+        w.reset(&Task {
+            start: state.to_vec(),
+            goal: goal.to_vec(),
+        })
+        .unwrap();
+        assert!(!w.is_success());
+        assert!(!w.ends_at_success());
+    }
+
+    #[test]
+    fn tasks_lie_in_the_square_and_bad_ones_are_refused() {
+        let mut w = FlatWorld::new(None);
+        let mut rng = EnvRng::seed_from_u64(2);
+        for _ in 0..50 {
+            let t = w.sample_task(&mut rng);
+            assert!(t.start.iter().chain(&t.goal).all(|v| v.abs() <= HALF));
+            w.reset(&t).unwrap();
+        }
+        let ok = w.sample_task(&mut rng);
+        for bad in [vec![0.0; 9], {
+            let mut s = ok.start.clone();
+            s[0] = 5.0;
+            s
+        }] {
+            assert!(w
+                .reset(&Task {
+                    start: bad,
+                    goal: ok.goal.clone()
+                })
+                .is_err());
+        }
+    }
+}
