@@ -14,3 +14,22 @@ if ! command -v cc >/dev/null 2>&1; then
     exit 1
   fi
 fi
+# The Python test suite's packages, in a virtual environment of the checkout (.venv).
+if ! command -v python3 >/dev/null 2>&1; then
+  if command -v apt-get >/dev/null 2>&1; then
+    apt-get update -qq && apt-get install -y -qq python3 python3-venv >/dev/null
+  else
+    echo "python3 not found: install CPython 3.9 or newer" >&2
+    exit 1
+  fi
+fi
+requirements=python/requirements-test.txt
+if ! cmp -s "$requirements" .venv/.installed 2>/dev/null; then
+  # Debian's python3 makes virtual environments only with its python3-venv package.
+  if ! python3 -m venv .venv && command -v apt-get >/dev/null 2>&1; then
+    apt-get update -qq && apt-get install -y -qq python3-venv >/dev/null
+    python3 -m venv .venv
+  fi
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check -r "$requirements"
+  cp "$requirements" .venv/.installed
+fi

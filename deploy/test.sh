@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The project's whole test suite: format and lint checks, then every unit and integration
-# test (the integration tests spawn the role binaries, so those are built first).
+# test (the integration tests spawn the role binaries, so those are built first), then the
+# Python tests.
 #   deploy/test.sh           what CI runs (no zenoh: the two-namespace bridge test is ignored)
 #   deploy/test.sh --zenoh   also builds the zenoh bridge (~6 min cold), lints and tests it,
 #                            and runs the two-namespace test with it (needs root)
@@ -25,3 +26,5 @@ if $zenoh; then
 else
   cargo test --release
 fi
+# The Python tests (TensorBoard files read back by TensorBoard's reader and tbparse).
+.venv/bin/python -m pytest -q python/tests

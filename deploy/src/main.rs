@@ -18,6 +18,7 @@ use tokio::process::{Child, Command};
 use tracing::{error, info, warn};
 use transport::claim::RunClaim;
 use transport::role::{init_logging, CsvWriter, RoleArgs};
+use transport::tensorboard::EventFile;
 use transport::{Channel, Transport};
 use wire::message::ControlMessage;
 
@@ -281,7 +282,17 @@ async fn run(args: Args) -> Result<()> {
     }
     info!(run = %ctx.run, dir = %ctx.run_path.display(), actors = config.run.actors, budget = config.run.env_steps, "cluster running; Ctrl-C stops it");
 
-    let mut progress = CsvWriter::create(&ctx.run_path.join("progress.csv"), "elapsed_s,env_steps,episodes,updates,weight_version,recent_train_success,hard_success,rejected")?;
+    let mut progress = CsvWriter::create(&ctx.run_path.join("progress.csv"), "elapsed_s,env_steps,episodes,updates,weight_version,recent_train_success,hard_success,rejected")?
+        .mirror_to_tensorboard(
+            EventFile::create(&ctx.run_path.join("tb"), "launcher")?,
+            "env_steps",
+            |column| match column {
+                "elapsed_s" | "weight_version" => None,
+                "recent_train_success" => Some("charts/train_success_rate".into()),
+                "hard_success" => None, // eval/success_rate, from the learner's eval.csv
+                name => Some(format!("charts/{name}")),
+            },
+        )?;
     let started = Instant::now();
     let mut ticker = tokio::time::interval(Duration::from_secs(2));
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
@@ -327,6 +338,13 @@ async fn run(args: Args) -> Result<()> {
             format!("{hard_success:.4}"),
             r.rejected_messages.to_string(),
         ])?;
+        // CleanRL's SPS: environment steps per second of wall-clock time since the start.
+        let elapsed = started.elapsed().as_secs_f64();
+        if let Some(tb) = progress.tensorboard().filter(|_| elapsed > 0.0) {
+            let sps = r.inserted_transitions as f64 / elapsed;
+            tb.scalar("charts/SPS", sps as f32, r.inserted_transitions as i64)?;
+            tb.flush()?;
+        }
         if r.inserted_transitions >= config.run.env_steps {
             info!(env_steps = r.inserted_transitions, "step budget reached");
             break Ok(());

@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 use tracing::{info, warn};
 use transport::report::{percentile, Rejections};
 use transport::role::{init_logging, shutdown_flag, stopping, CsvWriter, RoleArgs, RoleContext};
+use transport::tensorboard::EventFile;
 use transport::{Channel, ControlPublisher, F32Subscriber, Transport, WeightsPublisher};
 use wire::layout::BatchLayout;
 use wire::message::{ControlMessage, LearnerStatus, MessageKind};
@@ -51,6 +52,20 @@ fn run(args: Args) -> Result<()> {
     let mut eval_csv = CsvWriter::create(
         &ctx.run_path.join("eval.csv"),
         "unix_s,env_steps,weight_version,hard_success,hard_final_distance,train_goal_success,train_goal_final_distance,episodes,goal_set_success",
+    )?
+    .mirror_to_tensorboard(
+        EventFile::create(&ctx.run_path.join("tb"), "eval")?,
+        "env_steps",
+        |column| {
+            let tag = match column {
+                "hard_success" => "eval/success_rate",
+                "hard_final_distance" => "eval/final_distance",
+                "train_goal_success" => "eval/train_goal_success_rate",
+                "train_goal_final_distance" => "eval/train_goal_final_distance",
+                _ => return None,
+            };
+            Some(tag.to_string())
+        },
     )?;
     if args.resume {
         learner.resume()?;
@@ -129,9 +144,20 @@ impl Learner {
             _ => None,
         };
         let transport = Transport::open(&ctx.run, "learner")?;
+        // The method's own scalars under losses/, the learner's measurements under charts/.
+        let losses = agent.scalar_names();
         let csv = CsvWriter::create(
             &ctx.run_path.join("learner.csv"),
-            &LearnerRow::header(agent.scalar_names(), probe.is_some()),
+            &LearnerRow::header(losses, probe.is_some()),
+        )?
+        .mirror_to_tensorboard(
+            EventFile::create(&ctx.run_path.join("tb"), "learner")?,
+            "updates",
+            |column| match column {
+                "unix_s" | "weight_version" => None,
+                name if losses.contains(&name) => Some(format!("losses/{name}")),
+                name => Some(format!("charts/{name}")),
+            },
         )?;
         Ok(Self {
             layout: spec.batch_layout(config),

@@ -9,6 +9,7 @@
 pub mod claim;
 pub mod report;
 pub mod senders;
+pub mod tensorboard;
 
 pub use senders::{
     BatchPublisher, EpisodeMeta, EpisodePublisher, GoalPoolPublisher, WeightsPublisher,

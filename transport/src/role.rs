@@ -93,11 +93,23 @@ pub trait CsvRow {
     fn columns(&self) -> Vec<(&'static str, String)>;
 }
 
-/// Appends rows to a CSV file, writing the header when the file is new.
+/// Appends rows to a CSV file, writing the header when the file is new; optionally mirrors
+/// each row's numeric columns to a TensorBoard event file.
 pub struct CsvWriter {
     file: std::io::BufWriter<std::fs::File>,
     /// The header's names, for files made with [`CsvWriter::create_for`].
     names: Vec<&'static str>,
+    /// The header's columns.
+    header: Vec<String>,
+    mirror: Option<TensorboardMirror>,
+}
+
+/// Where a CSV file's columns go in TensorBoard: the step is one column's value, and each
+/// column with a tag becomes that tag's scalar (non-numeric and empty fields are skipped).
+struct TensorboardMirror {
+    file: crate::tensorboard::EventFile,
+    step: usize,
+    tags: Vec<Option<String>>,
 }
 
 impl CsvWriter {
@@ -115,7 +127,38 @@ impl CsvWriter {
         Ok(Self {
             file,
             names: Vec::new(),
+            header: header.split(',').map(str::to_string).collect(),
+            mirror: None,
         })
+    }
+
+    /// Also writes every row to `file` as scalars: the step is the value of column `step`,
+    /// and column `name` goes to tag `tag(name)` where that is `Some`.
+    pub fn mirror_to_tensorboard(
+        mut self,
+        file: crate::tensorboard::EventFile,
+        step: &str,
+        tag: impl Fn(&str) -> Option<String>,
+    ) -> std::io::Result<Self> {
+        let step = self.header.iter().position(|n| n == step).ok_or_else(|| {
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("no column `{step}` in {}", self.header.join(",")),
+            )
+        })?;
+        let tags = self
+            .header
+            .iter()
+            .enumerate()
+            .map(|(i, n)| if i == step { None } else { tag(n) })
+            .collect();
+        self.mirror = Some(TensorboardMirror { file, step, tags });
+        Ok(self)
+    }
+
+    /// The TensorBoard file rows are mirrored to, for scalars no column holds.
+    pub fn tensorboard(&mut self) -> Option<&mut crate::tensorboard::EventFile> {
+        self.mirror.as_mut().map(|m| &mut m.file)
     }
 
     /// A file whose header is the column names of `example` (any row of the kind written).
@@ -136,6 +179,19 @@ impl CsvWriter {
     pub fn row(&mut self, fields: &[String]) -> std::io::Result<()> {
         use std::io::Write;
         writeln!(self.file, "{}", fields.join(","))?;
-        self.file.flush()
+        self.file.flush()?;
+        if let Some(m) = self.mirror.as_mut() {
+            let number = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok());
+            let Some(step) = number(m.step).filter(|s| s.is_finite()) else {
+                return Ok(());
+            };
+            for (i, tag) in m.tags.iter().enumerate() {
+                if let (Some(tag), Some(v)) = (tag, number(i).filter(|v| v.is_finite())) {
+                    m.file.scalar(tag, v as f32, step as i64)?;
+                }
+            }
+            m.file.flush()?;
+        }
+        Ok(())
     }
 }

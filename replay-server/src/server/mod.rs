@@ -21,6 +21,7 @@ use std::time::{Duration, Instant};
 use tracing::{info, warn};
 use transport::report::{percentile, Rejections};
 use transport::role::{CsvWriter, RoleContext};
+use transport::tensorboard::EventFile;
 use transport::{BatchPublisher, Channel, ControlPublisher, ControlSubscriber, F32Sample};
 use transport::{F32SampleMut, GoalPoolPublisher};
 use transport::{F32Subscriber, Transport};
@@ -157,7 +158,12 @@ impl ReplayServer {
             incarnation: wire::unix_nanos() ^ ((std::process::id() as u64) << 40),
             transport,
         };
-        let csv = CsvWriter::create_for(&ctx.run_path.join("replay.csv"), &ReplayRow::default())?;
+        let csv = CsvWriter::create_for(&ctx.run_path.join("replay.csv"), &ReplayRow::default())?
+            .mirror_to_tensorboard(
+            EventFile::create(&ctx.run_path.join("tb"), "replay")?,
+            "inserted_transitions",
+            |column| Some(format!("replay/{column}")),
+        )?;
         Ok(Self {
             run_id: ctx.run.id(),
             max_len: spec.max_episode_steps as u32,
