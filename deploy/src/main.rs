@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 use tokio::process::{Child, Command};
 use tracing::{error, info, warn};
 use transport::claim::RunClaim;
-use transport::role::{init_logging, CsvWriter, RoleArgs};
+use transport::role::{CsvWriter, RoleArgs};
 use transport::tensorboard::EventFile;
 use transport::{Channel, Transport};
 use wire::message::ControlMessage;
@@ -77,8 +77,10 @@ struct Role {
     restart_at: Option<Instant>,
 }
 
+mod progress;
+
 fn main() {
-    init_logging();
+    progress::init_logging();
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -294,6 +296,8 @@ async fn run(args: Args) -> Result<()> {
             },
         )?;
     let started = Instant::now();
+    let display = progress::Display::new(config.run.env_steps);
+    let mut last_tick = (Instant::now(), 0u64);
     let mut ticker = tokio::time::interval(Duration::from_secs(2));
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     let (mut replay, mut learner, mut hard_success) =
@@ -317,17 +321,26 @@ async fn run(args: Args) -> Result<()> {
         }
         let r: &wire::ReplayStatus = &replay;
         let l: &wire::LearnerStatus = &learner;
-        info!(
-            env_steps = r.inserted_transitions,
-            episodes = r.inserted_episodes,
-            updates = l.updates,
-            weight_version = l.weight_version,
-            updates_per_s = l.updates_per_s,
-            train_success = r.recent_success,
+        let (then, steps_then) = last_tick;
+        let dt = then.elapsed().as_secs_f64();
+        let steps = r.inserted_transitions;
+        last_tick = (Instant::now(), steps);
+        display.update(&progress::Snapshot {
+            env_steps: steps,
+            budget: config.run.env_steps,
+            episodes: r.inserted_episodes,
+            updates: l.updates,
+            env_steps_per_s: if dt > 0.0 {
+                steps.saturating_sub(steps_then) as f64 / dt
+            } else {
+                0.0
+            },
+            updates_per_s: f64::from(l.updates_per_s),
+            train_success: r.recent_success,
             hard_success,
-            rejected = r.rejected_messages,
-            "progress"
-        );
+            restarts: roles.iter().map(|role| role.restarts).sum(),
+            rejected: r.rejected_messages,
+        });
         progress.row(&[
             format!("{:.1}", started.elapsed().as_secs_f32()),
             r.inserted_transitions.to_string(),
@@ -353,6 +366,7 @@ async fn run(args: Args) -> Result<()> {
             break Err(e);
         }
     };
+    display.finish();
     stop_all(&mut roles).await;
     drop((replay_status, learner_status, evals));
     let cleaned = transport.cleanup_dead_nodes();

@@ -20,6 +20,30 @@ fn launcher_trains_to_its_budget_and_cleans_up() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "cluster failed:\n{stderr}");
     assert!(stderr.contains("step budget reached"), "{stderr}");
+    // Without a terminal: plain progress lines, numbers rounded, no escape sequences.
+    let lines: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains(" progress "))
+        .collect();
+    assert!(!lines.is_empty(), "{stderr}");
+    assert!(!stderr.contains('\x1b'), "escape sequences in piped output");
+    for line in &lines {
+        for key in [
+            "env_steps=",
+            "env_steps_per_s=",
+            "updates_per_s=",
+            "train_success=",
+        ] {
+            assert!(line.contains(key), "{line}");
+        }
+        let success = line.split("train_success=").nth(1).unwrap();
+        let value = success.split_whitespace().next().unwrap();
+        assert!(value == "-" || value.len() == 4, "two decimals: {line}");
+    }
+    assert!(
+        out.stdout.is_empty(),
+        "nothing on stdout without a terminal"
+    );
     let dir = run.dir.join(run.name.as_str());
     for (file, min_rows) in [
         ("progress.csv", 1),
@@ -282,4 +306,39 @@ fn a_killed_launcher_takes_its_roles_down_cleanly() {
     );
     let left = run.leftover_files();
     println!("files left by the roles of a killed launcher: {left:?}");
+}
+
+#[test]
+fn on_a_terminal_the_launcher_shows_one_status_block() {
+    // `script` runs the launcher on a pseudo-terminal and copies what it draws.
+    let run = TestRun::new("tty", &test_config(2000));
+    let cluster = bin_dir().join("cluster");
+    let mut command = cluster.display().to_string();
+    for arg in run.role_args() {
+        command.push(' ');
+        command.push_str(&arg);
+    }
+    let out = Command::new("script")
+        .args(["-qfec", &command, "/dev/null"])
+        .output()
+        .expect("util-linux's script runs the launcher on a pseudo-terminal");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "cluster failed:\n{text}");
+    for part in [
+        "env steps  ",
+        "ETA",
+        "env steps/s ",
+        "updates/s ",
+        "success: training goals ",
+        "hard test ",
+        "restarts 0",
+        "rejected 0",
+    ] {
+        assert!(text.contains(part), "no `{part}` in the block:\n{text}");
+    }
+    // The bar reached the budget, and the periodic plain lines are not printed.
+    assert!(text.contains("2,000/2,000 env steps"), "{text}");
+    assert!(!text.contains(" progress env_steps="), "{text}");
+    // Log lines still appear (above the block).
+    assert!(text.contains("step budget reached"), "{text}");
 }
