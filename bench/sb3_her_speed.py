@@ -1,0 +1,59 @@
+#!/usr/bin/env python3
+"""stable-baselines3 SAC + HER on gymnasium-robotics' PointMaze_UMaze-v3 (the peer the
+cluster's default run is compared with, issue 19): batch 256, [256, 256] networks, one
+gradient step per environment step, one thread. Prints env+train steps per second over the
+training phase (after `--learning-starts` random steps) as one JSON line.
+usage: bench/sb3_her_speed.py [--steps N] [--learning-starts N] [--seed S]"""
+import argparse
+import json
+import time
+
+import gymnasium as gym
+import gymnasium_robotics
+import torch
+from stable_baselines3 import SAC, HerReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--steps", type=int, default=3000)
+ap.add_argument("--learning-starts", type=int, default=1000)
+ap.add_argument("--seed", type=int, default=1)
+args = ap.parse_args()
+torch.set_num_threads(1)
+gym.register_envs(gymnasium_robotics)
+
+
+class Clock(BaseCallback):
+    """Notes the wall-clock time when training starts (the first step past learning_starts)."""
+
+    def __init__(self, start):
+        super().__init__()
+        self.start, self.t0 = start, None
+
+    def _on_step(self):
+        if self.t0 is None and self.num_timesteps >= self.start:
+            self.t0 = time.perf_counter()
+        return True
+
+
+env = gym.make("PointMaze_UMaze-v3")
+model = SAC(
+    "MultiInputPolicy",
+    env,
+    replay_buffer_class=HerReplayBuffer,
+    replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
+    batch_size=256,
+    policy_kwargs={"net_arch": [256, 256]},
+    train_freq=1,
+    gradient_steps=1,
+    learning_starts=args.learning_starts,
+    seed=args.seed,
+    device="cpu",
+    verbose=0,
+)
+clock = Clock(args.learning_starts)
+model.learn(total_timesteps=args.steps, callback=clock)
+elapsed = time.perf_counter() - clock.t0
+trained = args.steps - args.learning_starts
+print(json.dumps({"peer": "sb3", "steps": trained, "seconds": elapsed,
+                  "steps_per_s": trained / elapsed, "torch": torch.__version__}))
