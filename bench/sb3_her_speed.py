@@ -10,6 +10,7 @@ import time
 
 import gymnasium as gym
 import gymnasium_robotics
+import stable_baselines3
 import torch
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
@@ -56,4 +57,5 @@ model.learn(total_timesteps=args.steps, callback=clock)
 elapsed = time.perf_counter() - clock.t0
 trained = args.steps - args.learning_starts
 print(json.dumps({"peer": "sb3", "steps": trained, "seconds": elapsed,
-                  "steps_per_s": trained / elapsed, "torch": torch.__version__}))
+                  "steps_per_s": trained / elapsed, "torch": torch.__version__,
+                  "sb3": stable_baselines3.__version__}))

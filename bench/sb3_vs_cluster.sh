@@ -51,7 +51,8 @@ with open(out, "w") as f:
     f.write("# The cluster's default run vs stable-baselines3 SAC + HER (env+train steps/s)\n\n")
     f.write(f"- Command: `SB3_STEPS={sb3_steps} CLUSTER_STEPS={cluster_steps} bench/sb3_vs_cluster.sh`\n")
     f.write(f"- Machine: {cpu} ({kind}), {os.cpu_count()} cores, {platform.system()} {platform.release()}; "
-            f"commit {commit}{'+uncommitted' if dirty else ''}; torch {sb3['torch']}\n")
+            f"commit {commit}{'+uncommitted' if dirty else ''}; torch {sb3['torch']}, "
+            f"stable-baselines3 {sb3['sb3']}\n")
     f.write("- stable-baselines3: SAC + HerReplayBuffer (future, 4 sampled goals) on "
             "gymnasium-robotics `PointMaze_UMaze-v3`, batch 256, [256, 256], train_freq 1, "
             "gradient_steps 1, torch on 1 thread; timed after its 1000 random steps\n")

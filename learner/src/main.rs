@@ -92,6 +92,8 @@ fn run(args: Args) -> Result<()> {
 /// The learner's loop state: the method, its ports, its counters and its reporter.
 struct Learner {
     agent: Box<dyn Algorithm>,
+    /// Written into every checkpoint: how to read its policy (`learner::policy_metadata`).
+    policy_metadata: Vec<(String, String)>,
     probe: Option<SubgoalProbe>,
     layout: BatchLayout,
     run_id: u64,
@@ -185,6 +187,7 @@ impl Learner {
             },
             last_ack_resend: Instant::now(),
             transport,
+            policy_metadata: learner::policy_metadata(config, dims),
             agent,
             probe,
         })
@@ -301,6 +304,7 @@ impl Learner {
     fn save(&self) -> Result<()> {
         let mut t = Tensors::default();
         self.agent.export(&mut t);
+        t.metadata.extend(self.policy_metadata.iter().cloned());
         let c = &self.counters;
         t.metadata.insert("updates".into(), c.updates.to_string());
         t.metadata

@@ -109,6 +109,30 @@ const REGISTRY: &[(AlgorithmName, Constructor)] = &[
     (AlgorithmName::Odac, odac::build),
 ];
 
+/// What a checkpoint says of its policy network `policy.*`, for readers outside this
+/// project (`python/gcrl`): the input layout [s; g(; tau)], the sizes and the head.
+pub fn policy_metadata(config: &ExperimentConfig, dims: EnvDims) -> Vec<(String, String)> {
+    let p = config.actor_policy();
+    let head = match p.head {
+        config::ActionHead::TanhGaussian => "tanh_gaussian",
+        config::ActionHead::Deterministic { .. } => "deterministic",
+    };
+    [
+        (
+            "algorithm",
+            format!("{:?}", config.algorithm.name).to_lowercase(),
+        ),
+        ("policy.head", head.to_string()),
+        ("policy.max_horizon", p.max_horizon.to_string()),
+        ("policy.obs_dim", dims.obs.to_string()),
+        ("policy.goal_dim", dims.goal.to_string()),
+        ("policy.act_dim", dims.act.to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect()
+}
+
 /// The configured method with fresh networks (seeded from `run.seed`).
 pub fn build(
     config: &ExperimentConfig,
