@@ -17,6 +17,8 @@ done
 ./deploy/setup.sh
 cargo fmt --all -- --check
 cargo clippy --release --all-targets --quiet -- -D warnings
+# The Python extension is not a default member (it does not link as a test binary).
+cargo clippy --release --quiet -p gcrl-native -- -D warnings
 cargo build --release --bins --quiet
 # Without --zenoh only the default members (every crate but the bridge) are tested.
 if $zenoh; then
@@ -26,5 +28,6 @@ if $zenoh; then
 else
   cargo test --release
 fi
-# The Python tests (TensorBoard files read back by TensorBoard's reader and tbparse).
+# The Python tests (the gcrl package setup.sh installed; TensorBoard files read back by
+# TensorBoard's reader and tbparse).
 .venv/bin/python -m pytest -q python/tests

@@ -3,14 +3,12 @@
 learner/tests/policy_fixture.rs) hold checkpoints and the actions the actors' policy takes at
 stored inputs."""
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import gcrl  # noqa: E402
+import gcrl
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 

@@ -1,0 +1,91 @@
+"""The project's Rust environments as gymnasium environments (`gcrl.make`): GoalEnv dict
+observations (`observation`, `achieved_goal`, `desired_goal`), actions in [-1, 1]^A, and a
+vectorised `compute_reward(achieved_goal, desired_goal, info)` that is the replay server's
+own (the RIS convention: -1 per step, or minus the distance with `reward="distance"`).
+An episode terminates at success where the environment ends there (the mazes, push-and-reach)
+and is truncated at its horizon."""
+
+import gymnasium as gym
+import numpy as np
+
+from . import _native
+
+KINDS = ("point_maze", "ant_maze", "push_and_reach", "box_2d", "flat_world")
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    raise ValueError(f"unsupported option value {v!r}")
+
+
+class RustGoalEnv(gym.Env):
+    """One of the project's environments; `options` are the run config's `[env]` keys."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, kind, hard_test=False, **options):
+        if kind not in KINDS:
+            raise ValueError(f"unknown environment kind {kind!r}, expected one of {KINDS}")
+        table = "\n".join(f"{k} = {_toml_value(v)}" for k, v in {"kind": kind, **options}.items())
+        self._env = _native.Env(table)
+        self.kind, self.hard_test = kind, hard_test
+        obs, goal, act, self.max_episode_steps = self._env.spec()
+        bounds = np.array(self._env.goal_bounds(), dtype=np.float32)
+        goal_space = gym.spaces.Box(bounds[:, 0] - 1.0, bounds[:, 1] + 1.0, dtype=np.float32)
+        self.observation_space = gym.spaces.Dict(
+            {
+                "observation": gym.spaces.Box(-np.inf, np.inf, (obs,), np.float32),
+                "achieved_goal": goal_space,
+                "desired_goal": goal_space,
+            }
+        )
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (act,), np.float32)
+        self._steps = 0
+
+    def _obs(self):
+        return {
+            "observation": np.asarray(self._env.observation(), np.float32),
+            "achieved_goal": np.asarray(self._env.achieved_goal(), np.float32),
+            "desired_goal": np.asarray(self._env.desired_goal(), np.float32),
+        }
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self._env.seed(int(seed))
+        start, goal = self._env.sample_task(self.hard_test)
+        self._env.reset(start, goal)
+        self._steps = 0
+        return self._obs(), {"is_success": self._env.is_success()}
+
+    def step(self, action):
+        action = np.asarray(action, np.float32).reshape(-1)
+        self._env.step(action.tolist())
+        self._steps += 1
+        obs = self._obs()
+        success = self._env.is_success()
+        reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"], {}))
+        terminated = bool(success and self._env.ends_at_success())
+        truncated = self._steps >= self.max_episode_steps
+        return obs, reward, terminated, truncated, {"is_success": success}
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        achieved = np.asarray(achieved_goal, np.float32)
+        desired = np.asarray(desired_goal, np.float32)
+        shape = np.broadcast_shapes(achieved.shape, desired.shape)[:-1]
+        a = np.broadcast_to(achieved, shape + achieved.shape[-1:]).reshape(-1)
+        d = np.broadcast_to(desired, shape + desired.shape[-1:]).reshape(-1)
+        reward, _ = self._env.compute_reward(a.tolist(), d.tolist())
+        reward = np.asarray(reward, np.float32).reshape(shape)
+        return reward if shape else reward[()]
+
+
+def make(kind, **options):
+    """`gcrl.make("point_maze", maze="U")`, `gcrl.make("ant_maze", maze="U", frame_skip=3)`,
+    `gcrl.make("box_2d", reward="distance")`; `hard_test=True` draws the hard test's tasks."""
+    return RustGoalEnv(kind, **options)

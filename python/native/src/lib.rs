@@ -1,0 +1,131 @@
+//! `gcrl._native`: the project's goal-conditioned environments for Python, one class over
+//! `envs::GoalEnv` (`gcrl.make` wraps it as a gymnasium environment). Vectors cross as
+//! lists of floats; the Python side turns them into NumPy arrays. Bad input (an unknown
+//! kind, a bad `[env]` table, a wrong-sized vector) raises `ValueError` naming it.
+
+use envs::{EnvRng, GoalEnv, GoalReward, Task};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use rand::SeedableRng;
+
+fn value_error(e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+/// One environment instance.
+#[pyclass(unsendable)]
+struct Env {
+    env: Box<dyn GoalEnv>,
+    reward: GoalReward,
+    rng: EnvRng,
+}
+
+#[pymethods]
+impl Env {
+    /// Builds the environment an `[env]` TOML table describes (the run configs' section,
+    /// e.g. `kind = "point_maze"`, `maze = "U"`).
+    #[new]
+    fn new(env_toml: &str) -> PyResult<Self> {
+        let config = config::ExperimentConfig::from_toml(&format!("[env]\n{env_toml}"))
+            .map_err(value_error)?;
+        let description = envs::describe(&config.env).map_err(value_error)?;
+        let env = envs::make(&config.env).map_err(value_error)?;
+        Ok(Self {
+            env,
+            reward: description.goal_reward,
+            rng: EnvRng::seed_from_u64(0),
+        })
+    }
+
+    /// (observation, goal, action, max episode steps) sizes.
+    fn spec(&self) -> (usize, usize, usize, usize) {
+        let s = self.env.spec();
+        (s.obs_dim, s.goal_dim, s.act_dim, s.max_episode_steps)
+    }
+
+    /// Per-coordinate bounds of achievable goals.
+    fn goal_bounds(&self) -> Vec<(f32, f32)> {
+        self.env.goal_bounds()
+    }
+
+    fn ends_at_success(&self) -> bool {
+        self.env.ends_at_success()
+    }
+
+    /// Seeds the task draws and the environment's own noise.
+    fn seed(&mut self, seed: u64) {
+        self.rng = EnvRng::seed_from_u64(seed);
+        self.env.reseed(seed ^ 0x454e_5653);
+    }
+
+    /// A training task (start, goal); `hard`: from the hard test configuration.
+    #[pyo3(signature = (hard = false))]
+    fn sample_task(&mut self, hard: bool) -> (Vec<f32>, Vec<f32>) {
+        let t = if hard {
+            self.env.sample_hard_task(&mut self.rng)
+        } else {
+            self.env.sample_task(&mut self.rng)
+        };
+        (t.start, t.goal)
+    }
+
+    fn reset(&mut self, start: Vec<f32>, goal: Vec<f32>) -> PyResult<()> {
+        self.env.reset(&Task { start, goal }).map_err(value_error)
+    }
+
+    fn step(&mut self, action: Vec<f32>) -> PyResult<()> {
+        let n = self.env.spec().act_dim;
+        if action.len() != n {
+            return Err(value_error(format!(
+                "the action has {} values, expected {n}",
+                action.len()
+            )));
+        }
+        self.env.step(&action);
+        Ok(())
+    }
+
+    fn observation(&self) -> Vec<f32> {
+        self.env.observation().to_vec()
+    }
+
+    fn achieved_goal(&self) -> Vec<f32> {
+        self.env.achieved_goal().to_vec()
+    }
+
+    fn desired_goal(&self) -> Vec<f32> {
+        self.env.desired_goal().to_vec()
+    }
+
+    fn is_success(&self) -> bool {
+        self.env.is_success()
+    }
+
+    /// The replay server's reward and success for rows of (achieved, desired) goals,
+    /// flattened row-major: (rewards, successes).
+    fn compute_reward(
+        &self,
+        achieved: Vec<f32>,
+        desired: Vec<f32>,
+    ) -> PyResult<(Vec<f32>, Vec<f32>)> {
+        let g = self.reward.goal_dim;
+        if achieved.len() != desired.len() || !achieved.len().is_multiple_of(g) {
+            return Err(value_error(format!(
+                "achieved ({}) and desired ({}) goals must be rows of {g} values",
+                achieved.len(),
+                desired.len()
+            )));
+        }
+        let n = achieved.len() / g;
+        let (mut reward, mut success) = (vec![0.0; n], vec![0.0; n]);
+        self.reward.compute_reward(&achieved, &desired, &mut reward);
+        self.reward.is_success(&achieved, &desired, &mut success);
+        Ok((reward, success))
+    }
+}
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Env>()?;
+    Ok(())
+}
