@@ -1,5 +1,6 @@
 //! Synthetic batches for the methods' tests: 2-d states, goals and actions.
 
+use nets::{concat_rows, Mlp};
 use rand::Rng;
 use wire::layout::BatchLayout;
 
@@ -49,4 +50,13 @@ pub fn random_batch(l: BatchLayout, done: f32, rng: &mut impl Rng) -> Vec<f32> {
         *x = rng.random_range(-3.0..3.0);
     }
     data
+}
+
+/// Outputs of `net` on the columns `[x_1; x_2; ...]` of the row-major parts, in f64 (the
+/// methods' tests recompute their targets from these).
+pub fn forward(net: &Mlp, parts: &[(&[f32], usize)], b: usize) -> Vec<f64> {
+    let mut ws = net.workspace(b);
+    concat_rows(ws.input_mut(), parts);
+    net.forward(&mut ws);
+    ws.output().iter().map(|&x| f64::from(x)).collect()
 }

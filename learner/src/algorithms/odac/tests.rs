@@ -1,5 +1,5 @@
 use super::*;
-use crate::algorithms::test_batches;
+use crate::algorithms::test_batches::{self, forward};
 use config::SacConfig;
 use nets::gradcheck::{check_in, Tolerance};
 use nets::TanhGaussian;
@@ -42,14 +42,6 @@ fn random_batch(b: u32, rng: &mut Rng) -> Vec<f32> {
 
 fn odac(config: OdacConfig, seed: u64) -> Odac {
     Odac::new(config, SacConfig::default(), DIMS, &[16, 16], seed)
-}
-
-/// Outputs of `net` on the columns `[x_1; x_2; ...]` of the row-major parts, in f64.
-fn forward(net: &Mlp, parts: &[(&[f32], usize)], b: usize) -> Vec<f64> {
-    let mut ws = net.workspace(b);
-    concat_rows(ws.input_mut(), parts);
-    net.forward(&mut ws);
-    ws.output().iter().map(|&x| f64::from(x)).collect()
 }
 
 /// log p(x | s, a) written out from the densities' textbook forms, in f64.

@@ -1,5 +1,5 @@
 use super::*;
-use crate::algorithms::test_batches;
+use crate::algorithms::test_batches::{self, forward};
 use nets::gradcheck::{check_in, Tolerance};
 use rand::Rng as _;
 use wire::layout::BatchLayout;
@@ -34,14 +34,6 @@ fn tdm(vector: bool, seed: u64) -> Tdm {
         reward_scale: 2.0,
     };
     Tdm::new(config, Td3Config::default(), DIMS, &[16, 16], seed)
-}
-
-/// Outputs of `net` on the columns `[x_1; x_2; ...]` of the row-major parts, in f64.
-fn forward(net: &Mlp, parts: &[(&[f32], usize)], b: usize) -> Vec<f64> {
-    let mut ws = net.workspace(b);
-    concat_rows(ws.input_mut(), parts);
-    net.forward(&mut ws);
-    ws.output().iter().map(|&x| f64::from(x)).collect()
 }
 
 /// The paper's target and loss, written out per transition in f64 from the networks'
