@@ -34,6 +34,7 @@ fn many_actors_keep_the_sample_ratio_and_memory_flat() {
         r.episodes_by_actor.len() == actors && l.updates >= 100
     });
     let rss_start = (rss_kib(replay), rss_kib(learner));
+    let inserted_start = obs.last_replay.inserted_transitions;
     let started = Instant::now();
     let mut checks = 0;
     while started.elapsed() < Duration::from_secs(12) {
@@ -62,17 +63,22 @@ fn many_actors_keep_the_sample_ratio_and_memory_flat() {
                 .all(|(now, then)| now.1 > then.1)
         },
     );
-    // Flat: the replay buffer's pages are touched as it fills (40 bytes per stored
-    // transition, well under the slack at this run's ~1e4 transitions); anything else would be
-    // a leak or an unbounded queue.
+    // Flat: beyond a fixed slack, the replay server may grow only by the buffer's pages touched
+    // as it fills: 52 bytes per stored U-maze transition (obs and next obs 2 + 2, action 2,
+    // achieved goals of s and s' 2 + 2, desired goal 2, all f32, and a u32 count), i.e. ~5 MiB
+    // at the ~1e5 transitions a fast machine inserts here. Anything else would be a leak or an
+    // unbounded queue. The learner holds no per-transition state at all.
+    let inserted = obs.last_replay.inserted_transitions - inserted_start;
+    let fill_kib = (inserted * 52) as f64 / 1024.0;
     let rss_end = (rss_kib(replay), rss_kib(learner));
-    for (what, a, b) in [
-        ("replay server", rss_start.0, rss_end.0),
-        ("learner", rss_start.1, rss_end.1),
+    for (what, a, b, fill) in [
+        ("replay server", rss_start.0, rss_end.0, fill_kib),
+        ("learner", rss_start.1, rss_end.1, 0.0),
     ] {
         assert!(
-            b as f64 <= a as f64 * 1.10 + 4096.0,
-            "{what} memory grew from {a} KiB to {b} KiB"
+            b as f64 <= a as f64 * 1.10 + 4096.0 + fill,
+            "{what} memory grew from {a} KiB to {b} KiB ({inserted} transitions inserted, \
+             {fill:.0} KiB of buffer fill allowed)"
         );
     }
     assert_eq!(obs.last_replay.rejected_messages, 0);
