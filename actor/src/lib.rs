@@ -38,6 +38,8 @@ pub struct Episode {
     pub goal: Vec<f32>,
     pub success: bool,
     pub final_distance: f32,
+    /// The environment's own task score at the end ([`GoalEnv::score`]; NaN where none).
+    pub score: f32,
 }
 
 impl Episode {
@@ -152,6 +154,7 @@ pub fn run_episode(
         goal: env.desired_goal().to_vec(),
         success: false,
         final_distance: 0.0,
+        score: f32::NAN,
     };
     let mut action = vec![0.0; spec.act_dim];
     for step in 0..spec.max_episode_steps {
@@ -168,6 +171,7 @@ pub fn run_episode(
     ep.final_distance = env
         .goal_reward()
         .distance(env.achieved_goal(), env.desired_goal());
+    ep.score = env.score().unwrap_or(f32::NAN);
     Ok(ep)
 }
 

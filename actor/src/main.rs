@@ -531,11 +531,15 @@ fn evaluate(
         Training,
         GoalSet(usize),
     }
-    let mut measure = |tasks: Tasks, n: u32| -> Result<(f32, f32)> {
+    let mut measure = |tasks: Tasks, n: u32| -> Result<Measured> {
         if n == 0 {
-            return Ok((f32::NAN, f32::NAN));
+            return Ok(Measured {
+                success: f32::NAN,
+                final_distance: f32::NAN,
+                score: f32::NAN,
+            });
         }
-        let (mut successes, mut distance) = (0u32, 0.0f32);
+        let (mut successes, mut distance, mut score) = (0u32, 0.0f32, 0.0f32);
         for _ in 0..n {
             let task = match tasks {
                 Tasks::Hard => env.sample_hard_task(rng),
@@ -560,15 +564,20 @@ fn evaluate(
             };
             successes += ep.success as u32;
             distance += ep.final_distance;
+            score += ep.score;
         }
-        Ok((successes as f32 / n as f32, distance / n as f32))
+        let n = n as f32;
+        Ok(Measured {
+            success: successes as f32 / n,
+            final_distance: distance / n,
+            score: score / n,
+        })
     };
     let e = &config.eval;
-    let (hard_success, hard_final_distance) = measure(Tasks::Hard, e.hard_episodes)?;
-    let (train_goal_success, train_goal_final_distance) =
-        measure(Tasks::Training, e.train_goal_episodes)?;
+    let hard = measure(Tasks::Hard, e.hard_episodes)?;
+    let train = measure(Tasks::Training, e.train_goal_episodes)?;
     let goal_set_success = (0..goals)
-        .map(|i| measure(Tasks::GoalSet(i), e.goal_set_episodes).map(|r| r.0))
+        .map(|i| measure(Tasks::GoalSet(i), e.goal_set_episodes).map(|r| r.success))
         .collect::<Result<Vec<_>>>()?;
     if planning.replans > 0 {
         info!(
@@ -581,11 +590,20 @@ fn evaluate(
     Ok(EvalReport {
         weight_version: local.version.unwrap_or(0),
         env_steps,
-        hard_success,
-        hard_final_distance,
-        train_goal_success,
-        train_goal_final_distance,
+        hard_success: hard.success,
+        hard_final_distance: hard.final_distance,
+        train_goal_success: train.success,
+        train_goal_final_distance: train.final_distance,
         goal_set_success,
         episodes: e.hard_episodes + e.train_goal_episodes + goals as u32 * e.goal_set_episodes,
+        hard_score: hard.score,
+        train_goal_score: train.score,
     })
+}
+
+/// Means over one evaluation's episodes of a task distribution.
+struct Measured {
+    success: f32,
+    final_distance: f32,
+    score: f32,
 }

@@ -26,6 +26,73 @@ pub struct EnvConfig {
     /// step (RIS and HER), or `distance`, minus the goal distance (the ODAC chapter's "SAC
     /// with a hand-crafted reward" baseline). Either way, done is the success.
     pub reward: RewardKind,
+    /// `[env.disco]`: Flat World's goals become DisCo RL's goal distributions, one per
+    /// object's subtask (absent: the final state itself is the goal).
+    pub disco: Option<DiscoConfig>,
+}
+
+/// DisCo RL on Flat World (thesis §5.1 and appendix E.1): the goal is omega = (mu, Sigma^-1)
+/// of subtask i, conditioned on the final state s_f (eq 5.6); the subtasks' joint
+/// Gaussians are fitted from example pairs that every process draws from the same seed.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DiscoConfig {
+    /// Example (state, final state) pairs per subtask (Table E.2: 30).
+    pub examples: u32,
+    /// Std of the Gaussian noise added to the examples (Table E.2: 0.01).
+    pub noise_std: f64,
+    /// Largest condition number a fitted covariance keeps (appendix E.1.4.2: 100).
+    pub max_condition: f64,
+    /// Precision entries below this (after scaling to a largest entry of 1) become 0
+    /// (appendix E.1.4.2: 0.25).
+    pub threshold: f64,
+    /// Seed of the example sets.
+    pub examples_seed: u64,
+    /// Relabelled goals take a new final state s_f (a future state, or a fresh one from the
+    /// environment), which moves the mean (thesis §5.1.3.2). The "mean" ablation's switch.
+    pub relabel_mean: bool,
+    /// Relabelled goals take a uniformly drawn subtask, which changes the covariance. The
+    /// "covariance" ablation's switch.
+    pub relabel_covariance: bool,
+    /// Probability that a training episode runs all subtasks in a random order, H/M steps
+    /// each, rather than one drawn subtask for the whole horizon (appendix E.1: 50%).
+    pub switch_prob: f32,
+}
+
+impl Default for DiscoConfig {
+    fn default() -> Self {
+        Self {
+            examples: 30,
+            noise_std: 0.01,
+            max_condition: 100.0,
+            threshold: 0.25,
+            examples_seed: 0,
+            relabel_mean: true,
+            relabel_covariance: true,
+            switch_prob: 0.5,
+        }
+    }
+}
+
+impl DiscoConfig {
+    fn validate(&self) -> Result<(), ConfigError> {
+        if self.examples < 2 {
+            return Err(invalid("env.disco.examples", "must be at least 2"));
+        }
+        if !(self.noise_std.is_finite() && self.noise_std >= 0.0) {
+            return Err(invalid("env.disco.noise_std", "must be a number >= 0"));
+        }
+        if !(self.max_condition.is_finite() && self.max_condition >= 1.0) {
+            return Err(invalid("env.disco.max_condition", "must be a number >= 1"));
+        }
+        if !(0.0..1.0).contains(&self.threshold) {
+            return Err(invalid("env.disco.threshold", "must lie in [0, 1)"));
+        }
+        if !(0.0..=1.0).contains(&self.switch_prob) {
+            return Err(invalid("env.disco.switch_prob", "must lie in [0, 1]"));
+        }
+        Ok(())
+    }
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
@@ -46,6 +113,7 @@ impl Default for EnvConfig {
             physics_dt: None,
             frame_skip: None,
             reward: RewardKind::Sparse,
+            disco: None,
         }
     }
 }
@@ -95,6 +163,21 @@ impl EnvConfig {
             if !(1..=100).contains(&n) {
                 return Err(invalid("env.frame_skip", "must lie in 1..=100"));
             }
+        }
+        if let Some(disco) = &self.disco {
+            if self.kind != EnvKind::FlatWorld {
+                return Err(invalid(
+                    "env.disco",
+                    "applies to kind = \"flat_world\" only",
+                ));
+            }
+            if self.reward != RewardKind::Sparse {
+                return Err(invalid(
+                    "env.reward",
+                    "DisCo's reward is the goal distribution's log-likelihood: leave it unset",
+                ));
+            }
+            disco.validate()?;
         }
         Ok(())
     }

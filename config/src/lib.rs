@@ -23,7 +23,7 @@ pub use algorithms::td3::Td3Config;
 pub use algorithms::tdm::TdmConfig;
 pub use algorithms::{ActionHead, ActorPolicy, AlgorithmConfig, AlgorithmName, BatchSpec};
 pub use bridge::BridgeConfig;
-pub use env::{EnvConfig, EnvKind, RewardKind};
+pub use env::{DiscoConfig, EnvConfig, EnvKind, RewardKind};
 pub use learner::{LearnerConfig, Threads};
 pub use replay::{HerFractions, ReplayConfig};
 pub use run::RunConfig;
@@ -208,6 +208,21 @@ impl ExperimentConfig {
                 "\"leap\" plans with the vector critic's distances: set tdm.vector = true",
             ));
         }
+        if self.env.disco.is_some() {
+            if !matches!(self.algorithm.name, AlgorithmName::Sac | AlgorithmName::Td3) {
+                return Err(invalid(
+                    "algorithm.name",
+                    "DisCo's goals are distributions, not states: it runs with \"sac\" (the \
+                     thesis) or \"td3\"",
+                ));
+            }
+            if self.skew_fit.enabled {
+                return Err(invalid(
+                    "skew_fit.enabled",
+                    "Skew-Fit proposes states as goals; DisCo's goals are distributions",
+                ));
+            }
+        }
         let (l, r) = (&self.learner, &self.replay);
         let needed = (2.0 * r.samples_per_insert.max(1.0)).max(l.batch_size as f64);
         if !(r.error_buffer.is_finite() && r.error_buffer >= needed) {
@@ -352,6 +367,27 @@ mod tests {
             (
                 "[env]\nkind = \"box_2d\"\nframe_skip = 2\n",
                 "env.frame_skip",
+            ),
+            ("[env.disco]\n", "env.disco"),
+            (
+                "[env]\nkind = \"flat_world\"\nreward = \"distance\"\n[env.disco]\n",
+                "env.reward",
+            ),
+            (
+                "[env]\nkind = \"flat_world\"\n[env.disco]\nexamples = 1\n",
+                "env.disco.examples",
+            ),
+            (
+                "[env]\nkind = \"flat_world\"\n[env.disco]\nthreshold = 1.0\n",
+                "env.disco.threshold",
+            ),
+            (
+                "[env]\nkind = \"flat_world\"\n[env.disco]\nswitch_prob = -0.1\n",
+                "env.disco.switch_prob",
+            ),
+            (
+                "[env]\nkind = \"flat_world\"\n[env.disco]\n[algorithm]\nname = \"ris\"\n",
+                "algorithm.name",
             ),
             ("[skew_fit]\nalpha = 0.5\n", "skew_fit.alpha"),
             ("[skew_fit]\nhidden = []\n", "skew_fit.hidden"),

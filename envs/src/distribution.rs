@@ -286,6 +286,15 @@ impl ConditionalGoal {
         })
     }
 
+    /// h as an affine map, mu(s_f) = offset + gain s_f, and the (fixed) precision.
+    pub fn affine(&self) -> (DVector<f64>, &DMatrix<f64>, &DMatrix<f64>) {
+        (
+            &self.mean_s - &self.gain * &self.mean_f,
+            &self.gain,
+            &self.precision,
+        )
+    }
+
     /// omega = h(s_f): mean mu_s + Sigma_sf Sigma_ff^-1 (s_f - mu_f) and the smoothed
     /// inverse of Sigma_ss - Sigma_sf Sigma_ff^-1 Sigma_fs (eq E.1).
     pub fn given(&self, final_state: &[f32]) -> GoalDistribution {

@@ -38,7 +38,7 @@ pub struct FlatWorld {
 }
 
 /// Everything uniformly in the square.
-fn random_state(rng: &mut EnvRng) -> Vec<f32> {
+pub(crate) fn random_state(rng: &mut EnvRng) -> Vec<f32> {
     (0..STATE_DIM)
         .map(|_| rng.random_range(-HALF..HALF))
         .collect()
@@ -197,6 +197,10 @@ impl GoalEnv for FlatWorld {
 
     fn desired_goal(&self) -> &[f32] {
         &self.goal
+    }
+
+    fn score(&self) -> Option<f32> {
+        Some(objects_placed(&self.state, &self.goal) as f32)
     }
 }
 

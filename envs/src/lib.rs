@@ -4,6 +4,7 @@
 
 pub mod ant;
 pub mod box_2d;
+pub mod disco;
 pub mod distribution;
 pub mod flat_world;
 pub mod four_rooms;
@@ -14,6 +15,7 @@ pub mod raster;
 
 pub use ant::AntMaze;
 pub use box_2d::Box2d;
+pub use disco::DiscoFlatWorld;
 pub use flat_world::FlatWorld;
 pub use maze::{Maze, MazeError, Rect, TaskBoxes};
 pub use point_maze::PointMaze;
@@ -36,6 +38,10 @@ pub enum EnvError {
     },
     #[error("{0} is not in free space")]
     NotFree(&'static str),
+    #[error("invalid {0}")]
+    Invalid(&'static str),
+    #[error("fitting the goal distributions: {0}")]
+    Distribution(#[from] distribution::DistributionError),
 }
 
 /// Dimensions of an environment.
@@ -81,12 +87,29 @@ impl EnvSpec {
 /// transition, including the one that reaches the goal (`RewardKind::Sparse`), or minus
 /// [`GoalReward::distance`] (`RewardKind::Distance`, the ODAC chapter's hand-crafted
 /// baseline). The episode's done flag is the success.
+///
+/// DisCo's goals ([`GoalKind::Distribution`]) are distributions instead: the distance is
+/// the Mahalanobis one, sqrt((s - mu)^T Sigma^-1 (s - mu)), the reward is the
+/// log-likelihood without constants, -1/2 of its square (thesis §5.1.2.2), whatever `kind`
+/// says, and success is a distance below the radius.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GoalReward {
     pub goal_dim: usize,
     pub points: usize,
     pub success_radius: f32,
     pub kind: RewardKind,
+    pub goals: GoalKind,
+}
+
+/// What a goal vector holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GoalKind {
+    /// Target positions, compared as the first `points` xy pairs.
+    Positions,
+    /// omega = (mu, Sigma^-1) over `state_dim`-dimensional states: mu, then the precision's
+    /// upper triangle row by row ([`distribution::GoalDistribution::to_goal`]); an achieved
+    /// goal starts with the state.
+    Distribution { state_dim: usize },
 }
 
 impl GoalReward {
@@ -97,18 +120,28 @@ impl GoalReward {
             points: 1,
             success_radius,
             kind: RewardKind::Sparse,
+            goals: GoalKind::Positions,
         }
     }
 
-    /// The largest of the `points` xy distances: success iff it is below the radius.
+    /// Positions: the largest of the `points` xy distances. Distributions: the Mahalanobis
+    /// distance (0 where a thresholded precision makes the quadratic form negative).
+    /// Success iff it is below the radius.
     pub fn distance(&self, achieved: &[f32], desired: &[f32]) -> f32 {
-        (0..self.points)
-            .map(|k| {
-                let dx = achieved[2 * k] - desired[2 * k];
-                let dy = achieved[2 * k + 1] - desired[2 * k + 1];
-                (dx * dx + dy * dy).sqrt()
-            })
-            .fold(0.0, f32::max)
+        match self.goals {
+            GoalKind::Positions => (0..self.points)
+                .map(|k| {
+                    let dx = achieved[2 * k] - desired[2 * k];
+                    let dy = achieved[2 * k + 1] - desired[2 * k + 1];
+                    (dx * dx + dy * dy).sqrt()
+                })
+                .fold(0.0, f32::max),
+            GoalKind::Distribution { state_dim } => {
+                mahalanobis_squared(state_dim, achieved, desired)
+                    .max(0.0)
+                    .sqrt()
+            }
+        }
     }
 
     /// `out[i]` = 1.0 when row i of `achieved` is within the radius of row i of `desired`.
@@ -126,24 +159,48 @@ impl GoalReward {
     }
 
     /// `out[i]` = the reward of row i: -1 everywhere for the RIS convention, minus the
-    /// distance for the dense one.
+    /// distance for the dense one, the log-likelihood for distributions.
     pub fn compute_reward(&self, achieved: &[f32], desired: &[f32], out: &mut [f32]) {
         let g = self.goal_dim;
         debug_assert_eq!(achieved.len(), out.len() * g);
         debug_assert_eq!(desired.len(), out.len() * g);
-        match self.kind {
-            RewardKind::Sparse => out.fill(-1.0),
-            RewardKind::Distance => {
-                for ((o, a), d) in out
-                    .iter_mut()
-                    .zip(achieved.chunks_exact(g))
-                    .zip(desired.chunks_exact(g))
-                {
+        let rows = out
+            .iter_mut()
+            .zip(achieved.chunks_exact(g))
+            .zip(desired.chunks_exact(g));
+        match (self.goals, self.kind) {
+            (GoalKind::Distribution { state_dim }, _) => {
+                for ((o, a), d) in rows {
+                    *o = -0.5 * mahalanobis_squared(state_dim, a, d);
+                }
+            }
+            (GoalKind::Positions, RewardKind::Sparse) => out.fill(-1.0),
+            (GoalKind::Positions, RewardKind::Distance) => {
+                for ((o, a), d) in rows {
                     *o = -self.distance(a, d);
                 }
             }
         }
     }
+}
+
+/// (s - mu)^T P (s - mu) for the state that starts `achieved` and the omega = (mu, packed
+/// upper triangle of P) that `desired` holds: sum_i P_ii d_i^2 + 2 sum_{i<j} P_ij d_i d_j.
+fn mahalanobis_squared(n: usize, achieved: &[f32], desired: &[f32]) -> f32 {
+    let d = |i: usize| achieved[i] - desired[i];
+    let mut packed = desired[n..].iter();
+    let mut q = 0.0;
+    for i in 0..n {
+        for j in i..n {
+            let p = packed.next().copied().unwrap_or(0.0);
+            q += if i == j {
+                p * d(i) * d(i)
+            } else {
+                2.0 * p * d(i) * d(j)
+            };
+        }
+    }
+    q
 }
 
 /// Action entry `i` clipped to [-1, 1]; missing or non-finite entries act as 0.
@@ -196,6 +253,10 @@ pub trait GoalEnv: Send {
     /// Seeds the environment's own randomness, if it has any (Box 2D's action noise).
     fn reseed(&mut self, seed: u64) {
         let _ = seed;
+    }
+    /// The task's own score where it has one beyond success (Flat World: objects placed).
+    fn score(&self) -> Option<f32> {
+        None
     }
     fn is_success(&self) -> bool {
         let r = self.goal_reward();
@@ -255,6 +316,7 @@ pub enum TaskSampler {
     PushAndReach,
     Box2d,
     FlatWorld,
+    Disco,
 }
 
 impl TaskSampler {
@@ -265,6 +327,7 @@ impl TaskSampler {
             TaskSampler::PushAndReach => push::task(rng),
             TaskSampler::Box2d => box_2d::task(),
             TaskSampler::FlatWorld => flat_world::task(rng),
+            TaskSampler::Disco => disco::task(rng),
         }
     }
 }
@@ -286,6 +349,7 @@ pub fn describe(config: &EnvConfig) -> Result<EnvDescription, EnvError> {
         EnvKind::AntMaze => ant::describe(&Maze::resolve(&config.maze)?, config.max_episode_steps),
         EnvKind::PushAndReach => push::describe(config.max_episode_steps),
         EnvKind::Box2d => box_2d::describe(config.max_episode_steps),
+        EnvKind::FlatWorld if config.disco.is_some() => disco::describe(config.max_episode_steps),
         EnvKind::FlatWorld => flat_world::describe(config.max_episode_steps),
     };
     description.goal_reward.kind = config.reward;
@@ -334,7 +398,10 @@ pub fn make(config: &EnvConfig) -> Result<Box<dyn GoalEnv>, EnvError> {
             )))
         }
         EnvKind::Box2d => Ok(Box::new(Box2d::new(config.max_episode_steps))),
-        EnvKind::FlatWorld => Ok(Box::new(FlatWorld::new(config.max_episode_steps))),
+        EnvKind::FlatWorld => Ok(match &config.disco {
+            Some(disco) => Box::new(DiscoFlatWorld::new(config.max_episode_steps, disco)?),
+            None => Box::new(FlatWorld::new(config.max_episode_steps)),
+        }),
     }
 }
 

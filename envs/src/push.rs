@@ -17,7 +17,8 @@ use rapier3d::prelude::*;
 
 use crate::maze::Rect;
 use crate::{
-    action_entry, EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task, TaskSampler,
+    action_entry, EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalKind, GoalReward, Task,
+    TaskSampler,
 };
 use config::RewardKind;
 
@@ -271,6 +272,7 @@ pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
             points: 2,
             success_radius: SUCCESS_RADIUS,
             kind: RewardKind::Sparse,
+            goals: GoalKind::Positions,
         },
         goal_bounds: vec![x, y, x, y],
         tasks: TaskSampler::PushAndReach,

@@ -51,7 +51,7 @@ fn run(args: Args) -> Result<()> {
     let evals = learner.transport.control_subscriber(Channel::Eval)?;
     let mut eval_csv = CsvWriter::create(
         &ctx.run_path.join("eval.csv"),
-        "unix_s,env_steps,weight_version,hard_success,hard_final_distance,train_goal_success,train_goal_final_distance,episodes,goal_set_success",
+        "unix_s,env_steps,weight_version,hard_success,hard_final_distance,train_goal_success,train_goal_final_distance,episodes,goal_set_success,hard_score,train_goal_score",
     )?
     .mirror_to_tensorboard(
         EventFile::create(&ctx.run_path.join("tb"), "eval")?,
@@ -62,6 +62,8 @@ fn run(args: Args) -> Result<()> {
                 "hard_final_distance" => "eval/final_distance",
                 "train_goal_success" => "eval/train_goal_success_rate",
                 "train_goal_final_distance" => "eval/train_goal_final_distance",
+                "hard_score" => "eval/score",
+                "train_goal_score" => "eval/train_goal_score",
                 _ => return None,
             };
             Some(tag.to_string())
@@ -487,6 +489,8 @@ fn poll_evals(evals: &transport::ControlSubscriber, csv: &mut CsvWriter) -> Resu
                         .map(|v| format!("{v:.2}"))
                         .collect::<Vec<_>>()
                         .join(";"),
+                    format!("{:.4}", r.hard_score),
+                    format!("{:.4}", r.train_goal_score),
                 ])?;
             }
             Ok(other) => warn!("unexpected message on the eval channel: {other:?}"),

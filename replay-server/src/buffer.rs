@@ -10,6 +10,7 @@
 
 use crate::SumTree;
 use config::HerFractions;
+use envs::disco::DiscoGoals;
 use envs::GoalReward;
 use nets::{CheckpointError, Tensors};
 use rand::Rng;
@@ -55,6 +56,17 @@ pub struct RelabelCounts {
     pub skewed: usize,
 }
 
+/// Where a sampled transition's goal comes from.
+#[derive(Clone, Copy)]
+enum GoalSource {
+    /// The episode's own.
+    Original,
+    /// The next state of a slot drawn from the whole buffer.
+    Buffer(usize),
+    /// The next state of this slot (a future state of the episode, or a Skew-Fit draw).
+    Slot(usize),
+}
+
 pub struct EpisodeBuffer {
     capacity: usize,
     layout: EpisodeLayout,
@@ -77,6 +89,8 @@ pub struct EpisodeBuffer {
     success_sum: usize,
     /// Achieved goals of the sampled next states (scratch, reused across batches).
     sampled_achieved: Vec<f32>,
+    /// DisCo's goals, rebuilt from each state's context instead of copied whole.
+    disco: Option<DiscoGoals>,
 }
 
 impl EpisodeBuffer {
@@ -106,7 +120,16 @@ impl EpisodeBuffer {
             inserted_episodes: 0,
             success_sum: 0,
             sampled_achieved: Vec::new(),
+            disco: None,
         }
+    }
+
+    /// Goals are DisCo's distributions: a sampled transition's goal is rebuilt from its
+    /// state's context (unrelabelled) or relabelled as [`DiscoGoals::relabelled`] says, the
+    /// `buffer` share drawing the final state fresh from the environment.
+    pub fn with_disco(mut self, goals: Option<DiscoGoals>) -> Self {
+        self.disco = goals;
+        self
     }
 
     pub fn len(&self) -> usize {
@@ -429,23 +452,35 @@ impl EpisodeBuffer {
             let u: f32 = rng.random();
             let source = if u < her.original {
                 counts.original += 1;
-                &self.desired[i * g..(i + 1) * g]
+                GoalSource::Original
             } else if u < buffer_threshold {
                 counts.buffer += 1;
-                let j = self.physical(rng.random_range(0..self.size));
-                &self.achieved_next[j * g..(j + 1) * g]
+                GoalSource::Buffer(self.physical(rng.random_range(0..self.size)))
             } else if her.skewed == 0.0 || u < future_threshold {
                 counts.future += 1;
                 let j = (i + rng.random_range(0..=self.remaining[i] as usize)) % self.capacity;
-                &self.achieved_next[j * g..(j + 1) * g]
+                GoalSource::Slot(j)
             } else {
                 counts.skewed += 1;
                 let j = skewed
                     .and_then(|tree| tree.sample(rng))
                     .unwrap_or_else(|| self.physical(rng.random_range(0..self.size)));
-                &self.achieved_next[j * g..(j + 1) * g]
+                GoalSource::Slot(j)
             };
-            out.goal[k * g..(k + 1) * g].copy_from_slice(source);
+            let out_goal = &mut out.goal[k * g..(k + 1) * g];
+            let own = &self.achieved[i * g..(i + 1) * g];
+            let slot = |j: usize| &self.achieved_next[j * g..(j + 1) * g];
+            match (&self.disco, source) {
+                (None, GoalSource::Original) => {
+                    out_goal.copy_from_slice(&self.desired[i * g..(i + 1) * g])
+                }
+                (None, GoalSource::Buffer(j) | GoalSource::Slot(j)) => {
+                    out_goal.copy_from_slice(slot(j))
+                }
+                (Some(d), GoalSource::Original) => d.original(own, out_goal),
+                (Some(d), GoalSource::Buffer(_)) => d.relabelled(own, None, rng, out_goal),
+                (Some(d), GoalSource::Slot(j)) => d.relabelled(own, Some(slot(j)), rng, out_goal),
+            }
         }
         // Recompute reward and done for the relabelled goals: done = success of s' w.r.t. g.
         self.reward

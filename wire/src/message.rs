@@ -235,6 +235,10 @@ pub struct EvalReport {
     /// Success per goal of the maze's increasing-horizon set (empty if it has none).
     pub goal_set_success: Vec<f32>,
     pub episodes: u32,
+    /// Mean of the environment's own task score (Flat World: objects placed) on the hard
+    /// test and on training tasks; NaN for environments without one.
+    pub hard_score: f32,
+    pub train_goal_score: f32,
 }
 
 /// Everything that travels as a serde-encoded control payload.

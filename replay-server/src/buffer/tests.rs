@@ -354,3 +354,98 @@ fn horizons_are_uniform_whole_numbers_and_achieved_goals_are_those_of_s_and_s_ne
         assert_eq!(achieved, [obs[0], 7.0], "transition {k}");
     }
 }
+
+/// A multi-step DisCo episode (every subtask, 25 steps each) as the actor records it: the
+/// first state's goal, which the later subtasks replace.
+fn disco_episode() -> (EpisodeLayout, Vec<f32>, Vec<Vec<f32>>) {
+    use envs::{DiscoFlatWorld, EnvRng, GoalEnv};
+    let mut env = DiscoFlatWorld::new(None, &config::DiscoConfig::default()).unwrap();
+    let task = env.sample_hard_task(&mut EnvRng::seed_from_u64(2));
+    env.reset(&task).unwrap();
+    let spec = env.spec();
+    let layout = spec.episode_layout(100);
+    let mut data = vec![0.0; layout.payload_len()];
+    let v = layout.split_mut(&mut data).unwrap();
+    let (o, g) = (spec.obs_dim, spec.goal_dim);
+    let mut goals = Vec::new();
+    v.desired_goal.copy_from_slice(env.desired_goal());
+    for t in 0..=100 {
+        v.observations[t * o..(t + 1) * o].copy_from_slice(env.observation());
+        v.achieved_goals[t * g..(t + 1) * g].copy_from_slice(env.achieved_goal());
+        goals.push(env.desired_goal().to_vec());
+        if t < 100 {
+            let a = [(0.3 * t as f32).sin(), (0.17 * t as f32).cos(), 1.0];
+            v.actions[3 * t..3 * t + 3].copy_from_slice(&a);
+            env.step(&a);
+        }
+    }
+    (layout, data, goals)
+}
+
+#[test]
+fn disco_goals_are_rebuilt_per_state_and_relabelled_ones_score_by_their_distribution() {
+    use envs::disco::{DiscoGoals, GOAL_DIM};
+    use envs::distribution::GoalDistribution;
+    let (layout, data, goals) = disco_episode();
+    let reward = envs::disco::describe(None).goal_reward;
+    let fitted = DiscoGoals::fit(&config::DiscoConfig::default()).unwrap();
+    let mut buf = EpisodeBuffer::new(1000, EpisodeLayout { len: 0, ..layout }, reward)
+        .with_disco(Some(fitted));
+    buf.insert(layout, &layout.split(&data).unwrap(), 1, 1)
+        .unwrap();
+    let l = BatchLayout {
+        obs_dim: 10,
+        goal_dim: GOAL_DIM as u32,
+        act_dim: 3,
+        ..batch_layout(400, 0)
+    };
+    let ep = layout.split(&data).unwrap();
+    // The steps whose state is `obs` (an agent pressed against a wall repeats its state).
+    let steps_of = |obs: &[f32]| -> Vec<usize> {
+        (0..100)
+            .filter(|&t| &ep.observations[t * 10..(t + 1) * 10] == obs)
+            .collect()
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    // Unrelabelled: each transition's goal is the one its state pursued, though the episode
+    // message carries only the first.
+    let own = HerFractions {
+        original: 1.0,
+        buffer: 0.0,
+        future: 0.0,
+        skewed: 0.0,
+    };
+    let mut d = vec![0.0; l.payload_len()];
+    buf.sample(&own, 0, &mut rng, l.split_mut(&mut d).unwrap(), None);
+    let v = l.validate(&d).unwrap();
+    let mut late = 0;
+    for k in 0..400 {
+        let steps = steps_of(&v.obs[k * 10..(k + 1) * 10]);
+        let goal = &v.goal[k * GOAL_DIM..(k + 1) * GOAL_DIM];
+        let t = steps.iter().find(|&&t| goals[t] == goal);
+        assert!(t.is_some(), "transition {k} (steps {steps:?}): {goal:?}");
+        late += (t >= Some(&25)) as usize;
+    }
+    assert!(late > 200, "{late}");
+    // Relabelled: rewards are each goal's log-likelihood of s', done its success.
+    let mut d = vec![0.0; l.payload_len()];
+    buf.sample(
+        &HerFractions::default(),
+        0,
+        &mut rng,
+        l.split_mut(&mut d).unwrap(),
+        None,
+    );
+    let v = l.validate(&d).unwrap();
+    for k in 0..400 {
+        let omega = &v.goal[k * GOAL_DIM..(k + 1) * GOAL_DIM];
+        let dist = GoalDistribution::from_goal(10, omega).unwrap();
+        let next = &v.next_obs[k * 10..(k + 1) * 10];
+        let r = dist.reward(next);
+        assert!(
+            (f64::from(v.reward[k]) - r).abs() < 1e-3 * r.abs().max(1.0),
+            "{k}"
+        );
+        assert_eq!(v.done[k], (-2.0 * r < 1.0) as u8 as f32, "{k}: {r}");
+    }
+}

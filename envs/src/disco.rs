@@ -1,0 +1,334 @@
+//! Conditional DisCo RL on Flat World (thesis §5.1.3.2 and §5.1.4.2, appendix E.1): the
+//! task "put every object where the final state s_f has it" splits into one subtask per
+//! object, and the policy pursues subtask i through the goal distribution
+//! omega_i = h_i(s_f) = (mu_i(s_f), Sigma_i^-1) of eq 5.6, with the reward
+//! -1/2 (s - mu)^T Sigma^-1 (s - mu) ([`GoalKind::Distribution`]).
+//!
+//! Variant implemented:
+//!
+//! - Subtask i's joint Gaussian over (s, s_f) is fitted (eq 5.5, smoothed as
+//!   [`crate::distribution`] says) from K example pairs: s_f uniform in the square, and s
+//!   uniform except that object i sits where s_f has it (the thesis' example sets). Every
+//!   process fits the same distributions from `examples_seed`.
+//! - Training episodes (appendix E.1): with probability `switch_prob` all subtasks in a
+//!   random order, H/M steps each, otherwise one drawn subtask for the whole horizon. The
+//!   hard test is the thesis' multi-step evaluation: subtasks 0..M in order, H/M steps each;
+//!   its score is the number of objects placed within 1 of s_f.
+//! - The achieved goal of a state is [s; s_f; i; 0 ...]: the state, then the context the
+//!   relabelling needs (the episode's final state and current subtask), padded to omega's
+//!   length (achieved and desired goals share one width on the wire). The reward reads only
+//!   its state. The replay server rebuilds each sampled transition's goal from this context
+//!   ([`DiscoGoals`]), so a goal that changes inside an episode is stored exactly.
+//! - Relabelling (thesis §5.1.3.2, Table E.3's 80%): a relabelled goal takes s_f from a
+//!   future state (HER's `future` share) or fresh from the environment's final-state
+//!   distribution (the `buffer` share: "s_f from the environment"), and a uniformly drawn
+//!   subtask, i.e. a random task's covariance; `relabel_mean` and `relabel_covariance`
+//!   switch either part off (the ablations of Figure 5.5).
+
+use crate::distribution::{goal_len, ConditionalGoal, DistributionError, Smoothing};
+use crate::flat_world::{self, objects_placed, FlatWorld, OBJECTS, STATE_DIM};
+use crate::{
+    EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalKind, GoalReward, Task, TaskSampler,
+};
+use config::DiscoConfig;
+use rand::seq::SliceRandom;
+use rand::{Rng, RngCore, SeedableRng};
+
+/// One subtask per object.
+pub const SUBTASKS: usize = OBJECTS;
+/// omega's length: mu, then the precision's upper triangle (65 for Flat World).
+pub const GOAL_DIM: usize = goal_len(STATE_DIM);
+/// Where the achieved goal keeps its context: s_f, then the subtask index.
+const FINAL_AT: usize = STATE_DIM;
+const SUBTASK_AT: usize = 2 * STATE_DIM;
+/// A task's goal: s_f, then the schedule (0: training draw, 1: the multi-step test).
+pub const TASK_GOAL_LEN: usize = STATE_DIM + 1;
+
+/// The subtasks' conditionals, as the affine maps mu_i(s_f) = offset_i + gain_i s_f and
+/// their packed precisions, and the relabelling switches.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DiscoGoals {
+    subtasks: Vec<Subtask>,
+    relabel_mean: bool,
+    relabel_covariance: bool,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Subtask {
+    offset: Vec<f32>,
+    /// Row-major STATE_DIM x STATE_DIM.
+    gain: Vec<f32>,
+    /// The precision's upper triangle, row by row.
+    precision: Vec<f32>,
+}
+
+impl DiscoGoals {
+    /// Fits every subtask's conditional from its example pairs.
+    pub fn fit(config: &DiscoConfig) -> Result<Self, DistributionError> {
+        let smoothing = Smoothing {
+            noise_std: config.noise_std,
+            max_condition: config.max_condition,
+            threshold: config.threshold,
+        };
+        let mut rng = EnvRng::seed_from_u64(config.examples_seed);
+        let subtasks = (0..SUBTASKS)
+            .map(|i| {
+                let pairs: Vec<(Vec<f32>, Vec<f32>)> = (0..config.examples)
+                    .map(|_| {
+                        let last = flat_world::random_state(&mut rng);
+                        let mut done = flat_world::random_state(&mut rng);
+                        done[2 * i..2 * i + 2].copy_from_slice(&last[2 * i..2 * i + 2]);
+                        (done, last)
+                    })
+                    .collect();
+                let fitted = ConditionalGoal::fit(&pairs, &smoothing, &mut rng)?;
+                let (offset, gain, precision) = fitted.affine();
+                let n = STATE_DIM;
+                Ok(Subtask {
+                    offset: offset.iter().map(|&v| v as f32).collect(),
+                    gain: (0..n * n).map(|k| gain[(k / n, k % n)] as f32).collect(),
+                    precision: (0..n)
+                        .flat_map(|r| (r..n).map(move |c| (r, c)))
+                        .map(|(r, c)| precision[(r, c)] as f32)
+                        .collect(),
+                })
+            })
+            .collect::<Result<_, DistributionError>>()?;
+        Ok(Self {
+            subtasks,
+            relabel_mean: config.relabel_mean,
+            relabel_covariance: config.relabel_covariance,
+        })
+    }
+
+    /// omega = h_i(s_f) into `out` (GOAL_DIM values).
+    pub fn goal(&self, subtask: usize, final_state: &[f32], out: &mut [f32]) {
+        let t = &self.subtasks[subtask];
+        let n = STATE_DIM;
+        for (r, mu) in out[..n].iter_mut().enumerate() {
+            let row = &t.gain[r * n..(r + 1) * n];
+            *mu = t.offset[r] + row.iter().zip(final_state).map(|(g, f)| g * f).sum::<f32>();
+        }
+        out[n..].copy_from_slice(&t.precision);
+    }
+
+    /// The goal the episode pursued at the state whose achieved goal is `own`.
+    pub fn original(&self, own: &[f32], out: &mut [f32]) {
+        self.goal(subtask_of(own), &own[FINAL_AT..SUBTASK_AT], out);
+    }
+
+    /// A relabelled goal for the state whose achieved goal is `own`: s_f from `source`
+    /// (another state's achieved goal), or fresh from the environment where `source` is
+    /// `None`, and a uniformly drawn subtask, each as the switches allow.
+    pub fn relabelled(
+        &self,
+        own: &[f32],
+        source: Option<&[f32]>,
+        rng: &mut dyn RngCore,
+        out: &mut [f32],
+    ) {
+        let subtask = if self.relabel_covariance {
+            rng.random_range(0..SUBTASKS)
+        } else {
+            subtask_of(own)
+        };
+        let fresh;
+        let final_state = if !self.relabel_mean {
+            &own[FINAL_AT..SUBTASK_AT]
+        } else if let Some(s) = source {
+            &s[..STATE_DIM]
+        } else {
+            fresh = flat_world::random_state(&mut EnvRng::seed_from_u64(rng.next_u64()));
+            &fresh[..]
+        };
+        self.goal(subtask, final_state, out);
+    }
+}
+
+/// The replay server's goal rebuilder for a run whose `[env]` has DisCo goals.
+pub fn goals_for(config: &config::EnvConfig) -> Result<Option<DiscoGoals>, EnvError> {
+    Ok(config.disco.as_ref().map(DiscoGoals::fit).transpose()?)
+}
+
+/// The subtask an achieved goal records (clamped: the replay server validated the values
+/// as finite, not as indices).
+fn subtask_of(own: &[f32]) -> usize {
+    (own[SUBTASK_AT].max(0.0) as usize).min(SUBTASKS - 1)
+}
+
+pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
+    let inner = flat_world::describe(max_episode_steps);
+    let mut bounds = inner.goal_bounds.clone();
+    bounds.resize(GOAL_DIM, (-1.0, 1.0));
+    EnvDescription {
+        spec: EnvSpec {
+            goal_dim: GOAL_DIM,
+            ..inner.spec
+        },
+        goal_reward: GoalReward {
+            goals: GoalKind::Distribution {
+                state_dim: STATE_DIM,
+            },
+            ..GoalReward::xy(GOAL_DIM, flat_world::SUCCESS_RADIUS)
+        },
+        goal_bounds: bounds,
+        tasks: TaskSampler::Disco,
+    }
+}
+
+/// A training task: everything uniform, and the final state s_f uniform (Table E.1).
+pub(crate) fn task(rng: &mut EnvRng) -> Task {
+    let Task { start, mut goal } = flat_world::task(rng);
+    goal.push(0.0);
+    Task { start, goal }
+}
+
+/// Flat World whose goals are the subtasks' distributions.
+pub struct DiscoFlatWorld {
+    world: FlatWorld,
+    goals: DiscoGoals,
+    switch_prob: f32,
+    /// The subtasks of this episode, in order, each for `segment` steps.
+    schedule: Vec<usize>,
+    segment: usize,
+    steps: usize,
+    final_state: [f32; STATE_DIM],
+    omega: Vec<f32>,
+    achieved: Vec<f32>,
+    rng: EnvRng,
+}
+
+impl DiscoFlatWorld {
+    pub fn new(max_episode_steps: Option<u32>, config: &DiscoConfig) -> Result<Self, EnvError> {
+        Ok(Self {
+            world: FlatWorld::new(max_episode_steps),
+            goals: DiscoGoals::fit(config)?,
+            switch_prob: config.switch_prob,
+            schedule: vec![0],
+            segment: 1,
+            steps: 0,
+            final_state: [0.0; STATE_DIM],
+            omega: vec![0.0; GOAL_DIM],
+            achieved: vec![0.0; GOAL_DIM],
+            rng: EnvRng::seed_from_u64(0),
+        })
+    }
+
+    /// The subtask being pursued now.
+    pub fn subtask(&self) -> usize {
+        self.schedule[(self.steps / self.segment).min(self.schedule.len() - 1)]
+    }
+
+    fn refresh(&mut self) {
+        let i = self.subtask();
+        self.goals.goal(i, &self.final_state, &mut self.omega);
+        let s = self.world.observation();
+        self.achieved[..STATE_DIM].copy_from_slice(s);
+        self.achieved[FINAL_AT..SUBTASK_AT].copy_from_slice(&self.final_state);
+        self.achieved[SUBTASK_AT] = i as f32;
+    }
+}
+
+impl GoalEnv for DiscoFlatWorld {
+    fn spec(&self) -> EnvSpec {
+        EnvSpec {
+            goal_dim: GOAL_DIM,
+            ..self.world.spec()
+        }
+    }
+
+    fn goal_reward(&self) -> GoalReward {
+        describe(None).goal_reward
+    }
+
+    fn goal_bounds(&self) -> Vec<(f32, f32)> {
+        describe(None).goal_bounds
+    }
+
+    fn sample_task(&self, rng: &mut EnvRng) -> Task {
+        task(rng)
+    }
+
+    fn sample_hard_task(&self, rng: &mut EnvRng) -> Task {
+        let mut t = task(rng);
+        t.goal[STATE_DIM] = 1.0;
+        t
+    }
+
+    fn reset(&mut self, task: &Task) -> Result<(), EnvError> {
+        if task.goal.len() != TASK_GOAL_LEN {
+            return Err(EnvError::Shape {
+                what: "DisCo task goal (final state, then the schedule)",
+                got: task.goal.len(),
+                expected: TASK_GOAL_LEN,
+            });
+        }
+        let (last, schedule) = task.goal.split_at(STATE_DIM);
+        self.world.reset(&Task {
+            start: task.start.clone(),
+            goal: last.to_vec(),
+        })?;
+        self.final_state.copy_from_slice(last);
+        let horizon = self.world.spec().max_episode_steps;
+        let all: Vec<usize> = (0..SUBTASKS).collect();
+        self.schedule = match schedule[0] {
+            1.0 => all,
+            0.0 => {
+                if self.rng.random::<f32>() < self.switch_prob {
+                    let mut order = all;
+                    order.shuffle(&mut self.rng);
+                    order
+                } else {
+                    vec![self.rng.random_range(0..SUBTASKS)]
+                }
+            }
+            _ => {
+                return Err(EnvError::Invalid(
+                    "DisCo schedule: the task goal's last value must be 0 or 1",
+                ))
+            }
+        };
+        self.segment = horizon.div_ceil(self.schedule.len()).max(1);
+        self.steps = 0;
+        self.refresh();
+        Ok(())
+    }
+
+    fn step(&mut self, action: &[f32]) {
+        self.world.step(action);
+        self.steps += 1;
+        self.refresh();
+    }
+
+    fn ends_at_success(&self) -> bool {
+        false
+    }
+
+    fn reseed(&mut self, seed: u64) {
+        self.rng = EnvRng::seed_from_u64(seed);
+    }
+
+    fn observation(&self) -> &[f32] {
+        self.world.observation()
+    }
+
+    fn achieved_goal(&self) -> &[f32] {
+        &self.achieved
+    }
+
+    fn desired_goal(&self) -> &[f32] {
+        &self.omega
+    }
+
+    /// The whole task: every object at its place in s_f.
+    fn is_success(&self) -> bool {
+        self.score() == Some(OBJECTS as f32)
+    }
+
+    fn score(&self) -> Option<f32> {
+        Some(objects_placed(self.world.observation(), &self.final_state) as f32)
+    }
+}
+
+#[cfg(test)]
+mod tests;

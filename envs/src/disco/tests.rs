@@ -1,0 +1,222 @@
+use super::*;
+use crate::distribution::GoalDistribution;
+
+fn goals(relabel_mean: bool, relabel_covariance: bool) -> DiscoGoals {
+    DiscoGoals::fit(&DiscoConfig {
+        relabel_mean,
+        relabel_covariance,
+        ..DiscoConfig::default()
+    })
+    .unwrap()
+}
+
+fn env() -> DiscoFlatWorld {
+    DiscoFlatWorld::new(None, &DiscoConfig::default()).unwrap()
+}
+
+#[test]
+fn each_subtask_weighs_its_own_object_and_puts_it_where_the_final_state_has_it() {
+    let g = goals(true, true);
+    let mut rng = EnvRng::seed_from_u64(3);
+    let final_state = flat_world::random_state(&mut rng);
+    for i in 0..SUBTASKS {
+        let mut omega = vec![0.0; GOAL_DIM];
+        g.goal(i, &final_state, &mut omega);
+        let d = GoalDistribution::from_goal(STATE_DIM, &omega).unwrap();
+        // After the smoothing only object i's two coordinates keep a weight (the other
+        // coordinates' variance is ~5.3 against the examples' noise of 0.01^2).
+        for r in 0..STATE_DIM {
+            for c in 0..STATE_DIM {
+                let expected = (r == c && r / 2 == i) as u8 as f64;
+                assert!(
+                    (d.precision[(r, c)] - expected).abs() < 1e-3,
+                    "subtask {i}: precision[{r}, {c}] = {}",
+                    d.precision[(r, c)]
+                );
+            }
+        }
+        for k in [2 * i, 2 * i + 1] {
+            assert!(
+                (d.mean[k] - f64::from(final_state[k])).abs() < 0.05,
+                "subtask {i}: mean[{k}] = {} for s_f {}",
+                d.mean[k],
+                final_state[k]
+            );
+        }
+        // So the reward is -1/2 of object i's squared distance to its final place.
+        let mut s = flat_world::random_state(&mut rng);
+        s[2 * i] = final_state[2 * i] + 1.5;
+        s[2 * i + 1] = final_state[2 * i + 1];
+        assert!(
+            (d.reward(&s) + 0.5 * 1.5 * 1.5).abs() < 0.05,
+            "{}",
+            d.reward(&s)
+        );
+    }
+}
+
+#[test]
+fn the_packed_reward_matches_the_dense_quadratic_form() {
+    // Random omegas with off-diagonal precision entries: GoalReward's packed sum against
+    // GoalDistribution's nalgebra (s - mu)^T P (s - mu).
+    let reward = describe(None).goal_reward;
+    let mut rng = EnvRng::seed_from_u64(9);
+    let rows = 5;
+    let (mut achieved, mut desired) = (Vec::new(), Vec::new());
+    for _ in 0..rows {
+        let mut a: Vec<f32> = (0..GOAL_DIM).map(|_| rng.random_range(-4.0..4.0)).collect();
+        a[SUBTASK_AT] = 1.0;
+        let omega: Vec<f32> = (0..GOAL_DIM).map(|_| rng.random_range(-1.0..1.0)).collect();
+        achieved.extend(a);
+        desired.extend(omega);
+    }
+    let mut out = vec![0.0; rows];
+    reward.compute_reward(&achieved, &desired, &mut out);
+    for k in 0..rows {
+        let d = GoalDistribution::from_goal(STATE_DIM, &desired[k * GOAL_DIM..(k + 1) * GOAL_DIM])
+            .unwrap();
+        let expected = d.reward(&achieved[k * GOAL_DIM..k * GOAL_DIM + STATE_DIM]);
+        assert!(
+            (f64::from(out[k]) - expected).abs() < 1e-3 * expected.abs().max(1.0),
+            "row {k}: {} vs {expected}",
+            out[k]
+        );
+    }
+}
+
+#[test]
+fn the_multi_step_test_runs_every_subtask_in_order_and_the_context_rebuilds_each_goal() {
+    let mut e = env();
+    let g = goals(true, true);
+    let mut rng = EnvRng::seed_from_u64(1);
+    let task = e.sample_hard_task(&mut rng);
+    e.reset(&task).unwrap();
+    let mut seen = Vec::new();
+    let mut rebuilt = vec![0.0; GOAL_DIM];
+    for t in 0..100 {
+        assert_eq!(e.subtask(), t / 25, "step {t}");
+        seen.push(e.subtask());
+        // What the replay server does for an unrelabelled draw: the goal from the state's
+        // achieved goal alone.
+        g.original(e.achieved_goal(), &mut rebuilt);
+        assert_eq!(rebuilt, e.desired_goal(), "step {t}");
+        assert_eq!(&e.achieved_goal()[..STATE_DIM], e.observation());
+        e.step(&[0.3, -0.2, 1.0]);
+    }
+    seen.dedup();
+    assert_eq!(seen, vec![0, 1, 2, 3]);
+}
+
+#[test]
+fn training_episodes_switch_subtasks_as_often_as_configured() {
+    let mut e = env();
+    e.reseed(5);
+    let mut rng = EnvRng::seed_from_u64(2);
+    let (mut switching, n) = (0, 2000);
+    let mut single = [0usize; SUBTASKS];
+    for _ in 0..n {
+        e.reset(&e.sample_task(&mut rng)).unwrap();
+        match e.schedule.len() {
+            1 => single[e.schedule[0]] += 1,
+            SUBTASKS => {
+                let mut order = e.schedule.clone();
+                order.sort_unstable();
+                assert_eq!(order, vec![0, 1, 2, 3]);
+                switching += 1;
+            }
+            other => panic!("a schedule of {other} subtasks"),
+        }
+    }
+    // 0.5 +- 4 standard errors; single subtasks uniform.
+    assert!(
+        (switching as f64 / n as f64 - 0.5).abs() < 0.045,
+        "{switching}"
+    );
+    for c in single {
+        assert!((c as f64 - 250.0).abs() < 70.0, "{single:?}");
+    }
+}
+
+#[test]
+fn relabelling_moves_the_mean_and_the_covariance_only_where_switched_on() {
+    let mut e = env();
+    let mut rng = EnvRng::seed_from_u64(4);
+    e.reset(&e.sample_hard_task(&mut rng)).unwrap();
+    let own = e.achieved_goal().to_vec();
+    for _ in 0..30 {
+        e.step(&[1.0, 1.0, 1.0]);
+    }
+    let source = e.achieved_goal().to_vec();
+    let own_final = &own[FINAL_AT..SUBTASK_AT];
+    let precision_of = |omega: &[f32]| omega[STATE_DIM..].to_vec();
+    let (mut original, mut out) = (vec![0.0; GOAL_DIM], vec![0.0; GOAL_DIM]);
+    let all = goals(true, true);
+    all.original(&own, &mut original);
+    let precisions: Vec<Vec<f32>> = (0..SUBTASKS)
+        .map(|i| {
+            let mut o = vec![0.0; GOAL_DIM];
+            all.goal(i, own_final, &mut o);
+            precision_of(&o)
+        })
+        .collect();
+    let mut r = EnvRng::seed_from_u64(8);
+
+    // Neither: the original goal.
+    goals(false, false).relabelled(&own, Some(&source), &mut r, &mut out);
+    assert_eq!(out, original);
+
+    // Mean only: subtask 0 kept, s_f from the source state.
+    let mut expected = vec![0.0; GOAL_DIM];
+    all.goal(0, &source[..STATE_DIM], &mut expected);
+    goals(true, false).relabelled(&own, Some(&source), &mut r, &mut out);
+    assert_eq!(out, expected);
+
+    // Covariance only: s_f kept, every subtask drawn over many relabels.
+    let mut drawn = [false; SUBTASKS];
+    for _ in 0..50 {
+        goals(false, true).relabelled(&own, Some(&source), &mut r, &mut out);
+        let i = precisions
+            .iter()
+            .position(|p| *p == precision_of(&out))
+            .expect("a subtask's precision");
+        drawn[i] = true;
+        all.goal(i, own_final, &mut expected);
+        assert_eq!(out, expected);
+    }
+    assert_eq!(drawn, [true; SUBTASKS]);
+
+    // Fresh final states from the environment: in the square, different each time.
+    let mut fresh = Vec::new();
+    for _ in 0..3 {
+        goals(true, false).relabelled(&own, None, &mut r, &mut out);
+        fresh.push(out[..STATE_DIM].to_vec());
+    }
+    assert_ne!(fresh[0], fresh[1]);
+}
+
+#[test]
+fn the_score_counts_objects_placed_and_bad_tasks_are_refused() {
+    let mut e = env();
+    let mut rng = EnvRng::seed_from_u64(6);
+    let mut task = e.sample_hard_task(&mut rng);
+    // Start with objects 0 and 2 already at their final places.
+    for k in [0, 2] {
+        task.start[2 * k] = task.goal[2 * k];
+        task.start[2 * k + 1] = task.goal[2 * k + 1];
+    }
+    for k in [1, 3] {
+        task.start[2 * k] = -task.goal[2 * k].signum() * 3.0;
+        task.start[2 * k + 1] = -task.goal[2 * k + 1].signum() * 3.0;
+    }
+    e.reset(&task).unwrap();
+    assert_eq!(e.score(), Some(2.0));
+    assert!(!e.is_success());
+    let short = Task {
+        start: task.start.clone(),
+        goal: task.goal[..STATE_DIM].to_vec(),
+    };
+    assert!(matches!(e.reset(&short), Err(EnvError::Shape { .. })));
+    let mut odd = task.clone();
+    odd.goal[STATE_DIM] = 0.5;
+    assert!(matches!(e.reset(&odd), Err(EnvError::Invalid(_))));
+}
