@@ -1,24 +1,34 @@
 #!/usr/bin/env bash
-# Conditional DisCo RL on Flat World (benchmark, not a test): thesis Figure 5.5 (right).
-# DisCo, its two relabelling ablations (mean only, covariance only) and HER on the whole task
-# with the oracle dense reward, through the real cluster, the same seeds and step budget
-# each; the multi-step test's score (objects placed, 0..4) against environment steps on one
+# DisCo RL on Flat World (benchmark, not a test), through the real cluster, the same seeds
+# and step budget for each variant; the hard test's score against environment steps on one
 # plot, and the table of final scores. Results under docs/results/disco/.
-#   SEEDS="1 2 3" ENV_STEPS=50000 bench/disco.sh
+#   subtasks: thesis Figure 5.5 (right). Conditional DisCo, its two relabelling ablations
+#     (mean only, covariance only) and HER on the whole task with the oracle dense reward;
+#     the score is the multi-step test's objects placed (0..4).
+#   single: thesis Figure 5.4's setting with a Gaussian. DisCo with one fitted
+#     distribution, HER with the oracle goal, SAC with the oracle reward; the score is
+#     whether object 0 ends at the target.
+#   SEEDS="1 2 3" ENV_STEPS=100000 bench/disco.sh subtasks
 # KEEP=1 keeps seeds already run (see bench/learning_curve.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+task="${1:?usage: bench/disco.sh subtasks|single}"
 seeds="${SEEDS:-1 2 3}"
-steps="${ENV_STEPS:-50000}"
+steps="${ENV_STEPS:-100000}"
+case "$task" in
+  subtasks) prefix=flat-world; variants="disco disco-mean-only disco-covariance-only her" ;;
+  single) prefix=flat-world-single; variants="disco her sac" ;;
+  *) echo "usage: bench/disco.sh subtasks|single" >&2; exit 2 ;;
+esac
 out=docs/results/disco
 mkdir -p "$out"
 commit="$(git rev-parse --short HEAD)$(git diff --quiet HEAD || echo '+uncommitted')"
 series=()
-for variant in disco disco-mean-only disco-covariance-only her; do
-  name="flat_world_${variant//-/_}"
+for variant in $variants; do
+  name="${prefix//-/_}_${variant//-/_}"
   SEEDS="$seeds" ENV_STEPS="$steps" OUT="$out" bench/learning_curve.sh \
-    "deploy/configs/flat-world-${variant}.toml" "$name" "${variant}, Flat World"
+    "deploy/configs/${prefix}-${variant}.toml" "$name" "${variant}, Flat World ($task)"
   series+=("${variant}=$out/$name.csv")
 done
-python3 bench/disco_table.py --out "$out/flat_world" --commit "$commit" \
-  --command "SEEDS=\"$seeds\" ENV_STEPS=$steps bench/disco.sh" "${series[@]}"
+python3 bench/disco_table.py --task "$task" --out "$out/${prefix//-/_}" --commit "$commit" \
+  --command "SEEDS=\"$seeds\" ENV_STEPS=$steps bench/disco.sh $task" "${series[@]}"

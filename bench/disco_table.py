@@ -1,9 +1,12 @@
 #!/usr/bin/env python3
-"""Conditional DisCo RL's comparison on Flat World (thesis Figure 5.5, right) from merged
-learning-curve CSVs (written by plot_learning_curve.py): the multi-step test's score (objects
-within 1 of their final places, 0..4) against environment steps, mean and min-max over seeds,
-and the table of final scores (mean and standard error over seeds at the last evaluation).
-usage: bench/disco_table.py --out PREFIX --commit C --command CMD NAME=CSV [NAME=CSV ...]"""
+"""DisCo RL's comparisons on Flat World from merged learning-curve CSVs (written by
+plot_learning_curve.py): the hard test's score against environment steps, mean and min-max
+over seeds, and the table of final scores (mean and standard error over seeds at the last
+evaluation). `subtasks` is thesis Figure 5.5 (right; the score counts the objects within 1
+of their final places, 0..4), `single` Figure 5.4's setting (1 when object 0 ends within 1
+of the target).
+usage: bench/disco_table.py --task subtasks|single --out PREFIX --commit C --command CMD
+       NAME=CSV [NAME=CSV ...]"""
 import argparse
 import csv
 import math
@@ -16,24 +19,39 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-# What the thesis reports for Flat World (Figure 5.5, right; 5 seeds), in words: the figure
-# gives curves only.
+# What the thesis reports (5 seeds), in words: its figures give curves only.
 THESIS = {
-    "disco": "highest: most objects placed",
-    "disco-mean-only": "below DisCo (relabelling both matters)",
-    "disco-covariance-only": "lowest of the DisCo variants (the mean matters most)",
-    "her": "well below DisCo",
+    "subtasks": {  # Figure 5.5, right
+        "disco": "highest: most objects placed",
+        "disco-mean-only": "below DisCo (relabelling both matters)",
+        "disco-covariance-only": "lowest of the DisCo variants (the mean matters most)",
+        "her": "well below DisCo",
+    },
+    "single": {  # Figure 5.4 (Flat World with a 4-mode GMM there; a Gaussian here)
+        "disco": "close to SAC with the oracle reward",
+        "her": "not in Figure 5.4 (the GCRL baseline of appendix E.1.3)",
+        "sac": "the oracle: DisCo's final performance is similar",
+    },
 }
-# A uniformly random final state puts each object within 1 of its place with probability
-# pi / 64 (the square is 8 x 8), so an untrained policy scores about 4 pi / 64.
-CHANCE = 4 * math.pi / 64
+# A uniformly random place is within 1 of a given point with probability pi / 64 (the square
+# is 8 x 8): the untrained score, per object.
+OBJECTS = {"subtasks": 4, "single": 1}
+TITLE = {
+    "subtasks": ("Conditional DisCo RL on Flat World (thesis Figure 5.5, right)",
+                 "objects placed (multi-step test)"),
+    "single": ("DisCo RL with one distribution on Flat World (thesis Figure 5.4's setting)",
+               "object 0 at the target (rate)"),
+}
 
 ap = argparse.ArgumentParser()
 ap.add_argument("series", nargs="+")
+ap.add_argument("--task", required=True, choices=sorted(OBJECTS))
 ap.add_argument("--out", required=True, help="path prefix of the .png and .md written")
 ap.add_argument("--commit", required=True)
 ap.add_argument("--command", required=True)
 args = ap.parse_args()
+chance = OBJECTS[args.task] * math.pi / 64
+title, ylabel = TITLE[args.task]
 
 fig, ax = plt.subplots(figsize=(7, 4.2))
 table = []
@@ -55,11 +73,11 @@ for item in args.series:
     se = statistics.stdev(finals) / math.sqrt(len(finals)) if len(finals) > 1 else float("nan")
     last = min(points[-1][0] for points in per_seed.values())
     table.append((label, statistics.mean(finals), se, statistics.mean(best), last, len(finals)))
-ax.axhline(CHANCE, color="gray", linestyle=":", label="untrained (chance)")
-ax.axhline(4, color="gray", linestyle="--", label="optimal")
+ax.axhline(chance, color="gray", linestyle=":", label="untrained (chance)")
+ax.axhline(OBJECTS[args.task], color="gray", linestyle="--", label="optimal")
 ax.set_xlabel("environment steps")
-ax.set_ylabel("objects placed (multi-step test)")
-ax.set_title("Conditional DisCo RL on Flat World (thesis Figure 5.5, right)")
+ax.set_ylabel(ylabel)
+ax.set_title(title, fontsize=10)
 ax.grid(alpha=0.3)
 ax.legend(fontsize=8)
 fig.tight_layout()
@@ -72,16 +90,22 @@ for line in open("/proc/cpuinfo"):
         break
 name = os.path.basename(args.out)
 with open(args.out + ".md", "w") as f:
-    f.write("# Conditional DisCo RL on Flat World: thesis Figure 5.5 (right)\n\n")
-    f.write(f"![objects placed]({name}.png)\n\n")
+    f.write(f"# {title}\n\n")
+    f.write(f"![score]({name}.png)\n\n")
     f.write(f"- Command: `{args.command}`\n")
     f.write(f"- Machine: {cpu}, {os.cpu_count()} cores; commit {args.commit}\n")
-    f.write("- Metric: the multi-step test (subtasks 0..3 in order, 25 steps each, deterministic "
-            "policy; HER pursues s_f for all 100 steps): objects within 1 of their place in s_f "
-            f"at the end, mean over the evaluation's episodes; chance is {CHANCE:.2f}\n")
+    if args.task == "subtasks":
+        f.write("- Metric: the multi-step test (subtasks 0..3 in order, 25 steps each, "
+                "deterministic policy; HER pursues s_f for all 100 steps): objects within 1 of "
+                "their place in s_f at the end, mean over the evaluation's episodes; chance is "
+                f"{chance:.2f}\n")
+    else:
+        f.write("- Metric: whether object 0 ends the 100 steps within 1 of the target (2, 2), "
+                "deterministic policy, mean over the evaluation's episodes; chance is "
+                f"{chance:.2f}\n")
     f.write(f"- Per-seed curves and configs: `{name}_<variant>.md` beside this page\n\n")
-    f.write("| variant | final score | best score (mean over seeds) | at steps | seeds | thesis Figure 5.5 |\n")
+    f.write("| variant | final score | best score (mean over seeds) | at steps | seeds | thesis |\n")
     f.write("|---|---|---|---|---|---|\n")
     for label, mean, se, best, last, n in table:
-        f.write(f"| {label} | {mean:.2f} ({se:.2f}) | {best:.2f} | {last} | {n} | {THESIS.get(label, '-')} |\n")
+        f.write(f"| {label} | {mean:.2f} ({se:.2f}) | {best:.2f} | {last} | {n} | {THESIS[args.task].get(label, '-')} |\n")
 print(f"wrote {args.out}.md and {args.out}.png")

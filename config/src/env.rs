@@ -26,9 +26,34 @@ pub struct EnvConfig {
     /// step (RIS and HER), or `distance`, minus the goal distance (the ODAC chapter's "SAC
     /// with a hand-crafted reward" baseline). Either way, done is the success.
     pub reward: RewardKind,
-    /// `[env.disco]`: Flat World's goals become DisCo RL's goal distributions, one per
-    /// object's subtask (absent: the final state itself is the goal).
+    /// Flat World's task without `[env.disco]`: `all_objects` (every object to its place in
+    /// a random final state), `oracle_goal` (object 0 to a fixed target, the goal the start
+    /// state with object 0 moved there, compared on all objects: thesis appendix E.1.3's
+    /// oracle goal for HER) or `first_object` (object 0 to the target, compared on it
+    /// alone: with `reward = "distance"` and no relabelling, SAC with the oracle reward).
+    pub flat_world: FlatWorldTask,
+    /// `[env.disco]`: Flat World's goals become DisCo RL's goal distributions (absent: the
+    /// goal is a state).
     pub disco: Option<DiscoConfig>,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum FlatWorldTask {
+    #[default]
+    AllObjects,
+    OracleGoal,
+    FirstObject,
+}
+
+/// Which DisCo task: the conditional subtasks of Figure 5.5, or Figure 5.4's single
+/// distribution "object 0 at a fixed target, the rest anywhere".
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum DiscoTask {
+    #[default]
+    Subtasks,
+    Single,
 }
 
 /// DisCo RL on Flat World (thesis §5.1 and appendix E.1): the goal is omega = (mu, Sigma^-1)
@@ -37,7 +62,10 @@ pub struct EnvConfig {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct DiscoConfig {
-    /// Example (state, final state) pairs per subtask (Table E.2: 30).
+    /// `subtasks` (one per object, conditioned on the final state) or `single`.
+    pub task: DiscoTask,
+    /// Examples per distribution: (state, final state) pairs per subtask, or states for
+    /// `single` (Table E.2: 30).
     pub examples: u32,
     /// Std of the Gaussian noise added to the examples (Table E.2: 0.01).
     pub noise_std: f64,
@@ -62,6 +90,7 @@ pub struct DiscoConfig {
 impl Default for DiscoConfig {
     fn default() -> Self {
         Self {
+            task: DiscoTask::Subtasks,
             examples: 30,
             noise_std: 0.01,
             max_condition: 100.0,
@@ -113,6 +142,7 @@ impl Default for EnvConfig {
             physics_dt: None,
             frame_skip: None,
             reward: RewardKind::Sparse,
+            flat_world: FlatWorldTask::AllObjects,
             disco: None,
         }
     }
@@ -162,6 +192,20 @@ impl EnvConfig {
             }
             if !(1..=100).contains(&n) {
                 return Err(invalid("env.frame_skip", "must lie in 1..=100"));
+            }
+        }
+        if self.flat_world != FlatWorldTask::AllObjects {
+            if self.kind != EnvKind::FlatWorld {
+                return Err(invalid(
+                    "env.flat_world",
+                    "applies to kind = \"flat_world\" only",
+                ));
+            }
+            if self.disco.is_some() {
+                return Err(invalid(
+                    "env.flat_world",
+                    "chooses the state-goal task; [env.disco] sets DisCo's with `task`",
+                ));
             }
         }
         if let Some(disco) = &self.disco {

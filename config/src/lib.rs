@@ -23,7 +23,7 @@ pub use algorithms::td3::Td3Config;
 pub use algorithms::tdm::TdmConfig;
 pub use algorithms::{ActionHead, ActorPolicy, AlgorithmConfig, AlgorithmName, BatchSpec};
 pub use bridge::BridgeConfig;
-pub use env::{DiscoConfig, EnvConfig, EnvKind, RewardKind};
+pub use env::{DiscoConfig, DiscoTask, EnvConfig, EnvKind, FlatWorldTask, RewardKind};
 pub use learner::{LearnerConfig, Threads};
 pub use replay::{HerFractions, ReplayConfig};
 pub use run::RunConfig;
@@ -369,6 +369,11 @@ mod tests {
                 "env.frame_skip",
             ),
             ("[env.disco]\n", "env.disco"),
+            ("[env]\nflat_world = \"oracle_goal\"\n", "env.flat_world"),
+            (
+                "[env]\nkind = \"flat_world\"\nflat_world = \"first_object\"\n[env.disco]\n",
+                "env.flat_world",
+            ),
             (
                 "[env]\nkind = \"flat_world\"\nreward = \"distance\"\n[env.disco]\n",
                 "env.reward",

@@ -24,13 +24,18 @@
 //!   distribution (the `buffer` share: "s_f from the environment"), and a uniformly drawn
 //!   subtask, i.e. a random task's covariance; `relabel_mean` and `relabel_covariance`
 //!   switch either part off (the ablations of Figure 5.5).
+//! - `task = "single"` is Figure 5.4's setting instead: one unconditional distribution
+//!   fitted from K states with object 0 at [`flat_world::TARGET`] and the rest uniform
+//!   (eq 5.3). It is the same machinery with h(s_f) = s_f and the fitted mean as the
+//!   episode's s_f, so relabelling moves the mean to a future or fresh state (the thesis'
+//!   "mu <- future state"); the score is 1 when object 0 is within 1 of the target.
 
 use crate::distribution::{goal_len, ConditionalGoal, DistributionError, Smoothing};
 use crate::flat_world::{self, objects_placed, FlatWorld, OBJECTS, STATE_DIM};
 use crate::{
     EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalKind, GoalReward, Task, TaskSampler,
 };
-use config::DiscoConfig;
+use config::{DiscoConfig, DiscoTask};
 use rand::seq::SliceRandom;
 use rand::{Rng, RngCore, SeedableRng};
 
@@ -49,6 +54,8 @@ pub const TASK_GOAL_LEN: usize = STATE_DIM + 1;
 #[derive(Debug, Clone, PartialEq)]
 pub struct DiscoGoals {
     subtasks: Vec<Subtask>,
+    /// `single`: the fitted mean, which the episodes take as their s_f.
+    single_mean: Option<Vec<f32>>,
     relabel_mean: bool,
     relabel_covariance: bool,
 }
@@ -71,6 +78,28 @@ impl DiscoGoals {
             threshold: config.threshold,
         };
         let mut rng = EnvRng::seed_from_u64(config.examples_seed);
+        if config.task == DiscoTask::Single {
+            let examples: Vec<Vec<f32>> = (0..config.examples)
+                .map(|_| {
+                    let mut s = flat_world::random_state(&mut rng);
+                    s[..2].copy_from_slice(&flat_world::TARGET);
+                    s
+                })
+                .collect();
+            let fitted = crate::distribution::fit(&examples, &smoothing, &mut rng)?;
+            let n = STATE_DIM;
+            let omega = fitted.to_goal();
+            return Ok(Self {
+                subtasks: vec![Subtask {
+                    offset: vec![0.0; n],
+                    gain: (0..n * n).map(|k| (k / n == k % n) as u8 as f32).collect(),
+                    precision: omega[n..].to_vec(),
+                }],
+                single_mean: Some(omega[..n].to_vec()),
+                relabel_mean: config.relabel_mean,
+                relabel_covariance: config.relabel_covariance,
+            });
+        }
         let subtasks = (0..SUBTASKS)
             .map(|i| {
                 let pairs: Vec<(Vec<f32>, Vec<f32>)> = (0..config.examples)
@@ -96,9 +125,20 @@ impl DiscoGoals {
             .collect::<Result<_, DistributionError>>()?;
         Ok(Self {
             subtasks,
+            single_mean: None,
             relabel_mean: config.relabel_mean,
             relabel_covariance: config.relabel_covariance,
         })
+    }
+
+    /// The subtask an achieved goal records (clamped: the replay server validated the
+    /// values as finite, not as indices).
+    fn subtask_of(&self, own: &[f32]) -> usize {
+        (own[SUBTASK_AT].max(0.0) as usize).min(self.subtasks.len() - 1)
+    }
+
+    pub fn subtasks(&self) -> usize {
+        self.subtasks.len()
     }
 
     /// omega = h_i(s_f) into `out` (GOAL_DIM values).
@@ -114,7 +154,7 @@ impl DiscoGoals {
 
     /// The goal the episode pursued at the state whose achieved goal is `own`.
     pub fn original(&self, own: &[f32], out: &mut [f32]) {
-        self.goal(subtask_of(own), &own[FINAL_AT..SUBTASK_AT], out);
+        self.goal(self.subtask_of(own), &own[FINAL_AT..SUBTASK_AT], out);
     }
 
     /// A relabelled goal for the state whose achieved goal is `own`: s_f from `source`
@@ -128,9 +168,9 @@ impl DiscoGoals {
         out: &mut [f32],
     ) {
         let subtask = if self.relabel_covariance {
-            rng.random_range(0..SUBTASKS)
+            rng.random_range(0..self.subtasks.len())
         } else {
-            subtask_of(own)
+            self.subtask_of(own)
         };
         let fresh;
         let final_state = if !self.relabel_mean {
@@ -150,14 +190,8 @@ pub fn goals_for(config: &config::EnvConfig) -> Result<Option<DiscoGoals>, EnvEr
     Ok(config.disco.as_ref().map(DiscoGoals::fit).transpose()?)
 }
 
-/// The subtask an achieved goal records (clamped: the replay server validated the values
-/// as finite, not as indices).
-fn subtask_of(own: &[f32]) -> usize {
-    (own[SUBTASK_AT].max(0.0) as usize).min(SUBTASKS - 1)
-}
-
 pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
-    let inner = flat_world::describe(max_episode_steps);
+    let inner = flat_world::describe(max_episode_steps, config::FlatWorldTask::AllObjects);
     let mut bounds = inner.goal_bounds.clone();
     bounds.resize(GOAL_DIM, (-1.0, 1.0));
     EnvDescription {
@@ -178,7 +212,7 @@ pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
 
 /// A training task: everything uniform, and the final state s_f uniform (Table E.1).
 pub(crate) fn task(rng: &mut EnvRng) -> Task {
-    let Task { start, mut goal } = flat_world::task(rng);
+    let Task { start, mut goal } = flat_world::task(config::FlatWorldTask::AllObjects, rng);
     goal.push(0.0);
     Task { start, goal }
 }
@@ -201,7 +235,7 @@ pub struct DiscoFlatWorld {
 impl DiscoFlatWorld {
     pub fn new(max_episode_steps: Option<u32>, config: &DiscoConfig) -> Result<Self, EnvError> {
         Ok(Self {
-            world: FlatWorld::new(max_episode_steps),
+            world: FlatWorld::new(max_episode_steps, config::FlatWorldTask::AllObjects),
             goals: DiscoGoals::fit(config)?,
             switch_prob: config.switch_prob,
             schedule: vec![0],
@@ -268,9 +302,12 @@ impl GoalEnv for DiscoFlatWorld {
             start: task.start.clone(),
             goal: last.to_vec(),
         })?;
-        self.final_state.copy_from_slice(last);
+        match &self.goals.single_mean {
+            Some(mean) => self.final_state.copy_from_slice(mean),
+            None => self.final_state.copy_from_slice(last),
+        }
         let horizon = self.world.spec().max_episode_steps;
-        let all: Vec<usize> = (0..SUBTASKS).collect();
+        let all: Vec<usize> = (0..self.goals.subtasks()).collect();
         self.schedule = match schedule[0] {
             1.0 => all,
             0.0 => {
@@ -279,7 +316,7 @@ impl GoalEnv for DiscoFlatWorld {
                     order.shuffle(&mut self.rng);
                     order
                 } else {
-                    vec![self.rng.random_range(0..SUBTASKS)]
+                    vec![self.rng.random_range(0..self.goals.subtasks())]
                 }
             }
             _ => {
@@ -320,13 +357,22 @@ impl GoalEnv for DiscoFlatWorld {
         &self.omega
     }
 
-    /// The whole task: every object at its place in s_f.
+    /// The whole task: every object at its place in s_f (`single`: object 0 at the target).
     fn is_success(&self) -> bool {
-        self.score() == Some(OBJECTS as f32)
+        let whole = if self.goals.single_mean.is_some() {
+            1
+        } else {
+            OBJECTS
+        };
+        self.score() == Some(whole as f32)
     }
 
     fn score(&self) -> Option<f32> {
-        Some(objects_placed(self.world.observation(), &self.final_state) as f32)
+        let s = self.world.observation();
+        Some(match self.goals.single_mean {
+            Some(_) => flat_world::first_object_placed(s) as u8 as f32,
+            None => objects_placed(s, &self.final_state) as f32,
+        })
     }
 }
 

@@ -11,10 +11,14 @@
 //! "objects in random positions"); success is every object within 1 unit of its place in
 //! the final goal, and [`objects_placed`] counts them (the thesis' Flat World metric).
 //! The episode runs its whole horizon (100, Table E.3).
+//!
+//! The single-object tasks ([`FlatWorldTask::OracleGoal`], [`FlatWorldTask::FirstObject`])
+//! want object 0 at [`TARGET`] from a uniform start; their score is 1 when it is within 1.
 
 use crate::{
     action_entry, EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task, TaskSampler,
 };
+use config::FlatWorldTask;
 use rand::Rng;
 
 pub const OBJECTS: usize = 4;
@@ -29,9 +33,12 @@ pub const GRAB_RADIUS: f32 = 1.0;
 /// An object counts as placed within this distance of its goal.
 pub const SUCCESS_RADIUS: f32 = 1.0;
 pub const MAX_EPISODE_STEPS: usize = 100;
+/// Where the single-object tasks (and DisCo's `single`) want object 0.
+pub const TARGET: [f32; 2] = [2.0, 2.0];
 
 pub struct FlatWorld {
     max_episode_steps: usize,
+    kind: FlatWorldTask,
     state: [f32; STATE_DIM],
     goal: [f32; STATE_DIM],
     held: Option<usize>,
@@ -44,14 +51,25 @@ pub(crate) fn random_state(rng: &mut EnvRng) -> Vec<f32> {
         .collect()
 }
 
-pub(crate) fn task(rng: &mut EnvRng) -> Task {
-    Task {
-        start: random_state(rng),
-        goal: random_state(rng),
-    }
+pub(crate) fn task(kind: FlatWorldTask, rng: &mut EnvRng) -> Task {
+    let start = random_state(rng);
+    let goal = match kind {
+        FlatWorldTask::AllObjects => random_state(rng),
+        FlatWorldTask::OracleGoal | FlatWorldTask::FirstObject => {
+            let mut g = start.clone();
+            g[..2].copy_from_slice(&TARGET);
+            g
+        }
+    };
+    Task { start, goal }
 }
 
-pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
+/// Whether object 0 lies within 1 of [`TARGET`].
+pub fn first_object_placed(state: &[f32]) -> bool {
+    (state[0] - TARGET[0]).hypot(state[1] - TARGET[1]) < SUCCESS_RADIUS
+}
+
+pub fn describe(max_episode_steps: Option<u32>, kind: FlatWorldTask) -> EnvDescription {
     EnvDescription {
         spec: EnvSpec {
             obs_dim: STATE_DIM,
@@ -60,11 +78,14 @@ pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
             max_episode_steps: max_episode_steps.map_or(MAX_EPISODE_STEPS, |n| n as usize),
         },
         goal_reward: GoalReward {
-            points: OBJECTS,
+            points: match kind {
+                FlatWorldTask::AllObjects | FlatWorldTask::OracleGoal => OBJECTS,
+                FlatWorldTask::FirstObject => 1,
+            },
             ..GoalReward::xy(STATE_DIM, SUCCESS_RADIUS)
         },
         goal_bounds: vec![(-HALF, HALF); STATE_DIM],
-        tasks: TaskSampler::FlatWorld,
+        tasks: TaskSampler::FlatWorld(kind),
     }
 }
 
@@ -82,9 +103,10 @@ pub fn objects_placed(state: &[f32], goal: &[f32]) -> usize {
 }
 
 impl FlatWorld {
-    pub fn new(max_episode_steps: Option<u32>) -> Self {
+    pub fn new(max_episode_steps: Option<u32>, kind: FlatWorldTask) -> Self {
         Self {
-            max_episode_steps: describe(max_episode_steps).spec.max_episode_steps,
+            max_episode_steps: describe(max_episode_steps, kind).spec.max_episode_steps,
+            kind,
             state: [0.0; STATE_DIM],
             goal: [0.0; STATE_DIM],
             held: None,
@@ -131,23 +153,23 @@ fn state_of(values: &[f32], what: &'static str) -> Result<[f32; STATE_DIM], EnvE
 
 impl GoalEnv for FlatWorld {
     fn spec(&self) -> EnvSpec {
-        describe(Some(self.max_episode_steps as u32)).spec
+        describe(Some(self.max_episode_steps as u32), self.kind).spec
     }
 
     fn goal_reward(&self) -> GoalReward {
-        describe(None).goal_reward
+        describe(None, self.kind).goal_reward
     }
 
     fn goal_bounds(&self) -> Vec<(f32, f32)> {
-        describe(None).goal_bounds
+        describe(None, self.kind).goal_bounds
     }
 
     fn sample_task(&self, rng: &mut EnvRng) -> Task {
-        task(rng)
+        task(self.kind, rng)
     }
 
     fn sample_hard_task(&self, rng: &mut EnvRng) -> Task {
-        task(rng)
+        task(self.kind, rng)
     }
 
     fn reset(&mut self, task: &Task) -> Result<(), EnvError> {
@@ -200,7 +222,10 @@ impl GoalEnv for FlatWorld {
     }
 
     fn score(&self) -> Option<f32> {
-        Some(objects_placed(&self.state, &self.goal) as f32)
+        Some(match self.kind {
+            FlatWorldTask::AllObjects => objects_placed(&self.state, &self.goal) as f32,
+            _ => first_object_placed(&self.state) as u8 as f32,
+        })
     }
 }
 
@@ -211,7 +236,7 @@ mod tests {
 
     /// Objects at (-3, -3), (0, 0), (0.5, 0), (3, 3); the agent at `agent`.
     fn world(agent: [f32; 2]) -> FlatWorld {
-        let mut w = FlatWorld::new(None);
+        let mut w = FlatWorld::new(None, FlatWorldTask::AllObjects);
         let mut start = vec![-3.0, -3.0, 0.0, 0.0, 0.5, 0.0, 3.0, 3.0];
         start.extend(agent);
         w.reset(&Task {
@@ -278,7 +303,7 @@ mod tests {
         state[0] = 1.1;
         state[3] = 2.5;
         assert_eq!(objects_placed(&state, &goal), 2);
-        let mut w = FlatWorld::new(None);
+        let mut w = FlatWorld::new(None, FlatWorldTask::AllObjects);
         w.reset(&Task {
             start: goal.to_vec(),
             goal: goal.to_vec(),
@@ -296,7 +321,7 @@ mod tests {
 
     #[test]
     fn tasks_lie_in_the_square_and_bad_ones_are_refused() {
-        let mut w = FlatWorld::new(None);
+        let mut w = FlatWorld::new(None, FlatWorldTask::AllObjects);
         let mut rng = EnvRng::seed_from_u64(2);
         for _ in 0..50 {
             let t = w.sample_task(&mut rng);
@@ -315,6 +340,39 @@ mod tests {
                     goal: ok.goal.clone()
                 })
                 .is_err());
+        }
+    }
+
+    #[test]
+    fn single_object_tasks_move_object_0_to_the_target_and_compare_what_they_say() {
+        let mut rng = EnvRng::seed_from_u64(4);
+        for (kind, points) in [
+            (FlatWorldTask::OracleGoal, 4),
+            (FlatWorldTask::FirstObject, 1),
+        ] {
+            let mut w = FlatWorld::new(None, kind);
+            assert_eq!(w.goal_reward().points, points);
+            let t = w.sample_task(&mut rng);
+            assert_eq!(&t.goal[..2], &TARGET);
+            assert_eq!(&t.goal[2..], &t.start[2..]);
+            // Object 0 at the target, object 1 moved away: placed for the score; a success
+            // only where the other objects do not count.
+            let mut start = t.start.clone();
+            start[..2].copy_from_slice(&[TARGET[0], TARGET[1] - 0.5]);
+            let mut goal = start.clone();
+            goal[..2].copy_from_slice(&TARGET);
+            goal[2] = if start[2] > 0.0 {
+                start[2] - 3.0
+            } else {
+                start[2] + 3.0
+            };
+            w.reset(&Task { start, goal }).unwrap();
+            assert_eq!(w.score(), Some(1.0));
+            assert_eq!(
+                w.is_success(),
+                kind == FlatWorldTask::FirstObject,
+                "{kind:?}"
+            );
         }
     }
 }

@@ -315,7 +315,7 @@ pub enum TaskSampler {
     AntMaze(Maze),
     PushAndReach,
     Box2d,
-    FlatWorld,
+    FlatWorld(config::FlatWorldTask),
     Disco,
 }
 
@@ -326,7 +326,7 @@ impl TaskSampler {
             TaskSampler::AntMaze(maze) => ant::task(maze, rng),
             TaskSampler::PushAndReach => push::task(rng),
             TaskSampler::Box2d => box_2d::task(),
-            TaskSampler::FlatWorld => flat_world::task(rng),
+            TaskSampler::FlatWorld(kind) => flat_world::task(*kind, rng),
             TaskSampler::Disco => disco::task(rng),
         }
     }
@@ -350,7 +350,7 @@ pub fn describe(config: &EnvConfig) -> Result<EnvDescription, EnvError> {
         EnvKind::PushAndReach => push::describe(config.max_episode_steps),
         EnvKind::Box2d => box_2d::describe(config.max_episode_steps),
         EnvKind::FlatWorld if config.disco.is_some() => disco::describe(config.max_episode_steps),
-        EnvKind::FlatWorld => flat_world::describe(config.max_episode_steps),
+        EnvKind::FlatWorld => flat_world::describe(config.max_episode_steps, config.flat_world),
     };
     description.goal_reward.kind = config.reward;
     Ok(description)
@@ -400,7 +400,7 @@ pub fn make(config: &EnvConfig) -> Result<Box<dyn GoalEnv>, EnvError> {
         EnvKind::Box2d => Ok(Box::new(Box2d::new(config.max_episode_steps))),
         EnvKind::FlatWorld => Ok(match &config.disco {
             Some(disco) => Box::new(DiscoFlatWorld::new(config.max_episode_steps, disco)?),
-            None => Box::new(FlatWorld::new(config.max_episode_steps)),
+            None => Box::new(FlatWorld::new(config.max_episode_steps, config.flat_world)),
         }),
     }
 }

@@ -220,3 +220,43 @@ fn the_score_counts_objects_placed_and_bad_tasks_are_refused() {
     odd.goal[STATE_DIM] = 0.5;
     assert!(matches!(e.reset(&odd), Err(EnvError::Invalid(_))));
 }
+
+#[test]
+fn the_single_task_weighs_object_0_at_the_target_and_relabels_its_mean_to_states() {
+    let config = DiscoConfig {
+        task: config::DiscoTask::Single,
+        ..DiscoConfig::default()
+    };
+    let mut e = DiscoFlatWorld::new(None, &config).unwrap();
+    let mut rng = EnvRng::seed_from_u64(12);
+    e.reset(&e.sample_task(&mut rng)).unwrap();
+    assert_eq!(e.schedule, vec![0]);
+    let d = GoalDistribution::from_goal(STATE_DIM, e.desired_goal()).unwrap();
+    for r in 0..STATE_DIM {
+        for c in 0..STATE_DIM {
+            let expected = (r == c && r < 2) as u8 as f64;
+            assert!((d.precision[(r, c)] - expected).abs() < 1e-3, "[{r}, {c}]");
+        }
+    }
+    for k in 0..2 {
+        assert!((d.mean[k] - f64::from(flat_world::TARGET[k])).abs() < 0.01);
+    }
+    // The hard test is the same task; relabelling puts the mean at the source state.
+    let g = DiscoGoals::fit(&config).unwrap();
+    let own = e.achieved_goal().to_vec();
+    let mut out = vec![0.0; GOAL_DIM];
+    g.original(&own, &mut out);
+    assert_eq!(out, e.desired_goal());
+    let source: Vec<f32> = (0..GOAL_DIM).map(|k| k as f32 * 0.1 - 3.0).collect();
+    g.relabelled(&own, Some(&source), &mut EnvRng::seed_from_u64(0), &mut out);
+    assert_eq!(&out[..STATE_DIM], &source[..STATE_DIM]);
+    assert_eq!(&out[STATE_DIM..], &e.desired_goal()[STATE_DIM..]);
+    // Score: object 0 within 1 of the target.
+    let mut start = flat_world::random_state(&mut rng);
+    start[..2].copy_from_slice(&[flat_world::TARGET[0] + 0.5, flat_world::TARGET[1]]);
+    let mut goal = start.clone();
+    goal.push(1.0);
+    e.reset(&Task { start, goal }).unwrap();
+    assert_eq!(e.score(), Some(1.0));
+    assert!(e.is_success());
+}
