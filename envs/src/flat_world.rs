@@ -375,4 +375,43 @@ mod tests {
             );
         }
     }
+
+    /// Move towards `to` at full speed (clipped to the per-axis limit).
+    fn towards(from: [f32; 2], to: [f32; 2], grab: f32) -> [f32; 3] {
+        [(to[0] - from[0]).clamp(-1.0, 1.0), (to[1] - from[1]).clamp(-1.0, 1.0), grab]
+    }
+
+    #[test]
+    fn a_scripted_policy_places_every_object_within_the_horizon() {
+        // Go to each object in turn, grab it, carry it to its place, drop it: the task is
+        // solvable in 100 steps from any start (a check on the dynamics, not a benchmark).
+        let mut rng = EnvRng::seed_from_u64(11);
+        for _ in 0..20 {
+            let mut w = FlatWorld::new(None, FlatWorldTask::AllObjects);
+            let t = w.sample_task(&mut rng);
+            w.reset(&t).unwrap();
+            let mut steps = 0;
+            for k in 0..OBJECTS {
+                let object = |w: &FlatWorld| [w.state[2 * k], w.state[2 * k + 1]];
+                let place = [t.goal[2 * k], t.goal[2 * k + 1]];
+                // On top of object k, it is the closest one: the grab takes it.
+                while w.held != Some(k) {
+                    let a = w.agent();
+                    let on = (object(&w)[0] - a[0]).hypot(object(&w)[1] - a[1]) < 1e-4;
+                    w.step(&towards(a, object(&w), if on { 1.0 } else { -1.0 }));
+                    steps += 1;
+                    assert!(steps < 1000, "object {k} never grabbed");
+                }
+                while (object(&w)[0] - place[0]).hypot(object(&w)[1] - place[1]) > 0.1 {
+                    w.step(&towards(object(&w), place, 1.0));
+                    steps += 1;
+                    assert!(steps < 1000, "object {k} never placed");
+                }
+                w.step(&[0.0, 0.0, -1.0]);
+                steps += 1;
+            }
+            assert!(w.is_success(), "{:?}", w.state);
+            assert!(steps <= 100, "{steps} steps");
+        }
+    }
 }
