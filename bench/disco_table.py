@@ -8,12 +8,11 @@ of the target).
 usage: bench/disco_table.py --task subtasks|single --out PREFIX --commit C --command CMD
        NAME=CSV [NAME=CSV ...]"""
 import argparse
-import csv
 import math
 import os
 import statistics
-from collections import defaultdict
 
+import curves as curves_of  # bench/curves.py
 import matplotlib
 
 matplotlib.use("Agg")
@@ -57,22 +56,12 @@ fig, ax = plt.subplots(figsize=(7, 4.2))
 table = []
 for item in args.series:
     label, path = item.split("=", 1)
-    per_seed = defaultdict(list)
-    for r in csv.DictReader(open(path)):
-        per_seed[r["seed"]].append((int(r["env_steps"]), float(r["hard_score"])))
-    # Evaluations land at slightly different steps per seed: bucket by the eval interval.
-    buckets = defaultdict(list)
-    for points in per_seed.values():
-        for steps, score in points:
-            buckets[round(steps / 2500) * 2500].append(score)
-    xs = sorted(buckets)
-    ax.plot(xs, [statistics.mean(buckets[x]) for x in xs], label=label)
-    ax.fill_between(xs, [min(buckets[x]) for x in xs], [max(buckets[x]) for x in xs], alpha=0.15)
-    finals = [points[-1][1] for points in per_seed.values()]
-    best = [max(s for _, s in points) for points in per_seed.values()]
-    se = statistics.stdev(finals) / math.sqrt(len(finals)) if len(finals) > 1 else float("nan")
-    last = min(points[-1][0] for points in per_seed.values())
-    table.append((label, statistics.mean(finals), se, statistics.mean(best), last, len(finals)))
+    curves = curves_of.per_seed(path, lambda r: float(r["hard_score"]))
+    xs, mean, lo, hi = curves_of.pooled(curves)
+    ax.plot(xs, mean, label=label)
+    ax.fill_between(xs, lo, hi, alpha=0.15)
+    best = statistics.mean(max(v for _, v in points) for points in curves.values())
+    table.append((label, *curves_of.final(curves), best))
 ax.axhline(chance, color="gray", linestyle=":", label="untrained (chance)")
 ax.axhline(OBJECTS[args.task], color="gray", linestyle="--", label="optimal")
 ax.set_xlabel("environment steps")
@@ -83,11 +72,7 @@ ax.legend(fontsize=8)
 fig.tight_layout()
 fig.savefig(args.out + ".png", dpi=110)
 
-cpu = "unknown"
-for line in open("/proc/cpuinfo"):
-    if line.startswith("model name"):
-        cpu = line.split(":", 1)[1].strip()
-        break
+cpu = curves_of.cpu_name()
 name = os.path.basename(args.out)
 with open(args.out + ".md", "w") as f:
     f.write(f"# {title}\n\n")
@@ -106,6 +91,6 @@ with open(args.out + ".md", "w") as f:
     f.write(f"- Per-seed curves and configs: `{name}_<variant>.md` beside this page\n\n")
     f.write("| variant | final score | best score (mean over seeds) | at steps | seeds | thesis |\n")
     f.write("|---|---|---|---|---|---|\n")
-    for label, mean, se, best, last, n in table:
+    for label, mean, se, last, n, best in table:
         f.write(f"| {label} | {mean:.2f} ({se:.2f}) | {best:.2f} | {last} | {n} | {THESIS[args.task].get(label, '-')} |\n")
 print(f"wrote {args.out}.md and {args.out}.png")

@@ -8,12 +8,10 @@ the thesis'.
 usage: bench/odac_table.py --task box2d|point-u --out PREFIX --commit C --command CMD
        NAME=CSV [NAME=CSV ...]"""
 import argparse
-import csv
 import math
 import os
-import statistics
-from collections import defaultdict
 
+import curves as curves_of  # bench/curves.py
 import matplotlib
 
 matplotlib.use("Agg")
@@ -48,27 +46,15 @@ fig, (ax, ax_success) = plt.subplots(1, 2, figsize=(12, 4.2))
 table = []
 for item in args.series:
     label, path = item.split("=", 1)
-    rows = list(csv.DictReader(open(path)))
-    per_seed = defaultdict(list)
-    for r in rows:
-        d = 100.0 * float(r["hard_final_distance"]) / start_distance
-        per_seed[r["seed"]].append((int(r["env_steps"]), d, float(r["hard_success"])))
-    # Evaluations land at slightly different steps per seed: bucket by the eval interval.
-    for axis, column in [(ax, 1), (ax_success, 2)]:
-        buckets = defaultdict(list)
-        for points in per_seed.values():
-            for point in points:
-                buckets[round(point[0] / 2500) * 2500].append(point[column])
-        xs = sorted(buckets)
-        axis.plot(xs, [statistics.mean(buckets[x]) for x in xs], label=label)
-        lo, hi = [min(buckets[x]) for x in xs], [max(buckets[x]) for x in xs]
+    distance = curves_of.per_seed(
+        path, lambda r: 100.0 * float(r["hard_final_distance"]) / start_distance)
+    success = curves_of.per_seed(path, lambda r: float(r["hard_success"]))
+    for axis, curves in [(ax, distance), (ax_success, success)]:
+        xs, mean, lo, hi = curves_of.pooled(curves)
+        axis.plot(xs, mean, label=label)
         axis.fill_between(xs, lo, hi, alpha=0.15)
-    finals = [points[-1][1] for points in per_seed.values()]
-    successes = [points[-1][2] for points in per_seed.values()]
-    mean = statistics.mean(finals)
-    se = statistics.stdev(finals) / math.sqrt(len(finals)) if len(finals) > 1 else float("nan")
-    last = min(points[-1][0] for points in per_seed.values())
-    table.append((label, mean, se, statistics.mean(successes), last, len(finals)))
+    mean, se, last, n = curves_of.final(distance)
+    table.append((label, mean, se, curves_of.final(success)[0], last, n))
 ax.set_yscale("log")
 ax.set_ylabel("final distance x 100 (normalised)")
 ax.set_title(f"{TITLE[args.task]}: hard-test final distance")
@@ -82,11 +68,7 @@ fig.suptitle("mean and min-max over seeds, deterministic policy")
 fig.tight_layout()
 fig.savefig(args.out + ".png", dpi=110)
 
-cpu = "unknown"
-for line in open("/proc/cpuinfo"):
-    if line.startswith("model name"):
-        cpu = line.split(":", 1)[1].strip()
-        break
+cpu = curves_of.cpu_name()
 name = os.path.basename(args.out)
 with open(args.out + ".md", "w") as f:
     f.write(f"# ODAC on {TITLE[args.task]}: thesis Table 2.1 and Figure 2.4\n\n")

@@ -1,0 +1,46 @@
+"""Helpers of the benchmark scripts: the machine's CPU name, and per-seed learning curves
+from a merged learning-curve CSV (written by plot_learning_curve.py) pooled over seeds."""
+import csv
+import math
+import statistics
+from collections import defaultdict
+
+
+def cpu_name():
+    """The CPU's model name from /proc/cpuinfo ("unknown" where it cannot be read)."""
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown"
+
+
+def per_seed(path, value):
+    """{seed: [(env_steps, value(row)), ...]} in file order."""
+    curves = defaultdict(list)
+    for r in csv.DictReader(open(path)):
+        curves[r["seed"]].append((int(r["env_steps"]), value(r)))
+    return curves
+
+
+def pooled(curves, interval=2500):
+    """Evaluations land at slightly different steps per seed: buckets of `interval` steps,
+    as (steps, mean, min, max) lists over the seeds' values in each."""
+    buckets = defaultdict(list)
+    for points in curves.values():
+        for steps, v in points:
+            buckets[round(steps / interval) * interval].append(v)
+    xs = sorted(buckets)
+    return (xs, [statistics.mean(buckets[x]) for x in xs],
+            [min(buckets[x]) for x in xs], [max(buckets[x]) for x in xs])
+
+
+def final(curves):
+    """Mean and standard error over seeds of each seed's last value, the smallest last step
+    and the number of seeds."""
+    finals = [points[-1][1] for points in curves.values()]
+    se = statistics.stdev(finals) / math.sqrt(len(finals)) if len(finals) > 1 else float("nan")
+    last = min(points[-1][0] for points in curves.values())
+    return statistics.mean(finals), se, last, len(finals)
