@@ -36,7 +36,7 @@ fi
 # The gcrl package (python/: the Rust environments for gymnasium, checkpoint policies), an
 # abi3 wheel built by maturin from the project's crates; rebuilt when its sources changed.
 stamp=.venv/.gcrl-wheel
-if [ ! -f "$stamp" ] || [ -n "$(find python config envs wire -newer "$stamp" \( -name '*.rs' -o -name '*.py' -o -name '*.toml' \) -print -quit)" ]; then
+if [ ! -f "$stamp" ] || [ -n "$(find python config envs wire actor transport nets -newer "$stamp" \( -name '*.rs' -o -name '*.py' -o -name '*.toml' \) -print -quit)" ]; then
   rm -rf target/wheels
   (cd python && ../.venv/bin/maturin build --release --quiet -o ../target/wheels)
   .venv/bin/python -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps target/wheels/gcrl-*.whl

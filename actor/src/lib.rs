@@ -1,6 +1,7 @@
 //! The actor's rollout logic, independent of any transport (the binary ships its episodes).
 
 pub mod leap;
+pub mod service;
 
 use anyhow::{Context, Result};
 use config::{ActionHead, ActorPolicy, ActorStart, ExperimentConfig};
@@ -163,7 +164,10 @@ pub fn run_episode(
         ep.actions.extend_from_slice(&action);
         ep.observations.extend_from_slice(env.observation());
         ep.achieved.extend_from_slice(env.achieved_goal());
-        if env.ends_at_success() && env.is_success() {
+        if let Some(e) = env.failure() {
+            anyhow::bail!("the environment failed at step {step}: {e}");
+        }
+        if env.terminated() || (env.ends_at_success() && env.is_success()) {
             break;
         }
     }

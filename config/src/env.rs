@@ -35,6 +35,72 @@ pub struct EnvConfig {
     /// `[env.disco]`: Flat World's goals become DisCo RL's goal distributions (absent: the
     /// goal is a state).
     pub disco: Option<DiscoConfig>,
+    /// `[env.gymnasium]`: the environment of `kind = "gymnasium"`.
+    pub gymnasium: Option<GymnasiumConfig>,
+}
+
+/// A gymnasium goal environment (dict observations `observation`, `achieved_goal`,
+/// `desired_goal`), stepped in Python actors (`python -m gcrl.actor`). The roles that never
+/// step it (replay server, learner) take its dimensions from here; the actors check them
+/// against the environment's spaces.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct GymnasiumConfig {
+    /// The registered id, e.g. `PointMaze_UMaze-v3` (gymnasium-robotics).
+    pub id: String,
+    /// Keyword arguments of `gymnasium.make`.
+    #[serde(default)]
+    pub kwargs: toml::Table,
+    /// Modules imported before `gymnasium.make` (they register their ids).
+    #[serde(default = "GymnasiumConfig::default_modules")]
+    pub modules: Vec<String>,
+    pub obs_dim: u32,
+    pub goal_dim: u32,
+    pub act_dim: u32,
+    /// Success: the Euclidean distance between `achieved_goal` and `desired_goal` below
+    /// this (PointMaze: 0.45). The replay server recomputes rewards and dones with it.
+    pub success_threshold: f32,
+    /// The interpreter the launcher starts the actors with.
+    #[serde(default = "GymnasiumConfig::default_python")]
+    pub python: String,
+}
+
+impl GymnasiumConfig {
+    fn default_modules() -> Vec<String> {
+        vec!["gymnasium_robotics".into()]
+    }
+
+    fn default_python() -> String {
+        ".venv/bin/python".into()
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        if self.id.trim().is_empty() {
+            return Err(invalid(
+                "env.gymnasium.id",
+                "must name a registered environment",
+            ));
+        }
+        for (field, v) in [
+            ("env.gymnasium.obs_dim", self.obs_dim),
+            ("env.gymnasium.goal_dim", self.goal_dim),
+            ("env.gymnasium.act_dim", self.act_dim),
+        ] {
+            if !(1..=4096).contains(&v) {
+                return Err(invalid(field, "must lie in 1..=4096"));
+            }
+        }
+        if !(self.success_threshold.is_finite() && self.success_threshold > 0.0) {
+            return Err(invalid(
+                "env.gymnasium.success_threshold",
+                "must be positive",
+            ));
+        }
+        if self.python.trim().is_empty() {
+            return Err(invalid("env.gymnasium.python", "must name an interpreter"));
+        }
+        Ok(())
+    }
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
@@ -144,6 +210,7 @@ impl Default for EnvConfig {
             reward: RewardKind::Sparse,
             flat_world: FlatWorldTask::AllObjects,
             disco: None,
+            gymnasium: None,
         }
     }
 }
@@ -157,6 +224,7 @@ pub enum EnvKind {
     #[serde(rename = "box_2d")]
     Box2d,
     FlatWorld,
+    Gymnasium,
 }
 
 impl EnvConfig {
@@ -193,6 +261,31 @@ impl EnvConfig {
             if !(1..=100).contains(&n) {
                 return Err(invalid("env.frame_skip", "must lie in 1..=100"));
             }
+        }
+        match (&self.gymnasium, self.kind == EnvKind::Gymnasium) {
+            (Some(g), true) => {
+                g.validate()?;
+                if self.max_episode_steps.is_none() {
+                    return Err(invalid(
+                        "env.max_episode_steps",
+                        "a gymnasium environment's episode length must be given",
+                    ));
+                }
+            }
+            (None, true) => {
+                return Err(invalid(
+                    "env.gymnasium",
+                    "kind = \"gymnasium\" needs the [env.gymnasium] table (id, dimensions, \
+                     success_threshold)",
+                ))
+            }
+            (Some(_), false) => {
+                return Err(invalid(
+                    "env.gymnasium",
+                    "applies to kind = \"gymnasium\" only",
+                ))
+            }
+            (None, false) => {}
         }
         if self.flat_world != FlatWorldTask::AllObjects {
             if self.kind != EnvKind::FlatWorld {

@@ -100,6 +100,8 @@ pub fn actor_cores(kind: EnvKind) -> f32 {
         EnvKind::PointMaze | EnvKind::Box2d | EnvKind::FlatWorld => 0.02,
         EnvKind::AntMaze => 0.15,
         EnvKind::PushAndReach => 0.03,
+        // Not measured yet: the ant's figure, a Python step loop's cost being of its order.
+        EnvKind::Gymnasium => 0.15,
     }
 }
 

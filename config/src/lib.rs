@@ -23,7 +23,9 @@ pub use algorithms::td3::Td3Config;
 pub use algorithms::tdm::TdmConfig;
 pub use algorithms::{ActionHead, ActorPolicy, AlgorithmConfig, AlgorithmName, BatchSpec};
 pub use bridge::BridgeConfig;
-pub use env::{DiscoConfig, DiscoTask, EnvConfig, EnvKind, FlatWorldTask, RewardKind};
+pub use env::{
+    DiscoConfig, DiscoTask, EnvConfig, EnvKind, FlatWorldTask, GymnasiumConfig, RewardKind,
+};
 pub use learner::{LearnerConfig, Threads};
 pub use replay::{HerFractions, ReplayConfig};
 pub use run::RunConfig;
@@ -208,6 +210,28 @@ impl ExperimentConfig {
                 "\"leap\" plans with the vector critic's distances: set tdm.vector = true",
             ));
         }
+        if self.env.kind == EnvKind::Gymnasium {
+            if !matches!(self.algorithm.name, AlgorithmName::Sac | AlgorithmName::Td3) {
+                return Err(invalid(
+                    "algorithm.name",
+                    "a gymnasium environment's observations are not goals, and RIS, TDM, \
+                     LEAP and ODAC take states or achieved goals as goals: it runs with \
+                     \"sac\" or \"td3\"",
+                ));
+            }
+            if self.skew_fit.enabled {
+                return Err(invalid(
+                    "skew_fit.enabled",
+                    "Skew-Fit needs the environment's starts, which gymnasium resets choose",
+                ));
+            }
+            if self.actor.start != ActorStart::Training {
+                return Err(invalid(
+                    "actor.start",
+                    "gymnasium resets choose their own starts: leave it \"training\"",
+                ));
+            }
+        }
         if self.env.disco.is_some() {
             if !matches!(self.algorithm.name, AlgorithmName::Sac | AlgorithmName::Td3) {
                 return Err(invalid(
@@ -369,6 +393,24 @@ mod tests {
                 "env.frame_skip",
             ),
             ("[env.disco]\n", "env.disco"),
+            ("[env]\nkind = \"gymnasium\"\n", "env.gymnasium"),
+            (
+                "[env]\nkind = \"gymnasium\"\n[env.gymnasium]\nid = \"PointMaze_UMaze-v3\"\n\
+                 obs_dim = 4\ngoal_dim = 2\nact_dim = 2\nsuccess_threshold = 0.45\n",
+                "env.max_episode_steps",
+            ),
+            (
+                "[env]\nkind = \"gymnasium\"\nmax_episode_steps = 300\n[env.gymnasium]\n\
+                 id = \"PointMaze_UMaze-v3\"\nobs_dim = 0\ngoal_dim = 2\nact_dim = 2\n\
+                 success_threshold = 0.45\n",
+                "env.gymnasium.obs_dim",
+            ),
+            (
+                "[env]\nkind = \"gymnasium\"\nmax_episode_steps = 300\n[env.gymnasium]\n\
+                 id = \"PointMaze_UMaze-v3\"\nobs_dim = 4\ngoal_dim = 2\nact_dim = 2\n\
+                 success_threshold = 0.45\n[algorithm]\nname = \"ris\"\n",
+                "algorithm.name",
+            ),
             ("[env]\nflat_world = \"oracle_goal\"\n", "env.flat_world"),
             (
                 "[env]\nkind = \"flat_world\"\nflat_world = \"first_object\"\n[env.disco]\n",

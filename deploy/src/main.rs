@@ -62,6 +62,9 @@ struct Args {
 #[derive(Clone)]
 struct Recipe {
     bin: &'static str,
+    /// Runs `python -m gcrl.actor` with this interpreter instead of `bin` (the actors of a
+    /// gymnasium environment).
+    python: Option<String>,
     name: String,
     args: Vec<String>,
     /// Extra arguments for a restart (the learner resumes from its checkpoint).
@@ -93,7 +96,17 @@ fn main() {
 
 fn spawn(bin_dir: &Path, recipe: &Recipe, restart: bool, log_dir: &Path) -> Result<Child> {
     let (bin, name) = (recipe.bin, recipe.name.as_str());
-    let exe = bin_dir.join(bin);
+    let exe = match &recipe.python {
+        Some(python) => PathBuf::from(python),
+        None => bin_dir.join(bin),
+    };
+    if recipe.python.is_some() && !exe.exists() {
+        bail!(
+            "the Python interpreter {} of [env.gymnasium] python is missing (deploy/setup.sh \
+             makes .venv)",
+            exe.display()
+        );
+    }
     if !exe.exists() {
         let build = if bin == "bridge" {
             "cargo build --release -p bridge"
@@ -117,6 +130,9 @@ fn spawn(bin_dir: &Path, recipe: &Recipe, restart: bool, log_dir: &Path) -> Resu
         &[]
     };
     let mut command = Command::new(&exe);
+    if recipe.python.is_some() {
+        command.args(["-m", "gcrl.actor"]);
+    }
     command
         .args(&recipe.args)
         .args(extra)
@@ -180,8 +196,13 @@ async fn run(args: Args) -> Result<()> {
         );
         config.learner.threads = config::Threads::Count(threads as u32);
     }
-    // Fail before starting anything if the environment cannot be built (e.g. a bad maze).
-    envs::make(&config.env).with_context(|| format!("env (maze `{}`)", config.env.maze))?;
+    // Fail before starting anything if the environment cannot be built (e.g. a bad maze);
+    // a gymnasium one is built by its Python actors, which check it against the config.
+    if config.env.kind == config::EnvKind::Gymnasium {
+        envs::describe(&config.env).context("env.gymnasium")?;
+    } else {
+        envs::make(&config.env).with_context(|| format!("env (maze `{}`)", config.env.maze))?;
+    }
     // The effective config lives in the run directory: attached actors read the same one.
     let config_path = ctx.run_path.join("config.toml");
     std::fs::write(&config_path, config.to_toml()).context("writing the run's config")?;
@@ -208,7 +229,10 @@ async fn run(args: Args) -> Result<()> {
     let learner_status = transport.control_subscriber(Channel::LearnerStatus)?;
     let evals = transport.control_subscriber(Channel::Eval)?;
 
+    // A gymnasium environment's actors are Python processes.
+    let python = config.env.gymnasium.as_ref().map(|g| g.python.clone());
     let recipe = |bin, name: &str, extra: &[&str], restart: &[&str], core| Recipe {
+        python: (bin == "actor").then(|| python.clone()).flatten(),
         bin,
         name: name.to_string(),
         args: common

@@ -378,7 +378,11 @@ mod tests {
 
     /// Move towards `to` at full speed (clipped to the per-axis limit).
     fn towards(from: [f32; 2], to: [f32; 2], grab: f32) -> [f32; 3] {
-        [(to[0] - from[0]).clamp(-1.0, 1.0), (to[1] - from[1]).clamp(-1.0, 1.0), grab]
+        [
+            (to[0] - from[0]).clamp(-1.0, 1.0),
+            (to[1] - from[1]).clamp(-1.0, 1.0),
+            grab,
+        ]
     }
 
     #[test]

@@ -40,6 +40,8 @@ pub enum EnvError {
     NotFree(&'static str),
     #[error("invalid {0}")]
     Invalid(&'static str),
+    #[error("the environment failed: {0}")]
+    External(String),
     #[error("fitting the goal distributions: {0}")]
     Distribution(#[from] distribution::DistributionError),
 }
@@ -106,6 +108,8 @@ pub struct GoalReward {
 pub enum GoalKind {
     /// Target positions, compared as the first `points` xy pairs.
     Positions,
+    /// Compared whole: the Euclidean distance between the vectors (gymnasium environments).
+    Euclidean,
     /// omega = (mu, Sigma^-1) over `state_dim`-dimensional states: mu, then the precision's
     /// upper triangle row by row ([`distribution::GoalDistribution::to_goal`]); an achieved
     /// goal starts with the state.
@@ -136,6 +140,12 @@ impl GoalReward {
                     (dx * dx + dy * dy).sqrt()
                 })
                 .fold(0.0, f32::max),
+            GoalKind::Euclidean => achieved
+                .iter()
+                .zip(desired)
+                .map(|(a, d)| (a - d) * (a - d))
+                .sum::<f32>()
+                .sqrt(),
             GoalKind::Distribution { state_dim } => {
                 mahalanobis_squared(state_dim, achieved, desired)
                     .max(0.0)
@@ -174,8 +184,8 @@ impl GoalReward {
                     *o = -0.5 * mahalanobis_squared(state_dim, a, d);
                 }
             }
-            (GoalKind::Positions, RewardKind::Sparse) => out.fill(-1.0),
-            (GoalKind::Positions, RewardKind::Distance) => {
+            (GoalKind::Positions | GoalKind::Euclidean, RewardKind::Sparse) => out.fill(-1.0),
+            (GoalKind::Positions | GoalKind::Euclidean, RewardKind::Distance) => {
                 for ((o, a), d) in rows {
                     *o = -self.distance(a, d);
                 }
@@ -258,6 +268,16 @@ pub trait GoalEnv: Send {
     fn score(&self) -> Option<f32> {
         None
     }
+    /// Whether the environment ended the episode itself (a gymnasium environment's
+    /// `terminated or truncated`); episodes also end at the horizon.
+    fn terminated(&self) -> bool {
+        false
+    }
+    /// An error the environment met while stepping (a Python exception), which ends the
+    /// actor with it.
+    fn failure(&self) -> Option<String> {
+        None
+    }
     fn is_success(&self) -> bool {
         let r = self.goal_reward();
         r.distance(self.achieved_goal(), self.desired_goal()) < r.success_radius
@@ -317,6 +337,8 @@ pub enum TaskSampler {
     Box2d,
     FlatWorld(config::FlatWorldTask),
     Disco,
+    /// Gymnasium resets choose their own tasks: empty ones.
+    Gymnasium,
 }
 
 impl TaskSampler {
@@ -328,6 +350,10 @@ impl TaskSampler {
             TaskSampler::Box2d => box_2d::task(),
             TaskSampler::FlatWorld(kind) => flat_world::task(*kind, rng),
             TaskSampler::Disco => disco::task(rng),
+            TaskSampler::Gymnasium => Task {
+                start: Vec::new(),
+                goal: Vec::new(),
+            },
         }
     }
 }
@@ -349,11 +375,39 @@ pub fn describe(config: &EnvConfig) -> Result<EnvDescription, EnvError> {
         EnvKind::AntMaze => ant::describe(&Maze::resolve(&config.maze)?, config.max_episode_steps),
         EnvKind::PushAndReach => push::describe(config.max_episode_steps),
         EnvKind::Box2d => box_2d::describe(config.max_episode_steps),
+        EnvKind::Gymnasium => gymnasium_description(config)?,
         EnvKind::FlatWorld if config.disco.is_some() => disco::describe(config.max_episode_steps),
         EnvKind::FlatWorld => flat_world::describe(config.max_episode_steps, config.flat_world),
     };
     description.goal_reward.kind = config.reward;
     Ok(description)
+}
+
+/// A gymnasium environment's description from `[env.gymnasium]`: its dimensions, success
+/// within `success_threshold` of the desired goal (Euclidean, as gymnasium-robotics'
+/// PointMaze and AntMaze test it). Its goal bounds only feed the replay server's coverage
+/// statistic: [-10, 10] per coordinate.
+fn gymnasium_description(config: &EnvConfig) -> Result<EnvDescription, EnvError> {
+    let g = config.gymnasium.as_ref().ok_or(EnvError::Invalid(
+        "kind = \"gymnasium\" without [env.gymnasium]",
+    ))?;
+    let goal_dim = g.goal_dim as usize;
+    Ok(EnvDescription {
+        spec: EnvSpec {
+            obs_dim: g.obs_dim as usize,
+            goal_dim,
+            act_dim: g.act_dim as usize,
+            max_episode_steps: config.max_episode_steps.ok_or(EnvError::Invalid(
+                "a gymnasium episode length (env.max_episode_steps)",
+            ))? as usize,
+        },
+        goal_reward: GoalReward {
+            goals: GoalKind::Euclidean,
+            ..GoalReward::xy(goal_dim, g.success_threshold)
+        },
+        goal_bounds: vec![(-10.0, 10.0); goal_dim],
+        tasks: TaskSampler::Gymnasium,
+    })
 }
 
 /// The configured environment's dimensions (see [`describe`]).
@@ -398,6 +452,10 @@ pub fn make(config: &EnvConfig) -> Result<Box<dyn GoalEnv>, EnvError> {
             )))
         }
         EnvKind::Box2d => Ok(Box::new(Box2d::new(config.max_episode_steps))),
+        EnvKind::Gymnasium => Err(EnvError::Invalid(
+            "kind = \"gymnasium\": its environments step in Python actors \
+             (`python -m gcrl.actor`), not in the Rust actor",
+        )),
         EnvKind::FlatWorld => Ok(match &config.disco {
             Some(disco) => Box::new(DiscoFlatWorld::new(config.max_episode_steps, disco)?),
             None => Box::new(FlatWorld::new(config.max_episode_steps, config.flat_world)),

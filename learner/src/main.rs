@@ -137,7 +137,9 @@ impl Learner {
         let state_of_xy: Option<fn([f32; 2]) -> Vec<f32>> = match config.env.kind {
             EnvKind::PointMaze => Some(|xy| xy.to_vec()),
             EnvKind::AntMaze => Some(|xy| envs::ant::goal_state(xy).to_vec()),
-            EnvKind::PushAndReach | EnvKind::Box2d | EnvKind::FlatWorld => None,
+            EnvKind::PushAndReach | EnvKind::Box2d | EnvKind::FlatWorld | EnvKind::Gymnasium => {
+                None
+            }
         };
         let probe = match (agent.subgoals(), state_of_xy) {
             (Some(_), Some(state)) => {

@@ -1,5 +1,6 @@
 //! `gcrl._native`: the project's goal-conditioned environments for Python, one class over
-//! `envs::GoalEnv` (`gcrl.make` wraps it as a gymnasium environment). Vectors cross as
+//! `envs::GoalEnv` (`gcrl.make` wraps it as a gymnasium environment), and the actor role
+//! with a Python environment (`run_actor`, behind `python -m gcrl.actor`). Vectors cross as
 //! lists of floats; the Python side turns them into NumPy arrays. Bad input (an unknown
 //! kind, a bad `[env]` table, a wrong-sized vector) raises `ValueError` naming it.
 
@@ -124,8 +125,11 @@ impl Env {
     }
 }
 
+mod actor;
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Env>()?;
+    m.add_function(wrap_pyfunction!(actor::run_actor, m)?)?;
     Ok(())
 }

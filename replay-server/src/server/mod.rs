@@ -132,9 +132,11 @@ impl ReplayServer {
         )?;
         let coverage_uniform = {
             let mut r = ChaCha8Rng::seed_from_u64(0);
+            // Environments whose tasks carry no goal (gymnasium resets choose theirs) give
+            // no points, and an entropy of 0.
             let points: Vec<(f32, f32)> = (0..20_000)
                 .map(|_| env.tasks.sample(&mut r).goal)
-                .map(|g| (g[0], g[1]))
+                .filter_map(|g| Some((*g.first()?, *g.get(1)?)))
                 .collect();
             envs::grid_entropy(points.into_iter(), &env.goal_bounds, 1.0)
         };

@@ -1,0 +1,167 @@
+"""Gymnasium environments as actors: `python -m gcrl.actor` steps gymnasium-robotics'
+PointMaze_UMaze-v3 (MuJoCo) in Python and sends its episodes through the Rust actor's
+channels to a real replay server, which stores them, and a learner, which trains on them; a
+SIGKILLed Python actor started again loses nothing it reported as durable; a config that
+does not fit the environment (dimensions, id) is refused with a clear error."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("gymnasium_robotics")
+
+ROOT = Path(__file__).resolve().parents[2]
+BIN = ROOT / os.environ.get("CARGO_TARGET_DIR", "target") / "release"
+
+CONFIG = """
+[run]
+name = "{name}"
+env_steps = 1000000
+[env]
+kind = "gymnasium"
+max_episode_steps = 100
+[env.gymnasium]
+id = "{id}"
+obs_dim = {obs_dim}
+goal_dim = 2
+act_dim = 2
+success_threshold = 0.45
+python = "{python}"
+[algorithm]
+name = "sac"
+hidden = [32, 32]
+[learner]
+batch_size = 64
+publish_every = 5
+log_every_s = 0.5
+[replay]
+samples_per_insert = 64.0
+min_size_to_sample = 300
+error_buffer = 12800.0
+checkpoint_every_s = 1.0
+[actor]
+random_steps = 300
+"""
+
+
+def write_config(tmp_path, name, obs_dim=4, env_id="PointMaze_UMaze-v3"):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(CONFIG.format(name=name, id=env_id, obs_dim=obs_dim, python=sys.executable))
+    return path
+
+
+def role_args(config, name, tmp_path):
+    return ["--config", str(config), "--run", name, "--run-dir", str(tmp_path)]
+
+
+def rows(path):
+    if not path.exists():
+        return []
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def wait_until(what, condition, timeout=90.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        time.sleep(0.2)
+    pytest.fail(f"waited {timeout:.0f} s for {what}")
+
+
+class Roles:
+    """Role processes of one run, stopped (SIGTERM, then SIGKILL) at the end."""
+
+    def __init__(self, tmp_path):
+        self.tmp_path, self.procs = tmp_path, []
+
+    def start(self, argv, log):
+        out = open(self.tmp_path / log, "ab")
+        p = subprocess.Popen(argv, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
+        self.procs.append(p)
+        return p
+
+    def stop(self, p, timeout=20):
+        p.send_signal(signal.SIGTERM)
+        return p.wait(timeout=timeout)
+
+    def close(self):
+        for p in self.procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+
+
+@pytest.fixture
+def roles(tmp_path):
+    if not (BIN / "replay-server").exists():
+        pytest.fail(f"{BIN}/replay-server is missing: build the binaries (cargo build --release)")
+    r = Roles(tmp_path)
+    yield r
+    r.close()
+
+
+def test_a_python_actor_feeds_the_replay_server_and_the_learner_and_a_kill_loses_nothing(
+    roles, tmp_path
+):
+    name = f"gym-{os.getpid()}"
+    config = write_config(tmp_path, name)
+    args = role_args(config, name, tmp_path)
+    run = tmp_path / name
+    replay = roles.start([str(BIN / "replay-server"), *args], "replay.log")
+    learner = roles.start([str(BIN / "learner"), *args], "learner.log")
+    report = tmp_path / "report.csv"
+    actor = [sys.executable, "-m", "gcrl.actor", *args, "--id", "1", "--report", str(report)]
+    first = roles.start(actor, "actor.log")
+    wait_until("acknowledged episodes", lambda: len(rows(report)) >= 10)
+    first.send_signal(signal.SIGKILL)
+    first.wait(timeout=10)
+    killed_at = len(rows(report))
+    second = roles.start(actor, "actor.log")
+    wait_until("the restarted actor's episodes", lambda: len(rows(report)) >= killed_at + 10)
+    wait_until("learner updates", lambda: any(int(r["updates"]) >= 200 for r in rows(run / "learner.csv")))
+    assert roles.stop(second) == 0, (tmp_path / "actor.log").read_text()
+    time.sleep(2.0)
+    reported = rows(report)
+    assert len({r["incarnation"] for r in reported}) == 2
+    assert roles.stop(learner) == 0
+    assert roles.stop(replay) == 0, (tmp_path / "replay.log").read_text()
+    # Everything reported as durable is stored, exactly once per (incarnation, sequence);
+    # beyond it only the killed incarnation's unacknowledged window may be stored.
+    assert len({(r["incarnation"], r["sequence"]) for r in reported}) == len(reported)
+    last = rows(run / "replay.csv")[-1]
+    stored_episodes, stored = int(last["inserted_episodes"]), int(last["inserted_transitions"])
+    reported_transitions = sum(int(r["transitions"]) for r in reported)
+    assert stored >= reported_transitions, (stored, reported_transitions)
+    assert stored_episodes <= len(reported) + 16, (stored_episodes, len(reported))
+    # Episodes are the environment's: at most its 100 steps, shorter where it reached the goal.
+    assert all(1 <= int(r["transitions"]) <= 100 for r in reported)
+
+
+def test_dimensions_that_do_not_fit_the_environment_are_refused(tmp_path):
+    name = f"gym-bad-{os.getpid()}"
+    config = write_config(tmp_path, name, obs_dim=6)
+    p = subprocess.run(
+        [sys.executable, "-m", "gcrl.actor", *role_args(config, name, tmp_path), "--id", "1"],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+    )
+    assert p.returncode == 2
+    assert "observation has 4 values" in p.stderr and "obs_dim is 6" in p.stderr, p.stderr
+
+
+def test_an_unknown_environment_id_is_refused(tmp_path):
+    name = f"gym-unknown-{os.getpid()}"
+    config = write_config(tmp_path, name, env_id="PointMaze_Nowhere-v9")
+    p = subprocess.run(
+        [sys.executable, "-m", "gcrl.actor", *role_args(config, name, tmp_path), "--id", "1"],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+    )
+    assert p.returncode == 2
+    assert "PointMaze_Nowhere-v9" in p.stderr, p.stderr
