@@ -1,4 +1,4 @@
-//! Conditional DisCo RL on Flat World (thesis §5.1.3.2 and §5.1.4.2, appendix E.1): the
+//! DisCo RL on Flat World (thesis §5.1.3.2 and §5.1.4.2, appendix E.1). Conditional: the
 //! task "put every object where the final state s_f has it" splits into one subtask per
 //! object, and the policy pursues subtask i through the goal distribution
 //! omega_i = h_i(s_f) = (mu_i(s_f), Sigma_i^-1) of eq 5.6, with the reward
@@ -30,12 +30,15 @@
 //!   episode's s_f, so relabelling moves the mean to a future or fresh state (the thesis'
 //!   "mu <- future state"); the score is 1 when object 0 is within 1 of the target.
 
-use crate::distribution::{goal_len, ConditionalGoal, DistributionError, Smoothing};
+use crate::distribution::{
+    self, goal_len, ConditionalGoal, DistributionError, GoalDistribution, Smoothing,
+};
 use crate::flat_world::{self, objects_placed, FlatWorld, OBJECTS, STATE_DIM};
 use crate::{
     EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalKind, GoalReward, Task, TaskSampler,
 };
 use config::{DiscoConfig, DiscoTask};
+use nalgebra::{DMatrix, DVector};
 use rand::seq::SliceRandom;
 use rand::{Rng, RngCore, SeedableRng};
 
@@ -69,8 +72,69 @@ struct Subtask {
     precision: Vec<f32>,
 }
 
+impl Subtask {
+    /// mu(s_f) = offset + gain s_f with a fixed precision, in f32.
+    fn new(offset: DVector<f64>, gain: &DMatrix<f64>, precision: DMatrix<f64>) -> Self {
+        let packed = GoalDistribution {
+            mean: offset,
+            precision,
+        }
+        .to_goal();
+        let n = STATE_DIM;
+        Self {
+            offset: packed[..n].to_vec(),
+            gain: (0..n * n).map(|k| gain[(k / n, k % n)] as f32).collect(),
+            precision: packed[n..].to_vec(),
+        }
+    }
+
+    /// Object `i`'s subtask: the conditional of a joint fitted from `k` pairs (s, s_f), s_f
+    /// uniform and s uniform but for object i at its place in s_f.
+    fn object(
+        i: usize,
+        k: u32,
+        smoothing: &Smoothing,
+        rng: &mut EnvRng,
+    ) -> Result<Self, DistributionError> {
+        let pairs: Vec<(Vec<f32>, Vec<f32>)> = (0..k)
+            .map(|_| {
+                let last = flat_world::random_state(rng);
+                let mut done = flat_world::random_state(rng);
+                done[2 * i..2 * i + 2].copy_from_slice(&last[2 * i..2 * i + 2]);
+                (done, last)
+            })
+            .collect();
+        let fitted = ConditionalGoal::fit(&pairs, smoothing, rng)?;
+        let (offset, gain, precision) = fitted.affine();
+        Ok(Self::new(offset, gain, precision.clone()))
+    }
+
+    /// The single task's distribution, fitted from `k` states with object 0 at the target,
+    /// as h(s_f) = s_f; and its fitted mean (the episodes' s_f).
+    fn single(
+        k: u32,
+        smoothing: &Smoothing,
+        rng: &mut EnvRng,
+    ) -> Result<(Self, Vec<f32>), DistributionError> {
+        let examples: Vec<Vec<f32>> = (0..k)
+            .map(|_| {
+                let mut s = flat_world::random_state(rng);
+                s[..2].copy_from_slice(&flat_world::TARGET);
+                s
+            })
+            .collect();
+        let fitted = distribution::fit(&examples, smoothing, rng)?;
+        let mean = fitted.mean.iter().map(|&v| v as f32).collect();
+        let identity = DMatrix::identity(STATE_DIM, STATE_DIM);
+        Ok((
+            Self::new(DVector::zeros(STATE_DIM), &identity, fitted.precision),
+            mean,
+        ))
+    }
+}
+
 impl DiscoGoals {
-    /// Fits every subtask's conditional from its example pairs.
+    /// Fits the task's distributions from their examples.
     pub fn fit(config: &DiscoConfig) -> Result<Self, DistributionError> {
         let smoothing = Smoothing {
             noise_std: config.noise_std,
@@ -78,54 +142,21 @@ impl DiscoGoals {
             threshold: config.threshold,
         };
         let mut rng = EnvRng::seed_from_u64(config.examples_seed);
-        if config.task == DiscoTask::Single {
-            let examples: Vec<Vec<f32>> = (0..config.examples)
-                .map(|_| {
-                    let mut s = flat_world::random_state(&mut rng);
-                    s[..2].copy_from_slice(&flat_world::TARGET);
-                    s
-                })
-                .collect();
-            let fitted = crate::distribution::fit(&examples, &smoothing, &mut rng)?;
-            let n = STATE_DIM;
-            let omega = fitted.to_goal();
-            return Ok(Self {
-                subtasks: vec![Subtask {
-                    offset: vec![0.0; n],
-                    gain: (0..n * n).map(|k| (k / n == k % n) as u8 as f32).collect(),
-                    precision: omega[n..].to_vec(),
-                }],
-                single_mean: Some(omega[..n].to_vec()),
-                relabel_mean: config.relabel_mean,
-                relabel_covariance: config.relabel_covariance,
-            });
-        }
-        let subtasks = (0..SUBTASKS)
-            .map(|i| {
-                let pairs: Vec<(Vec<f32>, Vec<f32>)> = (0..config.examples)
-                    .map(|_| {
-                        let last = flat_world::random_state(&mut rng);
-                        let mut done = flat_world::random_state(&mut rng);
-                        done[2 * i..2 * i + 2].copy_from_slice(&last[2 * i..2 * i + 2]);
-                        (done, last)
-                    })
-                    .collect();
-                let fitted = ConditionalGoal::fit(&pairs, &smoothing, &mut rng)?;
-                let (offset, gain, precision) = fitted.affine();
-                let n = STATE_DIM;
-                Ok(Subtask {
-                    offset: offset.iter().map(|&v| v as f32).collect(),
-                    gain: (0..n * n).map(|k| gain[(k / n, k % n)] as f32).collect(),
-                    precision: (0..n)
-                        .flat_map(|r| (r..n).map(move |c| (r, c)))
-                        .map(|(r, c)| precision[(r, c)] as f32)
-                        .collect(),
-                })
-            })
-            .collect::<Result<_, DistributionError>>()?;
+        let (subtasks, single_mean) = match config.task {
+            DiscoTask::Single => {
+                let (task, mean) = Subtask::single(config.examples, &smoothing, &mut rng)?;
+                (vec![task], Some(mean))
+            }
+            DiscoTask::Subtasks => (
+                (0..SUBTASKS)
+                    .map(|i| Subtask::object(i, config.examples, &smoothing, &mut rng))
+                    .collect::<Result<_, _>>()?,
+                None,
+            ),
+        };
         Ok(Self {
             subtasks,
-            single_mean: None,
+            single_mean,
             relabel_mean: config.relabel_mean,
             relabel_covariance: config.relabel_covariance,
         })

@@ -81,11 +81,8 @@ impl GoalEnv for PythonEnv {
     /// the actor's generator (through [`GoalEnv::reseed`]).
     fn reset(&mut self, _task: &Task) -> Result<(), EnvError> {
         let seed: u32 = self.rng.random();
-        let reset: PyResult<Reset> = Python::attach(|py| {
-            self.adapter
-                .call_method1(py, "reset", (seed,))?
-                .extract(py)
-        });
+        let reset: PyResult<Reset> =
+            Python::attach(|py| self.adapter.call_method1(py, "reset", (seed,))?.extract(py));
         let (obs, achieved, desired) = reset.map_err(|e| EnvError::External(e.to_string()))?;
         self.done = false;
         self.take(obs, achieved, desired)
