@@ -165,3 +165,42 @@ def test_an_unknown_environment_id_is_refused(tmp_path):
     )
     assert p.returncode == 2
     assert "PointMaze_Nowhere-v9" in p.stderr, p.stderr
+
+
+def test_the_launcher_starts_python_actors_and_restarts_a_killed_one(tmp_path):
+    cluster = BIN / "cluster"
+    if not cluster.exists():
+        pytest.fail(f"{cluster} is missing: build the binaries (cargo build --release)")
+    name = f"gym-launch-{os.getpid()}"
+    config = write_config(tmp_path, name)
+    log = tmp_path / "cluster.log"
+    with open(log, "wb") as out:
+        launcher = subprocess.Popen(
+            [str(cluster), *role_args(config, name, tmp_path), "--env-steps", "6000"],
+            cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
+        )
+        try:
+            run = tmp_path / name
+
+            def actor_pid():
+                for line in log.read_text().splitlines():
+                    if 'role="actor-1"' in line and "restart=false" in line:
+                        return int(line.split("pid=")[1].split()[0])
+                return None
+
+            wait_until("the Python actor", lambda: actor_pid() is not None)
+            wait_until("stored episodes", lambda: any(
+                int(r["inserted_episodes"]) >= 5 for r in rows(run / "replay.csv")))
+            pid = actor_pid()
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            assert b"gcrl.actor" in cmdline, cmdline
+            os.kill(pid, signal.SIGKILL)
+            assert launcher.wait(timeout=240) == 0, log.read_text()[-3000:]
+        finally:
+            if launcher.poll() is None:
+                launcher.kill()
+    text = log.read_text()
+    assert "role died; restarting it" in text and "role=actor-1" in text, text[-3000:]
+    assert int(rows(run / "replay.csv")[-1]["inserted_transitions"]) >= 6000
+    evals = rows(run / "eval.csv")
+    assert evals and all(0.0 <= float(r["hard_success"]) <= 1.0 for r in evals)
