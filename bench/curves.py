@@ -1,5 +1,6 @@
 """Helpers of the benchmark scripts: the machine's CPU name, and per-seed learning curves
 from a merged learning-curve CSV (written by plot_learning_curve.py) pooled over seeds."""
+
 import csv
 import math
 import statistics
@@ -9,9 +10,10 @@ from collections import defaultdict
 def cpu_name():
     """The CPU's model name from /proc/cpuinfo ("unknown" where it cannot be read)."""
     try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
     except OSError:
         pass
     return "unknown"
@@ -20,8 +22,9 @@ def cpu_name():
 def per_seed(path, value):
     """{seed: [(env_steps, value(row)), ...]} in file order."""
     curves = defaultdict(list)
-    for r in csv.DictReader(open(path)):
-        curves[r["seed"]].append((int(r["env_steps"]), value(r)))
+    with open(path) as f:
+        for r in csv.DictReader(f):
+            curves[r["seed"]].append((int(r["env_steps"]), value(r)))
     return curves
 
 
@@ -33,8 +36,12 @@ def pooled(curves, interval=2500):
         for steps, v in points:
             buckets[round(steps / interval) * interval].append(v)
     xs = sorted(buckets)
-    return (xs, [statistics.mean(buckets[x]) for x in xs],
-            [min(buckets[x]) for x in xs], [max(buckets[x]) for x in xs])
+    return (
+        xs,
+        [statistics.mean(buckets[x]) for x in xs],
+        [min(buckets[x]) for x in xs],
+        [max(buckets[x]) for x in xs],
+    )
 
 
 def final(curves):

@@ -7,6 +7,7 @@ of their final places, 0..4), `single` Figure 5.4's setting (1 when object 0 end
 of the target).
 usage: bench/disco_table.py --task subtasks|single --out PREFIX --commit C --command CMD
        NAME=CSV [NAME=CSV ...]"""
+
 import argparse
 import math
 import os
@@ -36,10 +37,14 @@ THESIS = {
 # is 8 x 8): the untrained score, per object.
 OBJECTS = {"subtasks": 4, "single": 1}
 TITLE = {
-    "subtasks": ("Conditional DisCo RL on Flat World (thesis Figure 5.5, right)",
-                 "objects placed (multi-step test)"),
-    "single": ("DisCo RL with one distribution on Flat World (thesis Figure 5.4's setting)",
-               "object 0 at the target (rate)"),
+    "subtasks": (
+        "Conditional DisCo RL on Flat World (thesis Figure 5.5, right)",
+        "objects placed (multi-step test)",
+    ),
+    "single": (
+        "DisCo RL with one distribution on Flat World (thesis Figure 5.4's setting)",
+        "object 0 at the target (rate)",
+    ),
 }
 
 ap = argparse.ArgumentParser()
@@ -80,17 +85,25 @@ with open(args.out + ".md", "w") as f:
     f.write(f"- Command: `{args.command}`\n")
     f.write(f"- Machine: {cpu}, {os.cpu_count()} cores; commit {args.commit}\n")
     if args.task == "subtasks":
-        f.write("- Metric: the multi-step test (subtasks 0..3 in order, 25 steps each, "
-                "deterministic policy; HER pursues s_f for all 100 steps): objects within 1 of "
-                "their place in s_f at the end, mean over the evaluation's episodes; chance is "
-                f"{chance:.2f}\n")
+        f.write(
+            "- Metric: the multi-step test (subtasks 0..3 in order, 25 steps each, "
+            "deterministic policy; HER pursues s_f for all 100 steps): objects within 1 of "
+            "their place in s_f at the end, mean over the evaluation's episodes; chance is "
+            f"{chance:.2f}\n"
+        )
     else:
-        f.write("- Metric: whether object 0 ends the 100 steps within 1 of the target (2, 2), "
-                "deterministic policy, mean over the evaluation's episodes; chance is "
-                f"{chance:.2f}\n")
+        f.write(
+            "- Metric: whether object 0 ends the 100 steps within 1 of the target (2, 2), "
+            "deterministic policy, mean over the evaluation's episodes; chance is "
+            f"{chance:.2f}\n"
+        )
     f.write(f"- Per-seed curves and configs: `{name}_<variant>.md` beside this page\n\n")
-    f.write("| variant | final score | best score (mean over seeds) | at steps | seeds | thesis |\n")
+    f.write(
+        "| variant | final score | best score (mean over seeds) | at steps | seeds | thesis |\n"
+    )
     f.write("|---|---|---|---|---|---|\n")
     for label, mean, se, last, n, best in table:
-        f.write(f"| {label} | {mean:.2f} ({se:.2f}) | {best:.2f} | {last} | {n} | {THESIS[args.task].get(label, '-')} |\n")
+        f.write(
+            f"| {label} | {mean:.2f} ({se:.2f}) | {best:.2f} | {last} | {n} | {THESIS[args.task].get(label, '-')} |\n"
+        )
 print(f"wrote {args.out}.md and {args.out}.png")

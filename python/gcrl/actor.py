@@ -61,7 +61,10 @@ class GymnasiumAdapter:
                     f"{key} is {expected}"
                 )
         self.env = env
-        low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
+        low, high = (
+            env.action_space.low.astype(np.float64),
+            env.action_space.high.astype(np.float64),
+        )
         if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
             raise ConfigError("its action space must be bounded")
         self.low, self.scale = low, (high - low) / 2.0
@@ -99,7 +102,9 @@ def make_env(config):
         except ImportError as e:
             raise ConfigError(f"[env.gymnasium] modules: cannot import {module!r}: {e}") from e
     try:
-        made = gymnasium.make(g["id"], max_episode_steps=env["max_episode_steps"], **g.get("kwargs", {}))
+        made = gymnasium.make(
+            g["id"], max_episode_steps=env["max_episode_steps"], **g.get("kwargs", {})
+        )
     except gymnasium.error.Error as e:
         raise ConfigError(f"[env.gymnasium] id {g['id']!r}: {e}") from e
     return GymnasiumAdapter(made, g["obs_dim"], g["goal_dim"], g["act_dim"])

@@ -80,10 +80,11 @@ class Roles:
     """Role processes of one run, stopped (SIGTERM, then SIGKILL) at the end."""
 
     def __init__(self, tmp_path):
-        self.tmp_path, self.procs = tmp_path, []
+        self.tmp_path, self.procs, self.logs = tmp_path, [], []
 
     def start(self, argv, log):
-        out = open(self.tmp_path / log, "ab")
+        out = open(self.tmp_path / log, "ab")  # noqa: SIM115 (closed in close())
+        self.logs.append(out)
         p = subprocess.Popen(argv, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
         self.procs.append(p)
         return p
@@ -97,6 +98,8 @@ class Roles:
             if p.poll() is None:
                 p.kill()
                 p.wait()
+        for out in self.logs:
+            out.close()
 
 
 @pytest.fixture
@@ -126,7 +129,9 @@ def test_a_python_actor_feeds_the_replay_server_and_the_learner_and_a_kill_loses
     killed_at = len(rows(report))
     second = roles.start(actor, "actor.log")
     wait_until("the restarted actor's episodes", lambda: len(rows(report)) >= killed_at + 10)
-    wait_until("learner updates", lambda: any(int(r["updates"]) >= 200 for r in rows(run / "learner.csv")))
+    wait_until(
+        "learner updates", lambda: any(int(r["updates"]) >= 200 for r in rows(run / "learner.csv"))
+    )
     assert roles.stop(second) == 0, (tmp_path / "actor.log").read_text()
     time.sleep(2.0)
     reported = rows(report)
@@ -150,7 +155,11 @@ def test_dimensions_that_do_not_fit_the_environment_are_refused(tmp_path):
     config = write_config(tmp_path, name, obs_dim=6)
     p = subprocess.run(
         [sys.executable, "-m", "gcrl.actor", *role_args(config, name, tmp_path), "--id", "1"],
-        cwd=ROOT, capture_output=True, text=True, timeout=120,
+        cwd=ROOT,
+        capture_output=True,
+        check=False,
+        text=True,
+        timeout=120,
     )
     assert p.returncode == 2
     assert "observation has 4 values" in p.stderr and "obs_dim is 6" in p.stderr, p.stderr
@@ -161,7 +170,11 @@ def test_an_unknown_environment_id_is_refused(tmp_path):
     config = write_config(tmp_path, name, env_id="PointMaze_Nowhere-v9")
     p = subprocess.run(
         [sys.executable, "-m", "gcrl.actor", *role_args(config, name, tmp_path), "--id", "1"],
-        cwd=ROOT, capture_output=True, text=True, timeout=120,
+        cwd=ROOT,
+        capture_output=True,
+        check=False,
+        text=True,
+        timeout=120,
     )
     assert p.returncode == 2
     assert "PointMaze_Nowhere-v9" in p.stderr, p.stderr
@@ -177,7 +190,9 @@ def test_the_launcher_starts_python_actors_and_restarts_a_killed_one(tmp_path):
     with open(log, "wb") as out:
         launcher = subprocess.Popen(
             [str(cluster), *role_args(config, name, tmp_path), "--env-steps", "6000"],
-            cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
+            cwd=ROOT,
+            stdout=out,
+            stderr=subprocess.STDOUT,
         )
         try:
             run = tmp_path / name
@@ -189,8 +204,10 @@ def test_the_launcher_starts_python_actors_and_restarts_a_killed_one(tmp_path):
                 return None
 
             wait_until("the Python actor", lambda: actor_pid() is not None)
-            wait_until("stored episodes", lambda: any(
-                int(r["inserted_episodes"]) >= 5 for r in rows(run / "replay.csv")))
+            wait_until(
+                "stored episodes",
+                lambda: any(int(r["inserted_episodes"]) >= 5 for r in rows(run / "replay.csv")),
+            )
             pid = actor_pid()
             cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
             assert b"gcrl.actor" in cmdline, cmdline
