@@ -60,10 +60,15 @@ fn launcher_trains_to_its_budget_and_cleans_up() {
     }
     // Every evaluation reports the 8 goals of the S-maze's goal set, as rates.
     let eval = std::fs::read_to_string(dir.join("eval.csv")).unwrap();
+    let header: Vec<&str> = eval.lines().next().unwrap().split(',').collect();
+    let column = header
+        .iter()
+        .position(|&h| h == "goal_set_success")
+        .unwrap();
     for row in eval.lines().skip(1) {
         let goals: Vec<f32> = row
-            .rsplit(',')
-            .next()
+            .split(',')
+            .nth(column)
             .unwrap()
             .split(';')
             .map(|v| v.parse().unwrap())
