@@ -22,8 +22,14 @@ def run_dir(tmp_path_factory):
     if not CLUSTER.exists():
         pytest.fail(f"{CLUSTER} is missing: build the binaries first (cargo build --release)")
     out = tmp_path_factory.mktemp("runs")
+    # The learner logs every 0.5 s: an idle machine runs the 8000 steps in a few seconds,
+    # shorter than the config's 5 s.
+    config = out / "box2d-odac.toml"
+    text = (ROOT / "deploy/configs/box2d-odac.toml").read_text()
+    assert "log_every_s = 5.0" in text
+    config.write_text(text.replace("log_every_s = 5.0", "log_every_s = 0.5"))
     subprocess.run(
-        [str(CLUSTER), "--config", str(ROOT / "deploy/configs/box2d-odac.toml"),
+        [str(CLUSTER), "--config", str(config),
          "--run", f"tb-test-{os.getpid()}", "--run-dir", str(out), "--env-steps", "8000"],
         check=True, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=300,
     )
