@@ -150,34 +150,31 @@ def test_a_python_actor_feeds_the_replay_server_and_the_learner_and_a_kill_loses
     assert all(1 <= int(r["transitions"]) <= 100 for r in reported)
 
 
-def test_dimensions_that_do_not_fit_the_environment_are_refused(tmp_path):
+def refused(tmp_path, **config):
+    """Starts an actor of a config that does not fit its environment: (exit code, stderr)."""
     name = f"gym-bad-{os.getpid()}"
-    config = write_config(tmp_path, name, obs_dim=6)
+    path = write_config(tmp_path, name, **config)
     p = subprocess.run(
-        [sys.executable, "-m", "gcrl.actor", *role_args(config, name, tmp_path), "--id", "1"],
+        [sys.executable, "-m", "gcrl.actor", *role_args(path, name, tmp_path), "--id", "1"],
         cwd=ROOT,
         capture_output=True,
         check=False,
         text=True,
         timeout=120,
     )
-    assert p.returncode == 2
-    assert "observation has 4 values" in p.stderr and "obs_dim is 6" in p.stderr, p.stderr
+    return p.returncode, p.stderr
+
+
+def test_dimensions_that_do_not_fit_the_environment_are_refused(tmp_path):
+    code, stderr = refused(tmp_path, obs_dim=6)
+    assert code == 2
+    assert "observation has 4 values" in stderr and "obs_dim is 6" in stderr, stderr
 
 
 def test_an_unknown_environment_id_is_refused(tmp_path):
-    name = f"gym-unknown-{os.getpid()}"
-    config = write_config(tmp_path, name, env_id="PointMaze_Nowhere-v9")
-    p = subprocess.run(
-        [sys.executable, "-m", "gcrl.actor", *role_args(config, name, tmp_path), "--id", "1"],
-        cwd=ROOT,
-        capture_output=True,
-        check=False,
-        text=True,
-        timeout=120,
-    )
-    assert p.returncode == 2
-    assert "PointMaze_Nowhere-v9" in p.stderr, p.stderr
+    code, stderr = refused(tmp_path, env_id="PointMaze_Nowhere-v9")
+    assert code == 2
+    assert "PointMaze_Nowhere-v9" in stderr, stderr
 
 
 def test_the_launcher_starts_python_actors_and_restarts_a_killed_one(tmp_path):
