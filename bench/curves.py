@@ -3,6 +3,7 @@ from a merged learning-curve CSV (written by plot_learning_curve.py) pooled over
 
 import csv
 import math
+import os
 import statistics
 from collections import defaultdict
 
@@ -51,3 +52,11 @@ def final(curves):
     se = statistics.stdev(finals) / math.sqrt(len(finals)) if len(finals) > 1 else float("nan")
     last = min(points[-1][0] for points in curves.values())
     return statistics.mean(finals), se, last, len(finals)
+
+
+def write_header(f, title, image, command, commit):
+    """A result page's opening: its title, its plot, the command and the machine."""
+    f.write(f"# {title}\n\n")
+    f.write(f"![{image[0]}]({image[1]})\n\n")
+    f.write(f"- Command: `{command}`\n")
+    f.write(f"- Machine: {cpu_name()}, {os.cpu_count()} cores; commit {commit}\n")

@@ -77,13 +77,9 @@ ax.legend(fontsize=8)
 fig.tight_layout()
 fig.savefig(args.out + ".png", dpi=110)
 
-cpu = curves_of.cpu_name()
 name = os.path.basename(args.out)
 with open(args.out + ".md", "w") as f:
-    f.write(f"# {title}\n\n")
-    f.write(f"![score]({name}.png)\n\n")
-    f.write(f"- Command: `{args.command}`\n")
-    f.write(f"- Machine: {cpu}, {os.cpu_count()} cores; commit {args.commit}\n")
+    curves_of.write_header(f, title, ("score", f"{name}.png"), args.command, args.commit)
     if args.task == "subtasks":
         f.write(
             "- Metric: the multi-step test (subtasks 0..3 in order, 25 steps each, "

@@ -68,13 +68,10 @@ fig.suptitle("mean and min-max over seeds, deterministic policy")
 fig.tight_layout()
 fig.savefig(args.out + ".png", dpi=110)
 
-cpu = curves_of.cpu_name()
 name = os.path.basename(args.out)
 with open(args.out + ".md", "w") as f:
-    f.write(f"# ODAC on {TITLE[args.task]}: thesis Table 2.1 and Figure 2.4\n\n")
-    f.write(f"![final distance]({name}.png)\n\n")
-    f.write(f"- Command: `{args.command}`\n")
-    f.write(f"- Machine: {cpu}, {os.cpu_count()} cores; commit {args.commit}\n")
+    title = f"ODAC on {TITLE[args.task]}: thesis Table 2.1 and Figure 2.4"
+    curves_of.write_header(f, title, ("final distance", f"{name}.png"), args.command, args.commit)
     f.write("- Metric: the hard test's distance to the goal at the end of each episode of the "
             f"deterministic policy, x 100 / {start_distance:.2f} (the start's distance); the "
             "table gives the last evaluation, mean (standard error) over seeds\n")
