@@ -63,6 +63,30 @@ pub struct GymnasiumConfig {
     /// The interpreter the launcher starts the actors with.
     #[serde(default = "GymnasiumConfig::default_python")]
     pub python: String,
+    /// What the agent's goals are: the environment's own (`achieved`) or goal states
+    /// (`state`, what RIS needs).
+    #[serde(default)]
+    pub goal: GymnasiumGoal,
+}
+
+/// The goal space of a gymnasium run. `obs_dim` and `goal_dim` stay the environment's own
+/// either way.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GymnasiumGoal {
+    /// Goals are `desired_goal`; the policy sees `observation`.
+    #[default]
+    Achieved,
+    /// Goals are states: the agent's state is `[achieved_goal; observation]` (so a state is
+    /// something to reach), its desired goal `[desired_goal; the rest of the state at
+    /// reset]` (the goal's position with the start's posture: on gymnasium-robotics' ant,
+    /// upright and at rest, as the RIS reference code builds its ant goals), and success
+    /// compares the `goal_dim` leading values. An environment qualifies when such a goal
+    /// state is one the agent can be in: goals are the agent's own position, as in
+    /// gymnasium-robotics' AntMaze (whose `observation` leaves the torso's xy out) and
+    /// PointMaze (whose `observation` repeats it). Goals that are an object's position
+    /// (Fetch push, pick and place) do not: the start's posture holds the object elsewhere.
+    State,
 }
 
 impl GymnasiumConfig {

@@ -24,7 +24,8 @@ pub use algorithms::tdm::TdmConfig;
 pub use algorithms::{ActionHead, ActorPolicy, AlgorithmConfig, AlgorithmName, BatchSpec};
 pub use bridge::BridgeConfig;
 pub use env::{
-    DiscoConfig, DiscoTask, EnvConfig, EnvKind, FlatWorldTask, GymnasiumConfig, RewardKind,
+    DiscoConfig, DiscoTask, EnvConfig, EnvKind, FlatWorldTask, GymnasiumConfig, GymnasiumGoal,
+    RewardKind,
 };
 pub use learner::{LearnerConfig, Threads};
 pub use replay::{HerFractions, ReplayConfig};
@@ -210,14 +211,27 @@ impl ExperimentConfig {
                 "\"leap\" plans with the vector critic's distances: set tdm.vector = true",
             ));
         }
-        if self.env.kind == EnvKind::Gymnasium {
-            if !matches!(self.algorithm.name, AlgorithmName::Sac | AlgorithmName::Td3) {
-                return Err(invalid(
-                    "algorithm.name",
-                    "a gymnasium environment's observations are not goals, and RIS, TDM, \
-                     LEAP and ODAC take states or achieved goals as goals: it runs with \
-                     \"sac\" or \"td3\"",
-                ));
+        if let Some(gym) = self.env.gymnasium.as_ref() {
+            let states = gym.goal == GymnasiumGoal::State;
+            match self.algorithm.name {
+                AlgorithmName::Sac | AlgorithmName::Td3 => {}
+                AlgorithmName::Ris if !states => {
+                    return Err(invalid(
+                        "algorithm.name",
+                        "RIS takes states as subgoals, so its goals must be states: set \
+                         [env.gymnasium] goal = \"state\" (environments whose goal is the \
+                         agent's position, such as gymnasium-robotics' AntMaze and PointMaze)",
+                    ))
+                }
+                AlgorithmName::Ris => {}
+                _ => {
+                    return Err(invalid(
+                        "algorithm.name",
+                        "a gymnasium environment runs with \"sac\", \"td3\" or (with \
+                         [env.gymnasium] goal = \"state\") \"ris\"; TDM, LEAP and ODAC run on this \
+                         project's own environments",
+                    ))
+                }
             }
             if self.skew_fit.enabled {
                 return Err(invalid(
@@ -409,6 +423,12 @@ mod tests {
                 "[env]\nkind = \"gymnasium\"\nmax_episode_steps = 300\n[env.gymnasium]\n\
                  id = \"PointMaze_UMaze-v3\"\nobs_dim = 4\ngoal_dim = 2\nact_dim = 2\n\
                  success_threshold = 0.45\n[algorithm]\nname = \"ris\"\n",
+                "algorithm.name",
+            ),
+            (
+                "[env]\nkind = \"gymnasium\"\nmax_episode_steps = 300\n[env.gymnasium]\n\
+                 id = \"PointMaze_UMaze-v3\"\nobs_dim = 4\ngoal_dim = 2\nact_dim = 2\n\
+                 success_threshold = 0.45\ngoal = \"state\"\n[algorithm]\nname = \"tdm\"\n",
                 "algorithm.name",
             ),
             ("[env]\nflat_world = \"oracle_goal\"\n", "env.flat_world"),

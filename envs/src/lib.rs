@@ -21,7 +21,7 @@ pub use maze::{Maze, MazeError, Rect, TaskBoxes};
 pub use point_maze::PointMaze;
 pub use push::PushAndReach;
 
-use config::{EnvConfig, EnvKind, RewardKind};
+use config::{EnvConfig, EnvKind, GymnasiumGoal, RewardKind};
 
 /// The random number generator every environment uses (seedable, reproducible).
 pub type EnvRng = rand_chacha::ChaCha8Rng;
@@ -108,8 +108,9 @@ pub struct GoalReward {
 pub enum GoalKind {
     /// Target positions, compared as the first `points` xy pairs.
     Positions,
-    /// Compared whole: the Euclidean distance between the vectors (gymnasium environments).
-    Euclidean,
+    /// The Euclidean distance between the first `dims` coordinates (gymnasium
+    /// environments: the whole goal, or the goal part of a goal state).
+    Euclidean { dims: usize },
     /// omega = (mu, Sigma^-1) over `state_dim`-dimensional states: mu, then the precision's
     /// upper triangle row by row ([`distribution::GoalDistribution::to_goal`]); an achieved
     /// goal starts with the state.
@@ -140,9 +141,9 @@ impl GoalReward {
                     (dx * dx + dy * dy).sqrt()
                 })
                 .fold(0.0, f32::max),
-            GoalKind::Euclidean => achieved
+            GoalKind::Euclidean { dims } => achieved[..dims]
                 .iter()
-                .zip(desired)
+                .zip(&desired[..dims])
                 .map(|(a, d)| (a - d) * (a - d))
                 .sum::<f32>()
                 .sqrt(),
@@ -184,8 +185,10 @@ impl GoalReward {
                     *o = -0.5 * mahalanobis_squared(state_dim, a, d);
                 }
             }
-            (GoalKind::Positions | GoalKind::Euclidean, RewardKind::Sparse) => out.fill(-1.0),
-            (GoalKind::Positions | GoalKind::Euclidean, RewardKind::Distance) => {
+            (GoalKind::Positions | GoalKind::Euclidean { .. }, RewardKind::Sparse) => {
+                out.fill(-1.0)
+            }
+            (GoalKind::Positions | GoalKind::Euclidean { .. }, RewardKind::Distance) => {
                 for ((o, a), d) in rows {
                     *o = -self.distance(a, d);
                 }
@@ -385,16 +388,25 @@ pub fn describe(config: &EnvConfig) -> Result<EnvDescription, EnvError> {
 
 /// A gymnasium environment's description from `[env.gymnasium]`: its dimensions, success
 /// within `success_threshold` of the desired goal (Euclidean, as gymnasium-robotics'
-/// PointMaze and AntMaze test it). Its goal bounds only feed the replay server's coverage
+/// PointMaze and AntMaze test it). With `goal = "state"` observation, achieved and desired
+/// goal are all goal states, `[achieved_goal; observation]` (see `python/gcrl/actor.py`),
+/// compared on their goal part. Its goal bounds only feed the replay server's coverage
 /// statistic: [-10, 10] per coordinate.
 fn gymnasium_description(config: &EnvConfig) -> Result<EnvDescription, EnvError> {
     let g = config.gymnasium.as_ref().ok_or(EnvError::Invalid(
         "kind = \"gymnasium\" without [env.gymnasium]",
     ))?;
-    let goal_dim = g.goal_dim as usize;
+    let env_goal_dim = g.goal_dim as usize;
+    let (obs_dim, goal_dim) = match g.goal {
+        GymnasiumGoal::Achieved => (g.obs_dim as usize, env_goal_dim),
+        GymnasiumGoal::State => {
+            let state_dim = (g.goal_dim + g.obs_dim) as usize;
+            (state_dim, state_dim)
+        }
+    };
     Ok(EnvDescription {
         spec: EnvSpec {
-            obs_dim: g.obs_dim as usize,
+            obs_dim,
             goal_dim,
             act_dim: g.act_dim as usize,
             max_episode_steps: config.max_episode_steps.ok_or(EnvError::Invalid(
@@ -402,7 +414,7 @@ fn gymnasium_description(config: &EnvConfig) -> Result<EnvDescription, EnvError>
             ))? as usize,
         },
         goal_reward: GoalReward {
-            goals: GoalKind::Euclidean,
+            goals: GoalKind::Euclidean { dims: env_goal_dim },
             ..GoalReward::xy(goal_dim, g.success_threshold)
         },
         goal_bounds: vec![(-10.0, 10.0); goal_dim],
@@ -535,6 +547,42 @@ mod tests {
         sparse.is_success(&achieved, &desired, &mut a);
         dense.is_success(&achieved, &desired, &mut b);
         assert_eq!((a, b), ([0.0, 1.0], [0.0, 1.0]));
+    }
+
+    #[test]
+    fn gymnasium_goal_states_are_whole_states_compared_on_their_goal_part() {
+        let config = |goal: &str| {
+            config::ExperimentConfig::from_toml(&format!(
+                "[env]\nkind = \"gymnasium\"\nmax_episode_steps = 700\n[env.gymnasium]\n\
+                 id = \"AntMaze_UMaze-v5\"\nobs_dim = 27\ngoal_dim = 2\nact_dim = 8\n\
+                 success_threshold = 0.45\ngoal = \"{goal}\"\n"
+            ))
+            .unwrap()
+            .env
+        };
+        let own = describe(&config("achieved")).unwrap();
+        assert_eq!((own.spec.obs_dim, own.spec.goal_dim), (27, 2));
+        let states = describe(&config("state")).unwrap();
+        assert_eq!(
+            (
+                states.spec.obs_dim,
+                states.spec.goal_dim,
+                states.spec.act_dim
+            ),
+            (29, 29, 8)
+        );
+        // Two goal states 0.4 apart in xy (inside 0.45) and far apart in posture: a success.
+        let mut achieved = vec![0.0f32; 29];
+        let mut desired = vec![5.0f32; 29];
+        (achieved[0], achieved[1], desired[0], desired[1]) = (1.0, 2.0, 1.24, 2.32);
+        let r = states.goal_reward;
+        assert!((r.distance(&achieved, &desired) - 0.4).abs() < 1e-5);
+        let mut out = [0.0];
+        r.is_success(&achieved, &desired, &mut out);
+        assert_eq!(out, [1.0]);
+        desired[1] = 2.5;
+        r.is_success(&achieved, &desired, &mut out);
+        assert_eq!(out, [0.0]);
     }
 
     #[test]

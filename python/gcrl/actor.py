@@ -11,7 +11,9 @@ acknowledgements, the evaluation rounds. The launcher starts these processes (wi
 The environment must be a goal environment: dict observations with `observation`,
 `achieved_goal` and `desired_goal`, and a box action space; their sizes must be the config's
 `obs_dim`, `goal_dim` and `act_dim` (a mismatch is an error naming both). Actions in [-1, 1]
-are scaled to the box's bounds.
+are scaled to the box's bounds. With `[env.gymnasium] goal = "state"` the agent's goals are
+states: its state is `[achieved_goal; observation]`, its desired goal `[desired_goal; the
+rest of the state at reset]` (see `config::GymnasiumGoal`).
 """
 
 import argparse
@@ -34,8 +36,11 @@ class GymnasiumAdapter:
     """The gymnasium environment as the Rust actor calls it: `reset(seed)` and
     `step(action)` return flat lists (observation, achieved goal, desired goal[, done])."""
 
-    def __init__(self, env, obs_dim, goal_dim, act_dim):
+    def __init__(self, env, obs_dim, goal_dim, act_dim, goal="achieved"):
         import gymnasium
+
+        if goal not in ("achieved", "state"):
+            raise ConfigError(f'[env.gymnasium] goal must be "achieved" or "state", got {goal!r}')
 
         spaces = getattr(env.observation_space, "spaces", None)
         if not isinstance(env.observation_space, gymnasium.spaces.Dict) or not all(
@@ -68,16 +73,25 @@ class GymnasiumAdapter:
         if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
             raise ConfigError("its action space must be bounded")
         self.low, self.scale = low, (high - low) / 2.0
+        self.goal_states = goal == "state"
+        self.goal_rest = None
 
-    @staticmethod
-    def _flat(obs):
-        return tuple(
-            np.asarray(obs[k], dtype=np.float64).ravel().tolist()
+    def _flat(self, obs):
+        observation, achieved, desired = (
+            np.asarray(obs[k], dtype=np.float64).ravel()
             for k in ("observation", "achieved_goal", "desired_goal")
         )
+        if self.goal_states:
+            state = np.concatenate([achieved, observation])
+            if self.goal_rest is None:  # at reset: the goal state's posture is the start's
+                self.goal_rest = observation
+            desired = np.concatenate([desired, self.goal_rest])
+            observation = achieved = state
+        return observation.tolist(), achieved.tolist(), desired.tolist()
 
     def reset(self, seed):
         obs, _ = self.env.reset(seed=int(seed))
+        self.goal_rest = None
         return self._flat(obs)
 
     def step(self, action):
@@ -107,7 +121,9 @@ def make_env(config):
         )
     except gymnasium.error.Error as e:
         raise ConfigError(f"[env.gymnasium] id {g['id']!r}: {e}") from e
-    return GymnasiumAdapter(made, g["obs_dim"], g["goal_dim"], g["act_dim"])
+    return GymnasiumAdapter(
+        made, g["obs_dim"], g["goal_dim"], g["act_dim"], g.get("goal", "achieved")
+    )
 
 
 def main(argv=None):

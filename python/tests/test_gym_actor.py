@@ -33,8 +33,9 @@ goal_dim = 2
 act_dim = 2
 success_threshold = 0.45
 python = "{python}"
+goal = "{goal}"
 [algorithm]
-name = "sac"
+name = "{algorithm}"
 hidden = [32, 32]
 [learner]
 batch_size = 64
@@ -50,9 +51,20 @@ random_steps = 300
 """
 
 
-def write_config(tmp_path, name, obs_dim=4, env_id="PointMaze_UMaze-v3"):
+def write_config(
+    tmp_path, name, obs_dim=4, env_id="PointMaze_UMaze-v3", algorithm="sac", goal="achieved"
+):
     path = tmp_path / f"{name}.toml"
-    path.write_text(CONFIG.format(name=name, id=env_id, obs_dim=obs_dim, python=sys.executable))
+    path.write_text(
+        CONFIG.format(
+            name=name,
+            id=env_id,
+            obs_dim=obs_dim,
+            python=sys.executable,
+            algorithm=algorithm,
+            goal=goal,
+        )
+    )
     return path
 
 
@@ -148,6 +160,55 @@ def test_a_python_actor_feeds_the_replay_server_and_the_learner_and_a_kill_loses
     assert stored_episodes <= len(reported) + 16, (stored_episodes, len(reported))
     # Episodes are the environment's: at most its 100 steps, shorter where it reached the goal.
     assert all(1 <= int(r["transitions"]) <= 100 for r in reported)
+
+
+def test_ris_trains_on_goal_states_of_a_python_actor(roles, tmp_path):
+    """With goal = "state" RIS (subgoals are states) trains on a gymnasium environment."""
+    name = f"gym-ris-{os.getpid()}"
+    config = write_config(tmp_path, name, algorithm="ris", goal="state")
+    args = role_args(config, name, tmp_path)
+    run = tmp_path / name
+    replay = roles.start([str(BIN / "replay-server"), *args], "replay.log")
+    learner = roles.start([str(BIN / "learner"), *args], "learner.log")
+    actor = roles.start([sys.executable, "-m", "gcrl.actor", *args, "--id", "1"], "actor.log")
+    wait_until(
+        "RIS updates",
+        lambda: any(int(r["updates"]) >= 100 for r in rows(run / "learner.csv")),
+        timeout=120,
+    )
+    last = rows(run / "learner.csv")[-1]
+    assert float(last["high_loss"]) == float(last["high_loss"]), last  # not NaN
+    for p in (actor, learner, replay):
+        assert roles.stop(p) == 0, (tmp_path / "learner.log").read_text()
+
+
+def test_goal_states_are_the_position_then_the_observation():
+    """goal = "state": the state is [achieved_goal; observation], the desired goal the
+    goal's position with the state's rest at reset, and the environment's own success is
+    the distance of the leading goal_dim values."""
+    import gymnasium
+    import gymnasium_robotics
+    import numpy as np
+    from gcrl.actor import ConfigError, GymnasiumAdapter
+
+    gymnasium.register_envs(gymnasium_robotics)
+    env = gymnasium.make("PointMaze_UMaze-v3", continuing_task=False, max_episode_steps=300)
+    adapter = GymnasiumAdapter(env, 4, 2, 2, goal="state")
+    obs, achieved, desired = adapter.reset(seed=3)
+    assert len(obs) == len(desired) == 6 and obs == achieved
+    assert obs[:2] == obs[2:4]  # PointMaze's observation starts with the position
+    assert np.allclose(desired[:2], env.unwrapped.goal)
+    assert desired[2:] == obs[2:]
+    goal = desired
+    for _ in range(50):
+        obs, achieved, desired, done = adapter.step([0.5, -0.3])
+        assert obs == achieved and obs[:2] == obs[2:4]
+        assert desired == goal  # the goal state keeps the start's rest
+        if done:
+            break
+    assert not np.allclose(obs[2:], goal[2:])  # the state moved; its goal did not
+    with pytest.raises(ConfigError, match="goal must be"):
+        GymnasiumAdapter(env, 4, 2, 2, goal="states")
 
 
 def refused(tmp_path, **config):
