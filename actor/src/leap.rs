@@ -314,12 +314,14 @@ impl Scorer {
     }
 }
 
-/// LEAP's acting (thesis §4.2, Algorithm 5): the planner's networks from the weights, one
-/// planner per subgoal count, and the segment length `tau_max + 1`. An episode plans K
-/// subgoals at its start, follows subgoal k with pi(s, x_k, tau), tau counting down from
-/// tau_max to 0, and at each segment's end replans the K - k subgoals still ahead,
-/// warm-started from the rest of the previous plan (its mean, the first spread); after the
-/// last subgoal it pursues the goal itself with the same countdown.
+/// LEAP's acting (thesis §4.2, Algorithm 5): the planner's networks from the weights and one
+/// planner per subgoal count. An episode splits its steps over the K + 1 segments
+/// ([`segment_lengths`]), plans K subgoals with those horizons, follows subgoal k with
+/// pi(s, x_k, tau), tau counting down to 0 at the segment's last step, and at each
+/// segment's end splits the steps left over the segments left and replans the K - k
+/// subgoals still ahead, warm-started from the rest of the previous plan (its mean, the
+/// first spread); after the last subgoal it pursues the goal itself for the steps left
+/// (counting down from at most tau_max, again where more remain).
 pub struct LeapAgent {
     pub nets: PlannerNets,
     /// `planners[k - 1]` plans k subgoals.
@@ -394,21 +396,29 @@ impl LeapAgent {
             initial_std,
             policy_ws,
         } = self;
-        let (segment, k_max, d) = (
-            *max_horizon as usize + 1,
+        let (horizon, k_max, d) = (
+            env.spec().max_episode_steps,
             planners.len(),
             nets.critic.outputs(),
         );
         let mut stats = PlanningStats::default();
         let mut plan: Option<Plan> = None;
         let mut target = vec![0.0; d];
+        // The current segment ends before step `segment_end`; `left` subgoals remain after
+        // the one pursued.
+        let (mut segment_end, mut left) = (0, k_max);
         let episode = run_episode(env, task, |t, obs, goal, action| {
-            if t % segment == 0 {
-                let left = k_max.saturating_sub(t / segment);
+            if t == segment_end {
+                let remaining = horizon.saturating_sub(t).max(1);
                 if left == 0 {
                     target.copy_from_slice(goal);
+                    segment_end = t + remaining.min(*max_horizon as usize + 1);
                 } else {
                     let started = Instant::now();
+                    let taus: Vec<u32> = segment_lengths(remaining, left + 1, *max_horizon)
+                        .into_iter()
+                        .map(|n| n as u32 - 1)
+                        .collect();
                     // The rest of the previous plan: the mean of its latents after the first
                     // subgoal's, with the first distribution's spread (the last refit's has
                     // shrunk around the old plan and could not follow where the agent is).
@@ -418,15 +428,16 @@ impl LeapAgent {
                         .as_ref()
                         .filter(|p| p.mean.len() == (left + 1) * latent)
                         .map(|p| (&p.mean[latent..], &spread[..]));
-                    let taus = vec![*max_horizon; left + 1];
                     let next = planners[left - 1].plan(nets, obs, goal, &taus, warm, rng);
                     target.copy_from_slice(&next.subgoals[..d]);
                     plan = Some(next);
+                    segment_end = t + taus[0] as usize + 1;
+                    left -= 1;
                     stats.replans += 1;
                     stats.planning += started.elapsed();
                 }
             }
-            let tau = [(*max_horizon as usize - t % segment) as f32];
+            let tau = [(segment_end - 1 - t) as f32];
             concat_rows(policy_ws.input_mut(), &[(obs, d), (&target, d), (&tau, 1)]);
             nets.policy.forward(policy_ws);
             for (a, &u) in action.iter_mut().zip(policy_ws.output().iter()) {
@@ -435,6 +446,19 @@ impl LeapAgent {
         })?;
         Ok((episode, stats))
     }
+}
+
+/// The lengths (steps) of `segments` consecutive segments that share `steps`: as equal as
+/// possible, the longer ones first, each at most `max_horizon + 1` (a TDM horizon of
+/// tau_max covers tau_max + 1 steps). LEAP's code divides an episode's time so, the
+/// horizons summing to the time left; when the segments cannot cover `steps`, each gets
+/// the longest horizon.
+pub fn segment_lengths(steps: usize, segments: usize, max_horizon: u32) -> Vec<usize> {
+    let cap = max_horizon as usize + 1;
+    let (base, extra) = (steps / segments, steps % segments);
+    (0..segments)
+        .map(|j| (base + usize::from(j < extra)).clamp(1, cap))
+        .collect()
 }
 
 #[cfg(test)]

@@ -148,3 +148,121 @@ fn a_weight_broadcast_fills_policy_critic_and_decoder_in_that_order() {
     assert_eq!(nets.critic.params[0], p as f32);
     assert_eq!(*nets.decoder.params.last().unwrap(), (p + c + d - 1) as f32);
 }
+
+#[test]
+fn segments_share_the_steps_left_longer_first_and_within_the_horizon() {
+    // LEAP's split of a 200-step episode over 12 segments of a horizon-16 TDM: 8 x 17, 4 x 16.
+    let lengths = segment_lengths(200, 12, 16);
+    assert_eq!(lengths, [[17; 8].as_slice(), &[16; 4]].concat());
+    assert_eq!(segment_lengths(7, 3, 16), [3, 2, 2]);
+    // More steps than the segments can cover: each gets the whole horizon.
+    assert_eq!(segment_lengths(60, 3, 16), [17, 17, 17]);
+    // Fewer steps than segments: one step each.
+    assert_eq!(segment_lengths(2, 3, 16), [1, 1, 1]);
+}
+
+/// A goal environment that never reaches its goal and records the actions it is given.
+struct Recorder {
+    obs: Vec<f32>,
+    goal: Vec<f32>,
+    horizon: usize,
+    actions: Vec<Vec<f32>>,
+}
+
+impl GoalEnv for Recorder {
+    fn spec(&self) -> EnvSpec {
+        EnvSpec {
+            obs_dim: 2,
+            goal_dim: 2,
+            act_dim: 2,
+            max_episode_steps: self.horizon,
+        }
+    }
+    fn goal_reward(&self) -> envs::GoalReward {
+        envs::GoalReward::xy(2, 0.1)
+    }
+    fn goal_bounds(&self) -> Vec<(f32, f32)> {
+        vec![(-1.0, 1.0); 2]
+    }
+    fn sample_task(&self, _rng: &mut envs::EnvRng) -> Task {
+        Task {
+            start: vec![0.0; 2],
+            goal: vec![100.0; 2],
+        }
+    }
+    fn sample_hard_task(&self, rng: &mut envs::EnvRng) -> Task {
+        self.sample_task(rng)
+    }
+    fn reset(&mut self, task: &Task) -> Result<(), envs::EnvError> {
+        self.obs.clone_from(&task.start);
+        self.goal.clone_from(&task.goal);
+        Ok(())
+    }
+    fn step(&mut self, action: &[f32]) {
+        self.actions.push(action.to_vec());
+    }
+    fn observation(&self) -> &[f32] {
+        &self.obs
+    }
+    fn achieved_goal(&self) -> &[f32] {
+        &self.obs
+    }
+    fn desired_goal(&self) -> &[f32] {
+        &self.goal
+    }
+}
+
+/// The horizons a planned episode of `horizon` steps with K = 2 subgoals and tau_max = 16
+/// feeds its policy, read back from a policy whose first action is tanh(tau / 100).
+fn planned_horizons(horizon: usize) -> Vec<u32> {
+    let mut policy = Mlp::new(&[5, 2], &mut rng(8));
+    policy.params.fill(0.0);
+    set_weight(&mut policy, 0, 0, 4, 0.01);
+    let nets = PlannerNets {
+        policy,
+        critic: Mlp::new(&[7, 4, 2], &mut rng(9)),
+        decoder: Mlp::new(&[3, 4, 2], &mut rng(10)),
+    };
+    let small = |k| config(8, k, 0.1);
+    let mut agent = LeapAgent {
+        planners: vec![
+            SubgoalPlanner::new(&nets, small(1)),
+            SubgoalPlanner::new(&nets, small(2)),
+        ],
+        policy_ws: nets.policy.forward_workspace(1),
+        nets,
+        max_horizon: 16,
+        initial_std: 1.5,
+    };
+    let mut env = Recorder {
+        obs: vec![],
+        goal: vec![],
+        horizon,
+        actions: vec![],
+    };
+    let task = env.sample_task(&mut envs::EnvRng::seed_from_u64(0));
+    let (episode, stats) = agent.episode(&mut env, &task, &mut rng(11)).unwrap();
+    assert!(!episode.success);
+    assert_eq!(
+        stats.replans, 2,
+        "one plan at the start, one replan after subgoal 1"
+    );
+    env.actions
+        .iter()
+        .map(|a| (a[0].atanh() * 100.0).round() as u32)
+        .collect()
+}
+
+fn countdown(from: u32) -> Vec<u32> {
+    (0..=from).rev().collect()
+}
+
+#[test]
+fn a_planned_episode_counts_each_segments_horizon_down_to_zero_at_its_end() {
+    // 50 steps over 3 segments: 17, 17 and 16 steps.
+    let want = [countdown(16), countdown(16), countdown(15)].concat();
+    assert_eq!(planned_horizons(50), want);
+    // 60 steps: three whole segments, then the goal again for the 9 steps left.
+    let want = [countdown(16), countdown(16), countdown(16), countdown(8)].concat();
+    assert_eq!(planned_horizons(60), want);
+}
