@@ -1,10 +1,12 @@
 //! Probes a LEAP run's checkpoint offline: success of the evaluation actor's planned
 //! episodes against the TDM policy alone (countdown, no subgoals) on hard-test and training
-//! tasks, and one hard task's plan (its cost, its subgoals, and whether each is free space).
-//!   cargo run --release -p actor --example leap_probe -- RUN_DIR [EPISODES]
-//! RUN_DIR holds the run's `config.toml` and `learner.safetensors`.
+//! tasks, how many of the subgoals planned at hard tasks' starts are free space, and one
+//! hard task's plan (its cost, its subgoals, and whether each is free space).
+//!   cargo run --release -p actor --example leap_probe -- RUN_DIR [EPISODES] [EXPORT]
+//! RUN_DIR holds the run's `config.toml` and `learner.safetensors`; EXPORT, if given, is
+//! where the planner's networks (policy, critic1, vae.decoder) are written.
 
-use actor::leap::{LeapAgent, PlannerConfig, SubgoalPlanner};
+use actor::leap::{segment_lengths, LeapAgent, PlannerConfig, SubgoalPlanner};
 use actor::{run_episode, training_task};
 use anyhow::{Context, Result};
 use config::ExperimentConfig;
@@ -23,6 +25,7 @@ fn main() -> Result<()> {
             .context("usage: leap_probe RUN_DIR [EPISODES]")?,
     );
     let episodes: u32 = args.next().map_or(Ok(20), |a| a.parse())?;
+    let export = args.next().map(PathBuf::from);
     let config = ExperimentConfig::from_file(&dir.join("config.toml"))?;
     let tensors = Tensors::load(&dir.join("learner.safetensors"))?;
     let mut env = envs::make(&config.env)?;
@@ -32,6 +35,14 @@ fn main() -> Result<()> {
     leap.nets.policy.import("policy", &tensors)?;
     leap.nets.critic.import("critic1", &tensors)?;
     leap.nets.decoder.import("vae.decoder", &tensors)?;
+    if let Some(path) = export {
+        let mut out = Tensors::default();
+        leap.nets.policy.export("policy", &mut out);
+        leap.nets.critic.export("critic1", &mut out);
+        leap.nets.decoder.export("vae.decoder", &mut out);
+        out.save(&path)?;
+        println!("wrote {}", path.display());
+    }
     let head = PolicyHead::Deterministic { noise_std: 0.0 };
     let tau_max = config.tdm.max_horizon;
     let mut policy =
@@ -58,7 +69,6 @@ fn main() -> Result<()> {
         println!("{what}: planned {planned}/{episodes}, TDM policy alone {alone}/{episodes}");
     }
 
-    let task = env.sample_hard_task(&mut rng);
     let k = config.leap.subgoals as usize;
     let mut planner = SubgoalPlanner::new(
         &leap.nets,
@@ -73,7 +83,36 @@ fn main() -> Result<()> {
             },
         },
     );
-    let taus = vec![tau_max; k + 1];
+    let taus: Vec<u32> = segment_lengths(spec.max_episode_steps, k + 1, tau_max)
+        .into_iter()
+        .map(|n| n as u32 - 1)
+        .collect();
+    // How far each planned subgoal is from free space: the smallest of these radii with a
+    // free point on its circle (16 directions), or "further".
+    let radii = [0.0f32, 0.1, 0.25, 0.5, 1.0];
+    let mut within = vec![0usize; radii.len() + 1];
+    for _ in 0..episodes {
+        let task = env.sample_hard_task(&mut rng);
+        let plan = planner.plan(&leap.nets, &task.start, &task.goal, &taus, None, &mut rng);
+        for x in plan.subgoals.chunks(2) {
+            let near = radii.iter().position(|&r| {
+                (0..16).any(|i| {
+                    let a = i as f32 * std::f32::consts::TAU / 16.0;
+                    maze.is_free([x[0] + r * a.cos(), x[1] + r * a.sin()])
+                })
+            });
+            within[near.unwrap_or(radii.len())] += 1;
+        }
+    }
+    println!(
+        "hard tasks' first plans, {} subgoals: in free space {}, within 0.1 / 0.25 / 0.5 / 1.0 \
+         of it {:?}, further {}",
+        episodes as usize * k,
+        within[0],
+        &within[1..radii.len()],
+        within[radii.len()]
+    );
+    let task = env.sample_hard_task(&mut rng);
     let plan = planner.plan(&leap.nets, &task.start, &task.goal, &taus, None, &mut rng);
     println!(
         "hard task {:?} -> {:?}: plan cost {:.2}",
