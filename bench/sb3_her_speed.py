@@ -12,7 +12,7 @@ import gymnasium as gym
 import gymnasium_robotics
 import stable_baselines3
 import torch
-from stable_baselines3 import SAC, HerReplayBuffer
+from sb3_pointmaze import sac_her  # bench/sb3_pointmaze.py
 from stable_baselines3.common.callbacks import BaseCallback
 
 ap = argparse.ArgumentParser()
@@ -38,20 +38,7 @@ class Clock(BaseCallback):
 
 
 env = gym.make("PointMaze_UMaze-v3")
-model = SAC(
-    "MultiInputPolicy",
-    env,
-    replay_buffer_class=HerReplayBuffer,
-    replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
-    batch_size=256,
-    policy_kwargs={"net_arch": [256, 256]},
-    train_freq=1,
-    gradient_steps=1,
-    learning_starts=args.learning_starts,
-    seed=args.seed,
-    device="cpu",
-    verbose=0,
-)
+model = sac_her(env, args.seed, args.learning_starts)
 clock = Clock(args.learning_starts)
 model.learn(total_timesteps=args.steps, callback=clock)
 elapsed = time.perf_counter() - clock.t0

@@ -29,6 +29,25 @@ def make_env():
     return gym.make(ENV_ID, continuing_task=False, max_episode_steps=HORIZON)
 
 
+def sac_her(env, seed, learning_starts):
+    """The settings both peer benchmarks share: SAC + HER (future, 4 goals), batch 256,
+    [256, 256], one gradient step per environment step, on the CPU."""
+    return SAC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
+        batch_size=256,
+        policy_kwargs={"net_arch": [256, 256]},
+        train_freq=1,
+        gradient_steps=1,
+        learning_starts=learning_starts,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
+
+
 def success_rate(model, env, episodes, seed):
     """Deterministic episodes on the environment's own tasks; success is its own test."""
     successes = 0
@@ -76,20 +95,7 @@ def main():
     torch.set_num_threads(1)
     gym.register_envs(gymnasium_robotics)
     np.random.seed(args.seed)
-    model = SAC(
-        "MultiInputPolicy",
-        make_env(),
-        replay_buffer_class=HerReplayBuffer,
-        replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
-        batch_size=256,
-        policy_kwargs={"net_arch": [256, 256]},
-        train_freq=1,
-        gradient_steps=1,
-        learning_starts=args.learning_starts,
-        seed=args.seed,
-        device="cpu",
-        verbose=0,
-    )
+    model = sac_her(make_env(), args.seed, args.learning_starts)
     with open(args.out, "w", newline="") as out:
         writer = csv.writer(out)
         writer.writerow(["unix_s", "env_steps", "success"])
