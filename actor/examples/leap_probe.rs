@@ -15,7 +15,7 @@ use envs::EnvRng;
 use nets::cem::CemConfig;
 use nets::checkpoint::Tensors;
 use nets::{Policy, PolicyHead};
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use std::path::PathBuf;
 
 fn main() -> Result<()> {
@@ -90,11 +90,9 @@ fn main() -> Result<()> {
     // How far each planned subgoal is from free space: the smallest of these radii with a
     // free point on its circle (16 directions), or "further".
     let radii = [0.0f32, 0.1, 0.25, 0.5, 1.0];
-    let mut within = vec![0usize; radii.len() + 1];
-    for _ in 0..episodes {
-        let task = env.sample_hard_task(&mut rng);
-        let plan = planner.plan(&leap.nets, &task.start, &task.goal, &taus, None, &mut rng);
-        for x in plan.subgoals.chunks(2) {
+    let distances = |points: &[f32]| {
+        let mut within = vec![0usize; radii.len() + 1];
+        for x in points.chunks(2) {
             let near = radii.iter().position(|&r| {
                 (0..16).any(|i| {
                     let a = i as f32 * std::f32::consts::TAU / 16.0;
@@ -103,15 +101,42 @@ fn main() -> Result<()> {
             });
             within[near.unwrap_or(radii.len())] += 1;
         }
+        format!(
+            "{} points: in free space {}, within 0.1 / 0.25 / 0.5 / 1.0 of it {:?}, further {}",
+            points.len() / 2,
+            within[0],
+            &within[1..radii.len()],
+            within[radii.len()]
+        )
+    };
+    let mut subgoals = Vec::new();
+    for _ in 0..episodes {
+        let task = env.sample_hard_task(&mut rng);
+        let plan = planner.plan(&leap.nets, &task.start, &task.goal, &taus, None, &mut rng);
+        subgoals.extend(plan.subgoals);
     }
     println!(
-        "hard tasks' first plans, {} subgoals: in free space {}, within 0.1 / 0.25 / 0.5 / 1.0 \
-         of it {:?}, further {}",
-        episodes as usize * k,
-        within[0],
-        &within[1..radii.len()],
-        within[radii.len()]
+        "hard tasks' first plans' subgoals, {}",
+        distances(&subgoals)
     );
+    // The decoder's image of its prior: where latents the planner's prior term favours land.
+    let latent = leap.nets.decoder.inputs();
+    let mut ws = leap.nets.decoder.forward_workspace(10_000);
+    let normal = rand_distr::StandardNormal;
+    for (name, bound) in [
+        ("N(0, I)", f32::INFINITY),
+        ("N(0, I) clipped to 1.75", 1.75),
+    ] {
+        for z in ws.input_mut().as_mut_slice() {
+            let x: f32 = rng.sample(normal);
+            *z = x.clamp(-bound, bound);
+        }
+        leap.nets.decoder.forward(&mut ws);
+        println!(
+            "decoded {name} latents ({latent}), {}",
+            distances(ws.output().as_slice())
+        );
+    }
     let task = env.sample_hard_task(&mut rng);
     let plan = planner.plan(&leap.nets, &task.start, &task.goal, &taus, None, &mut rng);
     println!(
