@@ -49,8 +49,14 @@ def rust(b, t, backend):
     used = used.group(1).strip() if used else "an unknown library (no 'matrix products:' line)"
     if used != BACKEND_NAME[backend]:
         sys.exit(f"ris_vs_torch: asked for {backend}, the benchmark ran on {used}")
+    isa = re.search(r"kernels: (.*)", out)
+    rust_isa.add(isa.group(1).strip() if isa else "unknown")
     m = re.search(r"median\s+([\d.]+) ms.*?([\d.]+) GFLOP/s", out)
     return float(m.group(1)), float(m.group(2))
+
+rust_isa = set()
+TORCH_ISA = subprocess.run([sys.executable, "-c", "import torch; print(torch.backends.cpu.get_cpu_capability())"],
+                           check=True, capture_output=True, text=True).stdout.strip()
 
 def torch(b, t):
     iters = "10" if b >= 1024 else "30"
@@ -133,7 +139,7 @@ with open(out_prefix + ".csv", "w", newline="") as f:
 import torch as _t
 cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
 commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-command = " ".join([f"{v}={os.environ[v]}" for v in ("CONFIGS", "BACKENDS") if v in os.environ]
+command = " ".join([f"{v}={os.environ[v]}" for v in ("CONFIGS", "BACKENDS", "ISA") if v in os.environ]
                    + ["bench/ris_vs_torch.sh", str(rounds)])
 lines = [
     "# RIS learner update: Rust vs PyTorch",
@@ -142,6 +148,8 @@ lines = [
     f"commit {commit}, torch {_t.__version__}; command: `{command}` ({rounds} interleaved rounds, "
     f"medians; the speed-up is the median over rounds of torch time / Rust time measured back to back, "
     f"each run after a {PAUSE_S} s pause, the order of the sides rotating between rounds).",
+    f"Instruction sets: the Rust update's kernels {', '.join(sorted(rust_isa))}; PyTorch's {TORCH_ISA}"
+    + (" (both capped at AVX2 on this CPU: ISA=avx2)." if os.environ.get("ISA") == "avx2" else "."),
     "GEMM: the library the Rust update's products ran on (`gemm`: the gemm crate; `mkl`: Intel MKL,",
     "the library PyTorch's products run on, loaded from GCRL_MKL_LIB).",
     "Shapes: state 31, action 8 (the ant), networks [256, 256], I = 10 subgoals, one full RIS iteration",

@@ -6,13 +6,26 @@
 #   BACKENDS=gemm,mkl bench/ris_vs_torch.sh  (the Rust side twice a round: products on the
 #                                        gemm crate and on Intel MKL, fetched by
 #                                        deploy/install-mkl.sh unless GCRL_MKL_LIB is set)
+#   ISA=avx2 bench/ris_vs_torch.sh       (both sides on their AVX2 paths on an AVX-512 CPU: the
+#                                        Rust update built without nets' `avx512` feature,
+#                                        PyTorch and its MKL capped at AVX2 by their own switches)
 # Installs torch (and matplotlib) from PyPI if missing, builds the update benchmark, and writes
 # docs/results/ris_vs_torch.{csv,md,png} and ris_vs_torch_rounds.csv (OUT_PREFIX overrides).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -c "import torch" 2>/dev/null || python3 -m pip install --quiet torch
 python3 -c "import matplotlib" 2>/dev/null || python3 -m pip install --quiet matplotlib
-bin=$(cargo bench -p learner --bench update --no-run --message-format=json 2>/dev/null \
+features=()
+case "${ISA:-native}" in
+  native) ;;
+  avx2)
+    # A separate target folder: the default build's artefacts stay as they are.
+    features=(--no-default-features)
+    export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-target}/avx2"
+    export ATEN_CPU_CAPABILITY=avx2 MKL_ENABLE_INSTRUCTIONS=AVX2 ;;
+  *) echo "ris_vs_torch: ISA=$ISA: expected native or avx2" >&2; exit 2 ;;
+esac
+bin=$(cargo bench -p learner --bench update "${features[@]}" --no-run --message-format=json 2>/dev/null \
   | python3 -c 'import json,sys
 for l in sys.stdin:
     m = json.loads(l)

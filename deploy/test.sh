@@ -19,6 +19,8 @@ cargo fmt --all -- --check
 cargo clippy --release --all-targets --quiet -- -D warnings
 # The Python extension is not a default member (it does not link as a test binary).
 cargo clippy --release --quiet -p gcrl-native -- -D warnings
+# nets without its `avx512` feature: the kernels an AVX2-only CPU runs (tested below).
+cargo clippy --release --all-targets --quiet -p nets --no-default-features -- -D warnings
 cargo build --release --bins --quiet
 # Without --zenoh only the default members (every crate but the bridge) are tested.
 if $zenoh; then
@@ -28,6 +30,8 @@ if $zenoh; then
 else
   cargo test --release
 fi
+# nets' tests once more on the AVX2 paths, whatever this CPU has beyond them.
+cargo test --release --quiet -p nets --no-default-features
 # The Python tests (the gcrl package setup.sh installed; TensorBoard files read back by
 # TensorBoard's reader and tbparse).
 .venv/bin/python -m pytest -q python/tests

@@ -87,7 +87,11 @@ fn main() {
         std::process::exit(2)
     });
     match nets::linalg::use_mkl_from_env() {
-        Ok(_) => println!("matrix products: {}", nets::linalg::backend()),
+        Ok(_) => println!(
+            "matrix products: {}\nkernels: {}",
+            nets::linalg::backend(),
+            nets::linalg::kernel_isa()
+        ),
         Err(e) => {
             eprintln!("update bench: GCRL_MKL_LIB: {e}");
             std::process::exit(2)

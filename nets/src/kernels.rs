@@ -1,5 +1,6 @@
-//! The elementwise loops of the training step, each compiled for AVX-512, AVX2 and the
-//! generic x86-64 target and chosen at run time by the CPU (`multiversion`): the default
+//! The elementwise loops of the training step, each compiled for AVX-512 (with the crate's
+//! default `avx512` feature), AVX2 and the generic x86-64 target and chosen at run time by
+//! the CPU (`multiversion`): the default
 //! build targets SSE2, so without this every bias / ReLU pass, Adam step and Polyak
 //! average ran 4 lanes wide on a CPU with 16. Every loop here is elementwise (or sums in a
 //! fixed order per element), so each version gives the same bits. The `exp`, `tanh` and
@@ -11,7 +12,8 @@ use multiversion::multiversion;
 pub const HALF_LN_2PI: f32 = 0.918_938_5;
 
 /// `y[:, j] = relu(y[:, j] + bias)` for every column j of the column-major `y`.
-#[multiversion(targets = "simd")]
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
 pub fn add_bias_relu(y: &mut [f32], bias: &[f32]) {
     for col in y.chunks_exact_mut(bias.len()) {
         for (v, b) in col.iter_mut().zip(bias) {
@@ -21,7 +23,8 @@ pub fn add_bias_relu(y: &mut [f32], bias: &[f32]) {
 }
 
 /// `y[:, j] += bias` for every column j of the column-major `y`.
-#[multiversion(targets = "simd")]
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
 pub fn add_bias(y: &mut [f32], bias: &[f32]) {
     for col in y.chunks_exact_mut(bias.len()) {
         for (v, b) in col.iter_mut().zip(bias) {
@@ -32,7 +35,8 @@ pub fn add_bias(y: &mut [f32], bias: &[f32]) {
 
 /// `y[:, j] += shared[:, (first + j) mod P]` with `shared` holding P columns of
 /// `y`'s height (a first-layer product shared by groups of columns).
-#[multiversion(targets = "simd")]
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
 pub fn add_periodic_columns(y: &mut [f32], shared: &[f32], rows: usize, first: usize) {
     let period = shared.len() / rows;
     for (j, col) in y.chunks_exact_mut(rows).enumerate() {
@@ -44,7 +48,8 @@ pub fn add_periodic_columns(y: &mut [f32], shared: &[f32], rows: usize, first: u
 }
 
 /// ReLU backward: `d *= (h > 0)` elementwise (branchless).
-#[multiversion(targets = "simd")]
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
 pub fn relu_backward(d: &mut [f32], h: &[f32]) {
     for (d, &hv) in d.iter_mut().zip(h) {
         *d *= (hv > 0.0) as u8 as f32;
@@ -53,7 +58,8 @@ pub fn relu_backward(d: &mut [f32], h: &[f32]) {
 
 /// `acc += sum_j x[:, j]` over the columns of the column-major `x` (a bias gradient),
 /// summed column after column.
-#[multiversion(targets = "simd")]
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
 pub fn add_column_sums(acc: &mut [f32], x: &[f32]) {
     for col in x.chunks_exact(acc.len()) {
         for (a, v) in acc.iter_mut().zip(col) {
@@ -63,7 +69,8 @@ pub fn add_column_sums(acc: &mut [f32], x: &[f32]) {
 }
 
 /// `a += b` elementwise.
-#[multiversion(targets = "simd")]
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
 pub fn add_assign(a: &mut [f32], b: &[f32]) {
     for (a, b) in a.iter_mut().zip(b) {
         *a += b;
@@ -71,7 +78,8 @@ pub fn add_assign(a: &mut [f32], b: &[f32]) {
 }
 
 /// Polyak averaging: `target += tau * (online - target)`.
-#[multiversion(targets = "simd")]
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
 pub fn polyak(target: &mut [f32], online: &[f32], tau: f32) {
     for (t, o) in target.iter_mut().zip(online) {
         *t += tau * (o - *t);
@@ -85,7 +93,8 @@ pub fn polyak(target: &mut [f32], online: &[f32], tau: f32) {
 /// the flush changes the update by less than 1e-38 relative to the moments (PyTorch keeps
 /// them; the difference is invisible).
 #[allow(clippy::too_many_arguments)]
-#[multiversion(targets = "simd")]
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
 pub fn adam_update(
     params: &mut [f32],
     grads: &[f32],
@@ -105,7 +114,8 @@ pub fn adam_update(
 
 /// Standard Laplace noise from 32 random bits each: bit 0 is the sign, bits 8..32 give
 /// u in (0, 1) (never 0), and the magnitude is -ln u ~ Exp(1).
-#[multiversion(targets = "simd")]
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
 pub fn standard_laplace(bits: &[u32], out: &mut [f32]) {
     for (o, &r) in out.iter_mut().zip(bits) {
         let u = ((r >> 8) as f32 + 0.5) * (1.0 / (1u32 << 24) as f32);
@@ -116,7 +126,8 @@ pub fn standard_laplace(bits: &[u32], out: &mut [f32]) {
 
 /// `x[:, c] = loc[:, c mod B] + scale[:, c mod B] * x[:, c]` for the column-major `x` with
 /// `d` rows and `loc`, `scale` of B columns.
-#[multiversion(targets = "simd")]
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
 pub fn shift_and_scale_columns(x: &mut [f32], loc: &[f32], scale: &[f32], d: usize) {
     let b = loc.len() / d;
     for (c, col) in x.chunks_exact_mut(d).enumerate() {
@@ -212,7 +223,8 @@ pub fn tanh(x: f32) -> f32 {
 /// from a network output of `2A`-row columns (location rows, then raw log-scale rows):
 /// `loc`, `log_scale = clamp(raw, lo, hi)`, `scale = e^log_scale`, each `A x B`, and
 /// `inside = 1` where `lo < raw < hi` (the clamp passes gradient), else 0.
-#[multiversion(targets = "simd")]
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
 pub fn location_scale_params(
     net_out: &[f32],
     a: usize,
@@ -239,7 +251,8 @@ pub fn location_scale_params(
 /// `action = tanh(u)`, and each element's term of log pi(action):
 /// `-noise^2 / 2 - log_std - ln(2 pi) / 2 - ln(1 - action^2 + tanh_eps)`.
 #[allow(clippy::too_many_arguments)]
-#[multiversion(targets = "simd")]
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
 pub fn tanh_gaussian_sample(
     (mean, log_std, std): (&[f32], &[f32], &[f32]),
     noise: &[f32],
@@ -262,7 +275,8 @@ pub fn tanh_gaussian_sample(
 
 /// `action[:, j] = tanh(mean[:, j])` with the means the first `A` rows of each `2A`-row
 /// column of `net_out`.
-#[multiversion(targets = "simd")]
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
 pub fn tanh_of_means(net_out: &[f32], action: &mut [f32], a: usize) {
     for (col, act) in net_out.chunks_exact(2 * a).zip(action.chunks_exact_mut(a)) {
         for (y, &m) in act.iter_mut().zip(&col[..a]) {

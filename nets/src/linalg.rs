@@ -131,6 +131,25 @@ pub fn backend() -> &'static str {
     }
 }
 
+/// The instruction set the `gemm` crate's products and the elementwise kernels
+/// (`crate::kernels`) run on in this process: `"AVX-512"` where the CPU has it and the
+/// crate's `avx512` feature is on, else `"AVX2+FMA"` where the CPU has those, else
+/// `"generic"` (MKL, when in use, picks its own).
+pub fn kernel_isa() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[cfg(feature = "avx512")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return "AVX-512";
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            return "AVX2+FMA";
+        }
+    }
+    "generic"
+}
+
 /// Runs every product of the process on MKL's `cblas_sgemm` from `path` (`libmkl_rt.so.2`),
 /// in its sequential layer and strict reproducible mode, after checking one small product
 /// against the `gemm` crate. Call it before the first product (workspaces do not care;
