@@ -5,6 +5,8 @@
 //!   cargo run --release -p actor --example leap_probe -- RUN_DIR [EPISODES] [EXPORT]
 //! RUN_DIR holds the run's `config.toml` and `learner.safetensors`; EXPORT, if given, is
 //! where the planner's networks (policy, critic1, vae.decoder) are written.
+//! `LEAP_PROBE_VAE=BETA,DECODER_STD,STEPS` plans with the decoder of a VAE trained here
+//! instead (the run's shapes, on training goals: uniform over the free space).
 
 use actor::leap::{segment_lengths, LeapAgent, PlannerConfig, SubgoalPlanner};
 use actor::{run_episode, training_task};
@@ -17,6 +19,44 @@ use nets::checkpoint::Tensors;
 use nets::{Policy, PolicyHead};
 use rand::{Rng, SeedableRng};
 use std::path::PathBuf;
+
+/// A decoder trained here instead of the run's: a fresh VAE of the run's shapes trained on
+/// training tasks' goals (uniform over the free space), `spec` = "BETA,DECODER_STD,UPDATES".
+fn fresh_decoder(
+    config: &ExperimentConfig,
+    env: &dyn envs::GoalEnv,
+    spec: &str,
+    rng: &mut EnvRng,
+) -> Result<nets::Mlp> {
+    let v: Vec<f32> = spec
+        .split(',')
+        .map(|x| x.parse())
+        .collect::<Result<_, _>>()
+        .context("LEAP_PROBE_VAE: expected BETA,DECODER_STD,UPDATES")?;
+    let [beta, std, updates] = v[..] else {
+        anyhow::bail!("LEAP_PROBE_VAE: expected BETA,DECODER_STD,UPDATES");
+    };
+    let l = &config.leap;
+    let vae = nets::Vae::new(
+        2,
+        &l.vae_hidden,
+        l.vae_latent as usize,
+        beta,
+        std,
+        1e-3,
+        rng,
+    );
+    let mut trainer = nets::VaeTrainer::new(vae, 128, l.vae_lr);
+    let mut loss = 0.0;
+    for _ in 0..updates as usize {
+        for x in trainer.input_mut().as_mut_slice().chunks_mut(2) {
+            x.copy_from_slice(&env.sample_task(rng).goal);
+        }
+        loss = trainer.step(rng).loss;
+    }
+    println!("fresh VAE (beta {beta}, decoder std {std}, {updates} updates): last loss {loss:.3}");
+    Ok(trainer.vae.decoder)
+}
 
 fn main() -> Result<()> {
     let mut args = std::env::args().skip(1);
@@ -35,6 +75,9 @@ fn main() -> Result<()> {
     leap.nets.policy.import("policy", &tensors)?;
     leap.nets.critic.import("critic1", &tensors)?;
     leap.nets.decoder.import("vae.decoder", &tensors)?;
+    if let Ok(spec) = std::env::var("LEAP_PROBE_VAE") {
+        leap.nets.decoder = fresh_decoder(&config, env.as_ref(), &spec, &mut rng)?;
+    }
     if let Some(path) = export {
         let mut out = Tensors::default();
         leap.nets.policy.export("policy", &mut out);

@@ -384,6 +384,10 @@ mod tests {
                 "leap.cem_samples",
             ),
             ("[leap]\nvae_updates = 100000000\n", "leap.vae_updates"),
+            (
+                "[leap]\nvae_steps_per_update = 0\n",
+                "leap.vae_steps_per_update",
+            ),
             ("[odac]\nprior_continue = 1.0\n", "odac.prior_continue"),
             ("[odac]\nmodel_hidden = [0]\n", "odac.model_hidden"),
             ("[odac]\nmodel_lr = 0.0\n", "odac.model_lr"),

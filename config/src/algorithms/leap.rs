@@ -1,6 +1,7 @@
 //! `[leap]`: latent embeddings for abstracted planning (Nasiriany, Pong, Lin & Levine,
 //! NeurIPS 2019; thesis §4.2): TDM (`[tdm]`, `[td3]`) trained as usual, a state VAE trained
-//! by the learner on the first `vae_updates` batches and then frozen, and a planner in the
+//! by the learner on the first `vae_updates` batches (`vae_steps_per_update` steps each) and
+//! then frozen, and a planner in the
 //! evaluation actor that chooses `subgoals` latent subgoals by the cross-entropy method and
 //! follows each for one TDM horizon (`tdm.max_horizon + 1` steps).
 
@@ -35,6 +36,13 @@ pub struct LeapConfig {
     /// The learner trains the VAE on the states of its first this many batches, then
     /// freezes it ("pretrained" in the RIS paper).
     pub vae_updates: u64,
+    /// VAE steps on each of those batches (fresh reparameterisation noise each). Measured on
+    /// the point U-maze (`leap_probe` with `LEAP_PROBE_VAE`, a VAE of these shapes trained on
+    /// uniform free-space states): after 10k steps 68% of the decoded prior samples lay in
+    /// free space, after 50k 94%, after 200k 96%; the planner's subgoals followed (with one
+    /// trained critic, 250 x 10 CEM: 64, 100 and 104 of 110 in free space). The default
+    /// gives 200k steps within the first 10k updates.
+    pub vae_steps_per_update: u32,
 }
 
 impl Default for LeapConfig {
@@ -52,6 +60,7 @@ impl Default for LeapConfig {
             vae_decoder_std: 0.15,
             vae_lr: 1e-3,
             vae_updates: 10_000,
+            vae_steps_per_update: 20,
         }
     }
 }
@@ -82,6 +91,9 @@ impl LeapConfig {
                 "leap.vae_updates",
                 "must be at most 2^24 (16777216)",
             ));
+        }
+        if !(1..=1000).contains(&self.vae_steps_per_update) {
+            return Err(invalid("leap.vae_steps_per_update", "must lie in 1..=1000"));
         }
         if !(1..=1000).contains(&self.cem_iterations) {
             return Err(invalid("leap.cem_iterations", "must lie in 1..=1000"));

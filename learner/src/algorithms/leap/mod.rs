@@ -5,7 +5,8 @@
 //! stored states) and then freezes it:
 //!
 //!   every update:            TDM's critic, actor and target steps on the batch
-//!   first vae_updates ones:  one beta-VAE step on the batch's states s (MSE decoder)
+//!   first vae_updates ones:  vae_steps_per_update beta-VAE steps on the batch's states s
+//!                            (MSE decoder)
 //!
 //! The actors receive the TDM policy, then the planner's networks: the critic f_1 and the
 //! decoder mean psi (`actor::leap` plans with them; training actors act with the policy
@@ -42,8 +43,9 @@ const SCALARS: &[&str] = &[
 pub struct Leap {
     pub tdm: Tdm,
     pub vae: VaeTrainer,
-    /// VAE steps still to take; 0: frozen.
+    /// Updates that still train the VAE; 0: frozen.
     vae_updates_left: u64,
+    vae_steps_per_update: u32,
     /// The last VAE loss (reported as it was once the VAE is frozen; NaN before its first
     /// step).
     last_vae_loss: f32,
@@ -76,6 +78,7 @@ impl Leap {
             tdm,
             vae: VaeTrainer::new(vae, batch, l.vae_lr),
             vae_updates_left: l.vae_updates,
+            vae_steps_per_update: l.vae_steps_per_update,
             last_vae_loss: f32::NAN,
             rng,
         }
@@ -105,7 +108,9 @@ impl Algorithm for Leap {
                 .input_mut()
                 .as_mut_slice()
                 .copy_from_slice(batch.obs);
-            self.last_vae_loss = self.vae.step(&mut self.rng).loss;
+            for _ in 0..self.vae_steps_per_update {
+                self.last_vae_loss = self.vae.step(&mut self.rng).loss;
+            }
             self.vae_updates_left -= 1;
         }
         let mut scalars: Vec<(&'static str, f32)> = tdm.iter().collect();

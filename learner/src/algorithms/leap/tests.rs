@@ -9,10 +9,15 @@ const DIMS: EnvDims = EnvDims {
 };
 
 fn config(vae_updates: u64) -> ExperimentConfig {
+    config_with(vae_updates, 20)
+}
+
+fn config_with(vae_updates: u64, steps_per_update: u32) -> ExperimentConfig {
     let text = format!(
         "[algorithm]\nname = \"leap\"\nhidden = [16, 16]\n[learner]\nbatch_size = 32\n\
          [replay]\nmin_size_to_sample = 32\n[tdm]\nmax_horizon = 4\n\
-         [leap]\nvae_hidden = [16]\nvae_latent = 3\nvae_updates = {vae_updates}\n"
+         [leap]\nvae_hidden = [16]\nvae_latent = 3\nvae_updates = {vae_updates}\n\
+         vae_steps_per_update = {steps_per_update}\n"
     );
     ExperimentConfig::from_toml(&text).unwrap()
 }
@@ -75,6 +80,45 @@ fn actors_get_the_policy_then_the_planners_critic_and_decoder() {
 }
 
 #[test]
+fn each_vae_update_takes_its_steps_on_the_batchs_states() {
+    let c = config_with(2, 3);
+    let mut leap = Leap::new(&c, DIMS, 5);
+    // The same VAE built and stepped by hand: Leap's generator, seeded as Leap seeds it,
+    // builds the VAE and then draws each step's noise.
+    let l = &c.leap;
+    let mut rng = Rng::seed_from_u64(5 ^ 0x0056_4145);
+    let vae = Vae::new(
+        2,
+        &l.vae_hidden,
+        3,
+        l.vae_beta,
+        l.vae_decoder_std,
+        1e-3,
+        &mut rng,
+    );
+    let mut by_hand = VaeTrainer::new(vae, 32, l.vae_lr);
+    assert_eq!(leap.vae.vae, by_hand.vae);
+    let mut loss = f32::NAN;
+    for (i, d) in batches(4, 6).iter().enumerate() {
+        let batch = layout().validate(d).unwrap();
+        let s = leap.update(&batch);
+        // Two updates of three steps each, then frozen.
+        if i < 2 {
+            for _ in 0..3 {
+                by_hand
+                    .input_mut()
+                    .as_mut_slice()
+                    .copy_from_slice(batch.obs);
+                loss = by_hand.step(&mut rng).loss;
+            }
+        }
+        assert_eq!(leap.vae.vae, by_hand.vae, "update {i}");
+        let got = s.get("vae_loss").unwrap();
+        assert_eq!(got.to_bits(), loss.to_bits(), "update {i}");
+    }
+}
+
+#[test]
 fn the_vae_learns_the_batches_states() {
     let c = config(400);
     let mut leap = Leap::new(&c, DIMS, 2);
@@ -110,4 +154,50 @@ fn checkpoint_round_trip_keeps_the_vaes_schedule() {
         assert_eq!(a.update(&batch), b.update(&batch));
     }
     assert!(a.vae_frozen() && b.vae_frozen());
+}
+
+/// The planner searches the decoder's image of the prior, so the VAE must map the prior into
+/// the maze's free space: with `[leap]`'s default VAE and training budget (vae_updates x
+/// vae_steps_per_update steps, batch 128 as the point-maze configs), trained on states
+/// spread uniformly over the point U-maze's free space, at least 90% of the decoder means of
+/// prior samples lie in free space. Measured: 96% (at 10k steps, the budget before
+/// `vae_steps_per_update`, about 68%).
+#[test]
+fn the_default_vae_budget_maps_its_prior_into_the_mazes_free_space() {
+    let l = config::LeapConfig::default();
+    let maze = envs::maze::Maze::resolve("U").unwrap();
+    let mut rng = Rng::seed_from_u64(11);
+    let latent = l.vae_latent as usize;
+    let vae = Vae::new(
+        2,
+        &l.vae_hidden,
+        latent,
+        l.vae_beta,
+        l.vae_decoder_std,
+        1e-3,
+        &mut rng,
+    );
+    let mut trainer = VaeTrainer::new(vae, 128, l.vae_lr);
+    for _ in 0..l.vae_updates * u64::from(l.vae_steps_per_update) {
+        for x in trainer.input_mut().as_mut_slice().chunks_mut(2) {
+            x.copy_from_slice(&maze.sample_free(&mut rng));
+        }
+        trainer.step(&mut rng);
+    }
+    let decoder = &trainer.vae.decoder;
+    let mut ws = decoder.forward_workspace(10_000);
+    for z in ws.input_mut().iter_mut() {
+        *z = rand::Rng::sample(&mut rng, rand_distr::StandardNormal);
+    }
+    decoder.forward(&mut ws);
+    let free = ws
+        .output()
+        .as_slice()
+        .chunks(2)
+        .filter(|x| maze.is_free([x[0], x[1]]))
+        .count();
+    assert!(
+        free >= 9_000,
+        "{free} of 10000 decoded prior samples in free space"
+    );
 }
