@@ -14,7 +14,6 @@ use anyhow::{Context, Result};
 use config::ExperimentConfig;
 use envs::maze::Maze;
 use envs::EnvRng;
-use nets::cem::CemConfig;
 use nets::checkpoint::Tensors;
 use nets::{Policy, PolicyHead};
 use rand::{Rng, SeedableRng};
@@ -113,19 +112,7 @@ fn main() -> Result<()> {
     }
 
     let k = config.leap.subgoals as usize;
-    let mut planner = SubgoalPlanner::new(
-        &leap.nets,
-        PlannerConfig {
-            subgoals: k,
-            lambda: config.leap.lambda,
-            initial_std: config.leap.cem_initial_std,
-            cem: CemConfig {
-                samples: config.leap.cem_samples as usize,
-                iterations: config.leap.cem_iterations as usize,
-                elite_fraction: config.leap.cem_elite_fraction,
-            },
-        },
-    );
+    let mut planner = SubgoalPlanner::new(&leap.nets, PlannerConfig::new(&config.leap, k));
     let taus: Vec<u32> = segment_lengths(spec.max_episode_steps, k + 1, tau_max)
         .into_iter()
         .map(|n| n as u32 - 1)
@@ -136,12 +123,7 @@ fn main() -> Result<()> {
     let distances = |points: &[f32]| {
         let mut within = vec![0usize; radii.len() + 1];
         for x in points.chunks(2) {
-            let near = radii.iter().position(|&r| {
-                (0..16).any(|i| {
-                    let a = i as f32 * std::f32::consts::TAU / 16.0;
-                    maze.is_free([x[0] + r * a.cos(), x[1] + r * a.sin()])
-                })
-            });
+            let near = radii.iter().position(|&r| maze.free_within([x[0], x[1]], r));
             within[near.unwrap_or(radii.len())] += 1;
         }
         format!(

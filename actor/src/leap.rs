@@ -17,7 +17,7 @@
 
 use crate::{run_episode, Episode};
 use anyhow::Result;
-use config::ExperimentConfig;
+use config::{ExperimentConfig, LeapConfig};
 use envs::{EnvSpec, GoalEnv, Task};
 use nets::cem::{Cem, CemConfig};
 use nets::{concat_rows, Mlp, MlpWorkspace};
@@ -90,6 +90,22 @@ pub struct PlannerConfig {
     /// The CEM's first distribution is N(0, initial_std^2 I) (LEAP's code: 1.5).
     pub initial_std: f32,
     pub cem: CemConfig,
+}
+
+impl PlannerConfig {
+    /// The planner of a run's `[leap]` section for `subgoals` subgoals.
+    pub fn new(l: &LeapConfig, subgoals: usize) -> Self {
+        Self {
+            subgoals,
+            lambda: l.lambda,
+            initial_std: l.cem_initial_std,
+            cem: CemConfig {
+                samples: l.cem_samples as usize,
+                iterations: l.cem_iterations as usize,
+                elite_fraction: l.cem_elite_fraction,
+            },
+        }
+    }
 }
 
 /// A plan: the decoded subgoals and the latents they came from.
@@ -346,19 +362,7 @@ impl LeapAgent {
         let l = &config.leap;
         let nets = Self::networks(config, spec, rng);
         let planners = (1..=l.subgoals as usize)
-            .map(|k| {
-                let planner = PlannerConfig {
-                    subgoals: k,
-                    lambda: l.lambda,
-                    initial_std: l.cem_initial_std,
-                    cem: CemConfig {
-                        samples: l.cem_samples as usize,
-                        iterations: l.cem_iterations as usize,
-                        elite_fraction: l.cem_elite_fraction,
-                    },
-                };
-                SubgoalPlanner::new(&nets, planner)
-            })
+            .map(|k| SubgoalPlanner::new(&nets, PlannerConfig::new(l, k)))
             .collect();
         Self {
             policy_ws: nets.policy.forward_workspace(1),

@@ -233,14 +233,25 @@ impl Maze {
         Ok(maze)
     }
 
-    /// Whether the footprint centred at `p` overlaps no wall.
     /// Where the agent's centre can be: the interior shrunk by the agent's radius.
     pub fn center_bounds(&self) -> Rect {
         self.center_bounds
     }
 
+    /// Whether the footprint centred at `p` overlaps no wall.
     pub fn is_free(&self, p: [f32; 2]) -> bool {
         self.center_bounds.contains(p) && !self.blocked.iter().any(|b| b.strictly_contains(p))
+    }
+
+    /// Whether a free point lies within about `r` of `p`: `p` itself or one of 16 points on
+    /// the circle of radius `r` around it (a distance scale for points off the free space,
+    /// such as planned subgoals; exact where the free space's boxes are wider than `r`).
+    pub fn free_within(&self, p: [f32; 2], r: f32) -> bool {
+        self.is_free(p)
+            || (0..16).any(|i| {
+                let a = i as f32 * std::f32::consts::TAU / 16.0;
+                self.is_free([p[0] + r * a.cos(), p[1] + r * a.sin()])
+            })
     }
 
     fn rect_is_free(&self, r: &Rect) -> bool {
@@ -366,6 +377,9 @@ mod tests {
         assert!(u.is_free([-1.5, 0.0])); // touching is allowed
         assert!(!u.is_free([-3.5, 0.0])); // within 0.75 of the outer wall
         assert!(u.is_free([0.0, -7.5])); // the passage
+        // (-1.0, 0) is 0.5 from the free space's edge at x = -1.5.
+        assert!(!u.free_within([-1.0, 0.0], 0.4) && u.free_within([-1.0, 0.0], 0.6));
+        assert!(u.free_within([-1.5, 0.0], 0.0) && !u.free_within([0.0, 0.0], 1.0));
     }
 
     #[test]
