@@ -123,7 +123,9 @@ fn main() -> Result<()> {
     let distances = |points: &[f32]| {
         let mut within = vec![0usize; radii.len() + 1];
         for x in points.chunks(2) {
-            let near = radii.iter().position(|&r| maze.free_within([x[0], x[1]], r));
+            let near = radii
+                .iter()
+                .position(|&r| maze.free_within([x[0], x[1]], r));
             within[near.unwrap_or(radii.len())] += 1;
         }
         format!(

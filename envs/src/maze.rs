@@ -377,8 +377,8 @@ mod tests {
         assert!(u.is_free([-1.5, 0.0])); // touching is allowed
         assert!(!u.is_free([-3.5, 0.0])); // within 0.75 of the outer wall
         assert!(u.is_free([0.0, -7.5])); // the passage
-        // (-1.0, 0) is 0.5 from the free space's edge at x = -1.5.
-        assert!(!u.free_within([-1.0, 0.0], 0.4) && u.free_within([-1.0, 0.0], 0.6));
+        let half_from_the_edge = [-1.0, 0.0]; // the free space ends at x = -1.5
+        assert!(!u.free_within(half_from_the_edge, 0.4) && u.free_within(half_from_the_edge, 0.6));
         assert!(u.free_within([-1.5, 0.0], 0.0) && !u.free_within([0.0, 0.0], 1.0));
     }
 

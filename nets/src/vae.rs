@@ -260,13 +260,19 @@ pub struct VaeTrainer {
 }
 
 impl VaeTrainer {
+    /// A trainer whose batches split over the process's threads (`crate::parallel`).
     pub fn new(vae: Vae, batch: usize, lr: f32) -> Self {
+        Self::with_threads(vae, batch, lr, crate::parallel::threads())
+    }
+
+    /// A trainer whose batches split over `threads` threads.
+    pub fn with_threads(vae: Vae, batch: usize, lr: f32, threads: usize) -> Self {
         let (d, l) = (vae.data_dim(), vae.latent);
         Self {
             encoder_adam: Adam::new(vae.encoder.params.len(), lr),
             decoder_adam: Adam::new(vae.decoder.params.len(), lr),
-            encoder_ws: vae.encoder.workspace(batch),
-            decoder_ws: vae.decoder.workspace(batch),
+            encoder_ws: vae.encoder.workspace_with_threads(batch, threads),
+            decoder_ws: vae.decoder.workspace_with_threads(batch, threads),
             encoder_grads: vec![0.0; vae.encoder.params.len()],
             decoder_grads: vec![0.0; vae.decoder.params.len()],
             eps: DMatrix::zeros(l, batch),

@@ -76,7 +76,10 @@ impl Leap {
         let batch = config.learner.batch_size as usize;
         Self {
             tdm,
-            vae: VaeTrainer::new(vae, batch, l.vae_lr),
+            // One thread: split over two, its batch-128 steps on [64, 128, 64] ran 3-7x
+            // slower (0.41 ms against 1.3-3.1 ms a step, this 2-core Xeon with a second run
+            // beside it), the halves too small to pay for the fork-join.
+            vae: VaeTrainer::with_threads(vae, batch, l.vae_lr, 1),
             vae_updates_left: l.vae_updates,
             vae_steps_per_update: l.vae_steps_per_update,
             last_vae_loss: f32::NAN,

@@ -96,7 +96,7 @@ fn each_vae_update_takes_its_steps_on_the_batchs_states() {
         1e-3,
         &mut rng,
     );
-    let mut by_hand = VaeTrainer::new(vae, 32, l.vae_lr);
+    let mut by_hand = VaeTrainer::with_threads(vae, 32, l.vae_lr, 1);
     assert_eq!(leap.vae.vae, by_hand.vae);
     let mut loss = f32::NAN;
     for (i, d) in batches(4, 6).iter().enumerate() {
