@@ -1,7 +1,7 @@
 //! `[leap]`: latent embeddings for abstracted planning (Nasiriany, Pong, Lin & Levine,
 //! NeurIPS 2019; thesis §4.2): TDM (`[tdm]`, `[td3]`) trained as usual, a state VAE trained
-//! by the learner on the first `vae_updates` batches (`vae_steps_per_update` steps each) and
-//! then frozen, and a planner in the
+//! by the learner during its first `vae_updates` updates (`vae_steps_per_update` steps each,
+//! on the environment's goals or the replay's states) and then frozen, and a planner in the
 //! evaluation actor that chooses `subgoals` latent subgoals by the cross-entropy method and
 //! follows each for one TDM horizon (`tdm.max_horizon + 1` steps).
 
@@ -36,13 +36,31 @@ pub struct LeapConfig {
     /// The learner trains the VAE on the states of its first this many batches, then
     /// freezes it ("pretrained" in the RIS paper).
     pub vae_updates: u64,
-    /// VAE steps on each of those batches (fresh reparameterisation noise each). Measured on
-    /// the point U-maze (`leap_probe` with `LEAP_PROBE_VAE`, a VAE of these shapes trained on
-    /// uniform free-space states): after 10k steps 68% of the decoded prior samples lay in
-    /// free space, after 50k 94%, after 200k 96%; the planner's subgoals followed (with one
-    /// trained critic, 250 x 10 CEM: 64, 100 and 104 of 110 in free space). The default
-    /// gives 200k steps within the first 10k updates.
+    /// VAE steps during each of those updates. Measured on the point U-maze (`leap_probe`
+    /// with `LEAP_PROBE_VAE`, a VAE of these shapes trained on uniform free-space states):
+    /// after 10k steps 68% of the decoded prior samples lay in free space, after 50k 94%,
+    /// after 200k 96%; the planner's subgoals followed (with one trained critic, 250 x 10
+    /// CEM: 64, 100 and 104 of 110 in free space). The default gives 200k steps within the
+    /// first 10k updates.
     pub vae_steps_per_update: u32,
+    /// What the VAE trains on (see [`VaeData`]).
+    pub vae_data: VaeData,
+}
+
+/// The states LEAP's VAE is trained on.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum VaeData {
+    /// Every step a fresh batch of the environment's training goals (on the point mazes
+    /// uniform over the free space), as LEAP's code pre-trains its state VAE on goals set
+    /// uniformly over the maze (its "oracle" dataset). Measured on the point U-maze, with the
+    /// same trained TDM networks: planned hard-test success 10/10 and 103 of 110 first-plan
+    /// subgoals in free space, against 1/10 and 84 of 110 with `replay`.
+    #[default]
+    Goals,
+    /// The states of the update's replay batch: the states the agent visited, which on the
+    /// mazes crowd along the walls it slides on.
+    Replay,
 }
 
 impl Default for LeapConfig {
@@ -61,6 +79,7 @@ impl Default for LeapConfig {
             vae_lr: 1e-3,
             vae_updates: 10_000,
             vae_steps_per_update: 20,
+            vae_data: VaeData::Goals,
         }
     }
 }

@@ -31,6 +31,8 @@ pub enum AlgorithmError {
     Ris(#[from] ris::RisError),
     #[error("loading the maze for oracle subgoals: {0}")]
     Maze(#[from] envs::MazeError),
+    #[error("making the environment whose training goals LEAP's VAE learns: {0}")]
+    Env(#[from] envs::EnvError),
 }
 
 /// What actors run, as flat parameter vectors: the policy always; a method that plans in

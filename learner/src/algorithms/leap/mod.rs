@@ -1,12 +1,13 @@
 //! LEAP, the learner's half (Nasiriany, Pong, Lin & Levine, NeurIPS 2019; thesis §4.2):
 //! TDM exactly as `algorithms::tdm` trains it, plus the state VAE the planner searches in.
-//! The RIS paper pre-trains that VAE and freezes it; here the learner trains it on the
-//! states of its first `leap.vae_updates` batches (the replay server's uniform draws of
-//! stored states) and then freezes it:
+//! The RIS paper pre-trains that VAE and freezes it; here the learner trains it during its
+//! first `leap.vae_updates` updates and then freezes it:
 //!
 //!   every update:            TDM's critic, actor and target steps on the batch
-//!   first vae_updates ones:  vae_steps_per_update beta-VAE steps on the batch's states s
-//!                            (MSE decoder)
+//!   first vae_updates ones:  vae_steps_per_update beta-VAE steps (MSE decoder), each on
+//!                            B fresh training goals of the environment (`vae_data =
+//!                            "goals"`, as LEAP's code pre-trains on goals spread over the
+//!                            maze) or on the batch's states s (`"replay"`)
 //!
 //! The actors receive the TDM policy, then the planner's networks: the critic f_1 and the
 //! decoder mean psi (`actor::leap` plans with them; training actors act with the policy
@@ -15,7 +16,8 @@
 use super::tdm::Tdm;
 use super::{ActorParams, Algorithm, AlgorithmError, EnvDims, Scalars};
 use config::algorithms::BatchSpec;
-use config::ExperimentConfig;
+use config::{ExperimentConfig, VaeData};
+use envs::GoalEnv;
 use nets::checkpoint::{CheckpointError, Tensors};
 use nets::{Vae, VaeTrainer};
 use rand::SeedableRng;
@@ -29,7 +31,7 @@ pub fn build(
     dims: EnvDims,
     seed: u64,
 ) -> Result<Box<dyn Algorithm>, AlgorithmError> {
-    Ok(Box::new(Leap::new(config, dims, seed)))
+    Ok(Box::new(Leap::new(config, dims, seed)?))
 }
 
 const SCALARS: &[&str] = &[
@@ -46,6 +48,8 @@ pub struct Leap {
     /// Updates that still train the VAE; 0: frozen.
     vae_updates_left: u64,
     vae_steps_per_update: u32,
+    /// The environment whose training goals the VAE trains on (`vae_data = "goals"`).
+    goals: Option<Box<dyn GoalEnv>>,
     /// The last VAE loss (reported as it was once the VAE is frozen; NaN before its first
     /// step).
     last_vae_loss: f32,
@@ -53,7 +57,11 @@ pub struct Leap {
 }
 
 impl Leap {
-    pub fn new(config: &ExperimentConfig, dims: EnvDims, seed: u64) -> Self {
+    pub fn new(
+        config: &ExperimentConfig,
+        dims: EnvDims,
+        seed: u64,
+    ) -> Result<Self, AlgorithmError> {
         let l = &config.leap;
         let tdm = Tdm::new(
             config.tdm.clone(),
@@ -74,7 +82,11 @@ impl Leap {
             &mut rng,
         );
         let batch = config.learner.batch_size as usize;
-        Self {
+        let goals = match l.vae_data {
+            VaeData::Goals => Some(envs::make(&config.env)?),
+            VaeData::Replay => None,
+        };
+        Ok(Self {
             tdm,
             // One thread: split over two, its batch-128 steps on [64, 128, 64] ran 3-7x
             // slower (0.41 ms against 1.3-3.1 ms a step, this 2-core Xeon with a second run
@@ -82,9 +94,10 @@ impl Leap {
             vae: VaeTrainer::with_threads(vae, batch, l.vae_lr, 1),
             vae_updates_left: l.vae_updates,
             vae_steps_per_update: l.vae_steps_per_update,
+            goals,
             last_vae_loss: f32::NAN,
             rng,
-        }
+        })
     }
 
     /// Whether the VAE is frozen.
@@ -107,11 +120,16 @@ impl Algorithm for Leap {
         if self.vae_updates_left > 0 {
             // The learner checked the batch against the run's layout: B = learner.batch_size.
             assert_eq!(batch.reward.len(), self.vae.batch(), "batch size");
-            self.vae
-                .input_mut()
-                .as_mut_slice()
-                .copy_from_slice(batch.obs);
             for _ in 0..self.vae_steps_per_update {
+                let states = self.vae.input_mut().as_mut_slice();
+                match &self.goals {
+                    Some(env) => {
+                        for s in states.chunks_exact_mut(env.spec().goal_dim) {
+                            s.copy_from_slice(&env.sample_task(&mut self.rng).goal);
+                        }
+                    }
+                    None => states.copy_from_slice(batch.obs),
+                }
                 self.last_vae_loss = self.vae.step(&mut self.rng).loss;
             }
             self.vae_updates_left -= 1;

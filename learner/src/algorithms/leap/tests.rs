@@ -9,15 +9,15 @@ const DIMS: EnvDims = EnvDims {
 };
 
 fn config(vae_updates: u64) -> ExperimentConfig {
-    config_with(vae_updates, 20)
+    config_with(vae_updates, 20, "goals")
 }
 
-fn config_with(vae_updates: u64, steps_per_update: u32) -> ExperimentConfig {
+fn config_with(vae_updates: u64, steps_per_update: u32, data: &str) -> ExperimentConfig {
     let text = format!(
         "[algorithm]\nname = \"leap\"\nhidden = [16, 16]\n[learner]\nbatch_size = 32\n\
          [replay]\nmin_size_to_sample = 32\n[tdm]\nmax_horizon = 4\n\
          [leap]\nvae_hidden = [16]\nvae_latent = 3\nvae_updates = {vae_updates}\n\
-         vae_steps_per_update = {steps_per_update}\n"
+         vae_steps_per_update = {steps_per_update}\nvae_data = \"{data}\"\n"
     );
     ExperimentConfig::from_toml(&text).unwrap()
 }
@@ -40,7 +40,7 @@ fn batches(n: usize, seed: u64) -> Vec<Vec<f32>> {
 #[test]
 fn its_tdm_trains_bit_for_bit_like_tdm_alone_and_the_vae_freezes_after_its_updates() {
     let c = config(3);
-    let mut leap = Leap::new(&c, DIMS, 7);
+    let mut leap = Leap::new(&c, DIMS, 7).unwrap();
     let mut tdm = Tdm::new(c.tdm.clone(), c.td3.clone(), DIMS, &c.algorithm.hidden, 7);
     let mut decoders = vec![leap.vae.vae.decoder.params.clone()];
     for (i, data) in batches(6, 1).iter().enumerate() {
@@ -65,7 +65,7 @@ fn its_tdm_trains_bit_for_bit_like_tdm_alone_and_the_vae_freezes_after_its_updat
 
 #[test]
 fn actors_get_the_policy_then_the_planners_critic_and_decoder() {
-    let leap = Leap::new(&config(1), DIMS, 1);
+    let leap = Leap::new(&config(1), DIMS, 1).unwrap();
     let p = leap.actor_params();
     assert_eq!(p.policy, &leap.tdm.policy.params[..]);
     assert_eq!(p.planner.len(), 2);
@@ -79,49 +79,58 @@ fn actors_get_the_policy_then_the_planners_critic_and_decoder() {
     assert_eq!((sizes[0], *sizes.last().unwrap()), (3, 2));
 }
 
+/// Each VAE update takes `vae_steps_per_update` steps, each on the replay batch's states or
+/// on fresh training goals of the environment, checked against the same VAE built and stepped
+/// by hand: Leap's generator, seeded as Leap seeds it, builds the VAE and then draws each
+/// step's goals and noise.
 #[test]
-fn each_vae_update_takes_its_steps_on_the_batchs_states() {
-    let c = config_with(2, 3);
-    let mut leap = Leap::new(&c, DIMS, 5);
-    // The same VAE built and stepped by hand: Leap's generator, seeded as Leap seeds it,
-    // builds the VAE and then draws each step's noise.
-    let l = &c.leap;
-    let mut rng = Rng::seed_from_u64(5 ^ 0x0056_4145);
-    let vae = Vae::new(
-        2,
-        &l.vae_hidden,
-        3,
-        l.vae_beta,
-        l.vae_decoder_std,
-        1e-3,
-        &mut rng,
-    );
-    let mut by_hand = VaeTrainer::with_threads(vae, 32, l.vae_lr, 1);
-    assert_eq!(leap.vae.vae, by_hand.vae);
-    let mut loss = f32::NAN;
-    for (i, d) in batches(4, 6).iter().enumerate() {
-        let batch = layout().validate(d).unwrap();
-        let s = leap.update(&batch);
-        // Two updates of three steps each, then frozen.
-        if i < 2 {
-            for _ in 0..3 {
-                by_hand
-                    .input_mut()
-                    .as_mut_slice()
-                    .copy_from_slice(batch.obs);
-                loss = by_hand.step(&mut rng).loss;
+fn each_vae_update_takes_its_steps_on_the_batchs_states_or_on_fresh_goals() {
+    for data in ["replay", "goals"] {
+        let c = config_with(2, 3, data);
+        let mut leap = Leap::new(&c, DIMS, 5).unwrap();
+        let l = &c.leap;
+        let mut rng = Rng::seed_from_u64(5 ^ 0x0056_4145);
+        let vae = Vae::new(
+            2,
+            &l.vae_hidden,
+            3,
+            l.vae_beta,
+            l.vae_decoder_std,
+            1e-3,
+            &mut rng,
+        );
+        let mut by_hand = VaeTrainer::with_threads(vae, 32, l.vae_lr, 1);
+        let env = envs::make(&c.env).unwrap();
+        assert_eq!(leap.vae.vae, by_hand.vae);
+        let mut loss = f32::NAN;
+        for (i, d) in batches(4, 6).iter().enumerate() {
+            let batch = layout().validate(d).unwrap();
+            let s = leap.update(&batch);
+            // Two updates of three steps each, then frozen.
+            if i < 2 {
+                for _ in 0..3 {
+                    let states = by_hand.input_mut().as_mut_slice();
+                    if data == "goals" {
+                        for x in states.chunks_mut(2) {
+                            x.copy_from_slice(&env.sample_task(&mut rng).goal);
+                        }
+                    } else {
+                        states.copy_from_slice(batch.obs);
+                    }
+                    loss = by_hand.step(&mut rng).loss;
+                }
             }
+            assert_eq!(leap.vae.vae, by_hand.vae, "{data}: update {i}");
+            let got = s.get("vae_loss").unwrap();
+            assert_eq!(got.to_bits(), loss.to_bits(), "{data}: update {i}");
         }
-        assert_eq!(leap.vae.vae, by_hand.vae, "update {i}");
-        let got = s.get("vae_loss").unwrap();
-        assert_eq!(got.to_bits(), loss.to_bits(), "update {i}");
     }
 }
 
 #[test]
 fn the_vae_learns_the_batches_states() {
-    let c = config(400);
-    let mut leap = Leap::new(&c, DIMS, 2);
+    let c = config_with(400, 1, "replay");
+    let mut leap = Leap::new(&c, DIMS, 2).unwrap();
     let data = batches(400, 3);
     let mut losses = Vec::new();
     for d in &data {
@@ -136,14 +145,14 @@ fn the_vae_learns_the_batches_states() {
 #[test]
 fn checkpoint_round_trip_keeps_the_vaes_schedule() {
     let c = config(5);
-    let mut a = Leap::new(&c, DIMS, 1);
+    let mut a = Leap::new(&c, DIMS, 1).unwrap();
     let data = batches(3, 4);
     for d in &data {
         a.update(&layout().validate(d).unwrap());
     }
     let mut saved = Tensors::default();
     a.export(&mut saved);
-    let mut b = Leap::new(&c, DIMS, 9);
+    let mut b = Leap::new(&c, DIMS, 9).unwrap();
     b.import(&Tensors::from_bytes(&saved.to_bytes(), "mem").unwrap())
         .unwrap();
     assert_eq!(b.vae_updates_left, 2);
@@ -158,8 +167,9 @@ fn checkpoint_round_trip_keeps_the_vaes_schedule() {
 
 /// The planner searches the decoder's image of the prior, so the VAE must map the prior into
 /// the maze's free space: with `[leap]`'s default VAE and training budget (vae_updates x
-/// vae_steps_per_update steps, batch 128 as the point-maze configs), trained on states
-/// spread uniformly over the point U-maze's free space, at least 90% of the decoder means of
+/// vae_steps_per_update steps, batch 128 as the point-maze configs), trained on the point
+/// U-maze's training goals (uniform over its free space, as `vae_data = "goals"` trains it),
+/// at least 90% of the decoder means of
 /// prior samples lie in free space. Measured: 96% (at 10k steps, the budget before
 /// `vae_steps_per_update`, about 68%).
 #[test]
