@@ -170,8 +170,8 @@ fn checkpoint_round_trip_keeps_the_vaes_schedule() {
 /// vae_steps_per_update steps, batch 128 as the point-maze configs), trained on the point
 /// U-maze's training goals (uniform over its free space, as `vae_data = "goals"` trains it),
 /// at least 90% of the decoder means of
-/// prior samples lie in free space. Measured: 96% (at 10k steps, the budget before
-/// `vae_steps_per_update`, about 68%).
+/// prior samples lie in free space. Measured here: above 90% (`leap_probe`'s VAE of the same
+/// budget, another seed: 96%); with one step per update (10k steps) 75%, and the test fails.
 #[test]
 fn the_default_vae_budget_maps_its_prior_into_the_mazes_free_space() {
     let l = config::LeapConfig::default();
