@@ -19,12 +19,14 @@ if len(sys.argv) < 5:
 out, title, bucket, series = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4:]
 fig, (ax_steps, ax_final) = plt.subplots(1, 2, figsize=(12, 4))
 width = 0.8 / len(series)
+budgets = []
 for k, item in enumerate(series):
     label, path = item.split("=", 1)
     buckets = goal_set.by_bucket(list(csv.DictReader(open(path))), bucket)
     if not buckets:
         raise SystemExit(f"{path}: no goal-set results (a maze without a goal set?)")
     budget, per_seed = buckets[-1]
+    budgets.append(budget)
     solved = goal_set.solved_from(buckets)
     goals = list(range(1, len(solved) + 1))
     line = ax_steps.plot(goals, [s if s is not None else float("nan") for s in solved],
@@ -33,14 +35,16 @@ for k, item in enumerate(series):
     ax_steps.plot(unsolved, [budget] * len(unsolved), "x", color=line.get_color(), markersize=9)
     mean, lo, hi = goal_set.spread_per_goal(per_seed)
     xs = [g - 0.4 + width * (k + 0.5) for g in goals]
-    ax_final.bar(xs, mean, width, yerr=[lo, hi], capsize=2, label=f"{label} ({len(per_seed)} seeds)")
+    ax_final.bar(xs, mean, width, yerr=[lo, hi], capsize=2,
+                 label=f"{label} ({len(per_seed)} seeds, at {budget})")
     print(f"{label}: solved from {solved}; success at {budget}: {[round(m, 2) for m in mean]}")
 ax_steps.set_xlabel("goal (1 = closest to the start)")
 ax_steps.set_ylabel("environment steps until solved (x: not by the budget)")
 ax_steps.grid(alpha=0.3)
 ax_steps.legend()
 ax_final.set_xlabel("goal (1 = closest to the start)")
-ax_final.set_ylabel(f"success at the last evaluation ({budget} steps)")
+same = len(set(budgets)) == 1
+ax_final.set_ylabel("success at the last evaluation" + (f" ({budgets[0]} steps)" if same else ""))
 ax_final.set_ylim(0, 1.05)
 ax_final.grid(alpha=0.3, axis="y")
 ax_final.legend()

@@ -22,7 +22,7 @@ case "$task" in
 esac
 out=docs/results/disco
 mkdir -p "$out"
-commit="$(git rev-parse --short HEAD)$(git diff --quiet HEAD || echo '+uncommitted')"
+commit="$(bench/commit_label.sh)"
 series=()
 for variant in $variants; do
   name="${prefix//-/_}_${variant//-/_}"

@@ -13,7 +13,7 @@ seeds="${SEEDS:-1 2 3}"
 steps="${ENV_STEPS:-100000}"
 out=docs/results/figure6
 mkdir -p "$out"
-commit="$(git rev-parse --short HEAD)$(git diff --quiet HEAD || echo '+uncommitted')"
+commit="$(bench/commit_label.sh)"
 names=()
 for method in ris leap sac tdm; do
   name="fig6_${method}_point_${maze}"

@@ -12,7 +12,7 @@ name="${2:?usage: bench/learning_curve.sh CONFIG NAME TITLE}"
 title="${3:?usage: bench/learning_curve.sh CONFIG NAME TITLE}"
 seeds="${SEEDS:-1 2 3}"
 out="${OUT:-docs/results}"
-commit="$(git rev-parse --short HEAD)$(git diff --quiet HEAD || echo '+uncommitted')"
+commit="$(bench/commit_label.sh)"
 cargo build --release --bins --quiet
 # Every seed runs a copy of the binaries of this moment: a build during the benchmark (which
 # can take an hour) would otherwise change the code between seeds. The launcher starts the

@@ -13,7 +13,7 @@ seeds="${SEEDS:-1 2 3}"
 steps="${ENV_STEPS:-100000}"
 out=docs/results/odac
 mkdir -p "$out"
-commit="$(git rev-parse --short HEAD)$(git diff --quiet HEAD || echo '+uncommitted')"
+commit="$(bench/commit_label.sh)"
 series=()
 for variant in odac odac-fixed-model odac-fixed-discount odac-fixed-both sac sac-distance; do
   name="${task//-/_}_${variant//-/_}"

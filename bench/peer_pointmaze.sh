@@ -14,7 +14,7 @@ cd "$(dirname "$0")/.."
 seeds="${SEEDS:-1 2 3}"
 steps="${ENV_STEPS:-60000}"
 config=deploy/configs/gym-pointmaze-u-sac.toml
-commit="$(git rev-parse --short HEAD)$(git diff --quiet HEAD || echo '+uncommitted')"
+commit="$(bench/commit_label.sh)"
 venv=bench-runs/sb3-venv
 mkdir -p bench-runs
 if ! "$venv/bin/python" -c "import stable_baselines3, gymnasium_robotics, mujoco, torch, matplotlib" 2>/dev/null; then

@@ -138,8 +138,8 @@ with open(out_prefix + ".csv", "w", newline="") as f:
 
 import torch as _t
 cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
-commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-command = " ".join([f"{v}={os.environ[v]}" for v in ("CONFIGS", "BACKENDS", "ISA") if v in os.environ]
+commit = subprocess.run(["bench/commit_label.sh"], capture_output=True, text=True).stdout.strip()
+command = " ".join([f"{v}={os.environ[v]}" for v in ("CONFIGS", "BACKENDS", "ISA", "OUT_PREFIX") if v in os.environ]
                    + ["bench/ris_vs_torch.sh", str(rounds)])
 lines = [
     "# RIS learner update: Rust vs PyTorch",

@@ -6,7 +6,8 @@
 # (the same batch, networks and update ratio) with its default threads, measured from
 # progress.csv between the end of its random phase and the budget.
 #   bench/sb3_vs_cluster.sh            (about 5 minutes; an idle machine helps)
-# Installs its Python packages into bench-runs/sb3-venv. Writes docs/results/sb3_vs_cluster.md.
+# Installs its Python packages into bench-runs/sb3-venv. Writes docs/results/sb3_vs_cluster.md
+# (OUT=docs/results/other.md writes elsewhere, e.g. one page per CPU).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 venv=bench-runs/sb3-venv
@@ -41,17 +42,17 @@ ratio = ours / sb3["steps_per_s"]
 cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")
 flags = open("/proc/cpuinfo").read()
 kind = "AVX-512" if "avx512f" in flags else ("AVX2" if "avx2" in flags else "neither AVX2 nor AVX-512")
-commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-dirty = subprocess.run(["git", "diff", "--quiet", "HEAD"]).returncode != 0
+commit = subprocess.run(["bench/commit_label.sh"], capture_output=True, text=True).stdout.strip()
 line = (f"cluster {ours:.1f} env+train steps/s ({updates / seconds:.1f} updates/s) vs "
         f"stable-baselines3 {sb3['steps_per_s']:.1f}: {ratio:.2f}x")
 print(line)
-out = "docs/results/sb3_vs_cluster.md"
+out = os.environ.get("OUT", "docs/results/sb3_vs_cluster.md")
+prefix = f"OUT={out} " if "OUT" in os.environ else ""
 with open(out, "w") as f:
     f.write("# The cluster's default run vs stable-baselines3 SAC + HER (env+train steps/s)\n\n")
-    f.write(f"- Command: `SB3_STEPS={sb3_steps} CLUSTER_STEPS={cluster_steps} bench/sb3_vs_cluster.sh`\n")
+    f.write(f"- Command: `{prefix}SB3_STEPS={sb3_steps} CLUSTER_STEPS={cluster_steps} bench/sb3_vs_cluster.sh`\n")
     f.write(f"- Machine: {cpu} ({kind}), {os.cpu_count()} cores, {platform.system()} {platform.release()}; "
-            f"commit {commit}{'+uncommitted' if dirty else ''}; torch {sb3['torch']}, "
+            f"commit {commit}; torch {sb3['torch']}, "
             f"stable-baselines3 {sb3['sb3']}\n")
     f.write("- stable-baselines3: SAC + HerReplayBuffer (future, 4 sampled goals) on "
             "gymnasium-robotics `PointMaze_UMaze-v3`, batch 256, [256, 256], train_freq 1, "

@@ -12,7 +12,7 @@ seeds="${SEEDS:-1 2 3}"
 iterations="${ITERATIONS:-30}"
 jobs="${JOBS:-2}"
 out="${OUT:-docs/results}"
-commit="$(git rev-parse --short HEAD)$(git diff --quiet HEAD || echo '+uncommitted')"
+commit="$(bench/commit_label.sh)"
 cargo build --release --quiet -p replay-server --bin skewfit-four-rooms
 bin="${CARGO_TARGET_DIR:-target}/release/skewfit-four-rooms"
 python3 -c "import matplotlib" 2>/dev/null || pip install --quiet matplotlib

@@ -9,7 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds="${SEEDS:-1 2 3}"
 out="${OUT:-docs/results}"
-commit="$(git rev-parse --short HEAD)$(git diff --quiet HEAD || echo '+uncommitted')"
+commit="$(bench/commit_label.sh)"
 bench/learning_curve.sh deploy/configs/point-u-skewfit.toml skewfit_point_u_alpha_m1 "SAC + HER + Skew-Fit (alpha = -1), point U-maze, fixed start"
 bench/learning_curve.sh deploy/configs/point-u-skewfit-smooth.toml skewfit_point_u_alpha_m1_smooth "SAC + HER + Skew-Fit (alpha = -1, decoder std 0.3), point U-maze, fixed start"
 bench/learning_curve.sh deploy/configs/point-u-skewfit-vae.toml skewfit_point_u_vae "SAC + HER + Skew-Fit (alpha = -1, goals sampled from the VAE), point U-maze, fixed start"

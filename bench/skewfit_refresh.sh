@@ -7,7 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${OUT:-docs/results}/skewfit_refresh_threads.md"
-commit="$(git rev-parse --short HEAD)$(git diff --quiet HEAD || echo '+uncommitted')"
+commit="$(bench/commit_label.sh)"
 cpu="$(lscpu | sed -n 's/^Model name: *//p' | head -1)"
 flags="$(grep -o -w 'avx512f\|avx2' /proc/cpuinfo | sort -u | tr '\n' ' ')"
 cargo bench -p replay-server --bench refresh --no-run --quiet 2>/dev/null
