@@ -5,8 +5,12 @@
 //! pass split in two ran its halves one after the other (662 us against 498 us on one
 //! thread, each half alone 290 us). The team's helpers instead spin for a bounded time
 //! ([`SPIN`]) before parking, as the OpenMP runtime under PyTorch does, so the many short
-//! parallel regions of one learner update start without a wake-up each. With one thread
-//! (the default) nothing is spawned and every task runs on the caller.
+//! parallel regions of one learner update start without a wake-up each. When the cores are
+//! shared with other processes (the actors and the replay server of a 2-core cluster), a
+//! helper may not get a core for a whole time slice: the caller then takes back every task
+//! no helper has started by the time its own is done, so a region never waits for a helper
+//! that has not begun. With one thread (the default) nothing is spawned and every task runs
+//! on the caller.
 //!
 //! The thread count is process-wide ([`set_threads`]); workspaces read it when they are made.
 
@@ -34,9 +38,19 @@ pub fn threads() -> usize {
     THREADS.load(Ordering::Relaxed)
 }
 
+// A slot's life: IDLE -> POSTED (by `run`) -> RUNNING (claimed by the helper, or by `run`
+// itself when the helper has not claimed it by the time the caller's own task is done) ->
+// DONE (by the helper) or IDLE (by `run`, after running it itself).
 const IDLE: u8 = 0;
 const POSTED: u8 = 1;
-const DONE: u8 = 2;
+const RUNNING: u8 = 2;
+const DONE: u8 = 3;
+
+#[cfg(test)]
+thread_local! {
+    /// How many posted tasks `run` took back and ran itself on this thread (for the tests).
+    static TAKEN_BACK: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
 
 /// A type-erased `&F` with `F: Fn(usize) + Sync` and the task index to call it with.
 #[derive(Clone, Copy)]
@@ -73,7 +87,13 @@ fn helper_loop(slot: Arc<Slot>) {
     loop {
         let start = Instant::now();
         let mut spins = 0u32;
-        while slot.state.load(Ordering::Acquire) != POSTED {
+        // Claiming the job (POSTED -> RUNNING) races with `run` taking it back; whoever
+        // wins the exchange runs it.
+        while slot
+            .state
+            .compare_exchange_weak(POSTED, RUNNING, Ordering::Acquire, Ordering::Relaxed)
+            .is_err()
+        {
             spins = spins.wrapping_add(1);
             if !spins.is_multiple_of(64) || start.elapsed() < SPIN {
                 std::hint::spin_loop();
@@ -107,7 +127,8 @@ fn team() -> &'static Team {
 }
 
 /// Runs `f(0)`, ..., `f(tasks - 1)`, task 0 on the calling thread and the others on the
-/// team's helpers (spawned on first use), and returns when all have finished. A panic in
+/// team's helpers (spawned on first use; a task no helper has started by the time task 0
+/// is done runs on the caller too), and returns when all have finished. A panic in
 /// any task is re-raised here after every task has ended. When another thread is using
 /// the team at the same moment (e.g. tests in parallel), the tasks run one after the other
 /// on the caller instead.
@@ -165,8 +186,25 @@ pub fn run<F: Fn(usize) + Sync>(tasks: usize, f: F) {
         h.slot.state.store(POSTED, Ordering::Release);
         h.thread.unpark();
     }
-    let own = panic::catch_unwind(AssertUnwindSafe(|| f(0)));
-    let mut helper_panic = None;
+    let mut first_panic = panic::catch_unwind(AssertUnwindSafe(|| f(0))).err();
+    // A helper that has not claimed its task yet (parked, or descheduled because the
+    // machine's cores are busy with other processes) would hold the caller up for a whole
+    // wake-up or time slice; the caller takes such tasks back and runs them itself. With
+    // every core free the helpers claim their tasks within microseconds and nothing changes.
+    for (i, h) in helpers[..tasks - 1].iter().enumerate() {
+        if h.slot
+            .state
+            .compare_exchange(POSTED, RUNNING, Ordering::Acquire, Ordering::Relaxed)
+            .is_ok()
+        {
+            #[cfg(test)]
+            TAKEN_BACK.with(|n| n.set(n.get() + 1));
+            if let Err(p) = panic::catch_unwind(AssertUnwindSafe(|| f(i + 1))) {
+                first_panic.get_or_insert(p);
+            }
+            h.slot.state.store(DONE, Ordering::Release);
+        }
+    }
     for h in &helpers[..tasks - 1] {
         let mut spins = 0u32;
         while h.slot.state.load(Ordering::Acquire) != DONE {
@@ -185,14 +223,11 @@ pub fn run<F: Fn(usize) + Sync>(tasks: usize, f: F) {
             .unwrap_or_else(|e| e.into_inner())
             .take()
         {
-            helper_panic.get_or_insert(p);
+            first_panic.get_or_insert(p);
         }
     }
     drop(helpers);
-    if let Err(p) = own {
-        panic::resume_unwind(p);
-    }
-    if let Some(p) = helper_panic {
+    if let Some(p) = first_panic {
         panic::resume_unwind(p);
     }
 }
@@ -237,6 +272,42 @@ mod tests {
         assert_eq!(v, vec![1, 11, 21, 31, 41]);
         for_each_mut(&mut v, |i, x| *x += i);
         assert_eq!(v, vec![1, 12, 23, 34, 45]);
+    }
+
+    #[test]
+    fn tasks_a_parked_helper_has_not_claimed_run_on_the_caller_exactly_once() {
+        let taken_back = || TAKEN_BACK.with(|n| n.get());
+        let before = taken_back();
+        for _ in 0..20 {
+            // Long enough for the helper to stop spinning and park: waking it takes longer
+            // than the caller's empty task, so the caller takes the other task back.
+            thread::sleep(SPIN * 3);
+            let runs = [AtomicUsize::new(0), AtomicUsize::new(0)];
+            run(2, |i| {
+                runs[i].fetch_add(1, Ordering::SeqCst);
+            });
+            assert_eq!(runs.map(|r| r.into_inner()), [1, 1]);
+        }
+        assert!(
+            taken_back() > before,
+            "no task was taken back from a parked helper"
+        );
+    }
+
+    #[test]
+    fn a_helper_and_the_caller_racing_for_a_task_run_it_once() {
+        // Tasks of about the caller's length, so the helper's claim and the caller's
+        // take-back meet often.
+        let mut v = vec![0u64; 2];
+        for round in 0..5000u64 {
+            for_each_mut(&mut v, |i, x| {
+                for _ in 0..(round % 7) * 50 {
+                    std::hint::black_box(&*x);
+                }
+                *x += 1 + i as u64;
+            });
+        }
+        assert_eq!(v, vec![5000, 10000]);
     }
 
     #[test]
