@@ -40,7 +40,7 @@ pub fn threads() -> usize {
 
 // A slot's life: IDLE -> POSTED (by `run`) -> RUNNING (claimed by the helper, or by `run`
 // itself when the helper has not claimed it by the time the caller's own task is done) ->
-// DONE (by the helper) or IDLE (by `run`, after running it itself).
+// DONE (by whichever ran it) -> IDLE (by `run`, once it has seen DONE).
 const IDLE: u8 = 0;
 const POSTED: u8 = 1;
 const RUNNING: u8 = 2;
