@@ -39,6 +39,9 @@ for seed in $seeds; do
   "$bin/cluster" --config "$config" --run "$run" --run-dir bench-runs --seed "$seed" "${extra[@]}" \
     2> "bench-runs/$run.log" || { tail -20 "bench-runs/$run.log"; exit 1; }
   mv "bench-runs/$run.log" "bench-runs/$run/cluster.log"
+  # What made this seed, for the page (a kept seed may be from another commit or CPU).
+  echo "$commit" > "bench-runs/$run/commit"
+  grep -m1 '^model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ //' > "bench-runs/$run/cpu" || true
   echo "   took $(( $(date +%s) - start )) s"
   runs+=("bench-runs/$run")
 done

@@ -23,11 +23,14 @@ ap.add_argument("--name", required=True)
 ap.add_argument("--title", required=True)
 ap.add_argument("--out", required=True)
 ap.add_argument("--command", required=True)
-ap.add_argument("--commit", required=True, help="the code the runs were made with")
+ap.add_argument("--commit", required=True,
+                help="the code of this invocation: a run without its own `commit` file (written "
+                "by bench/learning_curve.sh when the run ends) is labelled with it")
 args = ap.parse_args()
 
 rows = []
 interval = None
+seed_of = {}
 for run in args.runs:
     seed = None
     for line in open(os.path.join(run, "config.toml")):
@@ -36,6 +39,7 @@ for run in args.runs:
             seed = int(line.split("=")[1])
         if key == "interval_env_steps":
             interval = int(line.split("=")[1])
+    seed_of[run] = seed
     with open(os.path.join(run, "eval.csv")) as f:
         for r in csv.DictReader(f):
             rows.append({"seed": seed, **r})
@@ -108,7 +112,26 @@ try:
             break
 except OSError:
     pass
-commit = args.commit
+
+
+def made_with(run, what, default):
+    try:
+        with open(os.path.join(run, what)) as f:
+            return f.read().strip() or default
+    except OSError:
+        return default
+
+
+def label_per_seed(what, default):
+    """One label if every seed shares it, else each seed's (kept seeds may be older)."""
+    labels = [(seed_of[run], made_with(run, what, default)) for run in args.runs]
+    if len({label for _, label in labels}) == 1:
+        return labels[0][1]
+    return "; ".join(f"seed {s}: {label}" for s, label in labels)
+
+
+commit = label_per_seed("commit", args.commit)
+cpu = label_per_seed("cpu", cpu)
 x, hard, n = final("hard_success")
 _, train, _ = final("train_goal_success")
 with open(os.path.join(args.out, f"{args.name}.md"), "w") as f:
