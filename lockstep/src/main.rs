@@ -22,7 +22,7 @@ use envs::{EnvRng, EnvSpec, GoalEnv};
 use learner::{Algorithm, EnvDims, ScalarsWindow};
 use nets::checkpoint::Tensors;
 use nets::Policy;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use replay::{EpisodeBuffer, RateLimiter};
 use std::path::{Path, PathBuf};
@@ -172,8 +172,7 @@ struct State {
 impl State {
     /// A fresh run; the generators are seeded from `run.seed` as the roles seed theirs.
     fn new(config: &ExperimentConfig) -> Result<Self> {
-        let mut env = envs::make(&config.env).context("building the environment")?;
-        env.reseed(config.run.seed ^ 0x454e_5653);
+        let env = envs::make(&config.env).context("building the environment")?;
         // The configured reward (the environment's own is always the sparse one).
         let goal_reward = envs::describe(&config.env)?.goal_reward;
         let spec = env.spec();
@@ -219,6 +218,9 @@ impl State {
     /// One episode by the actor, stored by the replay server, then every update the rate
     /// limiter allows.
     fn episode(&mut self, config: &ExperimentConfig, window: &mut ScalarsWindow) -> Result<()> {
+        // The environment's own randomness (Box 2D's action noise) is reseeded from the
+        // checkpointed generator each episode, so a resumed run repeats it.
+        self.env.reseed(self.actor_rng.random());
         let task = training_task(self.env.as_ref(), config.actor.start, &mut self.actor_rng);
         let behaviour = if self.env_steps() < config.actor.random_steps {
             Behaviour::Random

@@ -1,8 +1,10 @@
 //! Issue 6's resume guarantee, whole-run: in the single-actor synchronous mode
 //! (`lockstep`), a run SIGKILLed at random moments and continued with `--resume` ends with
 //! the same networks, optimiser moments, replay contents and counters, bit for bit, as the
-//! same run left alone. SAC and RIS, with a replay capacity small enough that the buffer
-//! wraps and evicts (the restored buffer must sample as the original one would).
+//! same run left alone. SAC and RIS on the point U-maze, and ODAC on Box 2D (whose steps
+//! draw action noise from the environment's own generator), with a replay capacity small
+//! enough that the buffer wraps and evicts (the restored buffer must sample as the original
+//! one would).
 
 use nets::Tensors;
 use std::path::Path;
@@ -12,8 +14,14 @@ use tests::TestRun;
 const WAIT: Duration = Duration::from_secs(120);
 
 fn config(algorithm: &str) -> String {
+    let env = if algorithm == "odac" {
+        "[env]\nkind = \"box_2d\""
+    } else {
+        ""
+    };
     format!(
         r#"
+{env}
 [run]
 env_steps = 60000
 seed = 7
@@ -162,6 +170,11 @@ fn a_killed_and_resumed_sac_run_ends_bit_for_bit_like_an_uninterrupted_one() {
 #[test]
 fn a_killed_and_resumed_ris_run_ends_bit_for_bit_like_an_uninterrupted_one() {
     interrupted_run_matches_uninterrupted("ris");
+}
+
+#[test]
+fn a_killed_and_resumed_odac_run_on_noisy_box_2d_ends_bit_for_bit_like_an_uninterrupted_one() {
+    interrupted_run_matches_uninterrupted("odac");
 }
 
 #[test]
