@@ -48,6 +48,10 @@ error_buffer = 12800.0
 checkpoint_every_s = 1.0
 [actor]
 random_steps = 300
+[eval]
+interval_env_steps = 1000
+hard_episodes = 3
+train_goal_episodes = 3
 """
 
 
