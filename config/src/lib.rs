@@ -197,6 +197,13 @@ impl ExperimentConfig {
                 "\"oracle\" needs env.kind = \"point_maze\" (oracle subgoals are xy positions)",
             ));
         }
+        if self.sac.normalise_rewards && self.algorithm.name != AlgorithmName::Sac {
+            return Err(invalid(
+                "sac.normalise_rewards",
+                "applies to algorithm \"sac\" only (ODAC normalises its own reward: \
+                 odac.reward_scale_rate)",
+            ));
+        }
         if self.algorithm.name == AlgorithmName::Leap && self.env.kind != EnvKind::PointMaze {
             return Err(invalid(
                 "algorithm.name",
@@ -346,6 +353,11 @@ mod tests {
                 "replay.min_size_to_sample",
             ),
             ("[sac]\ngamma = 1.5\n", "sac.gamma"),
+            ("[sac]\nreward_scale_rate = 0.0\n", "sac.reward_scale_rate"),
+            (
+                "[algorithm]\nname = \"odac\"\n[sac]\nnormalise_rewards = true\n",
+                "sac.normalise_rewards",
+            ),
             ("[learner]\nbatch_size = 0\n", "learner.batch_size"),
             ("[learner]\nthreads = 0\n", "learner.threads"),
             ("[run]\nrestart_limit = 1000\n", "run.restart_limit"),

@@ -16,6 +16,13 @@ pub struct SacConfig {
     pub initial_alpha: f32,
     /// Entropy target; `None` means -dim(A).
     pub target_entropy: Option<f32>,
+    /// Divide rewards by a running scale C <- (1 - rate) C + rate max_b |r_b| before the
+    /// critic target, as the DisCo and ODAC authors' code does for every SAC run (rlkit's
+    /// `auto_normalize_by_max_magnitude`); off in the RIS paper's SAC. Algorithm "sac" only:
+    /// ODAC always normalises its own reward (`odac.reward_scale_rate`).
+    pub normalise_rewards: bool,
+    /// The rate of that running scale (the authors' momentum 0.999: 0.001).
+    pub reward_scale_rate: f32,
 }
 
 impl Default for SacConfig {
@@ -29,6 +36,8 @@ impl Default for SacConfig {
             alpha_lr: 1e-3,
             initial_alpha: 0.1,
             target_entropy: None,
+            normalise_rewards: false,
+            reward_scale_rate: 0.001,
         }
     }
 }
@@ -54,6 +63,9 @@ impl SacConfig {
             ("sac.alpha_lr", s.alpha_lr),
             ("sac.initial_alpha", s.initial_alpha),
         ])?;
+        if !(s.reward_scale_rate > 0.0 && s.reward_scale_rate <= 1.0) {
+            return Err(invalid("sac.reward_scale_rate", "must lie in (0, 1]"));
+        }
         if let Some(t) = s.target_entropy {
             if !t.is_finite() {
                 return Err(invalid("sac.target_entropy", "must be finite"));

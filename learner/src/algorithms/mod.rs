@@ -5,6 +5,7 @@
 
 pub mod leap;
 pub mod odac;
+pub mod reward_scale;
 pub mod ris;
 pub mod sac;
 pub mod td3;

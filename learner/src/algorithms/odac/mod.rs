@@ -26,6 +26,7 @@
 #[cfg(test)]
 mod tests;
 
+use super::reward_scale::RunningScale;
 use super::sac::Sac;
 use super::{ActorParams, Algorithm, AlgorithmError, EnvDims, Scalars};
 use config::algorithms::odac::{OdacConfig, OdacModel};
@@ -254,7 +255,7 @@ pub struct Odac {
     pub sac: Sac,
     pub model: GoalModel,
     /// The running reward scale C.
-    pub reward_scale: f32,
+    pub reward_scale: RunningScale,
     log_p: Vec<f32>,
 }
 
@@ -270,9 +271,9 @@ impl Odac {
         let mut rng = Rng::seed_from_u64(seed ^ 0x4f44_4143);
         Self {
             model: GoalModel::new(&config, dims, &mut rng),
+            reward_scale: RunningScale::new(config.reward_scale_rate),
             config,
             sac,
-            reward_scale: 1.0,
             log_p: Vec::new(),
         }
     }
@@ -293,7 +294,7 @@ impl Algorithm for Odac {
         self.log_p.resize(b, 0.0);
         self.model
             .log_likelihood(batch, batch.goal, &mut self.log_p, false);
-        let scale = f64::from(self.reward_scale);
+        let scale = f64::from(self.reward_scale.value);
         let prior = f64::from(self.config.prior_continue);
         let fixed = self.config.fixed_discount;
         let log_p = &self.log_p;
@@ -312,21 +313,18 @@ impl Algorithm for Odac {
             }
         });
 
-        // ---- The model's maximum-likelihood step, then the running reward scale.
-        let max_abs = log_p.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        // ---- The running reward scale, then the model's maximum-likelihood step.
+        self.reward_scale.observe(log_p);
         let mut scratch = std::mem::take(&mut self.log_p);
         let model_nll = self.model.fit(batch, &mut scratch);
         self.log_p = scratch;
-        let rate = self.config.reward_scale_rate;
-        // Floored so that a model certain of every outcome cannot make C vanish.
-        self.reward_scale = ((1.0 - rate) * self.reward_scale + rate * max_abs).max(1e-6);
 
         let mut values: Vec<(&'static str, f32)> = sac_scalars.iter().collect();
         values.extend([
             ("model_nll", model_nll),
             ("discount", (discount_sum / b as f64) as f32),
             ("reward", (reward_sum / b as f64) as f32),
-            ("reward_scale", self.reward_scale),
+            ("reward_scale", self.reward_scale.value),
         ]);
         Scalars::new(&values)
     }
@@ -338,13 +336,12 @@ impl Algorithm for Odac {
     fn export(&self, out: &mut Tensors) {
         self.sac.export(out);
         self.model.export(out);
-        out.insert_scalar("reward_scale", self.reward_scale);
+        self.reward_scale.export(out);
     }
 
     fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
         self.sac.import(tensors)?;
         self.model.import(tensors)?;
-        self.reward_scale = tensors.scalar("reward_scale")?;
-        Ok(())
+        self.reward_scale.import(tensors)
     }
 }

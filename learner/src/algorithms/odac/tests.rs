@@ -117,7 +117,7 @@ fn reference_target_and_loss(o: &Odac, batch: &BatchView) -> (Vec<f64>, f64, f64
     let (mut y, mut discount) = (Vec::new(), 0.0);
     for k in 0..b {
         let q = q_next[0][k].min(q_next[1][k]);
-        let l = log_p[k] / f64::from(o.reward_scale);
+        let l = log_p[k] / f64::from(o.reward_scale.value);
         let q0 = if o.config.fixed_discount {
             prior
         } else {
@@ -167,7 +167,7 @@ fn reported_loss_and_discount_match_the_thesis_equations_written_out() {
             let data = random_batch(32, &mut rng);
             o.update(&layout(32).split(&data).unwrap());
         }
-        assert!(o.reward_scale != 1.0);
+        assert!(o.reward_scale.value != 1.0);
         let data = random_batch(32, &mut rng);
         let batch = layout(32).split(&data).unwrap();
         let (_, loss, discount) = reference_target_and_loss(&o, &batch);
@@ -363,9 +363,9 @@ fn the_reward_scale_tracks_the_largest_log_likelihood() {
         .iter()
         .fold(0.0f64, |m, v| m.max(v.abs()));
     o.update(&batch);
-    assert!((f64::from(o.reward_scale) - (0.5 + 0.5 * max)).abs() < 1e-4 * max);
+    assert!((f64::from(o.reward_scale.value) - (0.5 + 0.5 * max)).abs() < 1e-4 * max);
     let s = o.update(&batch);
-    assert_eq!(s.get("reward_scale"), Some(o.reward_scale));
+    assert_eq!(s.get("reward_scale"), Some(o.reward_scale.value));
 }
 
 #[test]

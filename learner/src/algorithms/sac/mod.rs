@@ -8,7 +8,11 @@
 //!   actor:   L_pi = mean_b (alpha log pi(a|s, g) - min_i Q_i(s, a, g)),  a ~ pi reparameterised
 //!   alpha:   L_alpha = -mean_b log_alpha (log pi(a|s, g) + target_entropy)   (SB3's form)
 //!   targets: Qtarg <- tau Q + (1 - tau) Qtarg
+//!
+//! With `sac.normalise_rewards` the critic target takes r / C for the running scale C of
+//! [`RunningScale`] (the DisCo and ODAC authors' SAC), updated after each batch.
 
+use super::reward_scale::RunningScale;
 use super::{ActorParams, Algorithm, AlgorithmError, EnvDims, Scalars};
 use crate::twin::{Dims, TwinCritic, TwinWorkspace};
 use config::algorithms::{sac::SacConfig, BatchSpec};
@@ -39,6 +43,15 @@ pub fn build(
 }
 
 const SCALARS: &[&str] = &["critic_loss", "actor_loss", "alpha", "entropy", "q_mean"];
+/// With `sac.normalise_rewards`: also the running reward scale C.
+const SCALARS_NORMALISED: &[&str] = &[
+    "critic_loss",
+    "actor_loss",
+    "alpha",
+    "entropy",
+    "q_mean",
+    "reward_scale",
+];
 
 /// What a critic target needs at (s', g), per transition, for a' ~ pi(.|s', g).
 pub struct NextValues<'a> {
@@ -70,6 +83,8 @@ pub struct Sac {
     pub policy: Mlp,
     pub critic: TwinCritic,
     pub log_alpha: f32,
+    /// C, when `sac.normalise_rewards` is on.
+    pub reward_scale: Option<RunningScale>,
     policy_opt: Adam,
     alpha_opt: Adam,
     policy_grads: Vec<f32>,
@@ -102,6 +117,9 @@ impl Sac {
         Self {
             target_entropy: config.target_entropy.unwrap_or(-(act_dim as f32)),
             log_alpha: config.initial_alpha.ln(),
+            reward_scale: config
+                .normalise_rewards
+                .then(|| RunningScale::new(config.reward_scale_rate)),
             policy_opt: Adam::new(policy.params.len(), config.actor_lr),
             alpha_opt: Adam::new(1, config.alpha_lr),
             policy_grads: vec![0.0; policy.params.len()],
@@ -237,19 +255,33 @@ impl Algorithm for Sac {
     }
 
     fn scalar_names(&self) -> &'static [&'static str] {
-        SCALARS
+        if self.reward_scale.is_some() {
+            SCALARS_NORMALISED
+        } else {
+            SCALARS
+        }
     }
 
     /// One SAC iteration on a batch.
     fn update(&mut self, batch: &BatchView) -> Scalars {
         let gamma = self.config.gamma;
-        // y = r + gamma (1 - done) (min_i Qtarg_i(s', a', g) - alpha log pi(a'|s', g)).
-        self.update_with_target(batch, |next, y| {
+        let inv_c = 1.0 / self.reward_scale.map_or(1.0, |c| c.value);
+        // y = r / C + gamma (1 - done) (min_i Qtarg_i(s', a', g) - alpha log pi(a'|s', g)).
+        let scalars = self.update_with_target(batch, |next, y| {
             for (j, y) in y.iter_mut().enumerate() {
                 let next_v = next.q_min[j] - next.alpha * next.log_prob[j];
-                *y = batch.reward[j] + gamma * (1.0 - batch.done[j]) * next_v;
+                *y = batch.reward[j] * inv_c + gamma * (1.0 - batch.done[j]) * next_v;
             }
-        })
+        });
+        match self.reward_scale.as_mut() {
+            Some(c) => {
+                c.observe(batch.reward);
+                let mut values: Vec<(&'static str, f32)> = scalars.iter().collect();
+                values.push(("reward_scale", c.value));
+                Scalars::new(&values)
+            }
+            None => scalars,
+        }
     }
 
     fn actor_params(&self) -> ActorParams<'_> {
@@ -264,6 +296,9 @@ impl Algorithm for Sac {
         self.critic.export(out);
         out.insert_scalar("log_alpha", self.log_alpha);
         self.alpha_opt.export("log_alpha.adam", out);
+        if let Some(c) = &self.reward_scale {
+            c.export(out);
+        }
         out.insert_rng("rng", &self.rng);
     }
 
@@ -273,6 +308,9 @@ impl Algorithm for Sac {
         self.critic.import(tensors)?;
         self.log_alpha = tensors.scalar("log_alpha")?;
         self.alpha_opt.import("log_alpha.adam", tensors)?;
+        if let Some(c) = self.reward_scale.as_mut() {
+            c.import(tensors)?;
+        }
         self.rng = tensors.rng("rng")?;
         Ok(())
     }
@@ -292,12 +330,14 @@ mod tests {
         test_batches::random_batch(layout(b), 0.1, rng)
     }
 
-    /// Critic loss on a batch without updating anything, recomputed from scratch.
+    /// Critic loss on a batch without updating anything, recomputed from scratch, with the
+    /// rewards divided by `c`.
     fn critic_loss(
         sac: &Sac,
         batch: &BatchView,
         next_actions: &[f32],
         next_log_prob: &[f32],
+        c: f32,
     ) -> f32 {
         let b = batch.reward.len();
         let mut total = 0.0;
@@ -314,7 +354,7 @@ mod tests {
         for critic in &sac.critic.nets {
             let qs = q(critic, batch.obs, batch.action);
             for j in 0..b {
-                let y = batch.reward[j]
+                let y = batch.reward[j] / c
                     + sac.config.gamma
                         * (1.0 - batch.done[j])
                         * (t1[j].min(t2[j]) - sac.alpha() * next_log_prob[j]);
@@ -324,16 +364,17 @@ mod tests {
         total
     }
 
-    #[test]
-    fn reported_critic_loss_matches_an_independent_computation() {
+    /// The critic loss `sac.update` reports on a fresh batch against [`critic_loss`] with
+    /// the rewards divided by `c`.
+    fn check_reported_critic_loss(mut sac: Sac, c: f32) {
         let mut rng = Rng::seed_from_u64(5);
-        let data = random_batch(32, &mut rng);
+        let mut data = random_batch(32, &mut rng);
+        let split = layout(32).split_mut(&mut data).unwrap();
+        for (k, r) in split.reward.iter_mut().enumerate() {
+            *r = -(k as f32) / 4.0; // large enough for the scale to matter
+        }
         let batch = layout(32).split(&data).unwrap();
-        let mut sac = Sac::new(SacConfig::default(), 2, 2, 2, &[16, 16], 3);
-        let before = Sac {
-            buffers: None,
-            ..clone_sac(&sac)
-        };
+        let before = clone_sac(&sac);
         // Reproduce the next-action sample the update will draw (same RNG stream).
         let mut probe = clone_sac(&sac);
         let mut ws = probe.policy.workspace(32);
@@ -341,12 +382,46 @@ mod tests {
         probe.policy.forward(&mut ws);
         let mut head = TanhGaussian::new(2, 32);
         head.sample(ws.output(), &mut probe.rng);
-        let expected = critic_loss(&before, &batch, head.action.as_slice(), &head.log_prob);
+        let expected = critic_loss(&before, &batch, head.action.as_slice(), &head.log_prob, c);
         let loss = sac.update(&batch).get("critic_loss").unwrap();
         assert!(
             (loss - expected).abs() < 1e-4 * expected.max(1.0),
             "{loss} vs {expected}"
         );
+    }
+
+    #[test]
+    fn reported_critic_loss_matches_an_independent_computation() {
+        check_reported_critic_loss(Sac::new(SacConfig::default(), 2, 2, 2, &[16, 16], 3), 1.0);
+    }
+
+    #[test]
+    fn normalised_rewards_enter_the_target_divided_by_the_running_scale() {
+        let config = SacConfig {
+            normalise_rewards: true,
+            reward_scale_rate: 0.5,
+            ..SacConfig::default()
+        };
+        let mut sac = Sac::new(config.clone(), 2, 2, 2, &[16, 16], 3);
+        sac.reward_scale.as_mut().unwrap().value = 4.0;
+        check_reported_critic_loss(clone_sac(&sac), 4.0);
+        // After the update C moves halfway to the batch's largest |r| (31 / 4).
+        let mut rng = Rng::seed_from_u64(6);
+        let mut data = random_batch(8, &mut rng);
+        let split = layout(8).split_mut(&mut data).unwrap();
+        split
+            .reward
+            .copy_from_slice(&[0.0, -1.0, -7.0, -2.0, 0.0, -3.0, -1.0, 0.0]);
+        let s = sac.update(&layout(8).split(&data).unwrap());
+        assert_eq!(sac.reward_scale.unwrap().value, 0.5 * 4.0 + 0.5 * 7.0);
+        assert_eq!(s.get("reward_scale"), Some(5.5));
+        assert_eq!(sac.scalar_names().last(), Some(&"reward_scale"));
+        // The scale is part of a checkpoint.
+        let mut tensors = Tensors::default();
+        sac.export(&mut tensors);
+        let mut restored = Sac::new(config, 2, 2, 2, &[16, 16], 4);
+        restored.import(&tensors).unwrap();
+        assert_eq!(restored.reward_scale, sac.reward_scale);
     }
 
     fn clone_sac(s: &Sac) -> Sac {
@@ -359,6 +434,7 @@ mod tests {
             policy: s.policy.clone(),
             critic: s.critic.clone(),
             log_alpha: s.log_alpha,
+            reward_scale: s.reward_scale,
             policy_opt: s.policy_opt.clone(),
             alpha_opt: s.alpha_opt.clone(),
             policy_grads: s.policy_grads.clone(),
