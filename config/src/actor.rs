@@ -72,6 +72,10 @@ pub struct EvalConfig {
     pub train_goal_episodes: u32,
     /// Episodes per goal of the maze's increasing-horizon goal set (if it has one).
     pub goal_set_episodes: u32,
+    /// When a launched run reaches its step budget, its training actors stop and the
+    /// launcher waits up to this long for the evaluation at the budget (the last multiple of
+    /// `interval_env_steps`) before it stops the rest; 0: stop at once.
+    pub final_timeout_s: f64,
 }
 
 impl Default for EvalConfig {
@@ -81,6 +85,7 @@ impl Default for EvalConfig {
             hard_episodes: 20,
             train_goal_episodes: 20,
             goal_set_episodes: 5,
+            final_timeout_s: 900.0,
         }
     }
 }
@@ -90,6 +95,12 @@ impl EvalConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         if self.interval_env_steps == 0 {
             return Err(invalid("eval.interval_env_steps", "must be positive"));
+        }
+        if !(self.final_timeout_s.is_finite() && self.final_timeout_s >= 0.0) {
+            return Err(invalid(
+                "eval.final_timeout_s",
+                "must be a finite number of seconds, 0 or more",
+            ));
         }
         Ok(())
     }

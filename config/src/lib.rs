@@ -354,6 +354,7 @@ mod tests {
             ),
             ("[sac]\ngamma = 1.5\n", "sac.gamma"),
             ("[sac]\nreward_scale_rate = 0.0\n", "sac.reward_scale_rate"),
+            ("[eval]\nfinal_timeout_s = -1.0\n", "eval.final_timeout_s"),
             (
                 "[algorithm]\nname = \"odac\"\n[sac]\nnormalise_rewards = true\n",
                 "sac.normalise_rewards",

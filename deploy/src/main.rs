@@ -326,6 +326,10 @@ async fn run(args: Args) -> Result<()> {
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     let (mut replay, mut learner, mut hard_success) =
         (Default::default(), Default::default(), f32::NAN);
+    // Stored steps at the start of the newest evaluation; once the budget is reached, the
+    // evaluation the run waits for and until when.
+    let mut last_eval_steps = 0u64;
+    let mut final_eval: Option<(u64, Instant)> = None;
     let outcome: Result<()> = loop {
         tokio::select! {
             _ = tokio::signal::ctrl_c() => { info!("Ctrl-C: stopping the run"); break Ok(()); }
@@ -341,6 +345,7 @@ async fn run(args: Args) -> Result<()> {
         while let Some(m) = evals.receive()? {
             if let Ok(ControlMessage::Eval(r)) = m {
                 hard_success = r.hard_success;
+                last_eval_steps = last_eval_steps.max(r.env_steps);
             }
         }
         let r: &wire::ReplayStatus = &replay;
@@ -383,8 +388,47 @@ async fn run(args: Args) -> Result<()> {
             tb.flush()?;
         }
         if r.inserted_transitions >= config.run.env_steps {
-            info!(env_steps = r.inserted_transitions, "step budget reached");
-            break Ok(());
+            let steps = r.inserted_transitions;
+            match final_eval {
+                None => {
+                    let at = final_eval_steps(config.run.env_steps, &config.eval);
+                    if at > last_eval_steps && eval_alive(&mut roles) {
+                        info!(
+                            env_steps = steps,
+                            evaluation_at = at,
+                            timeout_s = config.eval.final_timeout_s,
+                            "step budget reached; the training actors stop, the evaluation at \
+                             the budget finishes"
+                        );
+                        stop_group(roles.iter_mut().filter(|r| is_training_actor(r)).collect())
+                            .await;
+                        roles.retain(|r| !is_training_actor(r));
+                        let wait = Duration::from_secs_f64(config.eval.final_timeout_s);
+                        final_eval = Some((at, Instant::now() + wait));
+                    } else {
+                        info!(env_steps = steps, "step budget reached");
+                        break Ok(());
+                    }
+                }
+                Some((at, _)) if last_eval_steps >= at => {
+                    info!(
+                        env_steps = steps,
+                        evaluation_at = at,
+                        "final evaluation reported"
+                    );
+                    break Ok(());
+                }
+                Some((at, deadline)) if Instant::now() >= deadline || !eval_alive(&mut roles) => {
+                    warn!(
+                        evaluation_at = at,
+                        last_evaluation_at = last_eval_steps,
+                        "stopping without the evaluation at the budget (eval.final_timeout_s \
+                         passed or the eval actor is gone)"
+                    );
+                    break Ok(());
+                }
+                Some(_) => {}
+            }
         }
         if let Err(e) = supervise(&mut roles, &config.run, &bin_dir, &log_dir) {
             break Err(e);
@@ -446,6 +490,33 @@ fn supervise(
 /// Stops the actors (and a hub's bridge) first and the core roles (replay server, learner;
 /// an actor host's bridge) after them, so that every episode an actor finished reaches the
 /// replay server: SIGTERM to each group, then SIGKILL whatever has not exited after 10 s.
+/// The stored-step count at which the eval actor starts its last round of a run with this
+/// budget (it evaluates at every multiple of the interval); 0 when it evaluates never or the
+/// launcher is not to wait for it (`eval.final_timeout_s = 0`).
+fn final_eval_steps(budget: u64, eval: &config::EvalConfig) -> u64 {
+    if eval.final_timeout_s > 0.0 {
+        budget / eval.interval_env_steps * eval.interval_env_steps
+    } else {
+        0
+    }
+}
+
+fn is_training_actor(role: &Role) -> bool {
+    role.recipe.name.starts_with("actor-")
+}
+
+/// Whether this launcher's eval actor is running.
+fn eval_alive(roles: &mut [Role]) -> bool {
+    roles
+        .iter_mut()
+        .filter(|r| r.recipe.name == "eval")
+        .any(|r| {
+            r.child
+                .as_mut()
+                .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
+        })
+}
+
 async fn stop_all(roles: &mut [Role]) {
     for core in [false, true] {
         stop_group(roles.iter_mut().filter(|r| r.recipe.core == core).collect()).await;

@@ -50,13 +50,19 @@ checkpoint_every_s = 1.0
 random_steps = 300
 [eval]
 interval_env_steps = 1000
-hard_episodes = 3
-train_goal_episodes = 3
+hard_episodes = {eval_episodes}
+train_goal_episodes = {eval_episodes}
 """
 
 
 def write_config(
-    tmp_path, name, obs_dim=4, env_id="PointMaze_UMaze-v3", algorithm="sac", goal="achieved"
+    tmp_path,
+    name,
+    obs_dim=4,
+    env_id="PointMaze_UMaze-v3",
+    algorithm="sac",
+    goal="achieved",
+    eval_episodes=3,
 ):
     path = tmp_path / f"{name}.toml"
     path.write_text(
@@ -67,6 +73,7 @@ def write_config(
             python=sys.executable,
             algorithm=algorithm,
             goal=goal,
+            eval_episodes=eval_episodes,
         )
     )
     return path
@@ -247,7 +254,9 @@ def test_the_launcher_starts_python_actors_and_restarts_a_killed_one(tmp_path):
     if not cluster.exists():
         pytest.fail(f"{cluster} is missing: build the binaries (cargo build --release)")
     name = f"gym-launch-{os.getpid()}"
-    config = write_config(tmp_path, name)
+    # Evaluation rounds of 60 Python episodes take longer than training from one 1000-step
+    # mark to the 6000-step budget, so the budget comes before its evaluation.
+    config = write_config(tmp_path, name, eval_episodes=30)
     log = tmp_path / "cluster.log"
     with open(log, "wb") as out:
         launcher = subprocess.Popen(
@@ -283,3 +292,7 @@ def test_the_launcher_starts_python_actors_and_restarts_a_killed_one(tmp_path):
     assert int(rows(run / "replay.csv")[-1]["inserted_transitions"]) >= 6000
     evals = rows(run / "eval.csv")
     assert evals and all(0.0 <= float(r["hard_success"]) <= 1.0 for r in evals)
+    # The evaluation at the budget is in: the launcher stopped the training actor and waited
+    # for the round that starts at 6000 stored steps or later.
+    assert max(int(r["env_steps"]) for r in evals) >= 6000, evals
+    assert "final evaluation reported" in text, text[-3000:]

@@ -76,6 +76,16 @@ fn launcher_trains_to_its_budget_and_cleans_up() {
         assert_eq!(goals.len(), 8, "{row}");
         assert!(goals.iter().all(|g| (0.0..=1.0).contains(g)), "{row}");
     }
+    // The budget's evaluation (its last multiple of the 500-step interval) is in: the
+    // launcher waits for it where it has not run yet (python/tests/test_gym_actor.py
+    // checks that case, whose evaluations are slow).
+    let last_eval: u64 = eval
+        .lines()
+        .last()
+        .and_then(|row| row.split(',').nth(1))
+        .and_then(|v| v.parse().ok())
+        .unwrap();
+    assert!(last_eval >= 3000, "{eval}");
     // The last progress row reached the budget.
     let progress = std::fs::read_to_string(dir.join("progress.csv")).unwrap();
     let steps: u64 = progress
