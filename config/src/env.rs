@@ -32,6 +32,9 @@ pub struct EnvConfig {
     /// oracle goal for HER) or `first_object` (object 0 to the target, compared on it
     /// alone: with `reward = "distance"` and no relabelling, SAC with the oracle reward).
     pub flat_world: FlatWorldTask,
+    /// How many objects Flat World holds, 1 to 4 (the thesis' world: 4; the DisCo authors'
+    /// single-object launch scripts: 1). DisCo's goal distributions need all 4.
+    pub flat_world_objects: u32,
     /// `[env.disco]`: Flat World's goals become DisCo RL's goal distributions (absent: the
     /// goal is a state).
     pub disco: Option<DiscoConfig>,
@@ -233,6 +236,7 @@ impl Default for EnvConfig {
             frame_skip: None,
             reward: RewardKind::Sparse,
             flat_world: FlatWorldTask::AllObjects,
+            flat_world_objects: 4,
             disco: None,
             gymnasium: None,
         }
@@ -310,6 +314,23 @@ impl EnvConfig {
                 ))
             }
             (None, false) => {}
+        }
+        if self.flat_world_objects != 4 {
+            if self.kind != EnvKind::FlatWorld {
+                return Err(invalid(
+                    "env.flat_world_objects",
+                    "applies to kind = \"flat_world\" only",
+                ));
+            }
+            if !(1..=4).contains(&self.flat_world_objects) {
+                return Err(invalid("env.flat_world_objects", "must lie in 1..=4"));
+            }
+            if self.disco.is_some() {
+                return Err(invalid(
+                    "env.flat_world_objects",
+                    "DisCo's goal distributions are over the 4-object world: leave it at 4",
+                ));
+            }
         }
         if self.flat_world != FlatWorldTask::AllObjects {
             if self.kind != EnvKind::FlatWorld {

@@ -356,6 +356,11 @@ mod tests {
             ("[sac]\nreward_scale_rate = 0.0\n", "sac.reward_scale_rate"),
             ("[eval]\nfinal_timeout_s = -1.0\n", "eval.final_timeout_s"),
             (
+                "[env]\nkind = \"flat_world\"\nflat_world_objects = 5\n",
+                "env.flat_world_objects",
+            ),
+            ("[env]\nflat_world_objects = 1\n", "env.flat_world_objects"),
+            (
                 "[algorithm]\nname = \"odac\"\n[sac]\nnormalise_rewards = true\n",
                 "sac.normalise_rewards",
             ),

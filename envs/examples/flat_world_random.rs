@@ -15,7 +15,7 @@ fn main() {
             std::process::exit(2);
         }
     };
-    let mut env = FlatWorld::new(None, FlatWorldTask::FirstObject);
+    let mut env = FlatWorld::new(None, FlatWorldTask::FirstObject, flat_world::OBJECTS);
     let steps = env.spec().max_episode_steps;
     let mut rng = EnvRng::seed_from_u64(0);
     let (mut holding, mut held_steps, mut moved) = (0usize, 0usize, 0.0f64);

@@ -222,7 +222,11 @@ pub fn goals_for(config: &config::EnvConfig) -> Result<Option<DiscoGoals>, EnvEr
 }
 
 pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
-    let inner = flat_world::describe(max_episode_steps, config::FlatWorldTask::AllObjects);
+    let inner = flat_world::describe(
+        max_episode_steps,
+        config::FlatWorldTask::AllObjects,
+        OBJECTS,
+    );
     let mut bounds = inner.goal_bounds.clone();
     bounds.resize(GOAL_DIM, (-1.0, 1.0));
     EnvDescription {
@@ -243,7 +247,8 @@ pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
 
 /// A training task: everything uniform, and the final state s_f uniform (Table E.1).
 pub(crate) fn task(rng: &mut EnvRng) -> Task {
-    let Task { start, mut goal } = flat_world::task(config::FlatWorldTask::AllObjects, rng);
+    let Task { start, mut goal } =
+        flat_world::task(config::FlatWorldTask::AllObjects, OBJECTS, rng);
     goal.push(0.0);
     Task { start, goal }
 }
@@ -266,7 +271,11 @@ pub struct DiscoFlatWorld {
 impl DiscoFlatWorld {
     pub fn new(max_episode_steps: Option<u32>, config: &DiscoConfig) -> Result<Self, EnvError> {
         Ok(Self {
-            world: FlatWorld::new(max_episode_steps, config::FlatWorldTask::AllObjects),
+            world: FlatWorld::new(
+                max_episode_steps,
+                config::FlatWorldTask::AllObjects,
+                OBJECTS,
+            ),
             goals: DiscoGoals::fit(config)?,
             switch_prob: config.switch_prob,
             schedule: vec![0],

@@ -12,6 +12,10 @@
 //! the final goal, and [`objects_placed`] counts them (the thesis' Flat World metric).
 //! The episode runs its whole horizon (100, Table E.3).
 //!
+//! `env.flat_world_objects` makes a world of fewer objects (1 to 4; the state is then
+//! 2 x objects + 2 long): the DisCo authors' single-object launch scripts (rlkit's `sets`
+//! experiments) use one, so that every grab is the task's.
+//!
 //! The single-object tasks ([`FlatWorldTask::OracleGoal`], [`FlatWorldTask::FirstObject`])
 //! want object 0 at [`TARGET`] from a uniform start; their score is 1 when it is within 1.
 
@@ -21,9 +25,10 @@ use crate::{
 use config::FlatWorldTask;
 use rand::Rng;
 
+/// Objects of the thesis' world (DisCo's goal distributions are over it).
 pub const OBJECTS: usize = 4;
 /// Objects' xy, then the agent's.
-pub const STATE_DIM: usize = 2 * OBJECTS + 2;
+pub const STATE_DIM: usize = state_dim(OBJECTS);
 pub const ACT_DIM: usize = 3;
 /// Half-width of the world.
 pub const HALF: f32 = 4.0;
@@ -36,25 +41,35 @@ pub const MAX_EPISODE_STEPS: usize = 100;
 /// Where the single-object tasks (and DisCo's `single`) want object 0.
 pub const TARGET: [f32; 2] = [2.0, 2.0];
 
+/// The length of a state of a world of `objects` objects.
+pub const fn state_dim(objects: usize) -> usize {
+    2 * objects + 2
+}
+
 pub struct FlatWorld {
     max_episode_steps: usize,
     kind: FlatWorldTask,
-    state: [f32; STATE_DIM],
-    goal: [f32; STATE_DIM],
+    objects: usize,
+    state: Vec<f32>,
+    goal: Vec<f32>,
     held: Option<usize>,
 }
 
-/// Everything uniformly in the square.
+/// Everything uniformly in the square (the thesis' 4-object world).
 pub(crate) fn random_state(rng: &mut EnvRng) -> Vec<f32> {
-    (0..STATE_DIM)
+    random_state_of(OBJECTS, rng)
+}
+
+fn random_state_of(objects: usize, rng: &mut EnvRng) -> Vec<f32> {
+    (0..state_dim(objects))
         .map(|_| rng.random_range(-HALF..HALF))
         .collect()
 }
 
-pub(crate) fn task(kind: FlatWorldTask, rng: &mut EnvRng) -> Task {
-    let start = random_state(rng);
+pub(crate) fn task(kind: FlatWorldTask, objects: usize, rng: &mut EnvRng) -> Task {
+    let start = random_state_of(objects, rng);
     let goal = match kind {
-        FlatWorldTask::AllObjects => random_state(rng),
+        FlatWorldTask::AllObjects => random_state_of(objects, rng),
         FlatWorldTask::OracleGoal | FlatWorldTask::FirstObject => {
             let mut g = start.clone();
             g[..2].copy_from_slice(&TARGET);
@@ -69,29 +84,35 @@ pub fn first_object_placed(state: &[f32]) -> bool {
     (state[0] - TARGET[0]).hypot(state[1] - TARGET[1]) < SUCCESS_RADIUS
 }
 
-pub fn describe(max_episode_steps: Option<u32>, kind: FlatWorldTask) -> EnvDescription {
+pub fn describe(
+    max_episode_steps: Option<u32>,
+    kind: FlatWorldTask,
+    objects: usize,
+) -> EnvDescription {
+    let dim = state_dim(objects);
     EnvDescription {
         spec: EnvSpec {
-            obs_dim: STATE_DIM,
-            goal_dim: STATE_DIM,
+            obs_dim: dim,
+            goal_dim: dim,
             act_dim: ACT_DIM,
             max_episode_steps: max_episode_steps.map_or(MAX_EPISODE_STEPS, |n| n as usize),
         },
         goal_reward: GoalReward {
             points: match kind {
-                FlatWorldTask::AllObjects | FlatWorldTask::OracleGoal => OBJECTS,
+                FlatWorldTask::AllObjects | FlatWorldTask::OracleGoal => objects,
                 FlatWorldTask::FirstObject => 1,
             },
-            ..GoalReward::xy(STATE_DIM, SUCCESS_RADIUS)
+            ..GoalReward::xy(dim, SUCCESS_RADIUS)
         },
-        goal_bounds: vec![(-HALF, HALF); STATE_DIM],
-        tasks: TaskSampler::FlatWorld(kind),
+        goal_bounds: vec![(-HALF, HALF); dim],
+        tasks: TaskSampler::FlatWorld { kind, objects },
     }
 }
 
-/// How many of the objects in `state` lie within 1 unit of their place in `goal`.
+/// How many of the objects in `state` lie within 1 unit of their place in `goal` (both
+/// Flat World states: the objects' xy, then the agent's).
 pub fn objects_placed(state: &[f32], goal: &[f32]) -> usize {
-    (0..OBJECTS)
+    (0..(goal.len() - 2) / 2)
         .filter(|&k| {
             let (dx, dy) = (
                 state[2 * k] - goal[2 * k],
@@ -103,12 +124,16 @@ pub fn objects_placed(state: &[f32], goal: &[f32]) -> usize {
 }
 
 impl FlatWorld {
-    pub fn new(max_episode_steps: Option<u32>, kind: FlatWorldTask) -> Self {
+    /// A world of `objects` objects (1 to 4: the config checks it).
+    pub fn new(max_episode_steps: Option<u32>, kind: FlatWorldTask, objects: usize) -> Self {
         Self {
-            max_episode_steps: describe(max_episode_steps, kind).spec.max_episode_steps,
+            max_episode_steps: describe(max_episode_steps, kind, objects)
+                .spec
+                .max_episode_steps,
             kind,
-            state: [0.0; STATE_DIM],
-            goal: [0.0; STATE_DIM],
+            objects,
+            state: vec![0.0; state_dim(objects)],
+            goal: vec![0.0; state_dim(objects)],
             held: None,
         }
     }
@@ -119,13 +144,16 @@ impl FlatWorld {
     }
 
     fn agent(&self) -> [f32; 2] {
-        [self.state[2 * OBJECTS], self.state[2 * OBJECTS + 1]]
+        [
+            self.state[2 * self.objects],
+            self.state[2 * self.objects + 1],
+        ]
     }
 
     /// The closest object within reach, ties to the lowest index.
     fn reachable(&self) -> Option<usize> {
         let a = self.agent();
-        (0..OBJECTS)
+        (0..self.objects)
             .map(|k| {
                 let (dx, dy) = (self.state[2 * k] - a[0], self.state[2 * k + 1] - a[1]);
                 (k, (dx * dx + dy * dy).sqrt())
@@ -139,42 +167,44 @@ impl FlatWorld {
     }
 }
 
-fn state_of(values: &[f32], what: &'static str) -> Result<[f32; STATE_DIM], EnvError> {
-    let s: [f32; STATE_DIM] = values.try_into().map_err(|_| EnvError::Shape {
-        what,
-        got: values.len(),
-        expected: STATE_DIM,
-    })?;
-    if s.iter().any(|v| !(v.is_finite() && v.abs() <= HALF)) {
+fn state_of(values: &[f32], objects: usize, what: &'static str) -> Result<Vec<f32>, EnvError> {
+    if values.len() != state_dim(objects) {
+        return Err(EnvError::Shape {
+            what,
+            got: values.len(),
+            expected: state_dim(objects),
+        });
+    }
+    if values.iter().any(|v| !(v.is_finite() && v.abs() <= HALF)) {
         return Err(EnvError::NotFree(what));
     }
-    Ok(s)
+    Ok(values.to_vec())
 }
 
 impl GoalEnv for FlatWorld {
     fn spec(&self) -> EnvSpec {
-        describe(Some(self.max_episode_steps as u32), self.kind).spec
+        describe(Some(self.max_episode_steps as u32), self.kind, self.objects).spec
     }
 
     fn goal_reward(&self) -> GoalReward {
-        describe(None, self.kind).goal_reward
+        describe(None, self.kind, self.objects).goal_reward
     }
 
     fn goal_bounds(&self) -> Vec<(f32, f32)> {
-        describe(None, self.kind).goal_bounds
+        describe(None, self.kind, self.objects).goal_bounds
     }
 
     fn sample_task(&self, rng: &mut EnvRng) -> Task {
-        task(self.kind, rng)
+        task(self.kind, self.objects, rng)
     }
 
     fn sample_hard_task(&self, rng: &mut EnvRng) -> Task {
-        task(self.kind, rng)
+        task(self.kind, self.objects, rng)
     }
 
     fn reset(&mut self, task: &Task) -> Result<(), EnvError> {
-        self.state = state_of(&task.start, "start")?;
-        self.goal = state_of(&task.goal, "goal")?;
+        self.state = state_of(&task.start, self.objects, "start")?;
+        self.goal = state_of(&task.goal, self.objects, "goal")?;
         self.held = None;
         Ok(())
     }
@@ -198,7 +228,7 @@ impl GoalEnv for FlatWorld {
             *d = d.clamp(lo, hi);
         }
         for (i, d) in delta.into_iter().enumerate() {
-            self.state[2 * OBJECTS + i] += d;
+            self.state[2 * self.objects + i] += d;
             if let Some(k) = self.held {
                 self.state[2 * k + i] += d;
             }
@@ -236,7 +266,7 @@ mod tests {
 
     /// Objects at (-3, -3), (0, 0), (0.5, 0), (3, 3); the agent at `agent`.
     fn world(agent: [f32; 2]) -> FlatWorld {
-        let mut w = FlatWorld::new(None, FlatWorldTask::AllObjects);
+        let mut w = FlatWorld::new(None, FlatWorldTask::AllObjects, OBJECTS);
         let mut start = vec![-3.0, -3.0, 0.0, 0.0, 0.5, 0.0, 3.0, 3.0];
         start.extend(agent);
         w.reset(&Task {
@@ -303,7 +333,7 @@ mod tests {
         state[0] = 1.1;
         state[3] = 2.5;
         assert_eq!(objects_placed(&state, &goal), 2);
-        let mut w = FlatWorld::new(None, FlatWorldTask::AllObjects);
+        let mut w = FlatWorld::new(None, FlatWorldTask::AllObjects, OBJECTS);
         w.reset(&Task {
             start: goal.to_vec(),
             goal: goal.to_vec(),
@@ -321,7 +351,7 @@ mod tests {
 
     #[test]
     fn tasks_lie_in_the_square_and_bad_ones_are_refused() {
-        let mut w = FlatWorld::new(None, FlatWorldTask::AllObjects);
+        let mut w = FlatWorld::new(None, FlatWorldTask::AllObjects, OBJECTS);
         let mut rng = EnvRng::seed_from_u64(2);
         for _ in 0..50 {
             let t = w.sample_task(&mut rng);
@@ -350,7 +380,7 @@ mod tests {
             (FlatWorldTask::OracleGoal, 4),
             (FlatWorldTask::FirstObject, 1),
         ] {
-            let mut w = FlatWorld::new(None, kind);
+            let mut w = FlatWorld::new(None, kind, OBJECTS);
             assert_eq!(w.goal_reward().points, points);
             let t = w.sample_task(&mut rng);
             assert_eq!(&t.goal[..2], &TARGET);
@@ -386,12 +416,54 @@ mod tests {
     }
 
     #[test]
+    fn a_one_object_world_has_four_state_values_and_its_task_is_solvable() {
+        let mut rng = EnvRng::seed_from_u64(5);
+        let mut w = FlatWorld::new(None, FlatWorldTask::FirstObject, 1);
+        assert_eq!((w.spec().obs_dim, w.spec().goal_dim), (4, 4));
+        assert_eq!(w.goal_reward().points, 1);
+        assert_eq!(w.goal_bounds().len(), 4);
+        for _ in 0..10 {
+            let t = w.sample_task(&mut rng);
+            assert_eq!(t.start.len(), 4);
+            assert_eq!(&t.goal[..2], &TARGET);
+            assert_eq!(&t.goal[2..], &t.start[2..]);
+            w.reset(&t).unwrap();
+            // The agent (the state's last pair) goes to the object, grabs it, carries it.
+            let object = |w: &FlatWorld| [w.state[0], w.state[1]];
+            let mut steps = 0;
+            while w.held != Some(0) {
+                let a = [w.state[2], w.state[3]];
+                let on = (object(&w)[0] - a[0]).hypot(object(&w)[1] - a[1]) < 1e-4;
+                w.step(&towards(a, object(&w), if on { 1.0 } else { -1.0 }));
+                steps += 1;
+                assert!(steps < 100, "never grabbed");
+            }
+            while (object(&w)[0] - TARGET[0]).hypot(object(&w)[1] - TARGET[1]) > 0.1 {
+                w.step(&towards(object(&w), TARGET, 1.0));
+                steps += 1;
+                assert!(steps < 100, "never placed");
+            }
+            assert_eq!(w.score(), Some(1.0));
+            assert!(w.is_success());
+        }
+        // A state of the 4-object world does not fit it.
+        let four = Task {
+            start: vec![0.0; STATE_DIM],
+            goal: vec![0.0; STATE_DIM],
+        };
+        assert!(matches!(
+            w.reset(&four),
+            Err(EnvError::Shape { expected: 4, .. })
+        ));
+    }
+
+    #[test]
     fn a_scripted_policy_places_every_object_within_the_horizon() {
         // Go to each object in turn, grab it, carry it to its place, drop it: the task is
         // solvable in 100 steps from any start (a check on the dynamics, not a benchmark).
         let mut rng = EnvRng::seed_from_u64(11);
         for _ in 0..20 {
-            let mut w = FlatWorld::new(None, FlatWorldTask::AllObjects);
+            let mut w = FlatWorld::new(None, FlatWorldTask::AllObjects, OBJECTS);
             let t = w.sample_task(&mut rng);
             w.reset(&t).unwrap();
             let mut steps = 0;

@@ -338,7 +338,10 @@ pub enum TaskSampler {
     AntMaze(Maze),
     PushAndReach,
     Box2d,
-    FlatWorld(config::FlatWorldTask),
+    FlatWorld {
+        kind: config::FlatWorldTask,
+        objects: usize,
+    },
     Disco,
     /// Gymnasium resets choose their own tasks: empty ones.
     Gymnasium,
@@ -351,7 +354,7 @@ impl TaskSampler {
             TaskSampler::AntMaze(maze) => ant::task(maze, rng),
             TaskSampler::PushAndReach => push::task(rng),
             TaskSampler::Box2d => box_2d::task(),
-            TaskSampler::FlatWorld(kind) => flat_world::task(*kind, rng),
+            TaskSampler::FlatWorld { kind, objects } => flat_world::task(*kind, *objects, rng),
             TaskSampler::Disco => disco::task(rng),
             TaskSampler::Gymnasium => Task {
                 start: Vec::new(),
@@ -380,7 +383,11 @@ pub fn describe(config: &EnvConfig) -> Result<EnvDescription, EnvError> {
         EnvKind::Box2d => box_2d::describe(config.max_episode_steps),
         EnvKind::Gymnasium => gymnasium_description(config)?,
         EnvKind::FlatWorld if config.disco.is_some() => disco::describe(config.max_episode_steps),
-        EnvKind::FlatWorld => flat_world::describe(config.max_episode_steps, config.flat_world),
+        EnvKind::FlatWorld => flat_world::describe(
+            config.max_episode_steps,
+            config.flat_world,
+            config.flat_world_objects as usize,
+        ),
     };
     description.goal_reward.kind = config.reward;
     Ok(description)
@@ -470,7 +477,11 @@ pub fn make(config: &EnvConfig) -> Result<Box<dyn GoalEnv>, EnvError> {
         )),
         EnvKind::FlatWorld => Ok(match &config.disco {
             Some(disco) => Box::new(DiscoFlatWorld::new(config.max_episode_steps, disco)?),
-            None => Box::new(FlatWorld::new(config.max_episode_steps, config.flat_world)),
+            None => Box::new(FlatWorld::new(
+                config.max_episode_steps,
+                config.flat_world,
+                config.flat_world_objects as usize,
+            )),
         }),
     }
 }
