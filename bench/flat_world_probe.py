@@ -22,9 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-OBJECTS = 4
-AGENT = slice(2 * OBJECTS, 2 * OBJECTS + 2)
-
 
 def load(path):
     """The named float32 tensors of a safetensors file."""
@@ -76,15 +73,21 @@ def critic_probe(params, t):
     scale = float(params["reward_scale"][0]) if "reward_scale" in params else 1.0
     gap = d_reverse - d_next
     big = np.abs(gap) > 1.0
-    print(f"critic on the {m.sum()} stored steps that moved object 0 (values in reward units "
-          f"/ {scale:.2f}):")
+    print(
+        f"critic on the {m.sum()} stored steps that moved object 0 (values in reward units "
+        f"/ {scale:.2f}):"
+    )
     print(f"  slope of Q(s, a) in object 0's distance: {slope:.1f} per unit")
-    print(f"  Q(s, a) - Q(s, reversed move): mean {np.mean(q - q_reverse):.2f}; a critic that "
-          f"knew carrying: about {-slope * np.mean(gap):.2f}")
-    print(f"  where the two moves differ by more than 1 in distance ({big.sum()} steps): "
-          f"mean |dQ| {np.abs(q - q_reverse)[big].mean():.2f} (expected about "
-          f"{np.abs(slope * gap[big]).mean():.2f}), correlation with the distance gap "
-          f"{np.corrcoef((q - q_reverse)[big], gap[big])[0, 1]:.2f}")
+    print(
+        f"  Q(s, a) - Q(s, reversed move): mean {np.mean(q - q_reverse):.2f}; a critic that "
+        f"knew carrying: about {-slope * np.mean(gap):.2f}"
+    )
+    print(
+        f"  where the two moves differ by more than 1 in distance ({big.sum()} steps): "
+        f"mean |dQ| {np.abs(q - q_reverse)[big].mean():.2f} (expected about "
+        f"{np.abs(slope * gap[big]).mean():.2f}), correlation with the distance gap "
+        f"{np.corrcoef((q - q_reverse)[big], gap[big])[0, 1]:.2f}"
+    )
 
 
 def moved(obs, nxt, k):
@@ -101,21 +104,23 @@ def main():
     path = run / "replay.safetensors"
     t = load(path)
     obs, nxt, act = t["obs"], t["next_obs"], t["action"]
-    if obs.shape[1] != 2 * OBJECTS + 2:
-        sys.exit(f"{path}: states have {obs.shape[1]} values, Flat World's have {2 * OBJECTS + 2}")
+    objects = (obs.shape[1] - 2) // 2
+    if obs.shape[1] not in (4, 6, 8, 10):
+        sys.exit(f"{path}: states have {obs.shape[1]} values, not a Flat World's 2 x objects + 2")
+    agent = slice(2 * objects, 2 * objects + 2)
     n = len(obs)
-    print(f"{n} stored steps")
+    print(f"{n} stored steps, {objects} objects")
     print("steps           | object 0 moves | any object moves | grab > 0 | agent to object 0")
     tenth = max(n // 10, 1)
     for lo in range(0, n - tenth + 1, tenth):
         s = slice(lo, lo + tenth)
-        any_moved = np.any([moved(obs[s], nxt[s], k) for k in range(OBJECTS)], axis=0)
-        reach = np.linalg.norm(obs[s, AGENT] - obs[s, :2], axis=1).mean()
+        any_moved = np.any([moved(obs[s], nxt[s], k) for k in range(objects)], axis=0)
+        reach = np.linalg.norm(obs[s, agent] - obs[s, :2], axis=1).mean()
         print(
             f"{lo:>7}-{lo + tenth:<7} | {moved(obs[s], nxt[s], 0).mean():>13.2%} "
             f"| {any_moved.mean():>15.2%} | {(act[s, 2] > 0).mean():>7.1%} | {reach:>16.2f}"
         )
-    late = obs[max(n - 50_000, 0) :, AGENT]
+    late = obs[max(n - 50_000, 0) :, agent]
     grid, _, _ = np.histogram2d(late[:, 0], late[:, 1], bins=4, range=[[-4, 4], [-4, 4]])
     print("where the agent was in the last 50k steps (% of steps; rows from y = 4 down):")
     for row in (grid.T[::-1] / grid.sum() * 100).round(1):
