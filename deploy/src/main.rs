@@ -487,9 +487,6 @@ fn supervise(
     Ok(())
 }
 
-/// Stops the actors (and a hub's bridge) first and the core roles (replay server, learner;
-/// an actor host's bridge) after them, so that every episode an actor finished reaches the
-/// replay server: SIGTERM to each group, then SIGKILL whatever has not exited after 10 s.
 /// The stored-step count at which the eval actor starts its last round of a run with this
 /// budget (it evaluates at every multiple of the interval); 0 when it evaluates never or the
 /// launcher is not to wait for it (`eval.final_timeout_s = 0`).
@@ -517,6 +514,9 @@ fn eval_alive(roles: &mut [Role]) -> bool {
         })
 }
 
+/// Stops the actors (and a hub's bridge) first and the core roles (replay server, learner;
+/// an actor host's bridge) after them, so that every episode an actor finished reaches the
+/// replay server: SIGTERM to each group, then SIGKILL whatever has not exited after 10 s.
 async fn stop_all(roles: &mut [Role]) {
     for core in [false, true] {
         stop_group(roles.iter_mut().filter(|r| r.recipe.core == core).collect()).await;
