@@ -415,6 +415,26 @@ mod tests {
         ]
     }
 
+    /// Goes to object `k`, grabs it (on top of it, it is the closest one) and carries it to
+    /// within 0.1 of `place`; returns the steps taken.
+    fn carry(w: &mut FlatWorld, k: usize, place: [f32; 2]) -> usize {
+        let object = |w: &FlatWorld| [w.state[2 * k], w.state[2 * k + 1]];
+        let mut steps = 0;
+        while w.held != Some(k) {
+            let a = w.agent();
+            let on = (object(w)[0] - a[0]).hypot(object(w)[1] - a[1]) < 1e-4;
+            w.step(&towards(a, object(w), if on { 1.0 } else { -1.0 }));
+            steps += 1;
+            assert!(steps < 1000, "object {k} never grabbed");
+        }
+        while (object(w)[0] - place[0]).hypot(object(w)[1] - place[1]) > 0.1 {
+            w.step(&towards(object(w), place, 1.0));
+            steps += 1;
+            assert!(steps < 1000, "object {k} never placed");
+        }
+        steps
+    }
+
     #[test]
     fn a_one_object_world_has_four_state_values_and_its_task_is_solvable() {
         let mut rng = EnvRng::seed_from_u64(5);
@@ -428,21 +448,7 @@ mod tests {
             assert_eq!(&t.goal[..2], &TARGET);
             assert_eq!(&t.goal[2..], &t.start[2..]);
             w.reset(&t).unwrap();
-            // The agent (the state's last pair) goes to the object, grabs it, carries it.
-            let object = |w: &FlatWorld| [w.state[0], w.state[1]];
-            let mut steps = 0;
-            while w.held != Some(0) {
-                let a = [w.state[2], w.state[3]];
-                let on = (object(&w)[0] - a[0]).hypot(object(&w)[1] - a[1]) < 1e-4;
-                w.step(&towards(a, object(&w), if on { 1.0 } else { -1.0 }));
-                steps += 1;
-                assert!(steps < 100, "never grabbed");
-            }
-            while (object(&w)[0] - TARGET[0]).hypot(object(&w)[1] - TARGET[1]) > 0.1 {
-                w.step(&towards(object(&w), TARGET, 1.0));
-                steps += 1;
-                assert!(steps < 100, "never placed");
-            }
+            assert!(carry(&mut w, 0, TARGET) <= 100);
             assert_eq!(w.score(), Some(1.0));
             assert!(w.is_success());
         }
@@ -468,21 +474,7 @@ mod tests {
             w.reset(&t).unwrap();
             let mut steps = 0;
             for k in 0..OBJECTS {
-                let object = |w: &FlatWorld| [w.state[2 * k], w.state[2 * k + 1]];
-                let place = [t.goal[2 * k], t.goal[2 * k + 1]];
-                // On top of object k, it is the closest one: the grab takes it.
-                while w.held != Some(k) {
-                    let a = w.agent();
-                    let on = (object(&w)[0] - a[0]).hypot(object(&w)[1] - a[1]) < 1e-4;
-                    w.step(&towards(a, object(&w), if on { 1.0 } else { -1.0 }));
-                    steps += 1;
-                    assert!(steps < 1000, "object {k} never grabbed");
-                }
-                while (object(&w)[0] - place[0]).hypot(object(&w)[1] - place[1]) > 0.1 {
-                    w.step(&towards(object(&w), place, 1.0));
-                    steps += 1;
-                    assert!(steps < 1000, "object {k} never placed");
-                }
+                steps += carry(&mut w, k, [t.goal[2 * k], t.goal[2 * k + 1]]);
                 w.step(&[0.0, 0.0, -1.0]);
                 steps += 1;
             }
