@@ -17,7 +17,7 @@ pub struct SacConfig {
     /// Entropy target; `None` means -dim(A).
     pub target_entropy: Option<f32>,
     /// Divide rewards by a running scale C <- (1 - rate) C + rate max_b |r_b| before the
-    /// critic target, as the DisCo and ODAC authors' code does for every SAC run (rlkit's
+    /// critic target, as the DisCo and ODAC authors' launch scripts do (rlkit's
     /// `auto_normalize_by_max_magnitude`); off in the RIS paper's SAC. Algorithm "sac" only:
     /// ODAC always normalises its own reward (`odac.reward_scale_rate`).
     pub normalise_rewards: bool,

@@ -1,7 +1,7 @@
 //! The running reward scale C <- (1 - lambda) C + lambda max_b |r_b| that rewards are
 //! divided by before they enter a critic target. ODAC always normalises its log-likelihood
 //! reward this way (thesis appendix B.4.3); SAC does with `sac.normalise_rewards`, as the
-//! DisCo and ODAC authors' launch scripts do for every SAC run (rlkit's reward scale
+//! DisCo and ODAC authors' launch scripts do (rlkit's reward scale
 //! `auto_normalize_by_max_magnitude`: momentum 0.999 on the batch's largest magnitude).
 //! C starts at 1 and is updated after each batch's update.
 
