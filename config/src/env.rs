@@ -33,7 +33,8 @@ pub struct EnvConfig {
     /// alone: with `reward = "distance"` and no relabelling, SAC with the oracle reward).
     pub flat_world: FlatWorldTask,
     /// How many objects Flat World holds, 1 to 4 (the thesis' world: 4; the DisCo authors'
-    /// single-object launch scripts: 1). DisCo's goal distributions need all 4.
+    /// single-object launch scripts: 1). With `[env.disco]` its distributions are over
+    /// this world's states, and `subtasks` has one subtask per object.
     pub flat_world_objects: u32,
     /// `[env.disco]`: Flat World's goals become DisCo RL's goal distributions (absent: the
     /// goal is a state).
@@ -324,12 +325,6 @@ impl EnvConfig {
             }
             if !(1..=4).contains(&self.flat_world_objects) {
                 return Err(invalid("env.flat_world_objects", "must lie in 1..=4"));
-            }
-            if self.disco.is_some() {
-                return Err(invalid(
-                    "env.flat_world_objects",
-                    "DisCo's goal distributions are over the 4-object world: leave it at 4",
-                ));
             }
         }
         if self.flat_world != FlatWorldTask::AllObjects {

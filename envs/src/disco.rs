@@ -33,7 +33,7 @@
 use crate::distribution::{
     self, goal_len, ConditionalGoal, DistributionError, GoalDistribution, Smoothing,
 };
-use crate::flat_world::{self, objects_placed, FlatWorld, OBJECTS, STATE_DIM};
+use crate::flat_world::{self, objects_placed, state_dim, FlatWorld, OBJECTS};
 use crate::{
     EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalKind, GoalReward, Task, TaskSampler,
 };
@@ -42,20 +42,33 @@ use nalgebra::{DMatrix, DVector};
 use rand::seq::SliceRandom;
 use rand::{Rng, RngCore, SeedableRng};
 
-/// One subtask per object.
+/// One subtask per object (the thesis' 4-object world).
 pub const SUBTASKS: usize = OBJECTS;
-/// omega's length: mu, then the precision's upper triangle (65 for Flat World).
-pub const GOAL_DIM: usize = goal_len(STATE_DIM);
-/// Where the achieved goal keeps its context: s_f, then the subtask index.
-const FINAL_AT: usize = STATE_DIM;
-const SUBTASK_AT: usize = 2 * STATE_DIM;
+/// omega's length in the thesis' 4-object world (65): see [`goal_dim`].
+pub const GOAL_DIM: usize = goal_dim(OBJECTS);
+
+/// omega's length in a world of `objects` objects: mu, then the precision's upper triangle.
+pub const fn goal_dim(objects: usize) -> usize {
+    goal_len(state_dim(objects))
+}
+
+/// Where the achieved goal of a world whose states are `n` long keeps its context: s_f at
+/// `n..2n`, then the subtask index at `2n`.
+const fn subtask_at(n: usize) -> usize {
+    2 * n
+}
+
 /// A task's goal: s_f, then the schedule (0: training draw, 1: the multi-step test).
-pub const TASK_GOAL_LEN: usize = STATE_DIM + 1;
+pub const fn task_goal_len(objects: usize) -> usize {
+    state_dim(objects) + 1
+}
 
 /// The subtasks' conditionals, as the affine maps mu_i(s_f) = offset_i + gain_i s_f and
 /// their packed precisions, and the relabelling switches.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DiscoGoals {
+    /// The world's object count.
+    objects: usize,
     subtasks: Vec<Subtask>,
     /// `single`: the fitted mean, which the episodes take as their s_f.
     single_mean: Option<Vec<f32>>,
@@ -66,7 +79,7 @@ pub struct DiscoGoals {
 #[derive(Debug, Clone, PartialEq)]
 struct Subtask {
     offset: Vec<f32>,
-    /// Row-major STATE_DIM x STATE_DIM.
+    /// Row-major n x n, n the state's length.
     gain: Vec<f32>,
     /// The precision's upper triangle, row by row.
     precision: Vec<f32>,
@@ -80,7 +93,7 @@ impl Subtask {
             precision,
         }
         .to_goal();
-        let n = STATE_DIM;
+        let n = gain.nrows();
         Self {
             offset: packed[..n].to_vec(),
             gain: (0..n * n).map(|k| gain[(k / n, k % n)] as f32).collect(),
@@ -88,18 +101,20 @@ impl Subtask {
         }
     }
 
-    /// Object `i`'s subtask: the conditional of a joint fitted from `k` pairs (s, s_f), s_f
-    /// uniform and s uniform but for object i at its place in s_f.
+    /// Object `i`'s subtask in a world of `objects` objects: the conditional of a joint
+    /// fitted from `k` pairs (s, s_f), s_f uniform and s uniform but for object i at its
+    /// place in s_f.
     fn object(
         i: usize,
+        objects: usize,
         k: u32,
         smoothing: &Smoothing,
         rng: &mut EnvRng,
     ) -> Result<Self, DistributionError> {
         let pairs: Vec<(Vec<f32>, Vec<f32>)> = (0..k)
             .map(|_| {
-                let last = flat_world::random_state(rng);
-                let mut done = flat_world::random_state(rng);
+                let last = flat_world::random_state_of(objects, rng);
+                let mut done = flat_world::random_state_of(objects, rng);
                 done[2 * i..2 * i + 2].copy_from_slice(&last[2 * i..2 * i + 2]);
                 (done, last)
             })
@@ -109,33 +124,40 @@ impl Subtask {
         Ok(Self::new(offset, gain, precision.clone()))
     }
 
-    /// The single task's distribution, fitted from `k` states with object 0 at the target,
-    /// as h(s_f) = s_f; and its fitted mean (the episodes' s_f).
+    /// The single task's distribution in a world of `objects` objects, fitted from `k`
+    /// states with object 0 at the target, as h(s_f) = s_f; and its fitted mean (the
+    /// episodes' s_f).
     fn single(
+        objects: usize,
         k: u32,
         smoothing: &Smoothing,
         rng: &mut EnvRng,
     ) -> Result<(Self, Vec<f32>), DistributionError> {
         let examples: Vec<Vec<f32>> = (0..k)
             .map(|_| {
-                let mut s = flat_world::random_state(rng);
+                let mut s = flat_world::random_state_of(objects, rng);
                 s[..2].copy_from_slice(&flat_world::TARGET);
                 s
             })
             .collect();
         let fitted = distribution::fit(&examples, smoothing, rng)?;
         let mean = fitted.mean.iter().map(|&v| v as f32).collect();
-        let identity = DMatrix::identity(STATE_DIM, STATE_DIM);
+        let n = state_dim(objects);
         Ok((
-            Self::new(DVector::zeros(STATE_DIM), &identity, fitted.precision),
+            Self::new(
+                DVector::zeros(n),
+                &DMatrix::identity(n, n),
+                fitted.precision,
+            ),
             mean,
         ))
     }
 }
 
 impl DiscoGoals {
-    /// Fits the task's distributions from their examples.
-    pub fn fit(config: &DiscoConfig) -> Result<Self, DistributionError> {
+    /// Fits the task's distributions, over a world of `objects` objects, from their
+    /// examples.
+    pub fn fit(config: &DiscoConfig, objects: usize) -> Result<Self, DistributionError> {
         let smoothing = Smoothing {
             noise_std: config.noise_std,
             max_condition: config.max_condition,
@@ -144,17 +166,18 @@ impl DiscoGoals {
         let mut rng = EnvRng::seed_from_u64(config.examples_seed);
         let (subtasks, single_mean) = match config.task {
             DiscoTask::Single => {
-                let (task, mean) = Subtask::single(config.examples, &smoothing, &mut rng)?;
+                let (task, mean) = Subtask::single(objects, config.examples, &smoothing, &mut rng)?;
                 (vec![task], Some(mean))
             }
             DiscoTask::Subtasks => (
-                (0..SUBTASKS)
-                    .map(|i| Subtask::object(i, config.examples, &smoothing, &mut rng))
+                (0..objects)
+                    .map(|i| Subtask::object(i, objects, config.examples, &smoothing, &mut rng))
                     .collect::<Result<_, _>>()?,
                 None,
             ),
         };
         Ok(Self {
+            objects,
             subtasks,
             single_mean,
             relabel_mean: config.relabel_mean,
@@ -165,17 +188,27 @@ impl DiscoGoals {
     /// The subtask an achieved goal records (clamped: the replay server validated the
     /// values as finite, not as indices).
     fn subtask_of(&self, own: &[f32]) -> usize {
-        (own[SUBTASK_AT].max(0.0) as usize).min(self.subtasks.len() - 1)
+        (own[subtask_at(self.state_dim())].max(0.0) as usize).min(self.subtasks.len() - 1)
+    }
+
+    /// The length of the world's states.
+    fn state_dim(&self) -> usize {
+        state_dim(self.objects)
+    }
+
+    /// The length of a goal (omega): see [`goal_dim`].
+    pub fn goal_dim(&self) -> usize {
+        goal_dim(self.objects)
     }
 
     pub fn subtasks(&self) -> usize {
         self.subtasks.len()
     }
 
-    /// omega = h_i(s_f) into `out` (GOAL_DIM values).
+    /// omega = h_i(s_f) into `out` ([`Self::goal_dim`] values).
     pub fn goal(&self, subtask: usize, final_state: &[f32], out: &mut [f32]) {
         let t = &self.subtasks[subtask];
-        let n = STATE_DIM;
+        let n = self.state_dim();
         for (r, mu) in out[..n].iter_mut().enumerate() {
             let row = &t.gain[r * n..(r + 1) * n];
             *mu = t.offset[r] + row.iter().zip(final_state).map(|(g, f)| g * f).sum::<f32>();
@@ -185,7 +218,8 @@ impl DiscoGoals {
 
     /// The goal the episode pursued at the state whose achieved goal is `own`.
     pub fn original(&self, own: &[f32], out: &mut [f32]) {
-        self.goal(self.subtask_of(own), &own[FINAL_AT..SUBTASK_AT], out);
+        let n = self.state_dim();
+        self.goal(self.subtask_of(own), &own[n..subtask_at(n)], out);
     }
 
     /// A relabelled goal for the state whose achieved goal is `own`: s_f from `source`
@@ -203,13 +237,15 @@ impl DiscoGoals {
         } else {
             self.subtask_of(own)
         };
+        let n = self.state_dim();
         let fresh;
         let final_state = if !self.relabel_mean {
-            &own[FINAL_AT..SUBTASK_AT]
+            &own[n..subtask_at(n)]
         } else if let Some(s) = source {
-            &s[..STATE_DIM]
+            &s[..n]
         } else {
-            fresh = flat_world::random_state(&mut EnvRng::seed_from_u64(rng.next_u64()));
+            let mut fresh_rng = EnvRng::seed_from_u64(rng.next_u64());
+            fresh = flat_world::random_state_of(self.objects, &mut fresh_rng);
             &fresh[..]
         };
         self.goal(subtask, final_state, out);
@@ -218,37 +254,44 @@ impl DiscoGoals {
 
 /// The replay server's goal rebuilder for a run whose `[env]` has DisCo goals.
 pub fn goals_for(config: &config::EnvConfig) -> Result<Option<DiscoGoals>, EnvError> {
-    Ok(config.disco.as_ref().map(DiscoGoals::fit).transpose()?)
+    let objects = config.flat_world_objects as usize;
+    Ok(config
+        .disco
+        .as_ref()
+        .map(|disco| DiscoGoals::fit(disco, objects))
+        .transpose()?)
 }
 
-pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
+/// The description of DisCo's Flat World of `objects` objects.
+pub fn describe(max_episode_steps: Option<u32>, objects: usize) -> EnvDescription {
     let inner = flat_world::describe(
         max_episode_steps,
         config::FlatWorldTask::AllObjects,
-        OBJECTS,
+        objects,
     );
+    let goal_dim = goal_dim(objects);
     let mut bounds = inner.goal_bounds.clone();
-    bounds.resize(GOAL_DIM, (-1.0, 1.0));
+    bounds.resize(goal_dim, (-1.0, 1.0));
     EnvDescription {
         spec: EnvSpec {
-            goal_dim: GOAL_DIM,
+            goal_dim,
             ..inner.spec
         },
         goal_reward: GoalReward {
             goals: GoalKind::Distribution {
-                state_dim: STATE_DIM,
+                state_dim: state_dim(objects),
             },
-            ..GoalReward::xy(GOAL_DIM, flat_world::SUCCESS_RADIUS)
+            ..GoalReward::xy(goal_dim, flat_world::SUCCESS_RADIUS)
         },
         goal_bounds: bounds,
-        tasks: TaskSampler::Disco,
+        tasks: TaskSampler::Disco { objects },
     }
 }
 
 /// A training task: everything uniform, and the final state s_f uniform (Table E.1).
-pub(crate) fn task(rng: &mut EnvRng) -> Task {
+pub(crate) fn task(objects: usize, rng: &mut EnvRng) -> Task {
     let Task { start, mut goal } =
-        flat_world::task(config::FlatWorldTask::AllObjects, OBJECTS, rng);
+        flat_world::task(config::FlatWorldTask::AllObjects, objects, rng);
     goal.push(0.0);
     Task { start, goal }
 }
@@ -262,29 +305,35 @@ pub struct DiscoFlatWorld {
     schedule: Vec<usize>,
     segment: usize,
     steps: usize,
-    final_state: [f32; STATE_DIM],
+    final_state: Vec<f32>,
     omega: Vec<f32>,
     achieved: Vec<f32>,
     rng: EnvRng,
 }
 
 impl DiscoFlatWorld {
-    pub fn new(max_episode_steps: Option<u32>, config: &DiscoConfig) -> Result<Self, EnvError> {
+    /// A world of `objects` objects (1 to 4: the config checks it).
+    pub fn new(
+        max_episode_steps: Option<u32>,
+        config: &DiscoConfig,
+        objects: usize,
+    ) -> Result<Self, EnvError> {
+        let goals = DiscoGoals::fit(config, objects)?;
         Ok(Self {
             world: FlatWorld::new(
                 max_episode_steps,
                 config::FlatWorldTask::AllObjects,
-                OBJECTS,
+                objects,
             ),
-            goals: DiscoGoals::fit(config)?,
             switch_prob: config.switch_prob,
             schedule: vec![0],
             segment: 1,
             steps: 0,
-            final_state: [0.0; STATE_DIM],
-            omega: vec![0.0; GOAL_DIM],
-            achieved: vec![0.0; GOAL_DIM],
+            final_state: vec![0.0; state_dim(objects)],
+            omega: vec![0.0; goals.goal_dim()],
+            achieved: vec![0.0; goals.goal_dim()],
             rng: EnvRng::seed_from_u64(0),
+            goals,
         })
     }
 
@@ -297,47 +346,51 @@ impl DiscoFlatWorld {
         let i = self.subtask();
         self.goals.goal(i, &self.final_state, &mut self.omega);
         let s = self.world.observation();
-        self.achieved[..STATE_DIM].copy_from_slice(s);
-        self.achieved[FINAL_AT..SUBTASK_AT].copy_from_slice(&self.final_state);
-        self.achieved[SUBTASK_AT] = i as f32;
+        let n = s.len();
+        self.achieved[..n].copy_from_slice(s);
+        self.achieved[n..subtask_at(n)].copy_from_slice(&self.final_state);
+        self.achieved[subtask_at(n)] = i as f32;
     }
 }
 
 impl GoalEnv for DiscoFlatWorld {
     fn spec(&self) -> EnvSpec {
         EnvSpec {
-            goal_dim: GOAL_DIM,
+            goal_dim: self.goals.goal_dim(),
             ..self.world.spec()
         }
     }
 
     fn goal_reward(&self) -> GoalReward {
-        describe(None).goal_reward
+        describe(None, self.goals.objects).goal_reward
     }
 
     fn goal_bounds(&self) -> Vec<(f32, f32)> {
-        describe(None).goal_bounds
+        describe(None, self.goals.objects).goal_bounds
     }
 
     fn sample_task(&self, rng: &mut EnvRng) -> Task {
-        task(rng)
+        task(self.goals.objects, rng)
     }
 
     fn sample_hard_task(&self, rng: &mut EnvRng) -> Task {
-        let mut t = task(rng);
-        t.goal[STATE_DIM] = 1.0;
+        let mut t = task(self.goals.objects, rng);
+        *t.goal
+            .last_mut()
+            .expect("a task goal ends with its schedule") = 1.0;
         t
     }
 
     fn reset(&mut self, task: &Task) -> Result<(), EnvError> {
-        if task.goal.len() != TASK_GOAL_LEN {
+        let expected = task_goal_len(self.goals.objects);
+        if task.goal.len() != expected {
             return Err(EnvError::Shape {
                 what: "DisCo task goal (final state, then the schedule)",
                 got: task.goal.len(),
-                expected: TASK_GOAL_LEN,
+                expected,
             });
         }
-        let (last, schedule) = task.goal.split_at(STATE_DIM);
+        let (last, schedule) = task.goal.split_at(self.goals.state_dim());
         self.world.reset(&Task {
             start: task.start.clone(),
             goal: last.to_vec(),
@@ -402,7 +455,7 @@ impl GoalEnv for DiscoFlatWorld {
         let whole = if self.goals.single_mean.is_some() {
             1
         } else {
-            OBJECTS
+            self.goals.objects
         };
         self.score() == Some(whole as f32)
     }

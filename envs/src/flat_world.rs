@@ -55,12 +55,8 @@ pub struct FlatWorld {
     held: Option<usize>,
 }
 
-/// Everything uniformly in the square (the thesis' 4-object world).
-pub(crate) fn random_state(rng: &mut EnvRng) -> Vec<f32> {
-    random_state_of(OBJECTS, rng)
-}
-
-fn random_state_of(objects: usize, rng: &mut EnvRng) -> Vec<f32> {
+/// Everything uniformly in the square of a world of `objects` objects.
+pub(crate) fn random_state_of(objects: usize, rng: &mut EnvRng) -> Vec<f32> {
     (0..state_dim(objects))
         .map(|_| rng.random_range(-HALF..HALF))
         .collect()

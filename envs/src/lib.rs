@@ -342,7 +342,9 @@ pub enum TaskSampler {
         kind: config::FlatWorldTask,
         objects: usize,
     },
-    Disco,
+    Disco {
+        objects: usize,
+    },
     /// Gymnasium resets choose their own tasks: empty ones.
     Gymnasium,
 }
@@ -355,7 +357,7 @@ impl TaskSampler {
             TaskSampler::PushAndReach => push::task(rng),
             TaskSampler::Box2d => box_2d::task(),
             TaskSampler::FlatWorld { kind, objects } => flat_world::task(*kind, *objects, rng),
-            TaskSampler::Disco => disco::task(rng),
+            TaskSampler::Disco { objects } => disco::task(*objects, rng),
             TaskSampler::Gymnasium => Task {
                 start: Vec::new(),
                 goal: Vec::new(),
@@ -382,7 +384,9 @@ pub fn describe(config: &EnvConfig) -> Result<EnvDescription, EnvError> {
         EnvKind::PushAndReach => push::describe(config.max_episode_steps),
         EnvKind::Box2d => box_2d::describe(config.max_episode_steps),
         EnvKind::Gymnasium => gymnasium_description(config)?,
-        EnvKind::FlatWorld if config.disco.is_some() => disco::describe(config.max_episode_steps),
+        EnvKind::FlatWorld if config.disco.is_some() => {
+            disco::describe(config.max_episode_steps, config.flat_world_objects as usize)
+        }
         EnvKind::FlatWorld => flat_world::describe(
             config.max_episode_steps,
             config.flat_world,
@@ -476,7 +480,11 @@ pub fn make(config: &EnvConfig) -> Result<Box<dyn GoalEnv>, EnvError> {
              (`python -m gcrl.actor`), not in the Rust actor",
         )),
         EnvKind::FlatWorld => Ok(match &config.disco {
-            Some(disco) => Box::new(DiscoFlatWorld::new(config.max_episode_steps, disco)?),
+            Some(disco) => Box::new(DiscoFlatWorld::new(
+                config.max_episode_steps,
+                disco,
+                config.flat_world_objects as usize,
+            )?),
             None => Box::new(FlatWorld::new(
                 config.max_episode_steps,
                 config.flat_world,

@@ -1,35 +1,50 @@
 use super::*;
 use crate::distribution::GoalDistribution;
+use crate::flat_world::{random_state_of, STATE_DIM};
+
+const SUBTASK_AT: usize = subtask_at(STATE_DIM);
 
 fn goals(relabel_mean: bool, relabel_covariance: bool) -> DiscoGoals {
-    DiscoGoals::fit(&DiscoConfig {
-        relabel_mean,
-        relabel_covariance,
-        ..DiscoConfig::default()
-    })
+    DiscoGoals::fit(
+        &DiscoConfig {
+            relabel_mean,
+            relabel_covariance,
+            ..DiscoConfig::default()
+        },
+        OBJECTS,
+    )
     .unwrap()
 }
 
 fn env() -> DiscoFlatWorld {
-    DiscoFlatWorld::new(None, &DiscoConfig::default()).unwrap()
+    DiscoFlatWorld::new(None, &DiscoConfig::default(), OBJECTS).unwrap()
 }
 
 #[test]
 fn each_subtask_weighs_its_own_object_and_puts_it_where_the_final_state_has_it() {
-    let g = goals(true, true);
+    for objects in [2, OBJECTS] {
+        each_subtask_weighs_its_own_object(objects);
+    }
+}
+
+fn each_subtask_weighs_its_own_object(objects: usize) {
+    let g = DiscoGoals::fit(&DiscoConfig::default(), objects).unwrap();
+    assert_eq!(g.subtasks(), objects);
+    let n = state_dim(objects);
     let mut rng = EnvRng::seed_from_u64(3);
-    let final_state = flat_world::random_state(&mut rng);
-    for i in 0..SUBTASKS {
-        let mut omega = vec![0.0; GOAL_DIM];
+    let final_state = random_state_of(objects, &mut rng);
+    for i in 0..objects {
+        let mut omega = vec![0.0; goal_dim(objects)];
         g.goal(i, &final_state, &mut omega);
-        let d = GoalDistribution::from_goal(STATE_DIM, &omega).unwrap();
+        let d = GoalDistribution::from_goal(n, &omega).unwrap();
         // After the smoothing only object i's two coordinates keep a weight (the other
-        // coordinates' variance is ~5.3 against the examples' noise of 0.01^2).
-        for r in 0..STATE_DIM {
-            for c in 0..STATE_DIM {
+        // coordinates' variance is ~5.3 against the examples' noise of 0.01^2; the two
+        // weighed ones differ by their 30 noisy examples' variances).
+        for r in 0..n {
+            for c in 0..n {
                 let expected = (r == c && r / 2 == i) as u8 as f64;
                 assert!(
-                    (d.precision[(r, c)] - expected).abs() < 1e-3,
+                    (d.precision[(r, c)] - expected).abs() < 5e-3,
                     "subtask {i}: precision[{r}, {c}] = {}",
                     d.precision[(r, c)]
                 );
@@ -44,7 +59,7 @@ fn each_subtask_weighs_its_own_object_and_puts_it_where_the_final_state_has_it()
             );
         }
         // So the reward is -1/2 of object i's squared distance to its final place.
-        let mut s = flat_world::random_state(&mut rng);
+        let mut s = random_state_of(objects, &mut rng);
         s[2 * i] = final_state[2 * i] + 1.5;
         s[2 * i + 1] = final_state[2 * i + 1];
         assert!(
@@ -59,7 +74,7 @@ fn each_subtask_weighs_its_own_object_and_puts_it_where_the_final_state_has_it()
 fn the_packed_reward_matches_the_dense_quadratic_form() {
     // Random omegas with off-diagonal precision entries: GoalReward's packed sum against
     // GoalDistribution's nalgebra (s - mu)^T P (s - mu).
-    let reward = describe(None).goal_reward;
+    let reward = describe(None, OBJECTS).goal_reward;
     let mut rng = EnvRng::seed_from_u64(9);
     let rows = 5;
     let (mut achieved, mut desired) = (Vec::new(), Vec::new());
@@ -147,7 +162,7 @@ fn relabelling_moves_the_mean_and_the_covariance_only_where_switched_on() {
         e.step(&[1.0, 1.0, 1.0]);
     }
     let source = e.achieved_goal().to_vec();
-    let own_final = &own[FINAL_AT..SUBTASK_AT];
+    let own_final = &own[STATE_DIM..SUBTASK_AT];
     let precision_of = |omega: &[f32]| omega[STATE_DIM..].to_vec();
     let (mut original, mut out) = (vec![0.0; GOAL_DIM], vec![0.0; GOAL_DIM]);
     let all = goals(true, true);
@@ -223,17 +238,29 @@ fn the_score_counts_objects_placed_and_bad_tasks_are_refused() {
 
 #[test]
 fn the_single_task_weighs_object_0_at_the_target_and_relabels_its_mean_to_states() {
+    // The thesis' 4-object world and the DisCo authors' one-object world.
+    for objects in [1, OBJECTS] {
+        the_single_task_in_a_world_of(objects);
+    }
+}
+
+fn the_single_task_in_a_world_of(objects: usize) {
     let config = DiscoConfig {
         task: config::DiscoTask::Single,
         ..DiscoConfig::default()
     };
-    let mut e = DiscoFlatWorld::new(None, &config).unwrap();
+    let mut e = DiscoFlatWorld::new(None, &config, objects).unwrap();
+    let (n, goal_dim) = (state_dim(objects), goal_dim(objects));
+    assert_eq!(e.spec().goal_dim, goal_dim);
+    assert_eq!(e.spec().obs_dim, n);
     let mut rng = EnvRng::seed_from_u64(12);
     e.reset(&e.sample_task(&mut rng)).unwrap();
     assert_eq!(e.schedule, vec![0]);
-    let d = GoalDistribution::from_goal(STATE_DIM, e.desired_goal()).unwrap();
-    for r in 0..STATE_DIM {
-        for c in 0..STATE_DIM {
+    assert_eq!(e.desired_goal().len(), goal_dim);
+    assert_eq!(e.achieved_goal().len(), goal_dim);
+    let d = GoalDistribution::from_goal(n, e.desired_goal()).unwrap();
+    for r in 0..n {
+        for c in 0..n {
             let expected = (r == c && r < 2) as u8 as f64;
             assert!((d.precision[(r, c)] - expected).abs() < 1e-3, "[{r}, {c}]");
         }
@@ -242,17 +269,20 @@ fn the_single_task_weighs_object_0_at_the_target_and_relabels_its_mean_to_states
         assert!((d.mean[k] - f64::from(flat_world::TARGET[k])).abs() < 0.01);
     }
     // The hard test is the same task; relabelling puts the mean at the source state.
-    let g = DiscoGoals::fit(&config).unwrap();
+    let g = DiscoGoals::fit(&config, objects).unwrap();
     let own = e.achieved_goal().to_vec();
-    let mut out = vec![0.0; GOAL_DIM];
+    let mut out = vec![0.0; goal_dim];
     g.original(&own, &mut out);
     assert_eq!(out, e.desired_goal());
-    let source: Vec<f32> = (0..GOAL_DIM).map(|k| k as f32 * 0.1 - 3.0).collect();
+    let source: Vec<f32> = (0..goal_dim).map(|k| k as f32 * 0.1 - 3.0).collect();
     g.relabelled(&own, Some(&source), &mut EnvRng::seed_from_u64(0), &mut out);
-    assert_eq!(&out[..STATE_DIM], &source[..STATE_DIM]);
-    assert_eq!(&out[STATE_DIM..], &e.desired_goal()[STATE_DIM..]);
+    assert_eq!(&out[..n], &source[..n]);
+    assert_eq!(&out[n..], &e.desired_goal()[n..]);
+    // A fresh final state is one of this world's states.
+    g.relabelled(&own, None, &mut EnvRng::seed_from_u64(1), &mut out);
+    assert!(out[..n].iter().all(|v| v.abs() <= flat_world::HALF));
     // Score: object 0 within 1 of the target.
-    let mut start = flat_world::random_state(&mut rng);
+    let mut start = random_state_of(objects, &mut rng);
     start[..2].copy_from_slice(&[flat_world::TARGET[0] + 0.5, flat_world::TARGET[1]]);
     let mut goal = start.clone();
     goal.push(1.0);

@@ -359,7 +359,7 @@ fn horizons_are_uniform_whole_numbers_and_achieved_goals_are_those_of_s_and_s_ne
 /// first state's goal, which the later subtasks replace.
 fn disco_episode() -> (EpisodeLayout, Vec<f32>, Vec<Vec<f32>>) {
     use envs::{DiscoFlatWorld, EnvRng, GoalEnv};
-    let mut env = DiscoFlatWorld::new(None, &config::DiscoConfig::default()).unwrap();
+    let mut env = DiscoFlatWorld::new(None, &config::DiscoConfig::default(), 4).unwrap();
     let task = env.sample_hard_task(&mut EnvRng::seed_from_u64(2));
     env.reset(&task).unwrap();
     let spec = env.spec();
@@ -387,8 +387,8 @@ fn disco_goals_are_rebuilt_per_state_and_relabelled_ones_score_by_their_distribu
     use envs::disco::{DiscoGoals, GOAL_DIM};
     use envs::distribution::GoalDistribution;
     let (layout, data, goals) = disco_episode();
-    let reward = envs::disco::describe(None).goal_reward;
-    let fitted = DiscoGoals::fit(&config::DiscoConfig::default()).unwrap();
+    let reward = envs::disco::describe(None, 4).goal_reward;
+    let fitted = DiscoGoals::fit(&config::DiscoConfig::default(), 4).unwrap();
     let mut buf = EpisodeBuffer::new(1000, EpisodeLayout { len: 0, ..layout }, reward)
         .with_disco(Some(fitted));
     buf.insert(layout, &layout.split(&data).unwrap(), 1, 1)
