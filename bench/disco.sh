@@ -8,17 +8,22 @@
 #   single: thesis Figure 5.4's setting with a Gaussian. DisCo with one fitted
 #     distribution, HER with the oracle goal, SAC with the oracle reward; the score is
 #     whether object 0 ends at the target.
+#   one_object: the single task in a world of one object (`flat_world_objects = 1`, the DisCo
+#     authors' single-object world), the same three variants.
+#   two_objects: the conditional task in a world of two objects, DisCo and HER.
 #   SEEDS="1 2 3" ENV_STEPS=100000 bench/disco.sh subtasks
 # KEEP=1 keeps seeds already run (see bench/learning_curve.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-task="${1:?usage: bench/disco.sh subtasks|single}"
+task="${1:?usage: bench/disco.sh subtasks|single|one_object|two_objects}"
 seeds="${SEEDS:-1 2 3}"
 steps="${ENV_STEPS:-100000}"
 case "$task" in
   subtasks) prefix=flat-world; variants="disco disco-mean-only disco-covariance-only her" ;;
   single) prefix=flat-world-single; variants="disco her sac" ;;
-  *) echo "usage: bench/disco.sh subtasks|single" >&2; exit 2 ;;
+  one_object) prefix=flat-world-one-object; variants="disco her sac" ;;
+  two_objects) prefix=flat-world-two-object; variants="disco her" ;;
+  *) echo "usage: bench/disco.sh subtasks|single|one_object|two_objects" >&2; exit 2 ;;
 esac
 out=docs/results/disco
 mkdir -p "$out"

@@ -4,8 +4,10 @@ plot_learning_curve.py): the hard test's score against environment steps, mean a
 over seeds, and the table of final scores (mean and standard error over seeds at the last
 evaluation). `subtasks` is thesis Figure 5.5 (right; the score counts the objects within 1
 of their final places, 0..4), `single` Figure 5.4's setting (1 when object 0 ends within 1
-of the target).
-usage: bench/disco_table.py --task subtasks|single --out PREFIX --commit C --command CMD
+of the target), `one_object` the same task in a world of one object (the DisCo authors'
+single-object world), `two_objects` the conditional task in a world of two objects. Single-object tasks also get each seed's "solved from" (the rule of
+bench/solved_at.py, on the score).
+usage: bench/disco_table.py --task subtasks|single|one_object|two_objects --out PREFIX --commit C --command CMD
        NAME=CSV [NAME=CSV ...]"""
 
 import argparse
@@ -15,6 +17,7 @@ import statistics
 
 import curves as curves_of  # bench/curves.py
 import matplotlib
+from solved_at import solved_from  # bench/solved_at.py
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -33,9 +36,11 @@ THESIS = {
         "sac": "the oracle: DisCo's final performance is similar",
     },
 }
+THESIS["one_object"] = THESIS["single"]
+THESIS["two_objects"] = THESIS["subtasks"]
 # A uniformly random place is within 1 of a given point with probability pi / 64 (the square
 # is 8 x 8): the untrained score, per object.
-OBJECTS = {"subtasks": 4, "single": 1}
+OBJECTS = {"subtasks": 4, "single": 1, "one_object": 1, "two_objects": 2}
 TITLE = {
     "subtasks": (
         "Conditional DisCo RL on Flat World (thesis Figure 5.5, right)",
@@ -44,6 +49,14 @@ TITLE = {
     "single": (
         "DisCo RL with one distribution on Flat World (thesis Figure 5.4's setting)",
         "object 0 at the target (rate)",
+    ),
+    "two_objects": (
+        "Conditional DisCo RL on a two-object Flat World (Figure 5.5's task, 2 objects)",
+        "objects placed (multi-step test)",
+    ),
+    "one_object": (
+        "DisCo RL with one distribution on a one-object Flat World (Figure 5.4's setting)",
+        "object at the target (rate)",
     ),
 }
 
@@ -66,7 +79,8 @@ for item in args.series:
     ax.plot(xs, mean, label=label)
     ax.fill_between(xs, lo, hi, alpha=0.15)
     best = statistics.mean(max(v for _, v in points) for points in curves.values())
-    table.append((label, *curves_of.final(curves), best))
+    solved = [solved_from(curves[seed]) for seed in sorted(curves)]
+    table.append((label, *curves_of.final(curves), best, solved))
 ax.axhline(chance, color="gray", linestyle=":", label="untrained (chance)")
 ax.axhline(OBJECTS[args.task], color="gray", linestyle="--", label="optimal")
 ax.set_xlabel("environment steps")
@@ -80,12 +94,13 @@ fig.savefig(args.out + ".png", dpi=110)
 name = os.path.basename(args.out)
 with open(args.out + ".md", "w") as f:
     curves_of.write_header(f, title, ("score", f"{name}.png"), args.command, args.commit)
-    if args.task == "subtasks":
+    objects = OBJECTS[args.task]
+    if objects > 1:
         f.write(
-            "- Metric: the multi-step test (subtasks 0..3 in order, 25 steps each, "
-            "deterministic policy; HER pursues s_f for all 100 steps): objects within 1 of "
-            "their place in s_f at the end, mean over the evaluation's episodes; chance is "
-            f"{chance:.2f}\n"
+            f"- Metric: the multi-step test (subtasks 0..{objects - 1} in order, "
+            f"{100 // objects} steps each, deterministic policy; HER pursues s_f for all 100 "
+            "steps): objects within 1 of their place in s_f at the end, mean over the "
+            f"evaluation's episodes; chance is {chance:.2f}\n"
         )
     else:
         f.write(
@@ -94,12 +109,17 @@ with open(args.out + ".md", "w") as f:
             f"{chance:.2f}\n"
         )
     f.write(f"- Per-seed curves and configs: `{name}_<variant>.md` beside this page\n\n")
+    single = OBJECTS[args.task] == 1
+    solved_head = " solved from (per seed) |" if single else ""
     f.write(
-        "| variant | final score | best score (mean over seeds) | at steps | seeds | thesis |\n"
+        "| variant | final score | best score (mean over seeds) | at steps | seeds |"
+        f"{solved_head} thesis |\n"
     )
-    f.write("|---|---|---|---|---|---|\n")
-    for label, mean, se, last, n, best in table:
-        f.write(
-            f"| {label} | {mean:.2f} ({se:.2f}) | {best:.2f} | {last} | {n} | {THESIS[args.task].get(label, '-')} |\n"
-        )
+    f.write("|---|---|---|---|---|---|" + ("---|" if single else "") + "\n")
+    for label, mean, se, last, n, best, solved in table:
+        thesis = THESIS[args.task].get(label, "-")
+        cells = [label, f"{mean:.2f} ({se:.2f})", f"{best:.2f}", str(last), str(n)]
+        if single:
+            cells.append(" / ".join("not" if s is None else f"{s / 1000:.1f}k" for s in solved))
+        f.write("| " + " | ".join(cells + [thesis]) + " |\n")
 print(f"wrote {args.out}.md and {args.out}.png")

@@ -101,25 +101,32 @@ fn the_packed_reward_matches_the_dense_quadratic_form() {
 
 #[test]
 fn the_multi_step_test_runs_every_subtask_in_order_and_the_context_rebuilds_each_goal() {
-    let mut e = env();
-    let g = goals(true, true);
+    for objects in [2, OBJECTS] {
+        the_multi_step_test_in_a_world_of(objects);
+    }
+}
+
+fn the_multi_step_test_in_a_world_of(objects: usize) {
+    let config = DiscoConfig::default();
+    let mut e = DiscoFlatWorld::new(None, &config, objects).unwrap();
+    let g = DiscoGoals::fit(&config, objects).unwrap();
     let mut rng = EnvRng::seed_from_u64(1);
     let task = e.sample_hard_task(&mut rng);
     e.reset(&task).unwrap();
     let mut seen = Vec::new();
-    let mut rebuilt = vec![0.0; GOAL_DIM];
+    let mut rebuilt = vec![0.0; goal_dim(objects)];
     for t in 0..100 {
-        assert_eq!(e.subtask(), t / 25, "step {t}");
+        assert_eq!(e.subtask(), t / (100 / objects), "step {t}");
         seen.push(e.subtask());
         // What the replay server does for an unrelabelled draw: the goal from the state's
         // achieved goal alone.
         g.original(e.achieved_goal(), &mut rebuilt);
         assert_eq!(rebuilt, e.desired_goal(), "step {t}");
-        assert_eq!(&e.achieved_goal()[..STATE_DIM], e.observation());
+        assert_eq!(&e.achieved_goal()[..state_dim(objects)], e.observation());
         e.step(&[0.3, -0.2, 1.0]);
     }
     seen.dedup();
-    assert_eq!(seen, vec![0, 1, 2, 3]);
+    assert_eq!(seen, (0..objects).collect::<Vec<_>>());
 }
 
 #[test]
