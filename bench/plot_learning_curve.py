@@ -48,7 +48,7 @@ if not rows:
 
 fields = ["seed", "env_steps", "weight_version", "hard_success", "hard_final_distance",
           "train_goal_success", "train_goal_final_distance", "episodes", "goal_set_success",
-          "hard_score", "train_goal_score"]
+          "hard_score", "train_goal_score", "hard_subtask_success"]
 csv_path = os.path.join(args.out, f"{args.name}.csv")
 with open(csv_path, "w", newline="") as f:
     w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")

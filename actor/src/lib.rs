@@ -41,6 +41,8 @@ pub struct Episode {
     pub final_distance: f32,
     /// The environment's own task score at the end ([`GoalEnv::score`]; NaN where none).
     pub score: f32,
+    /// Each subtask's success at the end ([`GoalEnv::subtask_success`]; empty where none).
+    pub subtask_success: Vec<bool>,
 }
 
 impl Episode {
@@ -156,6 +158,7 @@ pub fn run_episode(
         success: false,
         final_distance: 0.0,
         score: f32::NAN,
+        subtask_success: Vec::new(),
     };
     let mut action = vec![0.0; spec.act_dim];
     for step in 0..spec.max_episode_steps {
@@ -176,6 +179,7 @@ pub fn run_episode(
         .goal_reward()
         .distance(env.achieved_goal(), env.desired_goal());
     ep.score = env.score().unwrap_or(f32::NAN);
+    ep.subtask_success = env.subtask_success();
     Ok(ep)
 }
 

@@ -538,14 +538,7 @@ fn evaluate(
         GoalSet(usize),
     }
     let mut measure = |tasks: Tasks, n: u32| -> Result<Measured> {
-        if n == 0 {
-            return Ok(Measured {
-                success: f32::NAN,
-                final_distance: f32::NAN,
-                score: f32::NAN,
-            });
-        }
-        let (mut successes, mut distance, mut score) = (0u32, 0.0f32, 0.0f32);
+        let mut tally = Tally::default();
         for _ in 0..n {
             let task = match tasks {
                 Tasks::Hard => env.sample_hard_task(rng),
@@ -568,16 +561,9 @@ fn evaluate(
                     })?
                 }
             };
-            successes += ep.success as u32;
-            distance += ep.final_distance;
-            score += ep.score;
+            tally.add(&ep);
         }
-        let n = n as f32;
-        Ok(Measured {
-            success: successes as f32 / n,
-            final_distance: distance / n,
-            score: score / n,
-        })
+        Ok(tally.means())
     };
     let e = &config.eval;
     let hard = measure(Tasks::Hard, e.hard_episodes)?;
@@ -604,6 +590,7 @@ fn evaluate(
         episodes: e.hard_episodes + e.train_goal_episodes + goals as u32 * e.goal_set_episodes,
         hard_score: hard.score,
         train_goal_score: train.score,
+        hard_subtask_success: hard.subtask_success,
     })
 }
 
@@ -612,4 +599,81 @@ struct Measured {
     success: f32,
     final_distance: f32,
     score: f32,
+    /// Per subtask, the share of episodes that ended with it done (empty where none).
+    subtask_success: Vec<f32>,
+}
+
+/// Sums over one evaluation's episodes of a task distribution.
+#[derive(Default)]
+struct Tally {
+    episodes: u32,
+    successes: u32,
+    distance: f32,
+    score: f32,
+    subtask_successes: Vec<u32>,
+}
+
+impl Tally {
+    fn add(&mut self, ep: &crate::Episode) {
+        self.episodes += 1;
+        self.successes += ep.success as u32;
+        self.distance += ep.final_distance;
+        self.score += ep.score;
+        self.subtask_successes.resize(ep.subtask_success.len(), 0);
+        for (count, &done) in self.subtask_successes.iter_mut().zip(&ep.subtask_success) {
+            *count += done as u32;
+        }
+    }
+
+    /// The means over the episodes added (NaN and no subtasks where there were none).
+    fn means(&self) -> Measured {
+        let n = self.episodes as f32;
+        Measured {
+            success: self.successes as f32 / n,
+            final_distance: self.distance / n,
+            score: self.score / n,
+            subtask_success: self
+                .subtask_successes
+                .iter()
+                .map(|&c| c as f32 / n)
+                .collect(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn episode(success: bool, distance: f32, score: f32, subtasks: &[bool]) -> crate::Episode {
+        crate::Episode {
+            observations: Vec::new(),
+            achieved: Vec::new(),
+            actions: Vec::new(),
+            goal: Vec::new(),
+            success,
+            final_distance: distance,
+            score,
+            subtask_success: subtasks.to_vec(),
+        }
+    }
+
+    #[test]
+    fn an_evaluation_reports_means_over_its_episodes_per_subtask_too() {
+        let mut tally = Tally::default();
+        tally.add(&episode(false, 3.0, 1.0, &[true, false, false]));
+        tally.add(&episode(true, 1.0, 3.0, &[true, true, true]));
+        tally.add(&episode(false, 2.0, 2.0, &[false, true, true]));
+        tally.add(&episode(false, 2.0, 1.0, &[true, false, false]));
+        let m = tally.means();
+        assert_eq!(m.success, 0.25);
+        assert_eq!(m.final_distance, 2.0);
+        assert_eq!(m.score, 1.75);
+        assert_eq!(m.subtask_success, vec![0.75, 0.5, 0.5]);
+        // Tasks without subtasks report none; no episodes, NaN.
+        let mut plain = Tally::default();
+        plain.add(&episode(true, 0.5, f32::NAN, &[]));
+        assert!(plain.means().subtask_success.is_empty());
+        assert!(Tally::default().means().success.is_nan());
+    }
 }

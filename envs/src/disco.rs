@@ -33,7 +33,7 @@
 use crate::distribution::{
     self, goal_len, ConditionalGoal, DistributionError, GoalDistribution, Smoothing,
 };
-use crate::flat_world::{self, objects_placed, state_dim, FlatWorld, OBJECTS};
+use crate::flat_world::{self, object_placed, objects_placed, state_dim, FlatWorld, OBJECTS};
 use crate::{
     EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalKind, GoalReward, Task, TaskSampler,
 };
@@ -458,6 +458,18 @@ impl GoalEnv for DiscoFlatWorld {
             self.goals.objects
         };
         self.score() == Some(whole as f32)
+    }
+
+    /// Object i within 1 of its place in s_f, per subtask i (`subtasks` only: the single
+    /// task has none beyond its success).
+    fn subtask_success(&self) -> Vec<bool> {
+        if self.goals.single_mean.is_some() {
+            return Vec::new();
+        }
+        let s = self.world.observation();
+        (0..self.goals.objects)
+            .map(|i| object_placed(s, &self.final_state, i))
+            .collect()
     }
 
     fn score(&self) -> Option<f32> {

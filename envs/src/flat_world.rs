@@ -109,14 +109,17 @@ pub fn describe(
 /// Flat World states: the objects' xy, then the agent's).
 pub fn objects_placed(state: &[f32], goal: &[f32]) -> usize {
     (0..(goal.len() - 2) / 2)
-        .filter(|&k| {
-            let (dx, dy) = (
-                state[2 * k] - goal[2 * k],
-                state[2 * k + 1] - goal[2 * k + 1],
-            );
-            (dx * dx + dy * dy).sqrt() < SUCCESS_RADIUS
-        })
+        .filter(|&k| object_placed(state, goal, k))
         .count()
+}
+
+/// Whether object `k` of `state` lies within 1 unit of its place in `goal`.
+pub fn object_placed(state: &[f32], goal: &[f32], k: usize) -> bool {
+    let (dx, dy) = (
+        state[2 * k] - goal[2 * k],
+        state[2 * k + 1] - goal[2 * k + 1],
+    );
+    (dx * dx + dy * dy).sqrt() < SUCCESS_RADIUS
 }
 
 impl FlatWorld {

@@ -271,6 +271,11 @@ pub trait GoalEnv: Send {
     fn score(&self) -> Option<f32> {
         None
     }
+    /// Whether each of the task's subtasks is done now, where the task has subtasks
+    /// (conditional DisCo: object i at its place in s_f); empty otherwise.
+    fn subtask_success(&self) -> Vec<bool> {
+        Vec::new()
+    }
     /// Whether the environment ended the episode itself (a gymnasium environment's
     /// `terminated or truncated`); episodes also end at the horizon.
     fn terminated(&self) -> bool {

@@ -51,7 +51,7 @@ fn run(args: Args) -> Result<()> {
     let evals = learner.transport.control_subscriber(Channel::Eval)?;
     let mut eval_csv = CsvWriter::create(
         &ctx.run_path.join("eval.csv"),
-        "unix_s,env_steps,weight_version,hard_success,hard_final_distance,train_goal_success,train_goal_final_distance,episodes,goal_set_success,hard_score,train_goal_score",
+        "unix_s,env_steps,weight_version,hard_success,hard_final_distance,train_goal_success,train_goal_final_distance,episodes,goal_set_success,hard_score,train_goal_score,hard_subtask_success",
     )?
     .mirror_to_tensorboard(
         EventFile::create(&ctx.run_path.join("tb"), "eval")?,
@@ -493,6 +493,12 @@ fn poll_evals(evals: &transport::ControlSubscriber, csv: &mut CsvWriter) -> Resu
                         .join(";"),
                     format!("{:.4}", r.hard_score),
                     format!("{:.4}", r.train_goal_score),
+                    // Per subtask, in order, ';'-separated.
+                    r.hard_subtask_success
+                        .iter()
+                        .map(|v| format!("{v:.2}"))
+                        .collect::<Vec<_>>()
+                        .join(";"),
                 ])?;
             }
             Ok(other) => warn!("unexpected message on the eval channel: {other:?}"),

@@ -40,6 +40,7 @@ fn disco_trains_on_flat_world_and_scores_the_multi_step_test() {
     let header: Vec<&str> = eval.lines().next().unwrap().split(',').collect();
     let column = |name: &str| header.iter().position(|&h| h == name).unwrap();
     let (score, success) = (column("hard_score"), column("hard_success"));
+    let subtasks = column("hard_subtask_success");
     for line in eval.lines().skip(1) {
         let fields: Vec<&str> = line.split(',').collect();
         let s: f32 = fields[score].parse().unwrap();
@@ -47,5 +48,16 @@ fn disco_trains_on_flat_world_and_scores_the_multi_step_test() {
         // A mean over episodes of 0..=4 objects; success (all four) cannot exceed score / 4.
         assert!((0.0..=4.0).contains(&s), "{line}");
         assert!(p <= s / 4.0 + 1e-6, "{line}");
+        // Per subtask (object i placed), rates whose sum is the score, to their rounding.
+        let per: Vec<f32> = fields[subtasks]
+            .split(';')
+            .map(|v| v.parse().unwrap())
+            .collect();
+        assert_eq!(per.len(), 4, "{line}");
+        assert!(per.iter().all(|r| (0.0..=1.0).contains(r)), "{line}");
+        let sum: f32 = per.iter().sum();
+        assert!((sum - s).abs() < 0.021, "{line}");
+        // The success (all four placed) cannot exceed any one subtask's rate.
+        assert!(per.iter().all(|&r| p <= r + 1e-6), "{line}");
     }
 }

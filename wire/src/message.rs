@@ -239,6 +239,9 @@ pub struct EvalReport {
     /// test and on training tasks; NaN for environments without one.
     pub hard_score: f32,
     pub train_goal_score: f32,
+    /// Per subtask of the hard test, the share of its episodes that ended with the subtask
+    /// done (conditional DisCo: object i at its place); empty for tasks without subtasks.
+    pub hard_subtask_success: Vec<f32>,
 }
 
 /// Everything that travels as a serde-encoded control payload.

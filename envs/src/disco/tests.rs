@@ -232,6 +232,7 @@ fn the_score_counts_objects_placed_and_bad_tasks_are_refused() {
     }
     e.reset(&task).unwrap();
     assert_eq!(e.score(), Some(2.0));
+    assert_eq!(e.subtask_success(), vec![true, false, true, false]);
     assert!(!e.is_success());
     let short = Task {
         start: task.start.clone(),
@@ -296,4 +297,5 @@ fn the_single_task_in_a_world_of(objects: usize) {
     e.reset(&Task { start, goal }).unwrap();
     assert_eq!(e.score(), Some(1.0));
     assert!(e.is_success());
+    assert!(e.subtask_success().is_empty());
 }
