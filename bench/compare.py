@@ -4,6 +4,7 @@ plot_learning_curve.py) on one figure: mean over seeds and min-max band.
 Evaluations are bucketed by BUCKET environment steps (the eval interval). METRIC=COLUMN
 plots another column of the CSVs instead (e.g. hard_final_distance).
 usage: bench/compare.py OUT.png TITLE BUCKET NAME=CSV [NAME=CSV ...]"""
+
 import csv
 import os
 import statistics

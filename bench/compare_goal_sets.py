@@ -5,6 +5,7 @@ environment steps after which each goal's success (mean over seeds) stays >= 0.9
 never solved drawn at the budget as crosses; right: each goal's success at the last
 evaluation (mean, min-max over seeds).
 usage: bench/compare_goal_sets.py OUT.png TITLE BUCKET NAME=CSV [NAME=CSV ...]"""
+
 import csv
 import sys
 
@@ -29,14 +30,21 @@ for k, item in enumerate(series):
     budgets.append(budget)
     solved = goal_set.solved_from(buckets)
     goals = list(range(1, len(solved) + 1))
-    line = ax_steps.plot(goals, [s if s is not None else float("nan") for s in solved],
-                         marker="o", label=label)[0]
+    line = ax_steps.plot(
+        goals, [s if s is not None else float("nan") for s in solved], marker="o", label=label
+    )[0]
     unsolved = [g for g, s in zip(goals, solved) if s is None]
     ax_steps.plot(unsolved, [budget] * len(unsolved), "x", color=line.get_color(), markersize=9)
     mean, lo, hi = goal_set.spread_per_goal(per_seed)
     xs = [g - 0.4 + width * (k + 0.5) for g in goals]
-    ax_final.bar(xs, mean, width, yerr=[lo, hi], capsize=2,
-                 label=f"{label} ({len(per_seed)} seeds, at {budget})")
+    ax_final.bar(
+        xs,
+        mean,
+        width,
+        yerr=[lo, hi],
+        capsize=2,
+        label=f"{label} ({len(per_seed)} seeds, at {budget})",
+    )
     print(f"{label}: solved from {solved}; success at {budget}: {[round(m, 2) for m in mean]}")
 ax_steps.set_xlabel("goal (1 = closest to the start)")
 ax_steps.set_ylabel("environment steps until solved (x: not by the budget)")

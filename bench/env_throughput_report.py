@@ -1,9 +1,9 @@
 """Writes docs/results/env_throughput.md from the CSVs of bench/env_throughput.sh.
-    python3 bench/env_throughput_report.py THROUGHPUT_CSV ACCURACY_CSV COMMAND"""
+python3 bench/env_throughput_report.py THROUGHPUT_CSV ACCURACY_CSV COMMAND"""
+
 import csv
 import glob
 import os
-import re
 import statistics
 import subprocess
 import sys
@@ -24,7 +24,12 @@ avx2 = "avx2" in flags
 rapier = sh("grep -A1 'name = \"rapier3d\"' Cargo.lock | sed -n 's/version = \"\\(.*\\)\"/\\1/p'")
 rustc = sh("rustc --version")
 mjver = sh("python3 -c 'import mujoco; print(mujoco.__version__)'")
-lib = glob.glob(os.path.join(sh("python3 -c 'import mujoco, os; print(os.path.dirname(mujoco.__file__))'"), "libmujoco.so*"))
+lib = glob.glob(
+    os.path.join(
+        sh("python3 -c 'import mujoco, os; print(os.path.dirname(mujoco.__file__))'"),
+        "libmujoco.so*",
+    )
+)
 mj_simd = "unknown"
 if lib and sh("command -v objdump"):
     dis = sh(f"objdump -d {lib[0]} | grep -cE 'ymm' ; objdump -d {lib[0]} | grep -c zmm").split()
@@ -43,7 +48,11 @@ def med(key, col):
 
 
 def ratios(a, b, col="steps_per_s"):
-    return [float(by_round[k][a][col]) / float(by_round[k][b][col]) for k in rounds if a in by_round[k] and b in by_round[k]]
+    return [
+        float(by_round[k][a][col]) / float(by_round[k][b][col])
+        for k in rounds
+        if a in by_round[k] and b in by_round[k]
+    ]
 
 
 def ratio(a, b, col="steps_per_s"):
@@ -53,8 +62,12 @@ def ratio(a, b, col="steps_per_s"):
 
 def acc_row(sim, dt, horizon, what=None):
     for a in acc:
-        if a["sim"] == sim and abs(float(a["physics_dt"]) - dt) < 1e-9 and abs(float(a["horizon_s"]) - horizon) < 1e-9 \
-                and (what is None or a["config"] == what):
+        if (
+            a["sim"] == sim
+            and abs(float(a["physics_dt"]) - dt) < 1e-9
+            and abs(float(a["horizon_s"]) - horizon) < 1e-9
+            and (what is None or a["config"] == what)
+        ):
             return a
     return None
 
@@ -83,7 +96,7 @@ L = [
     "  iterations, tolerance 1e-8): `frame_skip` calls of `mj_step` inside `mujoco.rollout.rollout` (the whole 600-step",
     "  episode in C, one episode per call, one `MjData` so one thread, full state written after each physics step); starts",
     "  from Ant-v5's reset distribution; uniformly random actions held `frame_skip` physics steps; no observation, reward",
-    "  or termination. f64. `gym_python` is `gymnasium.make(\"Ant-v5\").step` with the interpreter in the loop, for reference.",
+    '  or termination. f64. `gym_python` is `gymnasium.make("Ant-v5").step` with the interpreter in the loop, for reference.',
     "- The two models share the geometry, density, friction and joint ranges, but not the actuation: MuJoCo's is",
     "  torque = 150 x action on joints with armature 1 and damping 1; rapier's is a damped velocity motor with torque",
     "  10 x action (the RIS reference model; see `envs/src/ant.rs`). So the two move differently under the same action",
@@ -97,18 +110,40 @@ L = [
 for k in keys:
     r = next(x for x in rows if f"{x['sim']}:{x['env']}" == k)
     sub = "RK4 (4 evaluations)" if r["substeps"] == "rk4" else f"{r['substeps']} solver substeps"
-    L.append(f"| {r['sim']} | {r['env']} | {r['sim_s_per_step']} | {r['physics_dt']} x {r['frame_skip']} | {sub} | "
-             f"{med(k, 'steps_per_s'):.0f} | {med(k, 'sim_s_per_s'):.0f} |")
+    L.append(
+        f"| {r['sim']} | {r['env']} | {r['sim_s_per_step']} | {r['physics_dt']} x {r['frame_skip']} | {sub} | "
+        f"{med(k, 'steps_per_s'):.0f} | {med(k, 'sim_s_per_s'):.0f} |"
+    )
 
 pairs = [
-    ("Ant-v5 control step (0.05 s per env step); rapier at its physics step",
-     "rapier:ant_maze_u_dt0.05x1", "mujoco:ant_v5_rollout_dt0.01x5", 0.05, 0.01),
-    ("Ant-v5 control step (0.05 s); rapier at MuJoCo's physics step too",
-     "rapier:ant_maze_u_dt0.01x5", "mujoco:ant_v5_rollout_dt0.01x5", 0.01, 0.01),
-    ("rapier's configured step (0.15 s); MuJoCo at Ant-v5's timestep (frame skip 15)",
-     "rapier:ant_maze_u_dt0.05x3", "mujoco:ant_v5_rollout_dt0.01x15", 0.05, 0.01),
-    ("rapier's configured step (0.15 s); MuJoCo at the same physics step and frame skip (0.05 s x 3)",
-     "rapier:ant_maze_u_dt0.05x3", "mujoco:ant_v5_rollout_dt0.05x3", 0.05, 0.05),
+    (
+        "Ant-v5 control step (0.05 s per env step); rapier at its physics step",
+        "rapier:ant_maze_u_dt0.05x1",
+        "mujoco:ant_v5_rollout_dt0.01x5",
+        0.05,
+        0.01,
+    ),
+    (
+        "Ant-v5 control step (0.05 s); rapier at MuJoCo's physics step too",
+        "rapier:ant_maze_u_dt0.01x5",
+        "mujoco:ant_v5_rollout_dt0.01x5",
+        0.01,
+        0.01,
+    ),
+    (
+        "rapier's configured step (0.15 s); MuJoCo at Ant-v5's timestep (frame skip 15)",
+        "rapier:ant_maze_u_dt0.05x3",
+        "mujoco:ant_v5_rollout_dt0.01x15",
+        0.05,
+        0.01,
+    ),
+    (
+        "rapier's configured step (0.15 s); MuJoCo at the same physics step and frame skip (0.05 s x 3)",
+        "rapier:ant_maze_u_dt0.05x3",
+        "mujoco:ant_v5_rollout_dt0.05x3",
+        0.05,
+        0.05,
+    ),
 ]
 L += [
     "",
@@ -126,12 +161,16 @@ for name, a, b, rdt, mdt in pairs:
     m, lo, hi = ratio(a, b)
     ra, ma = acc_row("rapier", rdt, 0.15), acc_row("mujoco", mdt, 0.15)
     per = ", ".join(f"{x:.2f}" for x in ratios(a, b))
-    L.append(f"| {name} | {m:.2f} | {lo:.2f} - {hi:.2f} | {per} | {float(ra['pos_err_m']):.4f} | {float(ma['pos_err_m']):.4f} |")
+    L.append(
+        f"| {name} | {m:.2f} | {lo:.2f} - {hi:.2f} | {per} | {float(ra['pos_err_m']):.4f} | {float(ma['pos_err_m']):.4f} |"
+    )
 gp = ("mujoco:ant_v5_rollout_dt0.01x5", "mujoco:ant_v5_gym_python_dt0.01x5")
 if all(g in by_round[k] for k in rounds for g in gp):
     m, lo, hi = ratio(*gp)
     per = ", ".join(f"{x:.2f}" for x in ratios(*gp))
-    L.append(f"| MuJoCo Ant-v5: `mujoco.rollout` / gymnasium's Python `step` (the interpreter's share) | {m:.2f} | {lo:.2f} - {hi:.2f} | {per} | | |")
+    L.append(
+        f"| MuJoCo Ant-v5: `mujoco.rollout` / gymnasium's Python `step` (the interpreter's share) | {m:.2f} | {lo:.2f} - {hi:.2f} | {per} | | |"
+    )
 L += [
     "",
     "A run that the other work on the machine stalled shows as one outlying round (e.g. a ratio several times the",
@@ -141,8 +180,10 @@ L += [
 # A computed summary, placed after the header.
 summary = []
 if all(a in by_round[k] and b in by_round[k] for k in rounds for _, a, b, _, _ in pairs):
-    e = {(sim, dt): float(acc_row(sim, dt, 0.15)["pos_err_m"]) for sim, dt in
-         [("rapier", 0.05), ("rapier", 0.01), ("mujoco", 0.01), ("mujoco", 0.05)]}
+    e = {
+        (sim, dt): float(acc_row(sim, dt, 0.15)["pos_err_m"])
+        for sim, dt in [("rapier", 0.05), ("rapier", 0.01), ("mujoco", 0.01), ("mujoco", 0.05)]
+    }
     r = [ratio(a, b)[0] for _, a, b, _, _ in pairs]
     summary = [
         "## Summary",
@@ -156,7 +197,7 @@ if all(a in by_round[k] and b in by_round[k] for k in rounds for _, a, b, _, _ i
         f" {e[('mujoco', 0.05)] * 1000:.0f} mm; MuJoCo's joint error and limit overshoot there are the larger ones, see below).",
         "",
     ]
-L[L.index("## What one environment step is"):L.index("## What one environment step is")] = summary
+L[L.index("## What one environment step is") : L.index("## What one environment step is")] = summary
 
 L += [
     "",
@@ -181,12 +222,21 @@ L += [
 ]
 configs = list(dict.fromkeys((a["sim"], a["config"], a["physics_dt"], a["ref_dt"]) for a in acc))
 for sim, what, dt, ref in configs:
-    sel = {float(a["horizon_s"]): a for a in acc if (a["sim"], a["config"], a["physics_dt"], a["ref_dt"]) == (sim, what, dt, ref)}
-    h = lambda t, c: float(sel[t][c])
+    sel = {
+        float(a["horizon_s"]): a
+        for a in acc
+        if (a["sim"], a["config"], a["physics_dt"], a["ref_dt"]) == (sim, what, dt, ref)
+    }
+
+    def h(t, c, sel=sel):
+        return float(sel[t][c])
+
     label = f"{sim} ({what})"
-    L.append(f"| {label} | {dt} | {ref} | {h(0.15, 'pos_err_m'):.4f} / {h(0.15, 'pos_err_p90_m'):.4f} | {h(0.3, 'pos_err_m'):.4f} | "
-             f"{h(0.6, 'pos_err_m'):.3f} | {h(1.2, 'pos_err_m'):.3f} | {h(0.15, 'joint_err_rad'):.4f} | {h(0.3, 'joint_err_rad'):.4f} | "
-             f"{h(0.15, 'ref_path_m'):.3f} | {h(0.15, 'limit_overshoot_rad'):.3f} |")
+    L.append(
+        f"| {label} | {dt} | {ref} | {h(0.15, 'pos_err_m'):.4f} / {h(0.15, 'pos_err_p90_m'):.4f} | {h(0.3, 'pos_err_m'):.4f} | "
+        f"{h(0.6, 'pos_err_m'):.3f} | {h(1.2, 'pos_err_m'):.3f} | {h(0.15, 'joint_err_rad'):.4f} | {h(0.3, 'joint_err_rad'):.4f} | "
+        f"{h(0.15, 'ref_path_m'):.3f} | {h(0.15, 'limit_overshoot_rad'):.3f} |"
+    )
 
 L += [
     "",

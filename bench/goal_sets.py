@@ -1,6 +1,7 @@
 """Increasing-horizon goal sets (RIS Figure 7) in merged learning-curve rows: the
 `goal_set_success` column holds one success rate per goal ("1.00;0.40;..."), goal 1 closest
 to the start. Shared by plot_learning_curve.py and compare_goal_sets.py."""
+
 import statistics
 from collections import defaultdict
 

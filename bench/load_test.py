@@ -5,6 +5,7 @@ queue. Writes OUT/load_test.{csv,md,png}.
 
     python3 bench/load_test.py [--actors 16] [--seconds 180] [--config deploy/configs/point-u-sac.toml]
 """
+
 import argparse
 import csv
 import os
@@ -20,8 +21,12 @@ p.add_argument("--actors", type=int, default=16)
 p.add_argument("--seconds", type=float, default=180.0)
 p.add_argument("--config", default="deploy/configs/point-u-sac.toml")
 p.add_argument("--out", default="docs/results")
-p.add_argument("--episode-steps", type=int, default=200,
-               help="longest episode (inserts are whole episodes: the limiter's one-episode slack)")
+p.add_argument(
+    "--episode-steps",
+    type=int,
+    default=200,
+    help="longest episode (inserts are whole episodes: the limiter's one-episode slack)",
+)
 args = p.parse_args()
 
 run = f"load-{args.actors}"
@@ -34,9 +39,22 @@ error_buffer = config["replay"]["error_buffer"]
 min_size = config["replay"]["min_size_to_sample"]
 
 launcher = subprocess.Popen(
-    ["target/release/cluster", "--config", args.config, "--run", run, "--run-dir", run_dir,
-     "--actors", str(args.actors), "--no-eval", "--env-steps", "1000000000"],
-    stderr=open(f"{run_dir}/{run}.log", "w"))
+    [
+        "target/release/cluster",
+        "--config",
+        args.config,
+        "--run",
+        run,
+        "--run-dir",
+        run_dir,
+        "--actors",
+        str(args.actors),
+        "--no-eval",
+        "--env-steps",
+        "1000000000",
+    ],
+    stderr=open(f"{run_dir}/{run}.log", "w"),
+)
 
 
 def roles():
@@ -90,11 +108,18 @@ series = []
 for r in rows:
     ins, smp = int(r["inserted_transitions"]), int(r["sampled_batches"]) * batch
     t = float(r["unix_s"])
-    series.append({"t": t - float(rows[0]["unix_s"]), "inserted": ins, "sampled": smp,
-                   "ratio_cumulative": smp / max(ins, 1),
-                   "error": smp - spi * (ins - min_size),
-                   "pending": int(r["pending_episodes"]), "prefetched": int(r["prefetched_batches"]),
-                   "in_flight": int(r["batches_in_flight"])})
+    series.append(
+        {
+            "t": t - float(rows[0]["unix_s"]),
+            "inserted": ins,
+            "sampled": smp,
+            "ratio_cumulative": smp / max(ins, 1),
+            "error": smp - spi * (ins - min_size),
+            "pending": int(r["pending_episodes"]),
+            "prefetched": int(r["prefetched_batches"]),
+            "in_flight": int(r["batches_in_flight"]),
+        }
+    )
 steady = [s for s in series if s["inserted"] >= min_size]
 errors = [s["error"] for s in steady]
 slack = spi * args.episode_steps
@@ -123,8 +148,9 @@ with open(f"{args.out}/load_test.csv", "w", newline="") as f:
     w = csv.DictWriter(f, fieldnames=list(series[0].keys()))
     w.writeheader()
     w.writerows(series)
-cpu = subprocess.run(["sh", "-c", "lscpu | grep 'Model name' | sed 's/.*: *//'"],
-                     capture_output=True, text=True).stdout.strip()
+cpu = subprocess.run(
+    ["sh", "-c", "lscpu | grep 'Model name' | sed 's/.*: *//'"], capture_output=True, text=True
+).stdout.strip()
 last = series[-1]
 lines = [
     f"# Load test: {args.actors} actors on {os.cpu_count()} cores",
@@ -162,8 +188,10 @@ print("\n".join(lines))
 
 try:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(1, 3, figsize=(15, 4))
     ts = [s["t"] for s in steady]
     ax[0].plot(ts, [s["error"] for s in steady])
@@ -178,10 +206,18 @@ try:
     ax[1].set_xlabel("s")
     for name in ("replay-server", "learner"):
         if name in by_role:
-            ax[2].plot([t for t, _, _ in by_role[name]], [r / 1024 for _, r, _ in by_role[name]], label=name)
+            ax[2].plot(
+                [t for t, _, _ in by_role[name]],
+                [r / 1024 for _, r, _ in by_role[name]],
+                label=name,
+            )
     actors = [n for n in by_role if n.startswith("actor")]
     if actors:
-        ax[2].plot([t for t, _, _ in by_role[actors[0]]], [r / 1024 for _, r, _ in by_role[actors[0]]], label=actors[0])
+        ax[2].plot(
+            [t for t, _, _ in by_role[actors[0]]],
+            [r / 1024 for _, r, _ in by_role[actors[0]]],
+            label=actors[0],
+        )
     ax[2].legend()
     ax[2].set_title("RSS (MiB)")
     ax[2].set_xlabel("s")

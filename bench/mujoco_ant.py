@@ -18,15 +18,15 @@ in every step (for reference only). Both print CSV lines
 accuracy: as `accuracy` in envs/benches/throughput.rs, on this model: CSV lines
 `sim,config,physics_dt,substeps,ref_dt,seqs,horizon_s,pos_err_m,pos_err_p90_m,joint_err_rad,ref_path_m,limit_overshoot_rad`.
 """
+
 import os
 import sys
 import time
 
+import gymnasium
 import mujoco
 import mujoco.rollout
 import numpy as np
-
-import gymnasium
 
 XML = os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", "ant.xml")
 SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS  # [time, qpos (15), qvel (14)]
@@ -62,18 +62,24 @@ def throughput(seconds, only):
         starts[:, 1 : 1 + nq] += rng.uniform(-0.1, 0.1, (16 * BATCH, nq))
         starts[:, 1 + nq : 1 + nq + nv] = 0.1 * rng.standard_normal((16 * BATCH, nv))
         actions = rng.uniform(-1, 1, (4 * BATCH, EPISODE, model.nu))
-        controls = [np.repeat(actions[i : i + BATCH], fs, axis=1) for i in range(0, 4 * BATCH, BATCH)]
+        controls = [
+            np.repeat(actions[i : i + BATCH], fs, axis=1) for i in range(0, 4 * BATCH, BATCH)
+        ]
         out = np.empty((BATCH, EPISODE * fs, s0.size))
         steps, calls = 0, 0
         start = time.perf_counter()
         while time.perf_counter() - start < seconds:
             i = calls % 16
-            mujoco.rollout.rollout(model, data, starts[i * BATCH : (i + 1) * BATCH], controls[calls % 4], state=out)
+            mujoco.rollout.rollout(
+                model, data, starts[i * BATCH : (i + 1) * BATCH], controls[calls % 4], state=out
+            )
             steps += BATCH * EPISODE
             calls += 1
         elapsed = time.perf_counter() - start
         sps = steps / elapsed
-        print(f"mujoco,ant_v5_rollout_dt{dt}x{fs},{dt},{fs},rk4,{dt * fs:.3f},{steps},{elapsed:.3f},{sps:.1f},{sps * dt * fs:.1f}")
+        print(
+            f"mujoco,ant_v5_rollout_dt{dt}x{fs},{dt},{fs},rk4,{dt * fs:.3f},{steps},{elapsed:.3f},{sps:.1f},{sps * dt * fs:.1f}"
+        )
         sys.stdout.flush()
 
 
@@ -91,7 +97,9 @@ def gym(seconds):
                 env.reset()
     elapsed = time.perf_counter() - start
     sps = steps / elapsed
-    print(f"mujoco,ant_v5_gym_python_dt0.01x5,0.01,5,rk4,0.050,{steps},{elapsed:.3f},{sps:.1f},{sps * 0.05:.1f}")
+    print(
+        f"mujoco,ant_v5_gym_python_dt0.01x5,0.01,5,rk4,0.050,{steps},{elapsed:.3f},{sps:.1f},{sps * 0.05:.1f}"
+    )
 
 
 HOLD, SAMPLE, HORIZONS, SEQS = 0.15, 0.05, [0.15, 0.3, 0.6, 1.2], 32
@@ -115,28 +123,45 @@ def accuracy():
         if dt not in cache:
             model.opt.timestep = dt
             n = round(HOLD / dt)
-            state, _ = mujoco.rollout.rollout(model, data, np.tile(s0, (SEQS, 1)), np.repeat(actions, n, axis=1))
+            state, _ = mujoco.rollout.rollout(
+                model, data, np.tile(s0, (SEQS, 1)), np.repeat(actions, n, axis=1)
+            )
             every = round(SAMPLE / dt)
             cache[dt] = (state[:, every - 1 :: every, 1:4], state[:, every - 1 :: every, 8:16])
         return cache[dt]
 
     # Ant-v5's timestep, rapier's configured physics step, and the two references' checks.
-    for dt, ref, what in [(0.01, 0.001, "ant_v5"), (0.05, 0.005, "rapier_dt"),
-                          (0.001, 0.0001, "reference_check"), (0.005, 0.0005, "reference_check")]:
+    for dt, ref, what in [
+        (0.01, 0.001, "ant_v5"),
+        (0.05, 0.005, "rapier_dt"),
+        (0.001, 0.0001, "reference_check"),
+        (0.005, 0.0005, "reference_check"),
+    ]:
         p, q = traj(dt)
         rp, rq = traj(ref)
         # Worst joint-limit excursion of each sequence (sampled every SAMPLE s, as in rapier).
         over = np.median(np.maximum(np.maximum(lo - q, q - hi), 0).max(axis=(1, 2)))
-        path = np.cumsum(np.linalg.norm(np.diff(np.concatenate([np.tile(s0[1:4], (SEQS, 1, 1)), rp], 1), axis=1), axis=2), axis=1)
+        path = np.cumsum(
+            np.linalg.norm(
+                np.diff(np.concatenate([np.tile(s0[1:4], (SEQS, 1, 1)), rp], 1), axis=1), axis=2
+            ),
+            axis=1,
+        )
         for h in HORIZONS:
             i = round(h / SAMPLE) - 1
             e = np.linalg.norm(p[:, i] - rp[:, i], axis=1)
             j = np.sqrt(((q[:, i] - rq[:, i]) ** 2).mean(axis=1))
-            print(f"mujoco,{what},{dt},rk4,{ref},{SEQS},{h},{np.median(e):.5f},{np.quantile(e, 0.9):.5f},"
-                  f"{np.median(j):.5f},{np.median(path[:, i]):.4f},{over:.4f}")
+            print(
+                f"mujoco,{what},{dt},rk4,{ref},{SEQS},{h},{np.median(e):.5f},{np.quantile(e, 0.9):.5f},"
+                f"{np.median(j):.5f},{np.median(path[:, i]):.4f},{over:.4f}"
+            )
 
 
 if __name__ == "__main__":
     mode = sys.argv[1] if len(sys.argv) > 1 else "throughput"
     secs = float(sys.argv[2]) if len(sys.argv) > 2 else 3.0
-    {"throughput": lambda: throughput(secs, sys.argv[3:]), "gym": lambda: gym(secs), "accuracy": accuracy}[mode]()
+    {
+        "throughput": lambda: throughput(secs, sys.argv[3:]),
+        "gym": lambda: gym(secs),
+        "accuracy": accuracy,
+    }[mode]()

@@ -7,6 +7,7 @@ table of final values (mean and standard error over seeds at the last evaluation
 the thesis'.
 usage: bench/odac_table.py --task box2d|point-u --out PREFIX --commit C --command CMD
        NAME=CSV [NAME=CSV ...]"""
+
 import argparse
 import math
 import os
@@ -47,7 +48,8 @@ table = []
 for item in args.series:
     label, path = item.split("=", 1)
     distance = curves_of.per_seed(
-        path, lambda r: 100.0 * float(r["hard_final_distance"]) / start_distance)
+        path, lambda r: 100.0 * float(r["hard_final_distance"]) / start_distance
+    )
     success = curves_of.per_seed(path, lambda r: float(r["hard_success"]))
     for axis, curves in [(ax, distance), (ax_success, success)]:
         xs, mean, lo, hi = curves_of.pooled(curves)
@@ -72,12 +74,18 @@ name = os.path.basename(args.out)
 with open(args.out + ".md", "w") as f:
     title = f"ODAC on {TITLE[args.task]}: thesis Table 2.1 and Figure 2.4"
     curves_of.write_header(f, title, ("final distance", f"{name}.png"), args.command, args.commit)
-    f.write("- Metric: the hard test's distance to the goal at the end of each episode of the "
-            f"deterministic policy, x 100 / {start_distance:.2f} (the start's distance); the "
-            "table gives the last evaluation, mean (standard error) over seeds\n")
+    f.write(
+        "- Metric: the hard test's distance to the goal at the end of each episode of the "
+        f"deterministic policy, x 100 / {start_distance:.2f} (the start's distance); the "
+        "table gives the last evaluation, mean (standard error) over seeds\n"
+    )
     f.write(f"- Per-seed curves and configs: `{name}_<variant>.md` beside this page\n\n")
-    f.write("| variant | final distance x 100 | hard-test success | at steps | seeds | thesis Table 2.1 |\n")
+    f.write(
+        "| variant | final distance x 100 | hard-test success | at steps | seeds | thesis Table 2.1 |\n"
+    )
     f.write("|---|---|---|---|---|---|\n")
     for label, mean, se, success, last, n in table:
-        f.write(f"| {label} | {mean:.2f} ({se:.2f}) | {success:.2f} | {last} | {n} | {thesis.get(label, '-')} |\n")
+        f.write(
+            f"| {label} | {mean:.2f} ({se:.2f}) | {success:.2f} | {last} | {n} | {thesis.get(label, '-')} |\n"
+        )
 print(f"wrote {args.out}.md and {args.out}.png")

@@ -86,7 +86,7 @@ def main():
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for (side, runs), colour in zip(data.items(), ["tab:blue", "tab:orange"]):
-        for i, (seed, points) in enumerate(runs.items()):
+        for i, points in enumerate(runs.values()):
             label = side if i == 0 else None
             axes[0].plot([p[0] for p in points], [p[2] for p in points], color=colour, label=label)
             axes[1].plot([p[1] / 60 for p in points], [p[2] for p in points], color=colour)

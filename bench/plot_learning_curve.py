@@ -4,6 +4,7 @@ hard test configuration and on random training goals against environment steps (
 min-max band over seeds), and writes a Markdown summary with the machine and the command.
 Where the maze has an increasing-horizon goal set (S, omega: RIS Figure 7), a third panel
 shows each goal's success at the last evaluation, and the summary lists it per goal."""
+
 import argparse
 import csv
 import os
@@ -23,9 +24,12 @@ ap.add_argument("--name", required=True)
 ap.add_argument("--title", required=True)
 ap.add_argument("--out", required=True)
 ap.add_argument("--command", required=True)
-ap.add_argument("--commit", required=True,
-                help="the code of this invocation: a run without its own `commit` file (written "
-                "by bench/learning_curve.sh when the run ends) is labelled with it")
+ap.add_argument(
+    "--commit",
+    required=True,
+    help="the code of this invocation: a run without its own `commit` file (written "
+    "by bench/learning_curve.sh when the run ends) is labelled with it",
+)
 args = ap.parse_args()
 
 rows = []
@@ -46,9 +50,20 @@ for run in args.runs:
 if not rows:
     raise SystemExit("no evaluation rows found")
 
-fields = ["seed", "env_steps", "weight_version", "hard_success", "hard_final_distance",
-          "train_goal_success", "train_goal_final_distance", "episodes", "goal_set_success",
-          "hard_score", "train_goal_score", "hard_subtask_success"]
+fields = [
+    "seed",
+    "env_steps",
+    "weight_version",
+    "hard_success",
+    "hard_final_distance",
+    "train_goal_success",
+    "train_goal_final_distance",
+    "episodes",
+    "goal_set_success",
+    "hard_score",
+    "train_goal_score",
+    "hard_subtask_success",
+]
 csv_path = os.path.join(args.out, f"{args.name}.csv")
 with open(csv_path, "w", newline="") as f:
     w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
@@ -80,7 +95,14 @@ if goal_sets:
     axes[2].set_title(f"goal set at {step} steps ({len(per_seed)} seeds, min-max)")
     axes[2].grid(alpha=0.3, axis="y")
 for ax, metrics, ylabel in [
-    (axes[0], [("hard_success", "hard test (start/goal boxes)"), ("train_goal_success", "random training goals")], "success rate"),
+    (
+        axes[0],
+        [
+            ("hard_success", "hard test (start/goal boxes)"),
+            ("train_goal_success", "random training goals"),
+        ],
+        "success rate",
+    ),
     (axes[1], [("hard_final_distance", "hard test")], "final distance to goal"),
 ]:
     for metric, label in metrics:
@@ -100,9 +122,11 @@ fig.tight_layout()
 png_path = os.path.join(args.out, f"{args.name}.png")
 fig.savefig(png_path, dpi=110)
 
+
 def final(metric):
     last = by_metric[metric][-1]
     return last[0], statistics.mean(last[1]), len(last[1])
+
 
 cpu = "unknown"
 try:
@@ -138,14 +162,26 @@ with open(os.path.join(args.out, f"{args.name}.md"), "w") as f:
     f.write(f"# {args.title}\n\n")
     f.write(f"![learning curve]({args.name}.png)\n\n")
     f.write(f"- Command: `{args.command}`\n")
-    f.write(f"- Machine: {cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; commit {commit}\n")
-    f.write(f"- Seeds: {seeds}; evaluation: deterministic policy (tanh of the mean), episodes per point in `{args.name}.csv`\n")
-    f.write(f"- At {x} environment steps (mean over {n} seeds): hard-test success {hard:.2f}, training-goal success {train:.2f}\n")
+    f.write(
+        f"- Machine: {cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; commit {commit}\n"
+    )
+    f.write(
+        f"- Seeds: {seeds}; evaluation: deterministic policy (tanh of the mean), episodes per point in `{args.name}.csv`\n"
+    )
+    f.write(
+        f"- At {x} environment steps (mean over {n} seeds): hard-test success {hard:.2f}, training-goal success {train:.2f}\n"
+    )
     if goal_sets:
         step, per_seed = goal_sets[-1]
         final_goals = ", ".join(f"{m:.2f}" for m in goal_set.mean_per_goal(per_seed))
-        solved = ["-" if at is None else f"{at / 1000:g}k" for at in goal_set.solved_from(goal_sets)]
-        f.write(f"- Increasing-horizon goal set (goal 1 closest to the start): success at {step} steps, "
-                f"mean over {len(per_seed)} seeds, per goal: {final_goals}; solved (mean >= 0.9 from then on) "
-                f"from: {', '.join(solved)} steps\n")
-print(f"wrote {csv_path}, {png_path}; final hard success {hard:.2f}, train-goal success {train:.2f} at {x} steps")
+        solved = [
+            "-" if at is None else f"{at / 1000:g}k" for at in goal_set.solved_from(goal_sets)
+        ]
+        f.write(
+            f"- Increasing-horizon goal set (goal 1 closest to the start): success at {step} steps, "
+            f"mean over {len(per_seed)} seeds, per goal: {final_goals}; solved (mean >= 0.9 from then on) "
+            f"from: {', '.join(solved)} steps\n"
+        )
+print(
+    f"wrote {csv_path}, {png_path}; final hard success {hard:.2f}, train-goal success {train:.2f} at {x} steps"
+)

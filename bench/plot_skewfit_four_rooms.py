@@ -1,6 +1,7 @@
 """Plots the four-rooms Skew-Fit experiment (entropy of visited states per iteration, mean and
 range over seeds, per alpha) and prints a markdown summary.
    python3 bench/plot_skewfit_four_rooms.py RESULTS.csv OUT.png --command ... --commit ..."""
+
 import argparse
 import csv
 import math
@@ -36,8 +37,9 @@ for alpha in sorted(runs, reverse=True):
         vals = [[float(seeds[s][i][key]) for s in seeds] for i in its]
         mean = [sum(v) / len(v) for v in vals]
         line = ax.plot(its, mean, label=f"alpha = {alpha:g}")[0]
-        ax.fill_between(its, [min(v) for v in vals], [max(v) for v in vals],
-                        color=line.get_color(), alpha=0.2)
+        ax.fill_between(
+            its, [min(v) for v in vals], [max(v) for v in vals], color=line.get_color(), alpha=0.2
+        )
     last = [float(seeds[s][its[-1]]["visited_entropy"]) for s in seeds]
     buffer_last = [float(seeds[s][its[-1]]["buffer_entropy"]) for s in seeds]
     secs = [float(r["seconds"]) for s in seeds.values() for r in s.values()]
@@ -57,8 +59,13 @@ fig.savefig(a.png, dpi=110)
 print("# Skew-Fit: four-rooms oracle experiment\n")
 print(f"Command: `{a.command}` at commit `{a.commit}`, on {a.machine}; {a.seconds} s in all.\n")
 print(f"Entropy ceiling ln {FREE_CELLS} = {ceiling:.3f} nats. Plot: `{a.png.split('/')[-1]}`.\n")
-print("| alpha | seeds | last iteration | visited-state entropy (per seed) | all-states entropy (per seed) | s per iteration |")
+print(
+    "| alpha | seeds | last iteration | visited-state entropy (per seed) | all-states entropy (per seed) | s per iteration |"
+)
 print("|---|---|---|---|---|---|")
 for alpha, n, it, last, buf, sec in summary:
-    fmt = lambda v: ", ".join(f"{x:.2f}" for x in v)
+
+    def fmt(v):
+        return ", ".join(f"{x:.2f}" for x in v)
+
     print(f"| {alpha:g} | {n} | {it} | {fmt(last)} | {fmt(buf)} | {sec:.1f} |")

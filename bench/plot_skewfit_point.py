@@ -4,6 +4,7 @@
 Skew-Fit vs alpha = 0, mean and range over seeds. Writes CSV + PNG + Markdown summary.
    python3 bench/plot_skewfit_point.py --out docs/results --name skewfit_point_u \
        --condition "alpha = -1" bench-runs/a-seed1 ... --condition "alpha = 0" ..."""
+
 import argparse
 import csv
 import os
@@ -21,24 +22,46 @@ ap.add_argument("--command", required=True)
 ap.add_argument("--commit", required=True)
 ap.add_argument("--machine", default="")
 ap.add_argument("--bucket", type=int, default=2500, help="env steps per curve point")
-ap.add_argument("--condition", nargs="+", action="append", required=True,
-                help="a label followed by its run directories")
+ap.add_argument(
+    "--condition",
+    nargs="+",
+    action="append",
+    required=True,
+    help="a label followed by its run directories",
+)
 args = ap.parse_args()
 
 rows = []
 for label, *runs in args.condition:
-    for seed, run in enumerate(runs, 1):
+    for run in runs:
         for r in csv.DictReader(open(os.path.join(run, "replay.csv"))):
             ceiling = float(r["coverage_uniform"])
             steps = int(r["inserted_transitions"])
-            for kind, column in [("coverage", "coverage_entropy"), ("goal_entropy", "goal_entropy")]:
+            for kind, column in [
+                ("coverage", "coverage_entropy"),
+                ("goal_entropy", "goal_entropy"),
+            ]:
                 if r.get(column):
-                    rows.append({"condition": label, "run": os.path.basename(run), "kind": kind,
-                                 "env_steps": steps, "value": float(r[column])})
+                    rows.append(
+                        {
+                            "condition": label,
+                            "run": os.path.basename(run),
+                            "kind": kind,
+                            "env_steps": steps,
+                            "value": float(r[column]),
+                        }
+                    )
         for r in csv.DictReader(open(os.path.join(run, "eval.csv"))):
             for metric in ["train_goal_success", "hard_success"]:
-                rows.append({"condition": label, "run": os.path.basename(run), "kind": metric,
-                             "env_steps": int(r["env_steps"]), "value": float(r[metric])})
+                rows.append(
+                    {
+                        "condition": label,
+                        "run": os.path.basename(run),
+                        "kind": metric,
+                        "env_steps": int(r["env_steps"]),
+                        "value": float(r[metric]),
+                    }
+                )
 with open(os.path.join(args.out, f"{args.name}.csv"), "w", newline="") as f:
     w = csv.DictWriter(f, fieldnames=["condition", "run", "kind", "env_steps", "value"])
     w.writeheader()
@@ -58,10 +81,12 @@ def curve(label, kind):
 
 
 fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
-titles = {"coverage": "coverage: entropy of stored xy on a 1 x 1 grid (nats)",
-          "goal_entropy": "entropy of the exploration goals on that grid",
-          "train_goal_success": "success on uniform goals (deterministic policy)",
-          "hard_success": "success on the hard test"}
+titles = {
+    "coverage": "coverage: entropy of stored xy on a 1 x 1 grid (nats)",
+    "goal_entropy": "entropy of the exploration goals on that grid",
+    "train_goal_success": "success on uniform goals (deterministic policy)",
+    "hard_success": "success on the hard test",
+}
 summary = []
 for label, *_ in args.condition:
     for ax, kind in zip(axes, titles):
@@ -70,8 +95,9 @@ for label, *_ in args.condition:
         b, vals, per_run = curve(label, kind)
         mean = [sum(v) / len(v) for v in vals]
         line = ax.plot(b, mean, label=label)[0]
-        ax.fill_between(b, [min(v) for v in vals], [max(v) for v in vals],
-                        color=line.get_color(), alpha=0.2)
+        ax.fill_between(
+            b, [min(v) for v in vals], [max(v) for v in vals], color=line.get_color(), alpha=0.2
+        )
         last = [per_run[r][b[-1]] for r in sorted(per_run)]
         summary.append((label, kind, b[-1], last))
 axes[0].axhline(ceiling, color="k", ls="--", lw=1, label="uniform goals")
@@ -80,7 +106,9 @@ for ax, kind in zip(axes, titles):
     ax.set_xlabel("environment steps")
     ax.grid(alpha=0.3)
 axes[0].legend()
-fig.suptitle("Skew-Fit exploration, SAC + HER, point U-maze, fixed start (mean and range over seeds)")
+fig.suptitle(
+    "Skew-Fit exploration, SAC + HER, point U-maze, fixed start (mean and range over seeds)"
+)
 fig.tight_layout()
 fig.savefig(os.path.join(args.out, f"{args.name}.png"), dpi=110)
 
@@ -91,4 +119,6 @@ print(f"Coverage of uniformly drawn goals on the same grid (the ceiling): {ceili
 print("| condition | metric | at env steps | per seed | mean |")
 print("|---|---|---|---|---|")
 for label, kind, at, last in summary:
-    print(f"| {label} | {kind} | {at} | {', '.join(f'{v:.2f}' for v in last)} | {sum(last) / len(last):.2f} |")
+    print(
+        f"| {label} | {kind} | {at} | {', '.join(f'{v:.2f}' for v in last)} | {sum(last) / len(last):.2f} |"
+    )

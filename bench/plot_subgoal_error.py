@@ -4,6 +4,7 @@ the oracle midpoint on a fixed set of (s, g) pairs, over training, from learner.
 (column subgoal_error, logged by the learner's probe), one line per file.
 usage: bench/plot_subgoal_error.py OUT.png TITLE NAME=learner.csv [NAME=learner.csv ...]
 Also writes OUT.csv (name, updates, subgoal_error) next to the figure."""
+
 import csv
 import math
 import sys

@@ -6,7 +6,12 @@ sgemm rate in the round (its phase).
 
 usage: bench/pool_rounds.py [--target 2.0] [--split-gflops 115] ROUNDS_CSV...
 """
-import argparse, csv, random, statistics, sys
+
+import argparse
+import csv
+import random
+import statistics
+import sys
 
 
 def median_interval(xs, level=0.9, resamples=4000):
@@ -41,10 +46,15 @@ def main():
         lo, hi = median_interval(xs)
         slow = [x for x, g in v if g < a.split_gflops]
         fast = [x for x, g in v if g >= a.split_gflops]
-        phase = lambda ys: f"{statistics.median(ys):.2f}x ({len(ys)})" if ys else "-"
-        print(f"batch {b} threads {t} {bk}: {len(xs)} rounds, median {statistics.median(xs):.2f}x, "
-              f"90% interval {lo:.2f}-{hi:.2f}, below {a.target}x in {sum(x < a.target for x in xs)}; "
-              f"sgemm < {a.split_gflops:g}: {phase(slow)}, >= {a.split_gflops:g}: {phase(fast)}")
+
+        def phase(ys):
+            return f"{statistics.median(ys):.2f}x ({len(ys)})" if ys else "-"
+
+        print(
+            f"batch {b} threads {t} {bk}: {len(xs)} rounds, median {statistics.median(xs):.2f}x, "
+            f"90% interval {lo:.2f}-{hi:.2f}, below {a.target}x in {sum(x < a.target for x in xs)}; "
+            f"sgemm < {a.split_gflops:g}: {phase(slow)}, >= {a.split_gflops:g}: {phase(fast)}"
+        )
 
 
 if __name__ == "__main__":

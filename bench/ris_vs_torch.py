@@ -12,7 +12,16 @@ BACKENDS="gemm,mkl" times the Rust update once per library of its products in ev
 (`gemm`: the gemm crate, the default; `mkl`: Intel MKL from GCRL_MKL_LIB), each against the
 same round's PyTorch time.
 """
-import csv, os, re, statistics, subprocess, sys, platform, datetime, time
+
+import csv
+import datetime
+import os
+import platform
+import re
+import statistics
+import subprocess
+import sys
+import time
 
 from pool_rounds import median_interval
 
@@ -21,6 +30,7 @@ rounds = sys.argv[4] if len(sys.argv) > 4 else "5"
 if not rounds.isdigit() or int(rounds) < 1:
     sys.exit(f"ris_vs_torch: ROUNDS={rounds!r}: expected a positive whole number")
 rounds = int(rounds)
+
 
 def parse_configs(text):
     try:
@@ -31,20 +41,31 @@ def parse_configs(text):
         sys.exit(f"ris_vs_torch: CONFIGS={text!r}: expected BATCHxTHREADS[,...], e.g. 256x1,2048x2")
     return pairs
 
+
 configs = parse_configs(os.environ.get("CONFIGS", "256x1,2048x1,256x2,2048x2"))
 backends = os.environ.get("BACKENDS", "gemm").split(",")
-if not backends or any(bk not in ("gemm", "mkl") for bk in backends) or len(set(backends)) < len(backends):
+if (
+    not backends
+    or any(bk not in ("gemm", "mkl") for bk in backends)
+    or len(set(backends)) < len(backends)
+):
     sys.exit(f"ris_vs_torch: BACKENDS={os.environ['BACKENDS']!r}: expected gemm, mkl or gemm,mkl")
 if "mkl" in backends and not os.environ.get("GCRL_MKL_LIB"):
     sys.exit("ris_vs_torch: BACKENDS has mkl but GCRL_MKL_LIB is not set (deploy/install-mkl.sh)")
 BACKEND_NAME = {"gemm": "gemm crate", "mkl": "mkl"}
 
+
 def rust(b, t, backend):
     env = dict(os.environ)
     if backend != "mkl":
         env.pop("GCRL_MKL_LIB", None)
-    out = subprocess.run([rust_bin, str(b), "--threads", str(t), "--only", "state 31"],
-                         check=True, capture_output=True, text=True, env=env).stdout
+    out = subprocess.run(
+        [rust_bin, str(b), "--threads", str(t), "--only", "state 31"],
+        check=True,
+        capture_output=True,
+        text=True,
+        env=env,
+    ).stdout
     used = re.search(r"matrix products: (.*)", out)
     used = used.group(1).strip() if used else "an unknown library (no 'matrix products:' line)"
     if used != BACKEND_NAME[backend]:
@@ -54,24 +75,37 @@ def rust(b, t, backend):
     m = re.search(r"median\s+([\d.]+) ms.*?([\d.]+) GFLOP/s", out)
     return float(m.group(1)), float(m.group(2))
 
+
 rust_isa = set()
-TORCH_ISA = subprocess.run([sys.executable, "-c", "import torch; print(torch.backends.cpu.get_cpu_capability())"],
-                           check=True, capture_output=True, text=True).stdout.strip()
+TORCH_ISA = subprocess.run(
+    [sys.executable, "-c", "import torch; print(torch.backends.cpu.get_cpu_capability())"],
+    check=True,
+    capture_output=True,
+    text=True,
+).stdout.strip()
+
 
 def torch(b, t):
     iters = "10" if b >= 1024 else "30"
-    out = subprocess.run([sys.executable, anchor, str(b), "31", "8", iters, str(t)],
-                         check=True, capture_output=True, text=True).stdout
+    out = subprocess.run(
+        [sys.executable, anchor, str(b), "31", "8", iters, str(t)],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
     return float(re.search(r"\(([\d.]+) ms/update\)", out).group(1))
+
 
 # Measured here: right after a two-thread AVX-512 run the next run is up to 30% slower for a
 # few seconds (the cores' clock recovering), so every measurement starts after a pause, and
 # the order of the two sides alternates between rounds.
 PAUSE_S = 5
 
+
 def paused(f, *args):
     time.sleep(PAUSE_S)
     return f(*args)
+
 
 SGEMM = """
 import sys, time, torch
@@ -86,38 +120,67 @@ for _ in range(5):
 print(2 * 256 * 256 * 2048 / best / 1e9)
 """
 
+
 def sgemm(b, t):
     # The machine's sgemm rate now (MKL through PyTorch, 256x256 by 256x2048, best of 5).
-    out = subprocess.run([sys.executable, "-c", SGEMM, str(t)], check=True,
-                         capture_output=True, text=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-c", SGEMM, str(t)], check=True, capture_output=True, text=True
+    ).stdout
     return float(out.strip())
 
+
 # One entry per (batch, threads, backend); PyTorch's time of the round is repeated in each.
-samples = {(c, bk): {"rust": [], "torch": [], "ratio": [], "gflops": [], "sgemm": [], "order": []}
-           for c in configs for bk in backends}
+samples = {
+    (c, bk): {"rust": [], "torch": [], "ratio": [], "gflops": [], "sgemm": [], "order": []}
+    for c in configs
+    for bk in backends
+}
 sides = [("rust", bk) for bk in backends] + [("torch", None)]
 for r in range(rounds):
     # The order of the sides rotates from round to round.
-    order = sides[r % len(sides):] + sides[:r % len(sides)]
+    order = sides[r % len(sides) :] + sides[: r % len(sides)]
     for c in configs:
-        got = {side: paused(rust, *c, side[1]) if side[0] == "rust" else paused(torch, *c)
-               for side in order}
+        got = {
+            side: paused(rust, *c, side[1]) if side[0] == "rust" else paused(torch, *c)
+            for side in order
+        }
         sg = paused(sgemm, *c)
         tm = got[("torch", None)]
         for bk in backends:
             s = samples[(c, bk)]
             ms, gf = got[("rust", bk)]
-            s["sgemm"].append(sg); s["rust"].append(ms); s["gflops"].append(gf); s["torch"].append(tm)
-            s["ratio"].append(tm / ms); s["order"].append(" ".join(x[1] or x[0] for x in order))
-        print(f"round {r + 1}/{rounds} batch {c[0]} threads {c[1]}: "
-              + ", ".join(f"rust/{bk} {got[('rust', bk)][0]:.1f} ms" for bk in backends)
-              + f", torch {tm:.1f} ms", file=sys.stderr)
+            s["sgemm"].append(sg)
+            s["rust"].append(ms)
+            s["gflops"].append(gf)
+            s["torch"].append(tm)
+            s["ratio"].append(tm / ms)
+            s["order"].append(" ".join(x[1] or x[0] for x in order))
+        print(
+            f"round {r + 1}/{rounds} batch {c[0]} threads {c[1]}: "
+            + ", ".join(f"rust/{bk} {got[('rust', bk)][0]:.1f} ms" for bk in backends)
+            + f", torch {tm:.1f} ms",
+            file=sys.stderr,
+        )
 
 with open(out_prefix + "_rounds.csv", "w", newline="") as f:
     w = csv.writer(f)
-    w.writerow(["round", "batch", "threads", "backend", "order", "rust_ms", "torch_ms", "speedup", "sgemm_gflops"])
+    w.writerow(
+        [
+            "round",
+            "batch",
+            "threads",
+            "backend",
+            "order",
+            "rust_ms",
+            "torch_ms",
+            "speedup",
+            "sgemm_gflops",
+        ]
+    )
     for ((b, t), bk), s in samples.items():
-        for r, (o, rm, tm, q, sg) in enumerate(zip(s["order"], s["rust"], s["torch"], s["ratio"], s["sgemm"])):
+        for r, (o, rm, tm, q, sg) in enumerate(
+            zip(s["order"], s["rust"], s["torch"], s["ratio"], s["sgemm"])
+        ):
             w.writerow([r + 1, b, t, bk, o, rm, tm, round(q, 3), round(sg, 1)])
 
 rows = []
@@ -125,22 +188,46 @@ for ((b, t), bk), s in samples.items():
     rust_ms, torch_ms = statistics.median(s["rust"]), statistics.median(s["torch"])
     ratios = s["ratio"]
     ci_lo, ci_hi = median_interval(ratios)
-    rows.append(dict(batch=b, threads=t, backend=bk, rust_ms=round(rust_ms, 2), torch_ms=round(torch_ms, 2),
-                     speedup=round(statistics.median(ratios), 2),
-                     speedup_min=round(min(ratios), 2), speedup_max=round(max(ratios), 2),
-                     speedup_ci90_low=round(ci_lo, 2), speedup_ci90_high=round(ci_hi, 2),
-                     rust_gflops=round(statistics.median(s["gflops"]), 1),
-                     sgemm_gflops=round(statistics.median(s["sgemm"]), 1),
-                     sgemm_fraction=round(statistics.median(g / m for g, m in zip(s["gflops"], s["sgemm"])), 2)))
+    rows.append(
+        dict(
+            batch=b,
+            threads=t,
+            backend=bk,
+            rust_ms=round(rust_ms, 2),
+            torch_ms=round(torch_ms, 2),
+            speedup=round(statistics.median(ratios), 2),
+            speedup_min=round(min(ratios), 2),
+            speedup_max=round(max(ratios), 2),
+            speedup_ci90_low=round(ci_lo, 2),
+            speedup_ci90_high=round(ci_hi, 2),
+            rust_gflops=round(statistics.median(s["gflops"]), 1),
+            sgemm_gflops=round(statistics.median(s["sgemm"]), 1),
+            sgemm_fraction=round(
+                statistics.median(g / m for g, m in zip(s["gflops"], s["sgemm"])), 2
+            ),
+        )
+    )
 with open(out_prefix + ".csv", "w", newline="") as f:
     w = csv.DictWriter(f, fieldnames=list(rows[0]))
-    w.writeheader(); w.writerows(rows)
+    w.writeheader()
+    w.writerows(rows)
 
-import torch as _t
-cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.processor())
+# Imported only now: the measured rounds above run PyTorch in subprocesses of their own.
+import torch as _t  # noqa: E402
+
+cpu = next(
+    (ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")),
+    platform.processor(),
+)
 commit = subprocess.run(["bench/commit_label.sh"], capture_output=True, text=True).stdout.strip()
-command = " ".join([f"{v}={os.environ[v]}" for v in ("CONFIGS", "BACKENDS", "ISA", "OUT_PREFIX") if v in os.environ]
-                   + ["bench/ris_vs_torch.sh", str(rounds)])
+command = " ".join(
+    [
+        f"{v}={os.environ[v]}"
+        for v in ("CONFIGS", "BACKENDS", "ISA", "OUT_PREFIX")
+        if v in os.environ
+    ]
+    + ["bench/ris_vs_torch.sh", str(rounds)]
+)
 lines = [
     "# RIS learner update: Rust vs PyTorch",
     "",
@@ -162,23 +249,33 @@ lines = [
     "|---|---|---|---|---|---|---|---|---|---|",
 ]
 for r in rows:
-    lines.append(f"| {r['batch']} | {r['threads']} | {r['backend']} | {r['rust_ms']} | {r['torch_ms']} | "
-                 f"{r['speedup']}x ({r['speedup_min']}-{r['speedup_max']}) | "
-                 f"{r['speedup_ci90_low']}-{r['speedup_ci90_high']} | {r['rust_gflops']} | "
-                 f"{r['sgemm_gflops']} | {r['sgemm_fraction']} |")
-lines += ["", "(90% interval: percentile bootstrap over the rounds. Every round: "
-          f"`{os.path.basename(out_prefix)}_rounds.csv`; plot: `{os.path.basename(out_prefix)}.png`.)"]
+    lines.append(
+        f"| {r['batch']} | {r['threads']} | {r['backend']} | {r['rust_ms']} | {r['torch_ms']} | "
+        f"{r['speedup']}x ({r['speedup_min']}-{r['speedup_max']}) | "
+        f"{r['speedup_ci90_low']}-{r['speedup_ci90_high']} | {r['rust_gflops']} | "
+        f"{r['sgemm_gflops']} | {r['sgemm_fraction']} |"
+    )
+lines += [
+    "",
+    "(90% interval: percentile bootstrap over the rounds. Every round: "
+    f"`{os.path.basename(out_prefix)}_rounds.csv`; plot: `{os.path.basename(out_prefix)}.png`.)",
+]
 open(out_prefix + ".md", "w").write("\n".join(lines) + "\n")
 print("\n".join(lines))
 
-import matplotlib
+import matplotlib  # noqa: E402
+
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+import matplotlib.pyplot as plt  # noqa: E402
+
 fig, ax = plt.subplots(figsize=(6.4, 4.2))
 for ((b, t), bk), s in samples.items():
     ax.scatter(s["sgemm"], s["ratio"], label=f"batch {b}, {t} thread{'s' if t > 1 else ''}, {bk}")
-ax.axhline(2.0, color="grey", lw=0.8, ls="--"); ax.axhline(1.5, color="grey", lw=0.8, ls=":")
+ax.axhline(2.0, color="grey", lw=0.8, ls="--")
+ax.axhline(1.5, color="grey", lw=0.8, ls=":")
 ax.set_xlabel("sgemm GFLOP/s in the round (MKL, the host's speed then)")
 ax.set_ylabel("speed-up: PyTorch ms / Rust ms")
 ax.set_title(f"RIS update, Rust vs PyTorch ({rounds} rounds, commit {commit})")
-ax.legend(fontsize=8); fig.tight_layout(); fig.savefig(out_prefix + ".png", dpi=120)
+ax.legend(fontsize=8)
+fig.tight_layout()
+fig.savefig(out_prefix + ".png", dpi=120)

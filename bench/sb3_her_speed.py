@@ -4,6 +4,7 @@ cluster's default run is compared with, issue 19): batch 256, [256, 256] network
 gradient step per environment step, one thread. Prints env+train steps per second over the
 training phase (after `--learning-starts` random steps) as one JSON line.
 usage: bench/sb3_her_speed.py [--steps N] [--learning-starts N] [--seed S]"""
+
 import argparse
 import json
 import time
@@ -43,6 +44,15 @@ clock = Clock(args.learning_starts)
 model.learn(total_timesteps=args.steps, callback=clock)
 elapsed = time.perf_counter() - clock.t0
 trained = args.steps - args.learning_starts
-print(json.dumps({"peer": "sb3", "steps": trained, "seconds": elapsed,
-                  "steps_per_s": trained / elapsed, "torch": torch.__version__,
-                  "sb3": stable_baselines3.__version__}))
+print(
+    json.dumps(
+        {
+            "peer": "sb3",
+            "steps": trained,
+            "seconds": elapsed,
+            "steps_per_s": trained / elapsed,
+            "torch": torch.__version__,
+            "sb3": stable_baselines3.__version__,
+        }
+    )
+)

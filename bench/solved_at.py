@@ -5,6 +5,7 @@ evaluation from which success stays >= 0.9 at that and every later evaluation of
 (not at the first crossing: a run that dips below 0.9 afterwards is solved only from its
 last rise). bench/goal_sets.py applies the same rule to each goal of a goal set.
 usage: bench/solved_at.py CSV [CSV ...] [--metric hard_success] [--threshold 0.9]"""
+
 import argparse
 import csv
 from collections import defaultdict
@@ -31,15 +32,23 @@ def main():
             reader = csv.DictReader(f)
             missing = {"seed", "env_steps", args.metric} - set(reader.fieldnames or [])
             if missing:
-                raise SystemExit(f"{path}: not a merged learning curve (no {', '.join(sorted(missing))} column)")
+                raise SystemExit(
+                    f"{path}: not a merged learning curve (no {', '.join(sorted(missing))} column)"
+                )
             for r in reader:
                 per_seed[r["seed"]].append((int(r["env_steps"]), float(r[args.metric])))
         cells = []
         for seed, points in sorted(per_seed.items(), key=lambda kv: int(kv[0])):
             at = solved_from(points, args.threshold)
             last_step, last = max(points)
-            cells.append(f"seed {seed}: " + (f"{at / 1000:.1f}k" if at is not None
-                                             else f"not within {last_step} ({last:.2f} at the end)"))
+            cells.append(
+                f"seed {seed}: "
+                + (
+                    f"{at / 1000:.1f}k"
+                    if at is not None
+                    else f"not within {last_step} ({last:.2f} at the end)"
+                )
+            )
         print(f"{path}: {'; '.join(cells)}")
 
 

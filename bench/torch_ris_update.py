@@ -40,6 +40,7 @@ iteration, as the Rust benchmark); 3 warm-up iterations, then `iters` timed ones
 usage: python torch_ris_update.py [batch] [state_dim] [action_dim] [iters] [threads]
        (defaults 2048 31 8 30 2); prints one line ending in "(X ms/update)".
 """
+
 import copy
 import math
 import sys
@@ -76,11 +77,11 @@ def mlp(n_in, n_out):
     return nn.Sequential(*layers)
 
 
-policy = mlp(2 * S, 2 * A)          # pi(a | s, g): mean rows, then raw log-std rows
-high = mlp(2 * S, 2 * S)            # pi_H(s_g | s, g): location, then raw log-scale
+policy = mlp(2 * S, 2 * A)  # pi(a | s, g): mean rows, then raw log-std rows
+high = mlp(2 * S, 2 * S)  # pi_H(s_g | s, g): location, then raw log-scale
 critics = [mlp(2 * S + A, 1) for _ in range(2)]
 targets = [copy.deepcopy(q) for q in critics]
-ema = copy.deepcopy(policy)         # pi': the prior's actor, never stepped by an optimiser
+ema = copy.deepcopy(policy)  # pi': the prior's actor, never stepped by an optimiser
 for net in targets + [ema]:
     net.requires_grad_(False)
 
@@ -128,7 +129,7 @@ def ema_components(s, sg):
     """mean', log-std', std' of pi'(.|s_j, s_g^ij) for sg of shape (I, B, S); the state part
     of the first layer is computed once per sample and shared by its I subgoals."""
     first = ema[0]
-    h = F.linear(s, first.weight[:, :S], first.bias)                       # B x H
+    h = F.linear(s, first.weight[:, :S], first.bias)  # B x H
     h = h + (sg.reshape(-1, S) @ first.weight[:, S:].t()).view(N_SUB, B, -1)  # I x B x H
     out = ema[2:](torch.relu(h))
     return location_scale(out, A)
@@ -161,8 +162,8 @@ def high_level_step(s, g, sg):
         # Pairs (s, s_g) | (s_g, g) | (s, loc) | (loc, g): the cost of the candidates and
         # the baseline, C at pi_H's location.
         v = values(torch.cat([s, sg, s, p]), torch.cat([sg, g, p, g]))
-        cost = subgoal_cost(v[:B], v[B:2 * B])
-        baseline = subgoal_cost(v[2 * B:3 * B], v[3 * B:])
+        cost = subgoal_cost(v[:B], v[B : 2 * B])
+        baseline = subgoal_cost(v[2 * B : 3 * B], v[3 * B :])
         w = torch.softmax((baseline - cost) / LAMBDA, 0)
     log_p = (-LN_2 - log_scale - (sg - loc).abs() / scale).sum(1)
     loss = -(w * log_p).mean()
@@ -182,8 +183,8 @@ def actor_step(s, g):
         loc, _, scale = location_scale(high(torch.cat([s, g], 1)), S)
         sg = loc + scale * standard_laplace((N_SUB, B, S))
         p_mean, p_log_std, p_std = ema_components(s, sg)
-    z = (u - p_mean) / p_std                                               # I x B x A
-    component = (-0.5 * z * z - p_log_std).sum(2) - A * HALF_LN_2PI        # I x B
+    z = (u - p_mean) / p_std  # I x B x A
+    component = (-0.5 * z * z - p_log_std).sum(2) - A * HALF_LN_2PI  # I x B
     floor = torch.full((1, B), math.log(N_SUB * PRIOR_EPS))
     # log((1/I) sum_i exp(l_i) + eps) = logsumexp(l_1..l_I, log(I eps)) - log I
     log_prior = torch.logsumexp(torch.cat([component, floor], 0), 0) - math.log(N_SUB)
@@ -220,5 +221,7 @@ t = time.perf_counter()
 for _ in range(N):
     step(*batch)
 dt = time.perf_counter() - t
-print(f"torch {torch.__version__} threads={T} batch={B} state={S} action={A}: "
-      f"{N / dt:.2f} RIS updates/s ({1000 * dt / N:.1f} ms/update)")
+print(
+    f"torch {torch.__version__} threads={T} batch={B} state={S} action={A}: "
+    f"{N / dt:.2f} RIS updates/s ({1000 * dt / N:.1f} ms/update)"
+)

@@ -14,6 +14,7 @@ Writes OUT/zenoh_link.{csv,md,png}. Needs root, iproute2, util-linux and the bri
     cargo build --release --bins && cargo build --release -p bridge
     python3 bench/zenoh_link.py [--actors 2] [--seconds 40] [--config deploy/configs/point-u-sac.toml]
 """
+
 import argparse
 import csv
 import os
@@ -50,8 +51,21 @@ def sh(*cmd, check=True):
 def setup():
     sh("ip", "netns", "add", HUB)
     sh("ip", "netns", "add", ACT)
-    sh("ip", "link", "add", "veth-hub", "netns", HUB, "type", "veth", "peer", "name", "veth-act",
-       "netns", ACT)
+    sh(
+        "ip",
+        "link",
+        "add",
+        "veth-hub",
+        "netns",
+        HUB,
+        "type",
+        "veth",
+        "peer",
+        "name",
+        "veth-act",
+        "netns",
+        ACT,
+    )
     for ns, dev, ip in [(HUB, "veth-hub", "10.78.0.1"), (ACT, "veth-act", "10.78.0.2")]:
         sh("ip", "-n", ns, "addr", "add", f"{ip}/24", "dev", dev)
         sh("ip", "-n", ns, "link", "set", dev, "up")
@@ -61,8 +75,15 @@ def setup():
         sh("mount", "--bind", MNT_DIR, MNT_DIR)
         sh("mount", "--make-private", MNT_DIR)
     open(MNT, "w").close()
-    sh("unshare", f"--mount={MNT}", "--propagation", "private", "sh", "-c",
-       "mount -t tmpfs tmpfs /dev/shm && mkdir -p /tmp/iceoryx2 && mount -t tmpfs tmpfs /tmp/iceoryx2")
+    sh(
+        "unshare",
+        f"--mount={MNT}",
+        "--propagation",
+        "private",
+        "sh",
+        "-c",
+        "mount -t tmpfs tmpfs /dev/shm && mkdir -p /tmp/iceoryx2 && mount -t tmpfs tmpfs /tmp/iceoryx2",
+    )
 
 
 def teardown():
@@ -111,17 +132,43 @@ def scenario(placement, limiter, window, round_):
     subprocess.run(["rm", "-rf", f"{hub_dir}/{run}", f"{act_dir}/{run}"], check=True)
     common = ["--config", config, "--run", run, "--env-steps", "1000000000", "--no-eval"]
     local_actors = args.actors if placement == "local" else 0
-    hub_cmd = ["ip", "netns", "exec", HUB, CLUSTER, *common, "--run-dir", hub_dir,
-               "--actors", str(local_actors)]
+    hub_cmd = [
+        "ip",
+        "netns",
+        "exec",
+        HUB,
+        CLUSTER,
+        *common,
+        "--run-dir",
+        hub_dir,
+        "--actors",
+        str(local_actors),
+    ]
     if placement == "remote":
         hub_cmd += ["--bridge-listen", ENDPOINT]
     log = open(f"{RUN_DIR}/{run}.log", "w")
     procs = [subprocess.Popen(hub_cmd, stderr=log, stdout=log)]
     if placement == "remote":
-        procs.append(subprocess.Popen(
-            ["nsenter", f"--net=/run/netns/{ACT}", f"--mount={MNT}", "--", CLUSTER,
-             *common, "--run-dir", act_dir, "--actors", str(args.actors), "--connect", ENDPOINT],
-            stderr=log, stdout=log))
+        procs.append(
+            subprocess.Popen(
+                [
+                    "nsenter",
+                    f"--net=/run/netns/{ACT}",
+                    f"--mount={MNT}",
+                    "--",
+                    CLUSTER,
+                    *common,
+                    "--run-dir",
+                    act_dir,
+                    "--actors",
+                    str(args.actors),
+                    "--connect",
+                    ENDPOINT,
+                ],
+                stderr=log,
+                stdout=log,
+            )
+        )
     time.sleep(args.warmup)
     b0, t0 = link_bytes(), time.time()
     time.sleep(args.seconds)
@@ -136,12 +183,18 @@ def scenario(placement, limiter, window, round_):
     dt = float(replay[-1]["unix_s"]) - float(replay[0]["unix_s"])
     episodes = int(replay[-1]["inserted_episodes"]) - int(replay[0]["inserted_episodes"])
     transitions = int(replay[-1]["inserted_transitions"]) - int(replay[0]["inserted_transitions"])
-    lag = lambda col: [float(r[col]) for r in replay if r[col]]
+
+    def lag(col):
+        return [float(r[col]) for r in replay if r[col]]
+
     p50, p95, mx = lag("policy_lag_p50"), lag("policy_lag_p95"), lag("policy_lag_max")
     updates = [float(r["updates_per_s"]) for r in learner if r["updates_per_s"]]
     link = (b1 - b0) / (t1 - t0)
     return {
-        "placement": placement, "window": window or "", "limiter": limiter, "round": round_,
+        "placement": placement,
+        "window": window or "",
+        "limiter": limiter,
+        "round": round_,
         "actors": args.actors,
         "episodes_per_s": round(episodes / dt, 1),
         "transitions_per_s": round(transitions / dt, 0),
@@ -180,8 +233,10 @@ with open(f"{args.out}/zenoh_link.csv", "w", newline="") as f:
     w.writerows(results)
 
 machine = f"{platform.node()}, {os.cpu_count()} cores, {platform.machine()}"
-cmd = (f"python3 bench/zenoh_link.py --actors {args.actors} --seconds {args.seconds:g} "
-       f"--rounds {args.rounds} --config {args.config}")
+cmd = (
+    f"python3 bench/zenoh_link.py --actors {args.actors} --seconds {args.seconds:g} "
+    f"--rounds {args.rounds} --config {args.config}"
+)
 md = [
     "# Actors across a zenoh link vs local",
     "",
@@ -196,19 +251,29 @@ md = [
     "|---|---|---|---|---|---|---|---|---|---|---|---|",
 ]
 for r in results:
-    md.append(f"| {r['limiter']} | {r['placement']} | {r['window']} | {r['round']} | {r['episodes_per_s']} | "
-              f"{r['transitions_per_s']:.0f} | {r['link_bytes_per_s']:.0f} | {r['link_bytes_per_episode']} | "
-              f"{r['lag_p50_median']} | {r['lag_p95_median']} | {r['lag_max']} | {r['updates_per_s']} |")
+    md.append(
+        f"| {r['limiter']} | {r['placement']} | {r['window']} | {r['round']} | {r['episodes_per_s']} | "
+        f"{r['transitions_per_s']:.0f} | {r['link_bytes_per_s']:.0f} | {r['link_bytes_per_episode']} | "
+        f"{r['lag_p50_median']} | {r['lag_p95_median']} | {r['lag_max']} | {r['updates_per_s']} |"
+    )
 md += ["", "Ratios to the local actors of the same round (transitions/s; policy lag p50):", ""]
 for r in results:
     if r["placement"] == "local":
         continue
-    base = next(b for b in results if b["placement"] == "local" and b["limiter"] == r["limiter"]
-                and b["round"] == r["round"])
-    lag = (f"{r['lag_p50_median'] / base['lag_p50_median']:.2f}"
-           if base["lag_p50_median"] else f"{r['lag_p50_median']} vs {base['lag_p50_median']}")
-    md.append(f"- {r['limiter']}, window {r['window']}, round {r['round']}: throughput "
-              f"{r['transitions_per_s'] / base['transitions_per_s']:.2f}, policy lag {lag}")
+    base = next(
+        b
+        for b in results
+        if b["placement"] == "local" and b["limiter"] == r["limiter"] and b["round"] == r["round"]
+    )
+    lag = (
+        f"{r['lag_p50_median'] / base['lag_p50_median']:.2f}"
+        if base["lag_p50_median"]
+        else f"{r['lag_p50_median']} vs {base['lag_p50_median']}"
+    )
+    md.append(
+        f"- {r['limiter']}, window {r['window']}, round {r['round']}: throughput "
+        f"{r['transitions_per_s'] / base['transitions_per_s']:.2f}, policy lag {lag}"
+    )
 md += [
     "",
     "Policy lag = the learner's newest weight version minus the version that collected the "
@@ -220,12 +285,17 @@ open(f"{args.out}/zenoh_link.md", "w").write("\n".join(md) + "\n")
 
 try:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
     labels = [f"{r['limiter']}\n{r['placement']}{r['window']}\n#{r['round']}" for r in results]
-    a.bar(labels, [r["episodes_per_s"] for r in results],
-          color=["tab:blue" if r["placement"] == "local" else "tab:orange" for r in results])
+    a.bar(
+        labels,
+        [r["episodes_per_s"] for r in results],
+        color=["tab:blue" if r["placement"] == "local" else "tab:orange" for r in results],
+    )
     a.set_ylabel("episodes stored / s")
     a.tick_params(axis="x", labelsize=7)
     a.set_title("throughput")

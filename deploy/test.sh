@@ -16,6 +16,8 @@ for arg in "$@"; do
 done
 ./deploy/setup.sh
 cargo fmt --all -- --check
+.venv/bin/ruff format --check --quiet .
+.venv/bin/ruff check --quiet .
 cargo clippy --release --all-targets --quiet -- -D warnings
 # The Python extension is not a default member (it does not link as a test binary).
 cargo clippy --release --quiet -p gcrl-native -- -D warnings

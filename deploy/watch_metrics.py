@@ -7,6 +7,7 @@ bridge's zenoh version:
     pip install eclipse-zenoh==1.10.2
     python3 deploy/watch_metrics.py --connect tcp/10.0.0.1:7447 --run point-u-sac [--count N]
 """
+
 import argparse
 import json
 import sys
@@ -25,9 +26,21 @@ config.insert_json5("connect/endpoints", json.dumps([args.connect]))
 config.insert_json5("scouting/multicast/enabled", "false")
 
 FIELDS = {
-    "replay": ["inserted_transitions", "inserted_episodes", "sampled_batches", "recent_success",
-               "rejected_messages", "newest_policy_version"],
-    "learner": ["updates", "weight_version", "updates_per_s", "scalars.critic_loss", "scalars.actor_loss"],
+    "replay": [
+        "inserted_transitions",
+        "inserted_episodes",
+        "sampled_batches",
+        "recent_success",
+        "rejected_messages",
+        "newest_policy_version",
+    ],
+    "learner": [
+        "updates",
+        "weight_version",
+        "updates_per_s",
+        "scalars.critic_loss",
+        "scalars.actor_loss",
+    ],
     "eval": ["env_steps", "weight_version", "hard_success", "train_goal_success"],
 }
 
@@ -51,7 +64,8 @@ with zenoh.open(config) as session:
             continue
         values = {k: field(metrics, k) for k in FIELDS.get(kind, sorted(metrics))}
         shown = " ".join(
-            f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in values.items())
+            f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in values.items()
+        )
         print(f"{kind:8s} {shown}", flush=True)
         seen += 1
         if args.count and seen >= args.count:

@@ -111,15 +111,26 @@ class Policy:
 def load_policy(path):
     """The policy of a learner checkpoint (`learner.safetensors`), as a `Policy`."""
     tensors, meta = read_safetensors(path)
-    missing = [k for k in ("policy.head", "policy.obs_dim", "policy.goal_dim", "policy.act_dim")
-               if k not in meta]
+    missing = [
+        k
+        for k in ("policy.head", "policy.obs_dim", "policy.goal_dim", "policy.act_dim")
+        if k not in meta
+    ]
     if missing:
-        raise ValueError(f"{path}: no {', '.join(missing)} in its metadata (written by an older learner?)")
-    layers, l = [], 0
-    while f"policy.{l}.weight" in tensors:
-        layers.append((tensors[f"policy.{l}.weight"], tensors[f"policy.{l}.bias"]))
-        l += 1
+        raise ValueError(
+            f"{path}: no {', '.join(missing)} in its metadata (written by an older learner?)"
+        )
+    layers, k = [], 0
+    while f"policy.{k}.weight" in tensors:
+        layers.append((tensors[f"policy.{k}.weight"], tensors[f"policy.{k}.bias"]))
+        k += 1
     if not layers:
         raise ValueError(f"{path}: no policy network (policy.0.weight)")
-    return Policy(layers, meta["policy.head"], meta["policy.obs_dim"], meta["policy.goal_dim"],
-                  meta["policy.act_dim"], meta.get("policy.max_horizon", 0))
+    return Policy(
+        layers,
+        meta["policy.head"],
+        meta["policy.obs_dim"],
+        meta["policy.goal_dim"],
+        meta["policy.act_dim"],
+        meta.get("policy.max_horizon", 0),
+    )

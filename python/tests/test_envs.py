@@ -2,11 +2,10 @@
 gymnasium's own checker passes on every kind, the vectorised compute_reward is the replay
 server's reward, and bad arguments raise errors naming what is wrong."""
 
+import gcrl
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-
-import gcrl
 
 ENVS = [
     ("point_maze", {"maze": "U"}),
@@ -42,7 +41,9 @@ def test_compute_reward_is_vectorised_and_matches_the_step_reward():
         assert reward == pytest.approx(expected, rel=1e-5)
         assert reward == env.compute_reward(obs["achieved_goal"], obs["desired_goal"], {})
     batch_a = np.stack([obs["achieved_goal"]] * 4)
-    batch_d = np.stack([obs["desired_goal"], obs["achieved_goal"], obs["desired_goal"], obs["achieved_goal"]])
+    batch_d = np.stack(
+        [obs["desired_goal"], obs["achieved_goal"], obs["desired_goal"], obs["achieved_goal"]]
+    )
     r = env.compute_reward(batch_a, batch_d, {})
     assert r.shape == (4,) and r[1] == 0.0 and r[0] == pytest.approx(reward)
     sparse = gcrl.make("point_maze", maze="U")
@@ -56,7 +57,7 @@ def test_the_point_moves_by_its_step_size_and_episodes_truncate_at_the_horizon()
     obs, *_ = env.step(np.array([1.0, 0.0], np.float32))
     assert obs["observation"] - before == pytest.approx([0.25, 0.0], abs=1e-6)
     truncated = False
-    for t in range(6):
+    for _ in range(6):
         _, _, terminated, truncated, _ = env.step(np.zeros(2, np.float32))
         assert not terminated
     assert truncated

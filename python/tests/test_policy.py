@@ -5,10 +5,9 @@ stored inputs."""
 
 from pathlib import Path
 
+import gcrl
 import numpy as np
 import pytest
-
-import gcrl
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 
@@ -20,8 +19,9 @@ def test_numpy_policy_takes_the_rust_actions(name):
     got = policy(io["obs"], io["goal"], io["tau"])
     np.testing.assert_allclose(got, io["action"], rtol=0, atol=2e-6)
     # One input at a time gives the same.
-    np.testing.assert_allclose(policy(io["obs"][3], io["goal"][3], io["tau"][3]), io["action"][3],
-                               rtol=0, atol=2e-6)
+    np.testing.assert_allclose(
+        policy(io["obs"][3], io["goal"][3], io["tau"][3]), io["action"][3], rtol=0, atol=2e-6
+    )
     assert (name == "tdm") == (policy.max_horizon > 0)
 
 

@@ -29,9 +29,22 @@ def run_dir(tmp_path_factory):
     assert "log_every_s = 5.0" in text
     config.write_text(text.replace("log_every_s = 5.0", "log_every_s = 0.5"))
     subprocess.run(
-        [str(CLUSTER), "--config", str(config),
-         "--run", f"tb-test-{os.getpid()}", "--run-dir", str(out), "--env-steps", "8000"],
-        check=True, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=300,
+        [
+            str(CLUSTER),
+            "--config",
+            str(config),
+            "--run",
+            f"tb-test-{os.getpid()}",
+            "--run-dir",
+            str(out),
+            "--env-steps",
+            "8000",
+        ],
+        check=True,
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        timeout=300,
     )
     return out / f"tb-test-{os.getpid()}"
 
@@ -70,8 +83,10 @@ def test_tbparse_reads_the_csv_values_under_the_fields_tags(run_dir):
     assert math.isclose(by_tag["charts/SPS"][step], step / float(last["elapsed_s"]), rel_tol=0.05)
     replay = rows(run_dir / "replay.csv")
     r = replay[-1]
-    assert close(by_tag["replay/stored_transitions"][int(r["inserted_transitions"])],
-                 float(r["stored_transitions"]))
+    assert close(
+        by_tag["replay/stored_transitions"][int(r["inserted_transitions"])],
+        float(r["stored_transitions"]),
+    )
 
 
 def test_tensorboards_own_reader_sees_every_roles_file(run_dir):
