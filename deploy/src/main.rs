@@ -370,8 +370,10 @@ async fn run(args: Args) -> Result<()> {
             restarts: roles.iter().map(|role| role.restarts).sum(),
             rejected: r.rejected_messages,
         });
+        // One reading of the clock for the row and its SPS, which a reader recomputes from it.
+        let elapsed = started.elapsed().as_secs_f64();
         progress.row(&[
-            format!("{:.1}", started.elapsed().as_secs_f32()),
+            format!("{elapsed:.1}"),
             r.inserted_transitions.to_string(),
             r.inserted_episodes.to_string(),
             l.updates.to_string(),
@@ -381,7 +383,6 @@ async fn run(args: Args) -> Result<()> {
             r.rejected_messages.to_string(),
         ])?;
         // CleanRL's SPS: environment steps per second of wall-clock time since the start.
-        let elapsed = started.elapsed().as_secs_f64();
         if let Some(tb) = progress.tensorboard().filter(|_| elapsed > 0.0) {
             let sps = r.inserted_transitions as f64 / elapsed;
             tb.scalar("charts/SPS", sps as f32, r.inserted_transitions as i64)?;
