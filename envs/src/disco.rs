@@ -45,8 +45,6 @@ use nalgebra::{DMatrix, DVector};
 use rand::seq::SliceRandom;
 use rand::{Rng, RngCore, SeedableRng};
 
-/// One subtask per object (the thesis' 4-object world).
-pub const SUBTASKS: usize = OBJECTS;
 /// omega's length in the thesis' 4-object world (65): see [`goal_dim`].
 pub const GOAL_DIM: usize = goal_dim(OBJECTS);
 

@@ -3,6 +3,8 @@ use crate::distribution::GoalDistribution;
 use crate::flat_world::{random_state_of, STATE_DIM};
 
 const SUBTASK_AT: usize = subtask_at(STATE_DIM);
+/// One subtask per object of the thesis' world.
+const SUBTASKS: usize = OBJECTS;
 
 fn goals(relabel_mean: bool, relabel_covariance: bool) -> DiscoGoals {
     DiscoGoals::fit(
