@@ -393,7 +393,15 @@ async fn run(args: Args) -> Result<()> {
             match final_eval {
                 None => {
                     let at = final_eval_steps(config.run.env_steps, &config.eval);
-                    if at > last_eval_steps && eval_alive(&mut roles) {
+                    if at > 0 && last_eval_steps >= at {
+                        // The budget's evaluation finished before the budget was noticed.
+                        info!(
+                            env_steps = steps,
+                            evaluation_at = at,
+                            "step budget reached; final evaluation reported"
+                        );
+                        break Ok(());
+                    } else if at > last_eval_steps && eval_alive(&mut roles) {
                         info!(
                             env_steps = steps,
                             evaluation_at = at,
