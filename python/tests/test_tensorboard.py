@@ -54,6 +54,24 @@ def rows(path):
         return list(csv.DictReader(f))
 
 
+def assert_mirrored(scalars, table, step_column, tag, column):
+    """Every finite value of `column` is logged under `tag` at its row's step. A step can
+    hold several values (a learner window without an update repeats the update count), so
+    the values are compared as sorted lists per step; NaNs are not mirrored."""
+    group = scalars[scalars["tag"] == tag]
+    logged = {}
+    for step, value in zip(group["step"], group["value"]):
+        logged.setdefault(int(step), []).append(float(value))
+    written = {}
+    for r in table:
+        if math.isfinite(float(r[column])):
+            written.setdefault(int(r[step_column]), []).append(float(r[column]))
+    assert logged.keys() == written.keys(), tag
+    for step, values in written.items():
+        got, want = sorted(logged[step]), sorted(values)
+        assert len(got) == len(want) and all(map(close, got, want)), (tag, step, got, want)
+
+
 def close(a, b):
     # Scalars are stored as f32.
     return math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-6)
@@ -64,17 +82,13 @@ def test_tbparse_reads_the_csv_values_under_the_fields_tags(run_dir):
     by_tag = {tag: dict(zip(g["step"], g["value"])) for tag, g in scalars.groupby("tag")}
     evals = rows(run_dir / "eval.csv")
     assert evals, "the run evaluated at least once"
-    for r in evals:
-        step = int(r["env_steps"])
-        assert close(by_tag["eval/success_rate"][step], float(r["hard_success"]))
-        assert close(by_tag["eval/final_distance"][step], float(r["hard_final_distance"]))
+    assert_mirrored(scalars, evals, "env_steps", "eval/success_rate", "hard_success")
+    assert_mirrored(scalars, evals, "env_steps", "eval/final_distance", "hard_final_distance")
     learner = rows(run_dir / "learner.csv")
     assert learner
-    for r in learner:
-        step = int(r["updates"])
-        assert close(by_tag["losses/critic_loss"][step], float(r["critic_loss"]))
-        assert close(by_tag["losses/model_nll"][step], float(r["model_nll"]))
-        assert close(by_tag["charts/updates_per_s"][step], float(r["updates_per_s"]))
+    assert_mirrored(scalars, learner, "updates", "losses/critic_loss", "critic_loss")
+    assert_mirrored(scalars, learner, "updates", "losses/model_nll", "model_nll")
+    assert_mirrored(scalars, learner, "updates", "charts/updates_per_s", "updates_per_s")
     progress = rows(run_dir / "progress.csv")
     last = progress[-1]
     step = int(last["env_steps"])
