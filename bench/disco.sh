@@ -11,11 +11,13 @@
 #   one_object: the single task in a world of one object (`flat_world_objects = 1`, the DisCo
 #     authors' single-object world), the same three variants.
 #   two_objects: the conditional task in a world of two objects, DisCo and HER.
+#   two_objects_normalised: the same with the authors' reward normalisation for every
+#     variant, and DisCo's two relabelling ablations (thesis Figure 5.5's comparison).
 #   SEEDS="1 2 3" ENV_STEPS=100000 bench/disco.sh subtasks
 # KEEP=1 keeps seeds already run (see bench/learning_curve.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-task="${1:?usage: bench/disco.sh subtasks|single|one_object|two_objects}"
+task="${1:?usage: bench/disco.sh subtasks|single|one_object|two_objects|two_objects_normalised}"
 seeds="${SEEDS:-1 2 3}"
 steps="${ENV_STEPS:-100000}"
 case "$task" in
@@ -23,9 +25,14 @@ case "$task" in
   single) prefix=flat-world-single; variants="disco her sac" ;;
   one_object) prefix=flat-world-one-object; variants="disco her sac" ;;
   two_objects) prefix=flat-world-two-object; variants="disco her" ;;
-  *) echo "usage: bench/disco.sh subtasks|single|one_object|two_objects" >&2; exit 2 ;;
+  two_objects_normalised)
+    prefix=flat-world-two-object
+    variants="disco-normalised disco-mean-only-normalised disco-covariance-only-normalised her-normalised"
+    page=flat_world_two_object_normalised ;;
+  *) echo "usage: bench/disco.sh subtasks|single|one_object|two_objects|two_objects_normalised" >&2; exit 2 ;;
 esac
 out=docs/results/disco
+page="${page:-${prefix//-/_}}"
 mkdir -p "$out"
 commit="$(bench/commit_label.sh)"
 series=()
@@ -35,5 +42,5 @@ for variant in $variants; do
     "deploy/configs/${prefix}-${variant}.toml" "$name" "${variant}, Flat World ($task)"
   series+=("${variant}=$out/$name.csv")
 done
-python3 bench/disco_table.py --task "$task" --out "$out/${prefix//-/_}" --commit "$commit" \
+python3 bench/disco_table.py --task "$task" --out "$out/$page" --commit "$commit" \
   --command "SEEDS=\"$seeds\" ENV_STEPS=$steps bench/disco.sh $task" "${series[@]}"

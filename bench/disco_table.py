@@ -5,12 +5,16 @@ over seeds, and the table of final scores (mean and standard error over seeds at
 evaluation). `subtasks` is thesis Figure 5.5 (right; the score counts the objects within 1
 of their final places, 0..4), `single` Figure 5.4's setting (1 when object 0 ends within 1
 of the target), `one_object` the same task in a world of one object (the DisCo authors'
-single-object world), `two_objects` the conditional task in a world of two objects. Single-object tasks also get each seed's "solved from" (the rule of
-bench/solved_at.py, on the score).
-usage: bench/disco_table.py --task subtasks|single|one_object|two_objects --out PREFIX --commit C --command CMD
+single-object world), `two_objects` the conditional task in a world of two objects,
+`two_objects_normalised` the same with the rewards normalised (variants named `X-normalised`
+are compared with the thesis' X). Single-object tasks also get each seed's "solved from"
+(the rule of bench/solved_at.py, on the score); multi-object tasks the rate of each
+subtask and of all objects placed over the last 25k steps.
+usage: bench/disco_table.py --task TASK --out PREFIX --commit C --command CMD
        NAME=CSV [NAME=CSV ...]"""
 
 import argparse
+import csv
 import math
 import os
 import statistics
@@ -38,9 +42,18 @@ THESIS = {
 }
 THESIS["one_object"] = THESIS["single"]
 THESIS["two_objects"] = THESIS["subtasks"]
+THESIS["two_objects_normalised"] = THESIS["subtasks"]
 # A uniformly random place is within 1 of a given point with probability pi / 64 (the square
 # is 8 x 8): the untrained score, per object.
-OBJECTS = {"subtasks": 4, "single": 1, "one_object": 1, "two_objects": 2}
+OBJECTS = {
+    "subtasks": 4,
+    "single": 1,
+    "one_object": 1,
+    "two_objects": 2,
+    "two_objects_normalised": 2,
+}
+# The window of the per-subtask rates: the evaluations of the last this many steps.
+LAST_STEPS = 25000
 TITLE = {
     "subtasks": (
         "Conditional DisCo RL on Flat World (thesis Figure 5.5, right)",
@@ -54,11 +67,35 @@ TITLE = {
         "Conditional DisCo RL on a two-object Flat World (Figure 5.5's task, 2 objects)",
         "objects placed (multi-step test)",
     ),
+    "two_objects_normalised": (
+        "Conditional DisCo RL on a two-object Flat World, rewards normalised (Figure 5.5's "
+        "comparison, 2 objects)",
+        "objects placed (multi-step test)",
+    ),
     "one_object": (
         "DisCo RL with one distribution on a one-object Flat World (Figure 5.4's setting)",
         "object at the target (rate)",
     ),
 }
+
+
+def late_rates(path):
+    """Per subtask, then all objects placed: the mean over each seed's evaluations of its
+    last LAST_STEPS steps, then over seeds."""
+    per_seed = {}
+    with open(path) as f:
+        for r in csv.DictReader(f):
+            rates = [float(v) for v in r["hard_subtask_success"].split(";") if v]
+            per_seed.setdefault(r["seed"], []).append(
+                (int(r["env_steps"]), rates + [float(r["hard_success"])])
+            )
+    means = []
+    for rows in per_seed.values():
+        end = max(step for step, _ in rows)
+        late = [rates for step, rates in rows if step > end - LAST_STEPS]
+        means.append([statistics.mean(column) for column in zip(*late)])
+    return [statistics.mean(column) for column in zip(*means)]
+
 
 ap = argparse.ArgumentParser()
 ap.add_argument("series", nargs="+")
@@ -80,7 +117,7 @@ for item in args.series:
     ax.fill_between(xs, lo, hi, alpha=0.15)
     best = statistics.mean(max(v for _, v in points) for points in curves.values())
     solved = [solved_from(curves[seed]) for seed in sorted(curves)]
-    table.append((label, *curves_of.final(curves), best, solved))
+    table.append((label, *curves_of.final(curves), best, solved, late_rates(path)))
 ax.axhline(chance, color="gray", linestyle=":", label="untrained (chance)")
 ax.axhline(OBJECTS[args.task], color="gray", linestyle="--", label="optimal")
 ax.set_xlabel("environment steps")
@@ -110,16 +147,26 @@ with open(args.out + ".md", "w") as f:
         )
     f.write(f"- Per-seed curves and configs: `{name}_<variant>.md` beside this page\n\n")
     single = OBJECTS[args.task] == 1
-    solved_head = " solved from (per seed) |" if single else ""
+    if single:
+        extra_head = " solved from (per seed) |"
+    else:
+        extra_head = (
+            f" per subtask, last {LAST_STEPS // 1000}k steps | all placed, last "
+            f"{LAST_STEPS // 1000}k steps |"
+        )
     f.write(
         "| variant | final score | best score (mean over seeds) | at steps | seeds |"
-        f"{solved_head} thesis |\n"
+        f"{extra_head} thesis |\n"
     )
-    f.write("|---|---|---|---|---|---|" + ("---|" if single else "") + "\n")
-    for label, mean, se, last, n, best, solved in table:
-        thesis = THESIS[args.task].get(label, "-")
+    f.write("|---|---|---|---|---|---|" + ("---|" if single else "---|---|") + "\n")
+    for label, mean, se, last, n, best, solved, late in table:
+        thesis = THESIS[args.task].get(label.removesuffix("-normalised"), "-")
         cells = [label, f"{mean:.2f} ({se:.2f})", f"{best:.2f}", str(last), str(n)]
         if single:
             cells.append(" / ".join("not" if s is None else f"{s / 1000:.1f}k" for s in solved))
+        else:
+            # HER pursues s_f for the whole episode: no subtasks.
+            subtasks = " / ".join(f"{r:.2f}" for r in late[:-1]) or "-"
+            cells += [subtasks, f"{late[-1]:.2f}"]
         f.write("| " + " | ".join(cells + [thesis]) + " |\n")
 print(f"wrote {args.out}.md and {args.out}.png")
