@@ -80,21 +80,35 @@ TITLE = {
 
 
 def late_rates(path):
-    """Per subtask, then all objects placed: the mean over each seed's evaluations of its
-    last LAST_STEPS steps, then over seeds."""
+    """Per subtask at the end, per subtask at its segment's end, all objects placed: the
+    means over each seed's evaluations of its last LAST_STEPS steps, then over seeds (no
+    rates per subtask where the CSV has none)."""
+
+    def rates(field):
+        return [float(v) for v in (field or "").split(";") if v]
+
     per_seed = {}
     with open(path) as f:
         for r in csv.DictReader(f):
-            rates = [float(v) for v in r["hard_subtask_success"].split(";") if v]
-            per_seed.setdefault(r["seed"], []).append(
-                (int(r["env_steps"]), rates + [float(r["hard_success"])])
+            row = (
+                rates(r["hard_subtask_success"]),
+                rates(r.get("hard_segment_success")),
+                [float(r["hard_success"])],
             )
+            per_seed.setdefault(r["seed"], []).append((int(r["env_steps"]), row))
+
+    def mean_rows(rows):  # element-wise over rows of lists of lists
+        return [[statistics.mean(c) for c in zip(*parts)] for parts in zip(*rows)]
+
     means = []
     for rows in per_seed.values():
         end = max(step for step, _ in rows)
-        late = [rates for step, rates in rows if step > end - LAST_STEPS]
-        means.append([statistics.mean(column) for column in zip(*late)])
-    return [statistics.mean(column) for column in zip(*means)]
+        means.append(mean_rows([row for step, row in rows if step > end - LAST_STEPS]))
+    return mean_rows(means)
+
+
+def joined(rates):
+    return " / ".join(f"{r:.2f}" for r in rates) or "-"
 
 
 ap = argparse.ArgumentParser()
@@ -150,23 +164,24 @@ with open(args.out + ".md", "w") as f:
     if single:
         extra_head = " solved from (per seed) |"
     else:
+        last = f"last {LAST_STEPS // 1000}k steps"
         extra_head = (
-            f" per subtask, last {LAST_STEPS // 1000}k steps | all placed, last "
-            f"{LAST_STEPS // 1000}k steps |"
+            f" per subtask at the end, {last} | per subtask at its segment's end, {last} |"
+            f" all placed, {last} |"
         )
     f.write(
         "| variant | final score | best score (mean over seeds) | at steps | seeds |"
         f"{extra_head} thesis |\n"
     )
-    f.write("|---|---|---|---|---|---|" + ("---|" if single else "---|---|") + "\n")
+    f.write("|---|---|---|---|---|---|" + ("---|" if single else "---|---|---|") + "\n")
     for label, mean, se, last, n, best, solved, late in table:
         thesis = THESIS[args.task].get(label.removesuffix("-normalised"), "-")
         cells = [label, f"{mean:.2f} ({se:.2f})", f"{best:.2f}", str(last), str(n)]
         if single:
             cells.append(" / ".join("not" if s is None else f"{s / 1000:.1f}k" for s in solved))
         else:
-            # HER pursues s_f for the whole episode: no subtasks.
-            subtasks = " / ".join(f"{r:.2f}" for r in late[:-1]) or "-"
-            cells += [subtasks, f"{late[-1]:.2f}"]
+            # HER pursues s_f for the whole episode: no subtasks ("-").
+            at_end, at_segment_end, (all_placed,) = late
+            cells += [joined(at_end), joined(at_segment_end), f"{all_placed:.2f}"]
         f.write("| " + " | ".join(cells + [thesis]) + " |\n")
 print(f"wrote {args.out}.md and {args.out}.png")

@@ -63,6 +63,7 @@ fields = [
     "hard_score",
     "train_goal_score",
     "hard_subtask_success",
+    "hard_segment_success",
 ]
 csv_path = os.path.join(args.out, f"{args.name}.csv")
 with open(csv_path, "w", newline="") as f:

@@ -43,6 +43,8 @@ pub struct Episode {
     pub score: f32,
     /// Each subtask's success at the end ([`GoalEnv::subtask_success`]; empty where none).
     pub subtask_success: Vec<bool>,
+    /// Each subtask's success when its segment ended ([`GoalEnv::segment_success`]).
+    pub segment_success: Vec<bool>,
 }
 
 impl Episode {
@@ -159,6 +161,7 @@ pub fn run_episode(
         final_distance: 0.0,
         score: f32::NAN,
         subtask_success: Vec::new(),
+        segment_success: Vec::new(),
     };
     let mut action = vec![0.0; spec.act_dim];
     for step in 0..spec.max_episode_steps {
@@ -180,6 +183,7 @@ pub fn run_episode(
         .distance(env.achieved_goal(), env.desired_goal());
     ep.score = env.score().unwrap_or(f32::NAN);
     ep.subtask_success = env.subtask_success();
+    ep.segment_success = env.segment_success();
     Ok(ep)
 }
 

@@ -591,6 +591,7 @@ fn evaluate(
         hard_score: hard.score,
         train_goal_score: train.score,
         hard_subtask_success: hard.subtask_success,
+        hard_segment_success: hard.segment_success,
     })
 }
 
@@ -601,6 +602,8 @@ struct Measured {
     score: f32,
     /// Per subtask, the share of episodes that ended with it done (empty where none).
     subtask_success: Vec<f32>,
+    /// Per subtask, the share done when its segment ended (empty where none).
+    segment_success: Vec<f32>,
 }
 
 /// Sums over one evaluation's episodes of a task distribution.
@@ -610,7 +613,25 @@ struct Tally {
     successes: u32,
     distance: f32,
     score: f32,
-    subtask_successes: Vec<u32>,
+    subtask_successes: PerSubtask,
+    segment_successes: PerSubtask,
+}
+
+/// Per subtask, how many episodes had it done.
+#[derive(Default)]
+struct PerSubtask(Vec<u32>);
+
+impl PerSubtask {
+    fn add(&mut self, done: &[bool]) {
+        self.0.resize(done.len(), 0);
+        for (count, &d) in self.0.iter_mut().zip(done) {
+            *count += d as u32;
+        }
+    }
+
+    fn rates(&self, episodes: u32) -> Vec<f32> {
+        self.0.iter().map(|&c| c as f32 / episodes as f32).collect()
+    }
 }
 
 impl Tally {
@@ -619,10 +640,8 @@ impl Tally {
         self.successes += ep.success as u32;
         self.distance += ep.final_distance;
         self.score += ep.score;
-        self.subtask_successes.resize(ep.subtask_success.len(), 0);
-        for (count, &done) in self.subtask_successes.iter_mut().zip(&ep.subtask_success) {
-            *count += done as u32;
-        }
+        self.subtask_successes.add(&ep.subtask_success);
+        self.segment_successes.add(&ep.segment_success);
     }
 
     /// The means over the episodes added (NaN and no subtasks where there were none).
@@ -632,11 +651,8 @@ impl Tally {
             success: self.successes as f32 / n,
             final_distance: self.distance / n,
             score: self.score / n,
-            subtask_success: self
-                .subtask_successes
-                .iter()
-                .map(|&c| c as f32 / n)
-                .collect(),
+            subtask_success: self.subtask_successes.rates(self.episodes),
+            segment_success: self.segment_successes.rates(self.episodes),
         }
     }
 }
@@ -645,7 +661,13 @@ impl Tally {
 mod tests {
     use super::*;
 
-    fn episode(success: bool, distance: f32, score: f32, subtasks: &[bool]) -> crate::Episode {
+    fn episode(
+        success: bool,
+        distance: f32,
+        score: f32,
+        subtasks: &[bool],
+        segments: &[bool],
+    ) -> crate::Episode {
         crate::Episode {
             observations: Vec::new(),
             achieved: Vec::new(),
@@ -655,25 +677,29 @@ mod tests {
             final_distance: distance,
             score,
             subtask_success: subtasks.to_vec(),
+            segment_success: segments.to_vec(),
         }
     }
 
     #[test]
     fn an_evaluation_reports_means_over_its_episodes_per_subtask_too() {
+        let (t, f) = (true, false);
         let mut tally = Tally::default();
-        tally.add(&episode(false, 3.0, 1.0, &[true, false, false]));
-        tally.add(&episode(true, 1.0, 3.0, &[true, true, true]));
-        tally.add(&episode(false, 2.0, 2.0, &[false, true, true]));
-        tally.add(&episode(false, 2.0, 1.0, &[true, false, false]));
+        tally.add(&episode(f, 3.0, 1.0, &[t, f, f], &[t, t, f]));
+        tally.add(&episode(t, 1.0, 3.0, &[t, t, t], &[t, t, t]));
+        tally.add(&episode(f, 2.0, 2.0, &[f, t, t], &[t, t, t]));
+        tally.add(&episode(f, 2.0, 1.0, &[t, f, f], &[t, f, f]));
         let m = tally.means();
         assert_eq!(m.success, 0.25);
         assert_eq!(m.final_distance, 2.0);
         assert_eq!(m.score, 1.75);
         assert_eq!(m.subtask_success, vec![0.75, 0.5, 0.5]);
+        assert_eq!(m.segment_success, vec![1.0, 0.75, 0.5]);
         // Tasks without subtasks report none; no episodes, NaN.
         let mut plain = Tally::default();
-        plain.add(&episode(true, 0.5, f32::NAN, &[]));
+        plain.add(&episode(true, 0.5, f32::NAN, &[], &[]));
         assert!(plain.means().subtask_success.is_empty());
+        assert!(plain.means().segment_success.is_empty());
         assert!(Tally::default().means().success.is_nan());
     }
 }

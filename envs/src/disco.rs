@@ -306,6 +306,9 @@ pub struct DiscoFlatWorld {
     schedule: Vec<usize>,
     segment: usize,
     steps: usize,
+    horizon: usize,
+    /// Per subtask, whether it was done when its segment ended (`None` before).
+    at_segment_end: Vec<Option<bool>>,
     final_state: Vec<f32>,
     omega: Vec<f32>,
     achieved: Vec<f32>,
@@ -330,12 +333,19 @@ impl DiscoFlatWorld {
             schedule: vec![0],
             segment: 1,
             steps: 0,
+            horizon: 1,
+            at_segment_end: Vec::new(),
             final_state: vec![0.0; state_dim(objects)],
             omega: vec![0.0; goals.goal_dim()],
             achieved: vec![0.0; goals.goal_dim()],
             rng: EnvRng::seed_from_u64(0),
             goals,
         })
+    }
+
+    /// The single task (one distribution, no subtasks) rather than the conditional one.
+    fn is_single(&self) -> bool {
+        self.goals.single_mean.is_some()
     }
 
     /// The subtask being pursued now.
@@ -400,7 +410,7 @@ impl GoalEnv for DiscoFlatWorld {
             Some(mean) => self.final_state.copy_from_slice(mean),
             None => self.final_state.copy_from_slice(last),
         }
-        let horizon = self.world.spec().max_episode_steps;
+        self.horizon = self.world.spec().max_episode_steps;
         let all: Vec<usize> = (0..self.goals.subtasks()).collect();
         self.schedule = match schedule[0] {
             1.0 => all,
@@ -419,15 +429,24 @@ impl GoalEnv for DiscoFlatWorld {
                 ))
             }
         };
-        self.segment = horizon.div_ceil(self.schedule.len()).max(1);
+        self.segment = self.horizon.div_ceil(self.schedule.len()).max(1);
         self.steps = 0;
+        self.at_segment_end = vec![None; self.goals.subtasks()];
         self.refresh();
         Ok(())
     }
 
     fn step(&mut self, action: &[f32]) {
         self.world.step(action);
+        // Segment k (of the step just taken) ends after k + 1 segments or at the horizon.
+        let k = self.steps / self.segment;
         self.steps += 1;
+        if self.steps == ((k + 1) * self.segment).min(self.horizon) && !self.is_single() {
+            if let Some(&i) = self.schedule.get(k) {
+                let placed = object_placed(self.world.observation(), &self.final_state, i);
+                self.at_segment_end[i] = Some(placed);
+            }
+        }
         self.refresh();
     }
 
@@ -464,13 +483,23 @@ impl GoalEnv for DiscoFlatWorld {
     /// Object i within 1 of its place in s_f, per subtask i (`subtasks` only: the single
     /// task has none beyond its success).
     fn subtask_success(&self) -> Vec<bool> {
-        if self.goals.single_mean.is_some() {
+        if self.is_single() {
             return Vec::new();
         }
         let s = self.world.observation();
         (0..self.goals.objects)
             .map(|i| object_placed(s, &self.final_state, i))
             .collect()
+    }
+
+    /// Object i within 1 of its place in s_f when subtask i's segment ended (`subtasks`
+    /// only, once every subtask's segment has ended: the multi-step test's schedule).
+    fn segment_success(&self) -> Vec<bool> {
+        self.at_segment_end
+            .iter()
+            .copied()
+            .collect::<Option<_>>()
+            .unwrap_or_default()
     }
 
     fn score(&self) -> Option<f32> {

@@ -276,6 +276,13 @@ pub trait GoalEnv: Send {
     fn subtask_success(&self) -> Vec<bool> {
         Vec::new()
     }
+    /// Whether each subtask was done when the segment that pursued it ended, where the
+    /// task runs its subtasks in segments and each has ended (conditional DisCo's multi-step
+    /// test: object i at its place after subtask i's steps, before later subtasks could
+    /// move it); empty otherwise.
+    fn segment_success(&self) -> Vec<bool> {
+        Vec::new()
+    }
     /// Whether the environment ended the episode itself (a gymnasium environment's
     /// `terminated or truncated`); episodes also end at the horizon.
     fn terminated(&self) -> bool {

@@ -51,7 +51,7 @@ fn run(args: Args) -> Result<()> {
     let evals = learner.transport.control_subscriber(Channel::Eval)?;
     let mut eval_csv = CsvWriter::create(
         &ctx.run_path.join("eval.csv"),
-        "unix_s,env_steps,weight_version,hard_success,hard_final_distance,train_goal_success,train_goal_final_distance,episodes,goal_set_success,hard_score,train_goal_score,hard_subtask_success",
+        "unix_s,env_steps,weight_version,hard_success,hard_final_distance,train_goal_success,train_goal_final_distance,episodes,goal_set_success,hard_score,train_goal_score,hard_subtask_success,hard_segment_success",
     )?
     .mirror_to_tensorboard(
         EventFile::create(&ctx.run_path.join("tb"), "eval")?,
@@ -464,6 +464,15 @@ impl Reporter {
     }
 }
 
+/// Rates per subtask (or goal), in order, ';'-separated.
+fn per_subtask(rates: &[f32]) -> String {
+    rates
+        .iter()
+        .map(|v| format!("{v:.2}"))
+        .collect::<Vec<_>>()
+        .join(";")
+}
+
 fn poll_evals(evals: &transport::ControlSubscriber, csv: &mut CsvWriter) -> Result<()> {
     while let Some(message) = evals.receive()? {
         match message {
@@ -485,20 +494,13 @@ fn poll_evals(evals: &transport::ControlSubscriber, csv: &mut CsvWriter) -> Resu
                     format!("{:.4}", r.train_goal_success),
                     format!("{:.4}", r.train_goal_final_distance),
                     r.episodes.to_string(),
-                    // Per goal of the increasing-horizon set, in order, ';'-separated.
-                    r.goal_set_success
-                        .iter()
-                        .map(|v| format!("{v:.2}"))
-                        .collect::<Vec<_>>()
-                        .join(";"),
+                    // Per goal of the increasing-horizon set, in order.
+                    per_subtask(&r.goal_set_success),
                     format!("{:.4}", r.hard_score),
                     format!("{:.4}", r.train_goal_score),
-                    // Per subtask, in order, ';'-separated.
-                    r.hard_subtask_success
-                        .iter()
-                        .map(|v| format!("{v:.2}"))
-                        .collect::<Vec<_>>()
-                        .join(";"),
+                    // Per subtask, in order, ';'-separated: at the end, at its segment's end.
+                    per_subtask(&r.hard_subtask_success),
+                    per_subtask(&r.hard_segment_success),
                 ])?;
             }
             Ok(other) => warn!("unexpected message on the eval channel: {other:?}"),

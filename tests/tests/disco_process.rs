@@ -41,6 +41,7 @@ fn disco_trains_on_flat_world_and_scores_the_multi_step_test() {
     let column = |name: &str| header.iter().position(|&h| h == name).unwrap();
     let (score, success) = (column("hard_score"), column("hard_success"));
     let subtasks = column("hard_subtask_success");
+    let segments = column("hard_segment_success");
     for line in eval.lines().skip(1) {
         let fields: Vec<&str> = line.split(',').collect();
         let s: f32 = fields[score].parse().unwrap();
@@ -59,5 +60,13 @@ fn disco_trains_on_flat_world_and_scores_the_multi_step_test() {
         assert!((sum - s).abs() < 0.021, "{line}");
         // The success (all four placed) cannot exceed any one subtask's rate.
         assert!(per.iter().all(|&r| p <= r + 1e-6), "{line}");
+        // At each subtask's segment's end, rates too; the last segment ends with the episode.
+        let at_end: Vec<f32> = fields[segments]
+            .split(';')
+            .map(|v| v.parse().unwrap())
+            .collect();
+        assert_eq!(at_end.len(), 4, "{line}");
+        assert!(at_end.iter().all(|r| (0.0..=1.0).contains(r)), "{line}");
+        assert_eq!(at_end[3], per[3], "{line}");
     }
 }

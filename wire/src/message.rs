@@ -242,6 +242,9 @@ pub struct EvalReport {
     /// Per subtask of the hard test, the share of its episodes that ended with the subtask
     /// done (conditional DisCo: object i at its place); empty for tasks without subtasks.
     pub hard_subtask_success: Vec<f32>,
+    /// The same at the end of each subtask's own segment of the multi-step test, before
+    /// later subtasks could undo it; empty for tasks without segments.
+    pub hard_segment_success: Vec<f32>,
 }
 
 /// Everything that travels as a serde-encoded control payload.

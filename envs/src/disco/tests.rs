@@ -132,6 +132,88 @@ fn the_multi_step_test_in_a_world_of(objects: usize) {
 }
 
 #[test]
+fn each_subtask_is_also_scored_at_its_own_segments_end() {
+    // Two objects, both at their places from the start, the agent on object 0, whose place
+    // is (-2, -2). Segment 0 (steps 0..50) waits; segment 1 carries object 0 away to the
+    // far corner: object 0 was placed when its segment ended, but not at the episode's end.
+    let mut e = DiscoFlatWorld::new(None, &DiscoConfig::default(), 2).unwrap();
+    let mut task = e.sample_hard_task(&mut EnvRng::seed_from_u64(3));
+    task.goal[..2].copy_from_slice(&[-2.0, -2.0]);
+    task.start[..4].copy_from_slice(&task.goal[..4]);
+    task.start[4..6].copy_from_slice(&[-2.0, -2.0]);
+    e.reset(&task).unwrap();
+    for t in 0..100 {
+        assert!(
+            e.segment_success().is_empty(),
+            "step {t}: a segment still runs"
+        );
+        let carry = t >= 50;
+        e.step(&[
+            carry as u8 as f32,
+            carry as u8 as f32,
+            if carry { 1.0 } else { -1.0 },
+        ]);
+        if t == 49 {
+            assert_eq!(e.at_segment_end, vec![Some(true), None]);
+        }
+    }
+    assert_eq!(e.segment_success(), vec![true, true]);
+    assert_eq!(e.subtask_success(), vec![false, true]);
+    assert_eq!(e.score(), Some(1.0));
+    // Object 1 away from its place: not placed at its segment's end either.
+    let mut task = e.sample_hard_task(&mut EnvRng::seed_from_u64(4));
+    task.start[2] = -task.goal[2].signum() * 3.0;
+    task.start[3] = -task.goal[3].signum() * 3.0;
+    e.reset(&task).unwrap();
+    for _ in 0..100 {
+        e.step(&[0.0, 0.0, -1.0]);
+    }
+    assert!(!e.segment_success()[1]);
+    assert_eq!(e.segment_success()[1], e.subtask_success()[1]);
+    // Three subtasks of 34, 34 and 32 steps: the last ends at the horizon.
+    let mut e = DiscoFlatWorld::new(None, &DiscoConfig::default(), 3).unwrap();
+    e.reset(&e.sample_hard_task(&mut EnvRng::seed_from_u64(5)))
+        .unwrap();
+    for t in 0..100 {
+        e.step(&[0.0, 0.0, -1.0]);
+        let ended = e.at_segment_end.iter().filter(|s| s.is_some()).count();
+        assert_eq!(
+            ended,
+            [34, 68, 100].iter().filter(|&&end| t + 1 >= end).count()
+        );
+    }
+    assert_eq!(e.segment_success().len(), 3);
+}
+
+#[test]
+fn the_single_task_and_single_subtask_episodes_have_no_segments_to_score() {
+    let single = DiscoConfig {
+        task: config::DiscoTask::Single,
+        ..DiscoConfig::default()
+    };
+    let mut e = DiscoFlatWorld::new(None, &single, 2).unwrap();
+    e.reset(&e.sample_hard_task(&mut EnvRng::seed_from_u64(6)))
+        .unwrap();
+    for _ in 0..100 {
+        e.step(&[0.0, 0.0, -1.0]);
+    }
+    assert!(e.segment_success().is_empty());
+    // A training episode pursuing one subtask only leaves the others unscored.
+    let never_switch = DiscoConfig {
+        switch_prob: 0.0,
+        ..DiscoConfig::default()
+    };
+    let mut e = DiscoFlatWorld::new(None, &never_switch, 2).unwrap();
+    e.reset(&e.sample_task(&mut EnvRng::seed_from_u64(7)))
+        .unwrap();
+    assert_eq!(e.schedule.len(), 1);
+    for _ in 0..100 {
+        e.step(&[0.0, 0.0, -1.0]);
+    }
+    assert!(e.segment_success().is_empty());
+}
+
+#[test]
 fn training_episodes_switch_subtasks_as_often_as_configured() {
     let mut e = env();
     e.reseed(5);
