@@ -27,7 +27,7 @@ case "$task" in
   two_objects) prefix=flat-world-two-object; variants="disco her" ;;
   two_objects_normalised)
     prefix=flat-world-two-object
-    variants="disco-normalised disco-mean-only-normalised disco-covariance-only-normalised her-normalised"
+    variants="disco-normalised disco-mean-only-norm disco-cov-only-norm her-normalised"
     page=flat_world_two_object_normalised ;;
   *) echo "usage: bench/disco.sh subtasks|single|one_object|two_objects|two_objects_normalised" >&2; exit 2 ;;
 esac

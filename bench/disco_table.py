@@ -6,8 +6,8 @@ evaluation). `subtasks` is thesis Figure 5.5 (right; the score counts the object
 of their final places, 0..4), `single` Figure 5.4's setting (1 when object 0 ends within 1
 of the target), `one_object` the same task in a world of one object (the DisCo authors'
 single-object world), `two_objects` the conditional task in a world of two objects,
-`two_objects_normalised` the same with the rewards normalised (variants named `X-normalised`
-are compared with the thesis' X). Single-object tasks also get each seed's "solved from"
+`two_objects_normalised` the same with the rewards normalised (THESIS_NAME says which
+thesis variant each is). Single-object tasks also get each seed's "solved from"
 (the rule of bench/solved_at.py, on the score); multi-object tasks the rate of each
 subtask and of all objects placed over the last 25k steps.
 usage: bench/disco_table.py --task TASK --out PREFIX --commit C --command CMD
@@ -43,6 +43,13 @@ THESIS = {
 THESIS["one_object"] = THESIS["single"]
 THESIS["two_objects"] = THESIS["subtasks"]
 THESIS["two_objects_normalised"] = THESIS["subtasks"]
+# The thesis' variant each normalised one is (run names must stay short: `-norm`).
+THESIS_NAME = {
+    "disco-normalised": "disco",
+    "disco-mean-only-norm": "disco-mean-only",
+    "disco-cov-only-norm": "disco-covariance-only",
+    "her-normalised": "her",
+}
 # A uniformly random place is within 1 of a given point with probability pi / 64 (the square
 # is 8 x 8): the untrained score, per object.
 OBJECTS = {
@@ -175,7 +182,7 @@ with open(args.out + ".md", "w") as f:
     )
     f.write("|---|---|---|---|---|---|" + ("---|" if single else "---|---|---|") + "\n")
     for label, mean, se, last, n, best, solved, late in table:
-        thesis = THESIS[args.task].get(label.removesuffix("-normalised"), "-")
+        thesis = THESIS[args.task].get(THESIS_NAME.get(label, label), "-")
         cells = [label, f"{mean:.2f} ({se:.2f})", f"{best:.2f}", str(last), str(n)]
         if single:
             cells.append(" / ".join("not" if s is None else f"{s / 1000:.1f}k" for s in solved))

@@ -54,6 +54,11 @@ pub struct ReplayConfig {
     /// Whether a commit waits for the disk (`fdatasync`); without it a crash of the process
     /// loses nothing, a crash of the machine may lose the last commits.
     pub wal_fsync: bool,
+    /// Whether a sampled transition whose next state reaches its (relabelled) goal ends the
+    /// critic's bootstrapping: the batch's done flag is the success (every method here,
+    /// and HER). `false` never sets it, as in the DisCo authors' runs (rlkit on multiworld,
+    /// whose environments never end an episode; the thesis states no termination).
+    pub success_is_terminal: bool,
 }
 
 impl Default for ReplayConfig {
@@ -69,6 +74,7 @@ impl Default for ReplayConfig {
             wal: true,
             wal_commit_ms: 10.0,
             wal_fsync: true,
+            success_is_terminal: true,
         }
     }
 }

@@ -24,9 +24,11 @@
 //!   distribution (the `buffer` share: "s_f from the environment"), and a uniformly drawn
 //!   subtask, i.e. a random task's covariance; `relabel_mean` and `relabel_covariance`
 //!   switch either part off (the ablations of Figure 5.5).
-//! - The critic's done flag is the success, as for every goal here: the Mahalanobis distance
-//!   below 1, i.e. the weighed object within 1 of its place (the thesis states no
-//!   termination); the episodes themselves run their whole horizon.
+//! - The critic's done flag is by default the success, as for every goal here: the
+//!   Mahalanobis distance below 1, i.e. the weighed object within 1 of its place. The
+//!   thesis states no termination and the authors' runs have none (multiworld's Flat World
+//!   never ends an episode): `replay.success_is_terminal = false` is that variant. The
+//!   episodes themselves run their whole horizon either way.
 //! - `task = "single"` is Figure 5.4's setting instead: one unconditional distribution
 //!   fitted from K states with object 0 at [`flat_world::TARGET`] and the rest uniform
 //!   (eq 5.3). It is the same machinery with h(s_f) = s_f and the fitted mean as the

@@ -190,8 +190,8 @@ impl State {
         let rc = &config.replay;
         let seed = config.run.seed;
         Ok(Self {
-            buffer: EpisodeBuffer::new(rc.capacity, spec.episode_layout(0), goal_reward)
-                .with_disco(envs::disco::goals_for(&config.env).context("fitting DisCo's goals")?),
+            buffer: EpisodeBuffer::for_run(config, spec.episode_layout(0), goal_reward)
+                .context("building the replay buffer (fitting DisCo's goals)")?,
             limiter: RateLimiter::new(
                 rc.samples_per_insert,
                 rc.min_size_to_sample,

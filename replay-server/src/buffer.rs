@@ -91,6 +91,8 @@ pub struct EpisodeBuffer {
     sampled_achieved: Vec<f32>,
     /// DisCo's goals, rebuilt from each state's context instead of copied whole.
     disco: Option<DiscoGoals>,
+    /// The done flag is the success (else never set): `replay.success_is_terminal`.
+    success_is_terminal: bool,
 }
 
 impl EpisodeBuffer {
@@ -121,7 +123,22 @@ impl EpisodeBuffer {
             success_sum: 0,
             sampled_achieved: Vec::new(),
             disco: None,
+            success_is_terminal: true,
         }
+    }
+
+    /// The buffer a run's config describes: its capacity, DisCo's goal rebuilder where the
+    /// environment has DisCo goals, and whether success is terminal.
+    pub fn for_run(
+        config: &config::ExperimentConfig,
+        layout: EpisodeLayout,
+        reward: GoalReward,
+    ) -> Result<Self, envs::EnvError> {
+        let rc = &config.replay;
+        let mut buffer =
+            Self::new(rc.capacity, layout, reward).with_disco(envs::disco::goals_for(&config.env)?);
+        buffer.success_is_terminal = rc.success_is_terminal;
+        Ok(buffer)
     }
 
     /// Goals are DisCo's distributions: a sampled transition's goal is rebuilt from its
@@ -482,11 +499,16 @@ impl EpisodeBuffer {
                 (Some(d), GoalSource::Slot(j)) => d.relabelled(own, Some(slot(j)), rng, out_goal),
             }
         }
-        // Recompute reward and done for the relabelled goals: done = success of s' w.r.t. g.
+        // Recompute reward and done for the relabelled goals: done = success of s' w.r.t. g
+        // (or never).
         self.reward
             .compute_reward(&self.sampled_achieved, out.goal, out.reward);
-        self.reward
-            .is_success(&self.sampled_achieved, out.goal, out.done);
+        if self.success_is_terminal {
+            self.reward
+                .is_success(&self.sampled_achieved, out.goal, out.done);
+        } else {
+            out.done.fill(0.0);
+        }
         self.sample_states(rng, out.subgoals);
         for tau in out.horizon.iter_mut() {
             *tau = rng.random_range(0..=max_horizon) as f32;

@@ -316,6 +316,29 @@ fn rewards_and_dones_are_recomputed_for_the_relabelled_goal() {
 }
 
 #[test]
+fn without_terminal_success_the_same_batch_has_no_dones() {
+    let mut config = config::ExperimentConfig::default();
+    config.replay.capacity = 1000;
+    let mut terminal = EpisodeBuffer::for_run(&config, DIMS, REWARD).unwrap();
+    config.replay.success_is_terminal = false;
+    let mut never = EpisodeBuffer::for_run(&config, DIMS, REWARD).unwrap();
+    let mut batches = Vec::new();
+    for buf in [&mut terminal, &mut never] {
+        insert(buf, 0.0, 50);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        batches.push(sample(buf, &HerFractions::default(), 1024, &mut rng).0);
+    }
+    let l = batch_layout(1024, 0);
+    let (a, b) = (l.split(&batches[0]).unwrap(), l.split(&batches[1]).unwrap());
+    assert_eq!(
+        (a.goal, a.reward, a.next_obs),
+        (b.goal, b.reward, b.next_obs)
+    );
+    assert!(a.done.contains(&1.0), "relabelled goals reach their goal");
+    assert!(b.done.iter().all(|&d| d == 0.0));
+}
+
+#[test]
 fn horizons_are_uniform_whole_numbers_and_achieved_goals_are_those_of_s_and_s_next() {
     let mut buf = EpisodeBuffer::new(100, DIMS, REWARD);
     // Achieved goals apart from the observations (y = 7), so the two cannot be confused.

@@ -519,10 +519,9 @@ impl Store {
         restored: Option<&nets::Tensors>,
     ) -> Result<Self> {
         let (rc, sf) = (&config.replay, &config.skew_fit);
-        let disco = envs::disco::goals_for(&config.env).context("fitting DisCo's goals")?;
         let mut buffer =
-            EpisodeBuffer::new(rc.capacity, env.spec.episode_layout(0), env.goal_reward)
-                .with_disco(disco);
+            EpisodeBuffer::for_run(config, env.spec.episode_layout(0), env.goal_reward)
+                .context("building the replay buffer (fitting DisCo's goals)")?;
         let mut limiter = RateLimiter::new(
             rc.samples_per_insert,
             rc.min_size_to_sample,
