@@ -49,24 +49,24 @@ fn disco_trains_on_flat_world_and_scores_the_multi_step_test() {
         // A mean over episodes of 0..=4 objects; success (all four) cannot exceed score / 4.
         assert!((0.0..=4.0).contains(&s), "{line}");
         assert!(p <= s / 4.0 + 1e-6, "{line}");
-        // Per subtask (object i placed), rates whose sum is the score, to their rounding.
-        let per: Vec<f32> = fields[subtasks]
-            .split(';')
-            .map(|v| v.parse().unwrap())
-            .collect();
-        assert_eq!(per.len(), 4, "{line}");
-        assert!(per.iter().all(|r| (0.0..=1.0).contains(r)), "{line}");
+        // Per subtask, rates: at the episode's end (object i placed) and at the end of the
+        // subtask's own segment.
+        let rates = |column: usize| -> Vec<f32> {
+            let r: Vec<f32> = fields[column]
+                .split(';')
+                .map(|v| v.parse().unwrap())
+                .collect();
+            assert_eq!(r.len(), 4, "{line}");
+            assert!(r.iter().all(|r| (0.0..=1.0).contains(r)), "{line}");
+            r
+        };
+        let (per, at_end) = (rates(subtasks), rates(segments));
+        // The rates at the end sum to the score, to their rounding.
         let sum: f32 = per.iter().sum();
         assert!((sum - s).abs() < 0.021, "{line}");
         // The success (all four placed) cannot exceed any one subtask's rate.
         assert!(per.iter().all(|&r| p <= r + 1e-6), "{line}");
-        // At each subtask's segment's end, rates too; the last segment ends with the episode.
-        let at_end: Vec<f32> = fields[segments]
-            .split(';')
-            .map(|v| v.parse().unwrap())
-            .collect();
-        assert_eq!(at_end.len(), 4, "{line}");
-        assert!(at_end.iter().all(|r| (0.0..=1.0).contains(r)), "{line}");
+        // The last segment ends with the episode.
         assert_eq!(at_end[3], per[3], "{line}");
     }
 }
