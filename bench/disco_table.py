@@ -86,32 +86,78 @@ TITLE = {
 }
 
 
+def rates(field):
+    """A ';'-joined list of rates (empty where the CSV has none)."""
+    return [float(v) for v in (field or "").split(";") if v]
+
+
+# The per-subtask columns: at the episode's end, at the end of the subtask's own segment.
+SUBTASK_COLUMNS = ("hard_subtask_success", "hard_segment_success")
+
+
 def late_rates(path):
-    """Per subtask at the end, per subtask at its segment's end, all objects placed: the
-    means over each seed's evaluations of its last LAST_STEPS steps, then over seeds (no
-    rates per subtask where the CSV has none)."""
-
-    def rates(field):
-        return [float(v) for v in (field or "").split(";") if v]
-
+    """Per subtask at the end, per subtask at its segment's end, all objects placed: means
+    over each seed's evaluations of its last LAST_STEPS steps, then over the seeds that have
+    them (a CSV from before a column existed has none)."""
     per_seed = {}
     with open(path) as f:
         for r in csv.DictReader(f):
-            row = (
-                rates(r["hard_subtask_success"]),
-                rates(r.get("hard_segment_success")),
-                [float(r["hard_success"])],
-            )
-            per_seed.setdefault(r["seed"], []).append((int(r["env_steps"]), row))
+            parts = [rates(r.get(c)) for c in SUBTASK_COLUMNS] + [[float(r["hard_success"])]]
+            per_seed.setdefault(r["seed"], []).append((int(r["env_steps"]), parts))
 
-    def mean_rows(rows):  # element-wise over rows of lists of lists
-        return [[statistics.mean(c) for c in zip(*parts)] for parts in zip(*rows)]
+    def columnwise(lists):  # element-wise means of equally long lists; [] if none
+        lists = [values for values in lists if values]
+        return [statistics.mean(c) for c in zip(*lists)] if lists else []
 
-    means = []
+    seeds = []
     for rows in per_seed.values():
         end = max(step for step, _ in rows)
-        means.append(mean_rows([row for step, row in rows if step > end - LAST_STEPS]))
-    return mean_rows(means)
+        late = [parts for step, parts in rows if step > end - LAST_STEPS]
+        seeds.append([columnwise(part) for part in zip(*late)])
+    return [columnwise(part) for part in zip(*seeds)]
+
+
+def plot_subtasks(series, out):
+    """One panel per variant with subtasks: each subtask's rate at the end (solid) and at
+    its segment's end (dashed), mean over seeds. Returns the image's name, or None."""
+    panels = []
+    for label, path in series:
+        lines = []
+        for kind, column in zip(("at the end", "at its segment's end"), SUBTASK_COLUMNS):
+            with open(path) as f:
+                n = max((len(rates(r.get(column))) for r in csv.DictReader(f)), default=0)
+            for i in range(n):
+
+                def value(r, column=column, i=i):
+                    values = rates(r.get(column))
+                    return values[i] if values else None
+
+                curves = curves_of.per_seed(path, value)
+                curves = {
+                    seed: [(x, v) for x, v in points if v is not None]
+                    for seed, points in curves.items()
+                }
+                curves = {seed: points for seed, points in curves.items() if points}
+                xs, mean, _, _ = curves_of.pooled(curves)
+                lines.append((i, kind, xs, mean, len(curves)))
+        if lines:
+            panels.append((label, lines))
+    if not panels:
+        return None
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
+    for ax, (label, lines) in zip(axes[0], panels):
+        for i, kind, xs, mean, seeds in lines:
+            style = "-" if kind == "at the end" else "--"
+            ax.plot(xs, mean, style, color=f"C{i}", label=f"object {i}, {kind} ({seeds} seeds)")
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("environment steps")
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("rate placed (multi-step test)")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out + "_subtasks.png", dpi=100)
+    return os.path.basename(out) + "_subtasks.png"
 
 
 def joined(rates):
@@ -148,6 +194,7 @@ ax.grid(alpha=0.3)
 ax.legend(fontsize=8)
 fig.tight_layout()
 fig.savefig(args.out + ".png", dpi=110)
+subtasks_image = plot_subtasks([item.split("=", 1) for item in args.series], args.out)
 
 name = os.path.basename(args.out)
 with open(args.out + ".md", "w") as f:
@@ -191,4 +238,9 @@ with open(args.out + ".md", "w") as f:
             at_end, at_segment_end, (all_placed,) = late
             cells += [joined(at_end), joined(at_segment_end), f"{all_placed:.2f}"]
         f.write("| " + " | ".join(cells + [thesis]) + " |\n")
+    if subtasks_image:
+        f.write(
+            "\nEach subtask's rate at the episode's end (solid) and when its own segment ended "
+            f"(dashed), mean over seeds:\n\n![per subtask]({subtasks_image})\n"
+        )
 print(f"wrote {args.out}.md and {args.out}.png")
