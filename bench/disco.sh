@@ -13,11 +13,12 @@
 #   two_objects: the conditional task in a world of two objects, DisCo and HER.
 #   two_objects_normalised: the same with the authors' reward normalisation for every
 #     variant, and DisCo's two relabelling ablations (thesis Figure 5.5's comparison).
+#   subtasks_normalised: conditional DisCo and HER on the four-object world, normalised.
 #   SEEDS="1 2 3" ENV_STEPS=100000 bench/disco.sh subtasks
 # KEEP=1 keeps seeds already run (see bench/learning_curve.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-task="${1:?usage: bench/disco.sh subtasks|single|one_object|two_objects|two_objects_normalised}"
+task="${1:?usage: bench/disco.sh subtasks|subtasks_normalised|single|one_object|two_objects|two_objects_normalised}"
 seeds="${SEEDS:-1 2 3}"
 steps="${ENV_STEPS:-100000}"
 case "$task" in
@@ -25,11 +26,13 @@ case "$task" in
   single) prefix=flat-world-single; variants="disco her sac" ;;
   one_object) prefix=flat-world-one-object; variants="disco her sac" ;;
   two_objects) prefix=flat-world-two-object; variants="disco her" ;;
+  subtasks_normalised)
+    prefix=flat-world; variants="disco-normalised her-normalised"; page=flat_world_normalised ;;
   two_objects_normalised)
     prefix=flat-world-two-object
     variants="disco-normalised disco-mean-only-norm disco-cov-only-norm her-normalised"
     page=flat_world_two_object_normalised ;;
-  *) echo "usage: bench/disco.sh subtasks|single|one_object|two_objects|two_objects_normalised" >&2; exit 2 ;;
+  *) echo "usage: bench/disco.sh subtasks|subtasks_normalised|single|one_object|two_objects|two_objects_normalised" >&2; exit 2 ;;
 esac
 out=docs/results/disco
 page="${page:-${prefix//-/_}}"

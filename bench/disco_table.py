@@ -6,8 +6,8 @@ evaluation). `subtasks` is thesis Figure 5.5 (right; the score counts the object
 of their final places, 0..4), `single` Figure 5.4's setting (1 when object 0 ends within 1
 of the target), `one_object` the same task in a world of one object (the DisCo authors'
 single-object world), `two_objects` the conditional task in a world of two objects,
-`two_objects_normalised` the same with the rewards normalised (THESIS_NAME says which
-thesis variant each is). Single-object tasks also get each seed's "solved from"
+`two_objects_normalised` and `subtasks_normalised` those with the rewards normalised
+(THESIS_NAME says which thesis variant each is). Single-object tasks also get each seed's "solved from"
 (the rule of bench/solved_at.py, on the score); multi-object tasks the rate of each
 subtask and of all objects placed over the last 25k steps.
 usage: bench/disco_table.py --task TASK --out PREFIX --commit C --command CMD
@@ -43,6 +43,7 @@ THESIS = {
 THESIS["one_object"] = THESIS["single"]
 THESIS["two_objects"] = THESIS["subtasks"]
 THESIS["two_objects_normalised"] = THESIS["subtasks"]
+THESIS["subtasks_normalised"] = THESIS["subtasks"]
 # The thesis' variant each normalised one is (run names must stay short: `-norm`).
 THESIS_NAME = {
     "disco-normalised": "disco",
@@ -58,6 +59,7 @@ OBJECTS = {
     "one_object": 1,
     "two_objects": 2,
     "two_objects_normalised": 2,
+    "subtasks_normalised": 4,
 }
 # The window of the per-subtask rates: the evaluations of the last this many steps.
 LAST_STEPS = 25000
@@ -77,6 +79,10 @@ TITLE = {
     "two_objects_normalised": (
         "Conditional DisCo RL on a two-object Flat World, rewards normalised (Figure 5.5's "
         "comparison, 2 objects)",
+        "objects placed (multi-step test)",
+    ),
+    "subtasks_normalised": (
+        "Conditional DisCo RL on Flat World, rewards normalised (thesis Figure 5.5, right)",
         "objects placed (multi-step test)",
     ),
     "one_object": (
