@@ -77,8 +77,7 @@ TITLE = {
         "objects placed (multi-step test)",
     ),
     "two_objects_normalised": (
-        "Conditional DisCo RL on a two-object Flat World, rewards normalised (Figure 5.5's "
-        "comparison, 2 objects)",
+        "Conditional DisCo RL, two-object Flat World, rewards normalised (Figure 5.5's shape)",
         "objects placed (multi-step test)",
     ),
     "subtasks_normalised": (
@@ -219,7 +218,11 @@ with open(args.out + ".md", "w") as f:
             "deterministic policy, mean over the evaluation's episodes; chance is "
             f"{chance:.2f}\n"
         )
-    f.write(f"- Per-seed curves and configs: `{name}_<variant>.md` beside this page\n\n")
+    pages = ", ".join(
+        f"`{os.path.basename(path).removesuffix('.csv')}.md`"
+        for path in (item.split("=", 1)[1] for item in args.series)
+    )
+    f.write(f"- Per-seed curves and configs: {pages} beside this page\n\n")
     single = OBJECTS[args.task] == 1
     if single:
         extra_head = " solved from (per seed) |"
