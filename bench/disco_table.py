@@ -129,20 +129,16 @@ def plot_subtasks(series, out):
     for label, path in series:
         lines = []
         for kind, column in zip(("at the end", "at its segment's end"), SUBTASK_COLUMNS):
-            with open(path) as f:
-                n = max((len(rates(r.get(column))) for r in csv.DictReader(f)), default=0)
+            # Per seed, the evaluations that have the column (older CSVs have none).
+            per_seed = curves_of.per_seed(path, lambda r, column=column: rates(r.get(column)))
+            per_seed = {
+                seed: [(x, v) for x, v in points if v]
+                for seed, points in per_seed.items()
+                if any(v for _, v in points)
+            }
+            n = max((len(v) for points in per_seed.values() for _, v in points), default=0)
             for i in range(n):
-
-                def value(r, column=column, i=i):
-                    values = rates(r.get(column))
-                    return values[i] if values else None
-
-                curves = curves_of.per_seed(path, value)
-                curves = {
-                    seed: [(x, v) for x, v in points if v is not None]
-                    for seed, points in curves.items()
-                }
-                curves = {seed: points for seed, points in curves.items() if points}
+                curves = {seed: [(x, v[i]) for x, v in points] for seed, points in per_seed.items()}
                 xs, mean, _, _ = curves_of.pooled(curves)
                 lines.append((i, kind, xs, mean, len(curves)))
         if lines:
