@@ -5,6 +5,7 @@
 #   bench/learning_curve.sh CONFIG NAME "TITLE"
 #   SEEDS="1 2 3" ENV_STEPS=40000 bench/learning_curve.sh deploy/configs/point-u-ris.toml ris_point_u "RIS, point U-maze"
 # KEEP=1 keeps seeds already run to the end under bench-runs/ (add seeds to a result).
+# It refuses a tree with uncommitted changes outside docs/results (ALLOW_UNCOMMITTED=1 overrides).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 config="${1:?usage: bench/learning_curve.sh CONFIG NAME TITLE}"
@@ -13,6 +14,15 @@ title="${3:?usage: bench/learning_curve.sh CONFIG NAME TITLE}"
 seeds="${SEEDS:-1 2 3}"
 out="${OUT:-docs/results}"
 commit="$(bench/commit_label.sh)"
+# A run describes one commit: code edited while it builds (or between the seeds of a driver
+# that calls this script several times) would train a mix. ALLOW_UNCOMMITTED=1 runs anyway,
+# and the pages then say "+uncommitted".
+if [[ "$commit" == *+uncommitted && -z "${ALLOW_UNCOMMITTED:-}" ]]; then
+  echo "bench/learning_curve.sh: tracked files outside docs/results differ from HEAD ($commit):" >&2
+  git diff --stat HEAD -- . ':(exclude)docs/results' >&2
+  echo "commit them, run from a worktree (git worktree add), or set ALLOW_UNCOMMITTED=1" >&2
+  exit 2
+fi
 cargo build --release --bins --quiet
 # Every seed runs a copy of the binaries of this moment: a build during the benchmark (which
 # can take an hour) would otherwise change the code between seeds. The launcher starts the
