@@ -464,8 +464,8 @@ impl Reporter {
     }
 }
 
-/// Rates per subtask (or goal), in order, ';'-separated.
-fn per_subtask(rates: &[f32]) -> String {
+/// A list of rates (per goal of a goal set, per subtask), in order, ';'-separated.
+fn rate_list(rates: &[f32]) -> String {
     rates
         .iter()
         .map(|v| format!("{v:.2}"))
@@ -495,12 +495,12 @@ fn poll_evals(evals: &transport::ControlSubscriber, csv: &mut CsvWriter) -> Resu
                     format!("{:.4}", r.train_goal_final_distance),
                     r.episodes.to_string(),
                     // Per goal of the increasing-horizon set, in order.
-                    per_subtask(&r.goal_set_success),
+                    rate_list(&r.goal_set_success),
                     format!("{:.4}", r.hard_score),
                     format!("{:.4}", r.train_goal_score),
                     // Per subtask, in order, ';'-separated: at the end, at its segment's end.
-                    per_subtask(&r.hard_subtask_success),
-                    per_subtask(&r.hard_segment_success),
+                    rate_list(&r.hard_subtask_success),
+                    rate_list(&r.hard_segment_success),
                 ])?;
             }
             Ok(other) => warn!("unexpected message on the eval channel: {other:?}"),

@@ -127,6 +127,18 @@ impl EpisodeBuffer {
         }
     }
 
+    /// Bytes a stored transition of `layout`'s dimensions occupies (DisCo's per-episode
+    /// contexts aside): its state, next state, action, the achieved goals of both, the
+    /// desired goal, and the count of transitions after it.
+    pub fn bytes_per_transition(layout: &EpisodeLayout) -> usize {
+        let (o, g, a) = (
+            layout.obs_dim as usize,
+            layout.goal_dim as usize,
+            layout.act_dim as usize,
+        );
+        (2 * o + a + 3 * g) * std::mem::size_of::<f32>() + std::mem::size_of::<u32>()
+    }
+
     /// The buffer a run's config describes: its capacity, DisCo's goal rebuilder where the
     /// environment has DisCo goals, and whether success is terminal.
     pub fn for_run(

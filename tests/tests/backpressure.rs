@@ -21,7 +21,11 @@ fn many_actors_keep_the_sample_ratio_and_memory_flat() {
     // test_config: samples_per_insert 64, min_size_to_sample 300, error_buffer 12800,
     // batch 64; the U-maze's episodes last at most 200 steps.
     let (spi, min_size, error_buffer, longest) = (64.0, 300.0, 12_800.0, 200.0);
-    let mut run = TestRun::new("load", &test_config(1_000_000));
+    let config_text = test_config(1_000_000);
+    let config = config::ExperimentConfig::from_toml(&config_text).unwrap();
+    let layout = envs::spec(&config.env).unwrap().episode_layout(0);
+    let transition_bytes = replay::buffer::EpisodeBuffer::bytes_per_transition(&layout);
+    let mut run = TestRun::new("load", &config_text);
     let replay = run.start("replay-server", "replay", &[]);
     let learner = run.start("learner", "learner", &[]);
     let actors = 8;
@@ -64,12 +68,11 @@ fn many_actors_keep_the_sample_ratio_and_memory_flat() {
         },
     );
     // Flat: beyond a fixed slack, the replay server may grow only by the buffer's pages touched
-    // as it fills: 52 bytes per stored U-maze transition (obs and next obs 2 + 2, action 2,
-    // achieved goals of s and s' 2 + 2, desired goal 2, all f32, and a u32 count), i.e. ~5 MiB
-    // at the ~1e5 transitions a fast machine inserts here. Anything else would be a leak or an
-    // unbounded queue. The learner holds no per-transition state at all.
+    // as it fills (52 bytes per stored U-maze transition, ~5 MiB at the ~1e5 transitions a fast
+    // machine inserts here). Anything else would be a leak or an unbounded queue. The learner
+    // holds no per-transition state at all.
     let inserted = obs.last_replay.inserted_transitions - inserted_start;
-    let fill_kib = (inserted * 52) as f64 / 1024.0;
+    let fill_kib = (inserted as usize * transition_bytes) as f64 / 1024.0;
     let rss_end = (rss_kib(replay), rss_kib(learner));
     for (what, a, b, fill) in [
         ("replay server", rss_start.0, rss_end.0, fill_kib),

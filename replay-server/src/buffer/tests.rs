@@ -472,3 +472,33 @@ fn disco_goals_are_rebuilt_per_state_and_relabelled_ones_score_by_their_distribu
         assert_eq!(v.done[k], (-2.0 * r < 1.0) as u8 as f32, "{k}: {r}");
     }
 }
+
+#[test]
+fn bytes_per_transition_is_what_the_storage_allocates() {
+    let layout = EpisodeLayout {
+        len: 0,
+        obs_dim: 5,
+        goal_dim: 3,
+        act_dim: 2,
+    };
+    let capacity = 1000;
+    let buf = EpisodeBuffer::new(capacity, layout, GoalReward::xy(3, 0.5));
+    let floats = [
+        &buf.obs,
+        &buf.next_obs,
+        &buf.action,
+        &buf.achieved_next,
+        &buf.achieved,
+        &buf.desired,
+    ]
+    .iter()
+    .map(|v| v.len())
+    .sum::<usize>();
+    let allocated = floats * 4 + buf.remaining.len() * 4;
+    assert_eq!(
+        EpisodeBuffer::bytes_per_transition(&layout) * capacity,
+        allocated
+    );
+    // The U-maze's dimensions (2, 2, 2): 52 bytes.
+    assert_eq!(EpisodeBuffer::bytes_per_transition(&DIMS), 52);
+}
