@@ -14,7 +14,6 @@ usage: bench/disco_table.py --task TASK --out PREFIX --commit C --command CMD
        NAME=CSV [NAME=CSV ...]"""
 
 import argparse
-import csv
 import math
 import os
 import statistics
@@ -103,12 +102,11 @@ SUBTASK_COLUMNS = ("hard_subtask_success", "hard_segment_success")
 def late_rates(path):
     """Per subtask at the end, per subtask at its segment's end, all objects placed: means
     over each seed's evaluations of its last LAST_STEPS steps, then over the seeds that have
-    them (a CSV from before a column existed has none)."""
-    per_seed = {}
-    with open(path) as f:
-        for r in csv.DictReader(f):
-            parts = [rates(r.get(c)) for c in SUBTASK_COLUMNS] + [[float(r["hard_success"])]]
-            per_seed.setdefault(r["seed"], []).append((int(r["env_steps"]), parts))
+    them (a CSV without a column has none of it)."""
+    per_seed = curves_of.per_seed(
+        path,
+        lambda r: [rates(r.get(c)) for c in SUBTASK_COLUMNS] + [[float(r["hard_success"])]],
+    )
 
     def columnwise(lists):  # element-wise means of equally long lists; [] if none
         lists = [values for values in lists if values]
@@ -129,7 +127,7 @@ def plot_subtasks(series, out):
     for label, path in series:
         lines = []
         for kind, column in zip(("at the end", "at its segment's end"), SUBTASK_COLUMNS):
-            # Per seed, the evaluations that have the column (older CSVs have none).
+            # Per seed, the evaluations that have the column (a CSV may have none).
             per_seed = curves_of.per_seed(path, lambda r, column=column: rates(r.get(column)))
             per_seed = {
                 seed: [(x, v) for x, v in points if v]
@@ -161,8 +159,8 @@ def plot_subtasks(series, out):
     return os.path.basename(out) + "_subtasks.png"
 
 
-def joined(rates):
-    return " / ".join(f"{r:.2f}" for r in rates) or "-"
+def joined(values):
+    return " / ".join(f"{v:.2f}" for v in values) or "-"
 
 
 ap = argparse.ArgumentParser()

@@ -18,18 +18,19 @@ commit="$(bench/commit_label.sh)"
 # that calls this script several times) would train a mix. ALLOW_UNCOMMITTED=1 runs anyway,
 # and the pages then say "+uncommitted".
 if [[ "$commit" == *+uncommitted && -z "${ALLOW_UNCOMMITTED:-}" ]]; then
-  echo "bench/learning_curve.sh: tracked files outside docs/results differ from HEAD ($commit):" >&2
-  git diff --stat HEAD -- . ':(exclude)docs/results' >&2
+  echo "bench/learning_curve.sh: files outside docs/results differ from HEAD ($commit):" >&2
+  git status --short -- . ':(exclude)docs/results' >&2
   echo "commit them, run from a worktree (git worktree add), or set ALLOW_UNCOMMITTED=1" >&2
   exit 2
 fi
 cargo build --release --bins --quiet
-# Every seed runs a copy of the binaries of this moment: a build during the benchmark (which
-# can take an hour) would otherwise change the code between seeds. The launcher starts the
-# roles from its own folder.
+# Every seed runs a copy of the binaries and the config of this moment: a build or an edit
+# during the benchmark (which can take an hour) would otherwise change them between seeds.
+# The launcher starts the roles from its own folder.
 bin=$(mktemp -d "${TMPDIR:-/tmp}/learning-curve-bin.XXXXXX")
 trap 'rm -rf "$bin"' EXIT
 cp "${CARGO_TARGET_DIR:-target}"/release/{cluster,replay-server,learner,actor} "$bin"/
+cp "$config" "$bin/config.toml"
 python3 -c "import matplotlib" 2>/dev/null || pip install --quiet matplotlib
 mkdir -p bench-runs
 runs=()
@@ -46,7 +47,7 @@ for seed in $seeds; do
   [ -n "${ENV_STEPS:-}" ] && extra+=(--env-steps "$ENV_STEPS")
   echo "== seed $seed: run $run"
   start=$(date +%s)
-  "$bin/cluster" --config "$config" --run "$run" --run-dir bench-runs --seed "$seed" "${extra[@]}" \
+  "$bin/cluster" --config "$bin/config.toml" --run "$run" --run-dir bench-runs --seed "$seed" "${extra[@]}" \
     2> "bench-runs/$run.log" || { tail -20 "bench-runs/$run.log"; exit 1; }
   mv "bench-runs/$run.log" "bench-runs/$run/cluster.log"
   # What made this seed, for the page (a kept seed may be from another commit or CPU).

@@ -617,20 +617,33 @@ struct Tally {
     segment_successes: PerSubtask,
 }
 
-/// Per subtask, how many episodes had it done.
+/// Per subtask, how many episodes reported it and how many of those had it done. Episodes
+/// may report fewer subtasks than others (a training episode that pursues one subtask
+/// reports no segments), so each subtask's rate is over the episodes that reported it.
 #[derive(Default)]
-struct PerSubtask(Vec<u32>);
+struct PerSubtask {
+    done: Vec<u32>,
+    reported: Vec<u32>,
+}
 
 impl PerSubtask {
     fn add(&mut self, done: &[bool]) {
-        self.0.resize(done.len(), 0);
-        for (count, &d) in self.0.iter_mut().zip(done) {
-            *count += d as u32;
+        if done.len() > self.done.len() {
+            self.done.resize(done.len(), 0);
+            self.reported.resize(done.len(), 0);
+        }
+        for (i, &d) in done.iter().enumerate() {
+            self.done[i] += d as u32;
+            self.reported[i] += 1;
         }
     }
 
-    fn rates(&self, episodes: u32) -> Vec<f32> {
-        self.0.iter().map(|&c| c as f32 / episodes as f32).collect()
+    fn rates(&self) -> Vec<f32> {
+        self.done
+            .iter()
+            .zip(&self.reported)
+            .map(|(&d, &n)| d as f32 / n as f32)
+            .collect()
     }
 }
 
@@ -651,8 +664,8 @@ impl Tally {
             success: self.successes as f32 / n,
             final_distance: self.distance / n,
             score: self.score / n,
-            subtask_success: self.subtask_successes.rates(self.episodes),
-            segment_success: self.segment_successes.rates(self.episodes),
+            subtask_success: self.subtask_successes.rates(),
+            segment_success: self.segment_successes.rates(),
         }
     }
 }
@@ -701,5 +714,13 @@ mod tests {
         assert!(plain.means().subtask_success.is_empty());
         assert!(plain.means().segment_success.is_empty());
         assert!(Tally::default().means().success.is_nan());
+        // Episodes reporting fewer subtasks (or none) count only where they report.
+        let mut mixed = Tally::default();
+        mixed.add(&episode(f, 1.0, 1.0, &[t, f], &[t, t]));
+        mixed.add(&episode(f, 1.0, 1.0, &[f], &[]));
+        mixed.add(&episode(t, 1.0, 1.0, &[t, t], &[f, t]));
+        let m = mixed.means();
+        assert_eq!(m.subtask_success, vec![2.0 / 3.0, 0.5]);
+        assert_eq!(m.segment_success, vec![0.5, 1.0]);
     }
 }

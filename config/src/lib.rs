@@ -269,6 +269,13 @@ impl ExperimentConfig {
             }
         }
         let (l, r) = (&self.learner, &self.replay);
+        if !r.success_is_terminal && !matches!(self.env.kind, EnvKind::FlatWorld | EnvKind::Box2d) {
+            return Err(invalid(
+                "replay.success_is_terminal",
+                "false is for environments whose episodes run their whole horizon (flat_world, \
+                 box_2d); this one ends its episodes at the goal",
+            ));
+        }
         let needed = (2.0 * r.samples_per_insert.max(1.0)).max(l.batch_size as f64);
         if !(r.error_buffer.is_finite() && r.error_buffer >= needed) {
             return Err(invalid(
@@ -500,6 +507,10 @@ mod tests {
             (
                 "[replay.her]\nbuffer = 0.2\nskewed = 0.2\n",
                 "replay.her.skewed",
+            ),
+            (
+                "[replay]\nsuccess_is_terminal = false\n",
+                "replay.success_is_terminal",
             ),
         ];
         for (text, field) in cases {

@@ -58,8 +58,8 @@ pub struct ReplayConfig {
     /// critic's bootstrapping: the batch's done flag is the success (every method here,
     /// and HER). `false` never sets it, as in the DisCo authors' runs (rlkit on multiworld,
     /// whose environments never end an episode; the thesis states no termination): meant for
-    /// environments whose episodes run their whole horizon (Flat World, Box 2D), since an
-    /// episode the environment ends at its goal then bootstraps past its last state.
+    /// environments whose episodes run their whole horizon (Flat World, Box 2D), and refused
+    /// for the others, whose episodes end at the goal.
     pub success_is_terminal: bool,
 }
 

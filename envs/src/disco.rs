@@ -474,7 +474,7 @@ impl GoalEnv for DiscoFlatWorld {
 
     /// The whole task: every object at its place in s_f (`single`: object 0 at the target).
     fn is_success(&self) -> bool {
-        let whole = if self.goals.single_mean.is_some() {
+        let whole = if self.is_single() {
             1
         } else {
             self.goals.objects
@@ -506,9 +506,10 @@ impl GoalEnv for DiscoFlatWorld {
 
     fn score(&self) -> Option<f32> {
         let s = self.world.observation();
-        Some(match self.goals.single_mean {
-            Some(_) => flat_world::first_object_placed(s) as u8 as f32,
-            None => objects_placed(s, &self.final_state) as f32,
+        Some(if self.is_single() {
+            flat_world::first_object_placed(s) as u8 as f32
+        } else {
+            objects_placed(s, &self.final_state) as f32
         })
     }
 }

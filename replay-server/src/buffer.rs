@@ -127,9 +127,10 @@ impl EpisodeBuffer {
         }
     }
 
-    /// Bytes a stored transition of `layout`'s dimensions occupies (DisCo's per-episode
-    /// contexts aside): its state, next state, action, the achieved goals of both, the
-    /// desired goal, and the count of transitions after it.
+    /// Bytes a stored transition of `layout`'s dimensions occupies in the per-slot arrays:
+    /// its state, next state, action, the achieved goals of both (DisCo's context included),
+    /// the desired goal, and the count of transitions after it. Per-episode records and
+    /// Skew-Fit's weights are not counted.
     pub fn bytes_per_transition(layout: &EpisodeLayout) -> usize {
         let (o, g, a) = (
             layout.obs_dim as usize,

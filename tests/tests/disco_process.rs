@@ -60,13 +60,13 @@ fn disco_trains_on_flat_world_and_scores_the_multi_step_test() {
             assert!(r.iter().all(|r| (0.0..=1.0).contains(r)), "{line}");
             r
         };
-        let (per, at_end) = (rates(subtasks), rates(segments));
+        let (at_end, at_segment_end) = (rates(subtasks), rates(segments));
         // The rates at the end sum to the score, to their rounding.
-        let sum: f32 = per.iter().sum();
+        let sum: f32 = at_end.iter().sum();
         assert!((sum - s).abs() < 0.021, "{line}");
         // The success (all four placed) cannot exceed any one subtask's rate.
-        assert!(per.iter().all(|&r| p <= r + 1e-6), "{line}");
+        assert!(at_end.iter().all(|&r| p <= r + 1e-6), "{line}");
         // The last segment ends with the episode.
-        assert_eq!(at_end[3], per[3], "{line}");
+        assert_eq!(at_segment_end[3], at_end[3], "{line}");
     }
 }

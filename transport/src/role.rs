@@ -113,9 +113,30 @@ struct TensorboardMirror {
 }
 
 impl CsvWriter {
+    /// Appends to `path`, writing `header` first when the file is new or empty. An existing
+    /// file with other columns (a run resumed by another version) is an error, never mixed.
     pub fn create(path: &std::path::Path, header: &str) -> std::io::Result<Self> {
-        use std::io::Write;
-        let fresh = !path.exists();
+        use std::io::{BufRead, Write};
+        let existing = match std::fs::File::open(path) {
+            Ok(f) => {
+                let mut first = String::new();
+                std::io::BufReader::new(f).read_line(&mut first)?;
+                Some(first.trim_end().to_string())
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+            Err(e) => return Err(e),
+        };
+        let fresh = existing.as_deref().is_none_or(str::is_empty);
+        if let Some(found) = existing.filter(|h| !h.is_empty() && h != header) {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!(
+                    "{} has the columns `{found}`, this version writes `{header}`: move it \
+                     aside to resume the run",
+                    path.display()
+                ),
+            ));
+        }
         let file = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -193,5 +214,33 @@ impl CsvWriter {
             m.file.flush()?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::CsvWriter;
+
+    #[test]
+    fn a_csv_is_resumed_only_with_its_own_columns() {
+        let dir = std::env::temp_dir().join(format!("csv-resume-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("log.csv");
+        std::fs::write(&path, "").unwrap();
+        let row = |w: &mut CsvWriter, v: &str| w.row(&[v.to_string(), v.to_string()]).unwrap();
+        // An empty file is a new one; reopening with the same columns appends.
+        row(&mut CsvWriter::create(&path, "a,b").unwrap(), "1");
+        row(&mut CsvWriter::create(&path, "a,b").unwrap(), "2");
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "a,b\n1,1\n2,2\n");
+        let err = CsvWriter::create(&path, "a,b,c")
+            .err()
+            .expect("other columns");
+        assert_eq!(err.kind(), std::io::ErrorKind::InvalidData);
+        assert!(
+            err.to_string().contains("`a,b`") && err.to_string().contains("`a,b,c`"),
+            "{err}"
+        );
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "a,b\n1,1\n2,2\n");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -7,7 +7,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
 /// Bumped whenever a header, a layout or a control message changes incompatibly.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 /// "GCRL" in ASCII: a cheap guard against reading something that is not ours at all.
 pub const MAGIC: u32 = 0x4743_524c;
 /// Upper bound on a control message (status, eval report); larger ones are rejected.
@@ -122,6 +122,8 @@ pub enum ValidationError {
     WeightCount { got: usize, expected: usize },
     #[error("batch horizon {got} at index {index} is not a whole number in 0..={max}")]
     Horizon { got: f32, index: usize, max: u32 },
+    #[error("evaluation report: {0}")]
+    EvalReport(String),
     #[error(transparent)]
     Wire(#[from] crate::link::WireError),
 }
@@ -140,6 +142,7 @@ impl ValidationError {
             Self::Decode(_) => "decode",
             Self::WeightCount { .. } => "weight_count",
             Self::Horizon { .. } => "horizon",
+            Self::EvalReport(_) => "eval_report",
             Self::Wire(_) => "wire",
         }
     }
@@ -247,6 +250,43 @@ pub struct EvalReport {
     pub hard_segment_success: Vec<f32>,
 }
 
+impl EvalReport {
+    /// Rates lie in [0, 1] (a scalar may be NaN: no episodes of its kind), and the
+    /// per-segment list is empty or as long as the per-subtask one.
+    pub fn check(&self) -> Result<(), ValidationError> {
+        let bad = |what: &str, v: f32| {
+            ValidationError::EvalReport(format!("{what} {v} is not a rate in [0, 1]"))
+        };
+        for (what, v) in [
+            ("hard_success", self.hard_success),
+            ("train_goal_success", self.train_goal_success),
+        ] {
+            if !(v.is_nan() || (0.0..=1.0).contains(&v)) {
+                return Err(bad(what, v));
+            }
+        }
+        for (what, list) in [
+            ("goal_set_success", &self.goal_set_success),
+            ("hard_subtask_success", &self.hard_subtask_success),
+            ("hard_segment_success", &self.hard_segment_success),
+        ] {
+            if let Some(&v) = list.iter().find(|v| !(0.0..=1.0).contains(*v)) {
+                return Err(bad(what, v));
+            }
+        }
+        let (subtasks, segments) = (
+            self.hard_subtask_success.len(),
+            self.hard_segment_success.len(),
+        );
+        if segments != 0 && segments != subtasks {
+            return Err(ValidationError::EvalReport(format!(
+                "{segments} segment rates for {subtasks} subtasks"
+            )));
+        }
+        Ok(())
+    }
+}
+
 /// Everything that travels as a serde-encoded control payload.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum ControlMessage {
@@ -309,6 +349,9 @@ pub fn decode_control(bytes: &[u8]) -> Result<ControlMessage, ValidationError> {
             bytes.len() - used
         )));
     }
+    if let ControlMessage::Eval(report) = &message {
+        report.check()?;
+    }
     Ok(message)
 }
 
@@ -363,6 +406,55 @@ mod tests {
                 .reason(),
             "too_large"
         );
+    }
+
+    #[test]
+    fn evaluation_reports_with_impossible_rates_are_rejected() {
+        let good = EvalReport {
+            hard_success: f32::NAN,
+            train_goal_success: 1.0,
+            goal_set_success: vec![0.0, 1.0],
+            hard_subtask_success: vec![0.25, 0.5],
+            hard_segment_success: vec![0.5, 0.5],
+            ..Default::default()
+        };
+        let decode =
+            |r: &EvalReport| decode_control(&encode_control(&ControlMessage::Eval(r.clone())));
+        assert!(decode(&good).is_ok());
+        assert!(decode(&EvalReport {
+            hard_segment_success: vec![],
+            ..good.clone()
+        })
+        .is_ok());
+        let bad = [
+            EvalReport {
+                hard_success: 1.5,
+                ..good.clone()
+            },
+            EvalReport {
+                train_goal_success: -0.1,
+                ..good.clone()
+            },
+            EvalReport {
+                goal_set_success: vec![0.5, f32::NAN],
+                ..good.clone()
+            },
+            EvalReport {
+                hard_subtask_success: vec![2.0, 0.5],
+                ..good.clone()
+            },
+            EvalReport {
+                hard_segment_success: vec![0.5, f32::INFINITY],
+                ..good.clone()
+            },
+            EvalReport {
+                hard_segment_success: vec![0.5],
+                ..good.clone()
+            },
+        ];
+        for r in &bad {
+            assert_eq!(decode(r).unwrap_err().reason(), "eval_report", "{r:?}");
+        }
     }
 
     #[test]

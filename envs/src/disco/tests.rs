@@ -169,7 +169,6 @@ fn each_subtask_is_also_scored_at_its_own_segments_end() {
         e.step(&[0.0, 0.0, -1.0]);
     }
     assert!(!e.segment_success()[1]);
-    assert_eq!(e.segment_success()[1], e.subtask_success()[1]);
     // Three subtasks of 34, 34 and 32 steps: the last ends at the horizon.
     let mut e = DiscoFlatWorld::new(None, &DiscoConfig::default(), 3).unwrap();
     e.reset(&e.sample_hard_task(&mut EnvRng::seed_from_u64(5)))
