@@ -1,7 +1,9 @@
 //! Probes a LEAP run's checkpoint offline: success of the evaluation actor's planned
 //! episodes against the TDM policy alone (countdown, no subgoals) on hard-test and training
 //! tasks, how many of the subgoals planned at hard tasks' starts are free space, and one
-//! hard task's plan (its cost, its subgoals, and whether each is free space).
+//! hard task's plan (its cost, its subgoals, and whether each is free space), and the
+//! success on each goal of the maze's goal set with K subgoals and with K scaled to the
+//! goal's path length.
 //!   cargo run --release -p actor --example leap_probe -- RUN_DIR [EPISODES] [EXPORT]
 //! RUN_DIR holds the run's `config.toml` and `learner.safetensors`; EXPORT, if given, is
 //! where the planner's networks (policy, critic1, vae.decoder) are written.
@@ -100,7 +102,8 @@ fn main() -> Result<()> {
             } else {
                 training_task(env.as_ref(), config.actor.start, &mut rng)
             };
-            planned += leap.episode(env.as_mut(), &task, &mut rng)?.0.success as u32;
+            let k = leap.subgoals();
+            planned += leap.episode(env.as_mut(), &task, k, &mut rng)?.0.success as u32;
             let mut unused = EnvRng::seed_from_u64(0);
             let ep = run_episode(env.as_mut(), &task, |t, o, g, a| {
                 policy.act(o, g, t, true, &mut unused, a)
@@ -109,6 +112,32 @@ fn main() -> Result<()> {
         }
         let what = if hard { "hard test" } else { "training tasks" };
         println!("{what}: planned {planned}/{episodes}, TDM policy alone {alone}/{episodes}");
+    }
+
+    // The goal set (RIS Figure 7) after training, as the paper reports it: each goal with
+    // K subgoals and with K scaled to its path length (`leap.goal_set_subgoals`).
+    let fixed = leap.subgoals();
+    let by_length = {
+        let mut c = config.clone();
+        c.leap.goal_set_subgoals = config::GoalSetSubgoals::ByPathLength;
+        actor::leap::goal_set_subgoals(&c)?
+    };
+    for (i, &adapted) in by_length.iter().enumerate() {
+        let mut solved = [0u32; 2];
+        for (n, k) in solved.iter_mut().zip([fixed, adapted]) {
+            for _ in 0..episodes {
+                let task = env
+                    .sample_goal_set_task(i, &mut rng)
+                    .context("goal-set task")?;
+                *n += leap.episode(env.as_mut(), &task, k, &mut rng)?.0.success as u32;
+            }
+        }
+        println!(
+            "goal set {}: K = {fixed}: {}/{episodes}; K = {adapted} (by path length): {}/{episodes}",
+            i + 1,
+            solved[0],
+            solved[1]
+        );
     }
 
     let k = config.leap.subgoals as usize;

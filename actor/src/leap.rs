@@ -17,7 +17,9 @@
 
 use crate::{run_episode, Episode};
 use anyhow::Result;
-use config::{ExperimentConfig, LeapConfig};
+use config::{ExperimentConfig, GoalSetSubgoals, LeapConfig};
+use envs::maze::Maze;
+use envs::raster::Raster;
 use envs::{EnvSpec, GoalEnv, Task};
 use nets::cem::{Cem, CemConfig};
 use nets::{concat_rows, Mlp, MlpWorkspace};
@@ -386,11 +388,18 @@ impl LeapAgent {
         )
     }
 
-    /// Runs one deterministic planned episode of `task`.
+    /// K, the most subgoals it plans (an episode's first plan on the hard test).
+    pub fn subgoals(&self) -> usize {
+        self.planners.len()
+    }
+
+    /// Runs one deterministic planned episode of `task` whose first plan has `subgoals`
+    /// subgoals (at most [`Self::subgoals`]; 0 pursues the goal alone).
     pub fn episode(
         &mut self,
         env: &mut dyn GoalEnv,
         task: &Task,
+        subgoals: usize,
         rng: &mut impl Rng,
     ) -> Result<(Episode, PlanningStats)> {
         let Self {
@@ -400,9 +409,9 @@ impl LeapAgent {
             initial_std,
             policy_ws,
         } = self;
-        let (horizon, k_max, d) = (
+        let (horizon, k, d) = (
             env.spec().max_episode_steps,
-            planners.len(),
+            subgoals.min(planners.len()),
             nets.critic.outputs(),
         );
         let mut stats = PlanningStats::default();
@@ -410,7 +419,7 @@ impl LeapAgent {
         let mut target = vec![0.0; d];
         // The current segment ends before step `segment_end`; `left` subgoals remain after
         // the one pursued.
-        let (mut segment_end, mut left) = (0, k_max);
+        let (mut segment_end, mut left) = (0, k);
         let episode = run_episode(env, task, |t, obs, goal, action| {
             if t == segment_end {
                 let remaining = horizon.saturating_sub(t).max(1);
@@ -450,6 +459,35 @@ impl LeapAgent {
         })?;
         Ok((episode, stats))
     }
+}
+
+/// The subgoals of each goal of the maze's increasing-horizon set (none without one), as
+/// `leap.goal_set_subgoals` says: K each, or K scaled by the goal's shortest free path from
+/// the hard test's start over the hard test goal's ([`GoalSetSubgoals::ByPathLength`]).
+pub fn goal_set_subgoals(config: &ExperimentConfig) -> Result<Vec<usize>> {
+    let maze = Maze::resolve(&config.env.maze)?;
+    let k = config.leap.subgoals as usize;
+    let Some(set) = &maze.goal_set else {
+        return Ok(Vec::new());
+    };
+    if config.leap.goal_set_subgoals == GoalSetSubgoals::Fixed {
+        return Ok(vec![k; set.centers.len()]);
+    }
+    let raster = Raster::new(&maze);
+    let start = maze.hard_test.start.center();
+    let length = |to: [f32; 2]| {
+        raster
+            .shortest_path(start, to)
+            .map(|(length, _)| length)
+            .ok_or_else(|| {
+                anyhow::anyhow!("maze {}: no free path from {start:?} to {to:?}", maze.name)
+            })
+    };
+    let hard = length(maze.hard_test.goal.center())?;
+    set.centers
+        .iter()
+        .map(|&c| Ok(((k as f32 * length(c)? / hard).ceil() as usize).clamp(1, k)))
+        .collect()
 }
 
 /// The lengths (steps) of `segments` consecutive segments that share `steps`: as equal as

@@ -48,8 +48,9 @@ struct LocalPolicy {
     policy: Policy,
     /// Parameters the weights carry after the policy's (a planning method's networks).
     planner_params: usize,
-    /// LEAP's planner, in the evaluation actor of a LEAP run.
-    leap: Option<LeapAgent>,
+    /// LEAP's planner, in the evaluation actor of a LEAP run, and the subgoals it plans
+    /// for each goal of the maze's goal set.
+    leap: Option<(LeapAgent, Vec<usize>)>,
     version: Option<u64>,
     run_id: u64,
     rejected: u64,
@@ -76,7 +77,7 @@ impl LocalPolicy {
                     }
                 })
                 .and_then(|()| match self.leap.as_mut() {
-                    Some(leap) => leap.nets.load(payload).map_err(|e| e.to_string()),
+                    Some((leap, _)) => leap.nets.load(payload).map_err(|e| e.to_string()),
                     None => Ok(()),
                 })
                 .and_then(|()| {
@@ -202,7 +203,14 @@ pub fn run(args: Args, mut env: Box<dyn GoalEnv>) -> Result<()> {
             0
         },
         // Training actors act with the TDM policy alone; the evaluation actor plans.
-        leap: (plans && args.eval).then(|| LeapAgent::new(&ctx.config, &spec, &mut rng)),
+        leap: match plans && args.eval {
+            true => Some((
+                LeapAgent::new(&ctx.config, &spec, &mut rng),
+                crate::leap::goal_set_subgoals(&ctx.config)
+                    .context("LEAP's subgoals for the goal set")?,
+            )),
+            false => None,
+        },
         version: None,
         run_id: ctx.run.id(),
         rejected: 0,
@@ -546,8 +554,13 @@ fn evaluate(
                 Tasks::GoalSet(i) => env.sample_goal_set_task(i, rng).context("goal-set task")?,
             };
             let ep = match local.leap.as_mut() {
-                Some(leap) => {
-                    let (ep, stats) = leap.episode(&mut *env, &task, rng)?;
+                Some((leap, goal_set_subgoals)) => {
+                    let subgoals = match tasks {
+                        Tasks::GoalSet(i) => goal_set_subgoals.get(i).copied(),
+                        Tasks::Hard | Tasks::Training => None,
+                    }
+                    .unwrap_or(leap.subgoals());
+                    let (ep, stats) = leap.episode(&mut *env, &task, subgoals, rng)?;
                     planning.replans += stats.replans;
                     planning.planning += stats.planning;
                     ep

@@ -63,7 +63,7 @@ fn a_trained_planners_subgoals_lie_in_the_mazes_free_space_and_solve_the_hard_te
     for _ in 0..10 {
         let task = env.sample_hard_task(&mut rng);
         solved += usize::from(
-            leap.episode(env.as_mut(), &task, &mut rng)
+            leap.episode(env.as_mut(), &task, k, &mut rng)
                 .unwrap()
                 .0
                 .success,

@@ -15,7 +15,7 @@ pub mod run_name;
 pub mod skew_fit;
 
 pub use actor::{ActorConfig, ActorStart, EvalConfig};
-pub use algorithms::leap::{LeapConfig, VaeData};
+pub use algorithms::leap::{GoalSetSubgoals, LeapConfig, VaeData};
 pub use algorithms::odac::{OdacConfig, OdacModel};
 pub use algorithms::ris::{RisBaseline, RisConfig, RisHighLevel, RisPrior};
 pub use algorithms::sac::SacConfig;

@@ -212,9 +212,10 @@ impl GoalEnv for Recorder {
     }
 }
 
-/// The horizons a planned episode of `horizon` steps with K = 2 subgoals and tau_max = 16
-/// feeds its policy, read back from a policy whose first action is tanh(tau / 100).
-fn planned_horizons(horizon: usize) -> Vec<u32> {
+/// The horizons a planned episode of `horizon` steps with `subgoals` of the agent's K = 2
+/// subgoals and tau_max = 16 feeds its policy, read back from a policy whose first action
+/// is tanh(tau / 100).
+fn planned_horizons(horizon: usize, subgoals: usize) -> Vec<u32> {
     let mut policy = Mlp::new(&[5, 2], &mut rng(8));
     policy.params.fill(0.0);
     set_weight(&mut policy, 0, 0, 4, 0.01);
@@ -241,11 +242,15 @@ fn planned_horizons(horizon: usize) -> Vec<u32> {
         actions: vec![],
     };
     let task = env.sample_task(&mut envs::EnvRng::seed_from_u64(0));
-    let (episode, stats) = agent.episode(&mut env, &task, &mut rng(11)).unwrap();
+    assert_eq!(agent.subgoals(), 2);
+    let (episode, stats) = agent
+        .episode(&mut env, &task, subgoals, &mut rng(11))
+        .unwrap();
     assert!(!episode.success);
     assert_eq!(
-        stats.replans, 2,
-        "one plan at the start, one replan after subgoal 1"
+        stats.replans as usize,
+        subgoals.min(2),
+        "one plan at the start, one replan after each subgoal but the last"
     );
     env.actions
         .iter()
@@ -261,8 +266,56 @@ fn countdown(from: u32) -> Vec<u32> {
 fn a_planned_episode_counts_each_segments_horizon_down_to_zero_at_its_end() {
     // 50 steps over 3 segments: 17, 17 and 16 steps.
     let want = [countdown(16), countdown(16), countdown(15)].concat();
-    assert_eq!(planned_horizons(50), want);
+    assert_eq!(planned_horizons(50, 2), want);
     // 60 steps: three whole segments, then the goal again for the 9 steps left.
     let want = [countdown(16), countdown(16), countdown(16), countdown(8)].concat();
-    assert_eq!(planned_horizons(60), want);
+    assert_eq!(planned_horizons(60, 2), want);
+    // One subgoal of the two (a near goal of a goal set): 30 steps over 2 segments of 15;
+    // none: the goal alone, 17 steps at a time; more than K: K.
+    assert_eq!(
+        planned_horizons(30, 1),
+        [countdown(14), countdown(14)].concat()
+    );
+    assert_eq!(
+        planned_horizons(20, 0),
+        [countdown(16), countdown(2)].concat()
+    );
+    assert_eq!(planned_horizons(50, 5), planned_horizons(50, 2));
+}
+
+#[test]
+fn goal_set_subgoals_grow_with_the_goals_path_length() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let config = |maze: &str, rule: &str| {
+        let text =
+            std::fs::read_to_string(root.join(format!("../deploy/configs/point-{maze}-leap.toml")))
+                .unwrap();
+        let mut c = ExperimentConfig::from_toml(&text).unwrap();
+        c.leap.goal_set_subgoals = match rule {
+            "fixed" => config::GoalSetSubgoals::Fixed,
+            _ => config::GoalSetSubgoals::ByPathLength,
+        };
+        c
+    };
+    // The omega-maze's goals lie along the one route from the hard test's start, around
+    // the cup, to its goal (goal 7): goals 1-3 come first on it.
+    let omega = config("omega", "by_path_length");
+    let k = omega.leap.subgoals as usize;
+    let by_length = goal_set_subgoals(&omega).unwrap();
+    assert_eq!(by_length.len(), 7);
+    assert_eq!(by_length[6], k, "the hard test's own goal keeps K");
+    assert!(by_length.iter().all(|&n| (1..=k).contains(&n)));
+    assert!(
+        by_length[0] < by_length[1] && by_length[1] <= by_length[2],
+        "{by_length:?}"
+    );
+    assert!(by_length[0] < k, "{by_length:?}");
+    assert_eq!(
+        goal_set_subgoals(&config("omega", "fixed")).unwrap(),
+        vec![k; 7]
+    );
+    // A maze without a goal set has none.
+    assert!(goal_set_subgoals(&config("u", "by_path_length"))
+        .unwrap()
+        .is_empty());
 }

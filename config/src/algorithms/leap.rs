@@ -45,6 +45,24 @@ pub struct LeapConfig {
     pub vae_steps_per_update: u32,
     /// What the VAE trains on (see [`VaeData`]).
     pub vae_data: VaeData,
+    /// How many subgoals the evaluation plans for each goal of the maze's increasing-horizon
+    /// set (see [`GoalSetSubgoals`]).
+    pub goal_set_subgoals: GoalSetSubgoals,
+}
+
+/// The subgoals LEAP plans for the goals of an increasing-horizon set (RIS Figure 7).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GoalSetSubgoals {
+    /// Scaled to the goal's distance: K_i = ceil(K L_i / L_hard), clamped to 1..=K, with L
+    /// the shortest free path from the hard test's start to goal i and to the hard test's
+    /// goal. The RIS paper "adapted the number of subgoals according to the difficulty of
+    /// each configuration" for Figure 7 without saying how; the path length is that
+    /// difficulty here.
+    #[default]
+    ByPathLength,
+    /// K for every goal, as for the hard test.
+    Fixed,
 }
 
 /// The states LEAP's VAE is trained on.
@@ -80,6 +98,7 @@ impl Default for LeapConfig {
             vae_updates: 10_000,
             vae_steps_per_update: 20,
             vae_data: VaeData::Goals,
+            goal_set_subgoals: GoalSetSubgoals::ByPathLength,
         }
     }
 }
