@@ -47,8 +47,8 @@ with open(out, "w") as f:
     for g in goals:
         kg = next(r[4] for r in everything if r[0] == g)
         f.write(f"| {g} | {k} | {rate(everything, g, 2):.2f} | {kg} | {rate(everything, g, 5):.2f} |\n")
-    f.write("\nPer run (successes of the episodes, fixed / by path length):\n\n")
+    f.write("\nPer run, successful episodes with K fixed / by path length:\n\n")
     for run, rows in per_run.items():
-        f.write(f"- `{run}`: " + ", ".join(f"goal {r[0]}: {r[2]}/{r[5]}" for r in rows) + "\n")
+        f.write(f"- `{run}`: " + ", ".join(f"goal {r[0]} {r[2]} / {r[5]} of {r[3]}" for r in rows) + "\n")
 print(f"wrote {out}")
 PY
