@@ -203,13 +203,14 @@ pub fn run(args: Args, mut env: Box<dyn GoalEnv>) -> Result<()> {
             0
         },
         // Training actors act with the TDM policy alone; the evaluation actor plans.
-        leap: match plans && args.eval {
-            true => Some((
+        leap: if plans && args.eval {
+            Some((
                 LeapAgent::new(&ctx.config, &spec, &mut rng),
                 crate::leap::goal_set_subgoals(&ctx.config)
                     .context("LEAP's subgoals for the goal set")?,
-            )),
-            false => None,
+            ))
+        } else {
+            None
         },
         version: None,
         run_id: ctx.run.id(),
