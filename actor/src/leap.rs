@@ -13,7 +13,8 @@
 //! decoder as one of `samples x K`.
 //!
 //! LEAP plans in the state space of the critic's goals, so states and goals must have the
-//! same layout (the point mazes: xy).
+//! same layout (the point mazes: xy; the ant: its 31-D state, `envs::ant::goal_state`;
+//! push-and-reach: hand and puck xy).
 
 use crate::{run_episode, Episode};
 use anyhow::Result;

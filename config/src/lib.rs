@@ -204,12 +204,17 @@ impl ExperimentConfig {
                  odac.reward_scale_rate)",
             ));
         }
-        if self.algorithm.name == AlgorithmName::Leap && self.env.kind != EnvKind::PointMaze {
+        let states_are_goals = matches!(
+            self.env.kind,
+            EnvKind::PointMaze | EnvKind::AntMaze | EnvKind::PushAndReach
+        );
+        if self.algorithm.name == AlgorithmName::Leap && !states_are_goals {
             return Err(invalid(
                 "algorithm.name",
-                "\"leap\" plans subgoals as states that are also goals: it needs env.kind = \
-                 \"point_maze\" (states = goals = xy); the ant's and push-and-reach's states \
-                 are not goals",
+                "\"leap\" plans subgoals as states that are also goals: it needs an \
+                 environment whose observation is laid out as its goal (env.kind = \
+                 \"point_maze\": xy; \"ant_maze\": the 31-D state; \"push_and_reach\": \
+                 hand and puck xy)",
             ));
         }
         if self.algorithm.name == AlgorithmName::Leap && !self.tdm.vector {
@@ -397,7 +402,7 @@ mod tests {
             ),
             ("[leap]\nvae_hidden = []\n", "leap.vae_hidden"),
             (
-                "[algorithm]\nname = \"leap\"\n[env]\nkind = \"ant_maze\"\nmaze = \"U\"\n",
+                "[algorithm]\nname = \"leap\"\n[env]\nkind = \"flat_world\"\n",
                 "algorithm.name",
             ),
             (
