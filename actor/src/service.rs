@@ -336,8 +336,26 @@ fn training_loop(
     };
     let (mut own_steps, mut sent, mut sequence) = (0u64, 0u64, 0u64);
     let (mut window_start, mut window_steps) = (Instant::now(), 0u64);
+    let mut at_budget = false;
     while !a.stopping() && max_episodes.is_none_or(|m| sent < m) {
         a.refresh()?;
+        // The run's budget: once the replay server's count (or this actor's own) reaches
+        // `run.env_steps`, no episode starts; the actor keeps taking acknowledgements until
+        // it is stopped. The count is the replay server's last report, never ahead of what
+        // it stores, so a run short of its budget never waits on idle actors.
+        if a.run_steps.max(own_steps) >= config.run.env_steps {
+            if !at_budget {
+                info!(
+                    run_steps = a.run_steps,
+                    budget = config.run.env_steps,
+                    "step budget reached: no new episodes"
+                );
+                at_budget = true;
+            }
+            delivery.absorb(a, &episodes, report.as_mut())?;
+            std::thread::sleep(Duration::from_millis(10));
+            continue;
+        }
         let mut task = training_task(a.env.as_ref(), config.actor.start, &mut a.rng);
         let mut flags = 0;
         if let Some(subscriber) = goal_service.as_ref() {

@@ -2,7 +2,7 @@
 //! batches reach the learner, weight versions reach the actors (and come back in the
 //! episodes they collect); an actor started mid-run contributes; an actor killed with
 //! SIGKILL stops nothing and loses nothing already stored; a clean stop leaves no
-//! shared-memory files behind.
+//! shared-memory files behind; actors start no episode once the run's budget is stored.
 
 use std::time::Duration;
 use tests::{test_config, Observer, TestRun};
@@ -101,6 +101,49 @@ fn episodes_sent_before_the_replay_server_starts_are_not_lost() {
         r.inserted_episodes == 3
     });
     assert_eq!(run.wait("actor-1", WAIT), Some(0), "{}", run.log("actor-1"));
+    drop(obs);
+    run.stop_all_cleanly();
+}
+
+/// At `run.env_steps` the training actors start no new episode (without a launcher to stop
+/// them): the stored count reaches the budget and then stays put while the actors live on.
+#[test]
+fn actors_stop_collecting_at_the_runs_budget() {
+    let budget = 2_000;
+    let mut run = TestRun::new("budget", &test_config(budget));
+    run.start("replay-server", "replay", &[]);
+    run.start("learner", "learner", &[]);
+    for id in ["1", "2"] {
+        run.start("actor", &format!("actor-{id}"), &["--id", id]);
+    }
+    let mut obs = Observer::new(&run.name);
+    obs.wait_for("the budget to be stored", WAIT, |r, _| {
+        r.inserted_transitions >= budget
+    });
+    let deadline = std::time::Instant::now() + WAIT;
+    while !["actor-1", "actor-2"]
+        .iter()
+        .all(|a| run.log(a).contains("step budget reached"))
+    {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "an actor never noticed the budget:\n{}\n{}",
+            run.log("actor-1"),
+            run.log("actor-2")
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // What was in flight when they noticed lands within a status period or two; after
+    // that nothing more arrives, though every actor is still running.
+    std::thread::sleep(Duration::from_secs(2));
+    obs.wait_for("a status", WAIT, |_, _| true);
+    let stored = obs.last_replay.inserted_transitions;
+    std::thread::sleep(Duration::from_secs(3));
+    obs.wait_for("a later status", WAIT, |r, _| r.inserted_transitions >= stored);
+    assert_eq!(
+        obs.last_replay.inserted_transitions, stored,
+        "episodes kept arriving past the budget"
+    );
     drop(obs);
     run.stop_all_cleanly();
 }
