@@ -1,11 +1,13 @@
 //! LEAP's planning cost in the actor, one thread: time per replan at the thesis' CEM size
-//! (1000 samples x 15 iterations) with the RIS paper's networks ([400, 300] policy and
-//! vector critic, a [64, 128, 64] decoder from 8 latents) on the point mazes' xy states;
-//! its FLOPs, the rate they run at, and that rate as a fraction of one core's GEMM rate at
-//! the planner's largest product (300 x 400 times 4000 columns), measured in the same
-//! command. Then the actor's env steps/s with and without planning, for an episode of
-//! 200 steps that replans at the end of each segment (K, K - 1, ..., 1 subgoals).
-//! Run: `cargo bench -p actor --bench leap_plan [K]` (default K = 3).
+//! (1000 samples x 15 iterations) with a LEAP config's networks and environment (default
+//! `deploy/configs/point-u-leap.toml`: the RIS paper's [400, 300] policy and vector critic,
+//! a [64, 128, 64] decoder from 8 latents, the point U-maze's xy states); its FLOPs, the
+//! rate they run at, and that rate as a fraction of one core's GEMM rate at the planner's
+//! largest product (300 x 400 times 4000 columns), measured in the same command. Then the
+//! actor's env steps/s with and without planning, for a hard-test episode that replans at
+//! the end of each segment (K, K - 1, ..., 1 subgoals).
+//! Run: `cargo bench -p actor --bench leap_plan [K] [CONFIG]` (default K = 3); the
+//! config's CEM size is replaced by the thesis' (its planner runs may plan smaller).
 
 use actor::leap::{PlannerConfig, PlannerNets, SubgoalPlanner};
 use actor::run_episode;
@@ -34,23 +36,41 @@ fn time(rounds: usize, mut f: impl FnMut()) -> f64 {
     )
 }
 
-fn planner(nets: &PlannerNets, k: usize) -> SubgoalPlanner {
+/// The config's planner with K subgoals at the thesis' CEM size.
+fn planner(nets: &PlannerNets, k: usize, l: &config::LeapConfig) -> SubgoalPlanner {
     let config = PlannerConfig {
         subgoals: k,
-        lambda: 0.1,
-        initial_std: 1.5,
+        lambda: l.lambda,
+        initial_std: l.cem_initial_std,
         cem: CemConfig::LEAP,
     };
     SubgoalPlanner::new(nets, config)
 }
 
 fn main() {
-    let k: usize = std::env::args()
+    let args: Vec<String> = std::env::args()
         .skip(1)
-        .find(|a| !a.starts_with('-'))
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    let k: usize = args
+        .first()
         .map_or(3, |a| a.parse().expect("K, a whole number"));
+    let path = args.get(1).cloned().unwrap_or_else(|| {
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../deploy/configs/point-u-leap.toml"
+        )
+        .into()
+    });
+    let config = config::ExperimentConfig::from_file(std::path::Path::new(&path))
+        .unwrap_or_else(|e| panic!("{path}: {e}"));
     let mut rng = EnvRng::seed_from_u64(1);
-    let (s, g) = ([0.0f32, 0.0], [4.0f32, 4.0]);
+    let mut env = envs::make(&config.env).expect("the config's environment");
+    let spec = env.spec();
+    let task = env.sample_hard_task(&mut rng);
+    env.reset(&task).expect("the hard test's start");
+    let (s, g) = (env.observation().to_vec(), task.goal.clone());
+    let (hidden, tau) = (&config.algorithm.hidden, config.tdm.max_horizon);
 
     // One core's GEMM rate at the planner's largest product.
     let (m, kk, n) = (300, 400, 4000);
@@ -69,10 +89,18 @@ fn main() {
     });
     let gemm_rate = 2.0 * (m * kk * n) as f64 / gemm_s;
 
-    let nets = PlannerNets::new(2, 2, &[400, 300], &[64, 128, 64], 8, &mut rng);
-    let mut p = planner(&nets, k);
+    let l = &config.leap;
+    let nets = PlannerNets::new(
+        spec.goal_dim,
+        spec.act_dim,
+        hidden,
+        &l.vae_hidden,
+        l.vae_latent as usize,
+        &mut rng,
+    );
+    let mut p = planner(&nets, k, l);
     let flops = 15.0 * p.iteration_flops(&nets);
-    let taus = vec![16; k + 1];
+    let taus = vec![tau; k + 1];
     let replan_s = time(5, || {
         p.plan(&nets, &s, &g, &taus, None, &mut rng);
     });
@@ -92,19 +120,16 @@ fn main() {
     // An episode replans with K, K - 1, ..., 1 subgoals (the last segment needs no plan).
     let per_episode_s: f64 = (1..=k)
         .map(|kk| {
-            let mut p = planner(&nets, kk);
-            let taus = vec![16; kk + 1];
+            let mut p = planner(&nets, kk, l);
+            let taus = vec![tau; kk + 1];
             time(3, || {
                 p.plan(&nets, &s, &g, &taus, None, &mut rng);
             })
         })
         .sum();
-    let env_config = config::EnvConfig::default();
-    let mut env = envs::make(&env_config).expect("the default environment");
-    let spec = env.spec();
     let head = PolicyHead::Deterministic { noise_std: 0.1 };
-    let mut policy = Policy::with_horizon(2, 2, 2, &[400, 300], head, 16, &mut rng);
-    let task = env.sample_hard_task(&mut rng);
+    let (d, a) = (spec.goal_dim, spec.act_dim);
+    let mut policy = Policy::with_horizon(d, d, a, hidden, head, tau, &mut rng);
     let mut noise = EnvRng::seed_from_u64(2);
     let mut steps = 0usize;
     let episode_s = time(5, || {
