@@ -139,9 +139,7 @@ fn actors_stop_collecting_at_the_runs_budget() {
     obs.wait_for("a status", WAIT, |_, _| true);
     let stored = obs.last_replay.inserted_transitions;
     std::thread::sleep(Duration::from_secs(3));
-    obs.wait_for("a later status", WAIT, |r, _| {
-        r.inserted_transitions >= stored
-    });
+    obs.wait_for("a later status", WAIT, |_, _| true);
     assert_eq!(
         obs.last_replay.inserted_transitions, stored,
         "episodes kept arriving past the budget"
