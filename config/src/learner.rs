@@ -100,7 +100,10 @@ pub fn actor_cores(kind: EnvKind) -> f32 {
         EnvKind::PointMaze | EnvKind::Box2d | EnvKind::FlatWorld => 0.02,
         EnvKind::AntMaze => 0.15,
         EnvKind::PushAndReach => 0.03,
-        // Not measured yet: the ant's figure, a Python step loop's cost being of its order.
+        // A Python actor (`gcrl.actor`), measured the same way on an AMD EPYC (Zen 1):
+        // gymnasium-robotics PointMaze_UMaze 0.022 at 80 env steps/s (0.28 ms a step),
+        // AntMaze_UMaze 0.052 at 47 (1.1 ms a step); the ant's figure leaves room for a
+        // learner about 3x faster on the heavier one.
         EnvKind::Gymnasium => 0.15,
     }
 }
