@@ -47,6 +47,12 @@ fn planner(nets: &PlannerNets, k: usize, l: &config::LeapConfig) -> SubgoalPlann
     SubgoalPlanner::new(nets, config)
 }
 
+/// Reports bad command-line input and exits non-zero.
+fn exit_with(message: String) -> ! {
+    eprintln!("leap_plan bench: {message}");
+    std::process::exit(2)
+}
+
 fn main() {
     let args: Vec<String> = std::env::args()
         .skip(1)
@@ -54,7 +60,15 @@ fn main() {
         .collect();
     let k: usize = args
         .first()
-        .map_or(3, |a| a.parse().expect("K, a whole number"));
+        .map_or(Ok(3), |a| a.parse())
+        .ok()
+        .filter(|&k| k > 0)
+        .unwrap_or_else(|| {
+            exit_with(format!(
+                "K must be a positive whole number, not {:?}",
+                args[0]
+            ))
+        });
     let path = args.get(1).cloned().unwrap_or_else(|| {
         concat!(
             env!("CARGO_MANIFEST_DIR"),
@@ -63,9 +77,10 @@ fn main() {
         .into()
     });
     let config = config::ExperimentConfig::from_file(std::path::Path::new(&path))
-        .unwrap_or_else(|e| panic!("{path}: {e}"));
+        .unwrap_or_else(|e| exit_with(format!("{path}: {e}")));
     let mut rng = EnvRng::seed_from_u64(1);
-    let mut env = envs::make(&config.env).expect("the config's environment");
+    let mut env =
+        envs::make(&config.env).unwrap_or_else(|e| exit_with(format!("{path}: environment: {e}")));
     let spec = env.spec();
     let task = env.sample_hard_task(&mut rng);
     env.reset(&task).expect("the hard test's start");

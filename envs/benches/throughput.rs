@@ -249,7 +249,12 @@ fn main() {
     match args.first().map(String::as_str) {
         Some("accuracy") => accuracy(),
         other => throughput(
-            other.map_or(3.0, |a| a.parse().expect("SECONDS must be a number")),
+            other.map_or(3.0, |a| {
+                a.parse().unwrap_or_else(|_| {
+                    eprintln!("throughput bench: SECONDS must be a number, not {a:?}");
+                    std::process::exit(2)
+                })
+            }),
             args.get(1..).unwrap_or(&[]),
         ),
     }

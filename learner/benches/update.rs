@@ -70,9 +70,12 @@ fn parse_args() -> Result<Args, String> {
             "--only" => args.only = Some(it.next().ok_or("--only needs a value")?),
             // cargo bench passes --bench to harness-less benches.
             "--bench" => {}
-            _ => args
-                .sizes
-                .push(a.parse().map_err(|_| format!("bad batch size {a:?}"))?),
+            _ => args.sizes.push(
+                a.parse()
+                    .ok()
+                    .filter(|b| (1..=65_536).contains(b))
+                    .ok_or(format!("bad batch size {a:?}: expected 1..=65536"))?,
+            ),
         }
     }
     if args.sizes.is_empty() {

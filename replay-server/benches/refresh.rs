@@ -11,6 +11,12 @@ use rand::{Rng, SeedableRng};
 use replay::density::{DensityModel, Model};
 use std::time::Instant;
 
+/// Reports bad command-line input and exits non-zero.
+fn exit_with(message: String) -> ! {
+    eprintln!("refresh bench: {message}");
+    std::process::exit(2)
+}
+
 fn main() {
     let (mut counts, mut threads, mut chunk) = (Vec::new(), 1usize, 256usize);
     let mut args = std::env::args().skip(1);
@@ -18,15 +24,17 @@ fn main() {
         let mut value = |flag: &str| -> usize {
             let v = args
                 .next()
-                .unwrap_or_else(|| panic!("{flag} needs a value"));
+                .unwrap_or_else(|| exit_with(format!("{flag} needs a value")));
             v.parse()
-                .unwrap_or_else(|_| panic!("{flag} takes a whole number, not {v}"))
+                .unwrap_or_else(|_| exit_with(format!("{flag} takes a whole number, not {v:?}")))
         };
         match a.as_str() {
             "--threads" => threads = value("--threads"),
             "--chunk" => chunk = value("--chunk"),
             "--bench" => {}
-            _ => counts.push(a.parse().expect("state counts are whole numbers")),
+            _ => counts.push(a.parse().unwrap_or_else(|_| {
+                exit_with(format!("state counts are whole numbers, not {a:?}"))
+            })),
         }
     }
     let counts = if counts.is_empty() {
@@ -39,6 +47,9 @@ fn main() {
         refresh_chunk: chunk,
         ..SkewFitConfig::default()
     };
+    if let Err(e) = config.validate() {
+        exit_with(format!("--threads / --chunk: {e}"));
+    }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut model = DensityModel::new(&config, &[(-10.0, 10.0), (-10.0, 10.0)], &mut rng);
     let flops_per_state = model.likelihood_flops() as f64;
