@@ -1,6 +1,11 @@
 //! GEMM throughput of the two candidate crates at the networks' shapes (m x k x n, f32,
 //! column-major, one thread), best of 5 interleaved rounds. Run:
 //! `cargo bench -p nets --bench gemm`.
+//!
+//! `cargo bench -p nets --bench gemm -- --trace SECONDS` instead runs the 256 x 256 x 256
+//! product on `nets::linalg` without a break for SECONDS and prints its rate in every
+//! 100 ms window (`t_s,gflops`): how steady one core's arithmetic is on this host
+//! (`bench/host_phases.sh`).
 
 use std::time::Instant;
 
@@ -41,7 +46,40 @@ fn with_nets(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) 
     );
 }
 
+/// Prints the 256^3 product's rate per 100 ms window for `seconds`.
+fn trace(seconds: f64) {
+    let n = 256;
+    let (a, b) = (vec![0.5f32; n * n], vec![0.25f32; n * n]);
+    let mut c = vec![0.0f32; n * n];
+    let flops = 2.0 * (n * n * n) as f64;
+    println!("t_s,gflops");
+    let start = Instant::now();
+    while start.elapsed().as_secs_f64() < seconds {
+        let (window, mut products) = (Instant::now(), 0u32);
+        while window.elapsed().as_secs_f64() < 0.1 {
+            with_nets(n, n, n, &a, &b, &mut c);
+            products += 1;
+        }
+        let dt = window.elapsed().as_secs_f64();
+        println!(
+            "{:.2},{:.2}",
+            start.elapsed().as_secs_f64(),
+            flops * f64::from(products) / dt / 1e9
+        );
+    }
+}
+
 fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if let Some(i) = args.iter().position(|a| a == "--trace") {
+        match args.get(i + 1).and_then(|s| s.parse::<f64>().ok()) {
+            Some(s) if s > 0.0 && s.is_finite() => return trace(s),
+            _ => {
+                eprintln!("gemm bench: --trace needs a positive number of seconds");
+                std::process::exit(2)
+            }
+        }
+    }
     println!("shape (m x k x n)      matrixmultiply   nets::linalg (gemm crate)   speed-up");
     for &(m, k, n) in &[
         (256, 256, 256),
