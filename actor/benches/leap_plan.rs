@@ -78,6 +78,13 @@ fn main() {
     });
     let config = config::ExperimentConfig::from_file(std::path::Path::new(&path))
         .unwrap_or_else(|e| exit_with(format!("{path}: {e}")));
+    // A LEAP config is checked to plan in an environment whose states are goals.
+    if config.algorithm.name != config::AlgorithmName::Leap {
+        exit_with(format!(
+            "{path}: a LEAP config is needed ([algorithm] name = \"leap\"), not {:?}",
+            format!("{:?}", config.algorithm.name).to_lowercase()
+        ));
+    }
     let mut rng = EnvRng::seed_from_u64(1);
     let mut env =
         envs::make(&config.env).unwrap_or_else(|e| exit_with(format!("{path}: environment: {e}")));
