@@ -49,36 +49,44 @@ fn measure(name: &str, env: &mut dyn GoalEnv, seconds: f64, dt: f32, frame_skip:
 
 /// Runs the configurations whose names contain one of `only` (all when empty).
 fn throughput(seconds: f64, only: &[String]) {
-    let wanted = |name: &str| only.is_empty() || only.iter().any(|o| name.contains(o.as_str()));
     let maze = || envs::Maze::resolve("U").expect("built-in maze");
     let default = AntParams::default();
     // The configured step (0.05 s x 3 = 0.15 s, deploy/configs/ant-u-*.toml), then the 0.05 s
     // control step of gymnasium's Ant-v5 with rapier's physics step and with MuJoCo's.
-    for (dt, fs) in [
+    let ants = [
         (default.physics_dt, default.frame_skip),
         (0.05, 1),
         (0.01, 5),
-    ] {
-        let params = AntParams {
-            physics_dt: dt,
-            frame_skip: fs,
-            ..default
-        };
-        let name = format!("ant_maze_u_dt{dt}x{fs}");
-        if !wanted(&name) {
-            continue;
-        }
-        let mut ant = envs::AntMaze::new(maze(), params, None);
-        measure(&name, &mut ant, seconds, dt, fs, params.solver_iterations);
-    }
+    ]
+    .map(|(dt, fs)| (format!("ant_maze_u_dt{dt}x{fs}"), dt, fs));
     let pp = envs::push::PushParams::default();
-    let name = format!("push_and_reach_dt{}x{}", pp.physics_dt, pp.frame_skip);
-    if !wanted(&name) {
-        return;
+    let push = format!("push_and_reach_dt{}x{}", pp.physics_dt, pp.frame_skip);
+    let names: Vec<&str> = ants
+        .iter()
+        .map(|a| a.0.as_str())
+        .chain([push.as_str()])
+        .collect();
+    let wanted = |name: &str| only.is_empty() || only.iter().any(|o| name.contains(o.as_str()));
+    if !names.iter().any(|n| wanted(n)) {
+        eprintln!("throughput bench: no configuration's name contains any of {only:?}; the names: {names:?}");
+        std::process::exit(2)
     }
-    let mut push = envs::PushAndReach::new(pp, None);
-    // Push-and-reach keeps rapier's default solver iterations (4).
-    measure(&name, &mut push, seconds, pp.physics_dt, pp.frame_skip, 4);
+    for (name, dt, fs) in &ants {
+        if wanted(name) {
+            let params = AntParams {
+                physics_dt: *dt,
+                frame_skip: *fs,
+                ..default
+            };
+            let mut ant = envs::AntMaze::new(maze(), params, None);
+            measure(name, &mut ant, seconds, *dt, *fs, params.solver_iterations);
+        }
+    }
+    if wanted(&push) {
+        let mut env = envs::PushAndReach::new(pp, None);
+        // Push-and-reach keeps rapier's default solver iterations (4).
+        measure(&push, &mut env, seconds, pp.physics_dt, pp.frame_skip, 4);
+    }
 }
 
 /// Hold time of each random action in the accuracy runs: 0.15 s, a whole number of control
@@ -250,10 +258,13 @@ fn main() {
         Some("accuracy") => accuracy(),
         other => throughput(
             other.map_or(3.0, |a| {
-                a.parse().unwrap_or_else(|_| {
-                    eprintln!("throughput bench: SECONDS must be a number, not {a:?}");
-                    std::process::exit(2)
-                })
+                a.parse()
+                    .ok()
+                    .filter(|s: &f64| *s > 0.0 && s.is_finite())
+                    .unwrap_or_else(|| {
+                        eprintln!("throughput bench: SECONDS must be a positive number, not {a:?}");
+                        std::process::exit(2)
+                    })
             }),
             args.get(1..).unwrap_or(&[]),
         ),
