@@ -72,8 +72,14 @@ def rust(b, t, backend):
         sys.exit(f"ris_vs_torch: asked for {backend}, the benchmark ran on {used}")
     isa = re.search(r"kernels: (.*)", out)
     rust_isa.add(isa.group(1).strip() if isa else "unknown")
-    m = re.search(r"median\s+([\d.]+) ms.*?([\d.]+) GFLOP/s", out)
-    return float(m.group(1)), float(m.group(2))
+    m = re.search(
+        r"median\s+([\d.]+) ms.*?([\d.]+) GFLOP/s, ([\d.]+) of the reference product's rate"
+        r" \(([\d.]+) GFLOP/s",
+        out,
+    )
+    if not m:
+        sys.exit(f"ris_vs_torch: no RIS timing line in the benchmark's output:\n{out}")
+    return tuple(float(g) for g in m.groups())
 
 
 rust_isa = set()
@@ -131,7 +137,16 @@ def sgemm(b, t):
 
 # One entry per (batch, threads, backend); PyTorch's time of the round is repeated in each.
 samples = {
-    (c, bk): {"rust": [], "torch": [], "ratio": [], "gflops": [], "sgemm": [], "order": []}
+    (c, bk): {
+        "rust": [],
+        "torch": [],
+        "ratio": [],
+        "gflops": [],
+        "sgemm": [],
+        "paired": [],
+        "paired_fraction": [],
+        "order": [],
+    }
     for c in configs
     for bk in backends
 }
@@ -148,7 +163,9 @@ for r in range(rounds):
         tm = got[("torch", None)]
         for bk in backends:
             s = samples[(c, bk)]
-            ms, gf = got[("rust", bk)]
+            ms, gf, paired_fraction, paired = got[("rust", bk)]
+            s["paired"].append(paired)
+            s["paired_fraction"].append(paired_fraction)
             s["sgemm"].append(sg)
             s["rust"].append(ms)
             s["gflops"].append(gf)
@@ -175,13 +192,23 @@ with open(out_prefix + "_rounds.csv", "w", newline="") as f:
             "torch_ms",
             "speedup",
             "sgemm_gflops",
+            "paired_gflops",
+            "paired_fraction",
         ]
     )
     for ((b, t), bk), s in samples.items():
-        for r, (o, rm, tm, q, sg) in enumerate(
-            zip(s["order"], s["rust"], s["torch"], s["ratio"], s["sgemm"])
+        for r, (o, rm, tm, q, sg, pg, pf) in enumerate(
+            zip(
+                s["order"],
+                s["rust"],
+                s["torch"],
+                s["ratio"],
+                s["sgemm"],
+                s["paired"],
+                s["paired_fraction"],
+            )
         ):
-            w.writerow([r + 1, b, t, bk, o, rm, tm, round(q, 3), round(sg, 1)])
+            w.writerow([r + 1, b, t, bk, o, rm, tm, round(q, 3), round(sg, 1), pg, pf])
 
 rows = []
 for ((b, t), bk), s in samples.items():
@@ -205,6 +232,10 @@ for ((b, t), bk), s in samples.items():
             sgemm_fraction=round(
                 statistics.median(g / m for g, m in zip(s["gflops"], s["sgemm"])), 2
             ),
+            paired_gflops=round(statistics.median(s["paired"]), 1),
+            paired_fraction=round(statistics.median(s["paired_fraction"]), 2),
+            paired_fraction_min=min(s["paired_fraction"]),
+            paired_fraction_max=max(s["paired_fraction"]),
         )
     )
 with open(out_prefix + ".csv", "w", newline="") as f:
@@ -243,17 +274,22 @@ lines = [
     "(critic, high-level policy, actor, Polyak) on a synthetic batch.",
     "",
     "The update's rate counts only its matrix products (`Ris::update_flops`); the sgemm rate is",
-    "PyTorch/MKL's 256x256 by 256x2048 product at the same thread count, measured in each round.",
+    "PyTorch/MKL's 256x256 by 256x2048 product at the same thread count, measured in each round",
+    "after both sides. The paired rate is the same product on the Rust update's own library, in its",
+    "process, one product before each update of a round (its columns split over the threads as the",
+    "networks split their batches): the update's fraction of it is the update's overhead over its",
+    "kernel, measured in the same seconds of the host (median over rounds of each round's fraction).",
     "",
-    "| batch | threads | GEMM | Rust ms | PyTorch ms | speed-up (min-max) | 90% interval of the median | Rust GFLOP/s | sgemm GFLOP/s | fraction of sgemm |",
-    "|---|---|---|---|---|---|---|---|---|---|",
+    "| batch | threads | GEMM | Rust ms | PyTorch ms | speed-up (min-max) | 90% interval of the median | Rust GFLOP/s | sgemm GFLOP/s | fraction of sgemm | paired GFLOP/s | fraction of paired (min-max) |",
+    "|---|---|---|---|---|---|---|---|---|---|---|---|",
 ]
 for r in rows:
     lines.append(
         f"| {r['batch']} | {r['threads']} | {r['backend']} | {r['rust_ms']} | {r['torch_ms']} | "
         f"{r['speedup']}x ({r['speedup_min']}-{r['speedup_max']}) | "
         f"{r['speedup_ci90_low']}-{r['speedup_ci90_high']} | {r['rust_gflops']} | "
-        f"{r['sgemm_gflops']} | {r['sgemm_fraction']} |"
+        f"{r['sgemm_gflops']} | {r['sgemm_fraction']} | {r['paired_gflops']} | "
+        f"{r['paired_fraction']} ({r['paired_fraction_min']}-{r['paired_fraction_max']}) |"
     )
 lines += [
     "",
