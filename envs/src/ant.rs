@@ -365,7 +365,7 @@ pub struct AntMaze {
     maze: Maze,
     walls: Vec<Rect>,
     params: AntParams,
-    max_episode_steps: usize,
+    description: EnvDescription,
     body: AntBody,
     obs: [f32; OBS_DIM],
     goal: [f32; OBS_DIM],
@@ -385,10 +385,10 @@ impl AntMaze {
         body.observe(&mut obs);
         Self {
             goal: goal_state(maze.hard_test.goal.center()),
+            description: describe(&maze, max_episode_steps),
             maze,
             walls,
             params,
-            max_episode_steps: max_episode_steps.unwrap_or(MAX_EPISODE_STEPS) as usize,
             body,
             obs,
         }
@@ -407,15 +407,6 @@ impl AntMaze {
         use rand::Rng;
         let quarter = rng.random_range(0..4u8) as f32;
         vec![xy[0], xy[1], quarter * std::f32::consts::FRAC_PI_2]
-    }
-}
-
-fn spec(max_episode_steps: usize) -> EnvSpec {
-    EnvSpec {
-        obs_dim: OBS_DIM,
-        goal_dim: OBS_DIM,
-        act_dim: ACT_DIM,
-        max_episode_steps,
     }
 }
 
@@ -439,7 +430,12 @@ pub(crate) fn task(maze: &Maze, rng: &mut EnvRng) -> Task {
 /// The ant maze's dimensions, reward and goal bounds, without building its physics.
 pub fn describe(maze: &Maze, max_episode_steps: Option<u32>) -> EnvDescription {
     EnvDescription {
-        spec: spec(max_episode_steps.unwrap_or(MAX_EPISODE_STEPS) as usize),
+        spec: EnvSpec {
+            obs_dim: OBS_DIM,
+            goal_dim: OBS_DIM,
+            act_dim: ACT_DIM,
+            max_episode_steps: max_episode_steps.unwrap_or(MAX_EPISODE_STEPS) as usize,
+        },
         goal_reward: GoalReward::xy(OBS_DIM, SUCCESS_RADIUS),
         goal_bounds: goal_bounds(maze),
         tasks: TaskSampler::AntMaze(maze.clone()),
@@ -447,20 +443,8 @@ pub fn describe(maze: &Maze, max_episode_steps: Option<u32>) -> EnvDescription {
 }
 
 impl GoalEnv for AntMaze {
-    fn spec(&self) -> EnvSpec {
-        spec(self.max_episode_steps)
-    }
-
-    fn goal_reward(&self) -> GoalReward {
-        GoalReward::xy(OBS_DIM, SUCCESS_RADIUS)
-    }
-
-    fn goal_bounds(&self) -> Vec<(f32, f32)> {
-        goal_bounds(&self.maze)
-    }
-
-    fn sample_task(&self, rng: &mut EnvRng) -> Task {
-        task(&self.maze, rng)
+    fn description(&self) -> &EnvDescription {
+        &self.description
     }
 
     fn sample_hard_task(&self, rng: &mut EnvRng) -> Task {

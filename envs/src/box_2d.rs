@@ -39,7 +39,7 @@ pub const SUCCESS_RADIUS: f32 = 0.6;
 pub const MAX_EPISODE_STEPS: usize = 100;
 
 pub struct Box2d {
-    max_episode_steps: usize,
+    description: EnvDescription,
     pos: [f32; 2],
     goal: [f32; 2],
     noise: EnvRng,
@@ -53,7 +53,7 @@ pub(crate) fn task() -> Task {
     }
 }
 
-/// Dimensions, reward and bounds without an instance.
+/// Dimensions, reward, bounds and the task without an instance.
 pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
     EnvDescription {
         spec: EnvSpec {
@@ -96,7 +96,7 @@ pub fn resolve_move(from: [f32; 2], delta: [f32; 2]) -> [f32; 2] {
 impl Box2d {
     pub fn new(max_episode_steps: Option<u32>) -> Self {
         Self {
-            max_episode_steps: describe(max_episode_steps).spec.max_episode_steps,
+            description: describe(max_episode_steps),
             pos: START,
             goal: GOAL,
             noise: EnvRng::seed_from_u64(0),
@@ -126,20 +126,8 @@ fn is_free(p: [f32; 2]) -> bool {
 }
 
 impl GoalEnv for Box2d {
-    fn spec(&self) -> EnvSpec {
-        describe(Some(self.max_episode_steps as u32)).spec
-    }
-
-    fn goal_reward(&self) -> GoalReward {
-        describe(None).goal_reward
-    }
-
-    fn goal_bounds(&self) -> Vec<(f32, f32)> {
-        describe(None).goal_bounds
-    }
-
-    fn sample_task(&self, _rng: &mut EnvRng) -> Task {
-        task()
+    fn description(&self) -> &EnvDescription {
+        &self.description
     }
 
     fn sample_hard_task(&self, _rng: &mut EnvRng) -> Task {

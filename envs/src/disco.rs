@@ -301,6 +301,7 @@ pub(crate) fn task(objects: usize, rng: &mut EnvRng) -> Task {
 
 /// Flat World whose goals are the subtasks' distributions.
 pub struct DiscoFlatWorld {
+    description: EnvDescription,
     world: FlatWorld,
     goals: DiscoGoals,
     switch_prob: f32,
@@ -326,6 +327,7 @@ impl DiscoFlatWorld {
     ) -> Result<Self, EnvError> {
         let goals = DiscoGoals::fit(config, objects)?;
         Ok(Self {
+            description: describe(max_episode_steps, objects),
             world: FlatWorld::new(
                 max_episode_steps,
                 config::FlatWorldTask::AllObjects,
@@ -367,23 +369,8 @@ impl DiscoFlatWorld {
 }
 
 impl GoalEnv for DiscoFlatWorld {
-    fn spec(&self) -> EnvSpec {
-        EnvSpec {
-            goal_dim: self.goals.goal_dim(),
-            ..self.world.spec()
-        }
-    }
-
-    fn goal_reward(&self) -> GoalReward {
-        describe(None, self.goals.objects).goal_reward
-    }
-
-    fn goal_bounds(&self) -> Vec<(f32, f32)> {
-        describe(None, self.goals.objects).goal_bounds
-    }
-
-    fn sample_task(&self, rng: &mut EnvRng) -> Task {
-        task(self.goals.objects, rng)
+    fn description(&self) -> &EnvDescription {
+        &self.description
     }
 
     fn sample_hard_task(&self, rng: &mut EnvRng) -> Task {

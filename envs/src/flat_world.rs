@@ -47,7 +47,7 @@ pub const fn state_dim(objects: usize) -> usize {
 }
 
 pub struct FlatWorld {
-    max_episode_steps: usize,
+    description: EnvDescription,
     kind: FlatWorldTask,
     objects: usize,
     state: Vec<f32>,
@@ -126,9 +126,7 @@ impl FlatWorld {
     /// A world of `objects` objects (1 to 4: the config checks it).
     pub fn new(max_episode_steps: Option<u32>, kind: FlatWorldTask, objects: usize) -> Self {
         Self {
-            max_episode_steps: describe(max_episode_steps, kind, objects)
-                .spec
-                .max_episode_steps,
+            description: describe(max_episode_steps, kind, objects),
             kind,
             objects,
             state: vec![0.0; state_dim(objects)],
@@ -181,20 +179,8 @@ fn state_of(values: &[f32], objects: usize, what: &'static str) -> Result<Vec<f3
 }
 
 impl GoalEnv for FlatWorld {
-    fn spec(&self) -> EnvSpec {
-        describe(Some(self.max_episode_steps as u32), self.kind, self.objects).spec
-    }
-
-    fn goal_reward(&self) -> GoalReward {
-        describe(None, self.kind, self.objects).goal_reward
-    }
-
-    fn goal_bounds(&self) -> Vec<(f32, f32)> {
-        describe(None, self.kind, self.objects).goal_bounds
-    }
-
-    fn sample_task(&self, rng: &mut EnvRng) -> Task {
-        task(self.kind, self.objects, rng)
+    fn description(&self) -> &EnvDescription {
+        &self.description
     }
 
     fn sample_hard_task(&self, rng: &mut EnvRng) -> Task {

@@ -233,13 +233,25 @@ pub struct Task {
 
 /// A goal-conditioned environment. Environments are `Send` and cheap to reset.
 pub trait GoalEnv: Send {
-    fn spec(&self) -> EnvSpec;
-    fn goal_reward(&self) -> GoalReward;
+    /// Its dimensions, goal reward, goal bounds and training tasks: the same description
+    /// [`describe`] gives from the environment's config without building it (each kind's
+    /// module makes both from one function).
+    fn description(&self) -> &EnvDescription;
+    fn spec(&self) -> EnvSpec {
+        self.description().spec
+    }
+    fn goal_reward(&self) -> GoalReward {
+        self.description().goal_reward
+    }
     /// Per-coordinate bounds of achievable goals (Skew-Fit normalises its density model's
     /// inputs with them; it learns which states inside them are valid).
-    fn goal_bounds(&self) -> Vec<(f32, f32)>;
+    fn goal_bounds(&self) -> &[(f32, f32)] {
+        &self.description().goal_bounds
+    }
     /// Draws a task from the training distribution.
-    fn sample_task(&self, rng: &mut EnvRng) -> Task;
+    fn sample_task(&self, rng: &mut EnvRng) -> Task {
+        self.description().tasks.sample(rng)
+    }
     /// Draws a task of the hard test configuration.
     fn sample_hard_task(&self, rng: &mut EnvRng) -> Task;
     /// Goals of increasing horizon from the hard test's start (RIS Figure 7); 0 if none.
@@ -329,7 +341,6 @@ pub fn grid_entropy(
         .sum()
 }
 
-/// Builds the environment a config describes.
 /// What the roles that never step an environment (replay server, learner, bridge) need to
 /// know of it: dimensions, the goal reward they recompute for relabelled goals, and the
 /// goal bounds Skew-Fit normalises with.
@@ -383,14 +394,7 @@ impl TaskSampler {
 pub fn describe(config: &EnvConfig) -> Result<EnvDescription, EnvError> {
     let mut description = match config.kind {
         EnvKind::PointMaze => {
-            let maze = Maze::resolve(&config.maze)?;
-            let env = PointMaze::new(maze.clone(), config.step_size, config.max_episode_steps);
-            EnvDescription {
-                spec: env.spec(),
-                goal_reward: env.goal_reward(),
-                goal_bounds: env.goal_bounds(),
-                tasks: TaskSampler::PointMaze(maze),
-            }
+            point_maze::describe(&Maze::resolve(&config.maze)?, config.max_episode_steps)
         }
         EnvKind::AntMaze => ant::describe(&Maze::resolve(&config.maze)?, config.max_episode_steps),
         EnvKind::PushAndReach => push::describe(config.max_episode_steps),
@@ -450,6 +454,7 @@ pub fn spec(config: &EnvConfig) -> Result<EnvSpec, EnvError> {
     Ok(describe(config)?.spec)
 }
 
+/// Builds the environment a config describes.
 pub fn make(config: &EnvConfig) -> Result<Box<dyn GoalEnv>, EnvError> {
     match config.kind {
         EnvKind::PointMaze => {

@@ -2,7 +2,9 @@
 //! in one of the mazes. Observation = achieved goal = desired-goal layout = xy.
 
 use crate::maze::Maze;
-use crate::{action_entry, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task};
+use crate::{
+    action_entry, EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task, TaskSampler,
+};
 
 /// Success radius of every maze task (RIS paper).
 pub const SUCCESS_RADIUS: f32 = 0.5;
@@ -10,7 +12,7 @@ pub const SUCCESS_RADIUS: f32 = 0.5;
 pub struct PointMaze {
     maze: Maze,
     step_size: f32,
-    max_episode_steps: usize,
+    description: EnvDescription,
     pos: [f32; 2],
     goal: [f32; 2],
 }
@@ -19,13 +21,12 @@ impl PointMaze {
     /// `step_size` is the displacement per axis at |a| = 1; `max_episode_steps` overrides
     /// the maze's horizon.
     pub fn new(maze: Maze, step_size: f32, max_episode_steps: Option<u32>) -> Self {
-        let max_episode_steps = max_episode_steps.unwrap_or(maze.max_episode_steps) as usize;
         let pos = maze.hard_test.start.center();
         let goal = maze.hard_test.goal.center();
         Self {
+            description: describe(&maze, max_episode_steps),
             maze,
             step_size,
-            max_episode_steps,
             pos,
             goal,
         }
@@ -59,27 +60,26 @@ pub(crate) fn task(maze: &Maze, rng: &mut EnvRng) -> Task {
     }
 }
 
-impl GoalEnv for PointMaze {
-    fn spec(&self) -> EnvSpec {
-        EnvSpec {
+/// The point maze's dimensions, reward, goal bounds and tasks; `max_episode_steps`
+/// overrides the maze's horizon.
+pub fn describe(maze: &Maze, max_episode_steps: Option<u32>) -> EnvDescription {
+    let b = maze.center_bounds();
+    EnvDescription {
+        spec: EnvSpec {
             obs_dim: 2,
             goal_dim: 2,
             act_dim: 2,
-            max_episode_steps: self.max_episode_steps,
-        }
+            max_episode_steps: max_episode_steps.unwrap_or(maze.max_episode_steps) as usize,
+        },
+        goal_reward: GoalReward::xy(2, SUCCESS_RADIUS),
+        goal_bounds: vec![(b.x[0], b.x[1]), (b.y[0], b.y[1])],
+        tasks: TaskSampler::PointMaze(maze.clone()),
     }
+}
 
-    fn goal_reward(&self) -> GoalReward {
-        GoalReward::xy(2, SUCCESS_RADIUS)
-    }
-
-    fn goal_bounds(&self) -> Vec<(f32, f32)> {
-        let b = self.maze.center_bounds();
-        vec![(b.x[0], b.x[1]), (b.y[0], b.y[1])]
-    }
-
-    fn sample_task(&self, rng: &mut EnvRng) -> Task {
-        task(&self.maze, rng)
+impl GoalEnv for PointMaze {
+    fn description(&self) -> &EnvDescription {
+        &self.description
     }
 
     fn sample_hard_task(&self, rng: &mut EnvRng) -> Task {

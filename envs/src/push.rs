@@ -159,7 +159,7 @@ impl Scene {
 /// The push-and-reach task.
 pub struct PushAndReach {
     params: PushParams,
-    max_episode_steps: usize,
+    description: EnvDescription,
     scene: Scene,
     obs: [f32; OBS_DIM],
     goal: [f32; OBS_DIM],
@@ -172,7 +172,7 @@ impl PushAndReach {
         let scene = Scene::new(&params, hand, puck);
         let mut env = Self {
             params,
-            max_episode_steps: max_episode_steps.unwrap_or(MAX_EPISODE_STEPS) as usize,
+            description: describe(max_episode_steps),
             scene,
             obs: [0.0; OBS_DIM],
             goal: [hand_goal[0], hand_goal[1], puck_goal[0], puck_goal[1]],
@@ -280,20 +280,8 @@ pub fn describe(max_episode_steps: Option<u32>) -> EnvDescription {
 }
 
 impl GoalEnv for PushAndReach {
-    fn spec(&self) -> EnvSpec {
-        describe(Some(self.max_episode_steps as u32)).spec
-    }
-
-    fn goal_reward(&self) -> GoalReward {
-        describe(None).goal_reward
-    }
-
-    fn goal_bounds(&self) -> Vec<(f32, f32)> {
-        describe(None).goal_bounds
-    }
-
-    fn sample_task(&self, rng: &mut EnvRng) -> Task {
-        task(rng)
+    fn description(&self) -> &EnvDescription {
+        &self.description
     }
 
     fn sample_hard_task(&self, rng: &mut EnvRng) -> Task {

@@ -165,24 +165,35 @@ fn segments_share_the_steps_left_longer_first_and_within_the_horizon() {
 struct Recorder {
     obs: Vec<f32>,
     goal: Vec<f32>,
-    horizon: usize,
+    description: envs::EnvDescription,
     actions: Vec<Vec<f32>>,
 }
 
-impl GoalEnv for Recorder {
-    fn spec(&self) -> EnvSpec {
-        EnvSpec {
-            obs_dim: 2,
-            goal_dim: 2,
-            act_dim: 2,
-            max_episode_steps: self.horizon,
+impl Recorder {
+    fn new(horizon: usize) -> Self {
+        Self {
+            obs: vec![],
+            goal: vec![],
+            description: envs::EnvDescription {
+                spec: EnvSpec {
+                    obs_dim: 2,
+                    goal_dim: 2,
+                    act_dim: 2,
+                    max_episode_steps: horizon,
+                },
+                goal_reward: envs::GoalReward::xy(2, 0.1),
+                goal_bounds: vec![(-1.0, 1.0); 2],
+                // Its one task is `sample_task`'s.
+                tasks: envs::TaskSampler::Gymnasium,
+            },
+            actions: vec![],
         }
     }
-    fn goal_reward(&self) -> envs::GoalReward {
-        envs::GoalReward::xy(2, 0.1)
-    }
-    fn goal_bounds(&self) -> Vec<(f32, f32)> {
-        vec![(-1.0, 1.0); 2]
+}
+
+impl GoalEnv for Recorder {
+    fn description(&self) -> &envs::EnvDescription {
+        &self.description
     }
     fn sample_task(&self, _rng: &mut envs::EnvRng) -> Task {
         Task {
@@ -235,12 +246,7 @@ fn planned_horizons(horizon: usize, subgoals: usize) -> Vec<u32> {
         max_horizon: 16,
         initial_std: 1.5,
     };
-    let mut env = Recorder {
-        obs: vec![],
-        goal: vec![],
-        horizon,
-        actions: vec![],
-    };
+    let mut env = Recorder::new(horizon);
     let task = env.sample_task(&mut envs::EnvRng::seed_from_u64(0));
     assert_eq!(agent.subgoals(), 2);
     let (episode, stats) = agent

@@ -4,7 +4,7 @@
 //! and calls back into Python for each reset and step. The GIL is released while the loop
 //! runs and taken for each call.
 
-use envs::{EnvDescription, EnvError, EnvRng, EnvSpec, GoalEnv, GoalReward, Task};
+use envs::{EnvDescription, EnvError, EnvRng, GoalEnv, Task};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -54,23 +54,10 @@ impl PythonEnv {
 }
 
 impl GoalEnv for PythonEnv {
-    fn spec(&self) -> EnvSpec {
-        self.description.spec
-    }
-
-    fn goal_reward(&self) -> GoalReward {
-        self.description.goal_reward
-    }
-
-    fn goal_bounds(&self) -> Vec<(f32, f32)> {
-        self.description.goal_bounds.clone()
-    }
-
-    fn sample_task(&self, _rng: &mut EnvRng) -> Task {
-        Task {
-            start: Vec::new(),
-            goal: Vec::new(),
-        }
+    /// Its tasks are gymnasium's own: `sample_task` gives empty ones, and [`GoalEnv::reset`]
+    /// lets gymnasium choose.
+    fn description(&self) -> &EnvDescription {
+        &self.description
     }
 
     fn sample_hard_task(&self, rng: &mut EnvRng) -> Task {

@@ -46,7 +46,7 @@ impl Env {
 
     /// Per-coordinate bounds of achievable goals.
     fn goal_bounds(&self) -> Vec<(f32, f32)> {
-        self.env.goal_bounds()
+        self.env.goal_bounds().to_vec()
     }
 
     fn ends_at_success(&self) -> bool {
