@@ -304,14 +304,21 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-fig, ax = plt.subplots(figsize=(6.4, 4.2))
+fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
 for ((b, t), bk), s in samples.items():
-    ax.scatter(s["sgemm"], s["ratio"], label=f"batch {b}, {t} thread{'s' if t > 1 else ''}, {bk}")
+    label = f"batch {b}, {t} thread{'s' if t > 1 else ''}, {bk}"
+    ax.scatter(s["sgemm"], s["ratio"], label=label)
+    ax2.scatter(s["paired"], s["paired_fraction"], label=label)
 ax.axhline(2.0, color="grey", lw=0.8, ls="--")
 ax.axhline(1.5, color="grey", lw=0.8, ls=":")
 ax.set_xlabel("sgemm GFLOP/s in the round (MKL, the host's speed then)")
 ax.set_ylabel("speed-up: PyTorch ms / Rust ms")
-ax.set_title(f"RIS update, Rust vs PyTorch ({rounds} rounds, commit {commit})")
+ax.set_title("Rust vs PyTorch, per round")
 ax.legend(fontsize=8)
+ax2.axhline(0.9, color="grey", lw=0.8, ls="--")
+ax2.set_xlabel("paired product GFLOP/s in the round (the update's library, its process)")
+ax2.set_ylabel("update GFLOP/s / paired product GFLOP/s")
+ax2.set_title("the update's fraction of its kernel, per round")
+fig.suptitle(f"RIS update ({rounds} rounds, commit {commit})")
 fig.tight_layout()
 fig.savefig(out_prefix + ".png", dpi=120)
