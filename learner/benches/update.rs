@@ -5,10 +5,11 @@
 //! point mazes (state 2, action 2) and RIS on both the point mazes and the ant's shapes
 //! (state 31, action 8, as in `bench/torch_ris_update.py`); networks [256, 256].
 //! With T threads the networks split their batches over T threads (`nets::parallel`). Also
-//! prints the RIS update's FLOP count and rate, to compare with the machine's sgemm rate, and
-//! that rate as a fraction of a reference product's, timed before each update of a round in
-//! this process ([`ReferenceProduct`]). With `GCRL_MKL_LIB` set
-//! (`deploy/install-mkl.sh`) the products run on Intel MKL instead of the `gemm` crate.
+//! prints each update's rate over its products' FLOPs (`Algorithm::update_flops`), to
+//! compare with the machine's sgemm rate, and that rate as a fraction of a reference
+//! product's, timed before each update of a round in this process ([`ReferenceProduct`]).
+//! With `GCRL_MKL_LIB` set (`deploy/install-mkl.sh`) the products run on Intel MKL instead
+//! of the `gemm` crate.
 
 use config::{RisConfig, SacConfig};
 use learner::{Algorithm, Ris, Sac, Scalars};
@@ -42,7 +43,7 @@ struct Case {
     threads: usize,
     layout: BatchLayout,
     data: Vec<f32>,
-    /// GEMM FLOPs of one update, where known.
+    /// GEMM FLOPs of one update.
     flops: Option<f64>,
     times_ms: Vec<f64>,
     /// Per round: the update's GFLOP/s over the reference product's, one product timed before
@@ -185,15 +186,14 @@ fn main() {
                 }
                 let (layout, data) = batch(b, dim, act, &mut rng);
                 let (d, a) = (dim as usize, act as usize);
-                let mut flops = None;
-                let update: Box<dyn FnMut(&wire::layout::BatchView) -> Scalars> = if algo == "SAC" {
-                    let mut sac = Sac::new(SacConfig::default(), d, d, a, &[256, 256], 1);
-                    Box::new(move |batch| sac.update(batch))
+                let mut agent: Box<dyn Algorithm> = if algo == "SAC" {
+                    Box::new(Sac::new(SacConfig::default(), d, d, a, &[256, 256], 1))
                 } else {
-                    let mut ris = Ris::new(RisConfig::default(), d, d, a, &[256, 256], 1).unwrap();
-                    flops = Some(ris.update_flops(b as usize));
-                    Box::new(move |batch| ris.update(batch))
+                    Box::new(Ris::new(RisConfig::default(), d, d, a, &[256, 256], 1).unwrap())
                 };
+                let flops = agent.update_flops(b as usize);
+                let update: Box<dyn FnMut(&wire::layout::BatchView) -> Scalars> =
+                    Box::new(move |batch| agent.update(batch));
                 cases.push(Case {
                     name,
                     update,

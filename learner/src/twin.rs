@@ -388,6 +388,26 @@ impl TwinCritic {
         ws.smaller = smaller;
     }
 
+    /// FLOPs per column of [`Self::regress`]: both critics forward, then backward to their
+    /// weights (every layer's weight gradient, every layer's input gradient but the first's).
+    pub fn regress_flops(&self) -> f64 {
+        let q = &self.nets[0];
+        2.0 * (q.forward_flops() + 2.0 * q.forward_flops() - q.first_layer_flops())
+    }
+
+    /// FLOPs per column of [`Self::target_min`] (and [`Self::online_min`]): both forward.
+    pub fn min_flops(&self) -> f64 {
+        2.0 * self.nets[0].forward_flops()
+    }
+
+    /// FLOPs per column of [`Self::min_q_action_grad`]: both critics forward, then the smaller
+    /// one's backward to the action rows of its input (one critic per column).
+    pub fn min_q_action_grad_flops(&self) -> f64 {
+        let q = &self.nets[0];
+        let action_part = q.first_layer_flops() * self.dims.act as f64 / q.inputs() as f64;
+        self.min_flops() + q.forward_flops() - q.first_layer_flops() + action_part
+    }
+
     pub fn update_targets(&mut self, tau: f32) {
         for (target, net) in self.targets.iter_mut().zip(&self.nets) {
             polyak(&mut target.params, &net.params, tau);

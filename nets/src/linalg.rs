@@ -248,10 +248,31 @@ pub fn gemm_strided(
     ldc: usize,
 ) {
     let product = Product::new(alpha, a, b, beta, m, n, ldc);
+    #[cfg(feature = "count-flops")]
+    flop_count::add(2 * m * n * product.k);
     match MKL_SGEMM.get() {
         // SAFETY: the pointer was taken from MKL's `cblas_sgemm` by `use_mkl`.
         Some(&sgemm) => unsafe { product.on_mkl(sgemm, c) },
         None => product.on_gemm_crate(c),
+    }
+}
+
+/// With the `count-flops` feature (for tests): the FLOPs of every product through
+/// [`gemm_strided`], 2 m n k each, summed over all threads of the process. The learner's
+/// tests check its algorithms' FLOP formulas (`update_flops`) against it.
+#[cfg(feature = "count-flops")]
+pub mod flop_count {
+    use std::sync::atomic::{AtomicU64, Ordering};
+
+    static FLOPS: AtomicU64 = AtomicU64::new(0);
+
+    pub(super) fn add(flops: usize) {
+        FLOPS.fetch_add(flops as u64, Ordering::Relaxed);
+    }
+
+    /// The FLOPs counted since the last call, and a restart of the count.
+    pub fn take() -> u64 {
+        FLOPS.swap(0, Ordering::Relaxed)
     }
 }
 

@@ -65,6 +65,20 @@ impl Mlp {
         &self.sizes
     }
 
+    /// FLOPs of one column's forward products: 2 x inputs x outputs per layer.
+    pub fn forward_flops(&self) -> f64 {
+        self.sizes
+            .windows(2)
+            .map(|w| 2.0 * (w[0] * w[1]) as f64)
+            .sum()
+    }
+
+    /// FLOPs of one column's product in the first layer alone: a backward pass without the
+    /// input gradient skips it, one with the gradient of some input rows only does that part.
+    pub fn first_layer_flops(&self) -> f64 {
+        2.0 * (self.sizes[0] * self.sizes[1]) as f64
+    }
+
     pub fn inputs(&self) -> usize {
         self.sizes[0]
     }

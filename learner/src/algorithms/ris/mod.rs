@@ -319,28 +319,25 @@ impl Ris {
     /// size `batch` (a multiply-add counts 2; bias, activation and optimiser work are left
     /// out). Divided by the update's time this is the rate to hold against sgemm's.
     pub fn update_flops(&self, batch: usize) -> f64 {
-        // Per column: f = forward, f1 = its first layer (whose input gradient is skipped).
-        let f = |net: &Mlp| -> f64 {
-            net.sizes()
-                .windows(2)
-                .map(|w| 2.0 * (w[0] * w[1]) as f64)
-                .sum()
-        };
-        let f1 = |net: &Mlp| 2.0 * (net.sizes()[0] * net.sizes()[1]) as f64;
-        let (p, h, q) = (f(&self.policy), f(&self.high), f(&self.critic.nets[0]));
-        let (p1, h1, q1) = (f1(&self.policy), f1(&self.high), f1(&self.critic.nets[0]));
+        // Per column: forward products, and the first layer's (a backward pass without the
+        // input gradient skips it); V(s, g) = min_i Q_i(s, pi(s, g), g) forward is p + 2 q.
+        let (p, h) = (self.policy.forward_flops(), self.high.forward_flops());
+        let (p1, h1) = (
+            self.policy.first_layer_flops(),
+            self.high.first_layer_flops(),
+        );
+        let v = p + self.critic.min_flops();
         let i = self.config.n_subgoals as f64;
         let k = match self.config.baseline {
             RisBaseline::Mean => 1.0,
             RisBaseline::Expectation => i,
         };
-        // Critic: a' on s', both targets, both critics forward and backward (weights only).
-        let critic = p + 2.0 * q + 2.0 * q + 2.0 * (2.0 * q - q1);
+        // Critic: a' on s', both targets, the regression.
+        let critic = p + self.critic.min_flops() + self.critic.regress_flops();
         // High level: pi_H forward, V on 2 + 2k pairs, pi_H backward.
-        let high = h + (2.0 + 2.0 * k) * (p + 2.0 * q) + (2.0 * h - h1);
+        let high = h + (2.0 + 2.0 * k) * v + (2.0 * h - h1);
         // Actor: policy forward, pi_H forward and the EMA policy at I subgoals (prior),
-        // both critics forward, the smaller one's backward to the action (one critic per
-        // column), policy backward.
+        // min Q's gradient to the action, policy backward.
         // The prior's first layer multiplies the state part once per sample, not I times.
         let ema_prior = i * p - (i - 1.0) * p1 / 2.0;
         let prior = match self.config.prior {
@@ -348,7 +345,7 @@ impl Ris {
             RisPrior::EmaPolicy | RisPrior::Oracle => ema_prior,
             RisPrior::Uniform => 0.0,
         };
-        let actor = p + prior + 2.0 * q + q + (2.0 * p - p1);
+        let actor = p + prior + self.critic.min_q_action_grad_flops() + (2.0 * p - p1);
         batch as f64 * (critic + high + actor)
     }
 

@@ -288,6 +288,17 @@ impl Algorithm for Sac {
         ActorParams::policy(&self.policy.params)
     }
 
+    fn update_flops(&self, batch: usize) -> Option<f64> {
+        let p = &self.policy;
+        // Critic: a' on s', both targets, the regression. Actor: the policy forward, min Q's
+        // gradient to the action, the policy backward to its weights.
+        let critic = p.forward_flops() + self.critic.min_flops() + self.critic.regress_flops();
+        let actor = p.forward_flops()
+            + self.critic.min_q_action_grad_flops()
+            + (2.0 * p.forward_flops() - p.first_layer_flops());
+        Some(batch as f64 * (critic + actor))
+    }
+
     /// Every network and the temperature as named tensors (PyTorch layout), with the
     /// optimiser moments and the noise generator's position (everything a resumed run needs).
     fn export(&self, out: &mut Tensors) {
