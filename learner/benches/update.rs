@@ -223,7 +223,9 @@ fn main() {
         for case in cases.iter_mut() {
             let n = if case.layout.batch >= 1024 { 3 } else { 10 };
             // The updates alternate with the reference products, so both see the same
-            // seconds of the host.
+            // seconds of the host. (Each update then starts after 4 MB of another product's
+            // operands went through the caches; on the AMD EPYC the RIS update's median at
+            // batch 256 on one thread was 57-64 ms so, 58 ms with the updates back to back.)
             let (mut update_s, mut reference_s) = (0.0, 0.0);
             for _ in 0..n {
                 reference_s += reference.seconds(case.threads);
