@@ -132,7 +132,12 @@ fn parse_args() -> Result<Args, String> {
                 let v = it.next().ok_or("--threads needs a value, e.g. 1,2")?;
                 args.threads = v
                     .split(',')
-                    .map(|t| t.parse().map_err(|_| format!("bad thread count {t:?}")))
+                    .map(|t| {
+                        t.parse()
+                            .ok()
+                            .filter(|&t| t >= 1)
+                            .ok_or(format!("bad thread count {t:?}: expected 1 or more"))
+                    })
                     .collect::<Result<_, _>>()?;
             }
             "--only" => args.only = Some(it.next().ok_or("--only needs a value")?),
