@@ -12,29 +12,11 @@
 //! of the `gemm` crate.
 
 use config::{RisConfig, SacConfig};
+use learner::synthetic::batch;
 use learner::{Algorithm, Ris, Sac, Scalars};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use std::time::Instant;
 use wire::layout::BatchLayout;
-
-fn batch(b: u32, dim: u32, act: u32, rng: &mut impl Rng) -> (BatchLayout, Vec<f32>) {
-    let l = BatchLayout {
-        batch: b,
-        obs_dim: dim,
-        goal_dim: dim,
-        act_dim: act,
-        subgoals: b,
-        max_horizon: 0,
-        achieved: false,
-    };
-    let mut data: Vec<f32> = (0..l.payload_len())
-        .map(|_| rng.random_range(-1.0..1.0))
-        .collect();
-    let v = l.split_mut(&mut data).unwrap();
-    v.reward.fill(-1.0);
-    v.done.iter_mut().for_each(|d| *d = (*d > 0.8) as u8 as f32);
-    (l, data)
-}
 
 /// One benchmarked configuration.
 struct Case {

@@ -4,6 +4,7 @@
 
 pub mod algorithms;
 pub mod probe;
+pub mod synthetic;
 pub mod twin;
 
 pub use algorithms::ris::Ris;

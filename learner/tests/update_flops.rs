@@ -6,9 +6,8 @@
 use config::{RisBaseline, RisConfig, RisPrior, SacConfig};
 use learner::{Algorithm, Ris, Sac};
 use nets::linalg::flop_count;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use std::sync::Mutex;
-use wire::layout::BatchLayout;
 
 /// The count is one per process: the tests take turns.
 static TURN: Mutex<()> = Mutex::new(());
@@ -17,20 +16,8 @@ static TURN: Mutex<()> = Mutex::new(());
 /// and the method's own formula, at batch `b`.
 fn counted_and_formula(agent: &mut dyn Algorithm, dim: u32, act: u32, b: u32) -> (u64, f64) {
     let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
-    let layout = BatchLayout {
-        batch: b,
-        obs_dim: dim,
-        goal_dim: dim,
-        act_dim: act,
-        subgoals: b,
-        max_horizon: 0,
-        achieved: false,
-    };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let mut data: Vec<f32> = (0..layout.payload_len())
-        .map(|_| rng.random_range(-1.0..1.0))
-        .collect();
-    layout.split_mut(&mut data).unwrap().reward.fill(-1.0);
+    let (layout, data) = learner::synthetic::batch(b, dim, act, &mut rng);
     agent.update(&layout.split(&data).unwrap());
     flop_count::take();
     agent.update(&layout.split(&data).unwrap());
