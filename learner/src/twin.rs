@@ -389,10 +389,10 @@ impl TwinCritic {
     }
 
     /// FLOPs per column of [`Self::regress`]: both critics forward, then backward to their
-    /// weights (every layer's weight gradient, every layer's input gradient but the first's).
+    /// weights.
     pub fn regress_flops(&self) -> f64 {
         let q = &self.nets[0];
-        2.0 * (q.forward_flops() + 2.0 * q.forward_flops() - q.first_layer_flops())
+        2.0 * (q.forward_flops() + q.weight_backward_flops())
     }
 
     /// FLOPs per column of [`Self::target_min`] (and [`Self::online_min`]): both forward.

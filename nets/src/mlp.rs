@@ -79,6 +79,12 @@ impl Mlp {
         2.0 * (self.sizes[0] * self.sizes[1]) as f64
     }
 
+    /// FLOPs of one column's backward pass to the weights without the input gradient: every
+    /// layer's weight gradient, every layer's input gradient but the first's.
+    pub fn weight_backward_flops(&self) -> f64 {
+        2.0 * self.forward_flops() - self.first_layer_flops()
+    }
+
     pub fn inputs(&self) -> usize {
         self.sizes[0]
     }

@@ -319,23 +319,19 @@ impl Ris {
     /// size `batch` (a multiply-add counts 2; bias, activation and optimiser work are left
     /// out). Divided by the update's time this is the rate to hold against sgemm's.
     pub fn update_flops(&self, batch: usize) -> f64 {
-        // Per column: forward products, and the first layer's (a backward pass without the
-        // input gradient skips it); V(s, g) = min_i Q_i(s, pi(s, g), g) forward is p + 2 q.
+        // Per column: forward products p and h; V(s, g) = min_i Q_i(s, pi(s, g), g) forward.
         let (p, h) = (self.policy.forward_flops(), self.high.forward_flops());
-        let (p1, h1) = (
-            self.policy.first_layer_flops(),
-            self.high.first_layer_flops(),
-        );
+        let p1 = self.policy.first_layer_flops();
         let v = p + self.critic.min_flops();
         let i = self.config.n_subgoals as f64;
         let k = match self.config.baseline {
             RisBaseline::Mean => 1.0,
             RisBaseline::Expectation => i,
         };
-        // Critic: a' on s', both targets, the regression.
-        let critic = p + self.critic.min_flops() + self.critic.regress_flops();
+        // Critic: a' on s' and both targets (V at s'), the regression.
+        let critic = v + self.critic.regress_flops();
         // High level: pi_H forward, V on 2 + 2k pairs, pi_H backward.
-        let high = h + (2.0 + 2.0 * k) * v + (2.0 * h - h1);
+        let high = h + (2.0 + 2.0 * k) * v + self.high.weight_backward_flops();
         // Actor: policy forward, pi_H forward and the EMA policy at I subgoals (prior),
         // min Q's gradient to the action, policy backward.
         // The prior's first layer multiplies the state part once per sample, not I times.
@@ -345,7 +341,8 @@ impl Ris {
             RisPrior::EmaPolicy | RisPrior::Oracle => ema_prior,
             RisPrior::Uniform => 0.0,
         };
-        let actor = p + prior + self.critic.min_q_action_grad_flops() + (2.0 * p - p1);
+        let actor =
+            p + prior + self.critic.min_q_action_grad_flops() + self.policy.weight_backward_flops();
         batch as f64 * (critic + high + actor)
     }
 

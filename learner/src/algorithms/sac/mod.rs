@@ -293,9 +293,8 @@ impl Algorithm for Sac {
         // Critic: a' on s', both targets, the regression. Actor: the policy forward, min Q's
         // gradient to the action, the policy backward to its weights.
         let critic = p.forward_flops() + self.critic.min_flops() + self.critic.regress_flops();
-        let actor = p.forward_flops()
-            + self.critic.min_q_action_grad_flops()
-            + (2.0 * p.forward_flops() - p.first_layer_flops());
+        let actor =
+            p.forward_flops() + self.critic.min_q_action_grad_flops() + p.weight_backward_flops();
         Some(batch as f64 * (critic + actor))
     }
 
