@@ -8,7 +8,7 @@ use rand::Rng;
 
 mod workspace;
 pub use workspace::MlpWorkspace;
-use workspace::{Scratch, Shard};
+use workspace::Scratch;
 
 #[derive(Debug, Clone, Copy)]
 struct LayerShape {
@@ -135,17 +135,18 @@ impl Mlp {
             return;
         }
         let (input, shard_cols) = (ws.input.as_slice(), ws.shard_cols);
-        crate::parallel::for_each_mut(&mut ws.shards, |i, shard| {
-            let (start, cols) = (i * shard_cols, shard.output.len() / n_out);
-            let x = &input[start * n_in..(start + cols) * n_in];
-            let prefix = prefix.map(|(rows, product)| (rows, product, start));
-            self.forward_shard(&mut shard.scratch, x, &mut shard.output, prefix);
-        });
         let out = ws.output.as_mut_slice();
-        for (i, shard) in ws.shards.iter().enumerate() {
-            let start = i * ws.shard_cols * n_out;
-            out[start..start + shard.output.len()].copy_from_slice(&shard.output);
-        }
+        crate::parallel::for_each_mut_with_piece(
+            &mut ws.shards,
+            out,
+            shard_cols * n_out,
+            |i, shard, out| {
+                let (start, cols) = (i * shard_cols, out.len() / n_out);
+                let x = &input[start * n_in..(start + cols) * n_in];
+                let prefix = prefix.map(|(rows, product)| (rows, product, start));
+                self.forward_shard(&mut shard.scratch, x, out, prefix);
+            },
+        );
     }
 
     /// Forward pass of one shard. With `prefix = (rows, product, first column)`, `input`
@@ -229,34 +230,44 @@ impl Mlp {
             );
             return;
         }
-        let (input, shard_cols) = (ws.input.as_slice(), ws.shard_cols);
+        let (input, shard_cols, b) = (ws.input.as_slice(), ws.shard_cols, ws.batch);
         let with_grads = grads.is_some();
         let rows = ws.input_grad_rows.clone();
-        crate::parallel::for_each_mut(&mut ws.shards, |i, shard| {
-            let (start, cols) = (i * shard_cols, shard.output.len() / n_out);
-            let x = &input[start * n_in..(start + cols) * n_in];
-            let dy = &d_output.as_slice()[start * n_out..(start + cols) * n_out];
-            let Shard {
-                scratch,
-                d_input,
-                grads,
-                ..
-            } = shard;
-            if with_grads {
-                grads.fill(0.0);
-            }
-            let g = with_grads.then_some(grads.as_mut_slice());
-            let dx = input_grad.then_some(d_input.as_mut_slice());
-            self.backward_shard(scratch, x, dy, g, dx, rows.clone());
-        });
-        // Gather in shard order: input gradients side by side, parameter gradients summed.
-        if input_grad {
-            ws.gather_input_grads();
-        }
-        if let Some(g) = grads {
-            for shard in &ws.shards {
-                kernels::add_assign(g, &shard.grads);
-            }
+        // Shard 0 adds its parameter gradients to `grads` itself; the others into their own
+        // buffers, summed into `grads` in shard order after the parallel part.
+        let first_grads = std::sync::Mutex::new(grads);
+        // Each shard writes its columns of the input gradient in place (none without it).
+        let dx_all = if input_grad {
+            ws.d_input.as_mut_slice()
+        } else {
+            &mut []
+        };
+        crate::parallel::for_each_mut_with_piece(
+            &mut ws.shards,
+            dx_all,
+            shard_cols * n_in,
+            |i, shard, dx| {
+                let start = i * shard_cols;
+                let cols = shard_cols.min(b - start);
+                let x = &input[start * n_in..(start + cols) * n_in];
+                let dy = &d_output.as_slice()[start * n_out..(start + cols) * n_out];
+                // Only shard 0 locks it, so the lock is never contended.
+                let mut first = (i == 0).then(|| first_grads.lock().unwrap());
+                let g = match first.as_mut() {
+                    Some(g) => g.as_deref_mut(),
+                    None if with_grads => {
+                        shard.grads.fill(0.0);
+                        Some(shard.grads.as_mut_slice())
+                    }
+                    None => None,
+                };
+                let dx = input_grad.then_some(dx);
+                self.backward_shard(&mut shard.scratch, x, dy, g, dx, rows.clone());
+            },
+        );
+        if let Some(g) = first_grads.into_inner().unwrap() {
+            let rest = &ws.shards[1..];
+            crate::parallel::add_all(g, rest.len(), |k| &rest[k].grads);
         }
     }
 
@@ -305,14 +316,18 @@ impl Mlp {
             );
             return;
         }
-        crate::parallel::for_each_mut(&mut ws.shards, |i, shard| {
-            let start = i * shard_cols;
-            let n = shard.output.len() / n_out;
-            let dy = &d_output.as_slice()[start * n_out..(start + n) * n_out];
-            let dx = &mut shard.d_input;
-            self.input_grad_shard(&mut shard.scratch, dy, share(i), start, dx, rows.clone());
-        });
-        ws.gather_input_grads();
+        let n_in = self.inputs();
+        crate::parallel::for_each_mut_with_piece(
+            &mut ws.shards,
+            ws.d_input.as_mut_slice(),
+            shard_cols * n_in,
+            |i, shard, dx| {
+                let start = i * shard_cols;
+                let n = dx.len() / n_in;
+                let dy = &d_output.as_slice()[start * n_out..(start + n) * n_out];
+                self.input_grad_shard(&mut shard.scratch, dy, share(i), start, dx, rows.clone());
+            },
+        );
     }
 
     /// [`Self::input_grad_of_columns`] for one shard: `d_output` and `d_input` are the

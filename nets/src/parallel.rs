@@ -261,6 +261,46 @@ pub fn for_each_mut<T: Send, F: Fn(usize, &mut T) + Sync>(items: &mut [T], f: F)
     });
 }
 
+/// [`for_each_mut`] with each item also given its own piece of `data`: item i gets
+/// `data[i * piece..(i + 1) * piece]`, cut at the end of `data` (empty past it). The
+/// networks' shards write their outputs and input gradients straight into the batch's
+/// matrices this way, with no copy after the parallel part.
+pub fn for_each_mut_with_piece<T: Send, U: Send, F: Fn(usize, &mut T, &mut [U]) + Sync>(
+    items: &mut [T],
+    data: &mut [U],
+    piece: usize,
+    f: F,
+) {
+    struct Data<U>(*mut U, usize);
+    // SAFETY: each task touches only its own piece (below), and U: Send.
+    unsafe impl<U: Send> Sync for Data<U> {}
+    let data = Data(data.as_mut_ptr(), data.len());
+    let data = &data;
+    for_each_mut(items, move |i, item| {
+        let start = (i * piece).min(data.1);
+        let end = (start + piece).min(data.1);
+        // SAFETY: the ranges of different i are disjoint and inside `data`, which stays
+        // mutably borrowed while the tasks run.
+        let part = unsafe { std::slice::from_raw_parts_mut(data.0.add(start), end - start) };
+        f(i, item, part)
+    });
+}
+
+/// `dst += source(0) + ... + source(n - 1)`, the sources added in this order to each
+/// element (the same bits for a given thread count on every run), split over the threads
+/// like Adam's passes. Every source has `dst`'s length.
+pub fn add_all<'a, S: Fn(usize) -> &'a [f32] + Sync>(dst: &mut [f32], n: usize, source: S) {
+    let (total, (parts, len)) = (dst.len(), split(dst.len()));
+    // A slice of `()` costs no allocation.
+    for_each_mut_with_piece(&mut vec![(); parts], dst, len, |i, _, part| {
+        for k in 0..n {
+            let s = source(k);
+            assert_eq!(s.len(), total, "source {k} has the destination's length");
+            crate::kernels::add_assign(part, &s[i * len..][..part.len()]);
+        }
+    });
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -272,6 +312,23 @@ mod tests {
         assert_eq!(v, vec![1, 11, 21, 31, 41]);
         for_each_mut(&mut v, |i, x| *x += i);
         assert_eq!(v, vec![1, 12, 23, 34, 45]);
+    }
+
+    #[test]
+    fn each_item_gets_its_own_piece_and_the_last_is_cut() {
+        let mut items = vec![0usize; 4];
+        let mut data = vec![0u32; 10];
+        for_each_mut_with_piece(&mut items, &mut data, 3, |i, item, part| {
+            *item = part.len();
+            part.fill(i as u32 + 1);
+        });
+        assert_eq!(items, vec![3, 3, 3, 1]);
+        assert_eq!(data, vec![1, 1, 1, 2, 2, 2, 3, 3, 3, 4]);
+        let mut short = vec![0u32; 2];
+        for_each_mut_with_piece(&mut items, &mut short, 3, |_, item, part| {
+            *item = part.len()
+        });
+        assert_eq!(items, vec![2, 0, 0, 0]);
     }
 
     #[test]

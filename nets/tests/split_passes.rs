@@ -1,8 +1,12 @@
 //! Adam and Polyak split their elementwise passes over the threads of `nets::parallel`; the
-//! result must not depend on the thread count. (Its own test binary: it sets the process-wide
-//! thread count.)
+//! result must not depend on the thread count. (Its own test binary: its tests set the process-wide
+//! thread count, one at a time.)
 
 use nets::{parallel, polyak, Adam};
+use std::sync::Mutex;
+
+/// The tests of this binary take turns: each sets the process-wide thread count.
+static THREAD_COUNT: Mutex<()> = Mutex::new(());
 
 fn values(n: usize, seed: u32) -> Vec<f32> {
     // A cheap deterministic spread of values in [-1, 1).
@@ -13,6 +17,7 @@ fn values(n: usize, seed: u32) -> Vec<f32> {
 
 #[test]
 fn adam_and_polyak_give_the_same_bits_with_any_thread_count() {
+    let _turn = THREAD_COUNT.lock().unwrap_or_else(|e| e.into_inner());
     // Long enough to split into 3 parts (3 x MIN_SPLIT + a remainder).
     let n = 3 * parallel::MIN_SPLIT + 123;
     let run = |threads: usize| {
@@ -34,4 +39,24 @@ fn adam_and_polyak_give_the_same_bits_with_any_thread_count() {
     }
     let start: Vec<u32> = values(n, 1).iter().map(|x| x.to_bits()).collect();
     assert_ne!(one[0], start, "Adam moved the parameters");
+}
+
+#[test]
+fn add_all_sums_every_source_into_every_part_with_any_thread_count() {
+    let _turn = THREAD_COUNT.lock().unwrap_or_else(|e| e.into_inner());
+    let n = 3 * parallel::MIN_SPLIT + 5;
+    let (a, b, start) = (values(n, 3), values(n, 4), values(n, 5));
+    for threads in [1, 2, 3] {
+        parallel::set_threads(threads);
+        let mut dst = start.clone();
+        parallel::add_all(&mut dst, 2, |k| [&a, &b][k]);
+        for (i, d) in dst.iter().enumerate() {
+            let want = start[i] + a[i] + b[i];
+            assert_eq!(
+                d.to_bits(),
+                want.to_bits(),
+                "element {i}, {threads} threads"
+            );
+        }
+    }
 }

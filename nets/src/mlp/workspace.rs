@@ -39,10 +39,9 @@ pub(super) struct Prefix {
 #[derive(Debug, Clone)]
 pub(super) struct Shard {
     pub(super) scratch: Scratch,
-    /// With several shards: this shard's output, input gradient and parameter gradients,
-    /// gathered into the workspace after the parallel part (one shard writes in place).
-    pub(super) output: Vec<f32>,
-    pub(super) d_input: Vec<f32>,
+    /// The parameter gradients of this shard's columns, for every shard but the first
+    /// (which adds its own to the caller's buffer); summed into it after the parallel part.
+    /// Outputs and input gradients need no per-shard copy: each shard writes its columns.
     pub(super) grads: Vec<f32>,
 }
 
@@ -62,16 +61,6 @@ pub(super) struct Scratch {
 impl MlpWorkspace {
     pub fn batch(&self) -> usize {
         self.batch
-    }
-
-    /// Copies the shards' input gradients side by side into [`Self::input_grad`].
-    pub(super) fn gather_input_grads(&mut self) {
-        let n_in = self.d_input.nrows();
-        let dx = self.d_input.as_mut_slice();
-        for (i, shard) in self.shards.iter().enumerate() {
-            let start = i * self.shard_cols * n_in;
-            dx[start..start + shard.d_input.len()].copy_from_slice(&shard.d_input);
-        }
     }
 
     /// Number of shards (threads) the passes are split over.
@@ -177,9 +166,7 @@ impl Mlp {
         let widest = *self.sizes.iter().max().unwrap();
         let block = BLOCK_COLS.min(shard_cols);
         let hidden = &self.sizes[1..self.sizes.len() - 1];
-        // Per-shard copies exist only with several shards; backward buffers only for backward.
-        let own = |n: usize| if shards > 1 { vec![0.0; n] } else { Vec::new() };
-        let own_backward = |n: usize| if for_backward { own(n) } else { Vec::new() };
+        // Backward buffers only for backward.
         let scratch_backward = |n: usize| {
             if for_backward {
                 vec![0.0; n]
@@ -200,9 +187,11 @@ impl Mlp {
                         delta: scratch_backward(widest * block),
                         delta_prev: scratch_backward(widest * block),
                     },
-                    output: own(self.outputs() * cols),
-                    d_input: own_backward(self.inputs() * cols),
-                    grads: own_backward(self.params.len()),
+                    grads: if i > 0 {
+                        scratch_backward(self.params.len())
+                    } else {
+                        Vec::new()
+                    },
                 }
             })
             .collect();
