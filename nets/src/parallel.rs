@@ -287,7 +287,7 @@ pub fn for_each_mut_with_piece<T: Send, U: Send, F: Fn(usize, &mut T, &mut [U]) 
 }
 
 /// `dst += source(0) + ... + source(n - 1)`, the sources added in this order to each
-/// element (the same bits for a given thread count on every run), split over the threads
+/// element (the same bits with any thread count), split over the threads
 /// like Adam's passes. Every source has `dst`'s length.
 pub fn add_all<'a, S: Fn(usize) -> &'a [f32] + Sync>(dst: &mut [f32], n: usize, source: S) {
     let (total, (parts, len)) = (dst.len(), split(dst.len()));
