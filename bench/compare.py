@@ -9,9 +9,9 @@ import csv
 import os
 import statistics
 import sys
-from collections import defaultdict
 
 import matplotlib
+from curves import bucketed_rows  # bench/curves.py
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -22,10 +22,8 @@ fig, ax = plt.subplots(figsize=(6.5, 4))
 for item in series:
     label, path = item.split("=", 1)
     rows = list(csv.DictReader(open(path)))
-    buckets = defaultdict(list)
-    for r in rows:
-        buckets[round(int(r["env_steps"]) / bucket) * bucket].append(float(r[metric]))
-    xs = sorted(buckets)
+    buckets = bucketed_rows(rows, bucket, lambda r: float(r[metric]))
+    xs = list(buckets)
     ax.plot(xs, [statistics.mean(buckets[x]) for x in xs], label=label)
     ax.fill_between(xs, [min(buckets[x]) for x in xs], [max(buckets[x]) for x in xs], alpha=0.2)
 ax.set_xlabel("environment steps")

@@ -29,14 +29,28 @@ def per_seed(path, value):
     return curves
 
 
+def bucketed(points, interval):
+    """{bucket: [one value per seed]}, sorted by bucket, from (seed, env_steps, value) in
+    each seed's order. Evaluations land near multiples of `interval`, at slightly different
+    steps per seed; an eval actor that fell behind can put two of one seed's evaluations in
+    one bucket, and then the later one counts."""
+    buckets = defaultdict(dict)
+    for seed, steps, v in points:
+        buckets[round(steps / interval) * interval][seed] = v
+    return {b: list(per_seed.values()) for b, per_seed in sorted(buckets.items())}
+
+
+def bucketed_rows(rows, interval, value):
+    """`bucketed` over learning-curve CSV rows, `value(row)` each."""
+    return bucketed(((r["seed"], int(r["env_steps"]), value(r)) for r in rows), interval)
+
+
 def pooled(curves, interval=2500):
-    """Evaluations land at slightly different steps per seed: buckets of `interval` steps,
-    as (steps, mean, min, max) lists over the seeds' values in each."""
-    buckets = defaultdict(list)
-    for points in curves.values():
-        for steps, v in points:
-            buckets[round(steps / interval) * interval].append(v)
-    xs = sorted(buckets)
+    """The seeds' curves in buckets of `interval` steps (see `bucketed`), as (steps, mean,
+    min, max) lists over the seeds' values in each."""
+    points = ((seed, steps, v) for seed, pts in curves.items() for steps, v in pts)
+    buckets = bucketed(points, interval)
+    xs = list(buckets)
     return (
         xs,
         [statistics.mean(buckets[x]) for x in xs],

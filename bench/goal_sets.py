@@ -3,18 +3,29 @@
 to the start. Shared by plot_learning_curve.py and compare_goal_sets.py."""
 
 import statistics
-from collections import defaultdict
+
+from curves import bucketed_rows  # bench/curves.py
 
 
 def by_bucket(rows, interval):
-    """[(env-step bucket, [per-seed list of per-goal success])], sorted by bucket; empty
-    when the maze has no goal set."""
-    buckets = defaultdict(list)
-    for r in rows:
-        if r.get("goal_set_success"):
-            b = round(int(r["env_steps"]) / interval) * interval
-            buckets[b].append([float(v) for v in r["goal_set_success"].split(";")])
-    return sorted(buckets.items())
+    """[(env-step bucket, [per-seed list of per-goal success])], sorted by bucket, one
+    evaluation per seed and bucket (`curves.bucketed`); empty when the maze has no goal set."""
+    rows = [r for r in rows if r.get("goal_set_success")]
+    per_goal = lambda r: [float(v) for v in r["goal_set_success"].split(";")]  # noqa: E731
+    return list(bucketed_rows(rows, interval, per_goal).items())
+
+
+def last_per_seed(rows):
+    """(the earliest of the seeds' last goal-set evaluations' steps, [each seed's last
+    per-goal success]), or None when the maze has no goal set."""
+    last = {
+        r["seed"]: (int(r["env_steps"]), [float(v) for v in r["goal_set_success"].split(";")])
+        for r in rows
+        if r.get("goal_set_success")
+    }
+    if not last:
+        return None
+    return min(x for x, _ in last.values()), [goals for _, goals in last.values()]
 
 
 def mean_per_goal(per_seed):

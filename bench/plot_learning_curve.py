@@ -10,10 +10,10 @@ import csv
 import os
 import platform
 import statistics
-from collections import defaultdict
 
 import goal_sets as goal_set  # bench/goal_sets.py
 import matplotlib
+from curves import bucketed_rows  # bench/curves.py
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -75,17 +75,14 @@ with open(csv_path, "w", newline="") as f:
 interval = interval or min(int(r["env_steps"]) for r in rows)
 by_metric = {}
 for metric in ["hard_success", "train_goal_success", "hard_final_distance"]:
-    buckets = defaultdict(list)
-    for r in rows:
-        b = round(int(r["env_steps"]) / interval) * interval
-        buckets[b].append(float(r[metric]))
-    by_metric[metric] = sorted(buckets.items())
+    by_metric[metric] = list(bucketed_rows(rows, interval, lambda r, m=metric: float(r[m])).items())
 
 goal_sets = goal_set.by_bucket(rows, interval)
+final_goal_set = goal_set.last_per_seed(rows)
 
 fig, axes = plt.subplots(1, 3 if goal_sets else 2, figsize=(16 if goal_sets else 11, 4))
 if goal_sets:
-    step, per_seed = goal_sets[-1]
+    step, per_seed = final_goal_set
     goals = range(1, len(per_seed[0]) + 1)
     mean, lo, hi = goal_set.spread_per_goal(per_seed)
     axes[2].bar(goals, mean, yerr=[lo, hi], capsize=3)
@@ -93,7 +90,7 @@ if goal_sets:
     axes[2].set_ylim(0, 1.05)
     axes[2].set_xlabel("goal of the increasing-horizon set (1 = closest)")
     axes[2].set_ylabel("success rate")
-    axes[2].set_title(f"goal set at {step} steps ({len(per_seed)} seeds, min-max)")
+    axes[2].set_title(f"goal set at the end ({len(per_seed)} seeds, min-max)")
     axes[2].grid(alpha=0.3, axis="y")
 for ax, metrics, ylabel in [
     (
@@ -125,8 +122,11 @@ fig.savefig(png_path, dpi=110)
 
 
 def final(metric):
-    last = by_metric[metric][-1]
-    return last[0], statistics.mean(last[1]), len(last[1])
+    """The mean over seeds of each seed's last evaluation, the earliest of those evaluations'
+    steps and the number of seeds. (The last bucket can miss a seed whose eval actor fell
+    behind.)"""
+    last = {r["seed"]: (int(r["env_steps"]), float(r[metric])) for r in rows}
+    return min(x for x, _ in last.values()), statistics.mean(v for _, v in last.values()), len(last)
 
 
 cpu = "unknown"
@@ -170,17 +170,18 @@ with open(os.path.join(args.out, f"{args.name}.md"), "w") as f:
         f"- Seeds: {seeds}; evaluation: deterministic policy (tanh of the mean), episodes per point in `{args.name}.csv`\n"
     )
     f.write(
-        f"- At {x} environment steps (mean over {n} seeds): hard-test success {hard:.2f}, training-goal success {train:.2f}\n"
+        f"- At the end (each seed's last evaluation, at {x} environment steps or later; mean over {n} seeds): "
+        f"hard-test success {hard:.2f}, training-goal success {train:.2f}\n"
     )
     if goal_sets:
-        step, per_seed = goal_sets[-1]
+        step, per_seed = final_goal_set
         final_goals = ", ".join(f"{m:.2f}" for m in goal_set.mean_per_goal(per_seed))
         solved = [
             "-" if at is None else f"{at / 1000:g}k" for at in goal_set.solved_from(goal_sets)
         ]
         f.write(
-            f"- Increasing-horizon goal set (goal 1 closest to the start): success at {step} steps, "
-            f"mean over {len(per_seed)} seeds, per goal: {final_goals}; solved (mean >= 0.9 from then on) "
+            f"- Increasing-horizon goal set (goal 1 closest to the start): success at the end "
+            f"(each seed's last evaluation, at {step} steps or later), mean over {len(per_seed)} seeds, per goal: {final_goals}; solved (mean >= 0.9 from then on) "
             f"from: {', '.join(solved)} steps\n"
         )
 print(
