@@ -11,17 +11,19 @@ def by_bucket(rows, interval):
     """[(env-step bucket, [per-seed list of per-goal success])], sorted by bucket, one
     evaluation per seed and bucket (`curves.bucketed`); empty when the maze has no goal set."""
     rows = [r for r in rows if r.get("goal_set_success")]
-    per_goal = lambda r: [float(v) for v in r["goal_set_success"].split(";")]  # noqa: E731
     return list(bucketed_rows(rows, interval, per_goal).items())
+
+
+def per_goal(row):
+    """A row's per-goal success rates."""
+    return [float(v) for v in row["goal_set_success"].split(";")]
 
 
 def last_per_seed(rows):
     """(the earliest of the seeds' last goal-set evaluations' steps, [each seed's last
     per-goal success]), or None when the maze has no goal set."""
     last = {
-        r["seed"]: (int(r["env_steps"]), [float(v) for v in r["goal_set_success"].split(";")])
-        for r in rows
-        if r.get("goal_set_success")
+        r["seed"]: (int(r["env_steps"]), per_goal(r)) for r in rows if r.get("goal_set_success")
     }
     if not last:
         return None
