@@ -262,7 +262,6 @@ impl TwinCritic {
             for ((&q, dq), &t) in w.output().iter().zip(d_q.iter_mut()).zip(y) {
                 *dq = (q - t) * inv_b;
             }
-            grads.fill(0.0);
             net.backward(w, d_q, Some(grads), false);
             opt.step(&mut net.params, grads);
         });

@@ -198,8 +198,9 @@ impl Mlp {
     }
 
     /// Backward pass of the last forward pass, given d loss / d output (`outputs x B`).
-    /// Adds the parameter gradients to `grads` (same layout as `params`) unless it is
-    /// `None`; with `input_grad`, leaves d loss / d input in [`MlpWorkspace::input_grad`].
+    /// Writes the parameter gradients into `grads` (same layout as `params`; what it held
+    /// before is overwritten, so callers need not zero it) unless it is `None`; with
+    /// `input_grad`, leaves d loss / d input in [`MlpWorkspace::input_grad`].
     pub fn backward(
         &self,
         ws: &mut MlpWorkspace,
@@ -233,8 +234,8 @@ impl Mlp {
         let (input, shard_cols, b) = (ws.input.as_slice(), ws.shard_cols, ws.batch);
         let with_grads = grads.is_some();
         let rows = ws.input_grad_rows.clone();
-        // Shard 0 adds its parameter gradients to `grads` itself; the others into their own
-        // buffers, summed into `grads` in shard order after the parallel part.
+        // Shard 0 writes its parameter gradients into `grads` itself; the others into their
+        // own buffers, added to `grads` in shard order after the parallel part.
         let first_grads = std::sync::Mutex::new(grads);
         // Each shard writes its columns of the input gradient in place (none without it).
         let dx_all = if input_grad {
@@ -255,11 +256,7 @@ impl Mlp {
                 let mut first = (i == 0).then(|| first_grads.lock().unwrap());
                 let g = match first.as_mut() {
                     Some(g) => g.as_deref_mut(),
-                    None if with_grads => {
-                        shard.grads.fill(0.0);
-                        Some(shard.grads.as_mut_slice())
-                    }
-                    None => None,
+                    None => with_grads.then_some(shard.grads.as_mut_slice()),
                 };
                 let dx = input_grad.then_some(dx);
                 self.backward_shard(&mut shard.scratch, x, dy, g, dx, rows.clone());
@@ -393,7 +390,8 @@ impl Mlp {
     }
 
     /// Backward pass of one shard, block by block: `input` and `d_output` are the shard's
-    /// columns of the workspace input and of d loss / d output.
+    /// columns of the workspace input and of d loss / d output. The first block writes the
+    /// parameter gradients, the later ones add to them.
     fn backward_shard(
         &self,
         scratch: &mut Scratch,
@@ -404,6 +402,12 @@ impl Mlp {
         input_rows: std::ops::Range<usize>,
     ) {
         let cols = d_output.len() / self.outputs();
+        if cols == 0 {
+            if let Some(g) = grads {
+                g.fill(0.0);
+            }
+            return;
+        }
         let last = self.layers() - 1;
         let Scratch {
             hidden,
@@ -413,6 +417,8 @@ impl Mlp {
         } = scratch;
         for c0 in (0..cols).step_by(BLOCK_COLS) {
             let n = BLOCK_COLS.min(cols - c0);
+            // 0 in the first block: its products overwrite what `grads` held.
+            let keep = if c0 == 0 { 0.0 } else { 1.0 };
             for l in (0..=last).rev() {
                 let s = self.shape(l);
                 let dy = if l == last {
@@ -426,17 +432,21 @@ impl Mlp {
                     &hidden[l - 1].as_slice()[c0 * s.inputs..(c0 + n) * s.inputs]
                 };
                 if let Some(g) = grads.as_deref_mut() {
-                    // dW += dy x^T (out x in, column-major like W).
+                    // dW = keep dW + dy x^T (out x in, column-major like W).
                     gemm(
                         1.0,
                         Operand::new(dy, s.outputs, n),
                         Operand::new(x, s.inputs, n).t(),
-                        1.0,
+                        keep,
                         &mut g[s.weight..s.bias],
                         s.outputs,
                         s.inputs,
                     );
-                    kernels::add_column_sums(&mut g[s.bias..s.bias + s.outputs], dy);
+                    let db = &mut g[s.bias..s.bias + s.outputs];
+                    if keep == 0.0 {
+                        db.fill(0.0);
+                    }
+                    kernels::add_column_sums(db, dy);
                 }
                 // dx = W^T dy.
                 let w = Operand::new(&self.params[s.weight..s.bias], s.outputs, s.inputs).t();

@@ -351,7 +351,6 @@ impl VaeTrainer {
             sq += ((m - x) * (m - x)) as f64;
             *dd = inv_var * (m - x) / b as f32;
         }
-        self.decoder_grads.fill(0.0);
         vae.decoder.backward(
             &mut self.decoder_ws,
             &self.d_decoder_out,
@@ -373,7 +372,6 @@ impl VaeTrainer {
                 self.d_encoder_out[(l + k, c)] = d_lv * raw[k].signum();
             }
         }
-        self.encoder_grads.fill(0.0);
         vae.encoder.backward(
             &mut self.encoder_ws,
             &self.d_encoder_out,

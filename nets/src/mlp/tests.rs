@@ -83,7 +83,7 @@ fn backward_matches_finite_differences() {
 }
 
 #[test]
-fn gradients_accumulate_and_can_be_skipped() {
+fn gradients_overwrite_the_buffer_and_can_be_skipped() {
     let mut rng = rng();
     let mlp = Mlp::new(&[2, 3, 1], &mut rng);
     let mut ws = mlp.workspace(2);
@@ -92,11 +92,11 @@ fn gradients_accumulate_and_can_be_skipped() {
     let d = DMatrix::from_element(1, 2, 1.0);
     let mut g1 = vec![0.0; mlp.params.len()];
     mlp.backward(&mut ws, &d, Some(&mut g1), false);
-    let mut g2 = g1.clone();
+    assert!(g1.iter().any(|&g| g != 0.0));
+    // Whatever the buffer held (here NaN), the same gradients come out.
+    let mut g2 = vec![f32::NAN; mlp.params.len()];
     mlp.backward(&mut ws, &d, Some(&mut g2), false);
-    for (a, b) in g1.iter().zip(&g2) {
-        assert!((2.0 * a - b).abs() < 1e-6);
-    }
+    assert_eq!(g1, g2);
     mlp.backward(&mut ws, &d, None, true);
     assert_eq!(ws.input_grad().shape(), (2, 2));
 }
@@ -129,9 +129,12 @@ fn shards_and_blocks_give_the_single_thread_result() {
         .map(|(a, b)| (a - b).abs() / (1.0 + a.abs()))
         .fold(0.0f32, f32::max);
     assert!(worst < 1e-4, "gradients differ by {worst}");
-    // Same thread count, same bits.
+    // Same thread count, same bits; a second pass on the same workspaces overwrites the
+    // gradients (the shards' own buffers hold the last pass's).
     let mut again = mlp.workspace_with_threads(b, 3);
     assert_eq!(run(&mut again).2, g3);
+    assert_eq!(run(&mut three).2, g3);
+    assert_eq!(run(&mut one).2, g1);
 }
 
 #[test]

@@ -227,7 +227,6 @@ impl GoalModel {
         // d(-mean log p)/d out = -(1/B) d log p / d out.
         let inv_b = 1.0 / log_p.len() as f32;
         d_out.apply(|v| *v *= -inv_b);
-        self.grads.fill(0.0);
         net.backward(ws, d_out, Some(&mut self.grads), false);
         let net = self.net.as_mut().expect("checked above");
         self.opt.step(&mut net.params, &self.grads);

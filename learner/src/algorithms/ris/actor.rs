@@ -62,7 +62,6 @@ impl Ris {
         }
         buf.head
             .backward_partials(&buf.d_u, &buf.d_mean, &buf.d_log_std, &mut buf.d_policy_out);
-        self.policy_grads.fill(0.0);
         self.policy.backward(
             &mut buf.policy_ws,
             &buf.d_policy_out,

@@ -46,7 +46,6 @@ impl Ris {
 
     /// `high_grads` = the gradient of L_H in pi_H's parameters, from `buf.d_high_out`.
     fn high_backward(&mut self, buf: &mut Buffers) {
-        self.high_grads.fill(0.0);
         self.high.backward(
             &mut buf.high_ws,
             &buf.d_high_out,

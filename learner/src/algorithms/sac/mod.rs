@@ -179,7 +179,6 @@ impl Sac {
         buf.d_log_prob.fill(alpha * inv_b);
         buf.head
             .backward(&buf.twin.d_action, &buf.d_log_prob, &mut buf.d_policy_out);
-        self.policy_grads.fill(0.0);
         self.policy.backward(
             &mut buf.policy_ws,
             &buf.d_policy_out,

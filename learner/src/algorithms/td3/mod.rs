@@ -155,7 +155,6 @@ impl Td3 {
         {
             *g = dq * (1.0 - a * a);
         }
-        self.policy_grads.fill(0.0);
         self.policy.backward(
             &mut buf.policy_ws,
             &buf.d_policy_out,

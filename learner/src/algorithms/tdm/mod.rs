@@ -279,7 +279,6 @@ impl Tdm {
             loss += 0.5 * f64::from(q - y).powi(2) * f64::from(inv_b);
             *d_f = (q - y) * inv_b * slope;
         }
-        self.critic_grads[i].fill(0.0);
         self.critics[i].backward(ws, &buf.d_f, Some(&mut self.critic_grads[i]), false);
         loss
     }
@@ -330,7 +329,6 @@ impl Tdm {
                 buf.d_policy_out[(k, j)] = dx[(row, j)] * (1.0 - a * a);
             }
         }
-        self.policy_grads.fill(0.0);
         self.policy.backward(
             &mut buf.policy_ws,
             &buf.d_policy_out,
