@@ -1,5 +1,6 @@
-//! GEMM throughput of the two candidate crates at the networks' shapes (m x k x n, f32,
-//! column-major, one thread), best of 5 interleaved rounds. Run:
+//! GEMM throughput at the networks' shapes (m x k x n, f32, column-major, one thread) of
+//! matrixmultiply, the gemm crate and `nets::linalg` (the gemm crate, or for 4 to 16 rows
+//! the crate's own narrow kernel), best of 5 interleaved rounds. Run:
 //! `cargo bench -p nets --bench gemm`.
 //!
 //! `cargo bench -p nets --bench gemm -- --trace SECONDS` instead runs the 256 x 256 x 256
@@ -29,6 +30,33 @@ fn with_matrixmultiply(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &m
             c.as_mut_ptr(),
             1,
             m as isize,
+        )
+    }
+}
+
+fn with_gemm_crate(m: usize, k: usize, n: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
+    // SAFETY: as in `with_matrixmultiply`.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            c.as_mut_ptr(),
+            m as isize,
+            1,
+            false,
+            a.as_ptr(),
+            m as isize,
+            1,
+            b.as_ptr(),
+            k as isize,
+            1,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
         )
     }
 }
@@ -80,12 +108,16 @@ fn main() {
             }
         }
     }
-    println!("shape (m x k x n)      matrixmultiply   nets::linalg (gemm crate)   speed-up");
+    println!(
+        "shape (m x k x n)      matrixmultiply       gemm crate     nets::linalg   \
+         nets::linalg over matrixmultiply, over the gemm crate"
+    );
     for &(m, k, n) in &[
         (256, 256, 256),
         (256, 256, 2048),
         (256, 2048, 256),
         (256, 6, 2048),
+        (16, 256, 256),
         (4, 256, 2048),
         (256, 256, 1),
     ] {
@@ -93,9 +125,9 @@ fn main() {
         let b = vec![0.25f32; k * n];
         let mut c = vec![0.0f32; m * n];
         let reps = (2e9 / (2.0 * (m * k * n) as f64)).clamp(10.0, 100_000.0) as usize;
-        let mut best = [f64::MAX; 2];
+        let mut best = [f64::MAX; 3];
         for _ in 0..5 {
-            for (i, f) in [with_matrixmultiply as Kernel, with_nets]
+            for (i, f) in [with_matrixmultiply as Kernel, with_gemm_crate, with_nets]
                 .iter()
                 .enumerate()
             {
@@ -108,13 +140,15 @@ fn main() {
         }
         let gflops = |t: f64| 2.0 * (m * k * n) as f64 / t / 1e9;
         println!(
-            "{:>4} x {:>4} x {:>4}   {:>8.1} GFLOP/s   {:>8.1} GFLOP/s              {:.2}x",
+            "{:>4} x {:>4} x {:>4}   {:>8.1} GFLOP/s {:>8.1} GFLOP/s {:>8.1} GFLOP/s   {:.2}x, {:.2}x",
             m,
             k,
             n,
             gflops(best[0]),
             gflops(best[1]),
-            best[0] / best[1]
+            gflops(best[2]),
+            best[0] / best[2],
+            best[1] / best[2]
         );
     }
 }

@@ -2,7 +2,8 @@
 //! transposes cost nothing). By default it calls the `gemm` crate's AVX-512 kernels: measured
 //! on this project's machine they run the networks' products 1.3-1.7x faster than
 //! `matrixmultiply` (the crate nalgebra uses), and batch-1 inference ~8x faster (`cargo bench
-//! -p nets --bench gemm`).
+//! -p nets --bench gemm`). Products of 4 to 16 output rows (the policies' output layers) run
+//! on this crate's own AVX-512 kernel instead ([`narrow`]), 1.5x the gemm crate's rate there.
 //!
 //! Optionally a process hands its products to Intel MKL's `cblas_sgemm` instead ([`use_mkl`],
 //! or [`use_mkl_from_env`] with `GCRL_MKL_LIB`; `deploy/install-mkl.sh` fetches the library
@@ -15,6 +16,8 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
+
+mod narrow;
 
 /// A column-major `rows x cols` operand, optionally read transposed.
 #[derive(Clone, Copy)]
@@ -253,6 +256,7 @@ pub fn gemm_strided(
     match MKL_SGEMM.get() {
         // SAFETY: the pointer was taken from MKL's `cblas_sgemm` by `use_mkl`.
         Some(&sgemm) => unsafe { product.on_mkl(sgemm, c) },
+        None if product.is_narrow() => product.on_narrow(c),
         None => product.on_gemm_crate(c),
     }
 }
@@ -356,6 +360,33 @@ impl<'a> Product<'a> {
             c.as_mut_ptr(),
             int(self.ldc.max(1)),
         )
+    }
+
+    /// Whether [`narrow`]'s kernel takes the product.
+    fn is_narrow(&self) -> bool {
+        !self.a.transposed && narrow::ROWS.contains(&self.m) && narrow::available()
+    }
+
+    fn on_narrow(&self, c: &mut [f32]) {
+        self.check_output(c);
+        let (row_stride, col_stride) = self.b.strides();
+        let b = narrow::Strided {
+            data: self.b.data,
+            row_stride: row_stride as usize,
+            col_stride: col_stride as usize,
+        };
+        let (alpha, beta) = (self.alpha, self.beta);
+        narrow::gemm(
+            alpha,
+            self.a.data,
+            b,
+            beta,
+            c,
+            self.m,
+            self.n,
+            self.k,
+            self.ldc,
+        );
     }
 
     fn on_gemm_crate(&self, c: &mut [f32]) {
@@ -472,5 +503,78 @@ mod tests {
         );
         let got = DMatrix::from_column_slice(3, 2, &c);
         assert!((got - 2.0 * &expected).abs().max() < 1e-5);
+    }
+
+    /// Every shape around the narrow kernel's (1 to 17 rows; column counts around its block
+    /// of 8; k from 0), both layouts of the right operand, output blocks inside taller
+    /// matrices, and alpha / beta: through `gemm_strided` (the narrow kernel where it
+    /// applies) against nalgebra, and to the same values as the gemm crate with alpha = 1
+    /// (but for the crate's matrix-vector path, one column with beta != 0, which sums in
+    /// another order). With beta = 0 the output's old values (NaN here) must not be read.
+    #[test]
+    fn narrow_products_match_the_gemm_crate_and_nalgebra() {
+        let value = |i: usize| ((i * 7919 % 23) as f32 - 11.0) * 0.037;
+        let mut narrow_cases = 0;
+        for m in 1..=17 {
+            for &n in &[1, 7, 8, 9, 17] {
+                for &k in &[0, 1, 5, 70, 256] {
+                    for transposed_b in [false, true] {
+                        for &(alpha, beta) in &[(1.0, 0.0), (1.0, 1.0), (-0.5, 0.5)] {
+                            let a = DMatrix::<f32>::from_fn(m, k, |i, j| value(i + 31 * j));
+                            let b = DMatrix::<f32>::from_fn(k, n, |i, j| value(5 + i * 3 + j));
+                            let bt = b.transpose();
+                            let bo = if transposed_b {
+                                Operand::new(bt.as_slice(), n, k).t()
+                            } else {
+                                Operand::new(b.as_slice(), k, n)
+                            };
+                            let ldc = m + 3;
+                            let old = |i: usize| if beta == 0.0 { f32::NAN } else { value(i) };
+                            let c0: Vec<f32> = (0..ldc * n).map(old).collect();
+                            let mut c = c0.clone();
+                            let ao = Operand::new(a.as_slice(), m, k);
+                            gemm_strided(alpha, ao, bo, beta, &mut c, m, n, ldc);
+                            let product = Product::new(alpha, ao, bo, beta, m, n, ldc);
+                            narrow_cases += usize::from(product.is_narrow());
+                            let mut reference = c0.clone();
+                            product.on_gemm_crate(&mut reference);
+                            let ab = &a * &b;
+                            for j in 0..n {
+                                for i in 0..m {
+                                    let at = i + j * ldc;
+                                    let old = if beta == 0.0 { 0.0 } else { beta * c0[at] };
+                                    let want = alpha * ab[(i, j)] + old;
+                                    let case = format!("{m}x{k}x{n} bt {transposed_b} alpha {alpha} beta {beta} ({i}, {j})");
+                                    assert!(
+                                        (c[at] - want).abs() < 1e-4,
+                                        "{case}: {} vs {want}",
+                                        c[at]
+                                    );
+                                    if alpha == 1.0 && (beta == 0.0 || n > 1) {
+                                        // Equal values (0 and -0 alike).
+                                        assert_eq!(c[at], reference[at], "{case}");
+                                    }
+                                }
+                                // Rows below the block are left alone.
+                                for i in m..ldc.min(c.len() - j * ldc) {
+                                    let at = i + j * ldc;
+                                    assert!(
+                                        c[at].to_bits() == c0[at].to_bits(),
+                                        "row {i} of column {j} written"
+                                    );
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        if narrow::available() {
+            assert_eq!(
+                narrow_cases,
+                13 * 5 * 5 * 2 * 3,
+                "cases on the narrow kernel"
+            );
+        }
     }
 }
