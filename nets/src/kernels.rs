@@ -124,14 +124,14 @@ pub fn standard_laplace(bits: &[u32], out: &mut [f32]) {
     }
 }
 
-/// `x[:, c] = loc[:, c mod B] + scale[:, c mod B] * x[:, c]` for the column-major `x` with
-/// `d` rows and `loc`, `scale` of B columns.
+/// `x[:, c] = loc[:, (first + c) mod B] + scale[:, (first + c) mod B] * x[:, c]` for the
+/// column-major `x` with `d` rows and `loc`, `scale` of B columns.
 #[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
 #[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
-pub fn shift_and_scale_columns(x: &mut [f32], loc: &[f32], scale: &[f32], d: usize) {
+pub fn shift_and_scale_columns(x: &mut [f32], loc: &[f32], scale: &[f32], d: usize, first: usize) {
     let b = loc.len() / d;
     for (c, col) in x.chunks_exact_mut(d).enumerate() {
-        let j = c % b;
+        let j = (first + c) % b;
         let (l, s) = (&loc[j * d..(j + 1) * d], &scale[j * d..(j + 1) * d]);
         for ((v, l), s) in col.iter_mut().zip(l).zip(s) {
             *v = l + s * *v;

@@ -6,6 +6,7 @@
 
 use nalgebra::DMatrix;
 use rand::Rng;
+use rand_chacha::ChaCha8Rng;
 
 pub const LOG_SCALE_MIN: f32 = -20.0;
 pub const LOG_SCALE_MAX: f32 = 2.0;
@@ -115,23 +116,37 @@ impl Laplace {
     /// at column `k * B + j`): x = loc + scale * n with n standard Laplace from 32 random
     /// bits each ([`crate::kernels::standard_laplace`], vectorised: rand_distr's ziggurat
     /// for Exp(1), one call per element, was 4.6% of a RIS update).
-    pub fn sample_into(&self, samples: usize, rng: &mut impl Rng, out: &mut DMatrix<f32>) {
+    ///
+    /// Long draws split over the threads ([`crate::parallel::split`]), each part reading its
+    /// own stretch of the generator's stream (ChaCha's word position), so the values and the
+    /// generator's position afterwards are those of one thread, whatever the thread count.
+    pub fn sample_into(&self, samples: usize, rng: &mut ChaCha8Rng, out: &mut DMatrix<f32>) {
         const CHUNK: usize = 1024;
-        let b = self.batch();
-        let d = self.dim;
+        let (b, d) = (self.batch(), self.dim);
         assert_eq!(out.shape(), (d, samples * b), "sample buffer shape");
-        let mut bits = [0u32; CHUNK];
-        for chunk in out.as_mut_slice().chunks_mut(CHUNK) {
-            let bits = &mut bits[..chunk.len()];
-            rng.fill(bits);
-            crate::kernels::standard_laplace(bits, chunk);
+        let total = out.len();
+        // Parts of whole columns, for the shift and scale.
+        let (parts, len) = crate::parallel::split(total);
+        let len = len.div_ceil(d.max(1)) * d.max(1);
+        let start = rng.get_word_pos();
+        let mut work: [(&mut [f32], usize); crate::parallel::MAX_SPLIT] = Default::default();
+        for (k, part) in out.as_mut_slice().chunks_mut(len).enumerate() {
+            work[k] = (part, k * len);
         }
-        crate::kernels::shift_and_scale_columns(
-            out.as_mut_slice(),
-            self.loc.as_slice(),
-            self.scale.as_slice(),
-            d,
-        );
+        let (loc, scale) = (self.loc.as_slice(), self.scale.as_slice());
+        crate::parallel::for_each_mut(&mut work[..parts], |_, (part, first)| {
+            let mut rng = rng.clone();
+            // One 32-bit word per value.
+            rng.set_word_pos(start + *first as u128);
+            let mut bits = [0u32; CHUNK];
+            for chunk in part.chunks_mut(CHUNK) {
+                let bits = &mut bits[..chunk.len()];
+                rng.fill(bits);
+                crate::kernels::standard_laplace(bits, chunk);
+            }
+            crate::kernels::shift_and_scale_columns(part, loc, scale, d, *first / d.max(1));
+        });
+        rng.set_word_pos(start + total as u128);
     }
 }
 

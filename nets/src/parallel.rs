@@ -241,7 +241,13 @@ pub const MAX_SPLIT: usize = 8;
 /// Into how many parts of at least [`MIN_SPLIT`] elements a pass over `len` elements splits
 /// with the current thread count, and the length of each part but the last.
 pub fn split(len: usize) -> (usize, usize) {
-    let parts = threads().min(len / MIN_SPLIT).clamp(1, MAX_SPLIT);
+    split_with(len, MIN_SPLIT)
+}
+
+/// [`split`] with parts of at least `min_part` items, for passes whose items cost more than
+/// an element of Adam (e.g. a batch column of a mixture density).
+pub fn split_with(len: usize, min_part: usize) -> (usize, usize) {
+    let parts = threads().min(len / min_part.max(1)).clamp(1, MAX_SPLIT);
     (parts, len.div_ceil(parts).max(1))
 }
 

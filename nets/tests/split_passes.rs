@@ -1,5 +1,5 @@
-//! Adam and Polyak split their elementwise passes over the threads of `nets::parallel`; the
-//! result must not depend on the thread count. (Its own test binary: its tests set the process-wide
+//! Adam, Polyak and the Laplace draws split their passes over the threads of
+//! `nets::parallel`; the result must not depend on the thread count. (Its own test binary: its tests set the process-wide
 //! thread count, one at a time.)
 
 use nets::{parallel, polyak, Adam};
@@ -59,4 +59,55 @@ fn add_all_sums_every_source_into_every_part_with_any_thread_count() {
             );
         }
     }
+}
+
+/// The Laplace draws split over the threads read the generator's stream in stretches: the
+/// values and the generator's next output are those of one pass on one thread (written here
+/// from `rand` and the closed-form inverse CDF, not through the sampler's kernels).
+#[test]
+fn laplace_draws_are_the_same_with_any_thread_count() {
+    use nalgebra::DMatrix;
+    use rand::{Rng, RngCore, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    let _turn = THREAD_COUNT.lock().unwrap_or_else(|e| e.into_inner());
+    // 7 rows x 3 samples x 2401 columns: 50421 values, 3 parts of whole columns at 3 threads.
+    let (d, b, samples) = (7, 2401, 3);
+    let mut laplace = nets::Laplace::new(d, b);
+    let out = DMatrix::from_fn(2 * d, b, |i, j| ((i * 31 + j * 17) % 23) as f32 * 0.1 - 1.1);
+    laplace.set(&out);
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let _ = rng.next_u32(); // start mid-block
+    let reference = {
+        let mut rng = rng.clone();
+        let bits: Vec<u32> = (0..d * b * samples).map(|_| rng.random()).collect();
+        let x = DMatrix::from_fn(d, b * samples, |i, c| {
+            let r = bits[c * d + i];
+            // The sampler's mapping: bit 0 the sign, bits 8..32 a uniform u in (0, 1), and
+            // the magnitude -ln u.
+            let sign = if r & 1 == 1 { 1.0 } else { -1.0 };
+            let u = ((r >> 8) as f64 + 0.5) / 2f64.powi(24);
+            let j = c % b;
+            laplace.loc[(i, j)] as f64 - sign * laplace.scale[(i, j)] as f64 * u.ln()
+        });
+        (x, rng.next_u64())
+    };
+    for threads in [1, 2, 3] {
+        parallel::set_threads(threads);
+        assert_eq!(parallel::split(d * b * samples).0, threads);
+        let mut rng = rng.clone();
+        let mut x = DMatrix::zeros(d, b * samples);
+        laplace.sample_into(samples, &mut rng, &mut x);
+        let worst = x
+            .iter()
+            .zip(reference.0.iter())
+            .map(|(&a, &e)| (a as f64 - e).abs() / (1.0 + e.abs()))
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-5, "{threads} threads: off by {worst}");
+        assert_eq!(
+            rng.next_u64(),
+            reference.1,
+            "{threads} threads: generator position"
+        );
+    }
+    parallel::set_threads(1);
 }

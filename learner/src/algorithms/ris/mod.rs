@@ -132,10 +132,9 @@ struct Buffers {
     prior_ws: MlpWorkspace,
     prior_head: TanhGaussian,
     log_prior: Vec<f32>,
-    /// log N(u_j; mean'_c, std'_c) at the prior's columns c = i B + j (component i).
+    /// log N(u_j; mean'_c, std'_c) at the prior's columns c = i B + j (component i), the I
+    /// of batch column j side by side (at j I + i).
     component_log_p: Vec<f32>,
-    /// (u_j - mean'_c) / std'_c^2 (`A x IB`): minus the gradient of that log-density in u_j.
-    component_grad: DMatrix<f32>,
     log_pi: Vec<f32>,
     d_u: DMatrix<f32>,
     d_mean: DMatrix<f32>,
@@ -306,7 +305,6 @@ impl Ris {
             prior_head: TanhGaussian::new(a, i * batch),
             log_prior: vec![0.0; batch],
             component_log_p: vec![0.0; i * batch],
-            component_grad: z(a, i * batch),
             log_pi: vec![0.0; batch],
             d_u: z(a, batch),
             d_mean: z(a, batch),

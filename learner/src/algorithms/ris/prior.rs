@@ -92,45 +92,64 @@ impl Ris {
             buf.prior_head.set_params(buf.prior_ws.output());
         }
         let (a, b) = (self.act_dim, buf.batch);
-        // l_c = log N(u_j; mean'_c, std'_c) for every component column c = i B + j, and
-        // g_c = (u_j - mean'_c) / std'_c^2 = -d l_c / d u_j.
+        let (alpha, prior_eps) = (self.config.alpha, self.config.prior_eps);
         let ph = &buf.prior_head;
         let (mean, std, log_std) = (ph.mean.as_slice(), ph.std.as_slice(), ph.log_std.as_slice());
-        let (u, g) = (buf.head.u.as_slice(), buf.component_grad.as_mut_slice());
-        for c in 0..components * b {
-            let uj = &u[(c % b) * a..][..a];
-            let mut sum = 0.0;
-            for (k, e) in (c * a..(c + 1) * a).enumerate() {
-                let inv_std = 1.0 / std[e];
-                let z = (uj[k] - mean[e]) * inv_std;
-                sum += -0.5 * z * z - log_std[e];
-                g[e] = z * inv_std;
-            }
-            buf.component_log_p[c] = sum - a as f32 * kernels::HALF_LN_2PI;
+        let u = buf.head.u.as_slice();
+        // Column j's terms: l_ij = log N(u_j; mean'_c, std'_c) of component i at the prior's
+        // column c = i B + j, g_ij = (u_j - mean'_c) / std'_c^2 = -d l_ij / d u_j (element
+        // by element, the same operations in both loops below).
+        let component = |i: usize, j: usize| (&u[j * a..][..a], (i * b + j) * a);
+        let coeff = alpha * (1.0 / b as f32);
+        // The columns split over the threads; each part writes its columns of log_prior, d_u
+        // and of its scratch l (I values per column).
+        let (parts, cols) = nets::parallel::split_with(b, 32);
+        let mut work: [(&mut [f32], &mut [f32], &mut [f32]); nets::parallel::MAX_SPLIT] =
+            Default::default();
+        let pieces = buf
+            .log_prior
+            .chunks_mut(cols)
+            .zip(buf.d_u.as_mut_slice().chunks_mut(cols * a))
+            .zip(buf.component_log_p.chunks_mut(cols * components));
+        for (k, ((lp, du), l)) in pieces.enumerate() {
+            work[k] = (lp, du, l);
         }
-        // log prior(u_j) = log((1/m) sum_i exp(l_ij) + eps), by log-sum-exp around the
-        // largest term; d/du_j = -sum_i r_ij g_ij, r_ij = exp(l_ij) / (sum_i exp(l_ij) + m eps).
-        let l = &buf.component_log_p;
-        let g = buf.component_grad.as_slice();
-        let coeff = self.config.alpha * (1.0 / b as f32);
-        for j in 0..b {
-            let l_j = |i: usize| l[i * b + j];
-            let max = (0..components).map(l_j).fold(f32::NEG_INFINITY, f32::max);
-            let sum: f32 = (0..components).map(|i| kernels::exp(l_j(i) - max)).sum();
-            let floor = (components as f32 * self.config.prior_eps).ln() - max;
-            // log(sum exp(l) + m eps) - log m, computed around the largest term.
-            let log_total = max + log_add_exp(sum.ln(), floor);
-            buf.log_prior[j] = log_total - (components as f32).ln();
-            let d_u = &mut buf.d_u.as_mut_slice()[j * a..][..a];
-            for i in 0..components {
-                // The KL term is alpha * mean_j(log pi - log prior): d/du_j of -log prior.
-                let r = kernels::exp(l_j(i) - log_total);
-                let g_ij = &g[(i * b + j) * a..][..a];
-                for (d, gk) in d_u.iter_mut().zip(g_ij) {
-                    *d += coeff * r * gk;
+        nets::parallel::for_each_mut(&mut work[..parts], |part, (log_prior, d_u, l)| {
+            for (jj, lp) in log_prior.iter_mut().enumerate() {
+                let j = part * cols + jj;
+                let l = &mut l[jj * components..][..components];
+                for (i, l_ij) in l.iter_mut().enumerate() {
+                    let (uj, e0) = component(i, j);
+                    let mut sum = 0.0;
+                    for (k, &uk) in uj.iter().enumerate() {
+                        let inv_std = 1.0 / std[e0 + k];
+                        let z = (uk - mean[e0 + k]) * inv_std;
+                        sum += -0.5 * z * z - log_std[e0 + k];
+                    }
+                    *l_ij = sum - a as f32 * kernels::HALF_LN_2PI;
+                }
+                // log prior(u_j) = log((1/m) sum_i exp(l_ij) + eps), by log-sum-exp around
+                // the largest term; d/du_j = -sum_i r_ij g_ij, r_ij = exp(l_ij) /
+                // (sum_i exp(l_ij) + m eps).
+                let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let sum: f32 = l.iter().map(|&l_ij| kernels::exp(l_ij - max)).sum();
+                let floor = (components as f32 * prior_eps).ln() - max;
+                // log(sum exp(l) + m eps) - log m, computed around the largest term.
+                let log_total = max + log_add_exp(sum.ln(), floor);
+                *lp = log_total - (components as f32).ln();
+                let d_u = &mut d_u[jj * a..][..a];
+                for (i, &l_ij) in l.iter().enumerate() {
+                    // The KL term is alpha * mean_j(log pi - log prior): d/du_j of -log prior.
+                    let r = kernels::exp(l_ij - log_total);
+                    let (uj, e0) = component(i, j);
+                    for (k, (d, &uk)) in d_u.iter_mut().zip(uj).enumerate() {
+                        let inv_std = 1.0 / std[e0 + k];
+                        let g_ijk = (uk - mean[e0 + k]) * inv_std * inv_std;
+                        *d += coeff * r * g_ijk;
+                    }
                 }
             }
-        }
+        });
     }
 
     /// a ~ U[-1, 1]^A seen in u-space: log p(u) = sum_k [-ln 2 + ln(1 - tanh(u_k)^2)].
