@@ -62,12 +62,14 @@ impl Laplace {
     /// Log-density of column j of `x` under column j of the distribution, per column.
     pub fn log_prob(&self, x: &DMatrix<f32>, out: &mut [f32]) {
         assert_eq!(x.shape(), self.loc.shape(), "log_prob input shape");
-        for (j, o) in out.iter_mut().enumerate() {
+        assert_eq!(out.len(), self.batch(), "log_prob output length");
+        let d = self.dim;
+        let params =
+            columns(&self.loc, d).zip(columns(&self.log_scale, d).zip(columns(&self.scale, d)));
+        for ((o, x), (loc, (log_scale, scale))) in out.iter_mut().zip(columns(x, d)).zip(params) {
             let mut lp = 0.0;
-            for i in 0..self.dim {
-                lp += -std::f32::consts::LN_2
-                    - self.log_scale[(i, j)]
-                    - (x[(i, j)] - self.loc[(i, j)]).abs() / self.scale[(i, j)];
+            for i in 0..d {
+                lp += -std::f32::consts::LN_2 - log_scale[i] - (x[i] - loc[i]).abs() / scale[i];
             }
             *o = lp;
         }
@@ -77,13 +79,19 @@ impl Laplace {
     pub fn log_prob_backward(&self, x: &DMatrix<f32>, c: &[f32], d_net_out: &mut DMatrix<f32>) {
         let d = self.dim;
         assert_eq!(d_net_out.shape(), (2 * d, self.batch()), "d_net_out shape");
-        for (j, &cj) in c.iter().enumerate() {
+        assert_eq!(x.shape(), self.loc.shape(), "log_prob_backward input shape");
+        assert_eq!(c.len(), self.batch(), "log_prob_backward coefficients");
+        let params =
+            columns(&self.loc, d).zip(columns(&self.scale, d).zip(columns(&self.clamp_mask, d)));
+        let outs = d_net_out.as_mut_slice().chunks_exact_mut(2 * d);
+        for (((out, &cj), x), (loc, (scale, mask))) in outs.zip(c).zip(columns(x, d)).zip(params) {
+            let (d_loc, d_log_scale) = out.split_at_mut(d);
             for i in 0..d {
-                let diff = x[(i, j)] - self.loc[(i, j)];
-                let inv = 1.0 / self.scale[(i, j)];
+                let diff = x[i] - loc[i];
+                let inv = 1.0 / scale[i];
                 // d/dloc = sign(x - loc) / scale; d/dlog_scale = |x - loc| / scale - 1.
-                d_net_out[(i, j)] = cj * diff.signum() * inv * (diff != 0.0) as u8 as f32;
-                d_net_out[(d + i, j)] = cj * (diff.abs() * inv - 1.0) * self.clamp_mask[(i, j)];
+                d_loc[i] = cj * diff.signum() * inv * (diff != 0.0) as u8 as f32;
+                d_log_scale[i] = cj * (diff.abs() * inv - 1.0) * mask[i];
             }
         }
     }
@@ -148,6 +156,11 @@ impl Laplace {
         });
         rng.set_word_pos(start + total as u128);
     }
+}
+
+/// The columns of a column-major matrix of `d` rows.
+fn columns(m: &DMatrix<f32>, d: usize) -> std::slice::ChunksExact<'_, f32> {
+    m.as_slice().chunks_exact(d)
 }
 
 #[cfg(test)]
