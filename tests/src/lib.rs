@@ -266,10 +266,16 @@ impl Observer {
         timeout: Duration,
         done: impl Fn(&ReplayStatus, &LearnerStatus) -> bool,
     ) {
+        self.wait_until(what, timeout, |o| done(&o.last_replay, &o.last_learner))
+    }
+
+    /// Polls until `done(self)` holds (e.g. on the learner's history); panics with `what`
+    /// after `timeout`.
+    pub fn wait_until(&mut self, what: &str, timeout: Duration, done: impl Fn(&Self) -> bool) {
         let deadline = Instant::now() + timeout;
         loop {
             self.poll();
-            if done(&self.last_replay, &self.last_learner) {
+            if done(self) {
                 let waited =
                     timeout.saturating_sub(deadline.saturating_duration_since(Instant::now()));
                 eprintln!("waited {:.1} s for {what}", waited.as_secs_f32());

@@ -12,15 +12,21 @@ fn a_short_ris_run_trains_the_high_level_policy() {
     run.start("learner", "learner", &[]);
     run.start("actor", "actor-1", &["--id", "1"]);
     let mut obs = Observer::new(&run.name);
-    obs.wait_for("6000 RIS updates", Duration::from_secs(180), |_, l| {
-        l.updates >= 6000
-    });
-    let trained: Vec<_> = obs
-        .learner_history
-        .iter()
-        .filter(|s| s.updates > 0)
-        .collect();
-    assert!(trained.len() >= 3, "too few status reports: {trained:?}");
+    // 6000 updates and three status reports of training: a fast learner makes the 6000 in
+    // fewer reports than that.
+    let trained = |o: &Observer| -> Vec<_> {
+        o.learner_history
+            .iter()
+            .filter(|s| s.updates > 0)
+            .cloned()
+            .collect()
+    };
+    obs.wait_until(
+        "6000 RIS updates in at least three reports",
+        Duration::from_secs(180),
+        |o| o.last_learner.updates >= 6000 && trained(o).len() >= 3,
+    );
+    let trained = trained(&obs);
     for s in &trained {
         assert!(
             s.scalar("high_loss").unwrap_or(f32::NAN).is_finite()
