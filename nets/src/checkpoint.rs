@@ -205,8 +205,10 @@ impl Tensors {
             CHECKSUM_KEY.to_string(),
             self.content_checksum().to_string(),
         );
-        let metadata = Some(metadata);
-        safetensors::serialize(views, metadata).expect("in-memory serialisation cannot fail")
+        let mut bytes = safetensors::serialize(views, Some(metadata.clone()))
+            .expect("in-memory serialisation cannot fail");
+        sort_header_metadata(&mut bytes, &metadata);
+        bytes
     }
 
     pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Self, CheckpointError> {
@@ -276,11 +278,54 @@ impl Tensors {
     }
 }
 
+/// safetensors writes the metadata from a `HashMap`, in an order that changes from process
+/// to process; this rewrites it in key order, so that the same tensors give the same file
+/// bytes on every run. The header starts `{"__metadata__":{...}` and the sorted object has
+/// the same length; if the header does not hold exactly that (another safetensors layout),
+/// the bytes stay as they were.
+fn sort_header_metadata(bytes: &mut [u8], metadata: &std::collections::HashMap<String, String>) {
+    const PREFIX: &[u8] = br#"{"__metadata__":"#;
+    let sorted: BTreeMap<String, String> = metadata.clone().into_iter().collect();
+    let Ok(json) = serde_json::to_vec(&sorted) else {
+        return;
+    };
+    let start = 8 + PREFIX.len();
+    let Some(old) = bytes.get(start..start + json.len()) else {
+        return;
+    };
+    let same_entries =
+        serde_json::from_slice::<BTreeMap<String, String>>(old).is_ok_and(|m| m == sorted);
+    if bytes[8..start] == *PREFIX && same_entries {
+        bytes[start..start + json.len()].copy_from_slice(&json);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::mlp::tests::rng;
     use crate::Mlp;
+
+    #[test]
+    fn the_same_tensors_give_the_same_bytes() {
+        let mut t = Tensors::default();
+        t.insert("w".into(), vec![2], vec![1.0, -2.0]);
+        for (k, v) in [
+            ("updates", "12"),
+            ("step", "3"),
+            ("rng.seed", "ab"),
+            ("a \"b\"", "é"),
+        ] {
+            t.metadata.insert(k.into(), v.into());
+        }
+        // Each serialisation builds a new HashMap for safetensors, with its own order.
+        let first = t.to_bytes();
+        for _ in 0..20 {
+            assert_eq!(t.clone().to_bytes(), first);
+        }
+        let back = Tensors::from_bytes(&first, "memory").unwrap();
+        assert_eq!(back, t);
+    }
 
     #[test]
     fn mlp_round_trips_through_a_file() {
