@@ -40,8 +40,8 @@ pub(super) struct Strided<'a> {
 
 /// `c = alpha * a * b + beta * c` for a column-major `m x k` matrix `a` (leading dimension
 /// m), `b` of `k x n` and an `m x n` block `c` with leading dimension `ldc`; `c` is not read
-/// when `beta` is 0. The caller checks [`available`], that `m` is in [`ROWS`] and that the
-/// slices hold every element the shapes name.
+/// when `beta` is 0. Panics unless [`available`], `m` is in [`ROWS`] and the slices hold
+/// every element the shapes name.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn gemm(
     alpha: f32,
