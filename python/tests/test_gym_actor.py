@@ -255,12 +255,15 @@ def test_the_launcher_starts_python_actors_and_restarts_a_killed_one(tmp_path):
         pytest.fail(f"{cluster} is missing: build the binaries (cargo build --release)")
     name = f"gym-launch-{os.getpid()}"
     # Evaluation rounds of 60 Python episodes take longer than training from one 1000-step
-    # mark to the 6000-step budget, so the budget comes before its evaluation.
+    # mark to the next, so the budget comes before its evaluation. The budget leaves time
+    # for the killed actor's restart (the kill waits for the replay server's first reports,
+    # about 2 s) also where training runs at 3000 environment steps/s (a Zen 5 EPYC).
+    budget = 30000
     config = write_config(tmp_path, name, eval_episodes=30)
     log = tmp_path / "cluster.log"
     with open(log, "wb") as out:
         launcher = subprocess.Popen(
-            [str(cluster), *role_args(config, name, tmp_path), "--env-steps", "6000"],
+            [str(cluster), *role_args(config, name, tmp_path), "--env-steps", str(budget)],
             cwd=ROOT,
             stdout=out,
             stderr=subprocess.STDOUT,
@@ -289,10 +292,10 @@ def test_the_launcher_starts_python_actors_and_restarts_a_killed_one(tmp_path):
                 launcher.kill()
     text = log.read_text()
     assert "role died; restarting it" in text and "role=actor-1" in text, text[-3000:]
-    assert int(rows(run / "replay.csv")[-1]["inserted_transitions"]) >= 6000
+    assert int(rows(run / "replay.csv")[-1]["inserted_transitions"]) >= budget
     evals = rows(run / "eval.csv")
     assert evals and all(0.0 <= float(r["hard_success"]) <= 1.0 for r in evals)
     # The evaluation at the budget is in: the launcher stopped the training actor and waited
-    # for the round that starts at 6000 stored steps or later.
-    assert max(int(r["env_steps"]) for r in evals) >= 6000, evals
+    # for the round that starts at the budget's stored steps or later.
+    assert max(int(r["env_steps"]) for r in evals) >= budget, evals
     assert "final evaluation reported" in text, text[-3000:]
