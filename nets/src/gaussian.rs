@@ -89,23 +89,36 @@ impl TanhGaussian {
     /// Only the distribution parameters `mean`, `log_std` (clamped), `std` and the clamp
     /// mask, for using the Gaussians as densities (the RIS prior): no sample, action or
     /// log-probability.
+    ///
+    /// Many columns (the prior's I x B) split over the threads, elementwise: the same values
+    /// with any thread count.
     pub fn set_params(&mut self, net_out: &DMatrix<f32>) {
-        let a_dim = self.act_dim;
+        let a = self.act_dim;
         assert_eq!(
             net_out.shape(),
-            (2 * a_dim, self.batch()),
+            (2 * a, self.batch()),
             "policy output shape"
         );
-        kernels::location_scale_params(
-            net_out.as_slice(),
-            a_dim,
-            (LOG_STD_MIN, LOG_STD_MAX),
-            (
-                self.mean.as_mut_slice(),
-                self.log_std.as_mut_slice(),
-                self.std.as_mut_slice(),
-            ),
-            self.clamp_mask.as_mut_slice(),
+        type Part<'a> = (&'a [f32], [&'a mut [f32]; 4]);
+        let (parts, cols) = crate::parallel::split_with(self.batch(), 1024);
+        let mut work: [Part; crate::parallel::MAX_SPLIT] = Default::default();
+        let pieces = net_out.as_slice().chunks(cols * 2 * a).zip(
+            self.mean
+                .as_mut_slice()
+                .chunks_mut(cols * a)
+                .zip(self.log_std.as_mut_slice().chunks_mut(cols * a))
+                .zip(self.std.as_mut_slice().chunks_mut(cols * a))
+                .zip(self.clamp_mask.as_mut_slice().chunks_mut(cols * a)),
+        );
+        for (k, (out, (((mean, log_std), std), mask))) in pieces.enumerate() {
+            work[k] = (out, [mean, log_std, std, mask]);
+        }
+        crate::parallel::for_each_mut(
+            &mut work[..parts],
+            |_, (out, [mean, log_std, std, mask])| {
+                let bounds = (LOG_STD_MIN, LOG_STD_MAX);
+                kernels::location_scale_params(out, a, bounds, (mean, log_std, std), mask);
+            },
         );
     }
 

@@ -111,3 +111,43 @@ fn laplace_draws_are_the_same_with_any_thread_count() {
     }
     parallel::set_threads(1);
 }
+
+/// The Gaussian head's parameters over many columns (the RIS prior's), split over the
+/// threads: the bits of one thread.
+#[test]
+fn gaussian_head_parameters_are_the_same_with_any_thread_count() {
+    use nalgebra::DMatrix;
+    let _turn = THREAD_COUNT.lock().unwrap_or_else(|e| e.into_inner());
+    let (a, b) = (3, 3 * 1024 + 7);
+    let out = DMatrix::from_column_slice(
+        2 * a,
+        b,
+        &values(2 * a * b, 6)
+            .iter()
+            .map(|v| 30.0 * v)
+            .collect::<Vec<_>>(),
+    );
+    let run = |threads: usize| {
+        parallel::set_threads(threads);
+        assert_eq!(parallel::split_with(b, 1024).0, threads.min(3));
+        let mut head = nets::TanhGaussian::new(a, b);
+        head.set_params(&out);
+        let bits = |m: &DMatrix<f32>| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        [bits(&head.mean), bits(&head.log_std), bits(&head.std)]
+    };
+    let one = run(1);
+    for threads in [2, 3] {
+        assert!(
+            run(threads) == one,
+            "{threads} threads changed the parameters"
+        );
+    }
+    // The raw log-stds (up to +-30) reach both clamps.
+    assert!(one[1]
+        .iter()
+        .any(|&x| f32::from_bits(x) == nets::gaussian::LOG_STD_MAX));
+    assert!(one[1]
+        .iter()
+        .any(|&x| f32::from_bits(x) == nets::gaussian::LOG_STD_MIN));
+    parallel::set_threads(1);
+}

@@ -87,8 +87,11 @@ impl Ris {
             ws.prefix_input_mut()
                 .as_mut_slice()
                 .copy_from_slice(batch.obs);
-            ws.input_mut().copy_from(&buf.subgoals);
-            self.prior.forward(&mut buf.prior_ws);
+            // The subgoals are the input: lent to the workspace for the pass rather than
+            // copied (I x B columns), and taken back (a forward-only pass keeps no input).
+            std::mem::swap(ws.input_mut(), &mut buf.subgoals);
+            self.prior.forward(ws);
+            std::mem::swap(ws.input_mut(), &mut buf.subgoals);
             buf.prior_head.set_params(buf.prior_ws.output());
         }
         let (a, b) = (self.act_dim, buf.batch);
