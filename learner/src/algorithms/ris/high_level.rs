@@ -9,10 +9,45 @@
 //! "expectation"` uses the paper's E_{pi_H}[C] with I samples. The "no implicit
 //! regularisation" ablation (Figure 5) minimises C directly instead.
 
-use super::{row, set_column, Buffers, Ris, ValueBuffers};
+use super::{row, Buffers, Ris, ValueBuffers};
 use config::algorithms::ris::{RisBaseline, RisHighLevel};
 use nets::concat_rows;
 use wire::layout::BatchView;
+
+impl ValueBuffers {
+    /// Pair k = `pair(k)` = (x_k, y_k), each of `d` values, for every column k: into `x`,
+    /// `y` and the policy's input [x; y], the columns split over the threads.
+    fn set_pairs<'a>(&mut self, d: usize, pair: impl Fn(usize) -> (&'a [f32], &'a [f32]) + Sync) {
+        let n = self.x.ncols();
+        let (parts, cols) = nets::parallel::split_with(n, 64);
+        let mut work: [(&mut [f32], &mut [f32], &mut [f32]); nets::parallel::MAX_SPLIT] =
+            Default::default();
+        let pieces = self
+            .x
+            .as_mut_slice()
+            .chunks_mut(cols * d)
+            .zip(self.y.as_mut_slice().chunks_mut(cols * d))
+            .zip(
+                self.policy_ws
+                    .input_mut()
+                    .as_mut_slice()
+                    .chunks_mut(cols * 2 * d),
+            );
+        for (w, ((x, y), xy)) in work.iter_mut().zip(pieces) {
+            *w = (x, y, xy);
+        }
+        nets::parallel::for_each_mut(&mut work[..parts], |part, (x, y, xy)| {
+            let columns = x.chunks_exact_mut(d).zip(y.chunks_exact_mut(d));
+            for (i, ((x, y), xy)) in columns.zip(xy.chunks_exact_mut(2 * d)).enumerate() {
+                let (xk, yk) = pair(part * cols + i);
+                x.copy_from_slice(xk);
+                y.copy_from_slice(yk);
+                xy[..d].copy_from_slice(xk);
+                xy[d..].copy_from_slice(yk);
+            }
+        });
+    }
+}
 
 /// C uses values clipped to [-100, 0] (about the horizon of the RIS tasks).
 const VALUE_CLIP: f32 = 100.0;
@@ -25,14 +60,9 @@ fn subgoal_cost(v1: f32, v2: f32) -> f32 {
 }
 
 impl Ris {
-    /// V(x_k, y_k) for every column k of `vb.x`, `vb.y` into `vb.v` (the workspaces keep
-    /// the activations, for a backward pass when they were made for one).
+    /// V(x_k, y_k) for every pair k of [`ValueBuffers::set_pairs`] into `vb.v` (the
+    /// workspaces keep the activations, for a backward pass when they were made for one).
     pub(super) fn values(&self, vb: &mut ValueBuffers) {
-        let d = self.dim;
-        concat_rows(
-            vb.policy_ws.input_mut(),
-            &[(vb.x.as_slice(), d), (vb.y.as_slice(), d)],
-        );
         self.policy.forward(&mut vb.policy_ws);
         vb.head.mean_action(vb.policy_ws.output());
         self.critic.online_min(
@@ -81,22 +111,18 @@ impl Ris {
             }
         }
         // Pairs: (s, s_g) | (s_g, g) | (s, p_k) | (p_k, g), with p the baseline points.
-        let vb = &mut buf.values;
         let candidates = buf.candidates.as_slice();
         let points = buf.baseline_points.as_slice();
-        for j in 0..b {
-            set_column(&mut vb.x, j, row(batch.obs, j, d));
-            set_column(&mut vb.y, j, row(candidates, j, d));
-            set_column(&mut vb.x, b + j, row(candidates, j, d));
-            set_column(&mut vb.y, b + j, row(batch.goal, j, d));
-        }
-        for c in 0..k * b {
+        let vb = &mut buf.values;
+        vb.set_pairs(d, |c| {
             let j = c % b;
-            set_column(&mut vb.x, 2 * b + c, row(batch.obs, j, d));
-            set_column(&mut vb.y, 2 * b + c, row(points, c, d));
-            set_column(&mut vb.x, 2 * b + k * b + c, row(points, c, d));
-            set_column(&mut vb.y, 2 * b + k * b + c, row(batch.goal, j, d));
-        }
+            match c / b {
+                0 => (row(batch.obs, j, d), row(candidates, j, d)),
+                1 => (row(candidates, j, d), row(batch.goal, j, d)),
+                n if n < 2 + k => (row(batch.obs, j, d), row(points, c - 2 * b, d)),
+                _ => (row(points, c - (2 + k) * b, d), row(batch.goal, j, d)),
+            }
+        });
         self.values(vb);
         let v = &vb.v;
         for j in 0..b {
@@ -175,12 +201,13 @@ impl Ris {
         }
         let sg = buf.candidates.as_slice();
         let vb = &mut db.values;
-        for j in 0..b {
-            set_column(&mut vb.x, j, row(batch.obs, j, d));
-            set_column(&mut vb.y, j, row(sg, j, d));
-            set_column(&mut vb.x, b + j, row(sg, j, d));
-            set_column(&mut vb.y, b + j, row(batch.goal, j, d));
-        }
+        vb.set_pairs(d, |c| {
+            if c < b {
+                (row(batch.obs, c, d), row(sg, c, d))
+            } else {
+                (row(sg, c - b, d), row(batch.goal, c - b, d))
+            }
+        });
         self.values(vb);
         // C = max(|clip(v1)|, |clip(v2)|): the gradient goes to the larger term, where
         // d|clip(v)|/dv = -1 inside (-100, 0) and 0 where clipped.
