@@ -238,7 +238,9 @@ impl TwinCritic {
         }
     }
 
-    /// One Adam step of each critic on L = 0.5 sum_i mean_b (Q_i(s, a, g) - y)^2.
+    /// One Adam step of each critic on L = 0.5 sum_i mean_b (Q_i(s, a, g) - y)^2, and with
+    /// `target_tau` each target's Polyak step after its critic's (as [`Self::update_targets`];
+    /// here on the thread that stepped the critic, whose parameters are still in its cache).
     /// Returns (L, mean Q).
     pub fn regress(
         &mut self,
@@ -247,24 +249,33 @@ impl TwinCritic {
         act: &[f32],
         goal: &[f32],
         y: &[f32],
+        target_tau: Option<f32>,
     ) -> (f32, f32) {
         let d = self.dims;
         let inv_b = 1.0 / y.len() as f32;
         let [w0, w1] = &mut ws.ws;
         let [d0, d1] = &mut ws.d_q;
         let [n0, n1] = &mut self.nets;
+        let [t0, t1] = &mut self.targets;
         let [g0, g1] = &mut self.grads;
         let [o0, o1] = &mut self.opts;
-        let mut critics = [(w0, d0, n0, g0, o0), (w1, d1, n1, g1, o1)];
-        for_both(ws.paired, &mut critics, |_, (w, d_q, net, grads, opt)| {
-            concat_rows(w.input_mut(), &[(obs, d.obs), (act, d.act), (goal, d.goal)]);
-            net.forward(w);
-            for ((&q, dq), &t) in w.output().iter().zip(d_q.iter_mut()).zip(y) {
-                *dq = (q - t) * inv_b;
-            }
-            net.backward(w, d_q, Some(grads), false);
-            opt.step(&mut net.params, grads);
-        });
+        let mut critics = [(w0, d0, n0, t0, g0, o0), (w1, d1, n1, t1, g1, o1)];
+        for_both(
+            ws.paired,
+            &mut critics,
+            |_, (w, d_q, net, target, grads, opt)| {
+                concat_rows(w.input_mut(), &[(obs, d.obs), (act, d.act), (goal, d.goal)]);
+                net.forward(w);
+                for ((&q, dq), &t) in w.output().iter().zip(d_q.iter_mut()).zip(y) {
+                    *dq = (q - t) * inv_b;
+                }
+                net.backward(w, d_q, Some(grads), false);
+                opt.step(&mut net.params, grads);
+                if let Some(tau) = target_tau {
+                    polyak(&mut target.params, &net.params, tau);
+                }
+            },
+        );
         // The loss at the outputs before the step (the workspaces keep them).
         let (mut loss, mut q_sum) = (0.0, 0.0);
         for w in &ws.ws {

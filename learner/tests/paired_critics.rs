@@ -25,11 +25,11 @@ fn passes(threads: usize) -> Vec<f32> {
     let coeff = data(1);
     let mut out = Vec::new();
     let mut ws = twin.workspace(b);
-    for _ in 0..2 {
-        let (loss, q_mean) = twin.regress(&mut ws, &obs, &act, &goal, &y);
+    // The second step also moves the targets (inside the critics' tasks).
+    for tau in [None, Some(0.005)] {
+        let (loss, q_mean) = twin.regress(&mut ws, &obs, &act, &goal, &y, tau);
         out.extend([loss, q_mean]);
     }
-    twin.update_targets(0.005);
     let mut fwd = twin.forward_workspace(b);
     let mut min = vec![0.0; b];
     twin.target_min(&mut fwd, &obs, &act, &goal, &mut min);

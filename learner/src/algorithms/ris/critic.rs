@@ -10,7 +10,7 @@ use crate::twin::EntropyTerm;
 use wire::layout::BatchView;
 
 impl Ris {
-    /// One Adam step of both critics. Returns (L_Q, mean Q).
+    /// One Adam step of both critics, then their targets' Polyak step. Returns (L_Q, mean Q).
     pub(super) fn critic_step(&mut self, batch: &BatchView, buf: &mut Buffers) -> (f32, f32) {
         self.critic.bellman_target(
             &mut buf.target_twin,
@@ -21,7 +21,13 @@ impl Ris {
             EntropyTerm::None,
             &mut buf.y,
         );
-        self.critic
-            .regress(&mut buf.twin, batch.obs, batch.action, batch.goal, &buf.y)
+        self.critic.regress(
+            &mut buf.twin,
+            batch.obs,
+            batch.action,
+            batch.goal,
+            &buf.y,
+            Some(self.config.tau),
+        )
     }
 }

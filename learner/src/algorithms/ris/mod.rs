@@ -1,6 +1,7 @@
 //! Reinforcement learning with Imagined Subgoals (Chane-Sane, Schmid & Laptev, ICML 2021,
 //! §3 and Algorithm 1). One call of [`Ris::update`] is one iteration, in the order
-//! critic -> high-level policy -> actor -> Polyak (critic targets and EMA prior, same tau):
+//! critic -> high-level policy -> actor -> Polyak (critic targets and EMA prior, same tau;
+//! the targets move right after the critic step, as nothing after it reads them):
 //!
 //! - `critic.rs`: the twin critics' Bellman target without entropy (Eq. 1);
 //! - `high_level.rs`: V, the subgoal cost C (Eq. 3) and pi_H's advantage-weighted
@@ -404,7 +405,6 @@ impl Algorithm for Ris {
         let (actor_loss, kl) = self.actor_loss_and_grad(batch, &mut buf, true);
         self.policy_opt
             .step(&mut self.policy.params, &self.policy_grads);
-        self.critic.update_targets(self.config.tau);
         polyak(&mut self.prior.params, &self.policy.params, self.config.tau);
         let mut log_pi = std::mem::take(&mut buf.log_pi);
         buf.head.pre_tanh_log_prob(&mut log_pi);

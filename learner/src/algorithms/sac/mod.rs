@@ -1,7 +1,8 @@
 //! Soft actor-critic with automatic entropy tuning (Haarnoja et al. 2018, "Soft Actor-Critic
 //! Algorithms and Applications" §5), goal-conditioned and trained on HER-relabelled batches:
 //! the RIS paper's SAC + HER baseline (§4.1 and appendix D). One call of [`Sac::update`] is one iteration,
-//! in CleanRL's order: critic, actor, temperature, then Polyak targets.
+//! in CleanRL's order: critic, actor, temperature, then Polyak targets (computed right after
+//! the critic step, with the same values: the actor and temperature steps do not read them).
 //!
 //!   critic:  y = r + gamma (1 - done) (min_i Qtarg_i(s', a', g) - alpha log pi(a'|s', g)),
 //!            a' ~ pi(.|s', g);  L_Q = 0.5 sum_i mean_b (Q_i(s, a, g) - y)^2
@@ -217,9 +218,15 @@ impl Sac {
             },
             &mut buf.y,
         );
-        let (critic_loss, q_mean) =
-            self.critic
-                .regress(&mut buf.twin, batch.obs, batch.action, batch.goal, &buf.y);
+        // The targets' Polyak step too.
+        let (critic_loss, q_mean) = self.critic.regress(
+            &mut buf.twin,
+            batch.obs,
+            batch.action,
+            batch.goal,
+            &buf.y,
+            Some(self.config.tau),
+        );
 
         // ---- Actor: maximise min_i Q_i(s, a, g) - alpha log pi(a | s, g).
         buf.head.draw_noise(&mut self.rng);
@@ -233,9 +240,6 @@ impl Sac {
         let mut log_alpha = [self.log_alpha];
         self.alpha_opt.step(&mut log_alpha, &[alpha_grad]);
         self.log_alpha = log_alpha[0];
-
-        // ---- Targets.
-        self.critic.update_targets(self.config.tau);
 
         self.buffers = Some(buf);
         Scalars::new(&[

@@ -207,9 +207,14 @@ impl Algorithm for Td3 {
         for (j, y) in buf.y.iter_mut().enumerate() {
             *y = batch.reward[j] + gamma * (1.0 - batch.done[j]) * *y;
         }
-        let (critic_loss, q_mean) =
-            self.critic
-                .regress(&mut buf.twin, batch.obs, batch.action, batch.goal, &buf.y);
+        let (critic_loss, q_mean) = self.critic.regress(
+            &mut buf.twin,
+            batch.obs,
+            batch.action,
+            batch.goal,
+            &buf.y,
+            None,
+        );
 
         // ---- Every d iterations: actor on Q_1, then Polyak targets (critics and policy).
         self.delay_phase = (self.delay_phase + 1) % self.config.policy_delay;
