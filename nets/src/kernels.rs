@@ -247,6 +247,47 @@ pub fn location_scale_params(
     }
 }
 
+/// Each element's term of a diagonal Gaussian's log-density at `x` (without the constant
+/// ln(2 pi) / 2): `out = -z^2 / 2 - log_std`, `z = (x - mean) / std` (as `(x - mean) *
+/// (1 / std)`, the operations of [`add_scaled_gaussian_scores`]).
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
+pub fn gaussian_log_terms(
+    x: &[f32],
+    (mean, std, log_std): (&[f32], &[f32], &[f32]),
+    out: &mut [f32],
+) {
+    let params = mean.iter().zip(std).zip(log_std);
+    for ((o, &x), ((&m, &s), &ls)) in out.iter_mut().zip(x).zip(params) {
+        let z = (x - m) * (1.0 / s);
+        *o = -0.5 * z * z - ls;
+    }
+}
+
+/// `d += scale_j (x - mean) / std^2` elementwise (as `(x - mean) * (1 / std) * (1 / std)`),
+/// `scale_j` the scale of column j of the column-major blocks (`rows` rows): the gradient
+/// in x of a Gaussian's -log-density, weighted per column.
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
+pub fn add_scaled_gaussian_scores(
+    d: &mut [f32],
+    x: &[f32],
+    (mean, std): (&[f32], &[f32]),
+    scale: &[f32],
+    rows: usize,
+) {
+    let columns = d
+        .chunks_exact_mut(rows)
+        .zip(x.chunks_exact(rows))
+        .zip(mean.chunks_exact(rows).zip(std.chunks_exact(rows)));
+    for (((d, x), (mean, std)), &c) in columns.zip(scale) {
+        for (d, (&x, (&m, &s))) in d.iter_mut().zip(x.iter().zip(mean.iter().zip(std))) {
+            let inv = 1.0 / s;
+            *d += c * ((x - m) * inv * inv);
+        }
+    }
+}
+
 /// The reparameterised tanh-Gaussian sample, elementwise: `u = mean + std * noise`,
 /// `action = tanh(u)`, and each element's term of log pi(action):
 /// `-noise^2 / 2 - log_std - ln(2 pi) / 2 - ln(1 - action^2 + tanh_eps)`.
@@ -392,6 +433,26 @@ mod tests {
             }
         }
         assert!(inside.contains(&0.0) && inside.contains(&1.0));
+
+        // Gaussian log-density terms and per-column weighted scores, 7 rows x 13 columns.
+        let (rows, cols) = (7, 13);
+        let n = rows * cols;
+        let (x, mean, log_std) = (random(n, 11), random(n, 12), random(n, 13));
+        let std: Vec<f32> = log_std.iter().map(|&l| exp(l)).collect();
+        let mut terms = vec![0.0; n];
+        gaussian_log_terms(&x, (&mean, &std, &log_std), &mut terms);
+        let (d0, scale) = (random(n, 14), random(cols, 15));
+        let mut d = d0.clone();
+        add_scaled_gaussian_scores(&mut d, &x, (&mean, &std), &scale, rows);
+        for i in 0..n {
+            let inv = 1.0 / std[i];
+            let (z, g) = ((x[i] - mean[i]) * inv, (x[i] - mean[i]) * inv * inv);
+            assert_eq!(
+                [terms[i], d[i]].map(f32::to_bits),
+                [-0.5 * z * z - log_std[i], d0[i] + scale[i / rows] * g].map(f32::to_bits),
+                "gaussian kernels at {i}"
+            );
+        }
     }
 
     #[test]

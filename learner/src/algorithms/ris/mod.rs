@@ -134,8 +134,10 @@ struct Buffers {
     prior_head: TanhGaussian,
     log_prior: Vec<f32>,
     /// log N(u_j; mean'_c, std'_c) at the prior's columns c = i B + j (component i), the I
-    /// of batch column j side by side (at j I + i).
+    /// of batch column j side by side (at j I + i); then the components' responsibilities.
     component_log_p: Vec<f32>,
+    /// One mixture component's elementwise log-density terms at the batch (a x B).
+    mixture_terms: Vec<f32>,
     log_pi: Vec<f32>,
     d_u: DMatrix<f32>,
     d_mean: DMatrix<f32>,
@@ -306,6 +308,7 @@ impl Ris {
             prior_head: TanhGaussian::new(a, i * batch),
             log_prior: vec![0.0; batch],
             component_log_p: vec![0.0; i * batch],
+            mixture_terms: vec![0.0; a * batch],
             log_pi: vec![0.0; batch],
             d_u: z(a, batch),
             d_mean: z(a, batch),

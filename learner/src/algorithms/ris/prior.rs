@@ -16,6 +16,10 @@ use config::algorithms::ris::RisPrior;
 use nets::{concat_rows, kernels};
 use wire::layout::BatchView;
 
+/// One thread's part of the mixture: its columns of log_prior and d_u, its scratch l and
+/// `terms`.
+type MixturePart<'a> = (&'a mut [f32], &'a mut [f32], &'a mut [f32], &'a mut [f32]);
+
 /// Fills `buf.subgoals` (I columns per batch column, column i B + j).
 type SubgoalSource = fn(&mut Ris, &BatchView, &mut Buffers);
 
@@ -99,58 +103,60 @@ impl Ris {
         let ph = &buf.prior_head;
         let (mean, std, log_std) = (ph.mean.as_slice(), ph.std.as_slice(), ph.log_std.as_slice());
         let u = buf.head.u.as_slice();
-        // Column j's terms: l_ij = log N(u_j; mean'_c, std'_c) of component i at the prior's
-        // column c = i B + j, g_ij = (u_j - mean'_c) / std'_c^2 = -d l_ij / d u_j (element
-        // by element, the same operations in both loops below).
-        let component = |i: usize, j: usize| (&u[j * a..][..a], (i * b + j) * a);
         let coeff = alpha * (1.0 / b as f32);
-        // The columns split over the threads; each part writes its columns of log_prior, d_u
-        // and of its scratch l (I values per column).
+        // The columns split over the threads; each part writes its columns of log_prior and
+        // d_u, and uses its share of two scratch buffers: l (I values per column) and `terms`
+        // (one component's a x cols elementwise terms).
         let (parts, cols) = nets::parallel::split_with(b, 32);
-        let mut work: [(&mut [f32], &mut [f32], &mut [f32]); nets::parallel::MAX_SPLIT] =
-            Default::default();
+        let mut work: [MixturePart; nets::parallel::MAX_SPLIT] = Default::default();
         let pieces = buf
             .log_prior
             .chunks_mut(cols)
             .zip(buf.d_u.as_mut_slice().chunks_mut(cols * a))
-            .zip(buf.component_log_p.chunks_mut(cols * components));
-        for (k, ((lp, du), l)) in pieces.enumerate() {
-            work[k] = (lp, du, l);
+            .zip(buf.component_log_p.chunks_mut(cols * components))
+            .zip(buf.mixture_terms.chunks_mut(cols * a));
+        for (k, (((lp, du), l), terms)) in pieces.enumerate() {
+            work[k] = (lp, du, l, terms);
         }
-        nets::parallel::for_each_mut(&mut work[..parts], |part, (log_prior, d_u, l)| {
-            for (jj, lp) in log_prior.iter_mut().enumerate() {
-                let j = part * cols + jj;
-                let l = &mut l[jj * components..][..components];
-                for (i, l_ij) in l.iter_mut().enumerate() {
-                    let (uj, e0) = component(i, j);
-                    let mut sum = 0.0;
-                    for (k, &uk) in uj.iter().enumerate() {
-                        let inv_std = 1.0 / std[e0 + k];
-                        let z = (uk - mean[e0 + k]) * inv_std;
-                        sum += -0.5 * z * z - log_std[e0 + k];
-                    }
-                    *l_ij = sum - a as f32 * kernels::HALF_LN_2PI;
+        nets::parallel::for_each_mut(&mut work[..parts], |part, (log_prior, d_u, l, terms)| {
+            let (j0, n) = (part * cols, log_prior.len());
+            let u = &u[j0 * a..(j0 + n) * a];
+            // Component i's parameters at the part's columns: the prior's columns i B + j.
+            let at = |i: usize| (i * b + j0) * a..(i * b + j0 + n) * a;
+            // l_ij = log N(u_j; mean'_c, std'_c) of component i at the prior's column c.
+            for i in 0..components {
+                let e = at(i);
+                let params = (&mean[e.clone()], &std[e.clone()], &log_std[e]);
+                kernels::gaussian_log_terms(u, params, &mut terms[..n * a]);
+                for (jj, col) in terms[..n * a].chunks_exact(a).enumerate() {
+                    let sum = col.iter().fold(0.0, |s, t| s + t);
+                    l[jj * components + i] = sum - a as f32 * kernels::HALF_LN_2PI;
                 }
-                // log prior(u_j) = log((1/m) sum_i exp(l_ij) + eps), by log-sum-exp around
-                // the largest term; d/du_j = -sum_i r_ij g_ij, r_ij = exp(l_ij) /
-                // (sum_i exp(l_ij) + m eps).
+            }
+            // log prior(u_j) = log((1/m) sum_i exp(l_ij) + eps), by log-sum-exp around the
+            // largest term; d/du_j = -sum_i r_ij g_ij with r_ij = exp(l_ij) / (sum_i exp(l_ij)
+            // + m eps) and g_ij = (u_j - mean'_c) / std'_c^2. l_ij is replaced by r_ij.
+            for (lp, l) in log_prior.iter_mut().zip(l.chunks_exact_mut(components)) {
                 let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
                 let sum: f32 = l.iter().map(|&l_ij| kernels::exp(l_ij - max)).sum();
                 let floor = (components as f32 * prior_eps).ln() - max;
                 // log(sum exp(l) + m eps) - log m, computed around the largest term.
                 let log_total = max + log_add_exp(sum.ln(), floor);
                 *lp = log_total - (components as f32).ln();
-                let d_u = &mut d_u[jj * a..][..a];
-                for (i, &l_ij) in l.iter().enumerate() {
-                    // The KL term is alpha * mean_j(log pi - log prior): d/du_j of -log prior.
-                    let r = kernels::exp(l_ij - log_total);
-                    let (uj, e0) = component(i, j);
-                    for (k, (d, &uk)) in d_u.iter_mut().zip(uj).enumerate() {
-                        let inv_std = 1.0 / std[e0 + k];
-                        let g_ijk = (uk - mean[e0 + k]) * inv_std * inv_std;
-                        *d += coeff * r * g_ijk;
-                    }
+                for l_ij in l.iter_mut() {
+                    *l_ij = kernels::exp(*l_ij - log_total);
                 }
+            }
+            // The KL term is alpha * mean_j(log pi - log prior): d/du_j of -log prior, summed
+            // over the components in order.
+            for i in 0..components {
+                let scale = &mut terms[..n];
+                for (c, r) in scale.iter_mut().zip(l.chunks_exact(components)) {
+                    *c = coeff * r[i];
+                }
+                let e = at(i);
+                let params = (&mean[e.clone()], &std[e]);
+                kernels::add_scaled_gaussian_scores(d_u, u, params, &terms[..n], a);
             }
         });
     }
