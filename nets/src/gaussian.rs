@@ -83,7 +83,17 @@ impl TanhGaussian {
             (2 * a_dim, self.batch()),
             "policy output shape"
         );
-        kernels::tanh_of_means(net_out.as_slice(), self.action.as_mut_slice(), a_dim);
+        // Split over the threads (V is evaluated on 2B + 2kB pairs: 1024 at batch 256).
+        let (parts, cols) = crate::parallel::split_with(self.batch(), 256);
+        let mut work: [(&[f32], &mut [f32]); crate::parallel::MAX_SPLIT] = Default::default();
+        let pieces = (net_out.as_slice().chunks(cols * 2 * a_dim))
+            .zip(self.action.as_mut_slice().chunks_mut(cols * a_dim));
+        for (w, piece) in work.iter_mut().zip(pieces) {
+            *w = piece;
+        }
+        crate::parallel::for_each_mut(&mut work[..parts], |_, (out, action)| {
+            kernels::tanh_of_means(out, action, a_dim)
+        });
     }
 
     /// Only the distribution parameters `mean`, `log_std` (clamped), `std` and the clamp

@@ -113,15 +113,29 @@ impl Mlp {
         let n_out = self.outputs();
         let n_in = ws.input.nrows();
         if let Some(p) = ws.prefix.as_mut() {
+            // The shared rows' product, its columns split over the shards' threads.
             let s = self.shape(0);
             let w = Operand::new(
                 &self.params[s.weight..][..p.rows * s.outputs],
                 s.outputs,
                 p.rows,
             );
-            let cols = p.input.ncols();
-            let x = Operand::new(p.input.as_slice(), p.rows, cols);
-            gemm(1.0, w, x, 0.0, p.product.as_mut_slice(), s.outputs, cols);
+            let (rows, input) = (p.rows, p.input.as_slice());
+            let part = p.input.ncols().div_ceil(ws.shards.len());
+            let product = p.product.as_mut_slice();
+            crate::parallel::for_each_mut_with_piece(
+                &mut ws.shards,
+                product,
+                part * s.outputs,
+                |i, _, y| {
+                    let cols = y.len() / s.outputs;
+                    if cols == 0 {
+                        return;
+                    }
+                    let x = &input[i * part * rows..][..cols * rows];
+                    gemm(1.0, w, Operand::new(x, rows, cols), 0.0, y, s.outputs, cols);
+                },
+            );
         }
         let prefix = ws.prefix.as_ref().map(|p| (p.rows, p.product.as_slice()));
         if ws.shards.len() == 1 {

@@ -1,5 +1,6 @@
-//! Adam, Polyak and the Laplace draws split their passes over the threads of
-//! `nets::parallel`; the result must not depend on the thread count. (Its own test binary: its tests set the process-wide
+//! Adam, Polyak, the Laplace draws, the Gaussian head and a shared prefix's product split
+//! their passes over the threads of `nets::parallel`; the result must not depend on the
+//! thread count. (Its own test binary: its tests set the process-wide
 //! thread count, one at a time.)
 
 use nets::{parallel, polyak, Adam};
@@ -112,8 +113,8 @@ fn laplace_draws_are_the_same_with_any_thread_count() {
     parallel::set_threads(1);
 }
 
-/// The Gaussian head's parameters over many columns (the RIS prior's), split over the
-/// threads: the bits of one thread.
+/// The Gaussian head's parameters and mean action over many columns (the RIS prior's, V's
+/// pairs), split over the threads: the bits of one thread.
 #[test]
 fn gaussian_head_parameters_are_the_same_with_any_thread_count() {
     use nalgebra::DMatrix;
@@ -130,10 +131,14 @@ fn gaussian_head_parameters_are_the_same_with_any_thread_count() {
     let run = |threads: usize| {
         parallel::set_threads(threads);
         assert_eq!(parallel::split_with(b, 1024).0, threads.min(3));
+        assert_eq!(parallel::split_with(b, 256).0, threads.min(3));
         let mut head = nets::TanhGaussian::new(a, b);
         head.set_params(&out);
         let bits = |m: &DMatrix<f32>| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        [bits(&head.mean), bits(&head.log_std), bits(&head.std)]
+        let params = [bits(&head.mean), bits(&head.log_std), bits(&head.std)];
+        head.mean_action(&out);
+        let [mean, log_std, std] = params;
+        [mean, log_std, std, bits(&head.action)]
     };
     let one = run(1);
     for threads in [2, 3] {
@@ -149,5 +154,36 @@ fn gaussian_head_parameters_are_the_same_with_any_thread_count() {
     assert!(one[1]
         .iter()
         .any(|&x| f32::from_bits(x) == nets::gaussian::LOG_STD_MIN));
+    parallel::set_threads(1);
+}
+
+/// A forward pass whose first layer shares the prefix rows' product (the RIS prior's
+/// states), that product's columns split over the shards' threads: the bits of one thread,
+/// also with fewer prefix columns than threads.
+#[test]
+fn a_shared_prefix_forward_is_the_same_with_any_thread_count() {
+    use rand::SeedableRng;
+    let _turn = THREAD_COUNT.lock().unwrap_or_else(|e| e.into_inner());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let mlp = nets::Mlp::new(&[7, 40, 40, 3], &mut rng);
+    for period in [2, 301] {
+        let b = 100 * period; // three shards at three threads
+        let (p, x) = (values(3 * period, 7), values(4 * b, 8));
+        let run = |threads: usize| {
+            parallel::set_threads(threads);
+            let mut ws = mlp.forward_workspace_with_prefix(b, 3, period);
+            ws.prefix_input_mut().as_mut_slice().copy_from_slice(&p);
+            ws.input_mut().as_mut_slice().copy_from_slice(&x);
+            mlp.forward(&mut ws);
+            ws.output().iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        };
+        let one = run(1);
+        for threads in [2, 3] {
+            assert!(
+                run(threads) == one,
+                "{threads} threads changed the output (period {period})"
+            );
+        }
+    }
     parallel::set_threads(1);
 }
