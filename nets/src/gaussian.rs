@@ -83,7 +83,8 @@ impl TanhGaussian {
             (2 * a_dim, self.batch()),
             "policy output shape"
         );
-        // Split over the threads (V is evaluated on 2B + 2kB pairs: 1024 at batch 256).
+        // Split over the threads (V is evaluated on 2B + 2kB pairs: 1024 at batch 256 with
+        // RIS's default baseline, k = 1).
         let (parts, cols) = crate::parallel::split_with(self.batch(), 256);
         let mut work: [(&[f32], &mut [f32]); crate::parallel::MAX_SPLIT] = Default::default();
         let pieces = (net_out.as_slice().chunks(cols * 2 * a_dim))

@@ -189,7 +189,7 @@ impl Sac {
         (alpha * log_prob_sum - q_min_sum) * inv_b
     }
 
-    /// One iteration (critic, actor, temperature, targets) whose critic regresses onto the
+    /// One iteration (critic and its targets, actor, temperature) whose critic regresses onto the
     /// target `target` writes from the next state's values; SAC's own is the soft Bellman
     /// target, ODAC's its outcome-driven one.
     pub fn update_with_target(
