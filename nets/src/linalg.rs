@@ -3,7 +3,8 @@
 //! on this project's machine they run the networks' products 1.3-1.7x faster than
 //! `matrixmultiply` (the crate nalgebra uses), and batch-1 inference ~8x faster (`cargo bench
 //! -p nets --bench gemm`). Products of 4 to 16 output rows (the policies' output layers) run
-//! on this crate's own AVX-512 kernel instead ([`narrow`]), 1.5x the gemm crate's rate there.
+//! on this crate's own AVX-512 kernel instead ([`narrow`]), 1.5x the gemm crate's rate there,
+//! and hidden layers with their bias and ReLU on another ([`relu_layer`], [`dense`]).
 //!
 //! Optionally a process hands its products to Intel MKL's `cblas_sgemm` instead ([`use_mkl`],
 //! or [`use_mkl_from_env`] with `GCRL_MKL_LIB`; `deploy/install-mkl.sh` fetches the library
@@ -17,6 +18,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+mod dense;
 mod narrow;
 
 /// A column-major `rows x cols` operand, optionally read transposed.
@@ -235,6 +237,33 @@ pub fn use_mkl_from_env() -> Result<Option<PathBuf>, BlasError> {
 /// `c = alpha * a * b + beta * c` with `c` a column-major `m x n` matrix.
 pub fn gemm(alpha: f32, a: Operand, b: Operand, beta: f32, c: &mut [f32], m: usize, n: usize) {
     gemm_strided(alpha, a, b, beta, c, m, n, m)
+}
+
+/// `y = relu(w x + bias)`, a hidden layer's forward pass, for column-major `w` (`m x k`), `x`
+/// (`k x n`) and `y` (`m x n`, overwritten): on this crate's kernel that adds the bias and
+/// applies the ReLU before its one store ([`dense`], AVX-512 with `m` a multiple of 16), else
+/// as [`gemm`] followed by [`crate::kernels::add_bias_relu`] (the same values).
+pub fn relu_layer(w: &[f32], x: &[f32], bias: &[f32], y: &mut [f32], m: usize, n: usize, k: usize) {
+    if n == 0 {
+        return;
+    }
+    if MKL_SGEMM.get().is_none() && dense::available(m) {
+        #[cfg(feature = "count-flops")]
+        flop_count::add(2 * m * n * k);
+        dense::relu_layer(w, x, bias, y, (m, n, k));
+    } else {
+        let y = &mut y[..m * n];
+        gemm(
+            1.0,
+            Operand::new(w, m, k),
+            Operand::new(x, k, n),
+            0.0,
+            y,
+            m,
+            n,
+        );
+        crate::kernels::add_bias_relu(y, &bias[..m]);
+    }
 }
 
 /// [`gemm`] into an `m x n` block of a column-major matrix with `ldc` rows (`ldc >= m`),
@@ -511,6 +540,49 @@ mod tests {
     /// applies) against nalgebra, and to the same values as the gemm crate with alpha = 1
     /// (but for the crate's matrix-vector path, one column with beta != 0, which sums in
     /// another order). With beta = 0 the output's old values (NaN here) must not be read.
+    /// The fused hidden-layer kernel gives the values of the gemm crate's product followed by
+    /// `kernels::add_bias_relu`, bit for bit, over row counts with one and two register tiles
+    /// and every column tail; row counts it does not take fall back.
+    #[test]
+    fn fused_layers_match_the_gemm_crate_then_bias_and_relu() {
+        let value = |i: usize| ((i * 7919 % 23) as f32 - 11.0) * 0.037;
+        let mut fused_cases = 0;
+        for &m in &[16, 32, 48, 256, 20] {
+            for n in (1..=26).chain([255, 256]) {
+                for &k in &[0, 1, 7, 62, 256, 300] {
+                    let w = DMatrix::<f32>::from_fn(m, k, |i, j| value(i + 31 * j));
+                    let x = DMatrix::<f32>::from_fn(k, n, |i, j| value(5 + i * 3 + j));
+                    let bias: Vec<f32> = (0..m).map(|i| value(i * 11 + 2)).collect();
+                    let mut y = vec![f32::NAN; m * n];
+                    relu_layer(w.as_slice(), x.as_slice(), &bias, &mut y, m, n, k);
+                    fused_cases += usize::from(dense::available(m));
+                    let mut reference = vec![f32::NAN; m * n];
+                    let (wo, xo) = (
+                        Operand::new(w.as_slice(), m, k),
+                        Operand::new(x.as_slice(), k, n),
+                    );
+                    Product::new(1.0, wo, xo, 0.0, m, n, m).on_gemm_crate(&mut reference);
+                    crate::kernels::add_bias_relu(&mut reference, &bias);
+                    let wx = &w * &x;
+                    for (at, (&got, &want)) in y.iter().zip(&reference).enumerate() {
+                        let (i, j) = (at % m, at / m);
+                        let case = format!("{m}x{k}x{n} ({i}, {j})");
+                        let exact = (wx[(i, j)] + bias[i]).max(0.0);
+                        assert!((got - exact).abs() < 1e-4, "{case}: {got} vs {exact}");
+                        assert_eq!(got.to_bits(), want.to_bits(), "{case}");
+                    }
+                }
+            }
+        }
+        if dense::available(16) {
+            assert_eq!(
+                fused_cases,
+                4 * 28 * 6,
+                "every row count but 20 on the fused kernel"
+            );
+        }
+    }
+
     #[test]
     fn narrow_products_match_the_gemm_crate_and_nalgebra() {
         let value = |i: usize| ((i * 7919 % 23) as f32 - 11.0) * 0.037;

@@ -2,7 +2,7 @@
 
 use crate::checkpoint::{CheckpointError, Tensors};
 use crate::kernels;
-use crate::linalg::{gemm, gemm_strided, Operand};
+use crate::linalg::{self, gemm, gemm_strided, Operand};
 use nalgebra::DMatrix;
 use rand::Rng;
 
@@ -196,12 +196,23 @@ impl Mlp {
                     &mut after[0].as_mut_slice()[h0 * s.outputs..(h0 + n) * s.outputs]
                 };
                 let w = &self.params[s.weight + skip * s.outputs..s.bias];
-                let w = Operand::new(w, s.outputs, k);
-                gemm(1.0, w, Operand::new(x, k, n), 0.0, y, s.outputs, n);
+                let bias = &self.params[s.bias..s.bias + s.outputs];
+                if l < last && skip == 0 {
+                    linalg::relu_layer(w, x, bias, y, s.outputs, n, k);
+                    continue;
+                }
+                gemm(
+                    1.0,
+                    Operand::new(w, s.outputs, k),
+                    Operand::new(x, k, n),
+                    0.0,
+                    y,
+                    s.outputs,
+                    n,
+                );
                 if let (0, Some((_, product, first))) = (l, prefix) {
                     kernels::add_periodic_columns(y, product, s.outputs, first + c0);
                 }
-                let bias = &self.params[s.bias..s.bias + s.outputs];
                 if l < last {
                     kernels::add_bias_relu(y, bias);
                 } else {
