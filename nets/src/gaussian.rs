@@ -8,7 +8,6 @@
 use crate::kernels;
 use nalgebra::DMatrix;
 use rand::Rng;
-use rand_distr::StandardNormal;
 
 pub const LOG_STD_MIN: f32 = -20.0;
 pub const LOG_STD_MAX: f32 = 2.0;
@@ -61,10 +60,15 @@ impl TanhGaussian {
         self.sample_with_current_noise(net_out);
     }
 
-    /// Draws fresh standard-normal noise for the next [`Self::sample_with_current_noise`].
+    /// Draws fresh standard-normal noise for the next [`Self::sample_with_current_noise`]:
+    /// one 32-bit word of `rng` per value ([`kernels::standard_normal`]).
     pub fn draw_noise(&mut self, rng: &mut impl Rng) {
-        for v in self.noise.iter_mut() {
-            *v = rng.sample(StandardNormal);
+        const CHUNK: usize = 1024;
+        let mut bits = [0u32; CHUNK];
+        for chunk in self.noise.as_mut_slice().chunks_mut(CHUNK) {
+            let bits = &mut bits[..chunk.len()];
+            rng.fill(bits);
+            kernels::standard_normal(bits, chunk);
         }
     }
 

@@ -124,6 +124,65 @@ pub fn standard_laplace(bits: &[u32], out: &mut [f32]) {
     }
 }
 
+/// Standard normal noise from 32 random bits each, by inversion (vectorised: rand_distr's
+/// ziggurat, one call per element, took 7 ns a value, two draws 0.6% of a two-thread RIS
+/// update): bit 0 is the sign and bits 8..32 give u in (0, 1] as in [`standard_laplace`],
+/// the probability of a larger magnitude, so |z| = sqrt(2) erfinv(1 - u). The erfinv is
+/// M. Giles' single-precision approximation ("Approximating the erfinv function", GPU
+/// Computing Gems Jade, 2011), with its (1 - y)(1 + y) written as u (2 - u) so that the
+/// tail keeps its precision: within 1e-5 relative of the exact quantile (tested); the
+/// largest magnitude is 5.6 (P(|z| > 5.6) = 2e-8).
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
+pub fn standard_normal(bits: &[u32], out: &mut [f32]) {
+    for (o, &r) in out.iter_mut().zip(bits) {
+        *o = standard_normal_of(r);
+    }
+}
+
+/// One value of [`standard_normal`].
+#[inline(always)]
+pub fn standard_normal_of(r: u32) -> f32 {
+    let u = ((r >> 8) as f32 + 0.5) * (1.0 / (1u32 << 24) as f32);
+    let w = -ln_positive(u * (2.0 - u));
+    // The central branch (w < 5, |z| < 2.9) and the tail's, both computed so that the
+    // loop has no branch.
+    let c = w - 2.5;
+    let mut p = 2.810_226_4e-8;
+    for k in [
+        3.432_739_4e-7,
+        -3.523_387_7e-6,
+        -4.391_506_5e-6,
+        2.185_808_7e-4,
+        -1.253_725e-3,
+        -4.177_681_6e-3,
+        2.466_407_3e-1,
+        1.501_409_4,
+    ] {
+        p = p * c + k;
+    }
+    let t = w.sqrt() - 3.0;
+    let mut q = -2.002_142_6e-4;
+    for k in [
+        1.009_505_6e-4,
+        1.349_343_2e-3,
+        -3.673_428_4e-3,
+        5.739_507_7e-3,
+        -7.622_461_3e-3,
+        9.438_870_5e-3,
+        1.001_674,
+        2.832_976_8,
+    ] {
+        q = q * t + k;
+    }
+    let z = if w < 5.0 { p } else { q } * (1.0 - u) * std::f32::consts::SQRT_2;
+    if r & 1 == 1 {
+        z
+    } else {
+        -z
+    }
+}
+
 /// `x[:, c] = loc[:, (first + c) mod B] + scale[:, (first + c) mod B] * x[:, c]` for the
 /// column-major `x` with `d` rows and `loc`, `scale` of B columns.
 #[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
@@ -386,6 +445,15 @@ mod tests {
             );
         }
 
+        // The samplers, over every sign and a spread of magnitudes (37 x 11 values).
+        let random_bits: Vec<u32> = (0..rows as u32 * cols as u32)
+            .map(|i| i.wrapping_mul(0x9e37_79b9) ^ (i >> 3))
+            .collect();
+        let mut z = vec![0.0; random_bits.len()];
+        standard_normal(&random_bits, &mut z);
+        let want: Vec<f32> = random_bits.iter().map(|&r| standard_normal_of(r)).collect();
+        assert_eq!(bits(&z), bits(&want), "standard_normal");
+
         let n = 1001;
         let (p0, g, m0, v0) = (random(n, 4), random(n, 5), random(n, 6), random(n, 7));
         let v0: Vec<f32> = v0.iter().map(|x| x * x).collect();
@@ -511,6 +579,73 @@ mod tests {
         assert!(mean.abs() < 0.01, "mean {mean}");
         assert!((abs - 1.0).abs() < 0.01, "E|x| {abs}");
         assert!((var - 2.0).abs() < 0.05, "variance {var}");
+        let positive = x.iter().filter(|&&v| v > 0.0).count() as f64 / n as f64;
+        assert!((positive - 0.5).abs() < 0.005, "P(x > 0) = {positive}");
+    }
+
+    /// The exact z with P(|Z| > z) = u, by Newton's method on the f64 erfc from z0.
+    fn normal_tail_quantile(u: f64, z0: f64) -> f64 {
+        let mut z = z0;
+        for _ in 0..6 {
+            let f = libm::erfc(z / std::f64::consts::SQRT_2) - u;
+            let df = -(2.0 / std::f64::consts::PI).sqrt() * (-z * z / 2.0).exp();
+            z -= f / df;
+        }
+        z
+    }
+
+    #[test]
+    fn standard_normal_gives_the_normal_quantiles() {
+        // Every u the sampler can draw has the form (k + 0.5) 2^-24 (bits 8..32 = k): a
+        // dense sweep of k plus both ends, each with both signs (bit 0).
+        let mut worst = 0.0f64;
+        let ks = (0..1u32 << 24).step_by(89).chain([0, 1, 2, (1 << 24) - 2]);
+        for k in ks {
+            let u = ((k as f32 + 0.5) * (1.0 / (1u32 << 24) as f32)) as f64;
+            let (neg, pos) = (standard_normal_of(k << 8), standard_normal_of(k << 8 | 1));
+            assert_eq!(neg, -pos, "the sign bit only flips the sign, at k = {k}");
+            let exact = normal_tail_quantile(u, pos as f64);
+            let error = (pos as f64 - exact).abs();
+            assert!(
+                error <= 1e-5 * exact + 1e-6,
+                "|z| = {pos} for P(|Z| > |z|) = {u}, exact {exact}"
+            );
+            worst = worst.max(error / exact.max(1e-3));
+        }
+        assert!(worst > 0.0, "the sweep compared something");
+        // Known quantiles: P(|Z| > 1.959964) = 0.05, P(|Z| > 3.290527) = 0.001.
+        let z_of = |u: f64| standard_normal_of((((u * (1u64 << 24) as f64) - 0.5) as u32) << 8 | 1);
+        assert!((z_of(0.05) - 1.959_964).abs() < 1e-4, "{}", z_of(0.05));
+        assert!((z_of(0.001) - 3.290_527).abs() < 2e-4, "{}", z_of(0.001));
+        // The largest magnitude: k = 0.
+        assert!((5.5..5.7).contains(&standard_normal_of(1)));
+    }
+
+    #[test]
+    fn standard_normal_has_the_normal_moments() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let n = 400_000;
+        let bits: Vec<u32> = (0..n).map(|_| rng.random()).collect();
+        let mut x = vec![0.0; n];
+        standard_normal(&bits, &mut x);
+        let moment = |p: i32| x.iter().map(|&v| (v as f64).powi(p)).sum::<f64>() / n as f64;
+        let abs = x.iter().map(|&v| v.abs() as f64).sum::<f64>() / n as f64;
+        // N(0, 1): mean 0, variance 1, E|x| = sqrt(2 / pi), fourth moment 3 (standard errors
+        // ~0.0016 / 0.0022 / 0.001 / 0.015).
+        assert!(moment(1).abs() < 0.008, "mean {}", moment(1));
+        assert!((moment(2) - 1.0).abs() < 0.012, "variance {}", moment(2));
+        assert!((abs - 0.797_884_6).abs() < 0.005, "E|x| {abs}");
+        assert!(
+            (moment(4) - 3.0).abs() < 0.08,
+            "fourth moment {}",
+            moment(4)
+        );
+        let beyond_2 = x.iter().filter(|&&v| v.abs() > 2.0).count() as f64 / n as f64;
+        assert!(
+            (beyond_2 - 0.045_500).abs() < 0.0017,
+            "P(|x| > 2) = {beyond_2}"
+        );
         let positive = x.iter().filter(|&&v| v > 0.0).count() as f64 / n as f64;
         assert!((positive - 0.5).abs() < 0.005, "P(x > 0) = {positive}");
     }
