@@ -256,7 +256,11 @@ pub fn exp(x: f32) -> f32 {
         p = p * r + c;
     }
     let y = p * r * r + r + 1.0;
-    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    // 2^n from the bits of n + 127 + 1.5 2^23, whose low mantissa bits hold the integer
+    // n + 127 (in 1 ..= 254 here): `n as i32` would be a saturating conversion, which the
+    // compiler does lane by lane (measured: 8 of the 9 us of a 31 x 256 Laplace head).
+    let biased = n + (127.0 + 12_582_912.0);
+    y * f32::from_bits(biased.to_bits() << 23)
 }
 
 /// tanh x, vectorisable (Cephes' `tanhf`: an odd polynomial below |x| = 0.625, else
@@ -343,6 +347,50 @@ pub fn add_scaled_gaussian_scores(
         for (d, (&x, (&m, &s))) in d.iter_mut().zip(x.iter().zip(mean.iter().zip(std))) {
             let inv = 1.0 / s;
             *d += c * ((x - m) * inv * inv);
+        }
+    }
+}
+
+/// Each element's term of a diagonal Laplace log-density at `x`:
+/// `out = -ln 2 - log_scale - |x - loc| / scale`.
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
+pub fn laplace_log_terms(
+    x: &[f32],
+    (loc, log_scale, scale): (&[f32], &[f32], &[f32]),
+    out: &mut [f32],
+) {
+    let params = loc.iter().zip(log_scale).zip(scale);
+    for ((o, &x), ((&l, &ls), &s)) in out.iter_mut().zip(x).zip(params) {
+        *o = -std::f32::consts::LN_2 - ls - (x - l).abs() / s;
+    }
+}
+
+/// The gradient of `sum_j c_j log p(x_j)` for diagonal Laplace densities (`d`-row columns
+/// of `x`, `loc`, `scale` and the clamp mask `inside`) in the head's network output, whose
+/// `2d`-row column j takes d/dloc = c_j sign(x - loc) / scale (0 at x = loc), then
+/// d/dlog_scale = c_j (|x - loc| / scale - 1) where `inside`.
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
+pub fn laplace_log_prob_grad(
+    x: &[f32],
+    (loc, scale, inside): (&[f32], &[f32], &[f32]),
+    c: &[f32],
+    d: usize,
+    d_net_out: &mut [f32],
+) {
+    let params = loc
+        .chunks_exact(d)
+        .zip(scale.chunks_exact(d).zip(inside.chunks_exact(d)));
+    let outs = d_net_out.chunks_exact_mut(2 * d).zip(c);
+    for (((out, &cj), x), (loc, (scale, inside))) in outs.zip(x.chunks_exact(d)).zip(params) {
+        let (d_loc, d_log_scale) = out.split_at_mut(d);
+        let columns = x.iter().zip(loc).zip(scale.iter().zip(inside));
+        for ((dl, dls), ((&x, &l), (&s, &m))) in d_loc.iter_mut().zip(d_log_scale).zip(columns) {
+            let diff = x - l;
+            let inv = 1.0 / s;
+            *dl = cj * diff.signum() * inv * (diff != 0.0) as u8 as f32;
+            *dls = cj * (diff.abs() * inv - 1.0) * m;
         }
     }
 }
@@ -444,6 +492,41 @@ mod tests {
                 "tanh_gaussian_sample at {i}"
             );
         }
+
+        // The Laplace head's log-density terms and gradient, 37-row columns (x = loc once,
+        // log-scales clamped in some columns).
+        let (loc, log_scale) = (random(rows * cols, 16), random(rows * cols, 17));
+        let mut x = random(rows * cols, 18);
+        x[5] = loc[5];
+        let scale: Vec<f32> = log_scale.iter().map(|&l| exp(l)).collect();
+        let inside: Vec<f32> = (0..rows * cols)
+            .map(|i| (i % 5 != 0) as u8 as f32)
+            .collect();
+        let mut terms = vec![0.0; rows * cols];
+        laplace_log_terms(&x, (&loc, &log_scale, &scale), &mut terms);
+        let c = random(cols, 19);
+        let mut grad = vec![0.0; 2 * rows * cols];
+        laplace_log_prob_grad(&x, (&loc, &scale, &inside), &c, rows, &mut grad);
+        for i in 0..rows * cols {
+            let (j, k) = (i / rows, i % rows);
+            let diff = x[i] - loc[i];
+            let want = [
+                -std::f32::consts::LN_2 - log_scale[i] - diff.abs() / scale[i],
+                c[j] * diff.signum() * (1.0 / scale[i]) * (diff != 0.0) as u8 as f32,
+                c[j] * (diff.abs() * (1.0 / scale[i]) - 1.0) * inside[i],
+            ];
+            let got = [
+                terms[i],
+                grad[j * 2 * rows + k],
+                grad[j * 2 * rows + rows + k],
+            ];
+            assert_eq!(
+                got.map(f32::to_bits),
+                want.map(f32::to_bits),
+                "laplace at {i}"
+            );
+        }
+        assert_eq!(grad[5], 0.0, "no location gradient where x = loc");
 
         // The samplers, over every sign and a spread of magnitudes (37 x 11 values).
         let random_bits: Vec<u32> = (0..rows as u32 * cols as u32)

@@ -19,6 +19,8 @@ pub struct Laplace {
     pub log_scale: DMatrix<f32>,
     pub scale: DMatrix<f32>,
     clamp_mask: DMatrix<f32>,
+    /// Each element's term of `log_prob` (scratch).
+    log_terms: DMatrix<f32>,
 }
 
 impl Laplace {
@@ -30,6 +32,7 @@ impl Laplace {
             log_scale: z(),
             scale: z(),
             clamp_mask: z(),
+            log_terms: z(),
         }
     }
 
@@ -59,19 +62,23 @@ impl Laplace {
         );
     }
 
-    /// Log-density of column j of `x` under column j of the distribution, per column.
-    pub fn log_prob(&self, x: &DMatrix<f32>, out: &mut [f32]) {
+    /// Log-density of column j of `x` under column j of the distribution, per column (its
+    /// terms summed in row order).
+    pub fn log_prob(&mut self, x: &DMatrix<f32>, out: &mut [f32]) {
         assert_eq!(x.shape(), self.loc.shape(), "log_prob input shape");
         assert_eq!(out.len(), self.batch(), "log_prob output length");
-        let d = self.dim;
-        let params =
-            columns(&self.loc, d).zip(columns(&self.log_scale, d).zip(columns(&self.scale, d)));
-        for ((o, x), (loc, (log_scale, scale))) in out.iter_mut().zip(columns(x, d)).zip(params) {
-            let mut lp = 0.0;
-            for i in 0..d {
-                lp += -std::f32::consts::LN_2 - log_scale[i] - (x[i] - loc[i]).abs() / scale[i];
-            }
-            *o = lp;
+        let terms = self.log_terms.as_mut_slice();
+        crate::kernels::laplace_log_terms(
+            x.as_slice(),
+            (
+                self.loc.as_slice(),
+                self.log_scale.as_slice(),
+                self.scale.as_slice(),
+            ),
+            terms,
+        );
+        for (o, terms) in out.iter_mut().zip(terms.chunks_exact(self.dim.max(1))) {
+            *o = terms.iter().fold(0.0, |sum, t| sum + t);
         }
     }
 
@@ -81,19 +88,17 @@ impl Laplace {
         assert_eq!(d_net_out.shape(), (2 * d, self.batch()), "d_net_out shape");
         assert_eq!(x.shape(), self.loc.shape(), "log_prob_backward input shape");
         assert_eq!(c.len(), self.batch(), "log_prob_backward coefficients");
-        let params =
-            columns(&self.loc, d).zip(columns(&self.scale, d).zip(columns(&self.clamp_mask, d)));
-        let outs = d_net_out.as_mut_slice().chunks_exact_mut(2 * d);
-        for (((out, &cj), x), (loc, (scale, mask))) in outs.zip(c).zip(columns(x, d)).zip(params) {
-            let (d_loc, d_log_scale) = out.split_at_mut(d);
-            for i in 0..d {
-                let diff = x[i] - loc[i];
-                let inv = 1.0 / scale[i];
-                // d/dloc = sign(x - loc) / scale; d/dlog_scale = |x - loc| / scale - 1.
-                d_loc[i] = cj * diff.signum() * inv * (diff != 0.0) as u8 as f32;
-                d_log_scale[i] = cj * (diff.abs() * inv - 1.0) * mask[i];
-            }
-        }
+        crate::kernels::laplace_log_prob_grad(
+            x.as_slice(),
+            (
+                self.loc.as_slice(),
+                self.scale.as_slice(),
+                self.clamp_mask.as_slice(),
+            ),
+            c,
+            d,
+            d_net_out.as_mut_slice(),
+        );
     }
 
     /// Gradient w.r.t. the network output (overwrites `d_net_out`) of a loss whose gradient
@@ -156,11 +161,6 @@ impl Laplace {
         });
         rng.set_word_pos(start + total as u128);
     }
-}
-
-/// The columns of a column-major matrix of `d` rows.
-fn columns(m: &DMatrix<f32>, d: usize) -> std::slice::ChunksExact<'_, f32> {
-    m.as_slice().chunks_exact(d)
 }
 
 #[cfg(test)]
