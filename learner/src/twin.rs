@@ -385,13 +385,13 @@ impl TwinCritic {
         for i in 0..2 {
             let dx = ws.ws[i].input_grad();
             match &rows {
-                Some(r) => {
-                    for j in 0..b {
-                        for (k, row) in r.clone().enumerate() {
-                            ws.d_action[(k, j)] += dx[(row, j)];
-                        }
-                    }
-                }
+                Some(r) => nets::kernels::add_row_block(
+                    ws.d_action.as_mut_slice(),
+                    r.len(),
+                    dx.as_slice(),
+                    dx.nrows(),
+                    r.start,
+                ),
                 None => ws.d_input += dx,
             }
         }

@@ -211,29 +211,30 @@ impl TanhGaussian {
             assert_eq!(m.shape(), (a_dim, b), "partial derivative shape");
         }
         assert_eq!(d_net_out.shape(), (2 * a_dim, b), "d_net_out shape");
-        for j in 0..b {
-            for i in 0..a_dim {
-                // u = mean + std * eps: du/dmean = 1, du/dlog_std = std * eps.
-                let du = d_u[(i, j)];
-                d_net_out[(i, j)] = du + d_mean_at_u[(i, j)];
-                d_net_out[(a_dim + i, j)] = (du * self.std[(i, j)] * self.noise[(i, j)]
-                    + d_log_std_at_u[(i, j)])
-                    * self.clamp_mask[(i, j)];
-            }
-        }
+        // u = mean + std * eps: du/dmean = 1, du/dlog_std = std * eps.
+        kernels::location_scale_grad(
+            (
+                d_u.as_slice(),
+                d_mean_at_u.as_slice(),
+                d_log_std_at_u.as_slice(),
+            ),
+            (
+                self.std.as_slice(),
+                self.noise.as_slice(),
+                self.clamp_mask.as_slice(),
+            ),
+            a_dim,
+            d_net_out.as_mut_slice(),
+        );
     }
 
-    /// Per-sample log N(u; mean, std) of the pre-tanh sample (no tanh correction).
-    pub fn pre_tanh_log_prob(&self, out: &mut [f32]) {
+    /// Per-sample log N(u; mean, std) of the pre-tanh sample (no tanh correction), its
+    /// terms summed in row order. Uses the sampler's scratch of per-element terms.
+    pub fn pre_tanh_log_prob(&mut self, out: &mut [f32]) {
         assert_eq!(out.len(), self.batch(), "output length");
-        for (j, o) in out.iter_mut().enumerate() {
-            let mut lp = 0.0;
-            for i in 0..self.act_dim {
-                let e = self.noise[(i, j)];
-                lp += -0.5 * e * e - self.log_std[(i, j)] - kernels::HALF_LN_2PI;
-            }
-            *o = lp;
-        }
+        let terms = self.log_terms.as_mut_slice();
+        kernels::gaussian_noise_log_terms(self.noise.as_slice(), self.log_std.as_slice(), terms);
+        kernels::column_sums(terms, self.act_dim, out);
     }
 
     /// Mean over the batch of -log pi (a one-sample entropy estimate).
@@ -254,7 +255,7 @@ mod tests {
         head: &mut TanhGaussian,
         out: &DMatrix<f32>,
         grad: &DMatrix<f32>,
-        loss: impl Fn(&TanhGaussian) -> f64,
+        loss: impl Fn(&mut TanhGaussian) -> f64,
     ) {
         let tol = Tolerance {
             abs: 3e-3,
@@ -295,7 +296,7 @@ mod tests {
         // d_u = R - c eps / std, d_mean|u = c eps / std, d_log_std|u = c (eps^2 - 1).
         let r = random_matrix(a_dim, b, &mut rng);
         let c = [0.7f32, -0.4, 1.1];
-        let loss = |h: &TanhGaussian| -> f64 {
+        let loss = |h: &mut TanhGaussian| -> f64 {
             let mut lp = vec![0.0; b];
             h.pre_tanh_log_prob(&mut lp);
             let lu: f64 =
@@ -345,7 +346,7 @@ mod tests {
         head.sample_with_current_noise(&out);
         let r = random_matrix(a_dim, b, &mut rng);
         let c: Vec<f32> = (0..b).map(|j| 0.3 + 0.2 * j as f32).collect();
-        let loss = |h: &TanhGaussian| -> f64 {
+        let loss = |h: &mut TanhGaussian| -> f64 {
             let la: f64 = h
                 .action
                 .iter()

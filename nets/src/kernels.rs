@@ -77,6 +77,22 @@ pub fn add_assign(a: &mut [f32], b: &[f32]) {
     }
 }
 
+/// `dst[:, j] += src[first..first + r, j]` for every column j, with `dst` of `r` rows and
+/// `src` of `src_rows` (a block of rows of a gradient, e.g. the action's rows of a critic's
+/// input gradient).
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
+pub fn add_row_block(dst: &mut [f32], r: usize, src: &[f32], src_rows: usize, first: usize) {
+    for (d, s) in dst
+        .chunks_exact_mut(r.max(1))
+        .zip(src.chunks_exact(src_rows.max(1)))
+    {
+        for (d, s) in d.iter_mut().zip(&s[first..first + r]) {
+            *d += s;
+        }
+    }
+}
+
 /// Polyak averaging: `target += tau * (online - target)`.
 #[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
 #[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
@@ -395,6 +411,107 @@ pub fn laplace_log_prob_grad(
     }
 }
 
+/// `out[j] = ((0 + x[0, j]) + x[1, j]) + ...`, each column of the column-major `x` (`rows`
+/// rows) summed in row order, eight columns at a time so that their sums overlap (one
+/// column's chain of additions is latency-bound).
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
+pub fn column_sums(x: &[f32], rows: usize, out: &mut [f32]) {
+    const GROUP: usize = 8;
+    let rows = rows.max(1);
+    let mut groups = out.chunks_exact_mut(GROUP);
+    let mut blocks = x.chunks_exact(GROUP * rows);
+    for (o, block) in (&mut groups).zip(&mut blocks) {
+        let mut acc = [0.0f32; GROUP];
+        for i in 0..rows {
+            for (c, a) in acc.iter_mut().enumerate() {
+                *a += block[c * rows + i];
+            }
+        }
+        o.copy_from_slice(&acc);
+    }
+    for (o, col) in groups
+        .into_remainder()
+        .iter_mut()
+        .zip(blocks.remainder().chunks_exact(rows))
+    {
+        *o = col.iter().fold(0.0, |sum, v| sum + v);
+    }
+}
+
+/// Each element's term of the log-density of a pre-tanh Gaussian sample `u = mean + std
+/// * noise` given its noise: `out = -noise^2 / 2 - log_std - ln(2 pi) / 2`.
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
+pub fn gaussian_noise_log_terms(noise: &[f32], log_std: &[f32], out: &mut [f32]) {
+    for ((o, &e), &ls) in out.iter_mut().zip(noise).zip(log_std) {
+        *o = -0.5 * e * e - ls - HALF_LN_2PI;
+    }
+}
+
+/// The partial derivatives of `c log N(u; mean, std)` at `u = mean + std * noise`:
+/// `d_u += c (-noise / std)` and, with u held fixed, `d_mean = c (noise / std)`,
+/// `d_log_std = c (noise^2 - 1)`.
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
+pub fn gaussian_log_density_partials(
+    (noise, std): (&[f32], &[f32]),
+    c: f32,
+    (d_u, d_mean, d_log_std): (&mut [f32], &mut [f32], &mut [f32]),
+) {
+    let outs = d_u
+        .iter_mut()
+        .zip(d_mean.iter_mut())
+        .zip(d_log_std.iter_mut());
+    for (((du, dm), dls), (&e, &s)) in outs.zip(noise.iter().zip(std)) {
+        *du += c * (-e / s);
+        *dm = c * (e / s);
+        *dls = c * (e * e - 1.0);
+    }
+}
+
+/// Back through `action = tanh(u)`: `d_u += d_action (1 - action^2)`.
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
+pub fn add_tanh_backward(d_u: &mut [f32], d_action: &[f32], action: &[f32]) {
+    for ((du, &da), &t) in d_u.iter_mut().zip(d_action).zip(action) {
+        *du += da * (1.0 - t * t);
+    }
+}
+
+/// The gradient in a location-scale head's network output (`2a`-row columns: the means,
+/// then the raw log-stds) from the partials of a loss in the sample `u = mean + std *
+/// noise` (`d_u`) and, with u held fixed, in the parameters (`d_mean`, `d_log_std`):
+/// `du + d_mean`, then `(du std noise + d_log_std) inside` (`inside` = 0 where the log-std
+/// is clamped). All inputs `a x B`.
+#[cfg_attr(feature = "avx512", multiversion(targets = "simd"))]
+#[cfg_attr(not(feature = "avx512"), multiversion(targets("x86_64+avx2+fma")))]
+pub fn location_scale_grad(
+    (d_u, d_mean, d_log_std): (&[f32], &[f32], &[f32]),
+    (std, noise, inside): (&[f32], &[f32], &[f32]),
+    a: usize,
+    d_net_out: &mut [f32],
+) {
+    let a = a.max(1);
+    let partials = d_u
+        .chunks_exact(a)
+        .zip(d_mean.chunks_exact(a))
+        .zip(d_log_std.chunks_exact(a));
+    let params = std
+        .chunks_exact(a)
+        .zip(noise.chunks_exact(a))
+        .zip(inside.chunks_exact(a));
+    for (out, (((du, dm), dls), ((s, e), m))) in
+        d_net_out.chunks_exact_mut(2 * a).zip(partials.zip(params))
+    {
+        let (d_loc, d_raw) = out.split_at_mut(a);
+        for i in 0..a {
+            d_loc[i] = du[i] + dm[i];
+            d_raw[i] = (du[i] * s[i] * e[i] + dls[i]) * m[i];
+        }
+    }
+}
+
 /// The reparameterised tanh-Gaussian sample, elementwise: `u = mean + std * noise`,
 /// `action = tanh(u)`, and each element's term of log pi(action):
 /// `-noise^2 / 2 - log_std - ln(2 pi) / 2 - ln(1 - action^2 + tanh_eps)`.
@@ -527,6 +644,72 @@ mod tests {
             );
         }
         assert_eq!(grad[5], 0.0, "no location gradient where x = loc");
+
+        // A block of rows (rows 3..8 of each 37-row column) added into a 5-row matrix.
+        let mut block = random(5 * cols, 25);
+        let mut want = block.clone();
+        add_row_block(&mut block, 5, &y0, rows, 3);
+        for j in 0..cols {
+            for k in 0..5 {
+                want[j * 5 + k] += y0[j * rows + 3 + k];
+            }
+        }
+        assert_eq!(bits(&block), bits(&want), "add_row_block");
+
+        // Column sums in row order: one group of eight columns and a remainder of three.
+        let mut sums = vec![0.0; cols];
+        column_sums(&y0, rows, &mut sums);
+        for (j, s) in sums.iter().enumerate() {
+            let want = y0[j * rows..(j + 1) * rows].iter().fold(0.0, |a, v| a + v);
+            assert_eq!(s.to_bits(), want.to_bits(), "column_sums at {j}");
+        }
+
+        // The Gaussian head's partials and gradient (37-row columns).
+        let n = rows * cols;
+        let (e, ls, da) = (random(n, 20), random(n, 21), random(n, 22));
+        let sd: Vec<f32> = ls.iter().map(|&l| exp(l)).collect();
+        let act: Vec<f32> = e.iter().map(|&x| tanh(x)).collect();
+        let mut terms = vec![0.0; n];
+        gaussian_noise_log_terms(&e, &ls, &mut terms);
+        let (du0, inside) = (
+            random(n, 23),
+            random(n, 24)
+                .iter()
+                .map(|&v| (v > 0.0) as u8 as f32)
+                .collect::<Vec<f32>>(),
+        );
+        let (mut du, mut dm, mut dls) = (du0.clone(), vec![0.0; n], vec![0.0; n]);
+        gaussian_log_density_partials((&e, &sd), 0.3, (&mut du, &mut dm, &mut dls));
+        let mut du_tanh = du0.clone();
+        add_tanh_backward(&mut du_tanh, &da, &act);
+        let mut grad = vec![0.0; 2 * n];
+        location_scale_grad((&du0, &dm, &dls), (&sd, &e, &inside), rows, &mut grad);
+        for i in 0..n {
+            let (j, k) = (i / rows, i % rows);
+            let want = [
+                -0.5 * e[i] * e[i] - ls[i] - HALF_LN_2PI,
+                du0[i] + 0.3 * (-e[i] / sd[i]),
+                0.3 * (e[i] / sd[i]),
+                0.3 * (e[i] * e[i] - 1.0),
+                du0[i] + da[i] * (1.0 - act[i] * act[i]),
+                du0[i] + dm[i],
+                (du0[i] * sd[i] * e[i] + dls[i]) * inside[i],
+            ];
+            let got = [
+                terms[i],
+                du[i],
+                dm[i],
+                dls[i],
+                du_tanh[i],
+                grad[j * 2 * rows + k],
+                grad[j * 2 * rows + rows + k],
+            ];
+            assert_eq!(
+                got.map(f32::to_bits),
+                want.map(f32::to_bits),
+                "gaussian head at {i}"
+            );
+        }
 
         // The samplers, over every sign and a spread of magnitudes (37 x 11 values).
         let random_bits: Vec<u32> = (0..rows as u32 * cols as u32)

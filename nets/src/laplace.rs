@@ -77,9 +77,7 @@ impl Laplace {
             ),
             terms,
         );
-        for (o, terms) in out.iter_mut().zip(terms.chunks_exact(self.dim.max(1))) {
-            *o = terms.iter().fold(0.0, |sum, t| sum + t);
-        }
+        crate::kernels::column_sums(terms, self.dim, out);
     }
 
     /// Gradient of `sum_j c_j log p(x_j)` w.r.t. the network output (overwrites `d_net_out`).

@@ -19,7 +19,7 @@ impl Ris {
         buf: &mut Buffers,
         draw_subgoals: bool,
     ) -> (f32, f32) {
-        let (d, a) = (self.dim, self.act_dim);
+        let d = self.dim;
         let b = buf.batch;
         let inv_b = 1.0 / b as f32;
         let alpha = self.config.alpha;
@@ -37,14 +37,15 @@ impl Ris {
         // alpha log N(u; mean, std): d/du = -eps/std, d/dmean|u = eps/std,
         // d/dlog_std|u = eps^2 - 1.
         buf.head.pre_tanh_log_prob(&mut buf.log_pi);
-        for j in 0..b {
-            for k in 0..a {
-                let (e, std) = (buf.head.noise[(k, j)], buf.head.std[(k, j)]);
-                buf.d_u[(k, j)] += alpha * inv_b * (-e / std);
-                buf.d_mean[(k, j)] = alpha * inv_b * (e / std);
-                buf.d_log_std[(k, j)] = alpha * inv_b * (e * e - 1.0);
-            }
-        }
+        nets::kernels::gaussian_log_density_partials(
+            (buf.head.noise.as_slice(), buf.head.std.as_slice()),
+            alpha * inv_b,
+            (
+                buf.d_u.as_mut_slice(),
+                buf.d_mean.as_mut_slice(),
+                buf.d_log_std.as_mut_slice(),
+            ),
+        );
 
         // - min_i Q_i(s, tanh(u), g): gradient to the action through the smaller critic.
         let q_min_sum = self.critic.min_q_action_grad(
@@ -54,12 +55,11 @@ impl Ris {
             batch.goal,
             -inv_b,
         );
-        for j in 0..b {
-            for k in 0..a {
-                let t = buf.head.action[(k, j)];
-                buf.d_u[(k, j)] += buf.twin.d_action[(k, j)] * (1.0 - t * t);
-            }
-        }
+        nets::kernels::add_tanh_backward(
+            buf.d_u.as_mut_slice(),
+            buf.twin.d_action.as_slice(),
+            buf.head.action.as_slice(),
+        );
         buf.head
             .backward_partials(&buf.d_u, &buf.d_mean, &buf.d_log_std, &mut buf.d_policy_out);
         self.policy.backward(

@@ -409,10 +409,8 @@ impl Algorithm for Ris {
         self.policy_opt
             .step(&mut self.policy.params, &self.policy_grads);
         polyak(&mut self.prior.params, &self.policy.params, self.config.tau);
-        let mut log_pi = std::mem::take(&mut buf.log_pi);
-        buf.head.pre_tanh_log_prob(&mut log_pi);
-        let entropy = -log_pi.iter().sum::<f32>() / b as f32;
-        buf.log_pi = log_pi;
+        // The actor step left log N(u; mean, std) of its sample in `log_pi`.
+        let entropy = -buf.log_pi.iter().sum::<f32>() / b as f32;
         self.buffers = Some(buf);
         Scalars::new(&[
             ("critic_loss", critic_loss),
