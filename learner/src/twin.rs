@@ -45,6 +45,8 @@ pub struct TwinWorkspace {
     d_q: [DMatrix<f32>; 2],
     /// The columns where critic i is the smaller (ties: critic 0).
     smaller: [Vec<usize>; 2],
+    /// Each thread's input gradients of its columns, side by side (paired critics).
+    compact: [Vec<f32>; 2],
     /// After [`TwinCritic::min_q_action_grad`]: the gradient w.r.t. the actions (`A x B`).
     pub d_action: DMatrix<f32>,
     /// After [`TwinCritic::min_input_grad`]: the gradient w.r.t. the whole input
@@ -68,6 +70,17 @@ fn for_both<T: Send>(paired: bool, items: &mut [T; 2], f: impl Fn(usize, &mut T)
             f(i, item);
         }
     }
+}
+
+/// The columns of each critic (`smaller[i]`, together every column once) cut into two
+/// halves of the same size (the first takes the odd one): critic 0's columns, then critic
+/// 1's, cut in the middle. `[thread][critic]`.
+fn halves(smaller: &[Vec<usize>; 2]) -> [[&[usize]; 2]; 2] {
+    let half = (smaller[0].len() + smaller[1].len()).div_ceil(2);
+    let first0 = smaller[0].len().min(half);
+    let (a0, b0) = smaller[0].split_at(first0);
+    let (a1, b1) = smaller[1].split_at(half - first0);
+    [[a0, a1], [b0, b1]]
 }
 
 impl TwinCritic {
@@ -135,6 +148,7 @@ impl TwinCritic {
             paired,
             d_q: [DMatrix::zeros(1, batch), DMatrix::zeros(1, batch)],
             smaller: [Vec::with_capacity(batch), Vec::with_capacity(batch)],
+            compact: [vec![0.0; input_rows * batch], vec![0.0; input_rows * batch]],
             d_action: DMatrix::zeros(self.dims.act, batch),
             d_input: DMatrix::zeros(input_rows, input_cols),
         }
@@ -363,10 +377,6 @@ impl TwinCritic {
     /// where it is the smaller (the other columns' gradient through it is 0).
     fn backward_min(&self, ws: &mut TwinWorkspace, rows: Option<std::ops::Range<usize>>) {
         let b = ws.batch();
-        match &rows {
-            Some(_) => ws.d_action.fill(0.0),
-            None => ws.d_input.fill(0.0),
-        }
         // Only the rows asked for: the first layer's input gradient then skips the others.
         let wanted = rows.clone().unwrap_or(0..self.nets[0].inputs());
         for w in ws.ws.iter_mut() {
@@ -377,25 +387,79 @@ impl TwinCritic {
             cols.clear();
             cols.extend((0..b).filter(|&j| Self::smaller_at(ws, j).0 == i));
         }
-        let [w0, w1] = &mut ws.ws;
-        let mut critics = [(w0, &ws.d_q[0]), (w1, &ws.d_q[1])];
-        for_both(ws.paired, &mut critics, |i, (w, d_q)| {
-            self.nets[i].input_grad_of_columns(w, d_q, &smaller[i]);
-        });
-        for i in 0..2 {
-            let dx = ws.ws[i].input_grad();
-            match &rows {
-                Some(r) => nets::kernels::add_row_block(
-                    ws.d_action.as_mut_slice(),
-                    r.len(),
-                    dx.as_slice(),
-                    dx.nrows(),
-                    r.start,
-                ),
-                None => ws.d_input += dx,
+        if ws.paired {
+            self.backward_min_paired(ws, &smaller, rows.is_some());
+        } else {
+            let [w0, w1] = &mut ws.ws;
+            let mut critics = [(w0, &ws.d_q[0]), (w1, &ws.d_q[1])];
+            for_both(false, &mut critics, |i, (w, d_q)| {
+                self.nets[i].input_grad_of_columns(w, d_q, &smaller[i]);
+            });
+            let out = match &rows {
+                Some(_) => &mut ws.d_action,
+                None => &mut ws.d_input,
+            };
+            out.fill(0.0);
+            for w in &ws.ws {
+                let dx = w.input_grad();
+                match &rows {
+                    Some(r) => nets::kernels::add_row_block(
+                        out.as_mut_slice(),
+                        r.len(),
+                        dx.as_slice(),
+                        dx.nrows(),
+                        r.start,
+                    ),
+                    None => *out += dx,
+                }
             }
         }
         ws.smaller = smaller;
+    }
+
+    /// [`Self::backward_min`] with one thread per half of the columns: critic 0's columns,
+    /// then critic 1's, cut in the middle, so both threads have the same work however the
+    /// columns divide between the critics. (One critic per thread waited for the one that
+    /// is the smaller on more columns: in SAC's training on the point U-maze that was 63%
+    /// of them on average, at times 88%.) Each column's gradient comes from one critic
+    /// alone, so the cut moves no column to another critic; the products over fewer
+    /// columns can round differently in the last bit. Each value is written as `dx + 0`,
+    /// the sum with the other critic's zero (a -0 becomes +0) of the unpaired path.
+    fn backward_min_paired(&self, ws: &mut TwinWorkspace, smaller: &[Vec<usize>; 2], action: bool) {
+        let r = ws.ws[0].input_grad_rows().len();
+        let shares = halves(smaller);
+        let mut tasks = [0, 1].map(|t| {
+            (
+                ws.ws[t].lend_grad_scratch(),
+                std::mem::take(&mut ws.compact[t]),
+            )
+        });
+        let (critics, d_q) = (&ws.ws, &ws.d_q);
+        nets::parallel::for_each_mut(&mut tasks, |t, (scratch, out)| {
+            let mut at = 0;
+            for (i, cols) in shares[t].iter().enumerate() {
+                let len = cols.len() * r;
+                let out = &mut out[at..at + len];
+                self.nets[i].input_grad_columns_into(&critics[i], scratch, &d_q[i], cols, out);
+                at += len;
+            }
+        });
+        let dst = if action {
+            &mut ws.d_action
+        } else {
+            &mut ws.d_input
+        };
+        let dst = dst.as_mut_slice();
+        for (t, (scratch, out)) in tasks.into_iter().enumerate() {
+            let columns = shares[t].iter().flat_map(|cols| cols.iter());
+            for (&c, dx) in columns.zip(out.chunks_exact(r.max(1))) {
+                for (d, &v) in dst[c * r..(c + 1) * r].iter_mut().zip(dx) {
+                    *d = v + 0.0;
+                }
+            }
+            ws.ws[t].restore_grad_scratch(scratch);
+            ws.compact[t] = out;
+        }
     }
 
     /// FLOPs per column of [`Self::regress`]: both critics forward, then backward to their
@@ -439,5 +503,32 @@ impl TwinCritic {
             self.opts[i].import(&format!("critic{}.adam", i + 1), tensors)?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::halves;
+
+    #[test]
+    fn the_halves_share_the_columns_evenly_however_the_critics_divide_them() {
+        for b in [0usize, 1, 2, 7, 256] {
+            for n0 in 0..=b {
+                // Critic 0 the smaller on every third column up to n0 of them, say.
+                let mut cols: [Vec<usize>; 2] = [Vec::new(), Vec::new()];
+                for j in 0..b {
+                    let to0 = cols[0].len() < n0 && (j % 3 == 0 || b - j <= n0 - cols[0].len());
+                    cols[if to0 { 0 } else { 1 }].push(j);
+                }
+                assert_eq!(cols[0].len(), n0);
+                let h = halves(&cols);
+                let sizes = h.map(|t| t[0].len() + t[1].len());
+                assert_eq!(sizes, [b.div_ceil(2), b / 2], "b = {b}, n0 = {n0}");
+                for i in 0..2 {
+                    let joined: Vec<usize> = [h[0][i], h[1][i]].concat();
+                    assert_eq!(joined, cols[i], "critic {i}'s columns, in order, once");
+                }
+            }
+        }
     }
 }

@@ -31,7 +31,7 @@ pub use adam::Adam;
 pub use checkpoint::{CheckpointError, Tensors};
 pub use gaussian::TanhGaussian;
 pub use laplace::Laplace;
-pub use mlp::{concat_rows, Mlp, MlpWorkspace};
+pub use mlp::{concat_rows, GradScratch, Mlp, MlpWorkspace};
 pub use policy::{countdown, critic_sizes, policy_sizes, Policy, PolicyHead};
 pub use vae::{DensityWorkspace, LikelihoodEstimator, Vae, VaeLoss, VaeTrainer};
 

@@ -7,8 +7,8 @@ use nalgebra::DMatrix;
 use rand::Rng;
 
 mod workspace;
-pub use workspace::MlpWorkspace;
 use workspace::Scratch;
+pub use workspace::{GradScratch, MlpWorkspace};
 
 #[derive(Debug, Clone, Copy)]
 struct LayerShape {
@@ -364,17 +364,95 @@ impl Mlp {
         d_input: &mut [f32],
         input_rows: std::ops::Range<usize>,
     ) {
-        let (n_in, n_out) = (self.inputs(), self.outputs());
+        let n_in = self.inputs();
         for col in d_input.chunks_exact_mut(n_in) {
             col[input_rows.clone()].fill(0.0);
         }
-        let last = self.layers() - 1;
         let Scratch {
             hidden,
             delta,
             delta_prev,
             ..
         } = scratch;
+        let r = input_rows.clone();
+        let scratch = (&mut *delta, &mut *delta_prev);
+        self.input_grad_blocks(
+            hidden,
+            scratch,
+            d_output,
+            cols,
+            first,
+            r.clone(),
+            |block, dx| {
+                for (k, &c) in block.iter().enumerate() {
+                    let c = c - first;
+                    d_input[c * n_in + r.start..c * n_in + r.end]
+                        .copy_from_slice(&dx[k * r.len()..(k + 1) * r.len()]);
+                }
+            },
+        );
+    }
+
+    /// The input gradient through the columns `cols` (strictly increasing) of the last
+    /// forward pass on the one-shard workspace `ws`, from `d_output` (`outputs x B`), with
+    /// the backward buffers `scratch` lent by any workspace of the same network shape and
+    /// batch ([`MlpWorkspace::lend_grad_scratch`]): column k of `out` (`rows x cols.len()`
+    /// for the rows of [`MlpWorkspace::set_input_grad_rows`]) gets column `cols[k]`'s. Two
+    /// threads can so share the columns of one network's pass, each with its own scratch
+    /// (the twin critics' min-Q gradient splits its columns evenly this way, whichever
+    /// critic is the smaller on more of them).
+    pub fn input_grad_columns_into(
+        &self,
+        ws: &MlpWorkspace,
+        scratch: &mut GradScratch,
+        d_output: &DMatrix<f32>,
+        cols: &[usize],
+        out: &mut [f32],
+    ) {
+        let b = ws.batch;
+        assert_eq!(ws.shards.len(), 1, "a one-shard workspace");
+        assert!(
+            ws.shards[0].scratch.for_backward,
+            "backward on a forward-only workspace (made by Mlp::forward_workspace)"
+        );
+        assert_eq!(d_output.shape(), (self.outputs(), b), "d_output shape");
+        assert!(
+            cols.windows(2).all(|w| w[0] < w[1]) && cols.last().is_none_or(|&c| c < b),
+            "columns must be increasing and below the batch size {b}"
+        );
+        let r = ws.input_grad_rows.clone();
+        assert_eq!(out.len(), r.len() * cols.len(), "output size");
+        let widest = self.sizes.iter().max().copied().unwrap_or(0);
+        let needed = widest * BLOCK_COLS.min(b);
+        assert!(
+            scratch.delta.len() >= needed && scratch.delta_prev.len() >= needed,
+            "scratch lent by a workspace of another shape"
+        );
+        let hidden = &ws.shards[0].scratch.hidden;
+        let mut written = 0;
+        let bufs = (&mut scratch.delta, &mut scratch.delta_prev);
+        self.input_grad_blocks(hidden, bufs, d_output.as_slice(), cols, 0, r, |_, dx| {
+            out[written..written + dx.len()].copy_from_slice(dx);
+            written += dx.len();
+        });
+    }
+
+    /// The input gradient's passes over `cols` in blocks of [`BLOCK_COLS`]: `d_output` and
+    /// `hidden` hold the columns from `first` on, and `emit(block, dx)` receives each
+    /// block's gradient in the rows `input_rows`, column after column.
+    #[allow(clippy::too_many_arguments)]
+    fn input_grad_blocks(
+        &self,
+        hidden: &[DMatrix<f32>],
+        (delta, delta_prev): (&mut Vec<f32>, &mut Vec<f32>),
+        d_output: &[f32],
+        cols: &[usize],
+        first: usize,
+        input_rows: std::ops::Range<usize>,
+        mut emit: impl FnMut(&[usize], &[f32]),
+    ) {
+        let n_out = self.outputs();
+        let last = self.layers() - 1;
         for block in cols.chunks(BLOCK_COLS) {
             let n = block.len();
             // The block's columns of d loss / d output, side by side.
@@ -398,7 +476,7 @@ impl Mlp {
                 }
                 std::mem::swap(delta, delta_prev);
             }
-            // First layer: only the rows asked for, into a compact block, then scattered.
+            // First layer: only the rows asked for, into a compact block.
             let s = self.shape(0);
             let r = &input_rows;
             let w_rows = &self.params[s.weight + r.start * s.outputs..][..r.len() * s.outputs];
@@ -406,11 +484,7 @@ impl Mlp {
             let dy = Operand::new(&delta[..s.outputs * n], s.outputs, n);
             let dx = &mut delta_prev[..r.len() * n];
             gemm(1.0, w_rows, dy, 0.0, dx, r.len(), n);
-            for (k, &c) in block.iter().enumerate() {
-                let c = c - first;
-                d_input[c * n_in + r.start..c * n_in + r.end]
-                    .copy_from_slice(&dx[k * r.len()..(k + 1) * r.len()]);
-            }
+            emit(block, dx);
         }
     }
 

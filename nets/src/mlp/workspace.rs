@@ -58,7 +58,33 @@ pub(super) struct Scratch {
     pub(super) delta_prev: Vec<f32>,
 }
 
+/// The backward buffers of a one-shard workspace, lent to another thread's
+/// [`Mlp::input_grad_columns_into`] ([`MlpWorkspace::lend_grad_scratch`]).
+#[derive(Debug, Default)]
+pub struct GradScratch {
+    pub(super) delta: Vec<f32>,
+    pub(super) delta_prev: Vec<f32>,
+}
+
 impl MlpWorkspace {
+    /// Takes out this one-shard workspace's backward buffers (its activations stay; its own
+    /// backward passes need the buffers back first: [`Self::restore_grad_scratch`]).
+    pub fn lend_grad_scratch(&mut self) -> GradScratch {
+        assert_eq!(self.shards.len(), 1, "a one-shard workspace");
+        let s = &mut self.shards[0].scratch;
+        GradScratch {
+            delta: std::mem::take(&mut s.delta),
+            delta_prev: std::mem::take(&mut s.delta_prev),
+        }
+    }
+
+    /// Puts back what [`Self::lend_grad_scratch`] took.
+    pub fn restore_grad_scratch(&mut self, scratch: GradScratch) {
+        let s = &mut self.shards[0].scratch;
+        s.delta = scratch.delta;
+        s.delta_prev = scratch.delta_prev;
+    }
+
     pub fn batch(&self) -> usize {
         self.batch
     }
@@ -96,6 +122,12 @@ impl MlpWorkspace {
             .as_mut()
             .expect("a workspace made by Mlp::forward_workspace_with_prefix")
             .input
+    }
+
+    /// The input rows whose gradient the backward passes compute
+    /// ([`Self::set_input_grad_rows`]).
+    pub fn input_grad_rows(&self) -> std::ops::Range<usize> {
+        self.input_grad_rows.clone()
     }
 
     /// Restricts the input gradient to `rows` (e.g. a critic's action rows, when only
