@@ -390,11 +390,9 @@ impl TwinCritic {
         if ws.paired {
             self.backward_min_paired(ws, &smaller, rows.is_some());
         } else {
-            let [w0, w1] = &mut ws.ws;
-            let mut critics = [(w0, &ws.d_q[0]), (w1, &ws.d_q[1])];
-            for_both(false, &mut critics, |i, (w, d_q)| {
-                self.nets[i].input_grad_of_columns(w, d_q, &smaller[i]);
-            });
+            for (i, w) in ws.ws.iter_mut().enumerate() {
+                self.nets[i].input_grad_of_columns(w, &ws.d_q[i], &smaller[i]);
+            }
             let out = match &rows {
                 Some(_) => &mut ws.d_action,
                 None => &mut ws.d_input,
@@ -419,12 +417,13 @@ impl TwinCritic {
 
     /// [`Self::backward_min`] with one thread per half of the columns: critic 0's columns,
     /// then critic 1's, cut in the middle, so both threads have the same work however the
-    /// columns divide between the critics. (One critic per thread waited for the one that
-    /// is the smaller on more columns: in SAC's training on the point U-maze that was 63%
-    /// of them on average, at times 88%.) Each column's gradient comes from one critic
-    /// alone, so the cut moves no column to another critic; the products over fewer
-    /// columns can round differently in the last bit. Each value is written as `dx + 0`,
-    /// the sum with the other critic's zero (a -0 becomes +0) of the unpaired path.
+    /// columns divide between the critics. (With one critic per thread, one thread would
+    /// wait for the critic that is the smaller on more columns: in SAC's training on the
+    /// point U-maze that is 63% of them on average, at times 88%.) Each column's gradient
+    /// comes from one critic alone, so the cut moves no column to another critic; the
+    /// products over fewer columns can round differently in the last bit. Each value is
+    /// written as `dx + 0`, the sum with the other critic's zero (a -0 becomes +0) of the
+    /// unpaired path.
     fn backward_min_paired(&self, ws: &mut TwinWorkspace, smaller: &[Vec<usize>; 2], action: bool) {
         let r = ws.ws[0].input_grad_rows().len();
         let shares = halves(smaller);
