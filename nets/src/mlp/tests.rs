@@ -205,6 +205,47 @@ fn the_input_gradient_of_some_columns_is_the_masked_full_one() {
 }
 
 #[test]
+fn input_gradient_columns_with_a_lent_scratch_are_those_of_the_whole_pass() {
+    // 700 columns (several blocks), rows 2..5, the columns cut in two parts run with the
+    // scratch of another workspace: each part's columns match the one-pass gradient.
+    let mut rng = rng();
+    let mlp = Mlp::new(&[7, 300, 260, 2], &mut rng);
+    let b = 700;
+    let x = random_matrix(7, b, &mut rng);
+    let d = random_matrix(2, b, &mut rng);
+    let cols: Vec<usize> = (0..b).filter(|j| (j * 7919) % 5 < 3).collect();
+    let mut ws = mlp.workspace_with_threads(b, 1);
+    ws.set_input_grad_rows(2..5);
+    ws.input_mut().copy_from(&x);
+    mlp.forward(&mut ws);
+    mlp.input_grad_of_columns(&mut ws, &d, &cols);
+    let whole = ws.input_grad().clone();
+    let mut lender = mlp.workspace_with_threads(b, 1);
+    let mut scratch = lender.lend_grad_scratch();
+    for part in cols.chunks(cols.len() / 2 + 1) {
+        let mut out = vec![f32::NAN; 3 * part.len()];
+        mlp.input_grad_columns_into(&ws, &mut scratch, &d, part, &mut out);
+        for (k, &j) in part.iter().enumerate() {
+            for r in 0..3 {
+                let (want, got) = (whole[(2 + r, j)], out[k * 3 + r]);
+                assert!(
+                    (want - got).abs() < 1e-6 * (1.0 + want.abs()),
+                    "row {}, column {j}: {want} vs {got}",
+                    2 + r
+                );
+            }
+        }
+    }
+    lender.restore_grad_scratch(scratch);
+    let too_small = GradScratch::default();
+    let refused = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let mut s = too_small;
+        mlp.input_grad_columns_into(&ws, &mut s, &d, &cols[..1], &mut [0.0; 3]);
+    }));
+    assert!(refused.is_err(), "a scratch of another shape is refused");
+}
+
+#[test]
 fn a_shared_prefix_gives_the_same_output_as_the_full_input() {
     // Columns [p_(c mod 3); x_c] over several blocks and two shards.
     let mut rng = rng();
