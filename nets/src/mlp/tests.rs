@@ -206,8 +206,8 @@ fn the_input_gradient_of_some_columns_is_the_masked_full_one() {
 
 #[test]
 fn input_gradient_columns_with_a_lent_scratch_are_those_of_the_whole_pass() {
-    // 700 columns (several blocks), rows 2..5, the columns cut in two parts run with the
-    // scratch of another workspace: each part's columns match the one-pass gradient.
+    // 700 columns, rows 2..5, 420 of the columns cut in two parts run with the scratch of
+    // another workspace: each part's columns match the one-pass gradient.
     let mut rng = rng();
     let mlp = Mlp::new(&[7, 300, 260, 2], &mut rng);
     let b = 700;
@@ -222,7 +222,8 @@ fn input_gradient_columns_with_a_lent_scratch_are_those_of_the_whole_pass() {
     let whole = ws.input_grad().clone();
     let mut lender = mlp.workspace_with_threads(b, 1);
     let mut scratch = lender.lend_grad_scratch();
-    for part in cols.chunks(cols.len() / 2 + 1) {
+    // The first part spans two blocks of columns.
+    for part in [&cols[..300], &cols[300..]] {
         let mut out = vec![f32::NAN; 3 * part.len()];
         mlp.input_grad_columns_into(&ws, &mut scratch, &d, part, &mut out);
         for (k, &j) in part.iter().enumerate() {
