@@ -154,13 +154,7 @@ impl TanhGaussian {
             self.log_terms.as_mut_slice(),
         );
         // Summed per sample in element order.
-        for (lp, terms) in self
-            .log_prob
-            .iter_mut()
-            .zip(self.log_terms.as_slice().chunks_exact(a_dim))
-        {
-            *lp = terms.iter().sum();
-        }
+        kernels::column_sums(self.log_terms.as_slice(), a_dim, &mut self.log_prob);
     }
 
     /// Gradient of a loss w.r.t. the network output (`2A x B`, overwritten), given
