@@ -262,7 +262,8 @@ pub fn goals_for(config: &config::EnvConfig) -> Result<Option<DiscoGoals>, EnvEr
         .disco
         .as_ref()
         .map(|disco| DiscoGoals::fit(disco, objects))
-        .transpose()?)
+        .transpose()
+        .map_err(EnvError::Distribution)?)
 }
 
 /// The description of DisCo's Flat World of `objects` objects.
@@ -325,7 +326,7 @@ impl DiscoFlatWorld {
         config: &DiscoConfig,
         objects: usize,
     ) -> Result<Self, EnvError> {
-        let goals = DiscoGoals::fit(config, objects)?;
+        let goals = DiscoGoals::fit(config, objects).map_err(EnvError::Distribution)?;
         Ok(Self {
             description: describe(max_episode_steps, objects),
             world: FlatWorld::new(

@@ -43,7 +43,7 @@ pub enum EnvError {
     #[error("the environment failed: {0}")]
     External(String),
     #[error("fitting the goal distributions: {0}")]
-    Distribution(#[from] distribution::DistributionError),
+    Distribution(distribution::DistributionError),
 }
 
 /// Dimensions of an environment.

@@ -19,11 +19,8 @@ pub enum MazeError {
         "unknown built-in maze `{0}` (built in: U, S, Pi, omega; or give a path to a .toml file)"
     )]
     Unknown(String),
-    #[error("cannot read maze file {path}: {source}")]
-    Read {
-        path: String,
-        source: std::io::Error,
-    },
+    #[error("cannot read maze file {path}: {cause}")]
+    Read { path: String, cause: std::io::Error },
     #[error("maze file {path} is not valid: {message}")]
     Parse { path: String, message: String },
     #[error("maze `{maze}`: {reason}")]
@@ -159,7 +156,7 @@ impl Maze {
     pub fn load(path: &Path) -> Result<Self, MazeError> {
         let text = std::fs::read_to_string(path).map_err(|source| MazeError::Read {
             path: path.display().to_string(),
-            source,
+            cause: source,
         })?;
         Self::parse(&text, &path.display().to_string())
     }

@@ -7,11 +7,8 @@ use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
-    #[error("checkpoint {path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    #[error("checkpoint {path}: {cause}")]
+    Io { path: String, cause: std::io::Error },
     #[error("checkpoint {path} is not a valid safetensors file: {message}")]
     Format { path: String, message: String },
     #[error("checkpoint lacks tensor `{0}`")]
@@ -259,7 +256,7 @@ impl Tensors {
     pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
         let io = |source| CheckpointError::Io {
             path: path.display().to_string(),
-            source,
+            cause: source,
         };
         let tmp = path.with_extension("safetensors.tmp");
         let mut f = std::fs::File::create(&tmp).map_err(io)?;
@@ -272,7 +269,7 @@ impl Tensors {
     pub fn load(path: &Path) -> Result<Self, CheckpointError> {
         let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
             path: path.display().to_string(),
-            source,
+            cause: source,
         })?;
         Self::from_bytes(&bytes, &path.display().to_string())
     }

@@ -70,16 +70,18 @@ impl<'a> Operand<'a> {
 /// Errors of selecting the MKL backend.
 #[derive(Debug, thiserror::Error)]
 pub enum BlasError {
-    #[error("loading MKL from {path} (run deploy/install-mkl.sh, or unset GCRL_MKL_LIB)")]
+    #[error("loading MKL from {path}: {cause} (run deploy/install-mkl.sh, or unset GCRL_MKL_LIB)")]
     Load {
         path: PathBuf,
-        source: libloading::Error,
+        cause: libloading::Error,
     },
-    #[error("{path} has no symbol `{symbol}`: not Intel MKL's runtime library (libmkl_rt)")]
+    #[error(
+        "{path} has no symbol `{symbol}` ({cause}): not Intel MKL's runtime library (libmkl_rt)"
+    )]
     Symbol {
         path: PathBuf,
         symbol: &'static str,
-        source: libloading::Error,
+        cause: libloading::Error,
     },
     #[error("MKL from {path} could not switch to its sequential threading layer")]
     ThreadingLayer { path: PathBuf },
@@ -169,14 +171,16 @@ pub fn use_mkl(path: &Path) -> Result<(), BlasError> {
     // The library is leaked, so the function pointers taken from it stay valid for the
     // rest of the process, and they are called with the C signatures MKL documents.
     let sgemm = unsafe {
-        let lib = libloading::Library::new(path)
-            .map_err(|source| BlasError::Load { path: p(), source })?;
+        let lib = libloading::Library::new(path).map_err(|source| BlasError::Load {
+            path: p(),
+            cause: source,
+        })?;
         let lib: &'static libloading::Library = Box::leak(Box::new(lib));
         let symbol = |symbol: &'static str| {
             move |source| BlasError::Symbol {
                 path: p(),
                 symbol,
-                source,
+                cause: source,
             }
         };
         let set_layer = *lib

@@ -22,10 +22,10 @@ const MAX_RECORD: usize = 256 << 20;
 
 #[derive(Debug, thiserror::Error)]
 pub enum WalError {
-    #[error("replay log {path}: {source}")]
+    #[error("replay log {path}: {cause}")]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
 }
 
@@ -94,7 +94,7 @@ impl Wal {
     ) -> Result<(Self, Vec<WalRecord>, Recovery), WalError> {
         let io = |source| WalError::Io {
             path: dir.to_path_buf(),
-            source,
+            cause: source,
         };
         std::fs::create_dir_all(dir).map_err(io)?;
         let mut records = Vec::new();
@@ -102,7 +102,10 @@ impl Wal {
         let existing = segments(dir).map_err(io)?;
         for &n in existing.iter().filter(|&&n| n >= from) {
             let path = segment_path(dir, n);
-            let bytes = std::fs::read(&path).map_err(|source| WalError::Io { path, source })?;
+            let bytes = std::fs::read(&path).map_err(|source| WalError::Io {
+                path,
+                cause: source,
+            })?;
             let (read, used) = decode_all(&bytes);
             recovery.segments += 1;
             recovery.records += read.len();
@@ -126,7 +129,10 @@ impl Wal {
             .create(true)
             .append(true)
             .open(&path)
-            .map_err(|source| WalError::Io { path, source })?;
+            .map_err(|source| WalError::Io {
+                path,
+                cause: source,
+            })?;
         Ok(BufWriter::with_capacity(1 << 20, file))
     }
 
@@ -179,7 +185,7 @@ impl Wal {
     pub fn remove_before(&self, segment: u64) -> Result<usize, WalError> {
         let io = |source| WalError::Io {
             path: self.dir.clone(),
-            source,
+            cause: source,
         };
         let mut removed = 0;
         for n in segments(&self.dir).map_err(io)? {
@@ -194,7 +200,7 @@ impl Wal {
     fn err(&self, source: std::io::Error) -> WalError {
         WalError::Io {
             path: segment_path(&self.dir, self.segment),
-            source,
+            cause: source,
         }
     }
 }

@@ -142,6 +142,32 @@ fn bad_configs_and_flags_fail_with_a_named_reason() {
         !stderr.contains("started"),
         "nothing may start with a bad maze: {stderr}"
     );
+    // Each cause once: an error that shows its cause in its message does not also chain it.
+    let once = |stderr: &str, cause: &str| {
+        assert_eq!(
+            stderr.matches(cause).count(),
+            1,
+            "`{cause}` not once in: {stderr}"
+        );
+    };
+    once(&stderr, "No such file or directory");
+    let out = Command::new(bin_dir().join("cluster"))
+        .args(["--config", "/nonexistent/c.toml"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    once(
+        &String::from_utf8_lossy(&out.stderr),
+        "No such file or directory",
+    );
+    let named = TestRun::new("badname", "");
+    let config = named.config.display().to_string();
+    let out = Command::new(bin_dir().join("cluster"))
+        .args(["--config", &config, "--run", "a/b"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    once(&String::from_utf8_lossy(&out.stderr), "may only contain");
     let unknown = TestRun::new("unknown", "[learner]\nbatchsize = 3\n");
     let out = Command::new(bin_dir().join("learner"))
         .args(unknown.role_args())

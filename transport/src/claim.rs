@@ -30,11 +30,11 @@ pub enum ClaimError {
         holder: String,
         path: PathBuf,
     },
-    #[error("cannot claim run `{run}` ({path}): {source}")]
+    #[error("cannot claim run `{run}` ({path}): {cause}")]
     Io {
         run: String,
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
 }
 
@@ -58,7 +58,7 @@ impl RunClaim {
         let io = |source| ClaimError::Io {
             run: run.to_string(),
             path: path.clone(),
-            source,
+            cause: source,
         };
         std::fs::create_dir_all(CLAIM_DIR).map_err(io)?;
         let mut file = OpenOptions::new()

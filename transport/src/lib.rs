@@ -53,10 +53,10 @@ pub enum TransportError {
         owner: u32,
         me: u32,
     },
-    #[error("cannot restrict the permissions of {path}: {source}")]
+    #[error("cannot restrict the permissions of {path}: {cause}")]
     Permissions {
         path: std::path::PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
 }
 
@@ -375,8 +375,12 @@ fn make_run_files_private(run: &RunName) -> Result<(), TransportError> {
         }
         if meta.mode() & 0o077 != 0 {
             let private = std::fs::Permissions::from_mode(meta.mode() & 0o700);
-            std::fs::set_permissions(&path, private)
-                .map_err(|source| TransportError::Permissions { path, source })?;
+            std::fs::set_permissions(&path, private).map_err(|source| {
+                TransportError::Permissions {
+                    path,
+                    cause: source,
+                }
+            })?;
         }
     }
     Ok(())

@@ -24,11 +24,11 @@ pub enum RoleError {
     #[error(transparent)]
     Config(#[from] ConfigError),
     #[error("--run: {0}")]
-    RunName(#[from] RunNameError),
-    #[error("cannot create run directory {path}: {source}")]
+    RunName(RunNameError),
+    #[error("cannot create run directory {path}: {cause}")]
     RunDir {
         path: PathBuf,
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     #[error("cannot install signal handlers: {0}")]
     Signals(std::io::Error),
@@ -50,11 +50,11 @@ impl RoleArgs {
         if let Some(dir) = &self.run_dir {
             config.run.run_dir = dir.clone();
         }
-        let run = RunName::new(&config.run.name)?;
+        let run = RunName::new(&config.run.name).map_err(RoleError::RunName)?;
         let run_path = config.run.run_dir.join(run.as_str());
         std::fs::create_dir_all(&run_path).map_err(|source| RoleError::RunDir {
             path: run_path.clone(),
-            source,
+            cause: source,
         })?;
         Ok(RoleContext {
             config,

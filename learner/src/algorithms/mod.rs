@@ -31,9 +31,9 @@ pub enum AlgorithmError {
     #[error(transparent)]
     Ris(#[from] ris::RisError),
     #[error("loading the maze for oracle subgoals: {0}")]
-    Maze(#[from] envs::MazeError),
+    Maze(envs::MazeError),
     #[error("making the environment whose training goals LEAP's VAE learns: {0}")]
-    Env(#[from] envs::EnvError),
+    Env(envs::EnvError),
 }
 
 /// What actors run, as flat parameter vectors: the policy always; a method that plans in

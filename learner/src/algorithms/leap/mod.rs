@@ -83,7 +83,7 @@ impl Leap {
         );
         let batch = config.learner.batch_size as usize;
         let goals = match l.vae_data {
-            VaeData::Goals => Some(envs::make(&config.env)?),
+            VaeData::Goals => Some(envs::make(&config.env).map_err(AlgorithmError::Env)?),
             VaeData::Replay => None,
         };
         Ok(Self {

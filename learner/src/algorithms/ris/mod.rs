@@ -46,7 +46,7 @@ pub fn build(
 ) -> Result<Box<dyn Algorithm>, AlgorithmError> {
     let hidden = &config.algorithm.hidden;
     let ris = if config.ris.prior == RisPrior::Oracle {
-        let maze = envs::Maze::resolve(&config.env.maze)?;
+        let maze = envs::Maze::resolve(&config.env.maze).map_err(AlgorithmError::Maze)?;
         let oracle = envs::raster::OracleMidpoints::new(&maze);
         Ris::with_oracle(config.ris.clone(), dims.obs, dims.act, hidden, seed, oracle)?
     } else {
