@@ -96,10 +96,17 @@ impl EvalConfig {
         if self.interval_env_steps == 0 {
             return Err(invalid("eval.interval_env_steps", "must be positive"));
         }
-        if !(self.final_timeout_s.is_finite() && self.final_timeout_s >= 0.0) {
+        if self.hard_episodes == 0 && self.train_goal_episodes == 0 {
+            return Err(invalid(
+                "eval.hard_episodes",
+                "and eval.train_goal_episodes are both 0: every evaluation would measure \
+                 nothing (run without evaluation with --no-eval instead)",
+            ));
+        }
+        if !(self.final_timeout_s.is_finite() && (0.0..=1e6).contains(&self.final_timeout_s)) {
             return Err(invalid(
                 "eval.final_timeout_s",
-                "must be a finite number of seconds, 0 or more",
+                "must be a number of seconds from 0 to 1000000",
             ));
         }
         Ok(())

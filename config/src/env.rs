@@ -256,14 +256,23 @@ pub enum EnvKind {
     Gymnasium,
 }
 
+/// The longest episode any environment may have (`env.max_episode_steps`, a maze file's
+/// `max_episode_steps`): an actor holds a whole episode before it ships it.
+pub const MAX_EPISODE_STEPS: u32 = 1_000_000;
+
 impl EnvConfig {
     /// Checks every range of this section; errors name the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         if self.maze.trim().is_empty() {
             return Err(invalid("env.maze", "must name a maze"));
         }
-        if self.max_episode_steps == Some(0) {
-            return Err(invalid("env.max_episode_steps", "must be positive"));
+        if let Some(n) = self.max_episode_steps {
+            if !(1..=MAX_EPISODE_STEPS).contains(&n) {
+                return Err(invalid(
+                    "env.max_episode_steps",
+                    format!("must be from 1 to {MAX_EPISODE_STEPS}, got {n}"),
+                ));
+            }
         }
         if !(self.step_size.is_finite() && self.step_size > 0.0) {
             return Err(invalid("env.step_size", "must be a positive number"));

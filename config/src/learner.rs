@@ -49,8 +49,11 @@ impl LearnerConfig {
                 ));
             }
         }
-        if !(l.log_every_s.is_finite() && l.log_every_s > 0.0) {
-            return Err(invalid("learner.log_every_s", "must be a positive number"));
+        if !(l.log_every_s.is_finite() && l.log_every_s > 0.0 && l.log_every_s <= 3600.0) {
+            return Err(invalid(
+                "learner.log_every_s",
+                "must be a number of seconds above 0, at most 3600",
+            ));
         }
         Ok(())
     }
@@ -74,19 +77,34 @@ impl Serialize for Threads {
 
 impl<'de> Deserialize<'de> for Threads {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        #[derive(Deserialize)]
-        #[serde(untagged)]
-        enum Raw {
-            Count(u32),
-            Name(String),
+        struct Visitor;
+        const EXPECTED: &str = "\"auto\" or a whole number of threads from 1 to 256";
+        impl serde::de::Visitor<'_> for Visitor {
+            type Value = Threads;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str(EXPECTED)
+            }
+            fn visit_u64<E: serde::de::Error>(self, n: u64) -> Result<Threads, E> {
+                u32::try_from(n)
+                    .map(Threads::Count)
+                    .map_err(|_| E::custom(format!("expected {EXPECTED}, got {n}")))
+            }
+            fn visit_i64<E: serde::de::Error>(self, n: i64) -> Result<Threads, E> {
+                u64::try_from(n)
+                    .map_err(|_| E::custom(format!("expected {EXPECTED}, got {n}")))
+                    .and_then(|n| self.visit_u64(n))
+            }
+            fn visit_f64<E: serde::de::Error>(self, x: f64) -> Result<Threads, E> {
+                Err(E::custom(format!("expected {EXPECTED}, got {x}")))
+            }
+            fn visit_str<E: serde::de::Error>(self, name: &str) -> Result<Threads, E> {
+                match name {
+                    "auto" => Ok(Threads::Auto),
+                    other => Err(E::custom(format!("expected {EXPECTED}, got \"{other}\""))),
+                }
+            }
         }
-        match Raw::deserialize(d)? {
-            Raw::Count(n) => Ok(Threads::Count(n)),
-            Raw::Name(name) if name == "auto" => Ok(Threads::Auto),
-            Raw::Name(other) => Err(serde::de::Error::custom(format!(
-                "expected \"auto\" or a number of threads, got \"{other}\""
-            ))),
-        }
+        d.deserialize_any(Visitor)
     }
 }
 

@@ -56,6 +56,29 @@ pub(crate) fn invalid(field: &'static str, reason: impl Into<String>) -> ConfigE
     }
 }
 
+/// The widest hidden layer a config may ask for, and the most layers: far above the
+/// papers' networks (at most 400 wide, 3 deep), low enough that a typo (an extra digit or
+/// three) is an error here instead of an allocation that fails or swaps in the learner.
+pub const MAX_LAYER_WIDTH: usize = 8192;
+pub const MAX_HIDDEN_LAYERS: usize = 16;
+
+/// A hidden-layer list: 1 to [`MAX_HIDDEN_LAYERS`] layers of 1 to [`MAX_LAYER_WIDTH`] units.
+pub(crate) fn hidden_layers(field: &'static str, sizes: &[usize]) -> Result<(), ConfigError> {
+    if sizes.is_empty()
+        || sizes.len() > MAX_HIDDEN_LAYERS
+        || sizes.iter().any(|&n| !(1..=MAX_LAYER_WIDTH).contains(&n))
+    {
+        return Err(invalid(
+            field,
+            format!(
+                "needs 1 to {MAX_HIDDEN_LAYERS} layers of 1 to {MAX_LAYER_WIDTH} units, \
+                 got {sizes:?}"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// The first of `fields` that is not a finite positive number, as an error naming it.
 pub(crate) fn all_positive(fields: &[(&'static str, f32)]) -> Result<(), ConfigError> {
     match fields.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
@@ -187,6 +210,18 @@ impl ExperimentConfig {
         self.bridge.validate()?;
         self.eval.validate()?;
         self.skew_fit.validate()?;
+        if let Some(steps) = self.env.max_episode_steps {
+            if steps as usize > self.replay.capacity {
+                return Err(invalid(
+                    "replay.capacity",
+                    format!(
+                        "{} transitions cannot hold one episode of env.max_episode_steps = \
+                         {steps}",
+                        self.replay.capacity
+                    ),
+                ));
+            }
+        }
         let r = &self.ris;
         if self.algorithm.name == AlgorithmName::Ris
             && r.prior == RisPrior::Oracle
@@ -367,6 +402,32 @@ mod tests {
             ("[sac]\ngamma = 1.5\n", "sac.gamma"),
             ("[sac]\nreward_scale_rate = 0.0\n", "sac.reward_scale_rate"),
             ("[eval]\nfinal_timeout_s = -1.0\n", "eval.final_timeout_s"),
+            ("[eval]\nfinal_timeout_s = 1e300\n", "eval.final_timeout_s"),
+            (
+                "[eval]\nhard_episodes = 0\ntrain_goal_episodes = 0\n",
+                "eval.hard_episodes",
+            ),
+            ("[learner]\nlog_every_s = 1e30\n", "learner.log_every_s"),
+            (
+                "[env]\nmax_episode_steps = 4294967295\n",
+                "env.max_episode_steps",
+            ),
+            (
+                "[env]\nmax_episode_steps = 8000\n[replay]\ncapacity = 5000\n",
+                "replay.capacity",
+            ),
+            (
+                "[algorithm]\nhidden = [18446744073709551615]\n",
+                "algorithm.hidden",
+            ),
+            ("[algorithm]\nhidden = [256, 8193]\n", "algorithm.hidden"),
+            (
+                "[algorithm]\nhidden = [8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8]\n",
+                "algorithm.hidden",
+            ),
+            ("[leap]\nvae_hidden = [1000000]\n", "leap.vae_hidden"),
+            ("[odac]\nmodel_hidden = [1000000]\n", "odac.model_hidden"),
+            ("[skew_fit]\nhidden = [1000000]\n", "skew_fit.hidden"),
             (
                 "[env]\nkind = \"flat_world\"\nflat_world_objects = 5\n",
                 "env.flat_world_objects",
@@ -379,6 +440,7 @@ mod tests {
             ("[learner]\nbatch_size = 0\n", "learner.batch_size"),
             ("[learner]\nthreads = 0\n", "learner.threads"),
             ("[run]\nrestart_limit = 1000\n", "run.restart_limit"),
+            ("[run]\nactors = 100000\n", "run.actors"),
             ("[run]\nrestart_backoff_s = -1.0\n", "run.restart_backoff_s"),
             ("[run]\nname = \"a b\"\n", "run.name"),
             ("[env]\nstep_size = -1.0\n", "env.step_size"),
@@ -556,7 +618,15 @@ mod tests {
             Threads::Auto
         );
         assert!(default.to_toml().contains("threads = \"auto\""));
-        let err = ExperimentConfig::from_toml("[learner]\nthreads = \"many\"\n").unwrap_err();
-        assert!(err.to_string().contains("\"auto\" or a number"), "{err}");
+        for bad in ["\"many\"", "-1", "1.5", "true", "5000000000"] {
+            let err = ExperimentConfig::from_toml(&format!("[learner]\nthreads = {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("\"auto\" or a whole number"), "{bad}: {err}");
+            assert!(
+                !err.contains("Raw") && !err.contains("untagged"),
+                "{bad}: {err}"
+            );
+        }
     }
 }

@@ -38,12 +38,25 @@ impl Default for RunConfig {
     }
 }
 
+/// The most training actors one launcher starts (`run.actors`, `--actors`).
+pub const MAX_LOCAL_ACTORS: u32 = 256;
+
 impl RunConfig {
     /// Checks every range of this section; errors name the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         crate::RunName::new(&self.name).map_err(|e| invalid("run.name", e.to_string()))?;
         if self.env_steps == 0 {
             return Err(invalid("run.env_steps", "must be positive"));
+        }
+        if self.actors > MAX_LOCAL_ACTORS {
+            return Err(invalid(
+                "run.actors",
+                format!(
+                    "the launcher starts at most {MAX_LOCAL_ACTORS} actor processes, got {} \
+                     (more can attach: deploy/attach-actor.sh)",
+                    self.actors
+                ),
+            ));
         }
         if self.restart_limit > 100 {
             return Err(invalid("run.restart_limit", "must lie in 0..=100"));

@@ -98,12 +98,7 @@ impl SkewFitConfig {
         if !(self.alpha.is_finite() && (-10.0..=0.0).contains(&self.alpha)) {
             return Err(invalid("skew_fit.alpha", "must lie in [-10, 0]"));
         }
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return Err(invalid(
-                "skew_fit.hidden",
-                "needs at least one layer, all sizes positive",
-            ));
-        }
+        crate::hidden_layers("skew_fit.hidden", &self.hidden)?;
         if !(1..=256).contains(&self.latent) {
             return Err(invalid("skew_fit.latent", "must lie in 1..=256"));
         }

@@ -63,8 +63,9 @@ impl Rect {
         [0.5 * (self.x[0] + self.x[1]), 0.5 * (self.y[0] + self.y[1])]
     }
 
+    /// Finite corners within [`MAX_COORD`] of the origin, low corner below the high one.
     fn is_proper(&self) -> bool {
-        self.x.iter().chain(&self.y).all(|v| v.is_finite())
+        self.x.iter().chain(&self.y).all(|v| v.abs() <= MAX_COORD)
             && self.x[0] < self.x[1]
             && self.y[0] < self.y[1]
     }
@@ -98,6 +99,10 @@ impl GoalSet {
         })
     }
 }
+
+/// How far from the origin a maze file's coordinates may lie: 30x the built-in mazes,
+/// whose rasters (`envs::raster`, cells of 0.25) then stay under 16M cells.
+pub const MAX_COORD: f32 = 500.0;
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -172,14 +177,27 @@ impl Maze {
             reason,
         };
         if !file.interior.is_proper() {
-            return Err(bad("interior is not a proper rectangle".into()));
+            return Err(bad(format!(
+                "interior is not a proper rectangle (low corner below the high one, \
+                 coordinates within {MAX_COORD} of 0)"
+            )));
         }
         let r = file.agent_radius;
         if !(r.is_finite() && r >= 0.0) {
             return Err(bad("agent_radius must be a non-negative number".into()));
         }
-        if file.max_episode_steps == 0 {
-            return Err(bad("max_episode_steps must be positive".into()));
+        let max_steps = config::env::MAX_EPISODE_STEPS;
+        if !(1..=max_steps).contains(&file.max_episode_steps) {
+            return Err(bad(format!(
+                "max_episode_steps must be from 1 to {max_steps}, got {}",
+                file.max_episode_steps
+            )));
+        }
+        let t = file.wall_thickness;
+        if !(t.is_finite() && t > 0.0 && t <= MAX_COORD) {
+            return Err(bad(format!(
+                "wall_thickness must be a positive number of at most {MAX_COORD}, got {t}"
+            )));
         }
         for (i, w) in file.walls.iter().enumerate() {
             if !w.is_proper() {
@@ -214,6 +232,13 @@ impl Maze {
             }
         }
         if let Some(set) = &maze.goal_set {
+            let h = set.half_width;
+            if !(h.is_finite() && h > 0.0) {
+                return Err(MazeError::Invalid {
+                    maze: maze.name.clone(),
+                    reason: format!("goal_set half_width must be a positive number, got {h}"),
+                });
+            }
             for c in &set.centers {
                 let b = Rect {
                     x: [c[0] - set.half_width, c[0] + set.half_width],
@@ -447,5 +472,40 @@ mod tests {
         let err = Maze::parse(&base.replace("200", "0"), "x").unwrap_err();
         assert!(err.to_string().contains("max_episode_steps"), "{err}");
         assert!(matches!(Maze::resolve("Q"), Err(MazeError::Unknown(_))));
+        let interior = "interior = { x = [-3.75, 3.75], y = [-9.0, 9.0] }";
+        let omega = include_str!("../mazes/omega.toml");
+        for (text, field) in [
+            (
+                base.replace(
+                    interior,
+                    "interior = { x = [-3e38, 3e38], y = [-8.0, 8.0] }",
+                ),
+                "interior",
+            ),
+            (base.replace("200", "4294967295"), "max_episode_steps"),
+            (
+                base.replace("wall_thickness = 1.5", "wall_thickness = nan"),
+                "wall_thickness",
+            ),
+            (
+                base.replace("wall_thickness = 1.5", "wall_thickness = -100.0"),
+                "wall_thickness",
+            ),
+            (
+                omega.replace("half_width = 0.25", "half_width = -0.25"),
+                "half_width",
+            ),
+            (
+                omega.replace("half_width = 0.25", "half_width = nan"),
+                "half_width",
+            ),
+        ] {
+            assert!(
+                text != base && text != omega,
+                "{field}: the replacement missed"
+            );
+            let err = Maze::parse(&text, "x").unwrap_err().to_string();
+            assert!(err.contains(field), "{field}: {err}");
+        }
     }
 }

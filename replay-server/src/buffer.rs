@@ -28,6 +28,36 @@ pub enum InsertError {
     },
 }
 
+/// Why a run's buffer cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum BufferError {
+    #[error("fitting DisCo's goals: {0}")]
+    Disco(envs::EnvError),
+    #[error(
+        "replay.capacity = {capacity} transitions of {bytes_per_transition} bytes each need \
+         {} GB, more than this machine's {} GB of memory",
+        gigabytes(*needed), gigabytes(*memory)
+    )]
+    TooLarge {
+        capacity: usize,
+        bytes_per_transition: usize,
+        needed: u128,
+        memory: u128,
+    },
+}
+
+fn gigabytes(bytes: u128) -> String {
+    format!("{:.1}", bytes as f64 / 1e9)
+}
+
+/// This machine's physical memory in bytes (`MemTotal` of /proc/meminfo; `None` where that
+/// cannot be read).
+fn physical_memory() -> Option<u128> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let kib = info.lines().find_map(|l| l.strip_prefix("MemTotal:"))?;
+    Some(kib.trim().strip_suffix("kB")?.trim().parse::<u128>().ok()? * 1024)
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct EpisodeMeta {
     pub start: usize,
@@ -146,10 +176,20 @@ impl EpisodeBuffer {
         config: &config::ExperimentConfig,
         layout: EpisodeLayout,
         reward: GoalReward,
-    ) -> Result<Self, envs::EnvError> {
+    ) -> Result<Self, BufferError> {
         let rc = &config.replay;
-        let mut buffer =
-            Self::new(rc.capacity, layout, reward).with_disco(envs::disco::goals_for(&config.env)?);
+        let bytes_per_transition = Self::bytes_per_transition(&layout);
+        let needed = rc.capacity as u128 * bytes_per_transition as u128;
+        if let Some(memory) = physical_memory().filter(|&m| needed > m) {
+            return Err(BufferError::TooLarge {
+                capacity: rc.capacity,
+                bytes_per_transition,
+                needed,
+                memory,
+            });
+        }
+        let disco = envs::disco::goals_for(&config.env).map_err(BufferError::Disco)?;
+        let mut buffer = Self::new(rc.capacity, layout, reward).with_disco(disco);
         buffer.success_is_terminal = rc.success_is_terminal;
         Ok(buffer)
     }
@@ -384,7 +424,13 @@ impl EpisodeBuffer {
             start = start
                 .checked_add(len)
                 .filter(|&s| s <= self.capacity)
-                .ok_or_else(|| bad(format!("episodes exceed the capacity of {}", self.capacity)))?;
+                .ok_or_else(|| {
+                    bad(format!(
+                    "its episodes hold more transitions than replay.capacity = {}: resume with \
+                     the capacity it was written with (or larger)",
+                    self.capacity
+                ))
+                })?;
         }
         let n = start;
         let (o, g, a) = (

@@ -143,12 +143,7 @@ impl LeapConfig {
         if !(self.lambda.is_finite() && self.lambda >= 0.0) {
             return Err(invalid("leap.lambda", "must be a finite number >= 0"));
         }
-        if self.vae_hidden.is_empty() || self.vae_hidden.contains(&0) {
-            return Err(invalid(
-                "leap.vae_hidden",
-                "needs at least one layer, all sizes positive",
-            ));
-        }
+        crate::hidden_layers("leap.vae_hidden", &self.vae_hidden)?;
         if !(1..=256).contains(&self.vae_latent) {
             return Err(invalid("leap.vae_latent", "must lie in 1..=256"));
         }

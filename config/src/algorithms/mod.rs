@@ -9,7 +9,7 @@ pub mod sac;
 pub mod td3;
 pub mod tdm;
 
-use crate::{invalid, ConfigError};
+use crate::ConfigError;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -96,12 +96,7 @@ pub struct BatchSpec {
 impl AlgorithmConfig {
     /// Checks every range of this section; errors name the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return Err(invalid(
-                "algorithm.hidden",
-                "needs at least one layer, all sizes positive",
-            ));
-        }
+        crate::hidden_layers("algorithm.hidden", &self.hidden)?;
         Ok(())
     }
 }

@@ -84,12 +84,7 @@ impl OdacConfig {
         if !(self.prior_continue > 0.0 && self.prior_continue < 1.0) {
             return Err(invalid("odac.prior_continue", "must lie in (0, 1)"));
         }
-        if self.model_hidden.is_empty() || self.model_hidden.contains(&0) {
-            return Err(invalid(
-                "odac.model_hidden",
-                "needs at least one layer, all sizes positive",
-            ));
-        }
+        crate::hidden_layers("odac.model_hidden", &self.model_hidden)?;
         all_positive(&[
             ("odac.model_lr", self.model_lr),
             ("odac.max_log_std", self.max_log_std),

@@ -502,3 +502,18 @@ fn bytes_per_transition_is_what_the_storage_allocates() {
     // The U-maze's dimensions (2, 2, 2): 52 bytes.
     assert_eq!(EpisodeBuffer::bytes_per_transition(&DIMS), 52);
 }
+
+#[test]
+fn a_capacity_beyond_the_machines_memory_is_an_error_naming_it() {
+    let mut config = config::ExperimentConfig::default();
+    for capacity in [100_000_000_000_000, usize::MAX] {
+        config.replay.capacity = capacity;
+        let Err(err) = EpisodeBuffer::for_run(&config, DIMS, REWARD) else {
+            panic!("a replay capacity of {capacity} was accepted");
+        };
+        assert!(matches!(err, BufferError::TooLarge { .. }), "{err}");
+        assert!(err.to_string().contains("replay.capacity"), "{err}");
+    }
+    config.replay.capacity = 1000;
+    assert!(EpisodeBuffer::for_run(&config, DIMS, REWARD).is_ok());
+}

@@ -521,7 +521,7 @@ impl Store {
         let (rc, sf) = (&config.replay, &config.skew_fit);
         let mut buffer =
             EpisodeBuffer::for_run(config, env.spec.episode_layout(0), env.goal_reward)
-                .context("building the replay buffer (fitting DisCo's goals)")?;
+                .context("building the replay buffer")?;
         let mut limiter = RateLimiter::new(
             rc.samples_per_insert,
             rc.min_size_to_sample,
