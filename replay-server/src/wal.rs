@@ -5,9 +5,12 @@
 //!
 //! A record is `magic u32 | payload bytes u32 | crc32 of the payload u32 | payload`, all
 //! little-endian; the payload is the episode's sender, incarnation, sequence, weight
-//! version, flags and shape (4 u64, 5 u32) followed by its `f32` data. Reading stops at the
-//! first record that is short, has another magic, or fails its checksum (a write torn by a
-//! crash): that record and anything after it in its segment are dropped, never half-loaded.
+//! version, flags and shape (4 u64, 5 u32) followed by its `f32` data. A record that is
+//! short, has another magic, or fails its checksum (a write torn by a crash at the end of a
+//! segment; pages lost or damaged on the disk anywhere) is dropped, never half-loaded, and
+//! reading resumes at the next offset where a whole record passes its checksum: a damaged
+//! record costs that record, not the rest of its segment (a false match needs the magic and
+//! a 32-bit checksum to agree by chance).
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
@@ -52,8 +55,10 @@ pub struct WalRecord {
 pub struct Recovery {
     pub segments: usize,
     pub records: usize,
-    /// Bytes dropped at the end of segments (torn or corrupt records).
+    /// Bytes skipped as torn or corrupt records...
     pub dropped_bytes: usize,
+    /// ...in this many stretches (a torn end of a segment is one).
+    pub gaps: usize,
 }
 
 pub struct Wal {
@@ -106,10 +111,11 @@ impl Wal {
                 path,
                 cause: source,
             })?;
-            let (read, used) = decode_all(&bytes);
+            let (read, dropped, gaps) = decode_all(&bytes);
             recovery.segments += 1;
             recovery.records += read.len();
-            recovery.dropped_bytes += bytes.len() - used;
+            recovery.dropped_bytes += dropped;
+            recovery.gaps += gaps;
             records.extend(read);
         }
         let segment = existing.last().map_or(from, |&n| (n + 1).max(from));
@@ -225,13 +231,25 @@ fn encode(o: EpisodeOrigin, l: EpisodeLayout, payload: &[f32]) -> Vec<u8> {
 }
 
 /// The intact records at the start of `bytes`, and how many bytes they span.
-fn decode_all(bytes: &[u8]) -> (Vec<WalRecord>, usize) {
-    let (mut records, mut at) = (Vec::new(), 0);
-    while let Some((record, len)) = decode(&bytes[at..]) {
-        records.push(record);
-        at += len;
+/// Every whole record of a segment, the bytes skipped between and after them, and in how
+/// many stretches.
+fn decode_all(bytes: &[u8]) -> (Vec<WalRecord>, usize, usize) {
+    let (mut records, mut at, mut dropped, mut gaps) = (Vec::new(), 0, 0, 0);
+    while at < bytes.len() {
+        if let Some((record, len)) = decode(&bytes[at..]) {
+            records.push(record);
+            at += len;
+            continue;
+        }
+        let magic = MAGIC.to_le_bytes();
+        let next = (at + 1..bytes.len())
+            .find(|&i| bytes[i..].starts_with(&magic) && decode(&bytes[i..]).is_some())
+            .unwrap_or(bytes.len());
+        dropped += next - at;
+        gaps += 1;
+        at = next;
     }
-    (records, at)
+    (records, dropped, gaps)
 }
 
 fn decode(bytes: &[u8]) -> Option<(WalRecord, usize)> {

@@ -101,7 +101,9 @@ impl Durability {
         if recovery.dropped_bytes > 0 {
             warn!(
                 bytes = recovery.dropped_bytes,
-                "dropped a torn or corrupt end of the replay log"
+                stretches = recovery.gaps,
+                "skipped torn or corrupt records of the replay log (the whole records around \
+                 them were loaded)"
             );
         }
         d.newest_segment = from;

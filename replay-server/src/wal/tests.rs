@@ -66,7 +66,11 @@ fn a_torn_last_record_is_dropped_never_half_loaded() {
     f.set_len(len - 5).unwrap();
     let (mut wal, records, recovery) = Wal::open(&d, 0, true).unwrap();
     assert_eq!(records.len(), 2);
-    assert!(recovery.dropped_bytes > 0);
+    let torn = std::fs::read(&path).unwrap();
+    let (_, first) = decode(&torn).unwrap();
+    let (_, second) = decode(&torn[first..]).unwrap();
+    assert_eq!(recovery.dropped_bytes, torn.len() - first - second);
+    assert_eq!(recovery.gaps, 1);
     assert_eq!(records[1].origin.sequence, 1);
     // The log goes on after the torn one.
     let (o, l, p) = episode(3, 4);
@@ -80,18 +84,26 @@ fn a_torn_last_record_is_dropped_never_half_loaded() {
 }
 
 #[test]
-fn a_corrupt_record_and_what_follows_it_in_its_segment_are_dropped() {
+fn a_corrupt_record_is_skipped_and_the_records_after_it_are_kept() {
     let d = dir("corrupt");
-    let wal = write(&d, 0..4);
+    let wal = write(&d, 0..5);
     let path = segment_path(&d, wal.segment());
     drop(wal);
     let mut bytes = std::fs::read(&path).unwrap();
-    let (_, first_len) = decode(&bytes).unwrap();
-    bytes[first_len + HEADER + 40] ^= 0x55; // a byte of the second record's body
+    let mut starts = vec![0];
+    while let Some((_, len)) = decode(&bytes[*starts.last().unwrap()..]) {
+        starts.push(starts.last().unwrap() + len);
+    }
+    assert_eq!(starts.len(), 6, "five records");
+    let len = |i: usize| starts[i + 1] - starts[i];
+    bytes[starts[1] + HEADER + 40] ^= 0x55; // a byte of the second record's body
+    bytes[starts[3]] ^= 0x01; // the fourth record's magic
     std::fs::write(&path, &bytes).unwrap();
     let (_, records, recovery) = Wal::open(&d, 0, true).unwrap();
-    assert_eq!(records.len(), 1, "only the record before the corrupt one");
-    assert_eq!(recovery.dropped_bytes, bytes.len() - first_len);
+    let seqs: Vec<u64> = records.iter().map(|r| r.origin.sequence).collect();
+    assert_eq!(seqs, [0, 2, 4], "every whole record around the damaged two");
+    assert_eq!(recovery.gaps, 2);
+    assert_eq!(recovery.dropped_bytes, len(1) + len(3));
     let _ = std::fs::remove_dir_all(&d);
 }
 
