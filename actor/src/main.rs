@@ -8,7 +8,6 @@ fn main() {
     if let Err(e) =
         actor::service::configured_env(&args).and_then(|env| actor::service::run(args, env))
     {
-        tracing::error!("actor failed: {e:#}");
-        std::process::exit(1);
+        transport::role::exit_failed("actor", &format!("{e:#}"));
     }
 }

@@ -328,7 +328,7 @@ fn training_loop(
             transport::role::CsvWriter::create(p, "incarnation,sequence,transitions,obs_crc32")
         })
         .transpose()
-        .context("opening the episode report")?;
+        .context("opening the episode report (--report)")?;
     let mut delivery = Delivery {
         acks: a.transport.control_subscriber(Channel::EpisodeAcks)?,
         window: SendWindow::new(config.actor.unacked_episodes as usize, Instant::now()),

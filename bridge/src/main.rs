@@ -46,8 +46,7 @@ struct Args {
 fn main() {
     transport::role::init_logging();
     if let Err(e) = run(Args::parse()) {
-        tracing::error!("bridge failed: {e:#}");
-        std::process::exit(1);
+        transport::role::exit_failed("bridge", &format!("{e:#}"));
     }
 }
 

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 use tokio::process::{Child, Command};
-use tracing::{error, info, warn};
+use tracing::{info, warn};
 use transport::claim::RunClaim;
 use transport::role::{CsvWriter, RoleArgs};
 use transport::tensorboard::EventFile;
@@ -89,8 +89,7 @@ fn main() {
         .build()
         .expect("tokio runtime");
     if let Err(e) = runtime.block_on(run(Args::parse())) {
-        error!("cluster failed: {e:#}");
-        std::process::exit(1);
+        transport::role::exit_failed("cluster", &format!("{e:#}"));
     }
 }
 
@@ -160,14 +159,24 @@ fn spawn(bin_dir: &Path, recipe: &Recipe, restart: bool, log_dir: &Path) -> Resu
             Ok(())
         });
     }
-    let child = command
-        .spawn()
-        .with_context(|| format!("starting {}", exe.display()))?;
+    let child = command.spawn().with_context(|| match recipe.python {
+        Some(_) => format!(
+            "starting {}, the interpreter of [env.gymnasium] python",
+            exe.display()
+        ),
+        None => format!("starting {}", exe.display()),
+    })?;
     info!(role = name, pid = child.id(), restart, "started");
     Ok(child)
 }
 
 async fn run(args: Args) -> Result<()> {
+    if args.zenoh_config.is_some() && args.bridge_listen.is_empty() && args.connect.is_empty() {
+        anyhow::bail!(
+            "--zenoh-config configures the zenoh bridge, and this run starts none: add \
+             --bridge-listen (the hub) or --connect (an actor host)"
+        );
+    }
     let ctx = args.role.resolve()?;
     // Before anything of the run is written or opened: a second run of this name must not
     // share its services (the claim dies with this process).
@@ -201,13 +210,15 @@ async fn run(args: Args) -> Result<()> {
     if config.env.kind == config::EnvKind::Gymnasium {
         envs::describe(&config.env).context("env.gymnasium")?;
     } else {
-        envs::make(&config.env).with_context(|| format!("env (maze `{}`)", config.env.maze))?;
+        envs::make(&config.env).context("env")?;
     }
     // The effective config lives in the run directory: attached actors read the same one.
     let config_path = ctx.run_path.join("config.toml");
-    std::fs::write(&config_path, config.to_toml()).context("writing the run's config")?;
+    std::fs::write(&config_path, config.to_toml())
+        .with_context(|| format!("writing the run's config to {}", config_path.display()))?;
     let log_dir = ctx.run_path.join("logs");
-    std::fs::create_dir_all(&log_dir)?;
+    std::fs::create_dir_all(&log_dir)
+        .with_context(|| format!("creating the roles' log directory {}", log_dir.display()))?;
     let bin_dir = match args.bin_dir {
         Some(d) => d,
         None => std::env::current_exe()?
@@ -307,6 +318,13 @@ async fn run(args: Args) -> Result<()> {
         });
     }
     info!(run = %ctx.run, dir = %ctx.run_path.display(), actors = config.run.actors, budget = config.run.env_steps, "cluster running; Ctrl-C stops it");
+    if config.run.actors == 0 && !actor_host {
+        warn!(
+            "no training actors started here (run.actors = 0): no step is taken until actors \
+             attach, e.g. deploy/attach-actor.sh {}",
+            ctx.run
+        );
+    }
 
     let mut progress = CsvWriter::create(&ctx.run_path.join("progress.csv"), "elapsed_s,env_steps,episodes,updates,weight_version,recent_train_success,hard_success,rejected")?
         .mirror_to_tensorboard(
@@ -468,11 +486,15 @@ fn supervise(
             };
             role.child = None;
             if role.restarts >= run.restart_limit {
+                let log = log_dir.join(format!("{name}.log"));
+                let last_words = last_failure(&log)
+                    .map(|line| format!(", its last error: {line}"))
+                    .unwrap_or_default();
                 let why = format!(
                     "{name} exited ({status}) and was restarted {} times already \
-                     (run.restart_limit); see {}/{name}.log",
+                     (run.restart_limit){last_words}; see {}",
                     role.restarts,
-                    log_dir.display()
+                    log.display()
                 );
                 if role.recipe.core {
                     bail!(why);
@@ -521,6 +543,18 @@ fn eval_alive(roles: &mut [Role]) -> bool {
                 .as_mut()
                 .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
         })
+}
+
+/// The last `... failed: reason` line a role wrote to its log (its fatal error), from
+/// `failed: ` on.
+fn last_failure(log: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(log).ok()?;
+    let line = text.lines().rev().find(|l| l.contains(" failed: "))?;
+    Some(
+        line[line.find(" failed: ")? + " failed: ".len()..]
+            .trim()
+            .to_string(),
+    )
 }
 
 /// Stops the actors (and a hub's bridge) first and the core roles (replay server, learner;

@@ -88,10 +88,8 @@ impl Write for LogWriter {
 
 /// The launcher's logging: as every role's (RUST_LOG, default info), through [`LogWriter`].
 pub fn init_logging() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
+        .with_env_filter(transport::role::log_filter())
         .with_writer(|| LogWriter)
         .with_ansi(std::io::stderr().is_terminal())
         .try_init();

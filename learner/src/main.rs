@@ -38,8 +38,7 @@ struct Args {
 fn main() {
     init_logging();
     if let Err(e) = run(Args::parse()) {
-        tracing::error!("learner failed: {e:#}");
-        std::process::exit(1);
+        transport::role::exit_failed("learner", &format!("{e:#}"));
     }
 }
 

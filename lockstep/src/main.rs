@@ -51,8 +51,7 @@ const CHECKPOINT: &str = "lockstep.safetensors";
 fn main() {
     init_logging();
     if let Err(e) = run(Args::parse()) {
-        tracing::error!("lockstep failed: {e:#}");
-        std::process::exit(1);
+        transport::role::exit_failed("lockstep", &format!("{e:#}"));
     }
 }
 
@@ -191,7 +190,7 @@ impl State {
         let seed = config.run.seed;
         Ok(Self {
             buffer: EpisodeBuffer::for_run(config, spec.episode_layout(0), goal_reward)
-                .context("building the replay buffer (fitting DisCo's goals)")?,
+                .context("building the replay buffer")?,
             limiter: RateLimiter::new(
                 rc.samples_per_insert,
                 rc.min_size_to_sample,

@@ -70,19 +70,11 @@ impl<'a> Operand<'a> {
 /// Errors of selecting the MKL backend.
 #[derive(Debug, thiserror::Error)]
 pub enum BlasError {
-    #[error("loading MKL from {path}: {cause} (run deploy/install-mkl.sh, or unset GCRL_MKL_LIB)")]
-    Load {
-        path: PathBuf,
-        cause: libloading::Error,
-    },
-    #[error(
-        "{path} has no symbol `{symbol}` ({cause}): not Intel MKL's runtime library (libmkl_rt)"
-    )]
-    Symbol {
-        path: PathBuf,
-        symbol: &'static str,
-        cause: libloading::Error,
-    },
+    /// The loader's message names the file (dlopen's `PATH: reason`).
+    #[error("loading MKL: {cause} (run deploy/install-mkl.sh, or unset GCRL_MKL_LIB)")]
+    Load { cause: libloading::Error },
+    #[error("{path} has no symbol `{symbol}`: not Intel MKL's runtime library (libmkl_rt)")]
+    Symbol { path: PathBuf, symbol: &'static str },
     #[error("MKL from {path} could not switch to its sequential threading layer")]
     ThreadingLayer { path: PathBuf },
     #[error("MKL from {path} refused its strict reproducible mode (MKL_CBWR_Set returned {code})")]
@@ -171,17 +163,10 @@ pub fn use_mkl(path: &Path) -> Result<(), BlasError> {
     // The library is leaked, so the function pointers taken from it stay valid for the
     // rest of the process, and they are called with the C signatures MKL documents.
     let sgemm = unsafe {
-        let lib = libloading::Library::new(path).map_err(|source| BlasError::Load {
-            path: p(),
-            cause: source,
-        })?;
+        let lib = libloading::Library::new(path).map_err(|cause| BlasError::Load { cause })?;
         let lib: &'static libloading::Library = Box::leak(Box::new(lib));
         let symbol = |symbol: &'static str| {
-            move |source| BlasError::Symbol {
-                path: p(),
-                symbol,
-                cause: source,
-            }
+            move |_: libloading::Error| BlasError::Symbol { path: p(), symbol }
         };
         let set_layer = *lib
             .get::<unsafe extern "C" fn(i32) -> i32>(b"MKL_Set_Threading_Layer\0")
@@ -465,8 +450,11 @@ mod tests {
     fn a_missing_or_foreign_mkl_library_is_a_clear_error() {
         let err = use_mkl(Path::new("/nonexistent/libmkl_rt.so.2")).unwrap_err();
         assert!(matches!(err, BlasError::Load { .. }), "{err}");
-        assert!(
-            err.to_string().contains("/nonexistent/libmkl_rt.so.2"),
+        assert_eq!(
+            err.to_string()
+                .matches("/nonexistent/libmkl_rt.so.2")
+                .count(),
+            1,
             "{err}"
         );
         // A real shared library without MKL's symbols (glibc's maths library).
@@ -489,6 +477,10 @@ mod tests {
                 }
             ),
             "{err}"
+        );
+        assert_eq!(
+            err.to_string().matches("MKL_Set_Threading_Layer").count(),
+            1
         );
         assert_eq!(backend(), "gemm crate");
     }

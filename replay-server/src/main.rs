@@ -25,8 +25,7 @@ struct Args {
 fn main() {
     init_logging();
     if let Err(e) = run(Args::parse()) {
-        tracing::error!("replay-server failed: {e:#}");
-        std::process::exit(1);
+        transport::role::exit_failed("replay-server", &format!("{e:#}"));
     }
 }
 

@@ -199,6 +199,52 @@ fn bad_configs_and_flags_fail_with_a_named_reason() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/c.toml"));
+    let out = Command::new(bin_dir().join("cluster"))
+        .args(named.role_args())
+        .args(["--zenoh-config", "/nonexistent/z.json5"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--zenoh-config"));
+    // A core role's own fatal error reaches the launcher's: here the replay server finds
+    // that its buffer does not fit the machine.
+    let huge = TestRun::new(
+        "hugecap",
+        "[replay]\ncapacity = 100000000000000\n[run]\nrestart_limit = 0\n",
+    );
+    let out = Command::new(bin_dir().join("cluster"))
+        .args(huge.role_args())
+        .arg("--no-eval")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("its last error") && stderr.contains("replay.capacity"),
+        "{stderr}"
+    );
+    // A log filter never hides the fatal error, and one that does not parse is named.
+    for (filter, named) in [
+        ("off", false),
+        ("cluster=debug", false),
+        ("learner=verbose", true),
+    ] {
+        for bin in ["cluster", "replay-server", "learner", "actor"] {
+            let out = Command::new(bin_dir().join(bin))
+                .args(["--config", "/nonexistent/c.toml"])
+                .env("RUST_LOG", filter)
+                .output()
+                .unwrap();
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert!(!out.status.success(), "{bin}, RUST_LOG={filter}");
+            assert_eq!(
+                stderr.matches("/nonexistent/c.toml").count(),
+                1,
+                "{bin}: {stderr}"
+            );
+            assert_eq!(stderr.contains("RUST_LOG"), named, "{bin}: {stderr}");
+        }
+    }
 }
 
 #[test]

@@ -329,6 +329,12 @@ impl Transport {
 /// Where iceoryx2 keeps a run's files: shared memory and its root directory.
 const IPC_DIRS: [&str; 2] = ["/dev/shm", "/tmp/iceoryx2"];
 
+/// `error` with `path` in front of its message (the kind kept): what std's file functions
+/// leave out, and what a user needs to find the file.
+pub fn io_error_at(path: &std::path::Path, error: std::io::Error) -> std::io::Error {
+    std::io::Error::new(error.kind(), format!("{}: {error}", path.display()))
+}
+
 /// Files of this run's iceoryx2 domain that exist now.
 ///
 /// A clean stop of every role leaves exactly one: the domain's persistent node counter

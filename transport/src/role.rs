@@ -64,12 +64,34 @@ impl RoleArgs {
     }
 }
 
+/// The log filter `RUST_LOG` asks for (default `info`). One that does not parse is named
+/// on stderr, and `info` is used.
+pub fn log_filter() -> tracing_subscriber::EnvFilter {
+    let info = || tracing_subscriber::EnvFilter::new("info");
+    match std::env::var("RUST_LOG") {
+        Ok(text) => tracing_subscriber::EnvFilter::try_new(&text).unwrap_or_else(|e| {
+            eprintln!("warning: RUST_LOG=`{text}` is not a log filter ({e}); logging at info");
+            info()
+        }),
+        Err(_) => info(),
+    }
+}
+
+/// Reports a role's fatal error and exits with status 1: as an error event, or straight on
+/// stderr where `RUST_LOG` turned error events off (a run's last words are never filtered).
+pub fn exit_failed(role: &str, error: &dyn std::fmt::Display) -> ! {
+    if tracing::enabled!(tracing::Level::ERROR) {
+        tracing::error!("{role} failed: {error}");
+    } else {
+        eprintln!("{role} failed: {error}");
+    }
+    std::process::exit(1)
+}
+
 /// Logs to stderr; `RUST_LOG` filters (default `info`).
 pub fn init_logging() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
+        .with_env_filter(log_filter())
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .try_init();
@@ -116,6 +138,10 @@ impl CsvWriter {
     /// Appends to `path`, writing `header` first when the file is new or empty. An existing
     /// file with other columns (a run resumed by another version) is an error, never mixed.
     pub fn create(path: &std::path::Path, header: &str) -> std::io::Result<Self> {
+        Self::open(path, header).map_err(|e| crate::io_error_at(path, e))
+    }
+
+    fn open(path: &std::path::Path, header: &str) -> std::io::Result<Self> {
         use std::io::{BufRead, Write};
         let existing = match std::fs::File::open(path) {
             Ok(f) => {
@@ -131,9 +157,8 @@ impl CsvWriter {
             return Err(std::io::Error::new(
                 std::io::ErrorKind::InvalidData,
                 format!(
-                    "{} has the columns `{found}`, this version writes `{header}`: move it \
-                     aside to resume the run",
-                    path.display()
+                    "has the columns `{found}`, this version writes `{header}`: move it \
+                     aside to resume the run"
                 ),
             ));
         }

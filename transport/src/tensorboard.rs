@@ -89,6 +89,10 @@ fn unix_now() -> f64 {
 impl EventFile {
     /// A new file for `role` in `dir` (created if missing), its version record written.
     pub fn create(dir: &Path, role: &str) -> std::io::Result<Self> {
+        Self::open(dir, role).map_err(|e| crate::io_error_at(dir, e))
+    }
+
+    fn open(dir: &Path, role: &str) -> std::io::Result<Self> {
         std::fs::create_dir_all(dir)?;
         let now = unix_now();
         let host = std::fs::read_to_string("/etc/hostname")

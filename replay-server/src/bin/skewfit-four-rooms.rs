@@ -60,8 +60,7 @@ struct Args {
 fn main() {
     transport::role::init_logging();
     if let Err(e) = run(Args::parse()) {
-        tracing::error!("skewfit-four-rooms failed: {e:#}");
-        std::process::exit(1);
+        transport::role::exit_failed("skewfit-four-rooms", &format!("{e:#}"));
     }
 }
 

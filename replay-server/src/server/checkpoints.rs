@@ -82,8 +82,13 @@ impl Checkpoints {
         let write = move || -> Result<()> {
             let started = Instant::now();
             if current.exists() {
-                std::fs::rename(&current, &previous)
-                    .context("keeping the previous replay checkpoint")?;
+                std::fs::rename(&current, &previous).with_context(|| {
+                    format!(
+                        "keeping the previous replay checkpoint ({} to {})",
+                        current.display(),
+                        previous.display()
+                    )
+                })?;
             }
             t.save(&current).context("writing the replay checkpoint")?;
             let write_ms = started.elapsed().as_secs_f32() * 1e3;
