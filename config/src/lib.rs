@@ -49,6 +49,9 @@ pub enum ConfigError {
     Invalid { field: &'static str, reason: String },
 }
 
+/// The checkpoint metadata key of a run's `[env]` section ([`ExperimentConfig::env_toml`]).
+pub const ENV_METADATA_KEY: &str = "config.env";
+
 pub(crate) fn invalid(field: &'static str, reason: impl Into<String>) -> ConfigError {
     ConfigError::Invalid {
         field,
@@ -191,7 +194,27 @@ impl ExperimentConfig {
         toml::to_string_pretty(self).expect("config is always serialisable")
     }
 
-    /// Checks every range; the first violation is returned with its field name.
+    /// The `[env]` section as TOML: checkpoints carry it under [`ENV_METADATA_KEY`], so
+    /// that a run is never resumed on another environment of the same dimensions.
+    pub fn env_toml(&self) -> String {
+        toml::to_string(&self.env).expect("config is always serialisable")
+    }
+
+    /// Whether a checkpoint's `[env]` (`stored`, from [`Self::env_toml`]; `None` from a
+    /// checkpoint that predates it) is this config's; else the message that says so.
+    pub fn check_resumed_env(&self, stored: Option<&str>) -> Result<(), String> {
+        match stored {
+            Some(stored) if stored != self.env_toml() => Err(format!(
+                "it was written for another environment: its [env] is `{}`, this config's \
+                 is `{}`; resume with the run's own config (runs/<run>/config.toml) or start \
+                 another --run",
+                stored.trim().replace('\n', "; "),
+                self.env_toml().trim().replace('\n', "; ")
+            )),
+            _ => Ok(()),
+        }
+    }
+
     /// Checks every section, then what spans sections; the first violation is returned
     /// with its field name.
     pub fn validate(&self) -> Result<(), ConfigError> {
@@ -368,6 +391,28 @@ mod tests {
             }
         }
         assert!(seen >= 5, "found only {seen} configs in {dir}");
+    }
+
+    #[test]
+    fn a_checkpoint_of_another_environment_is_refused() {
+        let u = ExperimentConfig::default();
+        let mut s = u.clone();
+        s.env.maze = "S".into();
+        assert_eq!(u.check_resumed_env(Some(&u.env_toml())), Ok(()));
+        assert_eq!(
+            u.check_resumed_env(None),
+            Ok(()),
+            "older checkpoints carry none"
+        );
+        let err = s.check_resumed_env(Some(&u.env_toml())).unwrap_err();
+        assert!(
+            err.contains("another environment") && err.contains("\"S\""),
+            "{err}"
+        );
+        // Other sections may change on a resume (a larger budget, another seed).
+        let mut longer = u.clone();
+        longer.run.env_steps *= 2;
+        assert_eq!(longer.check_resumed_env(Some(&u.env_toml())), Ok(()));
     }
 
     #[test]

@@ -258,12 +258,12 @@ impl DiscoGoals {
 /// The replay server's goal rebuilder for a run whose `[env]` has DisCo goals.
 pub fn goals_for(config: &config::EnvConfig) -> Result<Option<DiscoGoals>, EnvError> {
     let objects = config.flat_world_objects as usize;
-    Ok(config
+    config
         .disco
         .as_ref()
         .map(|disco| DiscoGoals::fit(disco, objects))
         .transpose()
-        .map_err(EnvError::Distribution)?)
+        .map_err(EnvError::Distribution)
 }
 
 /// The description of DisCo's Flat World of `objects` objects.

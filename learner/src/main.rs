@@ -6,7 +6,7 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use config::EnvKind;
+use config::{EnvKind, ExperimentConfig};
 use learner::probe::SubgoalProbe;
 use learner::{Algorithm, EnvDims, Scalars, ScalarsWindow};
 use nets::checkpoint::Tensors;
@@ -92,6 +92,8 @@ fn run(args: Args) -> Result<()> {
 
 /// The learner's loop state: the method, its ports, its counters and its reporter.
 struct Learner {
+    /// The run's config: its `[env]` goes into every checkpoint, and a resume checks it.
+    config: ExperimentConfig,
     agent: Box<dyn Algorithm>,
     /// Written into every checkpoint: how to read its policy (`learner::policy_metadata`).
     policy_metadata: Vec<(String, String)>,
@@ -193,6 +195,7 @@ impl Learner {
             policy_metadata: learner::policy_metadata(config, dims),
             agent,
             probe,
+            config: config.clone(),
         })
     }
 
@@ -205,6 +208,10 @@ impl Learner {
             return Ok(());
         }
         let t = Tensors::load(path).context("resuming")?;
+        let stored_env = t.metadata.get(config::ENV_METADATA_KEY);
+        self.config
+            .check_resumed_env(stored_env.map(String::as_str))
+            .map_err(|e| anyhow::anyhow!("resuming from {}: {e}", path.display()))?;
         self.agent
             .import(&t)
             .with_context(|| format!("resuming from {}", path.display()))?;
@@ -310,6 +317,8 @@ impl Learner {
         t.metadata.extend(self.policy_metadata.iter().cloned());
         let c = &self.counters;
         t.metadata.insert("updates".into(), c.updates.to_string());
+        t.metadata
+            .insert(config::ENV_METADATA_KEY.into(), self.config.env_toml());
         t.metadata
             .insert("weight_version".into(), c.weight_version.to_string());
         t.save(&self.checkpoint_path)

@@ -52,9 +52,21 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_refuses_a_corrupt_one() {
     }
     assert!(run.log("learner-2").contains("resumed from the checkpoint"));
 
-    // A clean stop writes a final checkpoint; flip one bit of its data and resume again.
+    // A clean stop writes a final checkpoint. Resumed on another maze of the same
+    // dimensions, the learner refuses (its checkpoint names its [env]).
     run.signal("learner-2", libc::SIGTERM);
     assert_eq!(run.wait("learner-2", Duration::from_secs(20)), Some(0));
+    std::fs::write(&run.config, format!("{config}[env]\nmaze = \"S\"\n")).unwrap();
+    run.start("learner", "learner-other-maze", &["--resume"]);
+    let code = run.wait("learner-other-maze", Duration::from_secs(30));
+    let log = run.log("learner-other-maze");
+    assert_eq!(code, Some(1), "{log}");
+    assert!(
+        log.contains("another environment") && log.contains("maze = \"S\""),
+        "{log}"
+    );
+    std::fs::write(&run.config, &config).unwrap();
+    // Flip one bit of the checkpoint's data and resume again.
     let mut bytes = std::fs::read(&path).unwrap();
     let last = bytes.len() - 5;
     bytes[last] ^= 0x10;

@@ -484,6 +484,7 @@ impl ReplayServer {
         let metadata = [
             (WAL_SEGMENT, segment.to_string()),
             (SEQUENCES, encode_sequences(&self.store.sequences)),
+            (config::ENV_METADATA_KEY, self.config.env_toml()),
         ];
         self.store.checkpoint(&mut self.checkpoints, &metadata)
     }
@@ -528,6 +529,10 @@ impl Store {
             rc.error_buffer,
         );
         if let Some(t) = restored {
+            let stored_env = t.metadata.get(config::ENV_METADATA_KEY);
+            config
+                .check_resumed_env(stored_env.map(String::as_str))
+                .map_err(|e| anyhow::anyhow!("resuming the replay server's checkpoint: {e}"))?;
             buffer
                 .import(t)
                 .context("restoring the replay buffer from its checkpoint")?;
