@@ -212,6 +212,16 @@ async fn run(args: Args) -> Result<()> {
     } else {
         envs::make(&config.env).context("env")?;
     }
+    // A launch is always a fresh run: an earlier run's files under the same name (its
+    // checkpoints, which a restarted role would resume from, and its CSV logs, which this
+    // run would append to) are moved aside first, never mixed in and never deleted.
+    if let Some(moved) = set_aside_earlier_run(&ctx.run_path)? {
+        warn!(
+            "{} held an earlier run of this name: moved it to {}",
+            ctx.run_path.display(),
+            moved.display()
+        );
+    }
     // The effective config lives in the run directory: attached actors read the same one.
     let config_path = ctx.run_path.join("config.toml");
     std::fs::write(&config_path, config.to_toml())
@@ -543,6 +553,30 @@ fn eval_alive(roles: &mut [Role]) -> bool {
                 .as_mut()
                 .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
         })
+}
+
+/// Renames a non-empty run directory to `<run>.earlier-<unix seconds>` (not a run name:
+/// no later run can take it) and makes it anew; returns where the earlier run went.
+fn set_aside_earlier_run(run_path: &Path) -> Result<Option<PathBuf>> {
+    let context = || format!("setting aside the earlier run in {}", run_path.display());
+    if std::fs::read_dir(run_path)
+        .with_context(context)?
+        .next()
+        .is_none()
+    {
+        return Ok(None);
+    }
+    let name = run_path.file_name().context("a run directory has a name")?;
+    let stamp = wire::unix_nanos() / 1_000_000_000;
+    let mut moved = run_path.with_file_name(format!("{}.earlier-{stamp}", name.to_string_lossy()));
+    let mut n = 1;
+    while moved.exists() {
+        moved = run_path.with_file_name(format!("{}.earlier-{stamp}-{n}", name.to_string_lossy()));
+        n += 1;
+    }
+    std::fs::rename(run_path, &moved).with_context(context)?;
+    std::fs::create_dir_all(run_path).with_context(context)?;
+    Ok(Some(moved))
 }
 
 /// The last `... failed: reason` line a role wrote to its log (its fatal error), from

@@ -13,6 +13,10 @@ fn launcher_trains_to_its_budget_and_cleans_up() {
     // The S-maze: it has an increasing-horizon goal set, which evaluation covers too.
     let config = format!("{}\n[env]\nmaze = \"S\"\n", test_config(3000));
     let run = TestRun::new("launch", &config);
+    // An earlier run of the same name: set aside, not mixed into this one.
+    let run_path = run.dir.join(run.name.as_str());
+    std::fs::create_dir_all(&run_path).unwrap();
+    std::fs::write(run_path.join("eval.csv"), "an earlier run's rows\n").unwrap();
     let out = Command::new(bin_dir().join("cluster"))
         .args(run.role_args())
         .output()
@@ -20,6 +24,22 @@ fn launcher_trains_to_its_budget_and_cleans_up() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "cluster failed:\n{stderr}");
     assert!(stderr.contains("step budget reached"), "{stderr}");
+    assert!(stderr.contains("held an earlier run"), "{stderr}");
+    let fresh = std::fs::read_to_string(run_path.join("eval.csv")).unwrap();
+    assert!(!fresh.contains("an earlier run"), "{fresh}");
+    let earlier: Vec<_> = std::fs::read_dir(&run.dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.to_string_lossy()
+                .contains(&format!("{}.earlier-", run.name))
+        })
+        .collect();
+    assert_eq!(earlier.len(), 1, "{earlier:?}");
+    assert_eq!(
+        std::fs::read_to_string(earlier[0].join("eval.csv")).unwrap(),
+        "an earlier run's rows\n"
+    );
     // Without a terminal: plain progress lines, numbers rounded, no escape sequences.
     let lines: Vec<&str> = stderr
         .lines()
