@@ -131,8 +131,16 @@ impl GoalReward {
 
     /// Positions: the largest of the `points` xy distances. Distributions: the Mahalanobis
     /// distance (0 where a thresholded precision makes the quadratic form negative).
-    /// Success iff it is below the radius.
+    /// Success iff it is below the radius. A non-finite goal gives NaN (never a success):
+    /// `f32::max` alone would drop a NaN and call the pair a match.
     pub fn distance(&self, achieved: &[f32], desired: &[f32]) -> f32 {
+        let nan_max = |m: f32, d: f32| {
+            if m.is_nan() || d.is_nan() {
+                f32::NAN
+            } else {
+                m.max(d)
+            }
+        };
         match self.goals {
             GoalKind::Positions => (0..self.points)
                 .map(|k| {
@@ -140,7 +148,7 @@ impl GoalReward {
                     let dy = achieved[2 * k + 1] - desired[2 * k + 1];
                     (dx * dx + dy * dy).sqrt()
                 })
-                .fold(0.0, f32::max),
+                .fold(0.0, nan_max),
             GoalKind::Euclidean { dims } => achieved[..dims]
                 .iter()
                 .zip(&desired[..dims])
@@ -148,9 +156,7 @@ impl GoalReward {
                 .sum::<f32>()
                 .sqrt(),
             GoalKind::Distribution { state_dim } => {
-                mahalanobis_squared(state_dim, achieved, desired)
-                    .max(0.0)
-                    .sqrt()
+                nan_max(0.0, mahalanobis_squared(state_dim, achieved, desired)).sqrt()
             }
         }
     }
@@ -583,6 +589,16 @@ mod tests {
         sparse.is_success(&achieved, &desired, &mut a);
         dense.is_success(&achieved, &desired, &mut b);
         assert_eq!((a, b), ([0.0, 1.0], [0.0, 1.0]));
+        // A non-finite goal is never a success (f32::max alone drops the NaN).
+        for bad in [f32::NAN, f32::INFINITY] {
+            let (achieved, desired) = ([bad, bad], [0.0, 0.0]);
+            let mut s = [1.0];
+            sparse.is_success(&achieved, &desired, &mut s);
+            assert_eq!(s, [0.0], "{bad}");
+            let mut r = [0.0];
+            dense.compute_reward(&achieved, &desired, &mut r);
+            assert!(r[0].is_nan() || r[0] == f32::NEG_INFINITY, "{bad}: {r:?}");
+        }
     }
 
     #[test]
