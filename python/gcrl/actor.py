@@ -121,6 +121,10 @@ def make_env(config):
         )
     except gymnasium.error.Error as e:
         raise ConfigError(f"[env.gymnasium] id {g['id']!r}: {e}") from e
+    except (TypeError, ValueError) as e:  # e.g. a keyword the environment does not take
+        raise ConfigError(
+            f"[env.gymnasium] id {g['id']!r} with kwargs {g.get('kwargs', {})}: {e}"
+        ) from e
     return GymnasiumAdapter(
         made, g["obs_dim"], g["goal_dim"], g["act_dim"], g.get("goal", "achieved")
     )
@@ -128,26 +132,33 @@ def make_env(config):
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
+    if "-h" in argv or "--help" in argv:
+        print(__doc__)
+        return 0
     parser = argparse.ArgumentParser(prog="python -m gcrl.actor", add_help=False)
     parser.add_argument("--config", required=True)
     known, _ = parser.parse_known_args(argv)
+    from . import _native
+
     try:
+        # The Rust roles' own validation first: types and ranges, each error naming its key.
+        _native.check_config(known.config)
         with open(known.config, "rb") as f:
             config = tomllib.load(f)
         adapter = make_env(config)
     except KeyError as e:
         print(f"gcrl.actor: {known.config}: [env] or [env.gymnasium] lacks {e}", file=sys.stderr)
         return 2
-    except (OSError, tomllib.TOMLDecodeError, ConfigError) as e:
+    except (OSError, ValueError, tomllib.TOMLDecodeError, ConfigError) as e:
         print(f"gcrl.actor: {known.config}: {e}", file=sys.stderr)
         return 2
-    from . import _native
-
     try:
         _native.run_actor(argv, adapter)
     except (ValueError, RuntimeError) as e:
         print(f"gcrl.actor: {e}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # Ctrl-C during a Python call: the actor has stopped
+        return 130
     return 0
 
 

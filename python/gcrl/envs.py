@@ -5,6 +5,8 @@ own (the RIS convention: -1 per step, or minus the distance with `reward="distan
 An episode terminates at success where the environment ends there (the mazes, push-and-reach)
 and is truncated at its horizon."""
 
+import json
+
 import gymnasium as gym
 import numpy as np
 
@@ -13,14 +15,29 @@ from . import _native
 KINDS = ("point_maze", "ant_maze", "push_and_reach", "box_2d", "flat_world")
 
 
-def _toml_value(v):
+def _toml_value(key, v):
+    """`v` as a TOML value; NumPy scalars count as the Python number they hold."""
+    if isinstance(v, np.generic):
+        v = v.item()
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, (int, float)):
         return repr(v)
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    raise ValueError(f"unsupported option value {v!r}")
+        return json.dumps(v)  # a TOML basic string: the same escapes
+    raise ValueError(f"option {key}={v!r}: expected a number, a bool or a string")
+
+
+def _real_array(what, value):
+    """`value` as a float32 array, refusing what is not real numbers (strings, None, bools,
+    complex numbers)."""
+    if value is None or isinstance(value, (str, bytes)):
+        raise TypeError(f"{what} must be an array of numbers, got {value!r}")
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "fiu":
+        raise TypeError(f"{what} must be real numbers, got an array of dtype {arr.dtype}")
+    with np.errstate(over="ignore"):  # a value beyond float32 becomes inf: refused later
+        return arr.astype(np.float32)
 
 
 class RustGoalEnv(gym.Env):
@@ -31,9 +48,13 @@ class RustGoalEnv(gym.Env):
     def __init__(self, kind, hard_test=False, **options):
         if kind not in KINDS:
             raise ValueError(f"unknown environment kind {kind!r}, expected one of {KINDS}")
-        table = "\n".join(f"{k} = {_toml_value(v)}" for k, v in {"kind": kind, **options}.items())
+        if not isinstance(hard_test, (bool, np.bool_)):
+            raise TypeError(f"hard_test must be True or False, got {hard_test!r}")
+        table = "\n".join(
+            f"{k} = {_toml_value(k, v)}" for k, v in {"kind": kind, **options}.items()
+        )
         self._env = _native.Env(table)
-        self.kind, self.hard_test = kind, hard_test
+        self.kind, self.hard_test = kind, bool(hard_test)
         obs, goal, act, self.max_episode_steps = self._env.spec()
         bounds = np.array(self._env.goal_bounds(), dtype=np.float32)
         goal_space = gym.spaces.Box(bounds[:, 0] - 1.0, bounds[:, 1] + 1.0, dtype=np.float32)
@@ -45,7 +66,8 @@ class RustGoalEnv(gym.Env):
             }
         )
         self.action_space = gym.spaces.Box(-1.0, 1.0, (act,), np.float32)
-        self._steps = 0
+        self._goal_dim = goal
+        self._steps = None  # until the first reset
 
     def _obs(self):
         return {
@@ -57,6 +79,8 @@ class RustGoalEnv(gym.Env):
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         if seed is not None:
+            if not 0 <= int(seed) < 2**64:
+                raise ValueError(f"seed must be an integer from 0 to 2**64 - 1, got {seed}")
             self._env.seed(int(seed))
         start, goal = self._env.sample_task(self.hard_test)
         self._env.reset(start, goal)
@@ -64,7 +88,13 @@ class RustGoalEnv(gym.Env):
         return self._obs(), {"is_success": self._env.is_success()}
 
     def step(self, action):
-        action = np.asarray(action, np.float32).reshape(-1)
+        if self._steps is None:
+            raise RuntimeError("step() before the first reset(): call reset() to start an episode")
+        action = _real_array("the action", action)
+        if action.shape != self.action_space.shape:
+            raise ValueError(
+                f"the action has shape {action.shape}, expected {self.action_space.shape}"
+            )
         self._env.step(action.tolist())
         self._steps += 1
         obs = self._obs()
@@ -75,8 +105,15 @@ class RustGoalEnv(gym.Env):
         return obs, reward, terminated, truncated, {"is_success": success}
 
     def compute_reward(self, achieved_goal, desired_goal, info):
-        achieved = np.asarray(achieved_goal, np.float32)
-        desired = np.asarray(desired_goal, np.float32)
+        achieved = _real_array("the achieved goal", achieved_goal)
+        desired = _real_array("the desired goal", desired_goal)
+        g = self._goal_dim
+        for what, arr in (("achieved", achieved), ("desired", desired)):
+            if arr.ndim == 0 or arr.shape[-1] != g:
+                raise ValueError(
+                    f"the {what} goals have shape {arr.shape}: their last axis must hold the "
+                    f"goal's {g} values"
+                )
         shape = np.broadcast_shapes(achieved.shape, desired.shape)[:-1]
         a = np.broadcast_to(achieved, shape + achieved.shape[-1:]).reshape(-1)
         d = np.broadcast_to(desired, shape + desired.shape[-1:]).reshape(-1)

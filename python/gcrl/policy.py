@@ -10,43 +10,150 @@ deterministic one, as the evaluation actor takes it.
 """
 
 import json
+import math
+import re
 import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
 
 HEADS = ("tanh_gaussian", "deterministic")
+CHECKSUM_KEY = "gcrl.crc32"
+
+
+def _is_count(v):
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _content_checksum(tensors, metadata):
+    """The learner's content checksum (nets' `Tensors::content_checksum`): CRC-32 over each
+    tensor's name, shape (u64 each) and data, then each metadata entry but the checksum,
+    in name order."""
+    crc = 0
+    for name in sorted(tensors):
+        t = tensors[name]
+        crc = zlib.crc32(name.encode() + b"\0", crc)
+        crc = zlib.crc32(b"".join(struct.pack("<Q", d) for d in t.shape), crc)
+        crc = zlib.crc32(t.astype("<f4").tobytes(), crc)
+    for key in sorted(k for k in metadata if k != CHECKSUM_KEY):
+        crc = zlib.crc32(key.encode() + b"\0" + metadata[key].encode() + b"\0", crc)
+    return crc
 
 
 def read_safetensors(path):
-    """The tensors (float32 NumPy arrays) and the metadata of a safetensors file."""
+    """The tensors (float32 NumPy arrays) and the metadata of a safetensors file. A file
+    that breaks the format (a header that is not a JSON object of tensors, offsets outside
+    the data, overlapping or gapped tensors, bytes left over) or fails the content
+    checksum the learner writes (`gcrl.crc32`) raises ValueError naming the file."""
     raw = Path(path).read_bytes()
+
+    def bad(message):
+        return ValueError(f"{path}: {message}")
+
     if len(raw) < 8:
-        raise ValueError(f"{path}: too short for a safetensors file")
+        raise bad("too short for a safetensors file")
     (n,) = struct.unpack("<Q", raw[:8])
     if 8 + n > len(raw):
-        raise ValueError(f"{path}: header of {n} bytes runs past the end of the file")
-    header = json.loads(raw[8 : 8 + n])
-    metadata = header.pop("__metadata__", {}) or {}
+        raise bad(f"header of {n} bytes runs past the end of the file")
+    try:
+        header = json.loads(raw[8 : 8 + n].decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise bad(f"its header is not JSON ({e})") from None
+    if not isinstance(header, dict):
+        raise bad("its header is not a JSON object")
+    metadata = header.pop("__metadata__", None) or {}
+    if not isinstance(metadata, dict) or not all(
+        isinstance(k, str) and isinstance(v, str) for k, v in metadata.items()
+    ):
+        raise bad("its __metadata__ is not a map of strings to strings")
     data = raw[8 + n :]
-    tensors = {}
+    tensors, spans = {}, []
     for name, info in header.items():
-        if info["dtype"] != "F32":
-            raise ValueError(f"{path}: tensor {name} is {info['dtype']}, expected F32")
-        start, end = info["data_offsets"]
-        tensors[name] = np.frombuffer(data[start:end], dtype="<f4").reshape(info["shape"])
+        if not isinstance(info, dict):
+            raise bad(f"tensor {name}: its entry is not a JSON object")
+        dtype, shape, offsets = info.get("dtype"), info.get("shape"), info.get("data_offsets")
+        if dtype != "F32":
+            raise bad(f"tensor {name} is {dtype}, expected F32")
+        if not (isinstance(shape, list) and all(_is_count(d) for d in shape)):
+            raise bad(f"tensor {name}: shape {shape!r} is not a list of sizes")
+        if not (
+            isinstance(offsets, list)
+            and len(offsets) == 2
+            and all(_is_count(o) for o in offsets)
+            and offsets[0] <= offsets[1] <= len(data)
+        ):
+            raise bad(
+                f"tensor {name}: data_offsets {offsets!r} do not lie in the {len(data)} data bytes"
+            )
+        start, end = offsets
+        if end - start != 4 * math.prod(shape):
+            raise bad(
+                f"tensor {name}: shape {shape} needs {4 * math.prod(shape)} bytes, its offsets span {end - start}"
+            )
+        spans.append((start, end, name))
+        tensors[name] = np.frombuffer(data[start:end], dtype="<f4").reshape(shape)
+    at = 0
+    for start, end, name in sorted(spans):
+        if start != at:
+            raise bad(
+                f"tensor {name} starts at data byte {start}, expected {at} (tensors overlap or leave a gap)"
+            )
+        at = end
+    if at != len(data):
+        raise bad(f"{len(data) - at} bytes follow the last tensor")
+    if CHECKSUM_KEY in metadata:
+        stored = metadata[CHECKSUM_KEY]
+        if not stored.isdigit() or int(stored) != _content_checksum(tensors, metadata):
+            raise bad("the content checksum does not match: the file is corrupt")
     return tensors, metadata
 
 
+def _real_batch(what, value):
+    """`value` as a 2-D float32 array of finite real numbers (a vector is a batch of one)."""
+    if value is None or isinstance(value, (str, bytes)):
+        raise TypeError(f"{what} must be an array of numbers, got {value!r}")
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "fiu":
+        raise TypeError(f"{what} must be real numbers, got an array of dtype {arr.dtype}")
+    if arr.ndim not in (1, 2):
+        raise ValueError(f"{what} must be a vector or a batch of vectors, got shape {arr.shape}")
+    with np.errstate(over="ignore"):  # beyond float32: inf, refused below
+        arr = np.atleast_2d(arr.astype(np.float32))
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{what} holds a non-finite value")
+    return arr
+
+
 class Policy:
-    """pi(s, g[, tau]) -> the deterministic action, on one input or a batch (leading axis)."""
+    """pi(s, g[, tau]) -> the deterministic action, on one input or a batch (leading axis).
+    Only TDM's policy reads tau; the others ignore it, so one call serves every method."""
 
     def __init__(self, layers, head, obs_dim, goal_dim, act_dim, max_horizon=0):
         if head not in HEADS:
             raise ValueError(f"unknown policy head {head!r}, expected one of {HEADS}")
         self.layers = [(np.asarray(w, np.float32), np.asarray(b, np.float32)) for w, b in layers]
+        if not self.layers:
+            raise ValueError("a policy needs at least one layer")
         self.head, self.max_horizon = head, int(max_horizon)
         self.obs_dim, self.goal_dim, self.act_dim = int(obs_dim), int(goal_dim), int(act_dim)
+        if min(self.obs_dim, self.goal_dim, self.act_dim) < 1 or self.max_horizon < 0:
+            raise ValueError(
+                f"sizes obs_dim {obs_dim}, goal_dim {goal_dim}, act_dim {act_dim} must be "
+                f"positive and max_horizon {max_horizon} at least 0"
+            )
+        for i, (w, b) in enumerate(self.layers):
+            if w.ndim != 2 or b.shape != (w.shape[0],):
+                raise ValueError(
+                    f"layer {i}: weight {w.shape} and bias {b.shape} are not [out, in] and [out]"
+                )
+            if i > 0 and w.shape[1] != self.layers[i - 1][0].shape[0]:
+                raise ValueError(
+                    f"layer {i} takes {w.shape[1]} inputs, layer {i - 1} gives "
+                    f"{self.layers[i - 1][0].shape[0]}"
+                )
+            if not (np.isfinite(w).all() and np.isfinite(b).all()):
+                raise ValueError(f"layer {i} holds a non-finite parameter")
         inputs = self.obs_dim + self.goal_dim + (1 if self.max_horizon > 0 else 0)
         outputs = 2 * self.act_dim if head == "tanh_gaussian" else self.act_dim
         if self.layers[0][0].shape[1] != inputs or self.layers[-1][0].shape[0] != outputs:
@@ -56,19 +163,25 @@ class Policy:
             )
 
     def __call__(self, obs, goal, tau=None):
-        obs, goal = np.asarray(obs, np.float32), np.asarray(goal, np.float32)
-        single = obs.ndim == 1
-        obs, goal = np.atleast_2d(obs), np.atleast_2d(goal)
+        single = np.ndim(obs) == 1
+        obs, goal = _real_batch("the observation", obs), _real_batch("the goal", goal)
         if obs.shape[1] != self.obs_dim or goal.shape[1] != self.goal_dim:
             raise ValueError(
                 f"expected observations of {self.obs_dim} and goals of {self.goal_dim} values, "
                 f"got {obs.shape[1]} and {goal.shape[1]}"
             )
+        if len(obs) != len(goal):
+            raise ValueError(f"{len(obs)} observations but {len(goal)} goals")
         parts = [obs, goal]
         if self.max_horizon > 0:
             if tau is None:
                 raise ValueError("this policy (TDM) also takes the horizon tau")
-            parts.append(np.asarray(tau, np.float32).reshape(-1, 1))
+            tau = _real_batch("tau", np.reshape(tau, -1)).reshape(-1, 1)
+            if len(tau) != len(obs) or not ((tau >= 0) & (tau <= self.max_horizon)).all():
+                raise ValueError(
+                    f"tau must be one horizon per input, each in [0, {self.max_horizon}]"
+                )
+            parts.append(tau)
         x = np.concatenate(parts, axis=1)
         for i, (w, b) in enumerate(self.layers):
             x = x @ w.T + b
@@ -120,17 +233,30 @@ def load_policy(path):
         raise ValueError(
             f"{path}: no {', '.join(missing)} in its metadata (written by an older learner?)"
         )
-    layers, k = [], 0
-    while f"policy.{k}.weight" in tensors:
-        layers.append((tensors[f"policy.{k}.weight"], tensors[f"policy.{k}.bias"]))
-        k += 1
+    numbers = {}
+    for key in ("policy.obs_dim", "policy.goal_dim", "policy.act_dim", "policy.max_horizon"):
+        value = meta.get(key, "0")
+        if not value.isdigit():
+            raise ValueError(f"{path}: metadata {key} = {value!r} is not a whole number")
+        numbers[key] = int(value)
+    found = {int(m[1]) for k in tensors if (m := re.fullmatch(r"policy\.(\d+)\.(weight|bias)", k))}
+    layers = []
+    for k in range(len(found)):
+        names = (f"policy.{k}.weight", f"policy.{k}.bias")
+        missing = [n for n in names if n not in tensors]
+        if missing:
+            raise ValueError(f"{path}: no {', '.join(missing)}, but layers up to {max(found)}")
+        layers.append(tuple(tensors[n] for n in names))
     if not layers:
         raise ValueError(f"{path}: no policy network (policy.0.weight)")
-    return Policy(
-        layers,
-        meta["policy.head"],
-        meta["policy.obs_dim"],
-        meta["policy.goal_dim"],
-        meta["policy.act_dim"],
-        meta.get("policy.max_horizon", 0),
-    )
+    try:
+        return Policy(
+            layers,
+            meta["policy.head"],
+            numbers["policy.obs_dim"],
+            numbers["policy.goal_dim"],
+            numbers["policy.act_dim"],
+            numbers["policy.max_horizon"],
+        )
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}") from None

@@ -76,7 +76,47 @@ def test_bad_arguments_name_what_is_wrong():
         gcrl.make("point_maze", colour="red")
     env = gcrl.make("box_2d")
     env.reset(seed=0)
-    with pytest.raises(ValueError, match="3 values, expected 2"):
+    with pytest.raises(ValueError, match=r"shape \(3,\), expected \(2,\)"):
         env.step(np.zeros(3, np.float32))
-    with pytest.raises(ValueError, match="rows of 2"):
+    with pytest.raises(ValueError, match="goal's 2 values"):
         env.compute_reward(np.zeros(3), np.zeros(3), {})
+
+
+def test_actions_goals_seeds_and_options_of_the_wrong_kind_are_refused():
+    env = gcrl.make("point_maze", maze="U")
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(2))
+    env.reset(seed=0)
+    for action, error, reason in [
+        (np.full(2, np.nan), ValueError, "finite"),
+        (np.full(2, 1e300), ValueError, "finite"),  # inf as float32
+        (["0.5", "0.5"], TypeError, "real numbers"),
+        (np.ones(2, bool), TypeError, "real numbers"),
+        (np.ones(2, complex), TypeError, "real numbers"),
+        (None, TypeError, "numbers"),
+        (np.zeros((2, 1)), ValueError, "shape"),
+    ]:
+        with pytest.raises(error, match=reason):
+            env.step(action)
+    with pytest.raises(ValueError, match="finite"):
+        env.compute_reward(np.full(2, np.nan), np.zeros(2), {})
+    with pytest.raises(ValueError, match="seed"):
+        env.reset(seed=2**64)
+    with pytest.raises(TypeError, match="hard_test"):
+        gcrl.make("point_maze", hard_test="no")
+    # NumPy scalars are numbers; a string's quotes and newlines are escaped, not TOML.
+    gcrl.make("point_maze", step_size=np.float32(0.5), max_episode_steps=np.int64(50))
+    with pytest.raises(ValueError, match="maze"):
+        gcrl.make("point_maze", maze='U"\nstep_size = 3')
+
+
+def test_an_environment_works_from_another_thread():
+    import threading
+
+    env = gcrl.make("point_maze", maze="U")
+    env.reset(seed=0)
+    done = []
+    worker = threading.Thread(target=lambda: done.append(env.step(np.zeros(2))))
+    worker.start()
+    worker.join()
+    assert len(done) == 1

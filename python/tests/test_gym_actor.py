@@ -243,6 +243,24 @@ def test_dimensions_that_do_not_fit_the_environment_are_refused(tmp_path):
     assert "observation has 4 values" in stderr and "obs_dim is 6" in stderr, stderr
 
 
+def test_a_config_of_the_wrong_types_is_refused_by_the_roles_own_validation(tmp_path):
+    code, stderr = refused(tmp_path, obs_dim='"4"')
+    assert code == 2
+    assert "obs_dim" in stderr and "Traceback" not in stderr, stderr
+
+
+def test_help_prints_the_usage():
+    p = subprocess.run(
+        [sys.executable, "-m", "gcrl.actor", "--help"],
+        cwd=ROOT,
+        capture_output=True,
+        check=False,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 0 and "--config" in p.stdout, p.stderr
+
+
 def test_an_unknown_environment_id_is_refused(tmp_path):
     code, stderr = refused(tmp_path, env_id="PointMaze_Nowhere-v9")
     assert code == 2

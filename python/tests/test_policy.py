@@ -3,6 +3,8 @@
 learner/tests/policy_fixture.rs) hold checkpoints and the actions the actors' policy takes at
 stored inputs."""
 
+import json
+import struct
 from pathlib import Path
 
 import gcrl
@@ -48,3 +50,75 @@ def test_bad_inputs_and_files_are_refused_with_their_reason(tmp_path):
     io = FIXTURES / "sac.io.safetensors"  # tensors, but no policy metadata
     with pytest.raises(ValueError, match="metadata"):
         gcrl.load_policy(io)
+
+
+def _rewrite(src, dst, edit_header=None, edit_data=None):
+    """A copy of the safetensors file `src` at `dst`, its JSON header and data edited."""
+    raw = src.read_bytes()
+    (n,) = struct.unpack("<Q", raw[:8])
+    header, data = json.loads(raw[8 : 8 + n]), bytearray(raw[8 + n :])
+    if edit_header:
+        header = edit_header(header)
+    if edit_data:
+        edit_data(data)
+    text = json.dumps(header).encode()
+    dst.write_bytes(struct.pack("<Q", len(text)) + text + bytes(data))
+    return dst
+
+
+def test_damaged_or_malformed_checkpoints_are_refused_naming_the_file(tmp_path):
+    src = FIXTURES / "sac.safetensors"
+    path = tmp_path / "bad.safetensors"
+
+    def flip(data):
+        data[100] ^= 0x01  # one bit of a weight
+
+    def without_bias(header):
+        del header["policy.1.bias"]
+        return header
+
+    def past_the_end(header):
+        header["policy.0.bias"]["data_offsets"][1] += 1 << 20
+        return header
+
+    def checksum_dropped(header):
+        del header["__metadata__"]["gcrl.crc32"]
+        return header
+
+    cases = [
+        (dict(edit_data=flip), "checksum"),
+        (dict(edit_header=lambda h: []), "not a JSON object"),
+        (dict(edit_header=past_the_end), "data_offsets"),
+        (dict(edit_header=lambda h: {**h, "policy.0.bias": "x"}), "policy.0.bias"),
+    ]
+    for edits, reason in cases:
+        _rewrite(src, path, **edits)
+        with pytest.raises(ValueError, match=reason) as e:
+            gcrl.load_policy(path)
+        assert str(path) in str(e.value)
+    # Without its checksum (a file from elsewhere), the structure is still checked.
+    _rewrite(src, path, edit_header=lambda h: without_bias(checksum_dropped(h)))
+    with pytest.raises(ValueError, match="follow the last tensor|gap|policy.1.bias"):
+        gcrl.load_policy(path)
+    raw = src.read_bytes()
+    path.write_bytes(raw + b"\0\0\0\0")
+    with pytest.raises(ValueError, match="follow the last tensor"):
+        gcrl.read_safetensors(path)
+
+
+def test_policy_inputs_are_checked():
+    tdm = gcrl.load_policy(FIXTURES / "tdm.safetensors")
+    obs, goal = np.zeros(tdm.obs_dim), np.zeros(tdm.goal_dim)
+    tdm(obs, goal, 1.0)
+    for tau in (-1.0, tdm.max_horizon + 1.0, np.nan):
+        with pytest.raises(ValueError, match="tau"):
+            tdm(obs, goal, tau)
+    with pytest.raises(TypeError, match="real numbers"):
+        tdm(["a", "b"], goal, 1.0)
+    with pytest.raises(ValueError, match="non-finite"):
+        tdm(np.full(tdm.obs_dim, np.nan), goal, 1.0)
+    with pytest.raises(ValueError, match="2 observations but 3 goals"):
+        tdm(np.zeros((2, tdm.obs_dim)), np.zeros((3, tdm.goal_dim)), [1.0, 1.0])
+    with pytest.raises(ValueError, match="layer 1"):
+        w0, b0 = tdm.layers[0]
+        gcrl.Policy([(w0, b0), (w0, b0)], "deterministic", 2, 2, 2, 9)
