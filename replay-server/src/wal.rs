@@ -30,6 +30,17 @@ pub enum WalError {
         path: PathBuf,
         cause: std::io::Error,
     },
+    /// A checkpoint names a segment its log never reached (a checkpoint of another log, or
+    /// a forged one): replaying from there would skip every record.
+    #[error(
+        "replay log {path}: the checkpoint names segment {from}, but the log's newest is \
+         {newest}: the checkpoint was not written with this log"
+    )]
+    Ahead {
+        path: PathBuf,
+        from: u64,
+        newest: u64,
+    },
 }
 
 /// Who sent an episode and with what, as its message header said.
@@ -105,6 +116,15 @@ impl Wal {
         let mut records = Vec::new();
         let mut recovery = Recovery::default();
         let existing = segments(dir).map_err(io)?;
+        // A checkpoint's rotation creates the segment it names, and only older ones are
+        // ever removed, so a log that exists holds it.
+        if let Some(&newest) = existing.last().filter(|&&n| n < from) {
+            return Err(WalError::Ahead {
+                path: dir.to_path_buf(),
+                from,
+                newest,
+            });
+        }
         for &n in existing.iter().filter(|&&n| n >= from) {
             let path = segment_path(dir, n);
             let bytes = std::fs::read(&path).map_err(|source| WalError::Io {
@@ -182,7 +202,11 @@ impl Wal {
     /// now holds everything in the segments before it.
     pub fn rotate(&mut self) -> Result<u64, WalError> {
         self.commit()?;
-        self.segment += 1;
+        self.segment = self.segment.checked_add(1).ok_or_else(|| WalError::Ahead {
+            path: self.dir.clone(),
+            from: self.segment,
+            newest: self.segment,
+        })?;
         self.file = Self::create(&self.dir, self.segment)?;
         Ok(self.segment)
     }

@@ -124,3 +124,18 @@ fn rotation_starts_a_segment_that_a_checkpoint_names_and_old_ones_are_removed() 
     assert_eq!(all.len(), 1, "the covered segment is gone");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn a_checkpoint_naming_a_segment_the_log_never_reached_is_refused() {
+    let d = dir("ahead");
+    let mut wal = write(&d, 0..2);
+    let next = wal.rotate().unwrap();
+    drop(wal);
+    for from in [next + 1, u64::MAX] {
+        let err = Wal::open(&d, from, true).map(|_| ()).unwrap_err();
+        assert!(matches!(err, WalError::Ahead { .. }), "{err}");
+        assert!(err.to_string().contains(&from.to_string()), "{err}");
+    }
+    assert!(Wal::open(&d, next, true).is_ok());
+    let _ = std::fs::remove_dir_all(&d);
+}
