@@ -567,12 +567,17 @@ fn set_aside_earlier_run(run_path: &Path) -> Result<Option<PathBuf>> {
         return Ok(None);
     }
     let name = run_path.file_name().context("a run directory has a name")?;
-    let stamp = wire::unix_nanos() / 1_000_000_000;
-    let mut moved = run_path.with_file_name(format!("{}.earlier-{stamp}", name.to_string_lossy()));
-    let mut n = 1;
-    while moved.exists() {
-        moved = run_path.with_file_name(format!("{}.earlier-{stamp}-{n}", name.to_string_lossy()));
-        n += 1;
+    let base = format!(
+        "{}.earlier-{}",
+        name.to_string_lossy(),
+        wire::unix_nanos() / 1_000_000_000
+    );
+    let mut moved = run_path.with_file_name(&base);
+    for n in 1.. {
+        if !moved.exists() {
+            break;
+        }
+        moved = run_path.with_file_name(format!("{base}-{n}"));
     }
     std::fs::rename(run_path, &moved).with_context(context)?;
     std::fs::create_dir_all(run_path).with_context(context)?;
