@@ -11,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from . import _native
+from ._arrays import real_array
 
 KINDS = ("point_maze", "ant_maze", "push_and_reach", "box_2d", "flat_world")
 
@@ -26,18 +27,6 @@ def _toml_value(key, v):
     if isinstance(v, str):
         return json.dumps(v)  # a TOML basic string: the same escapes
     raise ValueError(f"option {key}={v!r}: expected a number, a bool or a string")
-
-
-def _real_array(what, value):
-    """`value` as a float32 array, refusing what is not real numbers (strings, None, bools,
-    complex numbers)."""
-    if value is None or isinstance(value, (str, bytes)):
-        raise TypeError(f"{what} must be an array of numbers, got {value!r}")
-    arr = np.asarray(value)
-    if arr.dtype.kind not in "fiu":
-        raise TypeError(f"{what} must be real numbers, got an array of dtype {arr.dtype}")
-    with np.errstate(over="ignore"):  # a value beyond float32 becomes inf: refused later
-        return arr.astype(np.float32)
 
 
 class RustGoalEnv(gym.Env):
@@ -90,7 +79,7 @@ class RustGoalEnv(gym.Env):
     def step(self, action):
         if self._steps is None:
             raise RuntimeError("step() before the first reset(): call reset() to start an episode")
-        action = _real_array("the action", action)
+        action = real_array("the action", action)
         if action.shape != self.action_space.shape:
             raise ValueError(
                 f"the action has shape {action.shape}, expected {self.action_space.shape}"
@@ -105,8 +94,8 @@ class RustGoalEnv(gym.Env):
         return obs, reward, terminated, truncated, {"is_success": success}
 
     def compute_reward(self, achieved_goal, desired_goal, info):
-        achieved = _real_array("the achieved goal", achieved_goal)
-        desired = _real_array("the desired goal", desired_goal)
+        achieved = real_array("the achieved goal", achieved_goal)
+        desired = real_array("the desired goal", desired_goal)
         g = self._goal_dim
         for what, arr in (("achieved", achieved), ("desired", desired)):
             if arr.ndim == 0 or arr.shape[-1] != g:

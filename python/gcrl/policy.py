@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._arrays import real_array
+
 HEADS = ("tanh_gaussian", "deterministic")
 CHECKSUM_KEY = "gcrl.crc32"
 
@@ -111,18 +113,12 @@ def read_safetensors(path):
 
 def _real_batch(what, value):
     """`value` as a 2-D float32 array of finite real numbers (a vector is a batch of one)."""
-    if value is None or isinstance(value, (str, bytes)):
-        raise TypeError(f"{what} must be an array of numbers, got {value!r}")
-    arr = np.asarray(value)
-    if arr.dtype.kind not in "fiu":
-        raise TypeError(f"{what} must be real numbers, got an array of dtype {arr.dtype}")
+    arr = real_array(what, value)
     if arr.ndim not in (1, 2):
         raise ValueError(f"{what} must be a vector or a batch of vectors, got shape {arr.shape}")
-    with np.errstate(over="ignore"):  # beyond float32: inf, refused below
-        arr = np.atleast_2d(arr.astype(np.float32))
     if not np.isfinite(arr).all():
         raise ValueError(f"{what} holds a non-finite value")
-    return arr
+    return np.atleast_2d(arr)
 
 
 class Policy:
