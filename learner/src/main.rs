@@ -208,6 +208,14 @@ impl Learner {
             return Ok(());
         }
         let t = Tensors::load(path).context("resuming")?;
+        let ours = self.policy_metadata.iter().find(|(k, _)| k == "algorithm");
+        if let (Some((_, ours)), Some(theirs)) = (ours, t.metadata.get("algorithm")) {
+            anyhow::ensure!(
+                ours == theirs,
+                "resuming from {}: it holds a {theirs} learner, this config trains {ours}",
+                path.display()
+            );
+        }
         let stored_env = t.metadata.get(config::ENV_METADATA_KEY);
         self.config
             .check_resumed_env(stored_env.map(String::as_str))

@@ -65,7 +65,25 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_refuses_a_corrupt_one() {
         log.contains("another environment") && log.contains("maze = \"S\""),
         "{log}"
     );
+    // ... and so it does for another method (its learner.csv, whose columns differ and
+    // would be refused first, moved away).
+    let csv = run.dir.join(run.name.as_str()).join("learner.csv");
+    std::fs::rename(&csv, csv.with_extension("csv.sac")).unwrap();
+    std::fs::write(
+        &run.config,
+        config.replace("name = \"sac\"", "name = \"td3\""),
+    )
+    .unwrap();
+    run.start("learner", "learner-other-method", &["--resume"]);
+    let code = run.wait("learner-other-method", Duration::from_secs(30));
+    let log = run.log("learner-other-method");
+    assert_eq!(code, Some(1), "{log}");
+    assert!(
+        log.contains("holds a sac learner, this config trains td3"),
+        "{log}"
+    );
     std::fs::write(&run.config, &config).unwrap();
+    std::fs::rename(csv.with_extension("csv.sac"), &csv).unwrap();
     // Flip one bit of the checkpoint's data and resume again.
     let mut bytes = std::fs::read(&path).unwrap();
     let last = bytes.len() - 5;
