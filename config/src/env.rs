@@ -274,8 +274,11 @@ impl EnvConfig {
                 ));
             }
         }
-        if !(self.step_size.is_finite() && self.step_size > 0.0) {
-            return Err(invalid("env.step_size", "must be a positive number"));
+        if !(self.step_size.is_finite() && self.step_size > 0.0 && self.step_size <= 100.0) {
+            return Err(invalid(
+                "env.step_size",
+                "must be a positive number of at most 100 (the built-in mazes are 16 across)",
+            ));
         }
         let physics = matches!(self.kind, EnvKind::AntMaze | EnvKind::PushAndReach);
         if let Some(dt) = self.physics_dt {

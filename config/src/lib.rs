@@ -489,6 +489,7 @@ mod tests {
             ("[run]\nrestart_backoff_s = -1.0\n", "run.restart_backoff_s"),
             ("[run]\nname = \"a b\"\n", "run.name"),
             ("[env]\nstep_size = -1.0\n", "env.step_size"),
+            ("[env]\nstep_size = 1e30\n", "env.step_size"),
             (
                 "[env]\nkind = \"ant_maze\"\nphysics_dt = 0.0\n",
                 "env.physics_dt",
