@@ -112,6 +112,12 @@ impl Wal {
             path: dir.to_path_buf(),
             cause: source,
         };
+        if dir.exists() && !dir.is_dir() {
+            return Err(io(std::io::Error::new(
+                std::io::ErrorKind::NotADirectory,
+                "is a file, not the log's directory",
+            )));
+        }
         std::fs::create_dir_all(dir).map_err(io)?;
         let mut records = Vec::new();
         let mut recovery = Recovery::default();

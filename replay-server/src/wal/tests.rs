@@ -139,3 +139,15 @@ fn a_checkpoint_naming_a_segment_the_log_never_reached_is_refused() {
     assert!(Wal::open(&d, next, true).is_ok());
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn a_file_where_the_log_directory_goes_is_named() {
+    let d = dir("file");
+    std::fs::write(&d, b"not a directory").unwrap();
+    let err = Wal::open(&d, 0, true).map(|_| ()).unwrap_err().to_string();
+    assert!(
+        err.contains("not the log's directory") && err.contains(&*d.to_string_lossy()),
+        "{err}"
+    );
+    let _ = std::fs::remove_file(&d);
+}
