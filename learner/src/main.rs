@@ -223,10 +223,13 @@ impl Learner {
         self.agent
             .import(&t)
             .with_context(|| format!("resuming from {}", path.display()))?;
+        // Counters count updates: far below 2^53 in any run (a larger one is forged or
+        // corrupt, and would wrap).
         let counter = |key: &str| -> Result<u64> {
             t.metadata
                 .get(key)
                 .and_then(|v| v.parse().ok())
+                .filter(|&n: &u64| n < 1 << 53)
                 .with_context(|| format!("resuming: {} lacks a valid `{key}`", path.display()))
         };
         let c = &mut self.counters;

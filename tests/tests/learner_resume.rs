@@ -84,6 +84,19 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_refuses_a_corrupt_one() {
     );
     std::fs::write(&run.config, &config).unwrap();
     std::fs::rename(csv.with_extension("csv.sac"), &csv).unwrap();
+    // A counter no run reaches (a forged checkpoint, its checksum recomputed) is refused.
+    let good = std::fs::read(&path).unwrap();
+    let mut forged = Tensors::load(&path).unwrap();
+    forged
+        .metadata
+        .insert("updates".into(), u64::MAX.to_string());
+    forged.save(&path).unwrap();
+    run.start("learner", "learner-forged", &["--resume"]);
+    assert_eq!(run.wait("learner-forged", Duration::from_secs(30)), Some(1));
+    assert!(run
+        .log("learner-forged")
+        .contains("lacks a valid `updates`"));
+    std::fs::write(&path, good).unwrap();
     // Flip one bit of the checkpoint's data and resume again.
     let mut bytes = std::fs::read(&path).unwrap();
     let last = bytes.len() - 5;
