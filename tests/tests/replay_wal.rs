@@ -4,7 +4,8 @@
 //! At the end every episode an actor was told is durable is stored exactly once, with the
 //! content it sent (per actor incarnation: the same episodes, in order, with the same
 //! lengths and CRC-32 of their states; after them at most the actor's window of episodes
-//! still unacknowledged when it stopped), and training went on after the last kill.
+//! still unacknowledged when it stopped), and training went on after the last kill. And a
+//! damaged record in the log costs that episode alone, its actor's later ones kept.
 
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -171,5 +172,60 @@ fn durable_episodes_survive_random_kills_of_the_replay_server_exactly_once() {
             "incarnation {incarnation}: stored episodes (transitions, CRC of the states) differ"
         );
     }
+    run.stop_all_cleanly();
+}
+
+#[test]
+fn a_damaged_log_record_costs_that_episode_only() {
+    // No checkpoint during the run: the log holds every episode.
+    let config =
+        test_config(1_000_000).replace("[replay]\n", "[replay]\ncheckpoint_every_s = 3600.0\n");
+    let mut run = TestRun::new("walgap", &config);
+    run.start("replay-server", "replay-0", &[]);
+    run.start("learner", "learner", &[]);
+    run.start("actor", "actor-1", &["--id", "1"]);
+    let mut obs = Observer::new(&run.name);
+    obs.wait_for("episodes in the log", WAIT, |r, _| r.inserted_episodes >= 6);
+    for role in ["actor-1", "learner"] {
+        run.signal(role, libc::SIGKILL);
+        assert_eq!(run.wait(role, WAIT), None);
+    }
+    run.signal("replay-0", libc::SIGKILL);
+    assert_eq!(run.wait("replay-0", WAIT), None);
+    drop(obs);
+    let wal = run.dir.join(run.name.as_str()).join("replay-wal");
+    let segment = std::fs::read_dir(&wal)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .max()
+        .unwrap();
+    let mut bytes = std::fs::read(&segment).unwrap();
+    let record_len =
+        |at: usize| 12 + u32::from_le_bytes(bytes[at + 4..at + 8].try_into().unwrap()) as usize;
+    let mut starts = vec![0];
+    while *starts.last().unwrap() < bytes.len() {
+        let at = *starts.last().unwrap();
+        starts.push(at + record_len(at));
+    }
+    let logged = starts.len() - 1;
+    assert!(logged >= 6, "{logged} records");
+    bytes[starts[1] + 12 + 40] ^= 0x55; // the second episode's data
+    std::fs::write(&segment, &bytes).unwrap();
+    // Resumed, the server takes every other episode of the log, and acknowledges the
+    // actor's newest: the gap is accepted, not waited for.
+    run.start("replay-server", "replay-1", &["--resume"]);
+    let mut obs = Observer::new(&run.name);
+    obs.wait_for("the log replayed", WAIT, |r, _| {
+        r.inserted_episodes as usize >= logged - 1
+    });
+    assert_eq!(obs.last_replay.inserted_episodes as usize, logged - 1);
+    drop(obs);
+    run.signal("replay-1", libc::SIGTERM);
+    assert_eq!(run.wait("replay-1", WAIT), Some(0));
+    let log = run.log("replay-1");
+    assert!(
+        log.contains("missing from the damaged replay log") && log.contains("lost=1"),
+        "{log}"
+    );
     run.stop_all_cleanly();
 }

@@ -29,8 +29,9 @@ pub(super) struct Durability {
 
 impl Durability {
     /// Opens the run's log. Resuming, it replays the episodes logged after the restored
-    /// checkpoint into `store` (repeats dropped, a torn last record dropped); starting
-    /// afresh, an old log is removed.
+    /// checkpoint into `store` (repeats dropped; torn or damaged records skipped, and the
+    /// gaps they leave in an actor's sequence accepted: those episodes were acknowledged
+    /// and their actors no longer hold them); starting afresh, an old log is removed.
     pub(super) fn open(
         config: &ExperimentConfig,
         run_path: &std::path::Path,
@@ -65,11 +66,18 @@ impl Durability {
             .context("the replay checkpoint's wal_segment")?
             .unwrap_or(0);
         let (wal, records, recovery) = Wal::open(&dir, from, rc.wal_fsync)?;
-        let mut replayed = 0;
+        let (mut replayed, mut lost) = (0, 0);
         for r in &records {
-            if store.admit(r.origin) != (Admission::New { missing: 0 }) {
-                d.repeats += 1;
-                continue;
+            let o = r.origin;
+            match store
+                .sequences
+                .admit(o.sender_id, o.incarnation, o.sequence)
+            {
+                Admission::New { missing } => lost += missing,
+                _ => {
+                    d.repeats += 1;
+                    continue;
+                }
             }
             let view = r.layout.split(&r.payload)?;
             match store.insert(r.origin, r.layout, &view, counters) {
@@ -90,6 +98,12 @@ impl Durability {
                 repeats = d.repeats,
                 dropped_bytes = recovery.dropped_bytes,
                 "replayed the replay log after the checkpoint"
+            );
+        }
+        if lost > 0 {
+            warn!(
+                lost,
+                "episodes acknowledged as durable are missing from the damaged replay log"
             );
         }
         // Everything the checkpoint and the log hold is durable: acknowledge it all (an
