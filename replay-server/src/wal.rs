@@ -41,6 +41,8 @@ pub enum WalError {
         from: u64,
         newest: u64,
     },
+    #[error("replay log {path}: segment numbers are exhausted (a segment named 2^64-1)")]
+    Exhausted { path: PathBuf },
 }
 
 /// Who sent an episode and with what, as its message header said.
@@ -144,7 +146,12 @@ impl Wal {
             recovery.gaps += gaps;
             records.extend(read);
         }
-        let segment = existing.last().map_or(from, |&n| (n + 1).max(from));
+        let segment = match existing.last() {
+            Some(&n) => n.checked_add(1).ok_or_else(|| WalError::Exhausted {
+                path: dir.to_path_buf(),
+            })?,
+            None => from,
+        };
         let wal = Self {
             file: Self::create(dir, segment)?,
             dir: dir.to_path_buf(),
@@ -208,12 +215,19 @@ impl Wal {
     /// now holds everything in the segments before it.
     pub fn rotate(&mut self) -> Result<u64, WalError> {
         self.commit()?;
-        self.segment = self.segment.checked_add(1).ok_or_else(|| WalError::Ahead {
-            path: self.dir.clone(),
-            from: self.segment,
-            newest: self.segment,
-        })?;
+        self.segment = self
+            .segment
+            .checked_add(1)
+            .ok_or_else(|| WalError::Exhausted {
+                path: self.dir.clone(),
+            })?;
         self.file = Self::create(&self.dir, self.segment)?;
+        if self.fsync {
+            // The new segment's name is durable before a checkpoint names it.
+            File::open(&self.dir)
+                .and_then(|d| d.sync_all())
+                .map_err(|e| self.err(e))?;
+        }
         Ok(self.segment)
     }
 
@@ -260,10 +274,10 @@ fn encode(o: EpisodeOrigin, l: EpisodeLayout, payload: &[f32]) -> Vec<u8> {
     out
 }
 
-/// The intact records at the start of `bytes`, and how many bytes they span.
 /// Every whole record of a segment, the bytes skipped between and after them, and in how
 /// many stretches.
 fn decode_all(bytes: &[u8]) -> (Vec<WalRecord>, usize, usize) {
+    let magic = MAGIC.to_le_bytes();
     let (mut records, mut at, mut dropped, mut gaps) = (Vec::new(), 0, 0, 0);
     while at < bytes.len() {
         if let Some((record, len)) = decode(&bytes[at..]) {
@@ -271,13 +285,22 @@ fn decode_all(bytes: &[u8]) -> (Vec<WalRecord>, usize, usize) {
             at += len;
             continue;
         }
-        let magic = MAGIC.to_le_bytes();
+        // The next offset where a whole record passes its checksum, or the end.
         let next = (at + 1..bytes.len())
-            .find(|&i| bytes[i..].starts_with(&magic) && decode(&bytes[i..]).is_some())
-            .unwrap_or(bytes.len());
-        dropped += next - at;
+            .filter(|&i| bytes[i..].starts_with(&magic))
+            .find_map(|i| decode(&bytes[i..]).map(|found| (i, found)));
         gaps += 1;
-        at = next;
+        match next {
+            Some((i, (record, len))) => {
+                dropped += i - at;
+                records.push(record);
+                at = i + len;
+            }
+            None => {
+                dropped += bytes.len() - at;
+                at = bytes.len();
+            }
+        }
     }
     (records, dropped, gaps)
 }
@@ -293,6 +316,19 @@ fn decode(bytes: &[u8]) -> Option<(WalRecord, usize)> {
         return None;
     }
     let body = &bytes[HEADER..HEADER + len];
+    let layout = EpisodeLayout {
+        len: u32_at(body, 36),
+        obs_dim: u32_at(body, 40),
+        goal_dim: u32_at(body, 44),
+        act_dim: u32_at(body, 48),
+    };
+    // The size the shape implies, checked before the checksum: a damaged length field
+    // costs no pass over up to MAX_RECORD bytes (u128: the fields may be anything here).
+    let [t, o, g, a] =
+        [layout.len, layout.obs_dim, layout.goal_dim, layout.act_dim].map(u128::from);
+    if (len - META) as u128 != 4 * ((t + 1) * (o + g) + t * a + g) {
+        return None;
+    }
     if crc32fast::hash(body) != u32_at(bytes, 8) {
         return None;
     }
@@ -303,17 +339,7 @@ fn decode(bytes: &[u8]) -> Option<(WalRecord, usize)> {
         model_version: u64_at(body, 24),
         flags: u32_at(body, 32),
     };
-    let layout = EpisodeLayout {
-        len: u32_at(body, 36),
-        obs_dim: u32_at(body, 40),
-        goal_dim: u32_at(body, 44),
-        act_dim: u32_at(body, 48),
-    };
-    let data = &body[META..];
-    if !data.len().is_multiple_of(4) || data.len() / 4 != layout.payload_len() {
-        return None;
-    }
-    let payload = data
+    let payload = body[META..]
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
         .collect();
