@@ -96,11 +96,11 @@ impl EvalConfig {
         if self.interval_env_steps == 0 {
             return Err(invalid("eval.interval_env_steps", "must be positive"));
         }
-        if self.hard_episodes == 0 && self.train_goal_episodes == 0 {
+        if self.hard_episodes == 0 && self.train_goal_episodes == 0 && self.goal_set_episodes == 0 {
             return Err(invalid(
                 "eval.hard_episodes",
-                "and eval.train_goal_episodes are both 0: every evaluation would measure \
-                 nothing (run without evaluation with --no-eval instead)",
+                "eval.train_goal_episodes and eval.goal_set_episodes are all 0: every \
+                 evaluation would measure nothing",
             ));
         }
         if !(self.final_timeout_s.is_finite() && (0.0..=1e6).contains(&self.final_timeout_s)) {

@@ -60,8 +60,9 @@ pub(crate) fn invalid(field: &'static str, reason: impl Into<String>) -> ConfigE
 }
 
 /// The widest hidden layer a config may ask for, and the most layers: far above the
-/// papers' networks (at most 400 wide, 3 deep), low enough that a typo (an extra digit or
-/// three) is an error here instead of an allocation that fails or swaps in the learner.
+/// papers' networks (at most 400 wide, 3 deep), and low enough that a typo of a few extra
+/// digits is an error here instead of a failed allocation in the learner (the bound is on
+/// sizes, not memory: 16 layers of 8192 are still about 1G parameters a network).
 pub const MAX_LAYER_WIDTH: usize = 8192;
 pub const MAX_HIDDEN_LAYERS: usize = 16;
 
@@ -194,17 +195,26 @@ impl ExperimentConfig {
         toml::to_string_pretty(self).expect("config is always serialisable")
     }
 
-    /// The `[env]` section as TOML: checkpoints carry it under [`ENV_METADATA_KEY`], so
-    /// that a run is never resumed on another environment of the same dimensions.
+    /// The `[env]` section as TOML, less where the Python interpreter is
+    /// (`[env.gymnasium] python`, not part of the environment): checkpoints carry it under
+    /// [`ENV_METADATA_KEY`], so that a run is never resumed on another environment of the
+    /// same dimensions. A maze is compared by name or path, not by its file's content.
     pub fn env_toml(&self) -> String {
-        toml::to_string(&self.env).expect("config is always serialisable")
+        let mut env = self.env.clone();
+        if let Some(g) = env.gymnasium.as_mut() {
+            g.python.clear();
+        }
+        toml::to_string(&env).expect("config is always serialisable")
     }
 
-    /// Whether a checkpoint's `[env]` (`stored`, from [`Self::env_toml`]; `None` from a
-    /// checkpoint that predates it) is this config's; else the message that says so.
-    pub fn check_resumed_env(&self, stored: Option<&str>) -> Result<(), String> {
-        match stored {
-            Some(stored) if stored != self.env_toml() => Err(format!(
+    /// Whether a checkpoint's metadata holds this config's `[env]` (none: a checkpoint that
+    /// predates the key); else the message that says so.
+    pub fn check_resumed_env(
+        &self,
+        metadata: &std::collections::BTreeMap<String, String>,
+    ) -> Result<(), String> {
+        match metadata.get(ENV_METADATA_KEY) {
+            Some(stored) if *stored != self.env_toml() => Err(format!(
                 "it was written for another environment: its [env] is `{}`, this config's \
                  is `{}`; resume with the run's own config (runs/<run>/config.toml) or start \
                  another --run",
@@ -398,21 +408,39 @@ mod tests {
         let u = ExperimentConfig::default();
         let mut s = u.clone();
         s.env.maze = "S".into();
-        assert_eq!(u.check_resumed_env(Some(&u.env_toml())), Ok(()));
+        let written_by = |c: &ExperimentConfig| {
+            std::collections::BTreeMap::from([(ENV_METADATA_KEY.to_string(), c.env_toml())])
+        };
+        assert_eq!(u.check_resumed_env(&written_by(&u)), Ok(()));
+        let older = Default::default();
         assert_eq!(
-            u.check_resumed_env(None),
+            u.check_resumed_env(&older),
             Ok(()),
             "older checkpoints carry none"
         );
-        let err = s.check_resumed_env(Some(&u.env_toml())).unwrap_err();
+        let err = s.check_resumed_env(&written_by(&u)).unwrap_err();
         assert!(
             err.contains("another environment") && err.contains("\"S\""),
             "{err}"
         );
-        // Other sections may change on a resume (a larger budget, another seed).
+        // Other sections may change on a resume (a larger budget, another seed), and so
+        // may the Python interpreter of a gymnasium run.
         let mut longer = u.clone();
         longer.run.env_steps *= 2;
-        assert_eq!(longer.check_resumed_env(Some(&u.env_toml())), Ok(()));
+        assert_eq!(longer.check_resumed_env(&written_by(&u)), Ok(()));
+        let gym = |python: &str| {
+            ExperimentConfig::from_toml(&format!(
+                "[env]\nkind = \"gymnasium\"\nmax_episode_steps = 300\n[env.gymnasium]\n\
+                 id = \"PointMaze_UMaze-v3\"\nobs_dim = 4\ngoal_dim = 2\nact_dim = 2\n\
+                 success_threshold = 0.45\npython = \"{python}\"\n"
+            ))
+            .unwrap()
+        };
+        let (a, b) = (gym("/old/venv/bin/python"), gym("/new/venv/bin/python"));
+        assert_eq!(b.check_resumed_env(&written_by(&a)), Ok(()));
+        let mut other_id = gym("/old/venv/bin/python");
+        other_id.env.gymnasium.as_mut().unwrap().id = "PointMaze_Medium-v3".into();
+        assert!(other_id.check_resumed_env(&written_by(&a)).is_err());
     }
 
     #[test]
@@ -449,7 +477,7 @@ mod tests {
             ("[eval]\nfinal_timeout_s = -1.0\n", "eval.final_timeout_s"),
             ("[eval]\nfinal_timeout_s = 1e300\n", "eval.final_timeout_s"),
             (
-                "[eval]\nhard_episodes = 0\ntrain_goal_episodes = 0\n",
+                "[eval]\nhard_episodes = 0\ntrain_goal_episodes = 0\ngoal_set_episodes = 0\n",
                 "eval.hard_episodes",
             ),
             ("[learner]\nlog_every_s = 1e30\n", "learner.log_every_s"),

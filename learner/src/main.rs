@@ -216,9 +216,8 @@ impl Learner {
                 path.display()
             );
         }
-        let stored_env = t.metadata.get(config::ENV_METADATA_KEY);
         self.config
-            .check_resumed_env(stored_env.map(String::as_str))
+            .check_resumed_env(&t.metadata)
             .map_err(|e| anyhow::anyhow!("resuming from {}: {e}", path.display()))?;
         self.agent
             .import(&t)

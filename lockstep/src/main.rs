@@ -189,7 +189,7 @@ impl State {
         let rc = &config.replay;
         let seed = config.run.seed;
         Ok(Self {
-            buffer: EpisodeBuffer::for_run(config, spec.episode_layout(0), goal_reward)
+            buffer: EpisodeBuffer::for_run(config, &spec, goal_reward)
                 .context("building the replay buffer")?,
             limiter: RateLimiter::new(
                 rc.samples_per_insert,

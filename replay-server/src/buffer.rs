@@ -34,8 +34,13 @@ pub enum BufferError {
     #[error("fitting DisCo's goals: {0}")]
     Disco(envs::EnvError),
     #[error(
+        "replay.capacity = {capacity} transitions cannot hold one episode of the \
+         environment's {steps} steps"
+    )]
+    EpisodeTooLong { capacity: usize, steps: usize },
+    #[error(
         "replay.capacity = {capacity} transitions of {bytes_per_transition} bytes each need \
-         {} GB, more than this machine's {} GB of memory",
+         {} GB, more than the {} GB of memory this process may use",
         gigabytes(*needed), gigabytes(*memory)
     )]
     TooLarge {
@@ -50,12 +55,23 @@ fn gigabytes(bytes: u128) -> String {
     format!("{:.1}", bytes as f64 / 1e9)
 }
 
-/// This machine's physical memory in bytes (`MemTotal` of /proc/meminfo; `None` where that
-/// cannot be read).
-fn physical_memory() -> Option<u128> {
-    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let kib = info.lines().find_map(|l| l.strip_prefix("MemTotal:"))?;
-    Some(kib.trim().strip_suffix("kB")?.trim().parse::<u128>().ok()? * 1024)
+/// The memory this process may use, in bytes: the machine's (`MemTotal` of /proc/meminfo),
+/// or less where its cgroup sets `memory.max` (a container's limit); `None` where neither
+/// can be read.
+fn memory_limit() -> Option<u128> {
+    let total = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|info| {
+            let kib = info.lines().find_map(|l| l.strip_prefix("MemTotal:"))?;
+            Some(kib.trim().strip_suffix("kB")?.trim().parse::<u128>().ok()? * 1024)
+        });
+    let cgroup = std::fs::read_to_string("/sys/fs/cgroup/memory.max")
+        .ok()
+        .and_then(|v| v.trim().parse::<u128>().ok()); // "max": no limit
+    match (total, cgroup) {
+        (Some(t), Some(c)) => Some(t.min(c)),
+        (t, c) => t.or(c),
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -170,17 +186,25 @@ impl EpisodeBuffer {
         (2 * o + a + 3 * g) * std::mem::size_of::<f32>() + std::mem::size_of::<u32>()
     }
 
-    /// The buffer a run's config describes: its capacity, DisCo's goal rebuilder where the
-    /// environment has DisCo goals, and whether success is terminal.
+    /// The buffer a run's config describes for its environment's `spec`: its capacity
+    /// (room for one whole episode, and no more memory than the machine has), DisCo's goal
+    /// rebuilder where the environment has DisCo goals, and whether success is terminal.
     pub fn for_run(
         config: &config::ExperimentConfig,
-        layout: EpisodeLayout,
+        spec: &envs::EnvSpec,
         reward: GoalReward,
     ) -> Result<Self, BufferError> {
         let rc = &config.replay;
+        if spec.max_episode_steps > rc.capacity {
+            return Err(BufferError::EpisodeTooLong {
+                capacity: rc.capacity,
+                steps: spec.max_episode_steps,
+            });
+        }
+        let layout = spec.episode_layout(0);
         let bytes_per_transition = Self::bytes_per_transition(&layout);
         let needed = rc.capacity as u128 * bytes_per_transition as u128;
-        if let Some(memory) = physical_memory().filter(|&m| needed > m) {
+        if let Some(memory) = memory_limit().filter(|&m| needed > m) {
             return Err(BufferError::TooLarge {
                 capacity: rc.capacity,
                 bytes_per_transition,

@@ -9,6 +9,12 @@ const DIMS: EpisodeLayout = EpisodeLayout {
     act_dim: 2,
 };
 const REWARD: GoalReward = GoalReward::xy(2, 0.5);
+const SPEC: envs::EnvSpec = envs::EnvSpec {
+    obs_dim: 2,
+    goal_dim: 2,
+    act_dim: 2,
+    max_episode_steps: 100,
+};
 
 /// An episode walking along x from `x0` in unit steps; the goal is far away.
 fn episode(x0: f32, len: u32) -> (EpisodeLayout, Vec<f32>) {
@@ -319,9 +325,9 @@ fn rewards_and_dones_are_recomputed_for_the_relabelled_goal() {
 fn without_terminal_success_the_same_batch_has_no_dones() {
     let mut config = config::ExperimentConfig::default();
     config.replay.capacity = 1000;
-    let mut terminal = EpisodeBuffer::for_run(&config, DIMS, REWARD).unwrap();
+    let mut terminal = EpisodeBuffer::for_run(&config, &SPEC, REWARD).unwrap();
     config.replay.success_is_terminal = false;
-    let mut never = EpisodeBuffer::for_run(&config, DIMS, REWARD).unwrap();
+    let mut never = EpisodeBuffer::for_run(&config, &SPEC, REWARD).unwrap();
     let mut batches = Vec::new();
     for buf in [&mut terminal, &mut never] {
         insert(buf, 0.0, 50);
@@ -508,12 +514,22 @@ fn a_capacity_beyond_the_machines_memory_is_an_error_naming_it() {
     let mut config = config::ExperimentConfig::default();
     for capacity in [100_000_000_000_000, usize::MAX] {
         config.replay.capacity = capacity;
-        let Err(err) = EpisodeBuffer::for_run(&config, DIMS, REWARD) else {
+        let Err(err) = EpisodeBuffer::for_run(&config, &SPEC, REWARD) else {
             panic!("a replay capacity of {capacity} was accepted");
         };
         assert!(matches!(err, BufferError::TooLarge { .. }), "{err}");
         assert!(err.to_string().contains("replay.capacity"), "{err}");
     }
     config.replay.capacity = 1000;
-    assert!(EpisodeBuffer::for_run(&config, DIMS, REWARD).is_ok());
+    assert!(EpisodeBuffer::for_run(&config, &SPEC, REWARD).is_ok());
+    // An episode of the environment's length must fit, whoever sets that length (here
+    // the spec, as a maze file's own max_episode_steps does).
+    config.replay.capacity = 99;
+    let Err(err) = EpisodeBuffer::for_run(&config, &SPEC, REWARD) else {
+        panic!("a capacity below one episode was accepted");
+    };
+    assert!(
+        matches!(err, BufferError::EpisodeTooLong { steps: 100, .. }),
+        "{err}"
+    );
 }

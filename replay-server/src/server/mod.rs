@@ -520,18 +520,16 @@ impl Store {
         restored: Option<&nets::Tensors>,
     ) -> Result<Self> {
         let (rc, sf) = (&config.replay, &config.skew_fit);
-        let mut buffer =
-            EpisodeBuffer::for_run(config, env.spec.episode_layout(0), env.goal_reward)
-                .context("building the replay buffer")?;
+        let mut buffer = EpisodeBuffer::for_run(config, &env.spec, env.goal_reward)
+            .context("building the replay buffer")?;
         let mut limiter = RateLimiter::new(
             rc.samples_per_insert,
             rc.min_size_to_sample,
             rc.error_buffer,
         );
         if let Some(t) = restored {
-            let stored_env = t.metadata.get(config::ENV_METADATA_KEY);
             config
-                .check_resumed_env(stored_env.map(String::as_str))
+                .check_resumed_env(&t.metadata)
                 .map_err(|e| anyhow::anyhow!("resuming the replay server's checkpoint: {e}"))?;
             buffer
                 .import(t)
