@@ -117,12 +117,17 @@ fn spawn(bin_dir: &Path, recipe: &Recipe, restart: bool, log_dir: &Path) -> Resu
             exe.display()
         );
     }
-    // Appended to: a restarted role's log follows its predecessor's.
-    let log = std::fs::OpenOptions::new()
+    // Appended to: a restarted role's log follows its predecessor's, after a marker line.
+    let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(log_dir.join(format!("{name}.log")))
         .with_context(|| format!("opening the log of {name}"))?;
+    std::io::Write::write_all(
+        &mut log,
+        format!("{START_MARKER} {name} (restart: {restart})\n").as_bytes(),
+    )
+    .with_context(|| format!("writing the log of {name}"))?;
     let extra = if restart {
         &recipe.restart_args[..]
     } else {
@@ -180,7 +185,10 @@ async fn run(args: Args) -> Result<()> {
     let ctx = args.role.resolve()?;
     // Before anything of the run is written or opened: a second run of this name must not
     // share its services (the claim dies with this process).
-    let _claim = RunClaim::acquire(&ctx.run, "launcher")?;
+    let claim = RunClaim::acquire(&ctx.run, "launcher")?;
+    claim
+        .share_with_children()
+        .context("sharing the run's claim with its roles")?;
     let mut config = ctx.config.clone();
     if let Some(a) = args.actors {
         config.run.actors = a;
@@ -215,7 +223,14 @@ async fn run(args: Args) -> Result<()> {
     // A launch is always a fresh run: an earlier run's files under the same name (its
     // checkpoints, which a restarted role would resume from, and its CSV logs, which this
     // run would append to) are moved aside first, never mixed in and never deleted.
-    if let Some(moved) = set_aside_earlier_run(&ctx.run_path)? {
+    // (An actor host's directory holds only its own logs: left as it is.)
+    if let Some(moved) = args
+        .connect
+        .is_empty()
+        .then(|| set_aside_earlier_run(&ctx.run_path))
+        .transpose()?
+        .flatten()
+    {
         warn!(
             "{} held an earlier run of this name: moved it to {}",
             ctx.run_path.display(),
@@ -584,11 +599,17 @@ fn set_aside_earlier_run(run_path: &Path) -> Result<Option<PathBuf>> {
     Ok(Some(moved))
 }
 
-/// The last `... failed: reason` line a role wrote to its log (its fatal error), from
-/// `failed: ` on.
+/// The line the launcher writes into a role's log before each start.
+const START_MARKER: &str = "-- cluster: starting";
+
+/// The `... failed: reason` line the last start of a role wrote to its log (its fatal
+/// error), from `failed: ` on; none if it died without one (a signal).
 fn last_failure(log: &Path) -> Option<String> {
     let text = std::fs::read_to_string(log).ok()?;
-    let line = text.lines().rev().find(|l| l.contains(" failed: "))?;
+    let last_start = text
+        .rsplit_once(START_MARKER)
+        .map_or(text.as_str(), |(_, t)| t);
+    let line = last_start.lines().rev().find(|l| l.contains(" failed: "))?;
     Some(
         line[line.find(" failed: ")? + " failed: ".len()..]
             .trim()

@@ -4,8 +4,11 @@
 //! so it dies with its holder: a stale claim (its holder killed) is simply taken over.
 //!
 //! The launcher holds the claim for its whole run and tells its roles so
-//! ([`OWNER_ENV`]); the replay server, the one role every run has exactly one of, claims the
-//! run itself when it was started alone. Learners and actors join a run and claim nothing
+//! ([`OWNER_ENV`]); its roles inherit the lock's file ([`RunClaim::share_with_children`]),
+//! so a launcher killed outright leaves the name claimed until the last of its roles has
+//! stopped (they write their final checkpoints into the run's directory first). The
+//! replay server, the one role every run has exactly one of, claims the run itself when it
+//! was started alone. Learners and actors join a run and claim nothing
 //! (actors attach to a running cluster by design).
 
 use config::RunName;
@@ -85,6 +88,25 @@ impl RunClaim {
         Ok(Self { _file: file })
     }
 
+    /// Lets the processes this one starts from now on hold the claim with it: the lock's
+    /// file stays open in them (no close-on-exec), and an `flock` lasts while any process
+    /// holds its file open.
+    pub fn share_with_children(&self) -> std::io::Result<()> {
+        use std::os::fd::AsRawFd;
+        let fd = self._file.as_raw_fd();
+        // SAFETY: fcntl on a descriptor this value owns; F_GETFD / F_SETFD read and set
+        // its flags only.
+        let ok = unsafe {
+            let flags = libc::fcntl(fd, libc::F_GETFD);
+            flags >= 0 && libc::fcntl(fd, libc::F_SETFD, flags & !libc::FD_CLOEXEC) == 0
+        };
+        if ok {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    }
+
     /// A role's claim: none when the launcher named by [`OWNER_ENV`] holds the run's claim
     /// (its own roles, restarts included), else [`Self::acquire`].
     pub fn acquire_unless_owned(run: &RunName, role: &str) -> Result<Option<Self>, ClaimError> {
@@ -119,7 +141,15 @@ fn holder_of(file: &mut File) -> String {
     let _ = file.rewind().and_then(|()| file.read_to_string(&mut text));
     match text.trim() {
         "" => "another process".to_string(),
-        t => t.to_string(),
+        t => {
+            let pid = t.rsplit_once(" pid ").map(|(_, pid)| pid.trim());
+            let gone = pid.is_some_and(|pid| !std::path::Path::new("/proc").join(pid).exists());
+            if gone {
+                format!("{t} (exited: the roles it started still hold the claim while they stop; try again in a few seconds)")
+            } else {
+                t.to_string()
+            }
+        }
     }
 }
 
@@ -129,6 +159,30 @@ mod tests {
 
     fn run(name: &str) -> RunName {
         RunName::new(&format!("{name}-{}", std::process::id())).unwrap()
+    }
+
+    #[test]
+    fn a_shared_claim_lasts_while_a_child_lives_and_names_a_dead_holder() {
+        let r = run("claim-shared");
+        let claim = RunClaim::acquire(&r, "launcher").unwrap();
+        claim.share_with_children().unwrap();
+        let mut child = std::process::Command::new("sleep")
+            .arg("30")
+            .spawn()
+            .unwrap();
+        // The holder exits (here: lets go of its own descriptor) and names a dead pid.
+        drop(claim);
+        std::fs::write(claim_path(&r), "launcher pid 999999999\n").unwrap();
+        let err = RunClaim::acquire(&r, "launcher").unwrap_err().to_string();
+        assert!(
+            err.contains("already running") && err.contains("exited"),
+            "{err}"
+        );
+        child.kill().unwrap();
+        child.wait().unwrap();
+        let again = RunClaim::acquire(&r, "launcher").expect("free once the child is gone");
+        drop(again);
+        let _ = std::fs::remove_file(claim_path(&r));
     }
 
     #[test]
