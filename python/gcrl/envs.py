@@ -6,6 +6,7 @@ An episode terminates at success where the environment ends there (the mazes, pu
 and is truncated at its horizon."""
 
 import json
+import re
 
 import gymnasium as gym
 import numpy as np
@@ -25,7 +26,7 @@ def _toml_value(key, v):
     if isinstance(v, (int, float)):
         return repr(v)
     if isinstance(v, str):
-        return json.dumps(v)  # a TOML basic string: the same escapes
+        return json.dumps(v, ensure_ascii=False)  # a TOML basic string: the same escapes
     raise ValueError(f"option {key}={v!r}: expected a number, a bool or a string")
 
 
@@ -39,6 +40,9 @@ class RustGoalEnv(gym.Env):
             raise ValueError(f"unknown environment kind {kind!r}, expected one of {KINDS}")
         if not isinstance(hard_test, (bool, np.bool_)):
             raise TypeError(f"hard_test must be True or False, got {hard_test!r}")
+        for key in options:
+            if not re.fullmatch(r"[A-Za-z0-9_]+", key):
+                raise ValueError(f"option {key!r} is not an [env] key")
         table = "\n".join(
             f"{k} = {_toml_value(k, v)}" for k, v in {"kind": kind, **options}.items()
         )

@@ -106,8 +106,10 @@ def read_safetensors(path):
         raise bad(f"{len(data) - at} bytes follow the last tensor")
     if CHECKSUM_KEY in metadata:
         stored = metadata[CHECKSUM_KEY]
-        if not stored.isdigit() or int(stored) != _content_checksum(tensors, metadata):
-            raise bad("the content checksum does not match: the file is corrupt")
+        if not (stored.isascii() and stored.isdigit()) or int(stored) != _content_checksum(
+            tensors, metadata
+        ):
+            raise bad("the content checksum does not match: the file is corrupt (or was edited)")
     return tensors, metadata
 
 
@@ -232,7 +234,7 @@ def load_policy(path):
     numbers = {}
     for key in ("policy.obs_dim", "policy.goal_dim", "policy.act_dim", "policy.max_horizon"):
         value = meta.get(key, "0")
-        if not value.isdigit():
+        if not (value.isascii() and value.isdigit()):
             raise ValueError(f"{path}: metadata {key} = {value!r} is not a whole number")
         numbers[key] = int(value)
     found = {int(m[1]) for k in tensors if (m := re.fullmatch(r"policy\.(\d+)\.(weight|bias)", k))}

@@ -34,12 +34,18 @@ struct Env {
     rng: EnvRng,
 }
 
+/// The environment behind an `Env`'s mutex, reached through `&mut` (never locked: the
+/// mutex is there to make `Env` shareable between Python threads, and PyO3's borrow of
+/// `&mut self` keeps the calls one at a time).
+fn env_of(env: &mut std::sync::Mutex<Box<dyn GoalEnv>>) -> &mut dyn GoalEnv {
+    env.get_mut()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+        .as_mut()
+}
+
 impl Env {
     fn env(&mut self) -> &mut dyn GoalEnv {
-        self.env
-            .get_mut()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .as_mut()
+        env_of(&mut self.env)
     }
 }
 
@@ -85,9 +91,7 @@ impl Env {
     #[pyo3(signature = (hard = false))]
     fn sample_task(&mut self, hard: bool) -> (Vec<f32>, Vec<f32>) {
         let Self { env, rng, .. } = self;
-        let env = env
-            .get_mut()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let env = env_of(env);
         let t = if hard {
             env.sample_hard_task(rng)
         } else {
