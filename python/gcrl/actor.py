@@ -75,6 +75,7 @@ class GymnasiumAdapter:
         self.low, self.scale = low, (high - low) / 2.0
         self.goal_states = goal == "state"
         self.goal_rest = None
+        self.exit_code = None  # a SystemExit the environment raised: the actor's exit code
 
     def _flat(self, obs):
         observation, achieved, desired = (
@@ -89,14 +90,24 @@ class GymnasiumAdapter:
             observation = achieved = state
         return observation.tolist(), achieved.tolist(), desired.tolist()
 
+    def _call(self, call):
+        """`call()`, keeping the code of a SystemExit it raises for `main` (the Rust loop
+        sees only a failed call)."""
+        try:
+            return call()
+        except SystemExit as e:
+            self.exit_code = e.code if isinstance(e.code, int) else 1
+            raise
+
     def reset(self, seed):
-        obs, _ = self.env.reset(seed=int(seed))
+        obs, _ = self._call(lambda: self.env.reset(seed=int(seed)))
         self.goal_rest = None
         return self._flat(obs)
 
     def step(self, action):
         a = self.low + (np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0) + 1.0) * self.scale
-        obs, _, terminated, truncated, _ = self.env.step(a.reshape(self.env.action_space.shape))
+        shaped = a.reshape(self.env.action_space.shape)
+        obs, _, terminated, truncated, _ = self._call(lambda: self.env.step(shaped))
         return (*self._flat(obs), bool(terminated or truncated))
 
 
@@ -156,7 +167,7 @@ def main(argv=None):
         _native.run_actor(argv, adapter)
     except (ValueError, RuntimeError) as e:
         print(f"gcrl.actor: {e}", file=sys.stderr)
-        return 1
+        return 1 if adapter.exit_code is None else adapter.exit_code
     except KeyboardInterrupt:  # Ctrl-C during a Python call: the actor has stopped
         return 130
     return 0

@@ -48,7 +48,10 @@ def read_safetensors(path):
     that breaks the format (a header that is not a JSON object of tensors, offsets outside
     the data, overlapping or gapped tensors, bytes left over) or fails the content
     checksum the learner writes (`gcrl.crc32`) raises ValueError naming the file."""
-    raw = Path(path).read_bytes()
+    p = Path(path)
+    if p.exists() and not p.is_file() and not p.is_dir():  # a FIFO would block, a device never end
+        raise ValueError(f"{path}: not a regular file")
+    raw = p.read_bytes()
 
     def bad(message):
         return ValueError(f"{path}: {message}")

@@ -222,6 +222,25 @@ def test_goal_states_are_the_position_then_the_observation():
         GymnasiumAdapter(env, 4, 2, 2, goal="states")
 
 
+def test_an_environment_that_exits_keeps_its_exit_code():
+    import gymnasium
+    import gymnasium_robotics
+    from gcrl.actor import GymnasiumAdapter
+
+    gymnasium.register_envs(gymnasium_robotics)
+    env = gymnasium.make("PointMaze_UMaze-v3", max_episode_steps=300)
+    adapter = GymnasiumAdapter(env, 4, 2, 2)
+    adapter.reset(seed=0)
+
+    def exits(action):
+        raise SystemExit(9)
+
+    env.step = exits
+    with pytest.raises(SystemExit):
+        adapter.step([0.0, 0.0])
+    assert adapter.exit_code == 9
+
+
 def refused(tmp_path, **config):
     """Starts an actor of a config that does not fit its environment: (exit code, stderr)."""
     name = f"gym-bad-{os.getpid()}"

@@ -4,6 +4,7 @@ learner/tests/policy_fixture.rs) hold checkpoints and the actions the actors' po
 stored inputs."""
 
 import json
+import os
 import struct
 from pathlib import Path
 
@@ -100,6 +101,10 @@ def test_damaged_or_malformed_checkpoints_are_refused_naming_the_file(tmp_path):
     _rewrite(src, path, edit_header=lambda h: without_bias(checksum_dropped(h)))
     with pytest.raises(ValueError, match="follow the last tensor|gap|policy.1.bias"):
         gcrl.load_policy(path)
+    fifo = tmp_path / "fifo.safetensors"
+    os.mkfifo(fifo)  # reading it whole would block for ever
+    with pytest.raises(ValueError, match="not a regular file"):
+        gcrl.read_safetensors(fifo)
     raw = src.read_bytes()
     path.write_bytes(raw + b"\0\0\0\0")
     with pytest.raises(ValueError, match="follow the last tensor"):
