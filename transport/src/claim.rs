@@ -197,7 +197,16 @@ mod tests {
             "{err}"
         );
         drop(first);
-        assert!(!RunClaim::is_held(&r));
+        // Released: at once, or once a process another test forks in these microseconds
+        // (which holds a copy of every descriptor until its exec) has exec'd.
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(2);
+        while RunClaim::is_held(&r) {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "a dropped claim is still held"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
         let again = RunClaim::acquire(&r, "replay-server").unwrap();
         drop(again);
         let _ = std::fs::remove_file(claim_path(&r));
