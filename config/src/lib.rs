@@ -52,6 +52,10 @@ pub enum ConfigError {
 /// The checkpoint metadata key of a run's `[env]` section ([`ExperimentConfig::env_toml`]).
 pub const ENV_METADATA_KEY: &str = "config.env";
 
+/// The checkpoint metadata key of the CRC-32 of a maze file's bytes, when `env.maze` names
+/// a file ([`ExperimentConfig::env_metadata`]).
+pub const MAZE_DIGEST_METADATA_KEY: &str = "config.env.maze_crc32";
+
 pub(crate) fn invalid(field: &'static str, reason: impl Into<String>) -> ConfigError {
     ConfigError::Invalid {
         field,
@@ -198,7 +202,7 @@ impl ExperimentConfig {
     /// The `[env]` section as TOML, less where the Python interpreter is
     /// (`[env.gymnasium] python`, not part of the environment): checkpoints carry it under
     /// [`ENV_METADATA_KEY`], so that a run is never resumed on another environment of the
-    /// same dimensions. A maze is compared by name or path, not by its file's content.
+    /// same dimensions.
     pub fn env_toml(&self) -> String {
         let mut env = self.env.clone();
         if let Some(g) = env.gymnasium.as_mut() {
@@ -207,22 +211,95 @@ impl ExperimentConfig {
         toml::to_string(&env).expect("config is always serialisable")
     }
 
-    /// Whether a checkpoint's metadata holds this config's `[env]` (none: a checkpoint that
-    /// predates the key); else the message that says so.
+    /// The CRC-32 of the maze file's bytes when `env.maze` names a file (`*.toml`, as
+    /// `envs::Maze::resolve` reads it); `None` for a built-in maze, or a file that cannot
+    /// be read (loading the environment reports that).
+    pub fn maze_file_digest(&self) -> Option<String> {
+        let maze = &self.env.maze;
+        let bytes = maze
+            .ends_with(".toml")
+            .then(|| std::fs::read(maze).ok())??;
+        Some(format!("{:08x}", crc32fast::hash(&bytes)))
+    }
+
+    /// What a checkpoint carries about the run's environment: its `[env]` and, for a maze
+    /// file, the file's digest, so that an edited maze file is not resumed as the same
+    /// maze. A role takes this once, when it loads its environment, and writes the same
+    /// pairs into every checkpoint.
+    pub fn env_metadata(&self) -> Vec<(String, String)> {
+        let digest = self.maze_file_digest();
+        std::iter::once((ENV_METADATA_KEY.to_string(), self.env_toml()))
+            .chain(digest.map(|d| (MAZE_DIGEST_METADATA_KEY.to_string(), d)))
+            .collect()
+    }
+
+    /// Whether a checkpoint's metadata holds this config's `[env]` and maze file; else the
+    /// message that says how they differ. A key the checkpoint lacks (one that predates
+    /// it) is not checked.
     pub fn check_resumed_env(
         &self,
         metadata: &std::collections::BTreeMap<String, String>,
     ) -> Result<(), String> {
-        match metadata.get(ENV_METADATA_KEY) {
-            Some(stored) if *stored != self.env_toml() => Err(format!(
-                "it was written for another environment: its [env] is `{}`, this config's \
-                 is `{}`; resume with the run's own config (runs/<run>/config.toml) or start \
-                 another --run",
-                stored.trim().replace('\n', "; "),
-                self.env_toml().trim().replace('\n', "; ")
+        if let Some(stored) = metadata.get(ENV_METADATA_KEY) {
+            if *stored != self.env_toml() {
+                return Err(format!(
+                    "it was written for another environment: its [env] is `{}`, this \
+                     config's is `{}`; resume with the run's own config \
+                     (runs/<run>/config.toml) or start another --run",
+                    stored.trim().replace('\n', "; "),
+                    self.env_toml().trim().replace('\n', "; ")
+                ));
+            }
+        }
+        match (
+            metadata.get(MAZE_DIGEST_METADATA_KEY),
+            self.maze_file_digest(),
+        ) {
+            (Some(stored), Some(now)) if *stored != now => Err(format!(
+                "the maze file {} has changed since the checkpoint was written (CRC-32 {stored}, \
+                 now {now}); restore the file or start another --run",
+                self.env.maze
             )),
             _ => Ok(()),
         }
+    }
+
+    /// The dotted keys whose values differ between two configs' TOML texts (a key present
+    /// in one only counts), each as `key: stored -> ours`; an error if `stored` is not
+    /// TOML. For telling a user what changed since a checkpoint recorded its config.
+    pub fn toml_differences(stored: &str, ours: &str) -> Result<Vec<String>, String> {
+        fn walk(
+            path: &str,
+            a: Option<&toml::Value>,
+            b: Option<&toml::Value>,
+            out: &mut Vec<String>,
+        ) {
+            match (a, b) {
+                (Some(toml::Value::Table(a)), Some(toml::Value::Table(b))) => {
+                    let keys: std::collections::BTreeSet<_> = a.keys().chain(b.keys()).collect();
+                    for key in keys {
+                        let sub = if path.is_empty() {
+                            key.clone()
+                        } else {
+                            format!("{path}.{key}")
+                        };
+                        walk(&sub, a.get(key), b.get(key), out);
+                    }
+                }
+                (a, b) if a != b => {
+                    let show =
+                        |v: Option<&toml::Value>| v.map_or("(none)".into(), |v| v.to_string());
+                    out.push(format!("{path}: {} -> {}", show(a), show(b)));
+                }
+                _ => {}
+            }
+        }
+        let parse = |text: &str| text.parse::<toml::Table>().map(toml::Value::Table);
+        let stored = parse(stored).map_err(|e| e.message().to_string())?;
+        let ours = parse(ours).map_err(|e| e.message().to_string())?;
+        let mut out = Vec::new();
+        walk("", Some(&stored), Some(&ours), &mut out);
+        Ok(out)
     }
 
     /// Checks every section, then what spans sections; the first violation is returned
@@ -441,6 +518,60 @@ mod tests {
         let mut other_id = gym("/old/venv/bin/python");
         other_id.env.gymnasium.as_mut().unwrap().id = "PointMaze_Medium-v3".into();
         assert!(other_id.check_resumed_env(&written_by(&a)).is_err());
+    }
+
+    #[test]
+    fn a_checkpoint_of_an_edited_maze_file_is_refused() {
+        let dir = std::env::temp_dir().join(format!("gcrl-maze-digest-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("corridor.toml");
+        std::fs::write(&file, "name = \"corridor\"\n").unwrap();
+        let mut c = ExperimentConfig::default();
+        assert_eq!(c.maze_file_digest(), None, "a built-in maze has no file");
+        assert_eq!(c.env_metadata().len(), 1);
+        c.env.maze = file.display().to_string();
+        let written = c.env_metadata().into_iter().collect();
+        assert_eq!(
+            c.maze_file_digest().as_deref(),
+            Some(format!("{:08x}", crc32fast::hash(b"name = \"corridor\"\n")).as_str())
+        );
+        assert_eq!(c.check_resumed_env(&written), Ok(()));
+        std::fs::write(&file, "name = \"corridor\"\n# widened\n").unwrap();
+        let err = c.check_resumed_env(&written).unwrap_err();
+        assert!(
+            err.contains("corridor.toml") && err.contains("has changed"),
+            "{err}"
+        );
+        // A checkpoint from before the digest key is not checked for it.
+        let mut older = written.clone();
+        older.remove(MAZE_DIGEST_METADATA_KEY);
+        assert_eq!(c.check_resumed_env(&older), Ok(()));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn toml_differences_name_each_changed_key() {
+        let a = ExperimentConfig::default();
+        let mut b = a.clone();
+        b.run.seed = 8;
+        b.env.maze = "S".into();
+        b.algorithm.hidden = vec![64];
+        let d = ExperimentConfig::toml_differences(&a.to_toml(), &b.to_toml()).unwrap();
+        assert_eq!(
+            d,
+            [
+                "algorithm.hidden: [256, 256] -> [64]",
+                "env.maze: \"U\" -> \"S\"",
+                "run.seed: 1 -> 8"
+            ]
+        );
+        assert_eq!(
+            ExperimentConfig::toml_differences(&a.to_toml(), &a.to_toml()),
+            Ok(vec![])
+        );
+        let only_ours = ExperimentConfig::toml_differences("[run]\n", "[run]\nseed = 3\n").unwrap();
+        assert_eq!(only_ours, ["run.seed: (none) -> 3"]);
+        assert!(ExperimentConfig::toml_differences("[run\nseed = ", "").is_err());
     }
 
     #[test]

@@ -92,8 +92,11 @@ fn run(args: Args) -> Result<()> {
 
 /// The learner's loop state: the method, its ports, its counters and its reporter.
 struct Learner {
-    /// The run's config: its `[env]` goes into every checkpoint, and a resume checks it.
+    /// The run's config: a resume checks its `[env]` against the checkpoint's.
     config: ExperimentConfig,
+    /// Written into every checkpoint: the run's environment, taken at start
+    /// ([`ExperimentConfig::env_metadata`]).
+    env_metadata: Vec<(String, String)>,
     agent: Box<dyn Algorithm>,
     /// Written into every checkpoint: how to read its policy (`learner::policy_metadata`).
     policy_metadata: Vec<(String, String)>,
@@ -193,6 +196,7 @@ impl Learner {
             last_ack_resend: Instant::now(),
             transport,
             policy_metadata: learner::policy_metadata(config, dims),
+            env_metadata: config.env_metadata(),
             agent,
             probe,
             config: config.clone(),
@@ -325,10 +329,9 @@ impl Learner {
         let mut t = Tensors::default();
         self.agent.export(&mut t);
         t.metadata.extend(self.policy_metadata.iter().cloned());
+        t.metadata.extend(self.env_metadata.iter().cloned());
         let c = &self.counters;
         t.metadata.insert("updates".into(), c.updates.to_string());
-        t.metadata
-            .insert(config::ENV_METADATA_KEY.into(), self.config.env_toml());
         t.metadata
             .insert("weight_version".into(), c.weight_version.to_string());
         t.save(&self.checkpoint_path)

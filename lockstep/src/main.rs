@@ -15,7 +15,7 @@
 //! (`tests/tests/lockstep_resume.rs`). Skew-Fit and evaluation actors are not part of it.
 
 use actor::{run_training_episode, training_task, Behaviour};
-use anyhow::{bail, ensure, Context, Result};
+use anyhow::{anyhow, bail, ensure, Context, Result};
 use clap::Parser;
 use config::ExperimentConfig;
 use envs::{EnvRng, EnvSpec, GoalEnv};
@@ -166,12 +166,16 @@ struct State {
     updates: u64,
     batch_layout: BatchLayout,
     batch: Vec<f32>,
+    /// Written into every checkpoint: the run's environment, taken when it was built
+    /// ([`ExperimentConfig::env_metadata`]).
+    env_metadata: Vec<(String, String)>,
 }
 
 impl State {
     /// A fresh run; the generators are seeded from `run.seed` as the roles seed theirs.
     fn new(config: &ExperimentConfig) -> Result<Self> {
         let env = envs::make(&config.env).context("building the environment")?;
+        let env_metadata = config.env_metadata();
         // The configured reward (the environment's own is always the sparse one).
         let goal_reward = envs::describe(&config.env)?.goal_reward;
         let spec = env.spec();
@@ -207,6 +211,7 @@ impl State {
             updates: 0,
             batch: vec![0.0; batch_layout.payload_len()],
             batch_layout,
+            env_metadata,
         })
     }
 
@@ -286,6 +291,7 @@ impl State {
         }
         t.metadata
             .insert("config".into(), comparable_config(config));
+        t.metadata.extend(self.env_metadata.iter().cloned());
         t.save(path)
             .with_context(|| format!("writing the checkpoint {}", path.display()))
     }
@@ -296,11 +302,19 @@ impl State {
             .metadata
             .get("config")
             .context("the checkpoint names no config")?;
-        ensure!(
-            *written_with == comparable_config(config),
-            "the checkpoint was written with another config (only run.name and run.run_dir \
-             may differ); resume with the config the run started with"
-        );
+        let ours = comparable_config(config);
+        if *written_with != ours {
+            let differences = ExperimentConfig::toml_differences(written_with, &ours)
+                .map_err(|e| anyhow!("the checkpoint's config text is damaged ({e})"))?;
+            bail!(
+                "the checkpoint was written with another config ({}; only run.name and \
+                 run.run_dir may differ); resume with the config the run started with",
+                differences.join(", ")
+            );
+        }
+        config
+            .check_resumed_env(&t.metadata)
+            .map_err(|e| anyhow!("resuming the checkpoint: {e}"))?;
         let counter = |key: &str| -> Result<u64> {
             (t.metadata.get(key).and_then(|v| v.parse().ok()))
                 .with_context(|| format!("the checkpoint lacks a valid `{key}`"))

@@ -84,8 +84,30 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_refuses_a_corrupt_one() {
     );
     std::fs::write(&run.config, &config).unwrap();
     std::fs::rename(csv.with_extension("csv.sac"), &csv).unwrap();
-    // A counter no run reaches (a forged checkpoint, its checksum recomputed) is refused.
     let good = std::fs::read(&path).unwrap();
+    // A run on a maze file is not resumed once the file was edited: the checkpoint, here
+    // forged to be one of such a run, holds the file's digest.
+    let maze = run.dir.join("corridor.toml");
+    std::fs::write(&maze, include_str!("../../envs/mazes/U.toml")).unwrap();
+    let on_file = format!("{config}[env]\nmaze = \"{}\"\n", maze.display());
+    let mut forged = Tensors::load(&path).unwrap();
+    let parsed = config::ExperimentConfig::from_toml(&on_file).unwrap();
+    forged.metadata.extend(parsed.env_metadata());
+    forged.save(&path).unwrap();
+    std::fs::write(&run.config, &on_file).unwrap();
+    let edited = include_str!("../../envs/mazes/U.toml").to_string() + "\n# edited\n";
+    std::fs::write(&maze, edited).unwrap();
+    run.start("learner", "learner-edited-maze", &["--resume"]);
+    let code = run.wait("learner-edited-maze", Duration::from_secs(30));
+    let log = run.log("learner-edited-maze");
+    assert_eq!(code, Some(1), "{log}");
+    assert!(
+        log.contains("corridor.toml has changed since the checkpoint"),
+        "{log}"
+    );
+    std::fs::write(&run.config, &config).unwrap();
+    std::fs::write(&path, &good).unwrap();
+    // A counter no run reaches (a forged checkpoint, its checksum recomputed) is refused.
     let mut forged = Tensors::load(&path).unwrap();
     forged
         .metadata

@@ -196,7 +196,8 @@ fn resume_refuses_another_config_and_a_fresh_start_refuses_to_overwrite() {
     run.start("lockstep", "other", &["--resume"]);
     assert_eq!(run.wait("other", WAIT), Some(1));
     assert!(
-        run.log("other").contains("written with another config"),
+        run.log("other")
+            .contains("written with another config (run.seed: 7 -> 8;"),
         "{}",
         run.log("other")
     );

@@ -85,6 +85,9 @@ struct Counters {
 
 pub struct ReplayServer {
     config: ExperimentConfig,
+    /// Written into every checkpoint: the run's environment, taken when it was loaded
+    /// ([`ExperimentConfig::env_metadata`]).
+    env_metadata: Vec<(String, String)>,
     run_id: u64,
     episode_dims: EpisodeLayout,
     goal_pool: GoalPoolLayout,
@@ -115,6 +118,7 @@ impl ReplayServer {
         let config = ctx.config.clone();
         let (rc, sf) = (&config.replay, &config.skew_fit);
         let env = envs::describe(&config.env).context("the environment's description")?;
+        let env_metadata = config.env_metadata();
         let spec = env.spec;
         let episode_dims = spec.episode_layout(0);
         let batch_layout = spec.batch_layout(&config);
@@ -185,6 +189,7 @@ impl ReplayServer {
             checkpoints,
             last_status: Instant::now(),
             last_checkpoint: Instant::now(),
+            env_metadata,
             config,
         })
     }
@@ -481,11 +486,17 @@ impl ReplayServer {
     fn checkpoint(&mut self) -> Result<()> {
         self.commit(true)?;
         let segment = self.durability.rotate()?;
-        let metadata = [
+        let env = self
+            .env_metadata
+            .iter()
+            .map(|(k, v)| (k.as_str(), v.clone()));
+        let metadata: Vec<_> = [
             (WAL_SEGMENT, segment.to_string()),
             (SEQUENCES, encode_sequences(&self.store.sequences)),
-            (config::ENV_METADATA_KEY, self.config.env_toml()),
-        ];
+        ]
+        .into_iter()
+        .chain(env)
+        .collect();
         self.store.checkpoint(&mut self.checkpoints, &metadata)
     }
 
