@@ -231,10 +231,14 @@ async fn run(args: Args) -> Result<()> {
         .transpose()?
         .flatten()
     {
+        let (count, bytes) = earlier_runs(&ctx.run_path);
         warn!(
-            "{} held an earlier run of this name: moved it to {}",
+            "{} held an earlier run of this name: moved it to {} ({count} earlier run{} of \
+             this name kept beside it, {:.1} MB in all)",
             ctx.run_path.display(),
-            moved.display()
+            moved.display(),
+            if count == 1 { "" } else { "s" },
+            bytes as f64 / 1e6
         );
     }
     // The effective config lives in the run directory: attached actors read the same one.
@@ -597,6 +601,35 @@ fn set_aside_earlier_run(run_path: &Path) -> Result<Option<PathBuf>> {
     std::fs::rename(run_path, &moved).with_context(context)?;
     std::fs::create_dir_all(run_path).with_context(context)?;
     Ok(Some(moved))
+}
+
+/// How many earlier runs of this run's name were set aside beside it
+/// (`<run>.earlier-*`), and the bytes their files take.
+fn earlier_runs(run_path: &Path) -> (usize, u64) {
+    fn bytes_under(path: &Path) -> u64 {
+        match std::fs::symlink_metadata(path) {
+            Ok(m) if m.is_dir() => std::fs::read_dir(path).map_or(0, |entries| {
+                entries.flatten().map(|e| bytes_under(&e.path())).sum()
+            }),
+            Ok(m) => m.len(),
+            Err(_) => 0,
+        }
+    }
+    let (Some(parent), Some(name)) = (run_path.parent(), run_path.file_name()) else {
+        return (0, 0);
+    };
+    let prefix = format!("{}.earlier-", name.to_string_lossy());
+    let earlier: Vec<PathBuf> = std::fs::read_dir(parent).map_or_else(
+        |_| Vec::new(),
+        |entries| {
+            entries
+                .flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+                .map(|e| e.path())
+                .collect()
+        },
+    );
+    (earlier.len(), earlier.iter().map(|p| bytes_under(p)).sum())
 }
 
 /// The line the launcher writes into a role's log before each start.

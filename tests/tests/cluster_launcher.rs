@@ -25,6 +25,10 @@ fn launcher_trains_to_its_budget_and_cleans_up() {
     assert!(out.status.success(), "cluster failed:\n{stderr}");
     assert!(stderr.contains("step budget reached"), "{stderr}");
     assert!(stderr.contains("held an earlier run"), "{stderr}");
+    assert!(
+        stderr.contains("(1 earlier run of this name kept beside it, 0.0 MB in all)"),
+        "{stderr}"
+    );
     let fresh = std::fs::read_to_string(run_path.join("eval.csv")).unwrap();
     assert!(!fresh.contains("an earlier run"), "{fresh}");
     let earlier: Vec<_> = std::fs::read_dir(&run.dir)
