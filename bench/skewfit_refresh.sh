@@ -2,11 +2,13 @@
 # Skew-Fit's full density refresh on one and on two threads (benchmark, not a test): the
 # time at 1e5 and 1e6 stored states, FLOP rate, the fraction of the same cores' GEMM rate
 # at the refresh's dominant product (measured in the same process), and one chunk's time
-# (the longest the replay server's loop waits). Writes docs/results/skewfit_refresh_threads.md.
+# (the longest the replay server's loop waits). Writes docs/results/skewfit_refresh_threads.md
+# (OUT names another directory, NAME another page).
 #   bench/skewfit_refresh.sh
+#   NAME=skewfit_refresh_threads_zen5 bench/skewfit_refresh.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
-out="${OUT:-docs/results}/skewfit_refresh_threads.md"
+out="${OUT:-docs/results}/${NAME:-skewfit_refresh_threads}.md"
 commit="$(bench/commit_label.sh)"
 cpu="$(lscpu | sed -n 's/^Model name: *//p' | head -1)"
 flags="$(grep -o -w 'avx512f\|avx2' /proc/cpuinfo | sort -u | tr '\n' ' ')"
