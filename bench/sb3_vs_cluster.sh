@@ -6,6 +6,11 @@
 # (the same batch, networks and update ratio) with its default threads, measured from
 # progress.csv between the end of its random phase and the budget.
 #   bench/sb3_vs_cluster.sh            (about 5 minutes; an idle machine helps)
+#   ISA=avx2 bench/sb3_vs_cluster.sh   (both sides' products on their AVX2 paths on an AVX-512
+#                                       CPU: the learner built without nets' `avx512` feature,
+#                                       in target/avx2; PyTorch and its MKL capped at AVX2 by
+#                                       their own switches. The actors' one-row policy forward
+#                                       keeps its AVX-512 kernel.)
 # Installs its Python packages into bench-runs/sb3-venv. Writes docs/results/sb3_vs_cluster.md
 # (OUT=docs/results/other.md writes elsewhere, e.g. one page per CPU).
 set -euo pipefail
@@ -17,13 +22,25 @@ if ! "$venv/bin/python" -c "import stable_baselines3, gymnasium_robotics, mujoco
 fi
 sb3_steps="${SB3_STEPS:-4000}"
 cluster_steps="${CLUSTER_STEPS:-16000}"
-cargo build --release --bins --quiet
+case "${ISA:-native}" in
+  native)
+    cargo build --release --bins --quiet ;;
+  avx2)
+    # A separate target folder: the default build's binaries stay as they are.
+    export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-target}/avx2"
+    export ATEN_CPU_CAPABILITY=avx2 MKL_ENABLE_INSTRUCTIONS=AVX2
+    cargo build --release --bins --quiet
+    # Last, so that it replaces the learner the workspace build made.
+    cargo build --release --quiet -p learner --bin learner --no-default-features ;;
+  *) echo "sb3_vs_cluster: ISA=$ISA: expected native or avx2" >&2; exit 2 ;;
+esac
+bins="${CARGO_TARGET_DIR:-target}/release"
 echo "== stable-baselines3 ($sb3_steps steps, 1000 of them random)"
 sb3=$("$venv/bin/python" bench/sb3_her_speed.py --steps "$sb3_steps" --learning-starts 1000 | tail -1)
 echo "   $sb3"
 echo "== the cluster ($cluster_steps steps)"
 run="sb3-compare-$$"
-target/release/cluster --config deploy/configs/point-u-sac.toml --run "$run" --run-dir bench-runs \
+"$bins/cluster" --config deploy/configs/point-u-sac.toml --run "$run" --run-dir bench-runs \
   --env-steps "$cluster_steps" 2> "bench-runs/$run.log" || { tail -20 "bench-runs/$run.log"; exit 1; }
 python3 - "$sb3" "bench-runs/$run" "$sb3_steps" "$cluster_steps" <<'PY'
 import csv, json, os, platform, subprocess, sys, tomllib
@@ -47,7 +64,11 @@ line = (f"cluster {ours:.1f} env+train steps/s ({updates / seconds:.1f} updates/
         f"stable-baselines3 {sb3['steps_per_s']:.1f}: {ratio:.2f}x")
 print(line)
 out = os.environ.get("OUT", "docs/results/sb3_vs_cluster.md")
+isa = os.environ.get("ISA", "native")
 prefix = f"OUT={out} " if "OUT" in os.environ else ""
+if isa != "native":
+    prefix = f"ISA={isa} " + prefix
+    kind += f", both sides on their {isa.upper()} paths (ISA={isa})"
 with open(out, "w") as f:
     f.write("# The cluster's default run vs stable-baselines3 SAC + HER (env+train steps/s)\n\n")
     f.write(f"- Command: `{prefix}SB3_STEPS={sb3_steps} CLUSTER_STEPS={cluster_steps} bench/sb3_vs_cluster.sh`\n")
