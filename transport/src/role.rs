@@ -110,6 +110,42 @@ pub fn stopping(flag: &AtomicBool) -> bool {
     flag.load(Ordering::Relaxed)
 }
 
+/// How long a role's loop sleeps after a round with nothing to do: the shortest sleep after a
+/// round with work, doubled with each idle round after it up to `longest`.
+///
+/// A loop that polls at a fixed short interval wakes that often even while nothing comes:
+/// the replay server, polling every 100 us on a 2-core cluster, woke 5,300 times a second
+/// and preempted a learner thread about as often (its two-thread team then waits at the
+/// next join for the preempted half).
+#[derive(Debug)]
+pub struct IdleBackoff {
+    shortest: std::time::Duration,
+    longest: std::time::Duration,
+    next: std::time::Duration,
+}
+
+impl IdleBackoff {
+    pub fn new(shortest: std::time::Duration, longest: std::time::Duration) -> Self {
+        Self {
+            shortest,
+            longest: longest.max(shortest),
+            next: shortest,
+        }
+    }
+
+    /// Call after each round: sleeps when it had no work, and returns the time slept.
+    pub fn after_round(&mut self, busy: bool) -> std::time::Duration {
+        if busy {
+            self.next = self.shortest;
+            return std::time::Duration::ZERO;
+        }
+        let slept = self.next;
+        std::thread::sleep(slept);
+        self.next = (self.next * 2).min(self.longest);
+        slept
+    }
+}
+
 /// A CSV row whose column names sit next to their values: the header comes from the names.
 pub trait CsvRow {
     fn columns(&self) -> Vec<(&'static str, String)>;
@@ -244,7 +280,18 @@ impl CsvWriter {
 
 #[cfg(test)]
 mod tests {
-    use super::CsvWriter;
+    use super::{CsvWriter, IdleBackoff};
+
+    #[test]
+    fn idle_backoff_doubles_while_idle_and_restarts_after_work() {
+        use std::time::Duration;
+        let us = Duration::from_micros;
+        let mut b = IdleBackoff::new(us(50), us(400));
+        let slept: Vec<_> = (0..5).map(|_| b.after_round(false)).collect();
+        assert_eq!(slept, [us(50), us(100), us(200), us(400), us(400)]);
+        assert_eq!(b.after_round(true), Duration::ZERO);
+        assert_eq!(b.after_round(false), us(50));
+    }
 
     #[test]
     fn a_csv_is_resumed_only_with_its_own_columns() {
