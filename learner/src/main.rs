@@ -14,7 +14,9 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use tracing::{info, warn};
 use transport::report::{percentile, Rejections};
-use transport::role::{init_logging, shutdown_flag, stopping, CsvWriter, RoleArgs, RoleContext};
+use transport::role::{
+    init_logging, shutdown_flag, stopping, CsvWriter, IdleBackoff, RoleArgs, RoleContext,
+};
 use transport::tensorboard::EventFile;
 use transport::{Channel, ControlPublisher, F32Subscriber, Transport, WeightsPublisher};
 use wire::layout::BatchLayout;
@@ -117,6 +119,10 @@ struct Learner {
     rejected: Rejections,
     reporter: Reporter,
     last_ack_resend: Instant,
+    /// The wait for a batch: polls that back off while none comes (before training starts,
+    /// or while the replay server is behind), so that they do not take the actors' or the
+    /// replay server's cores 20,000 times a second.
+    idle: IdleBackoff,
 }
 
 impl Learner {
@@ -194,6 +200,7 @@ impl Learner {
                 waited: Duration::ZERO,
             },
             last_ack_resend: Instant::now(),
+            idle: IdleBackoff::new(Duration::from_micros(50), Duration::from_micros(500)),
             transport,
             policy_metadata: learner::policy_metadata(config, dims),
             env_metadata: config.env_metadata(),
@@ -267,10 +274,11 @@ impl Learner {
                     self.send_ack()?;
                     self.last_ack_resend = Instant::now();
                 }
-                std::thread::sleep(Duration::from_micros(50));
+                self.idle.after_round(false);
                 self.reporter.waited += wait_started.elapsed();
             }
             Some(sample) => {
+                self.idle.after_round(true);
                 let header = *sample.user_header();
                 let handoff_us =
                     wire::unix_nanos().saturating_sub(header.sent_unix_ns) as f32 * 1e-3;
