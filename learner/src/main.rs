@@ -120,8 +120,8 @@ struct Learner {
     reporter: Reporter,
     last_ack_resend: Instant,
     /// The wait for a batch: polls that back off while none comes (before training starts,
-    /// or while the replay server is behind), so that they do not take the actors' or the
-    /// replay server's cores 20,000 times a second.
+    /// or while the replay server is behind). A fixed 50 us poll woke an idle learner about
+    /// 7,000 times a second, at 0.21 of a core taken from the actors and the replay server.
     idle: IdleBackoff,
 }
 
