@@ -8,6 +8,15 @@ use tests::{test_config, Observer, TestRun};
 
 const WAIT: Duration = Duration::from_secs(90);
 
+/// Starts a learner with `--resume` that must refuse its checkpoint: exit status 1; its log.
+fn refused_resume(run: &mut TestRun, label: &str) -> String {
+    run.start("learner", label, &["--resume"]);
+    let code = run.wait(label, Duration::from_secs(30));
+    let log = run.log(label);
+    assert_eq!(code, Some(1), "{log}");
+    log
+}
+
 fn counter(t: &Tensors, key: &str) -> u64 {
     t.metadata[key].parse().unwrap()
 }
@@ -57,10 +66,7 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_refuses_a_corrupt_one() {
     run.signal("learner-2", libc::SIGTERM);
     assert_eq!(run.wait("learner-2", Duration::from_secs(20)), Some(0));
     std::fs::write(&run.config, format!("{config}[env]\nmaze = \"S\"\n")).unwrap();
-    run.start("learner", "learner-other-maze", &["--resume"]);
-    let code = run.wait("learner-other-maze", Duration::from_secs(30));
-    let log = run.log("learner-other-maze");
-    assert_eq!(code, Some(1), "{log}");
+    let log = refused_resume(&mut run, "learner-other-maze");
     assert!(
         log.contains("another environment") && log.contains("maze = \"S\""),
         "{log}"
@@ -74,10 +80,7 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_refuses_a_corrupt_one() {
         config.replace("name = \"sac\"", "name = \"td3\""),
     )
     .unwrap();
-    run.start("learner", "learner-other-method", &["--resume"]);
-    let code = run.wait("learner-other-method", Duration::from_secs(30));
-    let log = run.log("learner-other-method");
-    assert_eq!(code, Some(1), "{log}");
+    let log = refused_resume(&mut run, "learner-other-method");
     assert!(
         log.contains("holds a sac learner, this config trains td3"),
         "{log}"
@@ -97,10 +100,7 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_refuses_a_corrupt_one() {
     std::fs::write(&run.config, &on_file).unwrap();
     let edited = include_str!("../../envs/mazes/U.toml").to_string() + "\n# edited\n";
     std::fs::write(&maze, edited).unwrap();
-    run.start("learner", "learner-edited-maze", &["--resume"]);
-    let code = run.wait("learner-edited-maze", Duration::from_secs(30));
-    let log = run.log("learner-edited-maze");
-    assert_eq!(code, Some(1), "{log}");
+    let log = refused_resume(&mut run, "learner-edited-maze");
     assert!(
         log.contains("corridor.toml has changed since the checkpoint"),
         "{log}"
@@ -113,21 +113,15 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_refuses_a_corrupt_one() {
         .metadata
         .insert("updates".into(), u64::MAX.to_string());
     forged.save(&path).unwrap();
-    run.start("learner", "learner-forged", &["--resume"]);
-    assert_eq!(run.wait("learner-forged", Duration::from_secs(30)), Some(1));
-    assert!(run
-        .log("learner-forged")
-        .contains("lacks a valid `updates`"));
+    let log = refused_resume(&mut run, "learner-forged");
+    assert!(log.contains("lacks a valid `updates`"), "{log}");
     std::fs::write(&path, good).unwrap();
     // Flip one bit of the checkpoint's data and resume again.
     let mut bytes = std::fs::read(&path).unwrap();
     let last = bytes.len() - 5;
     bytes[last] ^= 0x10;
     std::fs::write(&path, &bytes).unwrap();
-    run.start("learner", "learner-3", &["--resume"]);
-    let code = run.wait("learner-3", Duration::from_secs(30));
-    assert_eq!(code, Some(1), "{}", run.log("learner-3"));
-    let log = run.log("learner-3");
+    let log = refused_resume(&mut run, "learner-3");
     assert!(
         log.contains("corrupt") && log.contains("learner.safetensors"),
         "{log}"
