@@ -103,6 +103,37 @@ pub(crate) fn hidden_layers(field: &'static str, sizes: &[usize]) -> Result<(), 
     Ok(())
 }
 
+/// The most activations one pass of a batch may hold in a network's hidden layers: the
+/// rows it carries times the sum of the hidden widths, 2^28 floats (1 GiB). The defaults
+/// stay far below it (the largest, LEAP's planners: 78,000 segment columns through
+/// [400, 300], 54.6M); a learner or planner holds a few such passes (forward caches,
+/// gradients), so a mistyped batch size is an error here instead of a failed allocation
+/// there.
+pub const MAX_BATCH_ACTIVATIONS: u64 = 1 << 28;
+
+/// `rows` rows (counted by `rows_field`) through the hidden layers `hidden` (named by
+/// `hidden_field`, already checked by [`hidden_layers`]) within [`MAX_BATCH_ACTIVATIONS`].
+pub(crate) fn batch_activations(
+    rows_field: &'static str,
+    rows: u64,
+    hidden_field: &str,
+    hidden: &[usize],
+) -> Result<(), ConfigError> {
+    // Rows are at most 2^32 and widths sum to at most 16 * 8192 = 2^17: no overflow.
+    let activations = rows * hidden.iter().sum::<usize>() as u64;
+    if activations > MAX_BATCH_ACTIVATIONS {
+        return Err(invalid(
+            rows_field,
+            format!(
+                "{rows} rows through {hidden_field} = {hidden:?} hold {activations} \
+                 activations a pass, more than the {MAX_BATCH_ACTIVATIONS} (2^28) allowed: \
+                 use fewer rows or narrower layers"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// The first of `fields` that is not a finite positive number, as an error naming it.
 pub(crate) fn all_positive(fields: &[(&'static str, f32)]) -> Result<(), ConfigError> {
     match fields.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
@@ -449,6 +480,36 @@ impl ExperimentConfig {
             }
         }
         let (l, r) = (&self.learner, &self.replay);
+        let batch = l.batch_size as u64;
+        batch_activations(
+            "learner.batch_size",
+            batch,
+            "algorithm.hidden",
+            &self.algorithm.hidden,
+        )?;
+        match self.algorithm.name {
+            AlgorithmName::Odac => batch_activations(
+                "learner.batch_size",
+                batch,
+                "odac.model_hidden",
+                &self.odac.model_hidden,
+            )?,
+            AlgorithmName::Leap => {
+                batch_activations(
+                    "learner.batch_size",
+                    batch,
+                    "leap.vae_hidden",
+                    &self.leap.vae_hidden,
+                )?;
+                batch_activations(
+                    "leap.cem_samples",
+                    self.leap.planner_columns(),
+                    "algorithm.hidden",
+                    &self.algorithm.hidden,
+                )?;
+            }
+            _ => {}
+        }
         if !r.success_is_terminal && !matches!(self.env.kind, EnvKind::FlatWorld | EnvKind::Box2d) {
             return Err(invalid(
                 "replay.success_is_terminal",
@@ -656,6 +717,29 @@ mod tests {
             ),
             ("[algorithm]\nhidden = [256, 8193]\n", "algorithm.hidden"),
             (
+                "[learner]\nbatch_size = 1000000\n[replay]\nmin_size_to_sample = 1000000\n\
+                 error_buffer = 1e6\n",
+                "learner.batch_size",
+            ),
+            (
+                "[algorithm]\nname = \"odac\"\n[odac]\nmodel_hidden = [8192, 8192]\n\
+                 [learner]\nbatch_size = 32768\n[replay]\nmin_size_to_sample = 32768\n\
+                 error_buffer = 32768.0\n",
+                "learner.batch_size",
+            ),
+            (
+                "[algorithm]\nname = \"leap\"\nhidden = [4096, 4096]\n[tdm]\nvector = true\n",
+                "leap.cem_samples",
+            ),
+            (
+                "[skew_fit]\nhidden = [8192, 8192]\nbatch_size = 65536\n",
+                "skew_fit.batch_size",
+            ),
+            (
+                "[skew_fit]\nrefresh_chunk = 65536\nlikelihood_samples = 100\n",
+                "skew_fit.refresh_chunk",
+            ),
+            (
                 "[algorithm]\nhidden = [8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8, 8]\n",
                 "algorithm.hidden",
             ),
@@ -850,6 +934,44 @@ mod tests {
             text.contains("algorithm.hidden") && text.contains("67112960"),
             "{text}"
         );
+    }
+
+    #[test]
+    fn batch_activations_are_bounded_and_the_error_names_both_fields() {
+        // 2^18 rows through 1024 units is the bound exactly; one more row exceeds it.
+        batch_activations(
+            "learner.batch_size",
+            1 << 18,
+            "odac.model_hidden",
+            &[512, 512],
+        )
+        .unwrap();
+        let err = batch_activations(
+            "learner.batch_size",
+            (1 << 18) + 1,
+            "odac.model_hidden",
+            &[512, 512],
+        )
+        .unwrap_err();
+        assert!(
+            matches!(&err, ConfigError::Invalid { field, .. } if *field == "learner.batch_size"),
+            "{err}"
+        );
+        let text = err.to_string();
+        assert!(
+            text.contains("odac.model_hidden") && text.contains("268436480"),
+            "{text}"
+        );
+        // The defaults of every method that runs a second network on the batches pass.
+        for name in ["odac", "leap"] {
+            let vector = if name == "leap" {
+                "[tdm]\nvector = true\n"
+            } else {
+                ""
+            };
+            ExperimentConfig::from_toml(&format!("[algorithm]\nname = \"{name}\"\n{vector}"))
+                .unwrap();
+        }
     }
 
     #[test]

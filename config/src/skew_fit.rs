@@ -126,6 +126,19 @@ impl SkewFitConfig {
                 return Err(invalid(field, format!("must lie in 1..={max}")));
             }
         }
+        crate::batch_activations(
+            "skew_fit.batch_size",
+            self.batch_size as u64,
+            "skew_fit.hidden",
+            &self.hidden,
+        )?;
+        // A refresh chunk decodes `likelihood_samples` latents for each of its states at once.
+        crate::batch_activations(
+            "skew_fit.refresh_chunk",
+            (self.refresh_chunk * self.likelihood_samples) as u64,
+            "skew_fit.hidden",
+            &self.hidden,
+        )?;
         for (field, v) in [
             ("skew_fit.warmup_every", self.warmup_every),
             ("skew_fit.every", self.every),

@@ -120,6 +120,13 @@ impl Default for LeapConfig {
 }
 
 impl LeapConfig {
+    /// Segment columns the evaluation actor's planners hold together: the planner for k
+    /// subgoals scores `cem_samples` plans of k + 1 segments, for k = 1..=K.
+    pub fn planner_columns(&self) -> u64 {
+        let (p, k) = (self.cem_samples as u64, self.subgoals as u64);
+        p * (k + 1) * (k + 2) / 2
+    }
+
     /// Checks every range of this section; errors name the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         if !(1..=64).contains(&self.subgoals) {
@@ -128,15 +135,13 @@ impl LeapConfig {
         if !(1..=100_000).contains(&self.cem_samples) {
             return Err(invalid("leap.cem_samples", "must lie in 1..=100000"));
         }
-        // The planners for 1..=K subgoals keep sum_k samples (k + 1) segment columns.
-        let (p, k) = (self.cem_samples as u64, self.subgoals as u64);
-        if p * (k + 1) * (k + 2) / 2 > MAX_PLANNER_COLUMNS {
+        if self.planner_columns() > MAX_PLANNER_COLUMNS {
             return Err(invalid(
                 "leap.cem_samples",
                 format!(
                     "cem_samples x (subgoals + 1)(subgoals + 2) / 2 = {} segment columns \
                      exceeds {MAX_PLANNER_COLUMNS}: use fewer samples or subgoals",
-                    p * (k + 1) * (k + 2) / 2
+                    self.planner_columns()
                 ),
             ));
         }
