@@ -50,8 +50,17 @@ class GymnasiumAdapter:
                 "not a goal environment: its observation space must be a Dict with "
                 f"observation, achieved_goal and desired_goal, got {env.observation_space}"
             )
-        if not isinstance(env.action_space, gymnasium.spaces.Box):
-            raise ConfigError(f"its action space must be a Box, got {env.action_space}")
+        for what, space in [
+            ("observation", spaces["observation"]),
+            ("achieved_goal", spaces["achieved_goal"]),
+            ("desired_goal", spaces["desired_goal"]),
+            ("action", env.action_space),
+        ]:
+            # The actor exchanges real vectors: a Discrete, an integer Box or a nested space
+            # would be flattened into something else than the environment means.
+            name = "action space" if what == "action" else f"observation space's {what}"
+            if not isinstance(space, gymnasium.spaces.Box) or space.dtype.kind != "f":
+                raise ConfigError(f"its {name} must be a Box of floats, got {space}")
         for what, space, expected in [
             ("observation", spaces["observation"], obs_dim),
             ("achieved_goal", spaces["achieved_goal"], goal_dim),

@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 from . import _native
-from ._arrays import real_array
+from ._arrays import integer, real_array
 
 KINDS = ("point_maze", "ant_maze", "push_and_reach", "box_2d", "flat_world")
 
@@ -70,11 +70,11 @@ class RustGoalEnv(gym.Env):
         }
 
     def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            seed = integer("seed", seed, 0, 2**64)
         super().reset(seed=seed)
         if seed is not None:
-            if not 0 <= int(seed) < 2**64:
-                raise ValueError(f"seed must be an integer from 0 to 2**64 - 1, got {seed}")
-            self._env.seed(int(seed))
+            self._env.seed(seed)
         start, goal = self._env.sample_task(self.hard_test)
         self._env.reset(start, goal)
         self._steps = 0
@@ -107,7 +107,13 @@ class RustGoalEnv(gym.Env):
                     f"the {what} goals have shape {arr.shape}: their last axis must hold the "
                     f"goal's {g} values"
                 )
-        shape = np.broadcast_shapes(achieved.shape, desired.shape)[:-1]
+        try:
+            shape = np.broadcast_shapes(achieved.shape, desired.shape)[:-1]
+        except ValueError:
+            raise ValueError(
+                f"the achieved goals' shape {achieved.shape} and the desired goals' "
+                f"{desired.shape} do not broadcast together"
+            ) from None
         a = np.broadcast_to(achieved, shape + achieved.shape[-1:]).reshape(-1)
         d = np.broadcast_to(desired, shape + desired.shape[-1:]).reshape(-1)
         reward, _ = self._env.compute_reward(a.tolist(), d.tolist())

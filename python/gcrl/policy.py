@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._arrays import real_array
+from ._arrays import integer, real_array
 
 HEADS = ("tanh_gaussian", "deterministic")
 CHECKSUM_KEY = "gcrl.crc32"
@@ -133,16 +133,24 @@ class Policy:
     def __init__(self, layers, head, obs_dim, goal_dim, act_dim, max_horizon=0):
         if head not in HEADS:
             raise ValueError(f"unknown policy head {head!r}, expected one of {HEADS}")
-        self.layers = [(np.asarray(w, np.float32), np.asarray(b, np.float32)) for w, b in layers]
+        if isinstance(layers, (str, bytes)) or not hasattr(layers, "__iter__"):
+            raise TypeError(f"layers must be a list of (weight, bias) pairs, got {layers!r}")
+        self.layers = []
+        for i, layer in enumerate(layers):
+            if not (isinstance(layer, (tuple, list)) and len(layer) == 2):
+                raise TypeError(f"layer {i} must be a (weight, bias) pair, got {layer!r}")
+            w, b = layer
+            self.layers.append(
+                (real_array(f"layer {i}'s weight", w), real_array(f"layer {i}'s bias", b))
+            )
         if not self.layers:
             raise ValueError("a policy needs at least one layer")
-        self.head, self.max_horizon = head, int(max_horizon)
-        self.obs_dim, self.goal_dim, self.act_dim = int(obs_dim), int(goal_dim), int(act_dim)
-        if min(self.obs_dim, self.goal_dim, self.act_dim) < 1 or self.max_horizon < 0:
-            raise ValueError(
-                f"sizes obs_dim {obs_dim}, goal_dim {goal_dim}, act_dim {act_dim} must be "
-                f"positive and max_horizon {max_horizon} at least 0"
-            )
+        self.head = head
+        self.max_horizon = integer("max_horizon", max_horizon)
+        self.obs_dim, self.goal_dim, self.act_dim = (
+            integer(what, v, 1)
+            for what, v in (("obs_dim", obs_dim), ("goal_dim", goal_dim), ("act_dim", act_dim))
+        )
         for i, (w, b) in enumerate(self.layers):
             if w.ndim != 2 or b.shape != (w.shape[0],):
                 raise ValueError(
@@ -177,7 +185,7 @@ class Policy:
         if self.max_horizon > 0:
             if tau is None:
                 raise ValueError("this policy (TDM) also takes the horizon tau")
-            tau = _real_batch("tau", np.reshape(tau, -1)).reshape(-1, 1)
+            tau = _real_batch("tau", real_array("tau", tau).reshape(-1)).reshape(-1, 1)
             if len(tau) != len(obs) or not ((tau >= 0) & (tau <= self.max_horizon)).all():
                 raise ValueError(
                     f"tau must be one horizon per input, each in [0, {self.max_horizon}]"

@@ -100,8 +100,14 @@ def test_actions_goals_seeds_and_options_of_the_wrong_kind_are_refused():
             env.step(action)
     with pytest.raises(ValueError, match="finite"):
         env.compute_reward(np.full(2, np.nan), np.zeros(2), {})
-    with pytest.raises(ValueError, match="seed"):
-        env.reset(seed=2**64)
+    with pytest.raises(ValueError, match="rectangular"):
+        env.step([[0.0], [0.0, 1.0]])
+    with pytest.raises(ValueError, match="do not broadcast"):
+        env.compute_reward(np.zeros((3, 2)), np.zeros((4, 2)), {})
+    for seed, error in [(2**64, ValueError), (-1, ValueError), (1.5, TypeError), (True, TypeError)]:
+        with pytest.raises(error, match="seed must be an integer"):
+            env.reset(seed=seed)
+    env.reset(seed=np.int64(5))  # a NumPy integer is an integer
     with pytest.raises(TypeError, match="hard_test"):
         gcrl.make("point_maze", hard_test="no")
     # NumPy scalars are numbers; a string's quotes and newlines are escaped, not TOML.

@@ -222,6 +222,40 @@ def test_goal_states_are_the_position_then_the_observation():
         GymnasiumAdapter(env, 4, 2, 2, goal="states")
 
 
+@pytest.mark.parametrize(
+    "where, bad",
+    [
+        ("observation", "discrete"),
+        ("achieved_goal", "integer box"),
+        ("desired_goal", "nested dict"),
+        ("action", "integer box"),
+    ],
+)
+def test_spaces_that_are_not_float_boxes_are_refused_by_name(where, bad):
+    import gymnasium
+    import numpy as np
+    from gcrl.actor import ConfigError, GymnasiumAdapter
+
+    spaces = gymnasium.spaces
+    box = spaces.Box(-1.0, 1.0, (2,), np.float32)
+    made = {
+        "discrete": spaces.Discrete(2),
+        "integer box": spaces.Box(-1, 1, (2,), np.int64),
+        "nested dict": spaces.Dict({"xy": box}),
+    }[bad]
+    obs = {"observation": box, "achieved_goal": box, "desired_goal": box}
+    action = made if where == "action" else box
+    if where != "action":
+        obs[where] = made
+
+    class Env:
+        observation_space = spaces.Dict(obs)
+        action_space = action
+
+    with pytest.raises(ConfigError, match=f"{where}( space)? must be a Box of floats"):
+        GymnasiumAdapter(Env(), 2, 2, 2)
+
+
 def test_an_environment_that_exits_keeps_its_exit_code():
     import gymnasium
     import gymnasium_robotics

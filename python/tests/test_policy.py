@@ -124,6 +124,39 @@ def test_policy_inputs_are_checked():
         tdm(np.full(tdm.obs_dim, np.nan), goal, 1.0)
     with pytest.raises(ValueError, match="2 observations but 3 goals"):
         tdm(np.zeros((2, tdm.obs_dim)), np.zeros((3, tdm.goal_dim)), [1.0, 1.0])
+    with pytest.raises(ValueError, match="tau must be a rectangular"):
+        tdm(np.zeros((2, tdm.obs_dim)), np.zeros((2, tdm.goal_dim)), [[1.0], [1.0, 2.0]])
+    w0, b0 = tdm.layers[0]
     with pytest.raises(ValueError, match="layer 1"):
-        w0, b0 = tdm.layers[0]
         gcrl.Policy([(w0, b0), (w0, b0)], "deterministic", 2, 2, 2, 9)
+
+
+@pytest.mark.parametrize(
+    "change, error, reason",
+    [
+        ({"obs_dim": "2"}, TypeError, "obs_dim must be an integer"),
+        ({"goal_dim": True}, TypeError, "goal_dim must be an integer"),
+        ({"act_dim": 2.9}, TypeError, "act_dim must be an integer"),
+        ({"act_dim": 0}, ValueError, "act_dim must be an integer at least 1"),
+        ({"max_horizon": 0.5}, TypeError, "max_horizon must be an integer"),
+        ({"max_horizon": -1}, ValueError, "max_horizon must be an integer at least 0"),
+        ({"layers": None}, TypeError, "layers must be a list"),
+        ({"layers": "w"}, TypeError, "layers must be a list"),
+        ({"layers": [np.zeros((2, 2))]}, TypeError, "layer 0 must be a"),
+        ({"layers": [(["a", "b"], [0.0])]}, TypeError, "layer 0's weight"),
+        ({"layers": [(np.zeros((1, 2)), np.zeros(1, complex))]}, TypeError, "layer 0's bias"),
+    ],
+)
+def test_policy_arguments_of_the_wrong_kind_are_refused_by_name(change, error, reason):
+    tdm = gcrl.load_policy(FIXTURES / "tdm.safetensors")
+    args = {
+        "layers": tdm.layers,
+        "head": tdm.head,
+        "obs_dim": tdm.obs_dim,
+        "goal_dim": tdm.goal_dim,
+        "act_dim": tdm.act_dim,
+        "max_horizon": tdm.max_horizon,
+    }
+    gcrl.Policy(**args)  # as loaded, it is accepted
+    with pytest.raises(error, match=reason):
+        gcrl.Policy(**{**args, **change})
