@@ -93,9 +93,13 @@ fn segments(dir: &Path) -> std::io::Result<Vec<u64>> {
     for entry in std::fs::read_dir(dir)? {
         let name = entry?.file_name();
         let name = name.to_string_lossy();
-        if let Some(n) = name.strip_suffix(".wal").and_then(|n| n.parse().ok()) {
-            found.push(n);
-        }
+        // Only the names `segment_path` writes: ten digits, so that a stray `7.wal` or
+        // `+7.wal` is not taken for segment 7.
+        let number: Option<u64> = name
+            .strip_suffix(".wal")
+            .filter(|d| d.len() == 10 && d.bytes().all(|b| b.is_ascii_digit()))
+            .and_then(|d| d.parse().ok());
+        found.extend(number);
     }
     found.sort_unstable();
     Ok(found)

@@ -5,7 +5,8 @@
 //! content it sent (per actor incarnation: the same episodes, in order, with the same
 //! lengths and CRC-32 of their states; after them at most the actor's window of episodes
 //! still unacknowledged when it stopped), and training went on after the last kill. And a
-//! damaged record in the log costs that episode alone, its actor's later ones kept.
+//! damaged record in the log costs that episode alone, its actor's later ones kept; a whole
+//! record holding an episode no actor's message could carry stops the start, named.
 
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -228,4 +229,54 @@ fn a_damaged_log_record_costs_that_episode_only() {
         "{log}"
     );
     run.stop_all_cleanly();
+}
+
+#[test]
+fn an_invalid_episode_in_the_log_stops_the_start_and_is_named() {
+    use replay::wal::{EpisodeOrigin, Wal};
+    use wire::layout::EpisodeLayout;
+    let text = test_config(1_000_000);
+    let config = config::ExperimentConfig::from_toml(&text).unwrap();
+    let spec = envs::describe(&config.env).unwrap().spec;
+    let too_long = spec.max_episode_steps as u32 + 1;
+    // Whole records (their checksums hold) that no actor's message could have carried.
+    for (case, len, poisoned) in [
+        ("nan", 3, true),
+        ("empty", 0, false),
+        ("long", too_long, false),
+    ] {
+        let mut run = TestRun::new(&format!("walbad-{case}"), &text);
+        let (mut wal, _, _) = Wal::open(
+            &run.dir.join(run.name.as_str()).join("replay-wal"),
+            0,
+            false,
+        )
+        .unwrap();
+        let layout = EpisodeLayout {
+            len,
+            ..spec.episode_layout(0)
+        };
+        let mut payload = vec![0.5; layout.payload_len()];
+        if poisoned {
+            payload[1] = f32::NAN;
+        }
+        let origin = EpisodeOrigin {
+            sender_id: 1,
+            incarnation: 7,
+            sequence: 41,
+            model_version: 0,
+            flags: 0,
+        };
+        wal.append(origin, layout, &payload).unwrap();
+        wal.commit().unwrap();
+        drop(wal);
+        run.start("replay-server", "replay", &["--resume"]);
+        let code = run.wait("replay", WAIT);
+        let log = run.log("replay");
+        assert!(code.is_some_and(|c| c != 0), "{case}: exit {code:?}\n{log}");
+        assert!(
+            log.contains("holds an invalid episode") && log.contains("sequence 41"),
+            "{case}: {log}"
+        );
+    }
 }

@@ -39,6 +39,7 @@ impl Durability {
         restored: Option<&nets::Tensors>,
         store: &mut Store,
         counters: &mut Counters,
+        (expected, max_len): (EpisodeLayout, u32),
     ) -> Result<Self> {
         let rc = &config.replay;
         let mut d = Self {
@@ -79,7 +80,23 @@ impl Durability {
                     continue;
                 }
             }
-            let view = r.layout.split(&r.payload)?;
+            // A record's checksum says it is whole, not that it is a valid episode: it gets
+            // the checks of an episode received live, and one that fails them stops the start.
+            let l = r.layout;
+            let dims = [l.len, l.obs_dim, l.goal_dim, l.act_dim, 0, 0, 0, 0];
+            let view = EpisodeLayout::from_dims(&dims, expected, max_len)
+                .map_err(wire::ValidationError::from)
+                .and_then(|layout| layout.validate(&r.payload))
+                .with_context(|| {
+                    format!(
+                        "the replay log in {} holds an invalid episode (sender {}, incarnation \
+                         {}, sequence {})",
+                        dir.display(),
+                        o.sender_id,
+                        o.incarnation,
+                        o.sequence
+                    )
+                })?;
             match store.insert(r.origin, r.layout, &view, counters) {
                 Ok(()) => {
                     let o = r.origin;

@@ -133,6 +133,7 @@ impl ReplayServer {
             restored.as_ref(),
             &mut store,
             &mut counters,
+            (episode_dims, spec.max_episode_steps as u32),
         )?;
         let coverage_uniform = {
             let mut r = ChaCha8Rng::seed_from_u64(0);

@@ -151,3 +151,26 @@ fn a_file_where_the_log_directory_goes_is_named() {
     );
     let _ = std::fs::remove_file(&d);
 }
+
+#[test]
+fn files_not_named_as_segments_are_not_taken_for_segments() {
+    let d = dir("stray");
+    let wal = write(&d, 0..2);
+    let segment = wal.segment();
+    drop(wal);
+    // Each would parse as a number; only the log's own ten-digit names are segments.
+    for stray in [
+        format!("{segment}.wal"),
+        format!("+{segment}.wal"),
+        "7.wal".into(),
+    ] {
+        std::fs::write(d.join(stray), b"not a segment").unwrap();
+    }
+    let (wal, records, recovery) = Wal::open(&d, 0, true).unwrap();
+    assert_eq!(
+        (records.len(), recovery.segments, recovery.dropped_bytes),
+        (2, 1, 0)
+    );
+    assert!(wal.remove_before(wal.segment()).unwrap() >= 1);
+    let _ = std::fs::remove_dir_all(&d);
+}
