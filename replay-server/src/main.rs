@@ -26,7 +26,8 @@ struct Args {
     #[command(flatten)]
     role: RoleArgs,
     /// Start from the run's newest complete and intact replay checkpoint (a corrupt one is
-    /// reported and the previous one tried; with none, start empty).
+    /// reported and the previous one tried; with none yet, start empty; with every one
+    /// present unusable, stop with the reasons).
     #[arg(long)]
     resume: bool,
 }

@@ -57,7 +57,7 @@ fn a_killed_replay_server_comes_back_with_its_data_and_the_run_goes_on() {
 }
 
 #[test]
-fn a_corrupt_replay_checkpoint_is_reported_and_the_previous_one_used() {
+fn a_corrupt_replay_checkpoint_is_reported_and_the_previous_one_used_and_two_stop_the_start() {
     let config =
         test_config(1_000_000).replace("[replay]\n", "[replay]\ncheckpoint_every_s = 0.5\n");
     let mut run = TestRun::new("replaycorrupt", &config);
@@ -113,4 +113,24 @@ fn a_corrupt_replay_checkpoint_is_reported_and_the_previous_one_used() {
     });
     drop(obs);
     run.stop_all_cleanly();
+    // Both generations damaged (the previous one is the file flipped above, kept at the
+    // stop; another bit, so as not to mend it): the start stops, naming each, instead of
+    // starting empty (which would overwrite them at the next checkpoint).
+    let previous = dir.join("replay.prev.safetensors");
+    for path in [&current, &previous] {
+        let mut bytes = std::fs::read(path).unwrap();
+        let i = bytes.len() - 17;
+        bytes[i] ^= 0x10;
+        std::fs::write(path, &bytes).unwrap();
+    }
+    run.start("replay-server", "replay-3", &["--resume"]);
+    let code = run.wait("replay-3", WAIT);
+    let log = run.log("replay-3");
+    assert!(code.is_some_and(|c| c != 0), "exit {code:?}\n{log}");
+    assert!(
+        log.contains("no replay checkpoint can be resumed")
+            && log.contains("replay.safetensors")
+            && log.contains("replay.prev.safetensors"),
+        "{log}"
+    );
 }

@@ -3,7 +3,7 @@
 use anyhow::{Context, Result};
 use replay::{EpisodeBuffer, RateLimiter, SkewFit};
 use std::time::Instant;
-use tracing::{info, warn};
+use tracing::info;
 
 /// Checkpoint keys of the batch sampler's and Skew-Fit's generators.
 pub const BATCH_RNG: &str = "rng.batches";
@@ -103,18 +103,11 @@ impl Checkpoints {
         Ok(())
     }
 
-    /// The newest checkpoint that loads and passes its checksum; bad ones are reported.
-    pub fn newest_intact(&self) -> Option<nets::Tensors> {
-        for path in [&self.current, &self.previous] {
-            if !path.exists() {
-                continue;
-            }
-            match nets::Tensors::load(path) {
-                Ok(t) => return Some(t),
-                Err(e) => warn!("ignoring a replay checkpoint that cannot be used: {e}"),
-            }
-        }
-        warn!("no intact replay checkpoint: starting empty");
-        None
+    /// The checkpoint files present, newest first.
+    pub fn present(&self) -> impl Iterator<Item = &std::path::Path> {
+        [&self.current, &self.previous]
+            .into_iter()
+            .filter(|p| p.exists())
+            .map(|p| p.as_path())
     }
 }

@@ -123,8 +123,11 @@ impl ReplayServer {
         let episode_dims = spec.episode_layout(0);
         let batch_layout = spec.batch_layout(&config);
         let checkpoints = Checkpoints::new(&ctx.run_path);
-        let restored = resume.then(|| checkpoints.newest_intact()).flatten();
-        let mut store = Store::new(&config, &env, restored.as_ref())?;
+        let (restored, mut store) = if resume {
+            Store::resume(&config, &env, &checkpoints)?
+        } else {
+            (None, Store::new(&config, &env, None)?)
+        };
         let mut counters = Counters::default();
         let durability = Durability::open(
             &config,
@@ -524,6 +527,39 @@ impl ReplayServer {
 }
 
 impl Store {
+    /// Continued from the newest checkpoint that loads and restores (one that cannot is
+    /// reported and the one before it tried), with that checkpoint; fresh when there is none
+    /// yet. Checkpoints that are there but all fail stop the start: starting empty would
+    /// overwrite them at the next checkpoint, and the log before them is gone.
+    fn resume(
+        config: &ExperimentConfig,
+        env: &envs::EnvDescription,
+        checkpoints: &Checkpoints,
+    ) -> Result<(Option<nets::Tensors>, Self)> {
+        let mut failures = Vec::new();
+        for path in checkpoints.present() {
+            let resumed = nets::Tensors::load(path)
+                .map_err(anyhow::Error::from)
+                .and_then(|t| Ok((Self::new(config, env, Some(&t))?, t)));
+            match resumed {
+                Ok((store, t)) => return Ok((Some(t), store)),
+                Err(e) => {
+                    warn!("ignoring a replay checkpoint that cannot be used: {e:#}");
+                    failures.push(format!("{}: {e:#}", path.display()));
+                }
+            }
+        }
+        if !failures.is_empty() {
+            anyhow::bail!(
+                "no replay checkpoint can be resumed ({}); move them out of the run \
+                 directory to start the replay empty",
+                failures.join("; ")
+            );
+        }
+        info!("no replay checkpoint yet: starting empty");
+        Ok((None, Self::new(config, env, None)?))
+    }
+
     /// Fresh, or continued from `restored` (a checkpoint without generators, from an older
     /// version, leaves them seeded from run.seed).
     fn new(
@@ -546,8 +582,18 @@ impl Store {
             buffer
                 .import(t)
                 .context("restoring the replay buffer from its checkpoint")?;
-            let count = |key: &str| t.metadata.get(key).and_then(|v| v.parse().ok());
-            if let (Some(i), Some(s)) = (count("limiter_inserts"), count("limiter_samples")) {
+            // Absent from checkpoints of older versions; present, they must be counts.
+            let count = |key: &str| {
+                t.metadata
+                    .get(key)
+                    .map(|v| {
+                        v.parse::<u64>().with_context(|| {
+                            format!("replay checkpoint: {key} = {v:?} is not a count")
+                        })
+                    })
+                    .transpose()
+            };
+            if let (Some(i), Some(s)) = (count("limiter_inserts")?, count("limiter_samples")?) {
                 limiter.restore(i, s);
             }
             info!(
