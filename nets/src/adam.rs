@@ -63,8 +63,10 @@ impl Adam {
     pub fn step(&mut self, params: &mut [f32], grads: &[f32]) {
         assert_eq!(params.len(), self.m.len(), "adam: parameter count");
         assert_eq!(grads.len(), self.m.len(), "adam: gradient count");
-        self.step += 1;
-        let t = self.step as i32;
+        // Saturating: a resumed count may be anything a u64 holds, and past 2^31 steps both
+        // bias corrections are 1 to the last bit anyway.
+        self.step = self.step.saturating_add(1);
+        let t = self.step.min(i32::MAX as u64) as i32;
         let bc1 = 1.0 - self.beta1.powi(t);
         let bc2 = 1.0 - self.beta2.powi(t);
         let step_size = self.lr / bc1;
@@ -103,6 +105,22 @@ mod tests {
     }
 
     #[test]
+    fn any_resumed_step_count_gives_the_uncorrected_step() {
+        // Long past the bias corrections' end: p -= lr m / (sqrt(v) + eps) with the first
+        // moments m = (1 - beta1) g and v = (1 - beta2) g^2.
+        let (lr, g) = (0.1f32, 2.0f32);
+        let (m, v) = (0.1 * g, 0.001 * g * g);
+        let expected = 1.0 - lr * m / (v.sqrt() + 1e-8);
+        for step in [(1u64 << 31) - 1, (1 << 32) - 1, 1 << 40, u64::MAX] {
+            let mut adam = Adam::new(1, lr);
+            adam.step = step;
+            let mut p = vec![1.0];
+            adam.step(&mut p, &[g]);
+            assert!((p[0] - expected).abs() < 1e-5, "step {step}: {}", p[0]);
+        }
+    }
+
+    #[test]
     fn vanishing_moments_are_flushed_to_zero_not_left_subnormal() {
         let mut adam = Adam::new(1, 0.1);
         let mut p = vec![0.0];
@@ -124,8 +142,11 @@ mod tests {
         let mut t = Tensors::default();
         a.export("opt", &mut t);
         let mut b = Adam::new(3, 0.1);
-        b.import("opt", &Tensors::from_bytes(&t.to_bytes(), "mem").unwrap())
-            .unwrap();
+        b.import(
+            "opt",
+            &Tensors::from_bytes(&t.to_bytes().unwrap(), "mem").unwrap(),
+        )
+        .unwrap();
         assert_eq!(a, b);
         assert!(Adam::new(4, 0.1).import("opt", &t).is_err(), "wrong size");
         t.metadata.insert("opt.step".into(), "many".into());

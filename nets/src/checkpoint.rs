@@ -36,6 +36,9 @@ pub enum CheckpointError {
     NoChecksum(String),
     #[error("checkpoint holds an invalid value: {0}")]
     Invalid(String),
+    /// safetensors refuses to write it: above all a header (the metadata) over its 100 MB.
+    #[error("checkpoint cannot be serialised: {0}")]
+    Serialise(String),
 }
 
 /// Metadata key of the content checksum (CRC-32 of names, shapes, data and other metadata).
@@ -81,6 +84,35 @@ impl Tensors {
 
     pub fn scalar(&self, name: &str) -> Result<f32, CheckpointError> {
         Ok(self.get(name, &[1])?[0])
+    }
+
+    /// [`Self::scalar`] within `range`: a value the state it restores cannot hold is an error
+    /// naming the tensor.
+    pub fn scalar_in(
+        &self,
+        name: &str,
+        range: std::ops::RangeInclusive<f32>,
+    ) -> Result<f32, CheckpointError> {
+        let v = self.scalar(name)?;
+        if !range.contains(&v) {
+            return Err(CheckpointError::Invalid(format!(
+                "`{name}` = {v} lies outside [{}, {}]",
+                range.start(),
+                range.end()
+            )));
+        }
+        Ok(v)
+    }
+
+    /// A count stored as a scalar (exact up to 2^24): a whole number in `0..=max`.
+    pub fn count(&self, name: &str, max: u32) -> Result<u32, CheckpointError> {
+        let v = self.scalar_in(name, 0.0..=max as f32)?;
+        if v.fract() != 0.0 {
+            return Err(CheckpointError::Invalid(format!(
+                "`{name}` = {v} is not a whole number"
+            )));
+        }
+        Ok(v as u32)
     }
 
     pub fn names(&self) -> impl Iterator<Item = &str> {
@@ -174,7 +206,7 @@ impl Tensors {
     }
 
     /// The safetensors bytes, with the content checksum in the metadata.
-    pub fn to_bytes(&self) -> Vec<u8> {
+    pub fn to_bytes(&self) -> Result<Vec<u8>, CheckpointError> {
         let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = self
             .map
             .iter()
@@ -203,9 +235,9 @@ impl Tensors {
             self.content_checksum().to_string(),
         );
         let mut bytes = safetensors::serialize(views, Some(metadata.clone()))
-            .expect("in-memory serialisation cannot fail");
+            .map_err(|e| CheckpointError::Serialise(e.to_string()))?;
         sort_header_metadata(&mut bytes, &metadata);
-        bytes
+        Ok(bytes)
     }
 
     pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Self, CheckpointError> {
@@ -259,8 +291,9 @@ impl Tensors {
             cause: source,
         };
         let tmp = path.with_extension("safetensors.tmp");
+        let bytes = self.to_bytes()?;
         let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(&self.to_bytes()).map_err(io)?;
+        f.write_all(&bytes).map_err(io)?;
         f.sync_all().map_err(io)?;
         drop(f);
         std::fs::rename(&tmp, path).map_err(io)
@@ -316,9 +349,9 @@ mod tests {
             t.metadata.insert(k.into(), v.into());
         }
         // Each serialisation builds a new HashMap for safetensors, with its own order.
-        let first = t.to_bytes();
+        let first = t.to_bytes().unwrap();
         for _ in 0..20 {
-            assert_eq!(t.clone().to_bytes(), first);
+            assert_eq!(t.clone().to_bytes().unwrap(), first);
         }
         let back = Tensors::from_bytes(&first, "memory").unwrap();
         assert_eq!(back, t);
@@ -347,6 +380,44 @@ mod tests {
     }
 
     #[test]
+    fn bounded_scalars_and_counts_refuse_what_their_state_cannot_hold() {
+        let mut t = Tensors::default();
+        for (name, v) in [("a", 0.5), ("b", 3.0), ("c", 2.5), ("d", -1.0), ("e", 4.0)] {
+            t.insert_scalar(name, v);
+        }
+        assert_eq!(t.scalar_in("a", 0.5..=1.0).unwrap(), 0.5);
+        assert_eq!(t.count("b", 3).unwrap(), 3);
+        assert_eq!(t.count("b", 4).unwrap(), 3);
+        for (err, named) in [
+            (
+                t.scalar_in("a", 0.6..=1.0).unwrap_err(),
+                "`a` = 0.5 lies outside [0.6, 1]",
+            ),
+            (t.count("b", 2).unwrap_err(), "`b` = 3 lies outside [0, 2]"),
+            (
+                t.count("c", 9).unwrap_err(),
+                "`c` = 2.5 is not a whole number",
+            ),
+            (t.count("d", 9).unwrap_err(), "`d` = -1 lies outside [0, 9]"),
+        ] {
+            assert!(matches!(err, CheckpointError::Invalid(_)), "{err}");
+            assert!(err.to_string().contains(named), "{err}");
+        }
+        assert!(matches!(t.count("f", 9), Err(CheckpointError::Missing(_))));
+    }
+
+    #[test]
+    fn metadata_beyond_what_safetensors_writes_is_an_error_not_a_panic() {
+        let mut t = Tensors::default();
+        t.insert_scalar("x", 1.0);
+        t.metadata.insert("episodes".into(), "0".repeat(101 << 20));
+        let path = std::env::temp_dir().join(format!("nets-huge-{}.st", std::process::id()));
+        let err = t.save(&path).unwrap_err();
+        assert!(matches!(err, CheckpointError::Serialise(_)), "{err}");
+        assert!(!path.exists());
+    }
+
+    #[test]
     fn parts_and_generators_round_trip() {
         use rand::{RngCore, SeedableRng};
         let mut rng = rng();
@@ -361,7 +432,7 @@ mod tests {
         whole.insert_part("learner", policy.clone());
         whole.insert_part("learner_extra", Tensors::default());
         whole.insert_scalar("learner", 1.0); // a name equal to the prefix is not part of it
-        let back = Tensors::from_bytes(&whole.to_bytes(), "x").unwrap();
+        let back = Tensors::from_bytes(&whole.to_bytes().unwrap(), "x").unwrap();
         assert_eq!(back.part("learner"), policy);
         assert!(back.part("nothing").names().next().is_none());
         let mut restored = back.part("learner").rng("rng").unwrap();
@@ -394,7 +465,7 @@ mod tests {
             Tensors::from_bytes(b"not a checkpoint", "x"),
             Err(CheckpointError::Format { .. })
         ));
-        let bytes = t.to_bytes();
+        let bytes = t.to_bytes().unwrap();
         assert!(Tensors::from_bytes(&bytes[..bytes.len() - 3], "x").is_err());
     }
 
@@ -404,7 +475,7 @@ mod tests {
         let mut t = Tensors::default();
         Mlp::new(&[3, 4, 2], &mut rng).export("policy", &mut t);
         t.metadata.insert("updates".into(), "42".into());
-        let bytes = t.to_bytes();
+        let bytes = t.to_bytes().unwrap();
         assert_eq!(Tensors::from_bytes(&bytes, "ok").unwrap(), t);
         // Every truncation is refused.
         for cut in [1, 7, bytes.len() / 2, bytes.len() - 1] {

@@ -15,7 +15,7 @@ fn checkpoint_decoding_never_panics_and_accepts_only_intact_content() {
     let mut t = Tensors::default();
     Mlp::new(&[3, 5, 2], &mut rng).export("policy", &mut t);
     t.metadata.insert("updates".into(), "123".into());
-    let bytes = t.to_bytes();
+    let bytes = t.to_bytes().unwrap();
     let mut accepted = 0;
     for _ in 0..iterations {
         let mut v = bytes.clone();

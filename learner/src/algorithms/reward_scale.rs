@@ -35,7 +35,9 @@ impl RunningScale {
     }
 
     pub fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
-        self.value = tensors.scalar(Self::TENSOR)?;
+        // `observe` keeps it at or above 1e-6: 0 or below would scale rewards to inf or
+        // flip their sign.
+        self.value = tensors.scalar_in(Self::TENSOR, 1e-6..=f32::MAX)?;
         Ok(())
     }
 }

@@ -168,7 +168,7 @@ fn a_resumed_agent_trains_bit_for_bit_like_an_uninterrupted_one() {
         }
         let mut saved = Tensors::default();
         first.export(&mut saved);
-        let bytes = saved.to_bytes();
+        let bytes = saved.to_bytes().unwrap();
         drop(first);
         let mut other = config.clone();
         other.run.seed = 99;

@@ -220,7 +220,7 @@ fn contents_round_trip_through_a_checkpoint_and_bad_ones_are_refused() {
     }
     let mut t = Tensors::default();
     buf.export(&mut t);
-    let t = Tensors::from_bytes(&t.to_bytes(), "mem").unwrap();
+    let t = Tensors::from_bytes(&t.to_bytes().unwrap(), "mem").unwrap();
     let mut back = EpisodeBuffer::new(30, DIMS, REWARD);
     back.import(&t).unwrap();
     assert_eq!(

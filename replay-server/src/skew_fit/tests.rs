@@ -167,7 +167,7 @@ fn the_model_and_its_weights_survive_a_checkpoint() {
     run_round(&buf, &mut skew, &mut rng);
     let mut t = nets::Tensors::default();
     skew.export(&mut t);
-    let t = nets::Tensors::from_bytes(&t.to_bytes(), "mem").unwrap();
+    let t = nets::Tensors::from_bytes(&t.to_bytes().unwrap(), "mem").unwrap();
     let mut other_rng = rand_chacha::ChaCha8Rng::seed_from_u64(77);
     let mut back = SkewFit::new(&config(), &[(-2.0, 2.0), (-2.0, 2.0)], 1000, &mut other_rng);
     back.import(&t, &buf, &mut other_rng).unwrap();

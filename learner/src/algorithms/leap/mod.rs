@@ -159,7 +159,7 @@ impl Algorithm for Leap {
     fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
         self.tdm.import(tensors)?;
         self.vae.import("vae", tensors)?;
-        self.vae_updates_left = tensors.scalar("leap.vae_updates_left")? as u64;
+        self.vae_updates_left = tensors.count("leap.vae_updates_left", 1 << 24)?.into();
         self.last_vae_loss = tensors.scalar("leap.last_vae_loss")?;
         self.rng = tensors.rng("leap.rng")?;
         Ok(())

@@ -153,7 +153,7 @@ fn checkpoint_round_trip_keeps_the_vaes_schedule() {
     let mut saved = Tensors::default();
     a.export(&mut saved);
     let mut b = Leap::new(&c, DIMS, 9).unwrap();
-    b.import(&Tensors::from_bytes(&saved.to_bytes(), "mem").unwrap())
+    b.import(&Tensors::from_bytes(&saved.to_bytes().unwrap(), "mem").unwrap())
         .unwrap();
     assert_eq!(b.vae_updates_left, 2);
     assert_eq!(a.vae.vae, b.vae.vae);

@@ -377,7 +377,7 @@ fn checkpoint_round_trip_restores_the_model_and_the_reward_scale() {
     let mut t = Tensors::default();
     a.export(&mut t);
     let mut b = odac(OdacConfig::default(), 2);
-    b.import(&Tensors::from_bytes(&t.to_bytes(), "mem").unwrap())
+    b.import(&Tensors::from_bytes(&t.to_bytes().unwrap(), "mem").unwrap())
         .unwrap();
     assert_eq!(a.model.net, b.model.net);
     assert_eq!(a.reward_scale, b.reward_scale);

@@ -319,7 +319,8 @@ impl Algorithm for Sac {
         self.policy.import("policy", tensors)?;
         self.policy_opt.import("policy.adam", tensors)?;
         self.critic.import(tensors)?;
-        self.log_alpha = tensors.scalar("log_alpha")?;
+        // Where alpha = exp(log_alpha) is a positive, finite f32 (below it is 0, above inf).
+        self.log_alpha = tensors.scalar_in("log_alpha", -87.0..=88.0)?;
         self.alpha_opt.import("log_alpha.adam", tensors)?;
         if let Some(c) = self.reward_scale.as_mut() {
             c.import(tensors)?;
@@ -548,7 +549,7 @@ mod tests {
         let mut t = Tensors::default();
         a.export(&mut t);
         let mut b = Sac::new(SacConfig::default(), 2, 2, 2, &[8], 2);
-        b.import(&Tensors::from_bytes(&t.to_bytes(), "mem").unwrap())
+        b.import(&Tensors::from_bytes(&t.to_bytes().unwrap(), "mem").unwrap())
             .unwrap();
         assert_eq!(a.policy, b.policy);
         assert_eq!(a.critic.nets, b.critic.nets);

@@ -257,8 +257,7 @@ impl Algorithm for Td3 {
         self.policy_opt.import("policy.adam", tensors)?;
         self.target_policy.import("policy_target", tensors)?;
         self.critic.import(tensors)?;
-        let phase = tensors.scalar("td3.delay_phase")?;
-        self.delay_phase = (phase as u32) % self.config.policy_delay;
+        self.delay_phase = tensors.count("td3.delay_phase", self.config.policy_delay - 1)?;
         // A reported number, not training state: the next actor step sets it again.
         self.last_actor_loss = f32::NAN;
         self.rng = tensors.rng("rng")?;

@@ -218,7 +218,7 @@ fn checkpoint_round_trip_restores_every_network_and_the_delay_phase() {
     let mut t = Tensors::default();
     a.export(&mut t);
     let mut b = td3(2);
-    b.import(&Tensors::from_bytes(&t.to_bytes(), "mem").unwrap())
+    b.import(&Tensors::from_bytes(&t.to_bytes().unwrap(), "mem").unwrap())
         .unwrap();
     assert_eq!(a.policy, b.policy);
     assert_eq!(a.target_policy, b.target_policy);

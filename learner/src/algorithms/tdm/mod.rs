@@ -448,8 +448,7 @@ impl Algorithm for Tdm {
             self.target_critics[i].import(&format!("critic{}_target", i + 1), tensors)?;
             self.critic_opts[i].import(&format!("critic{}.adam", i + 1), tensors)?;
         }
-        let phase = tensors.scalar("tdm.delay_phase")?;
-        self.delay_phase = (phase as u32) % self.td3.policy_delay;
+        self.delay_phase = tensors.count("tdm.delay_phase", self.td3.policy_delay - 1)?;
         self.last_actor_loss = f32::NAN;
         self.rng = tensors.rng("rng")?;
         Ok(())

@@ -279,7 +279,7 @@ fn checkpoint_round_trip_restores_every_network_and_the_delay_phase() {
     let mut saved = Tensors::default();
     a.export(&mut saved);
     let mut b = tdm(true, 2);
-    b.import(&Tensors::from_bytes(&saved.to_bytes(), "mem").unwrap())
+    b.import(&Tensors::from_bytes(&saved.to_bytes().unwrap(), "mem").unwrap())
         .unwrap();
     assert_eq!(a.policy, b.policy);
     assert_eq!(a.target_policy, b.target_policy);
