@@ -38,7 +38,11 @@ impl SendCredit {
             self.sent_base = self.sent;
             self.consumed_base = consumed;
         }
-        self.consumed = consumed.saturating_sub(self.consumed_base);
+        // No more than this process sent it: a count beyond that (a forged or garbled ack)
+        // would otherwise lift the queue's bound, or overflow it.
+        self.consumed = consumed
+            .saturating_sub(self.consumed_base)
+            .min(self.sent - self.sent_base);
     }
 
     /// Whether one more batch may go out now.
@@ -67,6 +71,19 @@ mod tests {
             n += 1;
         }
         n
+    }
+
+    #[test]
+    fn an_ack_beyond_what_was_sent_lifts_no_bound() {
+        let mut c = SendCredit::new(2);
+        c.on_ack(7, 0);
+        assert_eq!(send_all(&mut c), 2);
+        c.on_ack(7, u64::MAX);
+        // It can have consumed the 2 it was sent, no more.
+        assert_eq!((c.in_flight(), send_all(&mut c)), (0, 2));
+        c.on_ack(7, u64::MAX);
+        assert_eq!((c.in_flight(), send_all(&mut c)), (0, 2));
+        assert_eq!(c.in_flight(), 2);
     }
 
     #[test]
@@ -99,12 +116,12 @@ mod tests {
     }
 
     #[test]
-    fn nothing_goes_out_before_more_is_consumed_than_was_sent() {
+    fn a_zero_queue_sends_nothing_whatever_the_acks_say() {
         let mut c = SendCredit::new(0);
         assert!(!c.may_send());
-        c.on_ack(5, 0);
-        assert!(!c.may_send());
-        c.on_ack(5, 1);
-        assert_eq!(send_all(&mut c), 1);
+        for consumed in [0, 1, u64::MAX] {
+            c.on_ack(5, consumed);
+            assert!(!c.may_send());
+        }
     }
 }
