@@ -6,9 +6,16 @@
 # replay server. Stop it with Ctrl-C; the run goes on.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-run="${1:?usage: deploy/attach-actor.sh RUN [ID] [actor flags...]}"
-id="${2:-$((1000 + RANDOM % 9000))}"
-shift; [ $# -gt 0 ] && shift
+usage="usage: deploy/attach-actor.sh RUN [ID] [actor flags...]"
+run="${1:?$usage}"
+shift
+# The ID, when given, is a number; anything else (a flag) leaves it to be drawn.
+id=$((1000 + RANDOM % 9000))
+if [ $# -gt 0 ] && [[ "$1" != -* ]]; then
+  [[ "$1" =~ ^[0-9]+$ ]] || { echo "ID must be a number, got '$1' ($usage)" >&2; exit 2; }
+  id="$1"
+  shift
+fi
 config="runs/$run/config.toml"
 [ -f "$config" ] || { echo "no running cluster named '$run' (missing $config)" >&2; exit 2; }
 cargo build --release --bins --quiet

@@ -133,6 +133,17 @@ fn main() -> Result<()> {
     let episodes: u32 = args.next().map_or(Ok(20), |a| a.parse())?;
     let export = args.next().map(PathBuf::from);
     let config = ExperimentConfig::from_file(&dir.join("config.toml"))?;
+    // The probes are xy positions in the maze's raster.
+    if config.algorithm.name != config::AlgorithmName::Leap
+        || config.env.kind != config::EnvKind::PointMaze
+    {
+        anyhow::bail!(
+            "{}: leap_probe reads a LEAP run on a point maze, this one is {:?} on {:?}",
+            dir.display(),
+            config.algorithm.name,
+            config.env.kind
+        );
+    }
     let tensors = Tensors::load(&dir.join("learner.safetensors"))?;
     let mut env = envs::make(&config.env)?;
     let spec = env.spec();

@@ -1,30 +1,18 @@
-//! The zenoh side of the bridge: which endpoints are acceptable and the session config.
+//! The zenoh side of the bridge: its side, its endpoints and the session config.
 //!
 //! The hub (the host of replay server and learner) runs zenoh in router mode and listens on
 //! explicit endpoints; remote bridges run in client mode and connect to it, retrying forever
 //! (a client whose session closes reconnects by itself). Multicast scouting is off: peers are
 //! found only through the endpoints given, so a run never joins a stranger's zenoh network.
-//! Plain `tcp/` may only listen on a specific address (loopback or one interface), never on
-//! all interfaces; `tls/` endpoints (cargo feature `tls`, certificates in `--zenoh-config`)
-//! may.
+//! Which endpoints are acceptable is `transport::endpoint`'s (shared with the launcher).
 
 use std::path::Path;
+use transport::endpoint::EndpointError;
 
 #[derive(Debug, PartialEq, Eq, thiserror::Error)]
 pub enum LinkError {
-    #[error("endpoint `{0}` is not of the form PROTOCOL/HOST:PORT (e.g. tcp/10.0.0.1:7447)")]
-    Syntax(String),
-    #[error("endpoint `{endpoint}`: protocol `{protocol}` is not supported (tcp{tls})")]
-    Protocol {
-        endpoint: String,
-        protocol: String,
-        tls: &'static str,
-    },
-    #[error(
-        "endpoint `{0}` listens on every interface without encryption: listen on loopback or \
-         on one interface's address, or use tls/ (cargo feature `tls`, see docs/DESIGN.md)"
-    )]
-    Unencrypted(String),
+    #[error(transparent)]
+    Endpoint(#[from] EndpointError),
     #[error("give either --listen (the hub) or --connect (a remote host), not both")]
     Side,
     #[error("zenoh config: {0}")]
@@ -72,39 +60,9 @@ impl Side {
     }
 }
 
-const TLS: &str = if cfg!(feature = "tls") {
-    ", tls"
-} else {
-    "; tls needs the cargo feature `tls`"
-};
-
-/// Checks one endpoint: known protocol, `HOST:PORT` address, and for listening plain tcp a
-/// specific host. Zenoh's own options after `#` or `?` are passed through.
+/// Checks one endpoint (`transport::endpoint`), with `tls/` as this build has it.
 pub fn check_endpoint(endpoint: &str, listening: bool) -> Result<(), LinkError> {
-    let syntax = || LinkError::Syntax(endpoint.to_string());
-    let (protocol, rest) = endpoint.split_once('/').ok_or_else(syntax)?;
-    let address = rest.split(['#', '?']).next().unwrap_or_default();
-    let (host, port) = address.rsplit_once(':').ok_or_else(syntax)?;
-    if host.is_empty() || port.parse::<u16>().is_err() {
-        return Err(syntax());
-    }
-    let tls_built = cfg!(feature = "tls");
-    match protocol {
-        "tcp" => {}
-        "tls" if tls_built => {}
-        _ => {
-            return Err(LinkError::Protocol {
-                endpoint: endpoint.to_string(),
-                protocol: protocol.to_string(),
-                tls: TLS,
-            })
-        }
-    }
-    let host = host.trim_start_matches('[').trim_end_matches(']');
-    let every_interface = matches!(host, "0.0.0.0" | "::" | "0:0:0:0:0:0:0:0");
-    if listening && protocol == "tcp" && every_interface {
-        return Err(LinkError::Unencrypted(endpoint.to_string()));
-    }
+    transport::endpoint::check_endpoint(endpoint, listening, cfg!(feature = "tls"))?;
     Ok(())
 }
 
@@ -166,40 +124,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn plain_tcp_may_not_listen_on_every_interface() {
-        for ok in ["tcp/127.0.0.1:7447", "tcp/10.0.0.1:7447", "tcp/[::1]:7447"] {
-            assert_eq!(check_endpoint(ok, true), Ok(()), "{ok}");
-        }
-        for bad in ["tcp/0.0.0.0:7447", "tcp/[::]:7447"] {
-            assert!(
-                matches!(check_endpoint(bad, true), Err(LinkError::Unencrypted(_))),
-                "{bad}"
-            );
-            assert_eq!(check_endpoint(bad, false), Ok(()), "connecting is fine");
-        }
-    }
-
-    #[test]
-    fn malformed_and_unknown_endpoints_are_named() {
-        for bad in ["127.0.0.1:7447", "tcp/127.0.0.1", "tcp/:7447", "tcp/h:port"] {
-            assert_eq!(
-                check_endpoint(bad, false),
-                Err(LinkError::Syntax(bad.into())),
-                "{bad}"
-            );
-        }
-        assert!(matches!(
-            check_endpoint("udp/10.0.0.1:7447", false),
-            Err(LinkError::Protocol { .. })
-        ));
+    fn endpoints_are_checked_with_tls_as_this_build_has_it() {
         assert_eq!(
             check_endpoint("tls/0.0.0.0:7447", true).is_ok(),
             cfg!(feature = "tls")
         );
-        assert_eq!(
-            check_endpoint("tcp/10.0.0.1:7447#iface=eth0", false),
-            Ok(())
-        );
+        assert!(matches!(
+            check_endpoint("tcp/0.0.0.0:7447", true),
+            Err(LinkError::Endpoint(EndpointError::Unencrypted(_)))
+        ));
     }
 
     #[test]

@@ -93,8 +93,9 @@ fn main() {
     }
 }
 
-fn spawn(bin_dir: &Path, recipe: &Recipe, restart: bool, log_dir: &Path) -> Result<Child> {
-    let (bin, name) = (recipe.bin, recipe.name.as_str());
+/// The program a role runs, which must exist.
+fn executable(bin_dir: &Path, recipe: &Recipe) -> Result<PathBuf> {
+    let bin = recipe.bin;
     let exe = match &recipe.python {
         Some(python) => PathBuf::from(python),
         None => bin_dir.join(bin),
@@ -117,6 +118,12 @@ fn spawn(bin_dir: &Path, recipe: &Recipe, restart: bool, log_dir: &Path) -> Resu
             exe.display()
         );
     }
+    Ok(exe)
+}
+
+fn spawn(bin_dir: &Path, recipe: &Recipe, restart: bool, log_dir: &Path) -> Result<Child> {
+    let name = recipe.name.as_str();
+    let exe = executable(bin_dir, recipe)?;
     // Appended to: a restarted role's log follows its predecessor's, after a marker line.
     let mut log = std::fs::OpenOptions::new()
         .create(true)
@@ -181,6 +188,15 @@ async fn run(args: Args) -> Result<()> {
             "--zenoh-config configures the zenoh bridge, and this run starts none: add \
              --bridge-listen (the hub) or --connect (an actor host)"
         );
+    }
+    // The bridge checks its endpoints again, with tls/ as it was built.
+    for (flag, endpoints, listening) in [
+        ("--bridge-listen", &args.bridge_listen, true),
+        ("--connect", &args.connect, false),
+    ] {
+        for endpoint in endpoints {
+            transport::endpoint::check_endpoint(endpoint, listening, true).context(flag)?;
+        }
     }
     let ctx = args.role.resolve()?;
     // Before anything of the run is written or opened: a second run of this name must not
@@ -336,6 +352,11 @@ async fn run(args: Args) -> Result<()> {
             &[],
             false,
         ));
+    }
+    // Every program is there before the first starts: a missing one (the bridge is built
+    // on request) stops the launch before any role runs.
+    for recipe in &recipes {
+        executable(&bin_dir, recipe)?;
     }
     let mut roles = Vec::new();
     for recipe in recipes {

@@ -598,10 +598,17 @@ impl Mlp {
 
     /// Loads parameters written by [`Self::export`]; shapes must match exactly.
     pub fn import(&mut self, prefix: &str, tensors: &Tensors) -> Result<(), CheckpointError> {
-        for l in 0..self.layers() {
-            let s = self.shape(l);
-            let w = tensors.get(&format!("{prefix}.{l}.weight"), &[s.outputs, s.inputs])?;
-            let b = tensors.get(&format!("{prefix}.{l}.bias"), &[s.outputs])?;
+        // Every layer is found and shaped right before any is written: a failed import
+        // leaves the network as it was.
+        let found = (0..self.layers())
+            .map(|l| {
+                let s = self.shape(l);
+                let w = tensors.get(&format!("{prefix}.{l}.weight"), &[s.outputs, s.inputs])?;
+                let b = tensors.get(&format!("{prefix}.{l}.bias"), &[s.outputs])?;
+                Ok((s, w, b))
+            })
+            .collect::<Result<Vec<_>, CheckpointError>>()?;
+        for (s, w, b) in found {
             let dst = &mut self.params[s.weight..s.bias];
             for (o, row) in w.chunks_exact(s.inputs).enumerate() {
                 for (i, &v) in row.iter().enumerate() {

@@ -91,6 +91,7 @@ def test_damaged_or_malformed_checkpoints_are_refused_naming_the_file(tmp_path):
         (dict(edit_header=lambda h: []), "not a JSON object"),
         (dict(edit_header=past_the_end), "data_offsets"),
         (dict(edit_header=lambda h: {**h, "policy.0.bias": "x"}), "policy.0.bias"),
+        (dict(edit_header=lambda h: {**h, "__metadata__": []}), "__metadata__"),
     ]
     for edits, reason in cases:
         _rewrite(src, path, **edits)

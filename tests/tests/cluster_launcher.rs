@@ -230,6 +230,62 @@ fn bad_configs_and_flags_fail_with_a_named_reason() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--zenoh-config"));
+    // Bridge endpoints and the bridge's binary are checked before any role starts.
+    let no_bridge = named.dir.join("bin-without-bridge");
+    std::fs::create_dir_all(&no_bridge).unwrap();
+    for bin in ["replay-server", "learner", "actor"] {
+        let _ = std::os::unix::fs::symlink(bin_dir().join(bin), no_bridge.join(bin));
+    }
+    let bin_dir_arg = no_bridge.display().to_string();
+    for (flags, named_in_error) in [
+        (
+            vec!["--bridge-listen", "garbage"],
+            "--bridge-listen: endpoint `garbage`",
+        ),
+        (vec!["--connect", ""], "--connect: endpoint ``"),
+        (
+            vec!["--bridge-listen", "tcp/0.0.0.0:7447"],
+            "every interface",
+        ),
+        (
+            vec![
+                "--bridge-listen",
+                "tcp/127.0.0.1:7447",
+                "--bin-dir",
+                &bin_dir_arg,
+            ],
+            "bin-without-bridge/bridge not found",
+        ),
+    ] {
+        let out = Command::new(bin_dir().join("cluster"))
+            .args(named.role_args())
+            .args(&flags)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{flags:?}: {stderr}");
+        assert!(stderr.contains(named_in_error), "{flags:?}: {stderr}");
+        assert!(
+            !stderr.contains("started"),
+            "{flags:?} started a role: {stderr}"
+        );
+    }
+    // The Skew-Fit oracle experiment names its flags, the experiment settings' included.
+    for (flag, value) in [
+        ("--batches", "0"),
+        ("--rollouts", "0"),
+        ("--batch-size", "0"),
+    ] {
+        let out = Command::new(bin_dir().join("skewfit-four-rooms"))
+            .args(["--alpha", "-1", "--iterations", "1", flag, value])
+            .arg("--out")
+            .arg(named.dir.join("four-rooms.csv"))
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{flag} {value}: {stderr}");
+        assert!(stderr.contains(flag), "{flag} {value}: {stderr}");
+    }
     // A core role's own fatal error reaches the launcher's: here the replay server finds
     // that its buffer does not fit the machine.
     let huge = TestRun::new(

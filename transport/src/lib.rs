@@ -7,6 +7,7 @@
 //! joiner gets the current value at once; dynamic slices use power-of-two reallocation.
 
 pub mod claim;
+pub mod endpoint;
 pub mod report;
 pub mod senders;
 pub mod tensorboard;

@@ -313,6 +313,23 @@ fn exported_weights_are_pytorch_layout() {
 }
 
 #[test]
+fn an_import_that_fails_leaves_the_network_as_it_was() {
+    let mut rng = rng();
+    let mut t = Tensors::default();
+    Mlp::new(&[3, 4, 2], &mut rng).export("net", &mut t);
+    // The first layer fits, the second is missing its bias.
+    let mut partial = Tensors::default();
+    for name in ["net.0.weight", "net.0.bias", "net.1.weight"] {
+        let (_, shape, data) = t.iter().find(|(n, _, _)| *n == name).unwrap();
+        partial.insert(name.to_string(), shape.to_vec(), data.to_vec());
+    }
+    let mut net = Mlp::new(&[3, 4, 2], &mut rng);
+    let before = net.params.clone();
+    assert!(net.import("net", &partial).is_err());
+    assert_eq!(net.params, before);
+}
+
+#[test]
 fn concat_rows_interleaves_fields_per_sample() {
     let mut m = DMatrix::zeros(3, 2);
     concat_rows(&mut m, &[(&[1.0, 2.0, 3.0, 4.0], 2), (&[9.0, 8.0], 1)]);

@@ -12,7 +12,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use config::{SkewFitConfig, SkewFitGoals};
+use config::{ConfigError, SkewFitConfig, SkewFitGoals};
 use envs::four_rooms::FourRooms;
 use rand::SeedableRng;
 use replay::density::{rebuild_weights, DensityModel, Model};
@@ -80,9 +80,23 @@ fn run(args: Args) -> Result<()> {
         goals,
         ..SkewFitConfig::default()
     };
-    config.validate().context("experiment settings")?;
-    if args.rollouts == 0 || args.iterations == 0 {
-        bail!("--rollouts and --iterations must be positive");
+    // The settings' errors name the flag that carries them (`skew_fit.batch_size` is
+    // `--batch-size`).
+    config.validate().map_err(|e| match e {
+        ConfigError::Invalid { field, reason } => {
+            let flag = field.trim_start_matches("skew_fit.").replace('_', "-");
+            anyhow::anyhow!("--{flag}: {reason}")
+        }
+        e => anyhow::Error::new(e).context("experiment settings"),
+    })?;
+    for (flag, value, max) in [
+        ("--iterations", args.iterations as usize, 1_000_000),
+        ("--rollouts", args.rollouts, 10_000_000),
+        ("--batches", args.batches as usize, 1_000_000),
+    ] {
+        if !(1..=max).contains(&value) {
+            bail!("{flag} must lie in 1..={max}, got {value}");
+        }
     }
     let world = FourRooms::new();
     let size = envs::four_rooms::SIZE as f32;
