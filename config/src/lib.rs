@@ -15,11 +15,11 @@ pub mod run_name;
 pub mod skew_fit;
 
 pub use actor::{ActorConfig, ActorStart, EvalConfig};
-pub use algorithms::leap::{GoalSetSubgoals, LeapConfig, VaeData};
+pub use algorithms::leap::{GoalSetSubgoals, LeapConfig, VaeData, MAX_VAE_UPDATES};
 pub use algorithms::odac::{OdacConfig, OdacModel};
 pub use algorithms::ris::{RisBaseline, RisConfig, RisHighLevel, RisPrior};
 pub use algorithms::sac::SacConfig;
-pub use algorithms::td3::Td3Config;
+pub use algorithms::td3::{Td3Config, MAX_POLICY_DELAY};
 pub use algorithms::tdm::TdmConfig;
 pub use algorithms::{ActionHead, ActorPolicy, AlgorithmConfig, AlgorithmName, BatchSpec};
 pub use bridge::BridgeConfig;
@@ -111,11 +111,12 @@ pub(crate) fn hidden_layers(field: &'static str, sizes: &[usize]) -> Result<(), 
 /// there.
 pub const MAX_BATCH_ACTIVATIONS: u64 = 1 << 28;
 
-/// `rows` rows (counted by `rows_field`) through the hidden layers `hidden` (named by
-/// `hidden_field`, already checked by [`hidden_layers`]) within [`MAX_BATCH_ACTIVATIONS`].
+/// `rows` rows (what they are: `rows_are`; set by `rows_field`) through the hidden layers
+/// `hidden` (named by `hidden_field`, already checked by [`hidden_layers`]) within
+/// [`MAX_BATCH_ACTIVATIONS`].
 pub(crate) fn batch_activations(
     rows_field: &'static str,
-    rows: u64,
+    (rows, rows_are): (u64, &str),
     hidden_field: &str,
     hidden: &[usize],
 ) -> Result<(), ConfigError> {
@@ -125,7 +126,7 @@ pub(crate) fn batch_activations(
         return Err(invalid(
             rows_field,
             format!(
-                "{rows} rows through {hidden_field} = {hidden:?} hold {activations} \
+                "{rows} {rows_are} through {hidden_field} = {hidden:?} hold {activations} \
                  activations a pass, more than the {MAX_BATCH_ACTIVATIONS} (2^28) allowed: \
                  use fewer rows or narrower layers"
             ),
@@ -480,7 +481,7 @@ impl ExperimentConfig {
             }
         }
         let (l, r) = (&self.learner, &self.replay);
-        let batch = l.batch_size as u64;
+        let batch = (l.batch_size as u64, "batch rows");
         batch_activations(
             "learner.batch_size",
             batch,
@@ -501,12 +502,26 @@ impl ExperimentConfig {
                     "leap.vae_hidden",
                     &self.leap.vae_hidden,
                 )?;
-                batch_activations(
-                    "leap.cem_samples",
-                    self.leap.planner_columns(),
-                    "algorithm.hidden",
-                    &self.algorithm.hidden,
-                )?;
+                // The planners score every segment through the TDM networks, and decode
+                // every planned subgoal (cem_samples x k for k = 1..=K) through the VAE's.
+                let (p, k) = (self.leap.cem_samples as u64, self.leap.subgoals as u64);
+                let plans = [
+                    (
+                        self.leap.planner_columns(),
+                        "planner segment columns",
+                        "algorithm.hidden",
+                        &self.algorithm.hidden,
+                    ),
+                    (
+                        p * k * (k + 1) / 2,
+                        "planned subgoals",
+                        "leap.vae_hidden",
+                        &self.leap.vae_hidden,
+                    ),
+                ];
+                for (rows, rows_are, hidden_field, hidden) in plans {
+                    batch_activations("leap.cem_samples", (rows, rows_are), hidden_field, hidden)?;
+                }
             }
             _ => {}
         }
@@ -941,14 +956,14 @@ mod tests {
         // 2^18 rows through 1024 units is the bound exactly; one more row exceeds it.
         batch_activations(
             "learner.batch_size",
-            1 << 18,
+            (1 << 18, "batch rows"),
             "odac.model_hidden",
             &[512, 512],
         )
         .unwrap();
         let err = batch_activations(
             "learner.batch_size",
-            (1 << 18) + 1,
+            ((1 << 18) + 1, "batch rows"),
             "odac.model_hidden",
             &[512, 512],
         )
@@ -962,6 +977,23 @@ mod tests {
             text.contains("odac.model_hidden") && text.contains("268436480"),
             "{text}"
         );
+        // The error names the network the rows go through.
+        for (text, named) in [
+            (
+                "[algorithm]\nname = \"odac\"\n[odac]\nmodel_hidden = [8192, 8192]\n\
+                 [learner]\nbatch_size = 32768\n[replay]\nmin_size_to_sample = 32768\n\
+                 error_buffer = 32768.0\n",
+                "batch rows through odac.model_hidden",
+            ),
+            (
+                "[algorithm]\nname = \"leap\"\n[tdm]\nvector = true\n\
+                 [leap]\nvae_hidden = [8192, 8192]\n",
+                "66000 planned subgoals through leap.vae_hidden",
+            ),
+        ] {
+            let err = ExperimentConfig::from_toml(text).unwrap_err().to_string();
+            assert!(err.contains(named), "{err}");
+        }
         // The defaults of every method that runs a second network on the batches pass.
         for name in ["odac", "leap"] {
             let vector = if name == "leap" {

@@ -128,14 +128,17 @@ impl SkewFitConfig {
         }
         crate::batch_activations(
             "skew_fit.batch_size",
-            self.batch_size as u64,
+            (self.batch_size as u64, "batch rows"),
             "skew_fit.hidden",
             &self.hidden,
         )?;
         // A refresh chunk decodes `likelihood_samples` latents for each of its states at once.
         crate::batch_activations(
             "skew_fit.refresh_chunk",
-            (self.refresh_chunk * self.likelihood_samples) as u64,
+            (
+                (self.refresh_chunk * self.likelihood_samples) as u64,
+                "decoded latents (refresh_chunk x likelihood_samples)",
+            ),
             "skew_fit.hidden",
             &self.hidden,
         )?;

@@ -96,7 +96,7 @@ impl Tensors {
         let v = self.scalar(name)?;
         if !range.contains(&v) {
             return Err(CheckpointError::Invalid(format!(
-                "`{name}` = {v} lies outside [{}, {}]",
+                "`{name}` = {v:?} lies outside [{:?}, {:?}]",
                 range.start(),
                 range.end()
             )));
@@ -109,7 +109,7 @@ impl Tensors {
         let v = self.scalar_in(name, 0.0..=max as f32)?;
         if v.fract() != 0.0 {
             return Err(CheckpointError::Invalid(format!(
-                "`{name}` = {v} is not a whole number"
+                "`{name}` = {v:?} is not a whole number"
             )));
         }
         Ok(v as u32)
@@ -391,14 +391,20 @@ mod tests {
         for (err, named) in [
             (
                 t.scalar_in("a", 0.6..=1.0).unwrap_err(),
-                "`a` = 0.5 lies outside [0.6, 1]",
+                "`a` = 0.5 lies outside [0.6, 1.0]",
             ),
-            (t.count("b", 2).unwrap_err(), "`b` = 3 lies outside [0, 2]"),
+            (
+                t.count("b", 2).unwrap_err(),
+                "`b` = 3.0 lies outside [0.0, 2.0]",
+            ),
             (
                 t.count("c", 9).unwrap_err(),
                 "`c` = 2.5 is not a whole number",
             ),
-            (t.count("d", 9).unwrap_err(), "`d` = -1 lies outside [0, 9]"),
+            (
+                t.count("d", 9).unwrap_err(),
+                "`d` = -1.0 lies outside [0.0, 9.0]",
+            ),
         ] {
             assert!(matches!(err, CheckpointError::Invalid(_)), "{err}");
             assert!(err.to_string().contains(named), "{err}");

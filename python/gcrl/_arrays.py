@@ -11,7 +11,7 @@ def real_array(what, value):
         raise TypeError(f"{what} must be an array of numbers, got {value!r}")
     try:
         arr = np.asarray(value)
-    except ValueError as e:  # ragged nesting: rows of different lengths
+    except ValueError as e:  # ragged nesting (NumPy >= 1.24): rows of different lengths
         raise ValueError(f"{what} must be a rectangular array: {e}") from None
     if arr.dtype.kind not in "fiu":
         raise TypeError(f"{what} must be real numbers, got an array of dtype {arr.dtype}")

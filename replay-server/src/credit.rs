@@ -39,7 +39,8 @@ impl SendCredit {
             self.consumed_base = consumed;
         }
         // No more than this process sent it: a count beyond that (a forged or garbled ack)
-        // would otherwise lift the queue's bound, or overflow it.
+        // would otherwise overflow the bound's sum, or let any number of batches out at
+        // once. Each such ack still frees what is in flight, as a true one may.
         self.consumed = consumed
             .saturating_sub(self.consumed_base)
             .min(self.sent - self.sent_base);
@@ -74,7 +75,7 @@ mod tests {
     }
 
     #[test]
-    fn an_ack_beyond_what_was_sent_lifts_no_bound() {
+    fn an_ack_beyond_what_was_sent_frees_at_most_what_is_in_flight() {
         let mut c = SendCredit::new(2);
         c.on_ack(7, 0);
         assert_eq!(send_all(&mut c), 2);

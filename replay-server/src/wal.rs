@@ -91,14 +91,15 @@ fn segment_path(dir: &Path, n: u64) -> PathBuf {
 fn segments(dir: &Path) -> std::io::Result<Vec<u64>> {
     let mut found = Vec::new();
     for entry in std::fs::read_dir(dir)? {
-        let name = entry?.file_name();
-        let name = name.to_string_lossy();
-        // Only the names `segment_path` writes: ten digits, so that a stray `7.wal` or
-        // `+7.wal` is not taken for segment 7.
-        let number: Option<u64> = name
-            .strip_suffix(".wal")
-            .filter(|d| d.len() == 10 && d.bytes().all(|b| b.is_ascii_digit()))
-            .and_then(|d| d.parse().ok());
+        let file_name = entry?.file_name();
+        let name = file_name.to_string_lossy();
+        // Only the names `segment_path` writes, so that a stray `7.wal` or `+7.wal` is not
+        // taken for segment 7.
+        let number = name.strip_suffix(".wal").and_then(|d| {
+            d.parse::<u64>()
+                .ok()
+                .filter(|&n| segment_path(dir, n).file_name() == Some(file_name.as_os_str()))
+        });
         found.extend(number);
     }
     found.sort_unstable();

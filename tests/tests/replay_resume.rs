@@ -113,9 +113,9 @@ fn a_corrupt_replay_checkpoint_is_reported_and_the_previous_one_used_and_two_sto
     });
     drop(obs);
     run.stop_all_cleanly();
-    // Both generations damaged (the previous one is the file flipped above, kept at the
-    // stop; another bit, so as not to mend it): the start stops, naming each, instead of
-    // starting empty (which would overwrite them at the next checkpoint).
+    // Both generations damaged (another bit than above: the previous one may be the file
+    // flipped there, kept at the stop): the start stops, naming each, instead of starting
+    // empty (which would overwrite them at the next checkpoint).
     let previous = dir.join("replay.prev.safetensors");
     for path in [&current, &previous] {
         let mut bytes = std::fs::read(path).unwrap();
@@ -127,10 +127,11 @@ fn a_corrupt_replay_checkpoint_is_reported_and_the_previous_one_used_and_two_sto
     let code = run.wait("replay-3", WAIT);
     let log = run.log("replay-3");
     assert!(code.is_some_and(|c| c != 0), "exit {code:?}\n{log}");
-    assert!(
-        log.contains("no replay checkpoint can be resumed")
-            && log.contains("replay.safetensors")
-            && log.contains("replay.prev.safetensors"),
-        "{log}"
-    );
+    let error = log
+        .lines()
+        .find(|l| l.contains("no replay checkpoint can be resumed"))
+        .unwrap_or_else(|| panic!("no final error in:\n{log}"));
+    for file in [&current, &previous] {
+        assert!(error.contains(&*file.to_string_lossy()), "{error}");
+    }
 }

@@ -6,7 +6,7 @@
 //! lengths and CRC-32 of their states; after them at most the actor's window of episodes
 //! still unacknowledged when it stopped), and training went on after the last kill. And a
 //! damaged record in the log costs that episode alone, its actor's later ones kept; a whole
-//! record holding an episode no actor's message could carry stops the start, named.
+//! record holding an episode no actor's message could carry is dropped, named, never stored.
 
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -232,7 +232,7 @@ fn a_damaged_log_record_costs_that_episode_only() {
 }
 
 #[test]
-fn an_invalid_episode_in_the_log_stops_the_start_and_is_named() {
+fn an_invalid_episode_in_the_log_is_dropped_and_named_never_stored() {
     use replay::wal::{EpisodeOrigin, Wal};
     use wire::layout::EpisodeLayout;
     let text = test_config(1_000_000);
@@ -271,12 +271,24 @@ fn an_invalid_episode_in_the_log_stops_the_start_and_is_named() {
         wal.commit().unwrap();
         drop(wal);
         run.start("replay-server", "replay", &["--resume"]);
-        let code = run.wait("replay", WAIT);
+        let deadline = Instant::now() + WAIT;
+        while !run.log("replay").contains("replay server ready") {
+            assert!(Instant::now() < deadline, "{case}: {}", run.log("replay"));
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        run.signal("replay", libc::SIGTERM);
+        assert_eq!(run.wait("replay", WAIT), Some(0), "{case}");
         let log = run.log("replay");
-        assert!(code.is_some_and(|c| c != 0), "{case}: exit {code:?}\n{log}");
         assert!(
-            log.contains("holds an invalid episode") && log.contains("sequence 41"),
+            log.contains("skipped an invalid episode of the replay log")
+                && log.contains("sequence=41")
+                && log.contains("invalid=1"),
             "{case}: {log}"
         );
+        // Dropped, never stored: the checkpoint written at the stop holds no episode.
+        let checkpoint =
+            nets::Tensors::load(&run.dir.join(run.name.as_str()).join("replay.safetensors"))
+                .unwrap();
+        assert_eq!(checkpoint.metadata["episodes"], "", "{case}");
     }
 }

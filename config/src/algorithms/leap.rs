@@ -11,6 +11,10 @@ use serde::{Deserialize, Serialize};
 /// The most segment columns the evaluation actor's planners may hold (about 1 GB).
 pub const MAX_PLANNER_COLUMNS: u64 = 20_000_000;
 
+/// The most `leap.vae_updates`: 2^24, exact as the f32 scalar a checkpoint keeps the count
+/// left in.
+pub const MAX_VAE_UPDATES: u64 = 1 << 24;
+
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct LeapConfig {
@@ -145,10 +149,10 @@ impl LeapConfig {
                 ),
             ));
         }
-        if self.vae_updates > 1 << 24 {
+        if self.vae_updates > MAX_VAE_UPDATES {
             return Err(invalid(
                 "leap.vae_updates",
-                "must be at most 2^24 (16777216)",
+                format!("must be at most 2^24 ({MAX_VAE_UPDATES})"),
             ));
         }
         if !(1..=1000).contains(&self.vae_steps_per_update) {

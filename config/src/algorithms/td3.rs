@@ -6,6 +6,9 @@ use super::{ActionHead, ActorPolicy, BatchSpec};
 use crate::{all_positive, invalid, ConfigError};
 use serde::{Deserialize, Serialize};
 
+/// The longest `td3.policy_delay` a config may ask for.
+pub const MAX_POLICY_DELAY: u32 = 100;
+
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Td3Config {
@@ -80,8 +83,11 @@ impl Td3Config {
                 return Err(invalid(field, "must lie in [0, 2] (action units)"));
             }
         }
-        if !(1..=100).contains(&self.policy_delay) {
-            return Err(invalid("td3.policy_delay", "must lie in 1..=100"));
+        if !(1..=MAX_POLICY_DELAY).contains(&self.policy_delay) {
+            return Err(invalid(
+                "td3.policy_delay",
+                format!("must lie in 1..={MAX_POLICY_DELAY}"),
+            ));
         }
         Ok(())
     }

@@ -80,13 +80,19 @@ fn run(args: Args) -> Result<()> {
         goals,
         ..SkewFitConfig::default()
     };
-    // The settings' errors name the flag that carries them (`skew_fit.batch_size` is
-    // `--batch-size`).
+    // An error in a setting this binary takes as a flag names the flag.
+    let flags = [
+        ("skew_fit.alpha", "--alpha"),
+        ("skew_fit.hidden", "--hidden"),
+        ("skew_fit.latent", "--latent"),
+        ("skew_fit.decoder_std", "--decoder-std"),
+        ("skew_fit.batch_size", "--batch-size"),
+    ];
     config.validate().map_err(|e| match e {
-        ConfigError::Invalid { field, reason } => {
-            let flag = field.trim_start_matches("skew_fit.").replace('_', "-");
-            anyhow::anyhow!("--{flag}: {reason}")
-        }
+        ConfigError::Invalid { field, reason } => match flags.iter().find(|(f, _)| *f == field) {
+            Some((_, flag)) => anyhow::anyhow!("{flag}: {reason}"),
+            None => anyhow::anyhow!("{field} (from --hidden and the defaults): {reason}"),
+        },
         e => anyhow::Error::new(e).context("experiment settings"),
     })?;
     for (flag, value, max) in [

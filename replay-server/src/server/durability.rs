@@ -29,9 +29,10 @@ pub(super) struct Durability {
 
 impl Durability {
     /// Opens the run's log. Resuming, it replays the episodes logged after the restored
-    /// checkpoint into `store` (repeats dropped; torn or damaged records skipped, and the
-    /// gaps they leave in an actor's sequence accepted: those episodes were acknowledged
-    /// and their actors no longer hold them); starting afresh, an old log is removed.
+    /// checkpoint into `store` (repeats dropped; torn or damaged records, and whole ones
+    /// that fail an episode's checks, skipped, and the gaps they leave in an actor's
+    /// sequence accepted: those episodes were acknowledged and their actors no longer hold
+    /// them); starting afresh, an old log is removed.
     pub(super) fn open(
         config: &ExperimentConfig,
         run_path: &std::path::Path,
@@ -67,9 +68,29 @@ impl Durability {
             .context("the replay checkpoint's wal_segment")?
             .unwrap_or(0);
         let (wal, records, recovery) = Wal::open(&dir, from, rc.wal_fsync)?;
-        let (mut replayed, mut lost) = (0, 0);
+        let (mut replayed, mut lost, mut invalid) = (0, 0, 0);
         for r in &records {
             let o = r.origin;
+            // A record's checksum says it is whole, not that it holds a valid episode: it gets
+            // the checks of an episode received live, and one that fails them is dropped like
+            // a damaged record (its gap in the actor's sequence counted as lost).
+            let checked = EpisodeLayout::from_dims(&r.layout.to_dims(), expected, max_len)
+                .map_err(wire::ValidationError::from)
+                .and_then(|layout| layout.validate(&r.payload));
+            let view = match checked {
+                Ok(view) => view,
+                Err(e) => {
+                    warn!(
+                        sender = o.sender_id,
+                        incarnation = o.incarnation,
+                        sequence = o.sequence,
+                        "skipped an invalid episode of the replay log in {}: {e}",
+                        dir.display()
+                    );
+                    invalid += 1;
+                    continue;
+                }
+            };
             match store
                 .sequences
                 .admit(o.sender_id, o.incarnation, o.sequence)
@@ -80,26 +101,8 @@ impl Durability {
                     continue;
                 }
             }
-            // A record's checksum says it is whole, not that it is a valid episode: it gets
-            // the checks of an episode received live, and one that fails them stops the start.
-            let l = r.layout;
-            let dims = [l.len, l.obs_dim, l.goal_dim, l.act_dim, 0, 0, 0, 0];
-            let view = EpisodeLayout::from_dims(&dims, expected, max_len)
-                .map_err(wire::ValidationError::from)
-                .and_then(|layout| layout.validate(&r.payload))
-                .with_context(|| {
-                    format!(
-                        "the replay log in {} holds an invalid episode (sender {}, incarnation \
-                         {}, sequence {})",
-                        dir.display(),
-                        o.sender_id,
-                        o.incarnation,
-                        o.sequence
-                    )
-                })?;
-            match store.insert(r.origin, r.layout, &view, counters) {
+            match store.insert(o, r.layout, &view, counters) {
                 Ok(()) => {
-                    let o = r.origin;
                     d.deliveries
                         .record((o.sender_id, o.incarnation, o.sequence), Instant::now());
                     replayed += 1;
@@ -112,6 +115,7 @@ impl Durability {
                 from_segment = from,
                 segments = recovery.segments,
                 replayed,
+                invalid,
                 repeats = d.repeats,
                 dropped_bytes = recovery.dropped_bytes,
                 "replayed the replay log after the checkpoint"

@@ -121,6 +121,7 @@ impl ReplayServer {
         let env_metadata = config.env_metadata();
         let spec = env.spec;
         let episode_dims = spec.episode_layout(0);
+        let max_len = spec.max_episode_steps as u32;
         let batch_layout = spec.batch_layout(&config);
         let checkpoints = Checkpoints::new(&ctx.run_path);
         let (restored, mut store) = if resume {
@@ -136,7 +137,7 @@ impl ReplayServer {
             restored.as_ref(),
             &mut store,
             &mut counters,
-            (episode_dims, spec.max_episode_steps as u32),
+            (episode_dims, max_len),
         )?;
         let coverage_uniform = {
             let mut r = ChaCha8Rng::seed_from_u64(0);
@@ -176,7 +177,7 @@ impl ReplayServer {
         )?;
         Ok(Self {
             run_id: ctx.run.id(),
-            max_len: spec.max_episode_steps as u32,
+            max_len,
             episode_dims,
             goal_pool,
             goal_bounds: env.goal_bounds,
@@ -526,11 +527,22 @@ impl ReplayServer {
     }
 }
 
+/// An error that is the restored checkpoint's own (unreadable, corrupt, of another
+/// environment, inconsistent): under `--resume` the checkpoint before it is tried.
+#[derive(Debug, thiserror::Error)]
+#[error("{0:#}")]
+struct CheckpointFault(anyhow::Error);
+
+fn fault(e: anyhow::Error) -> anyhow::Error {
+    CheckpointFault(e).into()
+}
+
 impl Store {
     /// Continued from the newest checkpoint that loads and restores (one that cannot is
     /// reported and the one before it tried), with that checkpoint; fresh when there is none
     /// yet. Checkpoints that are there but all fail stop the start: starting empty would
-    /// overwrite them at the next checkpoint, and the log before them is gone.
+    /// overwrite them at the next checkpoint, and the log before them is gone. An error that
+    /// is not a checkpoint's (a buffer that does not fit the machine) stops it at once.
     fn resume(
         config: &ExperimentConfig,
         env: &envs::EnvDescription,
@@ -538,15 +550,17 @@ impl Store {
     ) -> Result<(Option<nets::Tensors>, Self)> {
         let mut failures = Vec::new();
         for path in checkpoints.present() {
-            let resumed = nets::Tensors::load(path)
-                .map_err(anyhow::Error::from)
-                .and_then(|t| Ok((Self::new(config, env, Some(&t))?, t)));
+            let resumed = match nets::Tensors::load(path) {
+                Ok(t) => Self::new(config, env, Some(&t)).map(|store| (store, t)),
+                Err(e) => Err(CheckpointFault(e.into()).into()),
+            };
             match resumed {
                 Ok((store, t)) => return Ok((Some(t), store)),
-                Err(e) => {
+                Err(e) if e.is::<CheckpointFault>() => {
                     warn!("ignoring a replay checkpoint that cannot be used: {e:#}");
                     failures.push(format!("{}: {e:#}", path.display()));
                 }
+                Err(e) => return Err(e),
             }
         }
         if !failures.is_empty() {
@@ -576,19 +590,24 @@ impl Store {
             rc.error_buffer,
         );
         if let Some(t) = restored {
-            config
-                .check_resumed_env(&t.metadata)
-                .map_err(|e| anyhow::anyhow!("resuming the replay server's checkpoint: {e}"))?;
+            config.check_resumed_env(&t.metadata).map_err(|e| {
+                fault(anyhow::anyhow!(
+                    "resuming the replay server's checkpoint: {e}"
+                ))
+            })?;
             buffer
                 .import(t)
-                .context("restoring the replay buffer from its checkpoint")?;
+                .context("restoring the replay buffer from its checkpoint")
+                .map_err(fault)?;
             // Absent from checkpoints of older versions; present, they must be counts.
             let count = |key: &str| {
                 t.metadata
                     .get(key)
                     .map(|v| {
-                        v.parse::<u64>().with_context(|| {
-                            format!("replay checkpoint: {key} = {v:?} is not a count")
+                        v.parse::<u64>().map_err(|_| {
+                            fault(anyhow::anyhow!(
+                                "replay checkpoint: {key} = {v:?} is not a count"
+                            ))
                         })
                     })
                     .transpose()
@@ -647,9 +666,9 @@ impl Store {
             }
         }
         let sequences = match restored.and_then(|t| t.metadata.get(SEQUENCES)) {
-            Some(text) => {
-                decode_sequences(text).context("the replay checkpoint's episode sequences")?
-            }
+            Some(text) => decode_sequences(text)
+                .context("the replay checkpoint's episode sequences")
+                .map_err(fault)?,
             None => EpisodeSequences::default(),
         };
         Ok(Self {

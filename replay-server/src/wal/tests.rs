@@ -171,6 +171,8 @@ fn files_not_named_as_segments_are_not_taken_for_segments() {
         (records.len(), recovery.segments, recovery.dropped_bytes),
         (2, 1, 0)
     );
-    assert!(wal.remove_before(wal.segment()).unwrap() >= 1);
+    // Removing the log's old segments leaves them too.
+    assert_eq!(wal.remove_before(wal.segment()).unwrap(), 1);
+    assert!(d.join("7.wal").exists() && d.join(format!("+{segment}.wal")).exists());
     let _ = std::fs::remove_dir_all(&d);
 }

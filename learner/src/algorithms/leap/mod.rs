@@ -150,7 +150,7 @@ impl Algorithm for Leap {
     fn export(&self, out: &mut Tensors) {
         self.tdm.export(out);
         self.vae.export("vae", out);
-        // Exact: config bounds vae_updates to 2^24.
+        // Exact: config bounds vae_updates to 2^24 (config::MAX_VAE_UPDATES).
         out.insert_scalar("leap.vae_updates_left", self.vae_updates_left as f32);
         out.insert_scalar("leap.last_vae_loss", self.last_vae_loss);
         out.insert_rng("leap.rng", &self.rng);
@@ -159,7 +159,9 @@ impl Algorithm for Leap {
     fn import(&mut self, tensors: &Tensors) -> Result<(), CheckpointError> {
         self.tdm.import(tensors)?;
         self.vae.import("vae", tensors)?;
-        self.vae_updates_left = tensors.count("leap.vae_updates_left", 1 << 24)?.into();
+        self.vae_updates_left = tensors
+            .count("leap.vae_updates_left", config::MAX_VAE_UPDATES as u32)?
+            .into();
         self.last_vae_loss = tensors.scalar("leap.last_vae_loss")?;
         self.rng = tensors.rng("leap.rng")?;
         Ok(())

@@ -319,8 +319,7 @@ impl Algorithm for Sac {
         self.policy.import("policy", tensors)?;
         self.policy_opt.import("policy.adam", tensors)?;
         self.critic.import(tensors)?;
-        // Where alpha = exp(log_alpha) is a positive, finite f32 (below it is 0, above inf).
-        self.log_alpha = tensors.scalar_in("log_alpha", -87.0..=88.0)?;
+        self.log_alpha = tensors.scalar("log_alpha")?;
         self.alpha_opt.import("log_alpha.adam", tensors)?;
         if let Some(c) = self.reward_scale.as_mut() {
             c.import(tensors)?;

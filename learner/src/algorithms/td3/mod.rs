@@ -257,7 +257,9 @@ impl Algorithm for Td3 {
         self.policy_opt.import("policy.adam", tensors)?;
         self.target_policy.import("policy_target", tensors)?;
         self.critic.import(tensors)?;
-        self.delay_phase = tensors.count("td3.delay_phase", self.config.policy_delay - 1)?;
+        // Any phase a config's delay allows: a run may resume with another delay.
+        let phase = tensors.count("td3.delay_phase", config::MAX_POLICY_DELAY - 1)?;
+        self.delay_phase = phase % self.config.policy_delay;
         // A reported number, not training state: the next actor step sets it again.
         self.last_actor_loss = f32::NAN;
         self.rng = tensors.rng("rng")?;

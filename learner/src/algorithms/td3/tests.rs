@@ -226,4 +226,20 @@ fn checkpoint_round_trip_restores_every_network_and_the_delay_phase() {
     assert_eq!(a.critic.targets, b.critic.targets);
     assert_eq!(a.delay_phase, b.delay_phase);
     assert_eq!(b.delay_phase, 1);
+    // A run may resume with another delay: the phase is taken modulo it; a phase no
+    // config's delay allows is refused, naming it.
+    let mut once = Td3::new(
+        Td3Config {
+            policy_delay: 1,
+            ..Td3Config::default()
+        },
+        DIMS,
+        &[16, 16],
+        4,
+    );
+    once.import(&t).unwrap();
+    assert_eq!(once.delay_phase, 0);
+    t.insert_scalar("td3.delay_phase", config::MAX_POLICY_DELAY as f32);
+    let err = b.import(&t).unwrap_err().to_string();
+    assert!(err.contains("td3.delay_phase"), "{err}");
 }

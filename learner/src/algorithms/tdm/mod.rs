@@ -448,7 +448,9 @@ impl Algorithm for Tdm {
             self.target_critics[i].import(&format!("critic{}_target", i + 1), tensors)?;
             self.critic_opts[i].import(&format!("critic{}.adam", i + 1), tensors)?;
         }
-        self.delay_phase = tensors.count("tdm.delay_phase", self.td3.policy_delay - 1)?;
+        // Any phase a config's delay allows: a run may resume with another delay.
+        let phase = tensors.count("tdm.delay_phase", config::MAX_POLICY_DELAY - 1)?;
+        self.delay_phase = phase % self.td3.policy_delay;
         self.last_actor_loss = f32::NAN;
         self.rng = tensors.rng("rng")?;
         Ok(())
