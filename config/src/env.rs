@@ -199,8 +199,10 @@ impl Default for DiscoConfig {
 
 impl DiscoConfig {
     fn validate(&self) -> Result<(), ConfigError> {
-        if self.examples < 2 {
-            return Err(invalid("env.disco.examples", "must be at least 2"));
+        // The thesis fits each distribution to 30; the bound keeps a typo from allocating
+        // the examples of every goal distribution beyond the machine.
+        if !(2..=100_000).contains(&self.examples) {
+            return Err(invalid("env.disco.examples", "must lie in 2..=100000"));
         }
         if !(self.noise_std.is_finite() && self.noise_std >= 0.0) {
             return Err(invalid("env.disco.noise_std", "must be a number >= 0"));
@@ -274,10 +276,10 @@ impl EnvConfig {
                 ));
             }
         }
-        if !(self.step_size.is_finite() && self.step_size > 0.0 && self.step_size <= 100.0) {
+        if !(self.step_size.is_finite() && (1e-4..=100.0).contains(&self.step_size)) {
             return Err(invalid(
                 "env.step_size",
-                "must be a positive number of at most 100 (the built-in mazes are 16 across)",
+                "must lie in [1e-4, 100] (the built-in mazes are 16 across)",
             ));
         }
         let physics = matches!(self.kind, EnvKind::AntMaze | EnvKind::PushAndReach);
@@ -288,8 +290,9 @@ impl EnvConfig {
                     "applies to physics environments only",
                 ));
             }
-            if !(dt.is_finite() && dt > 0.0 && dt <= 0.1) {
-                return Err(invalid("env.physics_dt", "must lie in (0, 0.1] seconds"));
+            // Below 1e-4 s a step moves the bodies by less than f32 resolves near their size.
+            if !(dt.is_finite() && (1e-4..=0.1).contains(&dt)) {
+                return Err(invalid("env.physics_dt", "must lie in [1e-4, 0.1] seconds"));
             }
         }
         if let Some(n) = self.frame_skip {

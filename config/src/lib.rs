@@ -732,6 +732,15 @@ mod tests {
             ),
             ("[algorithm]\nhidden = [256, 8193]\n", "algorithm.hidden"),
             (
+                "[env]\nkind = \"flat_world\"\n[env.disco]\nexamples = 4294967295\n",
+                "env.disco.examples",
+            ),
+            ("[env]\nstep_size = 1e-45\n", "env.step_size"),
+            (
+                "[env]\nkind = \"ant_maze\"\nphysics_dt = 1e-30\n",
+                "env.physics_dt",
+            ),
+            (
                 "[learner]\nbatch_size = 1000000\n[replay]\nmin_size_to_sample = 1000000\n\
                  error_buffer = 1e6\n",
                 "learner.batch_size",

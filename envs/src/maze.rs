@@ -118,6 +118,10 @@ struct MazeFile {
     goal_set: Option<GoalSet>,
 }
 
+/// The least share of the interior a maze's free space may be: tasks are drawn by rejection
+/// sampling, at about 1 / this many tries per draw at most.
+pub const MIN_FREE_FRACTION: f32 = 1e-3;
+
 /// A validated maze with its collision geometry precomputed.
 #[derive(Debug, Clone)]
 pub struct Maze {
@@ -231,6 +235,18 @@ impl Maze {
                 });
             }
         }
+        // Tasks draw starts and goals by rejection over the interior: free space that is a
+        // sliver of it would make each draw take ever longer (a reset that never returns).
+        let free = maze.free_fraction();
+        if free < MIN_FREE_FRACTION {
+            return Err(MazeError::Invalid {
+                maze: maze.name.clone(),
+                reason: format!(
+                    "about {free:.1e} of the interior is free space, less than the \
+                     {MIN_FREE_FRACTION:.0e} that drawing tasks by rejection needs"
+                ),
+            });
+        }
         if let Some(set) = &maze.goal_set {
             let h = set.half_width;
             if !(h.is_finite() && h > 0.0) {
@@ -291,6 +307,17 @@ impl Maze {
                 .blocked
                 .iter()
                 .any(|b| b.x[0] < r.x[1] && b.x[1] > r.x[0] && b.y[0] < r.y[1] && b.y[1] > r.y[0])
+    }
+
+    /// The share of the agent's centre's bounds that is free, on a 256 x 256 grid.
+    fn free_fraction(&self) -> f32 {
+        const N: usize = 256;
+        let b = self.center_bounds;
+        let at = |lo: f32, hi: f32, i: usize| lo + (hi - lo) * (i as f32 + 0.5) / N as f32;
+        let free = (0..N * N)
+            .filter(|i| self.is_free([at(b.x[0], b.x[1], i % N), at(b.y[0], b.y[1], i / N)]))
+            .count();
+        free as f32 / (N * N) as f32
     }
 
     /// Uniform sample of free space (rejection sampling over the interior).
@@ -506,6 +533,34 @@ mod tests {
             );
             let err = Maze::parse(&text, "x").unwrap_err().to_string();
             assert!(err.contains(field), "{field}: {err}");
+        }
+    }
+
+    #[test]
+    fn a_free_space_too_small_to_draw_tasks_from_is_refused() {
+        // Walls leave the box [0, w]^2 of a 20 x 20 interior free: w = 1 is 1/400 of it.
+        let maze = |w: f32| {
+            format!(
+                "name = \"sliver\"\ninterior = {{ x = [-10.0, 10.0], y = [-10.0, 10.0] }}\n\
+                 wall_thickness = 1.0\nagent_radius = 0.0\nmax_episode_steps = 10\nwalls = [\n\
+                 {{ x = [-11.0, 0.0], y = [-11.0, 11.0] }},\n\
+                 {{ x = [{w}, 11.0], y = [-11.0, 11.0] }},\n\
+                 {{ x = [-1.0, 11.0], y = [-11.0, 0.0] }},\n\
+                 {{ x = [-1.0, 11.0], y = [{w}, 11.0] }},\n]\n\
+                 [hard_test]\nstart = {{ x = [0.0, 0.01], y = [0.0, 0.01] }}\n\
+                 goal = {{ x = [0.0, 0.01], y = [0.0, 0.01] }}\n"
+            )
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let fits = Maze::parse(&maze(1.0), "x").unwrap();
+        let p = fits.sample_free(&mut rng);
+        assert!(
+            (0.0..=1.0).contains(&p[0]) && (0.0..=1.0).contains(&p[1]),
+            "{p:?}"
+        );
+        for w in [0.5, 0.01] {
+            let err = Maze::parse(&maze(w), "x").unwrap_err().to_string();
+            assert!(err.contains("of the interior is free space"), "{w}: {err}");
         }
     }
 }

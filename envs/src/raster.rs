@@ -3,7 +3,7 @@
 //! orthogonal neighbours free). Used to size episode horizons, and later for oracle subgoals
 //! and coverage metrics.
 
-use crate::maze::Maze;
+use crate::maze::{Maze, MazeError};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
@@ -17,10 +17,23 @@ pub struct Raster {
 }
 
 impl Raster {
+    /// Columns and rows of `maze`'s raster.
+    fn size(maze: &Maze) -> (usize, usize) {
+        let i = &maze.interior;
+        let cols = ((i.x[1] - i.x[0]) / CELL).round() as usize;
+        let rows = ((i.y[1] - i.y[0]) / CELL).round() as usize;
+        (cols, rows)
+    }
+
+    /// How many cells `maze`'s raster has, without making it.
+    pub fn cells(maze: &Maze) -> usize {
+        let (cols, rows) = Self::size(maze);
+        cols * rows
+    }
+
     pub fn new(maze: &Maze) -> Self {
         let origin = [maze.interior.x[0], maze.interior.y[0]];
-        let cols = ((maze.interior.x[1] - origin[0]) / CELL).round() as usize;
-        let rows = ((maze.interior.y[1] - origin[1]) / CELL).round() as usize;
+        let (cols, rows) = Self::size(maze);
         let mut free = vec![false; cols * rows];
         for r in 0..rows {
             for c in 0..cols {
@@ -169,7 +182,7 @@ impl Raster {
 /// Oracle subgoals for many (s, g) pairs: midpoints of shortest free paths, answered from
 /// one Dijkstra per goal cell (kept for later queries), so a batch costs a walk along each
 /// path instead of a search per pair. Memory grows by 12-16 bytes per raster cell for every
-/// distinct goal cell seen and is released past `MAX_GOALS` of them.
+/// distinct goal cell seen and is released past `MAX_GOALS` of them, or past `MAX_BYTES`.
 pub struct OracleMidpoints {
     raster: Raster,
     /// Per goal cell: (distance to the goal, next cell toward the goal) for every cell.
@@ -178,12 +191,30 @@ pub struct OracleMidpoints {
 
 impl OracleMidpoints {
     const MAX_GOALS: usize = 4096;
+    /// The most the kept searches may hold: on a built-in maze (at most 4,096 cells) all
+    /// 4,096 goals fit; on a larger maze file fewer are kept (128 at the most cells).
+    const MAX_BYTES: usize = 512 << 20;
 
-    pub fn new(maze: &Maze) -> Self {
-        Self {
+    /// The most raster cells a maze may have for the oracle: 65,536 (an interior of 64 x 64
+    /// units; the built-in mazes have at most 4,096). Each new goal costs a search of them all.
+    pub const MAX_CELLS: usize = 1 << 16;
+
+    pub fn new(maze: &Maze) -> Result<Self, MazeError> {
+        let cells = Raster::cells(maze);
+        if cells > Self::MAX_CELLS {
+            return Err(MazeError::Invalid {
+                maze: maze.name.clone(),
+                reason: format!(
+                    "the oracle prior searches the maze's raster of {CELL}-unit cells for each \
+                     goal: its {cells} cells exceed the {} allowed",
+                    Self::MAX_CELLS
+                ),
+            });
+        }
+        Ok(Self {
             raster: Raster::new(maze),
             by_goal: Default::default(),
-        }
+        })
     }
 
     /// Halfway along the shortest free path from `s` to `g` (a cell centre), or `None`
@@ -191,7 +222,10 @@ impl OracleMidpoints {
     pub fn midpoint(&mut self, s: [f32; 2], g: [f32; 2]) -> Option<[f32; 2]> {
         let from = self.raster.free_index(s)?;
         let goal = self.raster.free_index(g)?;
-        if !self.by_goal.contains_key(&goal) && self.by_goal.len() >= Self::MAX_GOALS {
+        let cells = self.raster.free.len().max(1);
+        let bytes_per_goal = cells * (size_of::<f32>() + size_of::<usize>());
+        let max_goals = (Self::MAX_BYTES / bytes_per_goal).clamp(1, Self::MAX_GOALS);
+        if !self.by_goal.contains_key(&goal) && self.by_goal.len() >= max_goals {
             self.by_goal.clear();
         }
         let raster = &self.raster;
@@ -231,7 +265,7 @@ mod tests {
         for name in ["U", "S"] {
             let maze = Maze::resolve(name).unwrap();
             let r = Raster::new(&maze);
-            let mut oracle = OracleMidpoints::new(&maze);
+            let mut oracle = OracleMidpoints::new(&maze).unwrap();
             let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(3);
             let mut checked = 0;
             while checked < 40 {
@@ -302,6 +336,25 @@ mod tests {
                 "{name}: {} steps for a {steps:.0}-step path",
                 m.max_episode_steps
             );
+        }
+    }
+
+    #[test]
+    fn the_oracle_refuses_a_raster_too_large_to_search_per_goal() {
+        let u = include_str!("../mazes/U.toml");
+        let interior = "interior = { x = [-3.75, 3.75], y = [-9.0, 9.0] }";
+        // 64 x 64 units is 65,536 cells, the bound; 64.25 wide is over it.
+        for (x, fits) in [(32.0, true), (32.125, false)] {
+            let text = u.replace(
+                interior,
+                &format!("interior = {{ x = [-{x}, {x}], y = [-32.0, 32.0] }}"),
+            );
+            assert_ne!(text, u);
+            let maze = Maze::parse(&text, "big").unwrap();
+            match OracleMidpoints::new(&maze) {
+                Ok(_) => assert!(fits, "{x}"),
+                Err(e) => assert!(!fits && e.to_string().contains("oracle prior"), "{x}: {e}"),
+            }
         }
     }
 }

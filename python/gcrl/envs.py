@@ -26,6 +26,10 @@ def _toml_value(key, v):
     if isinstance(v, (int, float)):
         return repr(v)
     if isinstance(v, str):
+        try:
+            v.encode("utf-8")
+        except UnicodeEncodeError:  # a lone surrogate: no TOML text can hold it
+            raise ValueError(f"option {key}={v!r}: not valid Unicode text") from None
         return json.dumps(v, ensure_ascii=False)  # a TOML basic string: the same escapes
     raise ValueError(f"option {key}={v!r}: expected a number, a bool or a string")
 

@@ -114,6 +114,8 @@ def test_actions_goals_seeds_and_options_of_the_wrong_kind_are_refused():
     gcrl.make("point_maze", step_size=np.float32(0.5), max_episode_steps=np.int64(50))
     with pytest.raises(ValueError, match="maze"):
         gcrl.make("point_maze", maze='U"\nstep_size = 3')
+    with pytest.raises(ValueError, match="option maze=.*not valid Unicode"):
+        gcrl.make("point_maze", maze="\ud800")
     with pytest.raises(ValueError, match="not an \\[env\\] key"):
         gcrl.make("point_maze", **{"x = 1\nstep_size": 3})
 

@@ -47,7 +47,7 @@ pub fn build(
     let hidden = &config.algorithm.hidden;
     let ris = if config.ris.prior == RisPrior::Oracle {
         let maze = envs::Maze::resolve(&config.env.maze).map_err(AlgorithmError::Maze)?;
-        let oracle = envs::raster::OracleMidpoints::new(&maze);
+        let oracle = envs::raster::OracleMidpoints::new(&maze).map_err(AlgorithmError::Maze)?;
         Ris::with_oracle(config.ris.clone(), dims.obs, dims.act, hidden, seed, oracle)?
     } else {
         Ris::new(

@@ -207,7 +207,7 @@ fn oracle_prior_needs_the_maze_and_draws_subgoals_around_the_midpoint() {
         Some(RisError::Oracle(D))
     );
     let maze = envs::Maze::resolve("U").unwrap();
-    let oracle = || envs::raster::OracleMidpoints::new(&maze);
+    let oracle = || envs::raster::OracleMidpoints::new(&maze).unwrap();
     assert!(Ris::with_oracle(config.clone(), 4, 2, &[8], 0, oracle()).is_err());
     let mut r = Ris::with_oracle(config, D, 2, &[16, 16], 0, oracle()).unwrap();
     // Both sides of the U's wall: the midpoint is down in the bottom passage.
