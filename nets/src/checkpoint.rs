@@ -1,4 +1,4 @@
-//! Named f32 tensors in the safetensors format (PyTorch reads it with
+//! Named f32 (and u64) tensors in the safetensors format (PyTorch reads it with
 //! `safetensors.torch.load_file`), written atomically: temporary file, fsync, rename.
 
 use std::collections::BTreeMap;
@@ -19,7 +19,7 @@ pub enum CheckpointError {
         got: Vec<usize>,
         expected: Vec<usize>,
     },
-    #[error("tensor `{0}` is not f32")]
+    #[error("tensor `{0}` is neither f32 nor u64, or not the type it is read as")]
     Dtype(String),
     #[error("tensor `{0}` holds non-finite values")]
     NonFinite(String),
@@ -44,12 +44,45 @@ pub enum CheckpointError {
 /// Metadata key of the content checksum (CRC-32 of names, shapes, data and other metadata).
 const CHECKSUM_KEY: &str = "gcrl.crc32";
 
-/// An ordered map of named tensors (shape + row-major f32 data), plus string metadata
-/// (counters and the like, which f32 cannot hold exactly).
+/// An ordered map of named tensors (shape + row-major f32 data), integer tensors (u64, for
+/// ids and lengths f32 cannot hold exactly, in bulk) and string metadata (single counters
+/// and the like). A name is either an f32 or a u64 tensor, never both.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Tensors {
     map: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+    integers: BTreeMap<String, (Vec<usize>, Vec<u64>)>,
     pub metadata: BTreeMap<String, String>,
+}
+
+/// `map[name]`, which must have exactly `shape` (with `any_rows`, any `[rows, shape[1..]]`);
+/// `other_type`: a tensor of the other type has that name.
+fn lookup<'a, T>(
+    map: &'a BTreeMap<String, (Vec<usize>, Vec<T>)>,
+    other_type: bool,
+    name: &str,
+    shape: &[usize],
+    any_rows: bool,
+) -> Result<&'a [T], CheckpointError> {
+    let Some((got, data)) = map.get(name) else {
+        return Err(if other_type {
+            CheckpointError::Dtype(name.to_string())
+        } else {
+            CheckpointError::Missing(name.to_string())
+        });
+    };
+    let matches = if any_rows {
+        got.len() == shape.len() && got[1..] == shape[1..]
+    } else {
+        got == shape
+    };
+    if !matches {
+        return Err(CheckpointError::Shape {
+            name: name.to_string(),
+            got: got.clone(),
+            expected: shape.to_vec(),
+        });
+    }
+    Ok(data)
 }
 
 impl Tensors {
@@ -59,7 +92,31 @@ impl Tensors {
             data.len(),
             "tensor `{name}` shape"
         );
+        self.integers.remove(&name);
         self.map.insert(name, (shape, data));
+    }
+
+    /// Stores a u64 tensor (replacing an f32 one of the same name).
+    pub fn insert_u64(&mut self, name: String, shape: Vec<usize>, data: Vec<u64>) {
+        assert_eq!(
+            shape.iter().product::<usize>(),
+            data.len(),
+            "tensor `{name}` shape"
+        );
+        self.map.remove(&name);
+        self.integers.insert(name, (shape, data));
+    }
+
+    /// The data of the u64 tensor `name`, whose shape must be `[rows, width]` for some
+    /// `rows` (row-major).
+    pub fn u64_rows(&self, name: &str, width: usize) -> Result<&[u64], CheckpointError> {
+        let other_type = self.map.contains_key(name);
+        lookup(&self.integers, other_type, name, &[0, width], true)
+    }
+
+    /// Whether a tensor of either type is called `name`.
+    pub fn contains(&self, name: &str) -> bool {
+        self.map.contains_key(name) || self.integers.contains_key(name)
     }
 
     pub fn insert_scalar(&mut self, name: &str, value: f32) {
@@ -68,18 +125,8 @@ impl Tensors {
 
     /// The data of `name`, which must have exactly `shape`.
     pub fn get(&self, name: &str, shape: &[usize]) -> Result<&[f32], CheckpointError> {
-        let (got, data) = self
-            .map
-            .get(name)
-            .ok_or_else(|| CheckpointError::Missing(name.to_string()))?;
-        if got != shape {
-            return Err(CheckpointError::Shape {
-                name: name.to_string(),
-                got: got.clone(),
-                expected: shape.to_vec(),
-            });
-        }
-        Ok(data)
+        let other_type = self.integers.contains_key(name);
+        lookup(&self.map, other_type, name, shape, false)
     }
 
     pub fn scalar(&self, name: &str) -> Result<f32, CheckpointError> {
@@ -130,6 +177,9 @@ impl Tensors {
         for (name, entry) in part.map {
             self.map.insert(format!("{prefix}.{name}"), entry);
         }
+        for (name, entry) in part.integers {
+            self.integers.insert(format!("{prefix}.{name}"), entry);
+        }
         for (key, value) in part.metadata {
             self.metadata.insert(format!("{prefix}.{key}"), value);
         }
@@ -144,6 +194,9 @@ impl Tensors {
         };
         Tensors {
             map: (self.map.iter())
+                .filter_map(|(n, entry)| Some((strip(n)?, entry.clone())))
+                .collect(),
+            integers: (self.integers.iter())
                 .filter_map(|(n, entry)| Some((strip(n)?, entry.clone())))
                 .collect(),
             metadata: (self.metadata.iter())
@@ -182,16 +235,26 @@ impl Tensors {
         Ok(rng)
     }
 
-    /// CRC-32 over every tensor (name, shape, data) and every metadata entry but the
-    /// checksum itself, in name order: independent of the file's byte layout.
+    /// CRC-32 over every tensor (name, shape, data; the u64 ones after the f32 ones, marked
+    /// by their type) and every metadata entry but the checksum itself, in name order:
+    /// independent of the file's byte layout.
     fn content_checksum(&self) -> u32 {
-        let mut h = crc32fast::Hasher::new();
-        for (name, (shape, data)) in &self.map {
+        fn header(h: &mut crc32fast::Hasher, name: &str, tag: &[u8], shape: &[usize]) {
             h.update(name.as_bytes());
-            h.update(&[0]);
+            h.update(tag);
             for d in shape {
                 h.update(&(*d as u64).to_le_bytes());
             }
+        }
+        let mut h = crc32fast::Hasher::new();
+        for (name, (shape, data)) in &self.map {
+            header(&mut h, name, &[0], shape);
+            for v in data {
+                h.update(&v.to_le_bytes());
+            }
+        }
+        for (name, (shape, data)) in &self.integers {
+            header(&mut h, name, b"\0u64", shape);
             for v in data {
                 h.update(&v.to_le_bytes());
             }
@@ -207,21 +270,20 @@ impl Tensors {
 
     /// The safetensors bytes, with the content checksum in the metadata.
     pub fn to_bytes(&self) -> Result<Vec<u8>, CheckpointError> {
-        let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = self
-            .map
-            .iter()
-            .map(|(n, (s, d))| {
-                (
-                    n.clone(),
-                    s.clone(),
-                    d.iter().flat_map(|v| v.to_le_bytes()).collect(),
-                )
-            })
-            .collect();
-        let views = bytes.iter().map(|(n, s, d)| {
+        use safetensors::Dtype;
+        let floats = (self.map.iter()).map(|(n, (s, d))| {
+            let bytes = d.iter().flat_map(|v| v.to_le_bytes()).collect();
+            (n, Dtype::F32, s, bytes)
+        });
+        let integers = (self.integers.iter()).map(|(n, (s, d))| {
+            let bytes = d.iter().flat_map(|v| v.to_le_bytes()).collect();
+            (n, Dtype::U64, s, bytes)
+        });
+        let bytes: Vec<(&String, Dtype, &Vec<usize>, Vec<u8>)> = floats.chain(integers).collect();
+        let views = bytes.iter().map(|(n, dtype, s, d)| {
             (
                 n.as_str(),
-                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), d)
+                safetensors::tensor::TensorView::new(*dtype, s.to_vec(), d)
                     .expect("sizes checked on insert"),
             )
         });
@@ -253,6 +315,13 @@ impl Tensors {
             }
         }
         for (name, view) in st.tensors() {
+            if view.dtype() == safetensors::Dtype::U64 {
+                let data = (view.data().chunks_exact(8))
+                    .map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")))
+                    .collect();
+                out.integers.insert(name, (view.shape().to_vec(), data));
+                continue;
+            }
             if view.dtype() != safetensors::Dtype::F32 {
                 return Err(CheckpointError::Dtype(name));
             }
@@ -355,6 +424,60 @@ mod tests {
         }
         let back = Tensors::from_bytes(&first, "memory").unwrap();
         assert_eq!(back, t);
+    }
+
+    #[test]
+    fn u64_tensors_round_trip_exactly_and_are_never_read_as_f32() {
+        let mut t = Tensors::default();
+        let ids = vec![u64::MAX, 1 << 53 | 1, 0, 7, 8, 9];
+        t.insert_u64("ids".into(), vec![3, 2], ids.clone());
+        t.insert_u64("none".into(), vec![0, 4], vec![]);
+        t.insert_scalar("x", 1.0);
+        let back = Tensors::from_bytes(&t.to_bytes().unwrap(), "memory").unwrap();
+        assert_eq!(back, t);
+        assert_eq!(back.u64_rows("ids", 2).unwrap(), ids);
+        assert!(back.u64_rows("none", 4).unwrap().is_empty());
+        assert!(back.contains("ids") && back.contains("x") && !back.contains("y"));
+        assert!(matches!(
+            back.u64_rows("ids", 3),
+            Err(CheckpointError::Shape { .. })
+        ));
+        assert!(matches!(
+            back.get("ids", &[3, 2]),
+            Err(CheckpointError::Dtype(_))
+        ));
+        assert!(matches!(
+            back.u64_rows("x", 1),
+            Err(CheckpointError::Dtype(_))
+        ));
+        assert!(matches!(
+            back.u64_rows("y", 1),
+            Err(CheckpointError::Missing(_))
+        ));
+        // One name holds one tensor: the later insert replaces the other type.
+        t.insert_scalar("ids", 2.0);
+        assert!(t.u64_rows("ids", 2).is_err() && t.scalar("ids").unwrap() == 2.0);
+        t.insert_u64("x".into(), vec![1, 1], vec![5]);
+        assert!(t.get("x", &[1]).is_err() && t.u64_rows("x", 1).unwrap() == [5]);
+        let mut whole = Tensors::default();
+        whole.insert_part("replay", t.clone());
+        assert_eq!(whole.part("replay"), t);
+    }
+
+    /// Files written before u64 tensors existed still verify: with none, the checksum is
+    /// the CRC-32 over each tensor's name, a 0 byte, its shape and data, then the metadata.
+    #[test]
+    fn the_checksum_of_f32_only_tensors_is_the_original_layout() {
+        let mut t = Tensors::default();
+        t.insert("w".into(), vec![2], vec![1.0, -2.0]);
+        t.metadata.insert("k".into(), "v".into());
+        let mut expected = Vec::new();
+        expected.extend(b"w\0");
+        expected.extend(2u64.to_le_bytes());
+        expected.extend(1f32.to_le_bytes());
+        expected.extend((-2f32).to_le_bytes());
+        expected.extend(b"k\0v\0");
+        assert_eq!(t.content_checksum(), crc32fast::hash(&expected));
     }
 
     #[test]
@@ -480,6 +603,7 @@ mod tests {
         let mut rng = rng();
         let mut t = Tensors::default();
         Mlp::new(&[3, 4, 2], &mut rng).export("policy", &mut t);
+        t.insert_u64("ids".into(), vec![2, 2], vec![0, 1, u64::MAX, 1 << 40]);
         t.metadata.insert("updates".into(), "42".into());
         let bytes = t.to_bytes().unwrap();
         assert_eq!(Tensors::from_bytes(&bytes, "ok").unwrap(), t);

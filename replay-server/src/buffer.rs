@@ -83,6 +83,24 @@ pub struct EpisodeMeta {
     pub incarnation: u64,
 }
 
+/// Checkpoint tensor of the stored episodes, oldest first: one u64 row of these per episode.
+const EPISODES: &str = "episodes";
+const EPISODE_FIELDS: [&str; 4] = ["len", "success", "sender_id", "incarnation"];
+
+/// The episode rows of a checkpoint written before they were a tensor: metadata entries
+/// `len:success:sender_id:incarnation`, `;`-separated.
+fn legacy_episode_rows(text: &str) -> Result<Vec<u64>, CheckpointError> {
+    let mut rows = Vec::new();
+    for item in text.split(';').filter(|s| !s.is_empty()) {
+        let fields: Option<Vec<u64>> = item.split(':').map(|v| v.parse().ok()).collect();
+        match fields {
+            Some(f) if f.len() == EPISODE_FIELDS.len() => rows.extend(f),
+            _ => return Err(CheckpointError::Invalid(format!("episode entry `{item}`"))),
+        }
+    }
+    Ok(rows)
+}
+
 /// Where an insert put its episode and what it evicted (physical slot ranges, modulo the
 /// capacity), so that per-slot state kept elsewhere (Skew-Fit's weights) can follow.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -368,7 +386,7 @@ impl EpisodeBuffer {
     }
 
     /// Everything stored, oldest first, as checkpoint tensors: the transition arrays, the
-    /// episodes (`len:success:sender:incarnation`, `;`-separated) and the insert counters.
+    /// episodes (u64 rows of [`EPISODE_FIELDS`]) and the insert counters.
     pub fn export(&self, out: &mut Tensors) {
         let (o, g, a) = (
             self.layout.obs_dim as usize,
@@ -394,17 +412,11 @@ impl EpisodeBuffer {
         );
         out.insert("achieved".into(), vec![n, g], gather(&self.achieved, g));
         out.insert("desired".into(), vec![n, g], gather(&self.desired, g));
-        let episodes: Vec<String> = self
-            .episodes
-            .iter()
-            .map(|e| {
-                format!(
-                    "{}:{}:{}:{}",
-                    e.len, e.success as u8, e.sender_id, e.incarnation
-                )
-            })
+        let episodes: Vec<u64> = (self.episodes.iter())
+            .flat_map(|e| [e.len as u64, e.success as u64, e.sender_id, e.incarnation])
             .collect();
-        out.metadata.insert("episodes".into(), episodes.join(";"));
+        let rows = vec![self.episodes.len(), EPISODE_FIELDS.len()];
+        out.insert_u64(EPISODES.into(), rows, episodes);
         out.metadata.insert(
             "inserted_transitions".into(),
             self.inserted_transitions.to_string(),
@@ -424,26 +436,33 @@ impl EpisodeBuffer {
                 .ok_or_else(|| CheckpointError::Missing(key.to_string()))
         };
         let bad = |what: String| CheckpointError::Invalid(what);
+        let legacy;
+        let rows = match t.metadata.get(EPISODES) {
+            Some(text) if !t.contains(EPISODES) => {
+                legacy = legacy_episode_rows(text)?;
+                &legacy[..]
+            }
+            _ => t.u64_rows(EPISODES, EPISODE_FIELDS.len())?,
+        };
         let mut episodes = VecDeque::new();
         let mut start = 0usize;
-        let text = meta("episodes")?;
-        for item in text.split(';').filter(|s| !s.is_empty()) {
-            let f: Vec<&str> = item.split(':').collect();
-            let parse = |i: usize| -> Result<u64, CheckpointError> {
-                f.get(i)
-                    .and_then(|v| v.parse().ok())
-                    .ok_or_else(|| bad(format!("episode entry `{item}`")))
+        for (i, row) in rows.chunks_exact(EPISODE_FIELDS.len()).enumerate() {
+            let &[len, success, sender_id, incarnation] = row else {
+                unreachable!("chunks of EPISODE_FIELDS.len()")
             };
-            let len = parse(0)? as usize;
-            if f.len() != 4 || len == 0 || parse(1)? > 1 {
-                return Err(bad(format!("episode entry `{item}`")));
+            let len = usize::try_from(len).unwrap_or(usize::MAX);
+            if len == 0 || success > 1 {
+                return Err(bad(format!(
+                    "episode {i} ({} = {row:?}): a length of 0 or a success that is not 0 or 1",
+                    EPISODE_FIELDS.join(", ")
+                )));
             }
             episodes.push_back(EpisodeMeta {
                 start,
                 len,
-                success: parse(1)? == 1,
-                sender_id: parse(2)?,
-                incarnation: parse(3)?,
+                success: success == 1,
+                sender_id,
+                incarnation,
             });
             start = start
                 .checked_add(len)

@@ -39,11 +39,8 @@ fn stored(checkpoint: &nets::Tensors) -> BTreeMap<u64, Vec<(u64, u64)>> {
     let width = shape[1];
     let mut out: BTreeMap<u64, Vec<(u64, u64)>> = BTreeMap::new();
     let mut row = 0;
-    for e in checkpoint.metadata["episodes"]
-        .split(';')
-        .filter(|e| !e.is_empty())
-    {
-        let f: Vec<u64> = e.split(':').map(|v| v.parse().unwrap()).collect();
+    // One row per episode: len, success, sender_id, incarnation.
+    for f in checkpoint.u64_rows("episodes", 4).unwrap().chunks_exact(4) {
         let (len, incarnation) = (f[0] as usize, f[3]);
         let mut h = crc32fast::Hasher::new();
         for v in &obs[row * width..(row + len) * width] {
@@ -289,6 +286,9 @@ fn an_invalid_episode_in_the_log_is_dropped_and_named_never_stored() {
         let checkpoint =
             nets::Tensors::load(&run.dir.join(run.name.as_str()).join("replay.safetensors"))
                 .unwrap();
-        assert_eq!(checkpoint.metadata["episodes"], "", "{case}");
+        assert!(
+            checkpoint.u64_rows("episodes", 4).unwrap().is_empty(),
+            "{case}"
+        );
     }
 }

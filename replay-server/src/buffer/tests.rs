@@ -258,13 +258,89 @@ fn contents_round_trip_through_a_checkpoint_and_bad_ones_are_refused() {
     let mut small = EpisodeBuffer::new(10, DIMS, REWARD);
     assert!(small.import(&t).is_err());
     assert!(small.is_empty());
+    let mut fresh = EpisodeBuffer::new(30, DIMS, REWARD);
     let mut wrong = t.clone();
-    wrong.metadata.insert("episodes".into(), "8:1:1:1;x".into());
-    assert!(back.import(&wrong).is_err());
+    wrong.insert_u64("episodes".into(), vec![2, 4], vec![8, 1, 1, 1, 0, 1, 1, 1]);
+    let err = fresh.import(&wrong).unwrap_err().to_string();
+    assert!(err.contains("episode 1 (len, success"), "{err}");
+    wrong.insert_u64("episodes".into(), vec![1, 4], vec![8, 2, 1, 1]);
+    assert!(fresh.import(&wrong).is_err());
+    wrong.insert_u64("episodes".into(), vec![1, 3], vec![8, 1, 1]);
+    assert!(fresh.import(&wrong).is_err());
+    let mut wrong = t.clone();
     wrong
         .metadata
         .insert("inserted_transitions".into(), "3".into());
-    assert!(EpisodeBuffer::new(30, DIMS, REWARD).import(&wrong).is_err());
+    assert!(fresh.import(&wrong).is_err());
+    assert!(fresh.is_empty());
+}
+
+/// A checkpoint written when the episodes were a metadata string: `len:success:sender:
+/// incarnation` entries, `;`-separated.
+fn legacy_checkpoint(t: &Tensors, episodes: &str) -> Tensors {
+    let mut old = Tensors::default();
+    for (name, shape, data) in t.iter() {
+        old.insert(name.into(), shape.to_vec(), data.to_vec());
+    }
+    old.metadata = t.metadata.clone();
+    old.metadata.insert("episodes".into(), episodes.into());
+    Tensors::from_bytes(&old.to_bytes().unwrap(), "old").unwrap()
+}
+
+#[test]
+fn episode_ids_round_trip_exactly_and_old_checkpoints_still_load() {
+    let mut buf = EpisodeBuffer::new(30, DIMS, REWARD);
+    let ids = [(u64::MAX - 3, 1 << 40), ((1 << 24) + 1, 7)];
+    for (k, (sender, incarnation)) in ids.into_iter().enumerate() {
+        let (l, d) = episode(k as f32 * 100.0, 4 + k as u32);
+        buf.insert(l, &l.split(&d).unwrap(), sender, incarnation)
+            .unwrap();
+    }
+    let ids_of = |b: &EpisodeBuffer| -> Vec<(usize, u64, u64)> {
+        (b.episodes.iter())
+            .map(|e| (e.len, e.sender_id, e.incarnation))
+            .collect()
+    };
+    let expected = vec![(4, ids[0].0, ids[0].1), (5, ids[1].0, ids[1].1)];
+    assert_eq!(ids_of(&buf), expected);
+    let mut t = Tensors::default();
+    buf.export(&mut t);
+    let t = Tensors::from_bytes(&t.to_bytes().unwrap(), "mem").unwrap();
+    let mut back = EpisodeBuffer::new(30, DIMS, REWARD);
+    back.import(&t).unwrap();
+    assert_eq!(ids_of(&back), expected);
+    // The same contents from the earlier format.
+    let text = format!(
+        "4:0:{}:{};5:0:{}:{}",
+        ids[0].0, ids[0].1, ids[1].0, ids[1].1
+    );
+    let mut old = EpisodeBuffer::new(30, DIMS, REWARD);
+    old.import(&legacy_checkpoint(&t, &text)).unwrap();
+    assert_eq!(ids_of(&old), expected);
+    let (mut a, mut b) = (Tensors::default(), Tensors::default());
+    back.export(&mut a);
+    old.export(&mut b);
+    assert_eq!(a, b);
+    // The header (safetensors' limit is 100 MB) does not grow with the episodes stored.
+    let mut many = EpisodeBuffer::new(20_000, DIMS, REWARD);
+    for k in 0..10_000 {
+        insert(&mut many, k as f32, 1);
+    }
+    let mut t_many = Tensors::default();
+    many.export(&mut t_many);
+    let bytes = t_many.to_bytes().unwrap();
+    let header = u64::from_le_bytes(bytes[..8].try_into().unwrap());
+    assert!(header < 2048, "{header} header bytes for 10,000 episodes");
+    for bad in [
+        "4:0:1:1;x",
+        "4:0:1",
+        "4:0:1:1:1;5:0:1:1",
+        "4:0:-1:1;5:0:1:1",
+    ] {
+        let mut fresh = EpisodeBuffer::new(30, DIMS, REWARD);
+        let err = fresh.import(&legacy_checkpoint(&t, bad)).unwrap_err();
+        assert!(err.to_string().contains("episode entry"), "{bad}: {err}");
+    }
 }
 
 #[test]
