@@ -205,9 +205,13 @@ impl Vae {
         self.decoder.export(&format!("{prefix}.decoder"), out);
     }
 
+    /// Restores what [`Self::export`] wrote; on an error nothing changes.
     pub fn import(&mut self, prefix: &str, tensors: &Tensors) -> Result<(), CheckpointError> {
-        self.encoder.import(&format!("{prefix}.encoder"), tensors)?;
-        self.decoder.import(&format!("{prefix}.decoder"), tensors)
+        let mut encoder = self.encoder.clone();
+        encoder.import(&format!("{prefix}.encoder"), tensors)?;
+        self.decoder.import(&format!("{prefix}.decoder"), tensors)?;
+        self.encoder = encoder;
+        Ok(())
     }
 
     /// `count` samples of the model, as rows: z ~ N(0, I), then x ~ N(mu_dec(z), sigma_x^2 I).
@@ -295,12 +299,15 @@ impl VaeTrainer {
             .export(&format!("{prefix}.decoder.adam"), out);
     }
 
+    /// Restores what [`Self::export`] wrote; on an error nothing changes.
     pub fn import(&mut self, prefix: &str, tensors: &Tensors) -> Result<(), CheckpointError> {
+        let (mut encoder_adam, mut decoder_adam) =
+            (self.encoder_adam.clone(), self.decoder_adam.clone());
+        encoder_adam.import(&format!("{prefix}.encoder.adam"), tensors)?;
+        decoder_adam.import(&format!("{prefix}.decoder.adam"), tensors)?;
         self.vae.import(prefix, tensors)?;
-        self.encoder_adam
-            .import(&format!("{prefix}.encoder.adam"), tensors)?;
-        self.decoder_adam
-            .import(&format!("{prefix}.decoder.adam"), tensors)
+        (self.encoder_adam, self.decoder_adam) = (encoder_adam, decoder_adam);
+        Ok(())
     }
 
     /// The batch (`d x B`) the next [`Self::step`] trains on.

@@ -154,7 +154,7 @@ impl DensityModel {
             .insert("skew_fit.version".into(), self.version.to_string());
     }
 
-    /// Restores what [`Self::export`] wrote (same sizes), or fails leaving a usable model.
+    /// Restores what [`Self::export`] wrote (same sizes); on an error nothing changes.
     pub fn import(&mut self, t: &nets::Tensors) -> Result<(), nets::CheckpointError> {
         let key = "skew_fit.version";
         let version = t

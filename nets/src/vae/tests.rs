@@ -200,3 +200,35 @@ fn estimates_2d(vae: &Vae, xs: &[f32]) -> Vec<f32> {
     );
     out
 }
+
+#[test]
+fn a_failed_trainer_import_changes_nothing() {
+    let trainer = |seed| {
+        let vae = Vae::new(3, &[6, 5], 2, 0.7, 0.5, 1e-3, &mut rng(seed));
+        VaeTrainer::new(vae, 4, 1e-3)
+    };
+    let export = |t: &VaeTrainer| {
+        let mut out = Tensors::default();
+        t.export("vae", &mut out);
+        out
+    };
+    let mut target = trainer(1);
+    target.encoder_adam.step(
+        &mut vec![0.0; target.encoder_grads.len()],
+        &target.encoder_grads,
+    );
+    let before = export(&target);
+    let other = export(&trainer(2));
+    // Each part in turn is missing: the earlier parts would import, the error must undo them.
+    for missing in ["vae.decoder.0.", "vae.encoder.adam.m", "vae.decoder.adam.v"] {
+        let mut partial = Tensors::default();
+        for (name, shape, data) in other.iter().filter(|(n, _, _)| !n.starts_with(missing)) {
+            partial.insert(name.into(), shape.to_vec(), data.to_vec());
+        }
+        partial.metadata = other.metadata.clone();
+        assert!(target.import("vae", &partial).is_err(), "{missing}");
+        assert_eq!(export(&target), before, "{missing}");
+    }
+    target.import("vae", &other).unwrap();
+    assert_eq!(export(&target), other);
+}
