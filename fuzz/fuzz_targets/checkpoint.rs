@@ -9,5 +9,11 @@ fuzz_target!(|data: &[u8]| {
         for name in tensors.names().map(str::to_string).collect::<Vec<_>>() {
             let _ = tensors.scalar(&name);
         }
+        let integers: Vec<String> = tensors.iter_u64().map(|(n, _, _)| n.to_string()).collect();
+        for name in integers {
+            for width in 1..=4 {
+                let _ = tensors.u64_rows(&name, width);
+            }
+        }
     }
 });

@@ -83,6 +83,10 @@ fn main() -> anyhow::Result<()> {
         io.insert("goal".into(), vec![INPUTS, DIMS.goal], goal);
         io.insert("tau".into(), vec![INPUTS], tau);
         io.insert("action".into(), vec![INPUTS, DIMS.act], action);
+        // Row ids counting down from u64::MAX: a uint64 tensor, which f32 could not hold,
+        // for read_safetensors' integer path and its checksum.
+        let rows = (0..INPUTS as u64).map(|i| u64::MAX - i).collect();
+        io.insert_u64("row".into(), vec![INPUTS, 1], rows);
         io.save(&Path::new(&dir).join(format!("{name}.io.safetensors")))?;
         println!("wrote {dir}/{name}.safetensors and {name}.io.safetensors");
     }

@@ -76,5 +76,7 @@ fn the_stored_actions_are_the_forward_pass_of_the_stored_checkpoints() {
             stored.iter().any(|&v| v.abs() > 0.05),
             "{name}: trivial actions"
         );
+        let rows: Vec<u64> = (0..n as u64).map(|i| u64::MAX - i).collect();
+        assert_eq!(io.u64_rows("row", 1).unwrap(), rows, "{name}: row ids");
     }
 }

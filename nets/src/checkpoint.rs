@@ -54,35 +54,19 @@ pub struct Tensors {
     pub metadata: BTreeMap<String, String>,
 }
 
-/// `map[name]`, which must have exactly `shape` (with `any_rows`, any `[rows, shape[1..]]`);
-/// `other_type`: a tensor of the other type has that name.
+/// The entry `name` of `map`; `other_type`: a tensor of the other type has that name.
 fn lookup<'a, T>(
     map: &'a BTreeMap<String, (Vec<usize>, Vec<T>)>,
     other_type: bool,
     name: &str,
-    shape: &[usize],
-    any_rows: bool,
-) -> Result<&'a [T], CheckpointError> {
-    let Some((got, data)) = map.get(name) else {
-        return Err(if other_type {
+) -> Result<&'a (Vec<usize>, Vec<T>), CheckpointError> {
+    map.get(name).ok_or_else(|| {
+        if other_type {
             CheckpointError::Dtype(name.to_string())
         } else {
             CheckpointError::Missing(name.to_string())
-        });
-    };
-    let matches = if any_rows {
-        got.len() == shape.len() && got[1..] == shape[1..]
-    } else {
-        got == shape
-    };
-    if !matches {
-        return Err(CheckpointError::Shape {
-            name: name.to_string(),
-            got: got.clone(),
-            expected: shape.to_vec(),
-        });
-    }
-    Ok(data)
+        }
+    })
 }
 
 impl Tensors {
@@ -110,8 +94,20 @@ impl Tensors {
     /// The data of the u64 tensor `name`, whose shape must be `[rows, width]` for some
     /// `rows` (row-major).
     pub fn u64_rows(&self, name: &str, width: usize) -> Result<&[u64], CheckpointError> {
-        let other_type = self.map.contains_key(name);
-        lookup(&self.integers, other_type, name, &[0, width], true)
+        assert!(width > 0, "u64_rows: rows of width 0");
+        let (shape, data) = lookup(&self.integers, self.map.contains_key(name), name)?;
+        if !matches!(shape[..], [_, w] if w == width) {
+            return Err(CheckpointError::Invalid(format!(
+                "tensor `{name}` has shape {shape:?}, expected [rows, {width}]"
+            )));
+        }
+        Ok(data)
+    }
+
+    /// Every u64 tensor as (name, shape, data), in name order.
+    pub fn iter_u64(&self) -> impl Iterator<Item = (&str, &[usize], &[u64])> {
+        (self.integers.iter())
+            .map(|(n, (shape, data))| (n.as_str(), shape.as_slice(), data.as_slice()))
     }
 
     /// Whether a tensor of either type is called `name`.
@@ -125,8 +121,15 @@ impl Tensors {
 
     /// The data of `name`, which must have exactly `shape`.
     pub fn get(&self, name: &str, shape: &[usize]) -> Result<&[f32], CheckpointError> {
-        let other_type = self.integers.contains_key(name);
-        lookup(&self.map, other_type, name, shape, false)
+        let (got, data) = lookup(&self.map, self.integers.contains_key(name), name)?;
+        if got != shape {
+            return Err(CheckpointError::Shape {
+                name: name.to_string(),
+                got: got.clone(),
+                expected: shape.to_vec(),
+            });
+        }
+        Ok(data)
     }
 
     pub fn scalar(&self, name: &str) -> Result<f32, CheckpointError> {
@@ -162,11 +165,13 @@ impl Tensors {
         Ok(v as u32)
     }
 
+    /// The f32 tensors' names, in order.
     pub fn names(&self) -> impl Iterator<Item = &str> {
         self.map.keys().map(|k| k.as_str())
     }
 
-    /// Every tensor as (name, shape, data), in name order.
+    /// Every f32 tensor as (name, shape, data), in name order ([`Self::iter_u64`]: the u64
+    /// ones).
     pub fn iter(&self) -> impl Iterator<Item = (&str, &[usize], &[f32])> {
         (self.map.iter()).map(|(n, (shape, data))| (n.as_str(), shape.as_slice(), data.as_slice()))
     }
@@ -174,11 +179,11 @@ impl Tensors {
     /// Adds every tensor and metadata entry of `part` under `<prefix>.`, so that several
     /// components' exports share one file without name clashes ([`Self::part`] undoes it).
     pub fn insert_part(&mut self, prefix: &str, part: Tensors) {
-        for (name, entry) in part.map {
-            self.map.insert(format!("{prefix}.{name}"), entry);
+        for (name, (shape, data)) in part.map {
+            self.insert(format!("{prefix}.{name}"), shape, data);
         }
-        for (name, entry) in part.integers {
-            self.integers.insert(format!("{prefix}.{name}"), entry);
+        for (name, (shape, data)) in part.integers {
+            self.insert_u64(format!("{prefix}.{name}"), shape, data);
         }
         for (key, value) in part.metadata {
             self.metadata.insert(format!("{prefix}.{key}"), value);
@@ -438,10 +443,11 @@ mod tests {
         assert_eq!(back.u64_rows("ids", 2).unwrap(), ids);
         assert!(back.u64_rows("none", 4).unwrap().is_empty());
         assert!(back.contains("ids") && back.contains("x") && !back.contains("y"));
-        assert!(matches!(
-            back.u64_rows("ids", 3),
-            Err(CheckpointError::Shape { .. })
-        ));
+        let err = back.u64_rows("ids", 3).unwrap_err();
+        assert!(
+            err.to_string().contains("[3, 2], expected [rows, 3]"),
+            "{err}"
+        );
         assert!(matches!(
             back.get("ids", &[3, 2]),
             Err(CheckpointError::Dtype(_))
@@ -460,8 +466,15 @@ mod tests {
         t.insert_u64("x".into(), vec![1, 1], vec![5]);
         assert!(t.get("x", &[1]).is_err() && t.u64_rows("x", 1).unwrap() == [5]);
         let mut whole = Tensors::default();
+        // Names of the other type than the part's: replaced, not kept beside them.
+        whole.insert_scalar("replay.x", 3.0);
+        whole.insert_u64("replay.ids".into(), vec![1], vec![1]);
         whole.insert_part("replay", t.clone());
         assert_eq!(whole.part("replay"), t);
+        assert_eq!(
+            Tensors::from_bytes(&whole.to_bytes().unwrap(), "m").unwrap(),
+            whole
+        );
     }
 
     /// Files written before u64 tensors existed still verify: with none, the checksum is

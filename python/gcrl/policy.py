@@ -28,23 +28,29 @@ def _is_count(v):
     return isinstance(v, int) and not isinstance(v, bool) and v >= 0
 
 
+DTYPES = {"F32": ("<f4", b"\0"), "U64": ("<u8", b"\0u64")}
+
+
 def _content_checksum(tensors, metadata):
-    """The learner's content checksum (nets' `Tensors::content_checksum`): CRC-32 over each
-    tensor's name, shape (u64 each) and data, then each metadata entry but the checksum,
-    in name order."""
+    """The content checksum nets' `Tensors::content_checksum` writes: CRC-32 over each
+    float32 tensor's name, a 0 byte, its shape (u64 each) and data, then the same for each
+    uint64 tensor with the tag b"\\0u64" for the 0 byte, then each metadata entry but the
+    checksum, each in name order."""
     crc = 0
-    for name in sorted(tensors):
-        t = tensors[name]
-        crc = zlib.crc32(name.encode() + b"\0", crc)
-        crc = zlib.crc32(b"".join(struct.pack("<Q", d) for d in t.shape), crc)
-        crc = zlib.crc32(t.astype("<f4").tobytes(), crc)
+    for dtype, tag in DTYPES.values():
+        for name in sorted(n for n, t in tensors.items() if t.dtype == np.dtype(dtype)):
+            t = tensors[name]
+            crc = zlib.crc32(name.encode() + tag, crc)
+            crc = zlib.crc32(b"".join(struct.pack("<Q", d) for d in t.shape), crc)
+            crc = zlib.crc32(t.astype(dtype).tobytes(), crc)
     for key in sorted(k for k in metadata if k != CHECKSUM_KEY):
         crc = zlib.crc32(key.encode() + b"\0" + metadata[key].encode() + b"\0", crc)
     return crc
 
 
 def read_safetensors(path):
-    """The tensors (float32 NumPy arrays) and the metadata of a safetensors file. A file
+    """The tensors (NumPy arrays: float32, or uint64 for ids and lengths, as in the replay
+    server's checkpoint) and the metadata of a safetensors file. A file
     that breaks the format (a header that is not a JSON object of tensors, offsets outside
     the data, overlapping or gapped tensors, bytes left over) or fails the content
     checksum the learner writes (`gcrl.crc32`) raises ValueError naming the file."""
@@ -79,8 +85,8 @@ def read_safetensors(path):
         if not isinstance(info, dict):
             raise bad(f"tensor {name}: its entry is not a JSON object")
         dtype, shape, offsets = info.get("dtype"), info.get("shape"), info.get("data_offsets")
-        if dtype != "F32":
-            raise bad(f"tensor {name} is {dtype}, expected F32")
+        if dtype not in DTYPES:
+            raise bad(f"tensor {name} is {dtype}, expected F32 or U64")
         if not (isinstance(shape, list) and all(_is_count(d) for d in shape)):
             raise bad(f"tensor {name}: shape {shape!r} is not a list of sizes")
         if not (
@@ -93,12 +99,13 @@ def read_safetensors(path):
                 f"tensor {name}: data_offsets {offsets!r} do not lie in the {len(data)} data bytes"
             )
         start, end = offsets
-        if end - start != 4 * math.prod(shape):
+        element = np.dtype(DTYPES[dtype][0])
+        if end - start != element.itemsize * math.prod(shape):
             raise bad(
-                f"tensor {name}: shape {shape} needs {4 * math.prod(shape)} bytes, its offsets span {end - start}"
+                f"tensor {name}: shape {shape} needs {element.itemsize * math.prod(shape)} bytes, its offsets span {end - start}"
             )
         spans.append((start, end, name))
-        tensors[name] = np.frombuffer(data[start:end], dtype="<f4").reshape(shape)
+        tensors[name] = np.frombuffer(data[start:end], dtype=element).reshape(shape)
     at = 0
     for start, end, name in sorted(spans):
         if start != at:

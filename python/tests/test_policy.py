@@ -26,6 +26,9 @@ def test_numpy_policy_takes_the_rust_actions(name):
         policy(io["obs"][3], io["goal"][3], io["tau"][3]), io["action"][3], rtol=0, atol=2e-6
     )
     assert (name == "tdm") == (policy.max_horizon > 0)
+    # A uint64 tensor (written by nets' Tensors, its checksum verified on reading), exact.
+    assert io["row"].dtype == np.uint64 and io["row"].shape == (16, 1)
+    assert io["row"][:, 0].tolist() == [2**64 - 1 - i for i in range(16)]
 
 
 @pytest.mark.parametrize("name", ["sac", "tdm"])
@@ -82,6 +85,10 @@ def test_damaged_or_malformed_checkpoints_are_refused_naming_the_file(tmp_path):
         header["policy.0.bias"]["data_offsets"][1] += 1 << 20
         return header
 
+    def retyped(header, dtype):  # policy.0.bias holds 32 floats, 128 bytes
+        header["policy.0.bias"]["dtype"] = dtype
+        return header
+
     def checksum_dropped(header):
         del header["__metadata__"]["gcrl.crc32"]
         return header
@@ -92,6 +99,8 @@ def test_damaged_or_malformed_checkpoints_are_refused_naming_the_file(tmp_path):
         (dict(edit_header=past_the_end), "data_offsets"),
         (dict(edit_header=lambda h: {**h, "policy.0.bias": "x"}), "policy.0.bias"),
         (dict(edit_header=lambda h: {**h, "__metadata__": []}), "__metadata__"),
+        (dict(edit_header=lambda h: retyped(h, "I32")), "I32, expected F32 or U64"),
+        (dict(edit_header=lambda h: retyped(h, "U64")), "needs 256 bytes"),
     ]
     for edits, reason in cases:
         _rewrite(src, path, **edits)

@@ -53,7 +53,8 @@ fn generation(path: &Path) -> Option<u64> {
     std::fs::metadata(path).map(|m| m.ino()).ok()
 }
 
-/// Asserts two checkpoints hold the same tensors (compared as bits) and metadata.
+/// Asserts two checkpoints hold the same tensors (f32 compared as bits, u64 as values) and
+/// metadata.
 fn assert_same_bits(a: &Tensors, b: &Tensors) {
     let (names_a, names_b): (Vec<_>, Vec<_>) = (a.names().collect(), b.names().collect());
     assert_eq!(names_a, names_b, "different tensors");
@@ -71,6 +72,8 @@ fn assert_same_bits(a: &Tensors, b: &Tensors) {
             da.len()
         );
     }
+    let (ints_a, ints_b): (Vec<_>, Vec<_>) = (a.iter_u64().collect(), b.iter_u64().collect());
+    assert_eq!(ints_a, ints_b, "different u64 tensors");
     assert_eq!(a.metadata, b.metadata, "different metadata");
 }
 
