@@ -11,7 +11,9 @@ pub struct LearnerConfig {
     pub publish_every: u32,
     /// Seconds between metric rows / log lines.
     pub log_every_s: f32,
-    /// Write a checkpoint every this many updates (0 = only at the end).
+    /// Write a checkpoint every this many updates (0 = only at a clean stop). The default,
+    /// 10,000, is about 20 s of the default run here and a few MB a write: what a learner
+    /// killed and restarted loses at most.
     pub checkpoint_every: u64,
     /// Threads one update splits its batches over (`nets::parallel`): a number, or
     /// `"auto"` (the default): the machine's cores less the whole cores the run's other
@@ -25,7 +27,7 @@ impl Default for LearnerConfig {
             batch_size: 256,
             publish_every: 10,
             log_every_s: 5.0,
-            checkpoint_every: 0,
+            checkpoint_every: 10_000,
             threads: Threads::Auto,
         }
     }

@@ -371,7 +371,8 @@ async fn run(args: Args) -> Result<()> {
     if config.run.actors == 0 && !actor_host {
         warn!(
             "no training actors started here (run.actors = 0): no step is taken until actors \
-             attach, e.g. deploy/attach-actor.sh {}",
+             attach, e.g. deploy/attach-actor.sh --run-dir {} {}",
+            config.run.run_dir.display(),
             ctx.run
         );
     }
