@@ -273,9 +273,16 @@ impl Tensors {
         h.finalize()
     }
 
-    /// The safetensors bytes, with the content checksum in the metadata.
+    /// The safetensors bytes, with the content checksum in the metadata. A tensor holding a
+    /// NaN or an infinity is refused, as [`Self::from_bytes`] would refuse it: nothing is
+    /// written that cannot be read back.
     pub fn to_bytes(&self) -> Result<Vec<u8>, CheckpointError> {
         use safetensors::Dtype;
+        if let Some((name, _)) =
+            (self.map.iter()).find(|(_, (_, d))| d.iter().any(|v| !v.is_finite()))
+        {
+            return Err(CheckpointError::NonFinite(name.clone()));
+        }
         let floats = (self.map.iter()).map(|(n, (s, d))| {
             let bytes = d.iter().flat_map(|v| v.to_le_bytes()).collect();
             (n, Dtype::F32, s, bytes)
@@ -546,6 +553,22 @@ mod tests {
             assert!(err.to_string().contains(named), "{err}");
         }
         assert!(matches!(t.count("f", 9), Err(CheckpointError::Missing(_))));
+    }
+
+    #[test]
+    fn a_non_finite_tensor_is_refused_before_anything_is_written() {
+        let path = std::env::temp_dir().join(format!("nets-nan-{}.st", std::process::id()));
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            let mut t = Tensors::default();
+            t.insert("ok".into(), vec![2], vec![1.0, 2.0]);
+            t.insert("critic.0.weight".into(), vec![3], vec![0.5, bad, 0.5]);
+            let err = t.save(&path).unwrap_err();
+            assert!(
+                matches!(&err, CheckpointError::NonFinite(n) if n == "critic.0.weight"),
+                "{err}"
+            );
+            assert!(!path.exists() && !path.with_extension("safetensors.tmp").exists());
+        }
     }
 
     #[test]

@@ -129,3 +129,29 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_refuses_a_corrupt_one() {
     drop(obs);
     run.stop_all_cleanly();
 }
+
+/// A learner whose updates diverge (learning rates of 1e30 drive its networks to NaN
+/// within a few updates) stops with an error saying so, before any non-finite weights reach
+/// the actors or a checkpoint.
+#[test]
+fn a_diverging_learner_stops_naming_it_and_publishes_nothing_non_finite() {
+    let config = format!(
+        "{}[sac]\ncritic_lr = 1e30\nactor_lr = 1e30\n",
+        test_config(1_000_000).replace("[learner]\n", "[learner]\ncheckpoint_every = 20\n")
+    );
+    let mut run = TestRun::new("diverge", &config);
+    run.start("replay-server", "replay", &[]);
+    run.start("learner", "learner", &[]);
+    run.start("actor", "actor-1", &["--id", "1"]);
+    assert_eq!(run.wait("learner", WAIT), Some(1));
+    let log = run.log("learner");
+    assert!(log.contains("training diverged"), "{log}");
+    let path = run.dir.join(run.name.as_str()).join("learner.safetensors");
+    if path.exists() {
+        Tensors::load(&path).expect("a checkpoint from before the divergence");
+    }
+    run.signal("actor-1", libc::SIGTERM);
+    assert_eq!(run.wait("actor-1", Duration::from_secs(20)), Some(0));
+    let log = run.log("actor-1");
+    assert!(log.contains("rejected_weights=0"), "{log}");
+}

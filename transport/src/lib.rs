@@ -20,6 +20,7 @@ pub mod role;
 use config::RunName;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut::SampleMut;
@@ -242,12 +243,27 @@ impl Transport {
         } else {
             BackpressureStrategy::DiscardData
         };
-        self.service::<T>(channel)?
+        let service = self.service::<T>(channel)?;
+        let mut builder = service
             .publisher_builder()
             .initial_max_slice_len(max_len.max(1))
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .backpressure_strategy(strategy)
-            .max_loaned_samples(max_loans.max(1))
+            .max_loaned_samples(max_loans.max(1));
+        if qos.lossless {
+            // A lossless send waits while the receiver's buffer is full (a replay server
+            // holding back inserts); a stop request ends the wait with an error instead, so
+            // a role blocked there still stops. A signal alone ends it only by chance, when
+            // it interrupts one of the wait's sleeps rather than its spinning.
+            builder = builder.set_backpressure_handler(|_: &BackpressureInfo| {
+                if role::stop_requested() {
+                    BackpressureAction::DiscardDataAndFail
+                } else {
+                    BackpressureAction::Retry
+                }
+            });
+        }
+        builder
             .create()
             .map_err(|e| ipc_err("publisher creation", channel.name(), e))
     }

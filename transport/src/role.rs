@@ -98,13 +98,23 @@ pub fn init_logging() {
         .try_init();
 }
 
-/// A flag that becomes true on SIGINT or SIGTERM.
+/// The process's stop request: one flag per process, so that what blocks inside the
+/// transport (a send on a lossless channel whose receiver does not drain) sees it too.
+static STOP: std::sync::LazyLock<Arc<AtomicBool>> =
+    std::sync::LazyLock::new(|| Arc::new(AtomicBool::new(false)));
+
+/// The process's stop flag, from now on set by SIGINT or SIGTERM (a role may also set it
+/// itself to stop).
 pub fn shutdown_flag() -> Result<Arc<AtomicBool>, RoleError> {
-    let flag = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&flag)).map_err(RoleError::Signals)?;
+        signal_hook::flag::register(signal, Arc::clone(&STOP)).map_err(RoleError::Signals)?;
     }
-    Ok(flag)
+    Ok(Arc::clone(&STOP))
+}
+
+/// Whether the process's stop flag ([`shutdown_flag`]) is set.
+pub fn stop_requested() -> bool {
+    stopping(&STOP)
 }
 
 pub fn stopping(flag: &AtomicBool) -> bool {
