@@ -11,6 +11,6 @@ pub use algorithms::ris::Ris;
 pub use algorithms::sac::Sac;
 pub use algorithms::td3::Td3;
 pub use algorithms::{
-    build, policy_metadata, ActorParams, Algorithm, AlgorithmError, EnvDims, PredictSubgoals,
-    Scalars, ScalarsWindow,
+    build, policy_metadata, ActorParams, Algorithm, AlgorithmError, Diverged, EnvDims,
+    PredictSubgoals, Scalars, ScalarsWindow,
 };

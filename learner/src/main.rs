@@ -322,22 +322,18 @@ impl Learner {
         c.updates += 1;
         self.reporter.window_updates += 1;
         if c.updates.is_multiple_of(self.publish_every) {
-            let params = self.agent.actor_params().parts();
-            // A diverged update (a NaN or an infinity reached the networks) stops the
-            // learner here, before its weights reach the actors or a checkpoint (which
-            // refuses non-finite tensors); a restart resumes from the last good checkpoint.
-            if params.iter().flat_map(|p| p.iter()).any(|v| !v.is_finite()) {
-                anyhow::bail!(
-                    "training diverged: the policy's parameters are no longer finite after \
-                     update {}; nothing from it was published or written ({} holds the last \
-                     checkpoint before it, if any). Lower the learning rates, or look for \
-                     rewards or states out of scale",
-                    c.updates,
+            let params = self.agent.actor_params();
+            // A diverged update stops the learner here, before its weights reach the actors
+            // or a checkpoint; a restart resumes from the last good checkpoint.
+            params.check_finite(c.updates).with_context(|| {
+                format!(
+                    "the learner stops before it publishes or writes non-finite weights ({} \
+                     holds the last checkpoint before, if any)",
                     self.checkpoint_path.display()
-                );
-            }
+                )
+            })?;
             c.weight_version = c.updates;
-            self.weights.publish(&params, c.weight_version)?;
+            self.weights.publish(&params.parts(), c.weight_version)?;
         }
         if self.checkpoint_every > 0 && self.counters.updates.is_multiple_of(self.checkpoint_every)
         {

@@ -257,8 +257,9 @@ impl State {
             window.add(&self.agent.update(&batch));
             self.updates += 1;
             if self.updates.is_multiple_of(publish_every) {
-                self.actor_policy
-                    .load_flat(self.agent.actor_params().policy)?;
+                let params = self.agent.actor_params();
+                params.check_finite(self.updates)?;
+                self.actor_policy.load_flat(params.policy)?;
                 self.weight_version = self.updates;
             }
         }

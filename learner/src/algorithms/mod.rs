@@ -61,10 +61,27 @@ impl<'a> ActorParams<'a> {
         parts
     }
 
+    /// [`Diverged`] when any parameter is a NaN or an infinity: what a learner checks before
+    /// its weights go to the actors (which would refuse them) or into a checkpoint.
+    pub fn check_finite(&self, updates: u64) -> Result<(), Diverged> {
+        let finite = self.parts().iter().all(|p| p.iter().all(|v| v.is_finite()));
+        finite.then_some(()).ok_or(Diverged { updates })
+    }
+
     /// Parameters in all (the weights message's length).
     pub fn count(&self) -> usize {
         self.parts().iter().map(|p| p.len()).sum()
     }
+}
+
+/// An update left a NaN or an infinity in the parameters actors run.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "training diverged: the policy's parameters are no longer finite after update {updates}; \
+     lower the learning rates, or look for rewards or states out of scale"
+)]
+pub struct Diverged {
+    pub updates: u64,
 }
 
 /// A learner-side method: an update on one batch, the parameters actors run, and the whole

@@ -235,3 +235,27 @@ fn the_oracle_prior_is_built_from_the_configured_maze() {
         Err(AlgorithmError::Ris(super::ris::RisError::Oracle(4)))
     ));
 }
+
+#[test]
+fn a_non_finite_parameter_in_any_part_is_divergence() {
+    let (policy, planner) = (vec![0.5f32; 4], vec![1.0f32; 3]);
+    let params = ActorParams {
+        policy: &policy,
+        planner: vec![&planner],
+    };
+    assert_eq!(params.check_finite(7), Ok(()));
+    for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        let mut p = planner.clone();
+        p[2] = bad;
+        let params = ActorParams {
+            policy: &policy,
+            planner: vec![&p],
+        };
+        assert_eq!(params.check_finite(7), Err(Diverged { updates: 7 }));
+        let mut q = policy.clone();
+        q[0] = bad;
+        assert!(ActorParams::policy(&q).check_finite(8).is_err());
+    }
+    let message = Diverged { updates: 9 }.to_string();
+    assert!(message.contains("diverged") && message.contains("update 9"), "{message}");
+}
