@@ -257,5 +257,8 @@ fn a_non_finite_parameter_in_any_part_is_divergence() {
         assert!(ActorParams::policy(&q).check_finite(8).is_err());
     }
     let message = Diverged { updates: 9 }.to_string();
-    assert!(message.contains("diverged") && message.contains("update 9"), "{message}");
+    assert!(
+        message.contains("diverged") && message.contains("update 9"),
+        "{message}"
+    );
 }
