@@ -103,9 +103,11 @@ pub fn init_logging() {
 static STOP: std::sync::LazyLock<Arc<AtomicBool>> =
     std::sync::LazyLock::new(|| Arc::new(AtomicBool::new(false)));
 
-/// The process's stop flag, from now on set by SIGINT or SIGTERM (a role may also set it
-/// itself to stop).
+/// The process's stop flag, cleared (a role run again in the same process, as the Python
+/// actor may be, starts unstopped) and from now on set by SIGINT or SIGTERM (a role may
+/// also set it itself to stop).
 pub fn shutdown_flag() -> Result<Arc<AtomicBool>, RoleError> {
+    STOP.store(false, Ordering::Relaxed);
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&STOP)).map_err(RoleError::Signals)?;
     }
