@@ -24,4 +24,4 @@ taskset -c 0 "$bin" --trace "$seconds" > "$tmp/core0_both.csv" &
 taskset -c 1 "$bin" --trace "$seconds" > "$tmp/core1_both.csv"
 wait
 python3 bench/host_phases.py "$tmp" "$prefix" "$(bench/commit_label.sh)" \
-  "$(lscpu | sed -n 's/^Model name: *//p' | head -1)" "$seconds"
+  "$(bench/cpu_label.sh)" "$seconds"

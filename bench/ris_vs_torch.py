@@ -16,7 +16,6 @@ same round's PyTorch time.
 import csv
 import datetime
 import os
-import platform
 import re
 import statistics
 import subprocess
@@ -246,10 +245,7 @@ with open(out_prefix + ".csv", "w", newline="") as f:
 # Imported only now: the measured rounds above run PyTorch in subprocesses of their own.
 import torch as _t  # noqa: E402
 
-cpu = next(
-    (ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")),
-    platform.processor(),
-)
+cpu = subprocess.run(["bench/cpu_label.sh"], capture_output=True, text=True).stdout.strip()
 commit = subprocess.run(["bench/commit_label.sh"], capture_output=True, text=True).stdout.strip()
 command = " ".join(
     [

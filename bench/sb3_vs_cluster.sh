@@ -56,9 +56,7 @@ seconds = float(last["elapsed_s"]) - float(first["elapsed_s"])
 updates = int(last["updates"]) - int(first["updates"])
 ours = steps / seconds
 ratio = ours / sb3["steps_per_s"]
-cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")
-flags = open("/proc/cpuinfo").read()
-kind = "AVX-512" if "avx512f" in flags else ("AVX2" if "avx2" in flags else "neither AVX2 nor AVX-512")
+cpu = subprocess.run(["bench/cpu_label.sh"], capture_output=True, text=True).stdout.strip()
 commit = subprocess.run(["bench/commit_label.sh"], capture_output=True, text=True).stdout.strip()
 line = (f"cluster {ours:.1f} env+train steps/s ({updates / seconds:.1f} updates/s) vs "
         f"stable-baselines3 {sb3['steps_per_s']:.1f}: {ratio:.2f}x")
@@ -68,11 +66,11 @@ isa = os.environ.get("ISA", "native")
 prefix = f"OUT={out} " if "OUT" in os.environ else ""
 if isa != "native":
     prefix = f"ISA={isa} " + prefix
-    kind += f", both sides on their {isa.upper()} paths (ISA={isa})"
+    cpu += f", both sides on their {isa.upper()} paths (ISA={isa})"
 with open(out, "w") as f:
     f.write("# The cluster's default run vs stable-baselines3 SAC + HER (env+train steps/s)\n\n")
     f.write(f"- Command: `{prefix}SB3_STEPS={sb3_steps} CLUSTER_STEPS={cluster_steps} bench/sb3_vs_cluster.sh`\n")
-    f.write(f"- Machine: {cpu} ({kind}), {os.cpu_count()} cores, {platform.system()} {platform.release()}; "
+    f.write(f"- Machine: {cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; "
             f"commit {commit}; torch {sb3['torch']}, "
             f"stable-baselines3 {sb3['sb3']}\n")
     f.write("- stable-baselines3: SAC + HerReplayBuffer (future, 4 sampled goals) on "

@@ -10,8 +10,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${OUT:-docs/results}/${NAME:-skewfit_refresh_threads}.md"
 commit="$(bench/commit_label.sh)"
-cpu="$(lscpu | sed -n 's/^Model name: *//p' | head -1)"
-flags="$(grep -o -w 'avx512f\|avx2' /proc/cpuinfo | sort -u | tr '\n' ' ')"
+cpu="$(bench/cpu_label.sh)"
 cargo bench -p replay-server --bench refresh --no-run --quiet 2>/dev/null
 results=$(for cfg in "1 256" "2 256" "2 512"; do
   set -- $cfg
@@ -22,7 +21,7 @@ echo "$results"
 cat > "$out" <<MD
 # Skew-Fit: a full density refresh on one and two threads
 
-Commit $commit, $cpu ($flags), $(nproc) cores, nothing else running; command
+Commit $commit, $cpu, $(nproc) cores, nothing else running; command
 \`bench/skewfit_refresh.sh\` (\`cargo bench -p replay-server --bench refresh\` per setting).
 Model: the default \`[skew_fit]\` (thesis sizes: encoder and decoder [400, 300], latent 8),
 N = 10 importance samples per state, 2-D states. "fraction_of_gemm" is the refresh's FLOP
