@@ -118,6 +118,10 @@ struct MazeFile {
     goal_set: Option<GoalSet>,
 }
 
+/// The most walls a maze file may have: checking that its test goals are reachable cuts
+/// the free space into up to (2 x walls + 1)^2 cells ([`FreeCells`]).
+pub const MAX_WALLS: usize = 1024;
+
 /// The least share of the interior a maze's free space may be: tasks are drawn by rejection
 /// sampling, at about 1 / this many tries per draw at most.
 pub const MIN_FREE_FRACTION: f32 = 1e-3;
@@ -203,6 +207,12 @@ impl Maze {
                 "wall_thickness must be a positive number of at most {MAX_COORD}, got {t}"
             )));
         }
+        if file.walls.len() > MAX_WALLS {
+            return Err(bad(format!(
+                "{} walls, more than the {MAX_WALLS} a maze may have",
+                file.walls.len()
+            )));
+        }
         for (i, w) in file.walls.iter().enumerate() {
             if !w.is_proper() {
                 return Err(bad(format!("wall {i} is not a proper rectangle")));
@@ -266,6 +276,26 @@ impl Maze {
                         reason: format!("goal_set centre {c:?} is not in free space"),
                     });
                 }
+            }
+        }
+        // The hard test and the goal set are what the agent is scored on: a goal that no
+        // free path joins to the hard test's start would score 0 whatever it learns.
+        let reached = FreeCells::new(&maze).reachable_from(maze.hard_test.start.center());
+        let goals = std::iter::once(("hard_test.goal".to_string(), maze.hard_test.goal.center()))
+            .chain(maze.goal_set.iter().flat_map(|set| {
+                set.centers
+                    .iter()
+                    .map(|&c| (format!("goal_set centre {c:?}"), c))
+            }));
+        for (what, goal) in goals {
+            if !reached(goal) {
+                return Err(MazeError::Invalid {
+                    maze: maze.name.clone(),
+                    reason: format!(
+                        "{what} cannot be reached from hard_test.start: no free path joins \
+                         them for an agent of radius {r}"
+                    ),
+                });
             }
         }
         Ok(maze)
@@ -371,9 +401,88 @@ impl Maze {
     }
 }
 
+/// The free space of the agent's centre cut along every edge of its bounds and of the
+/// inflated walls: a grid of cells, each wholly free or wholly inside a wall, two free cells
+/// sharing an edge joined. Exact whatever the walls' coordinates (the 0.25 raster of
+/// `envs::raster` is exact only for edges on its grid); passing through a single corner
+/// point, where two walls touch diagonally, does not count as a path.
+struct FreeCells {
+    xs: Vec<f32>,
+    ys: Vec<f32>,
+    free: Vec<bool>,
+}
+
+impl FreeCells {
+    fn new(maze: &Maze) -> Self {
+        fn cuts(bounds: [f32; 2], edges: impl Iterator<Item = f32>) -> Vec<f32> {
+            let mut v: Vec<f32> = bounds
+                .into_iter()
+                .chain(edges.map(|e| e.clamp(bounds[0], bounds[1])))
+                .collect();
+            v.sort_by(f32::total_cmp);
+            v.dedup();
+            v
+        }
+        let b = maze.center_bounds;
+        let xs = cuts(b.x, maze.blocked.iter().flat_map(|w| w.x));
+        let ys = cuts(b.y, maze.blocked.iter().flat_map(|w| w.y));
+        let cols = xs.len() - 1;
+        let mut free = vec![true; cols * (ys.len() - 1)];
+        // Edges are cut positions, so a wall covers the cells between its edges' indices.
+        let at = |cuts: &[f32], v: f32, bounds: [f32; 2]| {
+            cuts.partition_point(|&c| c < v.clamp(bounds[0], bounds[1]))
+        };
+        for w in &maze.blocked {
+            for r in at(&ys, w.y[0], b.y)..at(&ys, w.y[1], b.y) {
+                for c in at(&xs, w.x[0], b.x)..at(&xs, w.x[1], b.x) {
+                    free[r * cols + c] = false;
+                }
+            }
+        }
+        Self { xs, ys, free }
+    }
+
+    /// The cell holding `p` (the one above and to the right where `p` is on a cut).
+    fn cell_of(&self, p: [f32; 2]) -> usize {
+        let index = |cuts: &[f32], v: f32| {
+            cuts.partition_point(|&c| c <= v)
+                .saturating_sub(1)
+                .min(cuts.len() - 2)
+        };
+        index(&self.ys, p[1]) * (self.xs.len() - 1) + index(&self.xs, p[0])
+    }
+
+    /// Whether a point, in free space with free space around it, is joined to `start`.
+    fn reachable_from(self, start: [f32; 2]) -> impl Fn([f32; 2]) -> bool {
+        let cols = self.xs.len() - 1;
+        let rows = self.ys.len() - 1;
+        let mut seen = vec![false; self.free.len()];
+        let first = self.cell_of(start);
+        let mut stack = vec![first];
+        seen[first] = true;
+        while let Some(i) = stack.pop() {
+            let (c, r) = (i % cols, i / cols);
+            let neighbours = [
+                (c > 0).then(|| i - 1),
+                (c + 1 < cols).then(|| i + 1),
+                (r > 0).then(|| i - cols),
+                (r + 1 < rows).then(|| i + cols),
+            ];
+            for j in neighbours.into_iter().flatten() {
+                if self.free[j] && !seen[j] {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            }
+        }
+        move |p| seen[self.cell_of(p)]
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::raster::Raster;
     use rand::SeedableRng;
 
     fn all() -> Vec<Maze> {
@@ -562,5 +671,77 @@ mod tests {
             let err = Maze::parse(&maze(w), "x").unwrap_err().to_string();
             assert!(err.contains("of the interior is free space"), "{w}: {err}");
         }
+    }
+
+    #[test]
+    fn a_test_goal_no_free_path_reaches_is_refused() {
+        let base = include_str!("../mazes/U.toml");
+        let inner = "{ x = [-0.75, 0.75], y = [-6.0, 9.0] }, # passage at the bottom";
+        // A wall across the right corridor, from the inner wall to `edge`. Inflated by the
+        // agent's 0.75 it leaves the centre a gap of 3.0 - (edge + 0.75) at the outer wall.
+        let across = |edge: &str| {
+            base.replace(
+                inner,
+                &format!("{inner}\n  {{ x = [0.75, {edge}], y = [5.0, 5.5] }},"),
+            )
+        };
+        for edge in ["3.75", "2.26"] {
+            let text = across(edge);
+            assert_ne!(text, base, "the replacement missed");
+            let err = Maze::parse(&text, "x").unwrap_err().to_string();
+            assert!(
+                err.contains("hard_test.goal cannot be reached from hard_test.start"),
+                "{edge}: {err}"
+            );
+        }
+        // A gap of 0.12, narrower than one cell of the 0.25 raster, still joins them.
+        let gap = Maze::parse(&across("2.13"), "x").unwrap();
+        assert!(gap.is_free([2.94, 5.25]));
+        assert!(Raster::new(&gap)
+            .shortest_path(gap.hard_test.start.center(), gap.hard_test.goal.center())
+            .is_none());
+    }
+
+    #[test]
+    fn a_goal_set_centre_no_free_path_reaches_is_refused() {
+        // A wall from edge to edge splits the interior; the hard test is on the left.
+        let maze = |centers: &str| {
+            format!(
+                "name = \"halves\"\ninterior = {{ x = [-10.0, 10.0], y = [-10.0, 10.0] }}\n\
+                 wall_thickness = 1.0\nagent_radius = 0.0\nmax_episode_steps = 10\n\
+                 walls = [{{ x = [-0.5, 0.5], y = [-11.0, 11.0] }}]\n\
+                 [hard_test]\nstart = {{ x = [-6.0, -5.0], y = [-6.0, -5.0] }}\n\
+                 goal = {{ x = [-6.0, -5.0], y = [5.0, 6.0] }}\n\
+                 [goal_set]\nhalf_width = 0.25\ncenters = {centers}\n"
+            )
+        };
+        Maze::parse(&maze("[[-5.0, 0.0], [-0.75, 9.0]]"), "x").unwrap();
+        let err = Maze::parse(&maze("[[-5.0, 0.0], [5.0, 0.0]]"), "x")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("goal_set centre [5.0, 0.0] cannot be reached"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_maze_with_more_walls_than_allowed_is_refused() {
+        let wall = "{ x = [9.0, 9.5], y = [9.0, 9.5] },";
+        let walls = |n: usize| {
+            format!(
+                "name = \"many\"\ninterior = {{ x = [-10.0, 10.0], y = [-10.0, 10.0] }}\n\
+                 wall_thickness = 1.0\nagent_radius = 0.0\nmax_episode_steps = 10\n\
+                 walls = [{}]\n\
+                 [hard_test]\nstart = {{ x = [-6.0, -5.0], y = [-6.0, -5.0] }}\n\
+                 goal = {{ x = [5.0, 6.0], y = [5.0, 6.0] }}\n",
+                wall.repeat(n)
+            )
+        };
+        Maze::parse(&walls(MAX_WALLS), "x").unwrap();
+        let err = Maze::parse(&walls(MAX_WALLS + 1), "x")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("1025 walls, more than the 1024"), "{err}");
     }
 }
