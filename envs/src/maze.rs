@@ -141,6 +141,8 @@ pub struct Maze {
     center_bounds: Rect,
     /// ...and outside each wall inflated by the radius.
     blocked: Vec<Rect>,
+    /// The free space a path joins to the hard test's start: where tasks are drawn from.
+    joined: JoinedCells,
 }
 
 pub const BUILTIN_MAZES: [&str; 4] = ["U", "S", "Pi", "omega"];
@@ -222,8 +224,14 @@ impl Maze {
         if !center_bounds.is_proper() {
             return Err(bad("interior is narrower than the agent".into()));
         }
+        let blocked: Vec<Rect> = file.walls.iter().map(|w| w.inflate(r)).collect();
+        // Training tasks are drawn from the free space joined to the hard test's start (a
+        // goal in a walled-off pocket would be a task no policy can solve, and would score
+        // a success rate that can never reach 1).
+        let joined =
+            FreeCells::new(center_bounds, &blocked).joined_to(file.hard_test.start.center());
         let maze = Maze {
-            blocked: file.walls.iter().map(|w| w.inflate(r)).collect(),
+            blocked,
             center_bounds,
             name: file.name,
             interior: file.interior,
@@ -233,6 +241,7 @@ impl Maze {
             walls: file.walls,
             hard_test: file.hard_test,
             goal_set: file.goal_set,
+            joined,
         };
         for (what, rect) in [
             ("hard_test.start", maze.hard_test.start),
@@ -252,8 +261,9 @@ impl Maze {
             return Err(MazeError::Invalid {
                 maze: maze.name.clone(),
                 reason: format!(
-                    "about {free:.1e} of the interior is free space, less than the \
-                     {MIN_FREE_FRACTION:.0e} that drawing tasks by rejection needs"
+                    "about {free:.1e} of the interior is free space joined to \
+                     hard_test.start, less than the {MIN_FREE_FRACTION:.0e} that drawing \
+                     tasks by rejection needs"
                 ),
             });
         }
@@ -280,7 +290,6 @@ impl Maze {
         }
         // The hard test and the goal set are what the agent is scored on: a goal that no
         // free path joins to the hard test's start would score 0 whatever it learns.
-        let reached = FreeCells::new(&maze).reachable_from(maze.hard_test.start.center());
         let goals = std::iter::once(("hard_test.goal".to_string(), maze.hard_test.goal.center()))
             .chain(maze.goal_set.iter().flat_map(|set| {
                 set.centers
@@ -288,7 +297,7 @@ impl Maze {
                     .map(|&c| (format!("goal_set centre {c:?}"), c))
             }));
         for (what, goal) in goals {
-            if !reached(goal) {
+            if !maze.joined.contains(goal) {
                 return Err(MazeError::Invalid {
                     maze: maze.name.clone(),
                     reason: format!(
@@ -339,22 +348,30 @@ impl Maze {
                 .any(|b| b.x[0] < r.x[1] && b.x[1] > r.x[0] && b.y[0] < r.y[1] && b.y[1] > r.y[0])
     }
 
-    /// The share of the agent's centre's bounds that is free, on a 256 x 256 grid.
+    /// Whether `p` is free and a free path joins it to the hard test's start.
+    pub fn is_joined(&self, p: [f32; 2]) -> bool {
+        self.is_free(p) && self.joined.contains(p)
+    }
+
+    /// The share of the agent's centre's bounds that tasks are drawn from (free and joined
+    /// to the hard test's start), on a 256 x 256 grid.
     fn free_fraction(&self) -> f32 {
         const N: usize = 256;
         let b = self.center_bounds;
         let at = |lo: f32, hi: f32, i: usize| lo + (hi - lo) * (i as f32 + 0.5) / N as f32;
         let free = (0..N * N)
-            .filter(|i| self.is_free([at(b.x[0], b.x[1], i % N), at(b.y[0], b.y[1], i / N)]))
+            .filter(|i| self.is_joined([at(b.x[0], b.x[1], i % N), at(b.y[0], b.y[1], i / N)]))
             .count();
         free as f32 / (N * N) as f32
     }
 
-    /// Uniform sample of free space (rejection sampling over the interior).
+    /// Uniform sample of the free space joined to the hard test's start (rejection
+    /// sampling over the interior; in a maze whose free space is all one piece, as the
+    /// built-in ones', that is all of it).
     pub fn sample_free(&self, rng: &mut impl Rng) -> [f32; 2] {
         loop {
             let p = self.center_bounds.sample(rng);
-            if self.is_free(p) {
+            if self.is_joined(p) {
                 return p;
             }
         }
@@ -413,7 +430,8 @@ struct FreeCells {
 }
 
 impl FreeCells {
-    fn new(maze: &Maze) -> Self {
+    /// The grid for a footprint centre within `b`, outside the inflated walls `blocked`.
+    fn new(b: Rect, blocked: &[Rect]) -> Self {
         fn cuts(bounds: [f32; 2], edges: impl Iterator<Item = f32>) -> Vec<f32> {
             let mut v: Vec<f32> = bounds
                 .into_iter()
@@ -423,16 +441,15 @@ impl FreeCells {
             v.dedup();
             v
         }
-        let b = maze.center_bounds;
-        let xs = cuts(b.x, maze.blocked.iter().flat_map(|w| w.x));
-        let ys = cuts(b.y, maze.blocked.iter().flat_map(|w| w.y));
+        let xs = cuts(b.x, blocked.iter().flat_map(|w| w.x));
+        let ys = cuts(b.y, blocked.iter().flat_map(|w| w.y));
         let cols = xs.len() - 1;
         let mut free = vec![true; cols * (ys.len() - 1)];
         // Edges are cut positions, so a wall covers the cells between its edges' indices.
         let at = |cuts: &[f32], v: f32, bounds: [f32; 2]| {
             cuts.partition_point(|&c| c < v.clamp(bounds[0], bounds[1]))
         };
-        for w in &maze.blocked {
+        for w in blocked {
             for r in at(&ys, w.y[0], b.y)..at(&ys, w.y[1], b.y) {
                 for c in at(&xs, w.x[0], b.x)..at(&xs, w.x[1], b.x) {
                     free[r * cols + c] = false;
@@ -442,24 +459,14 @@ impl FreeCells {
         Self { xs, ys, free }
     }
 
-    /// The cell holding `p` (the one above and to the right where `p` is on a cut).
-    fn cell_of(&self, p: [f32; 2]) -> usize {
-        let index = |cuts: &[f32], v: f32| {
-            cuts.partition_point(|&c| c <= v)
-                .saturating_sub(1)
-                .min(cuts.len() - 2)
-        };
-        index(&self.ys, p[1]) * (self.xs.len() - 1) + index(&self.xs, p[0])
-    }
-
-    /// Whether a point, in free space with free space around it, is joined to `start`.
-    fn reachable_from(self, start: [f32; 2]) -> impl Fn([f32; 2]) -> bool {
+    /// The cells a free path joins to the one holding `start`.
+    fn joined_to(self, start: [f32; 2]) -> JoinedCells {
         let cols = self.xs.len() - 1;
         let rows = self.ys.len() - 1;
-        let mut seen = vec![false; self.free.len()];
-        let first = self.cell_of(start);
+        let mut joined = vec![false; self.free.len()];
+        let first = cell_of(&self.xs, &self.ys, start);
         let mut stack = vec![first];
-        seen[first] = true;
+        joined[first] = true;
         while let Some(i) = stack.pop() {
             let (c, r) = (i % cols, i / cols);
             let neighbours = [
@@ -469,13 +476,43 @@ impl FreeCells {
                 (r + 1 < rows).then(|| i + cols),
             ];
             for j in neighbours.into_iter().flatten() {
-                if self.free[j] && !seen[j] {
-                    seen[j] = true;
+                if self.free[j] && !joined[j] {
+                    joined[j] = true;
                     stack.push(j);
                 }
             }
         }
-        move |p| seen[self.cell_of(p)]
+        JoinedCells {
+            xs: self.xs,
+            ys: self.ys,
+            joined,
+        }
+    }
+}
+
+/// The cell of the grid cut at `xs` and `ys` holding `p` (the one above and to the right
+/// where `p` is on a cut).
+fn cell_of(xs: &[f32], ys: &[f32], p: [f32; 2]) -> usize {
+    let index = |cuts: &[f32], v: f32| {
+        cuts.partition_point(|&c| c <= v)
+            .saturating_sub(1)
+            .min(cuts.len() - 2)
+    };
+    index(ys, p[1]) * (xs.len() - 1) + index(xs, p[0])
+}
+
+/// The cells of a [`FreeCells`] grid that a free path joins to one point.
+#[derive(Debug, Clone)]
+struct JoinedCells {
+    xs: Vec<f32>,
+    ys: Vec<f32>,
+    joined: Vec<bool>,
+}
+
+impl JoinedCells {
+    /// Whether `p`, a point in free space with free space around it, is joined.
+    fn contains(&self, p: [f32; 2]) -> bool {
+        self.joined[cell_of(&self.xs, &self.ys, p)]
     }
 }
 
@@ -704,23 +741,70 @@ mod tests {
 
     #[test]
     fn a_goal_set_centre_no_free_path_reaches_is_refused() {
-        // A wall from edge to edge splits the interior; the hard test is on the left.
-        let maze = |centers: &str| {
-            format!(
-                "name = \"halves\"\ninterior = {{ x = [-10.0, 10.0], y = [-10.0, 10.0] }}\n\
-                 wall_thickness = 1.0\nagent_radius = 0.0\nmax_episode_steps = 10\n\
-                 walls = [{{ x = [-0.5, 0.5], y = [-11.0, 11.0] }}]\n\
-                 [hard_test]\nstart = {{ x = [-6.0, -5.0], y = [-6.0, -5.0] }}\n\
-                 goal = {{ x = [-6.0, -5.0], y = [5.0, 6.0] }}\n\
-                 [goal_set]\nhalf_width = 0.25\ncenters = {centers}\n"
-            )
-        };
-        Maze::parse(&maze("[[-5.0, 0.0], [-0.75, 9.0]]"), "x").unwrap();
-        let err = Maze::parse(&maze("[[-5.0, 0.0], [5.0, 0.0]]"), "x")
+        Maze::parse(&halves("[[-5.0, 0.0], [-0.75, 9.0]]"), "x").unwrap();
+        let err = Maze::parse(&halves("[[-5.0, 0.0], [5.0, 0.0]]"), "x")
             .unwrap_err()
             .to_string();
         assert!(
             err.contains("goal_set centre [5.0, 0.0] cannot be reached"),
+            "{err}"
+        );
+    }
+
+    /// A wall from edge to edge splits a 20 x 20 interior; the hard test is on the left.
+    fn halves(centers: &str) -> String {
+        format!(
+            "name = \"halves\"\ninterior = {{ x = [-10.0, 10.0], y = [-10.0, 10.0] }}\n\
+             wall_thickness = 1.0\nagent_radius = 0.0\nmax_episode_steps = 10\n\
+             walls = [{{ x = [-0.5, 0.5], y = [-11.0, 11.0] }}]\n\
+             [hard_test]\nstart = {{ x = [-6.0, -5.0], y = [-6.0, -5.0] }}\n\
+             goal = {{ x = [-6.0, -5.0], y = [5.0, 6.0] }}\n\
+             [goal_set]\nhalf_width = 0.25\ncenters = {centers}\n"
+        )
+    }
+
+    #[test]
+    fn tasks_are_drawn_only_from_the_free_space_joined_to_the_hard_test() {
+        let maze = Maze::parse(&halves("[[-5.0, 0.0]]"), "x").unwrap();
+        assert!(maze.is_free([5.0, 0.0]) && !maze.is_joined([5.0, 0.0]));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let draws: Vec<[f32; 2]> = (0..4000).map(|_| maze.sample_free(&mut rng)).collect();
+        assert!(
+            draws.iter().all(|p| p[0] <= -0.5),
+            "a draw right of the wall"
+        );
+        // Still uniform over the left half: its four quarters each get about a quarter.
+        for (x_low, y_low) in [(true, true), (true, false), (false, true), (false, false)] {
+            let n = draws
+                .iter()
+                .filter(|p| (p[0] < -5.25) == x_low && (p[1] < 0.0) == y_low)
+                .count();
+            assert!((850..1150).contains(&n), "{x_low} {y_low}: {n}");
+        }
+        // The hard test walled into the box [0, w]^2 of a 20 x 20 interior, the rest free:
+        // only the box counts as room to draw tasks from (w = 1 is 1/400 of the interior).
+        let boxed = |w: f32| {
+            format!(
+                "name = \"boxed\"\ninterior = {{ x = [-10.0, 10.0], y = [-10.0, 10.0] }}\n\
+                 wall_thickness = 1.0\nagent_radius = 0.0\nmax_episode_steps = 10\nwalls = [\n\
+                 {{ x = [-0.1, 0.0], y = [-0.1, {t}] }},\n\
+                 {{ x = [{w}, {t}], y = [-0.1, {t}] }},\n\
+                 {{ x = [-0.1, {t}], y = [-0.1, 0.0] }},\n\
+                 {{ x = [-0.1, {t}], y = [{w}, {t}] }},\n]\n\
+                 [hard_test]\nstart = {{ x = [0.0, 0.01], y = [0.0, 0.01] }}\n\
+                 goal = {{ x = [0.0, 0.01], y = [0.0, 0.01] }}\n",
+                t = w + 0.1
+            )
+        };
+        let fits = Maze::parse(&boxed(1.0), "x").unwrap();
+        let p = fits.sample_free(&mut rng);
+        assert!(
+            (0.0..=1.0).contains(&p[0]) && (0.0..=1.0).contains(&p[1]),
+            "{p:?}"
+        );
+        let err = Maze::parse(&boxed(0.5), "x").unwrap_err().to_string();
+        assert!(
+            err.contains("free space joined to hard_test.start"),
             "{err}"
         );
     }
