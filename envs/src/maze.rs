@@ -632,6 +632,11 @@ mod tests {
             for _ in 0..10_000 {
                 assert!(m.is_free(m.sample_free(&mut rng)));
             }
+            // Each built-in maze is one piece: tasks are drawn from all of its free space.
+            for _ in 0..100_000 {
+                let p = m.center_bounds.sample(&mut rng);
+                assert_eq!(m.is_free(p), m.is_joined(p), "{}: {p:?}", m.name);
+            }
         }
     }
 

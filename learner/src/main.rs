@@ -337,7 +337,13 @@ impl Learner {
         }
         if self.checkpoint_every > 0 && self.counters.updates.is_multiple_of(self.checkpoint_every)
         {
+            let started = Instant::now();
             self.save()?;
+            let write_ms = started.elapsed().as_millis() as u64;
+            info!(
+                updates = self.counters.updates,
+                write_ms, "learner checkpoint written"
+            );
         }
         Ok(())
     }
