@@ -10,7 +10,10 @@
 //! segment; pages lost or damaged on the disk anywhere) is dropped, never half-loaded, and
 //! reading resumes at the next offset where a whole record passes its checksum: a damaged
 //! record costs that record, not the rest of its segment (a false match needs the magic and
-//! a 32-bit checksum to agree by chance).
+//! a 32-bit checksum to agree by chance). Checksums over candidates that then fail may take
+//! about the segment's size in all: a segment damaged into many headers that each claim a
+//! long, well-shaped record (which random damage practically never makes) is abandoned from
+//! there on, so that reading any segment stays linear in its size.
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
@@ -72,6 +75,9 @@ pub struct Recovery {
     pub dropped_bytes: usize,
     /// ...in this many stretches (a torn end of a segment is one).
     pub gaps: usize,
+    /// Segments whose reading stopped at damage that would have taken more checksum work
+    /// than the segment's size to search through (the rest of each is in `dropped_bytes`).
+    pub abandoned: usize,
 }
 
 pub struct Wal {
@@ -144,12 +150,13 @@ impl Wal {
                 path,
                 cause: source,
             })?;
-            let (read, dropped, gaps) = decode_all(&bytes);
+            let read = decode_all(&bytes);
             recovery.segments += 1;
-            recovery.records += read.len();
-            recovery.dropped_bytes += dropped;
-            recovery.gaps += gaps;
-            records.extend(read);
+            recovery.records += read.records.len();
+            recovery.dropped_bytes += read.dropped;
+            recovery.gaps += read.gaps;
+            recovery.abandoned += usize::from(read.abandoned);
+            records.extend(read.records);
         }
         let segment = match existing.last() {
             Some(&n) => n.checked_add(1).ok_or_else(|| WalError::Exhausted {
@@ -279,40 +286,85 @@ fn encode(o: EpisodeOrigin, l: EpisodeLayout, payload: &[f32]) -> Vec<u8> {
     out
 }
 
-/// Every whole record of a segment, the bytes skipped between and after them, and in how
-/// many stretches.
-fn decode_all(bytes: &[u8]) -> (Vec<WalRecord>, usize, usize) {
+#[cfg(test)]
+thread_local! {
+    /// Bytes this thread's reads have run checksums over (for the tests).
+    static HASHED: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+/// What one segment holds.
+struct Segment {
+    /// Its whole records, in order...
+    records: Vec<WalRecord>,
+    /// ...the bytes skipped between and after them...
+    dropped: usize,
+    /// ...in this many stretches...
+    gaps: usize,
+    /// ...and whether reading stopped at damage too costly to search through.
+    abandoned: bool,
+}
+
+/// Every whole record of a segment. Once checksums over candidates that failed have read
+/// more bytes than the segment holds, the rest of it is abandoned (so at most twice its
+/// size is read for checksums that fail).
+fn decode_all(bytes: &[u8]) -> Segment {
     let magic = MAGIC.to_le_bytes();
-    let (mut records, mut at, mut dropped, mut gaps) = (Vec::new(), 0, 0, 0);
+    let mut read = Segment {
+        records: Vec::new(),
+        dropped: 0,
+        gaps: 0,
+        abandoned: false,
+    };
+    let (mut at, mut budget) = (0, bytes.len());
+    // The record at `i` if it is whole; a failed checksum is charged to the budget.
+    let mut try_at = |i: usize, abandoned: &mut bool| -> Option<(WalRecord, usize)> {
+        let len = frame(&bytes[i..])?;
+        if let Some(found) = decode(&bytes[i..], len) {
+            return Some(found);
+        }
+        match budget.checked_sub(len) {
+            Some(left) => budget = left,
+            None => *abandoned = true,
+        }
+        None
+    };
     while at < bytes.len() {
-        if let Some((record, len)) = decode(&bytes[at..]) {
-            records.push(record);
+        if let Some((record, len)) = try_at(at, &mut read.abandoned) {
+            read.records.push(record);
             at += len;
             continue;
         }
         // The next offset where a whole record passes its checksum, or the end.
-        let next = (at + 1..bytes.len())
-            .filter(|&i| bytes[i..].starts_with(&magic))
-            .find_map(|i| decode(&bytes[i..]).map(|found| (i, found)));
-        gaps += 1;
+        let mut next = None;
+        for i in (at + 1..bytes.len()).filter(|&i| bytes[i..].starts_with(&magic)) {
+            if read.abandoned {
+                break;
+            }
+            if let Some(found) = try_at(i, &mut read.abandoned) {
+                next = Some((i, found));
+                break;
+            }
+        }
+        read.gaps += 1;
         match next {
             Some((i, (record, len))) => {
-                dropped += i - at;
-                records.push(record);
+                read.dropped += i - at;
+                read.records.push(record);
                 at = i + len;
             }
             None => {
-                dropped += bytes.len() - at;
+                read.dropped += bytes.len() - at;
                 at = bytes.len();
             }
         }
     }
-    (records, dropped, gaps)
+    read
 }
 
-fn decode(bytes: &[u8]) -> Option<(WalRecord, usize)> {
+/// The body length of the record that starts `bytes` if its header is one (the magic, a
+/// length within bounds that `bytes` holds, and the size its shape implies): no checksum.
+fn frame(bytes: &[u8]) -> Option<usize> {
     let u32_at = |b: &[u8], i: usize| u32::from_le_bytes(b[i..i + 4].try_into().unwrap());
-    let u64_at = |b: &[u8], i: usize| u64::from_le_bytes(b[i..i + 8].try_into().unwrap());
     if bytes.len() < HEADER || u32_at(bytes, 0) != MAGIC {
         return None;
     }
@@ -321,22 +373,29 @@ fn decode(bytes: &[u8]) -> Option<(WalRecord, usize)> {
         return None;
     }
     let body = &bytes[HEADER..HEADER + len];
+    // The size the shape implies, checked before the checksum: a damaged length field
+    // costs no pass over up to MAX_RECORD bytes (u128: the fields may be anything here).
+    let [t, o, g, a] = [36, 40, 44, 48].map(|i| u128::from(u32_at(body, i)));
+    ((len - META) as u128 == 4 * ((t + 1) * (o + g) + t * a + g)).then_some(len)
+}
+
+/// The record that starts `bytes`, framed by [`frame`] with body length `len`, if its
+/// checksum holds.
+fn decode(bytes: &[u8], len: usize) -> Option<(WalRecord, usize)> {
+    let u32_at = |b: &[u8], i: usize| u32::from_le_bytes(b[i..i + 4].try_into().unwrap());
+    let u64_at = |b: &[u8], i: usize| u64::from_le_bytes(b[i..i + 8].try_into().unwrap());
+    let body = &bytes[HEADER..HEADER + len];
+    #[cfg(test)]
+    HASHED.with(|h| h.set(h.get() + len));
+    if crc32fast::hash(body) != u32_at(bytes, 8) {
+        return None;
+    }
     let layout = EpisodeLayout {
         len: u32_at(body, 36),
         obs_dim: u32_at(body, 40),
         goal_dim: u32_at(body, 44),
         act_dim: u32_at(body, 48),
     };
-    // The size the shape implies, checked before the checksum: a damaged length field
-    // costs no pass over up to MAX_RECORD bytes (u128: the fields may be anything here).
-    let [t, o, g, a] =
-        [layout.len, layout.obs_dim, layout.goal_dim, layout.act_dim].map(u128::from);
-    if (len - META) as u128 != 4 * ((t + 1) * (o + g) + t * a + g) {
-        return None;
-    }
-    if crc32fast::hash(body) != u32_at(bytes, 8) {
-        return None;
-    }
     let origin = EpisodeOrigin {
         sender_id: u64_at(body, 0),
         incarnation: u64_at(body, 8),

@@ -141,6 +141,14 @@ impl Durability {
                  them were loaded)"
             );
         }
+        if recovery.abandoned > 0 {
+            warn!(
+                segments = recovery.abandoned,
+                "stopped reading replay-log segments at damage too costly to search through \
+                 (many headers claiming long records that fail their checksums): their rest \
+                 is in the skipped bytes"
+            );
+        }
         d.newest_segment = from;
         d.wal = Some(wal);
         Ok(d)

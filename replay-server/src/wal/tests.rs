@@ -67,8 +67,9 @@ fn a_torn_last_record_is_dropped_never_half_loaded() {
     let (mut wal, records, recovery) = Wal::open(&d, 0, true).unwrap();
     assert_eq!(records.len(), 2);
     let torn = std::fs::read(&path).unwrap();
-    let (_, first) = decode(&torn).unwrap();
-    let (_, second) = decode(&torn[first..]).unwrap();
+    let whole = |b: &[u8]| frame(b).and_then(|len| decode(b, len)).unwrap().1;
+    let first = whole(&torn);
+    let second = whole(&torn[first..]);
     assert_eq!(recovery.dropped_bytes, torn.len() - first - second);
     assert_eq!(recovery.gaps, 1);
     assert_eq!(records[1].origin.sequence, 1);
@@ -91,8 +92,8 @@ fn a_corrupt_record_is_skipped_and_the_records_after_it_are_kept() {
     drop(wal);
     let mut bytes = std::fs::read(&path).unwrap();
     let mut starts = vec![0];
-    while let Some((_, len)) = decode(&bytes[*starts.last().unwrap()..]) {
-        starts.push(starts.last().unwrap() + len);
+    while let Some(len) = frame(&bytes[*starts.last().unwrap()..]) {
+        starts.push(starts.last().unwrap() + HEADER + len);
     }
     assert_eq!(starts.len(), 6, "five records");
     let len = |i: usize| starts[i + 1] - starts[i];
@@ -174,5 +175,71 @@ fn files_not_named_as_segments_are_not_taken_for_segments() {
     // Removing the log's old segments leaves them too.
     assert_eq!(wal.remove_before(wal.segment()).unwrap(), 1);
     assert!(d.join("7.wal").exists() && d.join(format!("+{segment}.wal")).exists());
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// A header for a record of `len` steps whose checksum is wrong, claiming all the bytes
+/// after it (shape 0 x 0 x 0 with goal_dim g: 4 (len + 1 + 1) g bytes of data).
+fn forged_header(steps: u32, goal_dim: u32) -> Vec<u8> {
+    let data = 4 * (u64::from(steps) + 2) * u64::from(goal_dim);
+    let mut h = Vec::new();
+    h.extend_from_slice(&MAGIC.to_le_bytes());
+    h.extend_from_slice(&((META as u64 + data) as u32).to_le_bytes());
+    h.extend_from_slice(&0u32.to_le_bytes()); // no body hashes to this, whatever follows
+    h.extend_from_slice(&[0; 36]); // origin
+    for v in [steps, 0, goal_dim, 0] {
+        h.extend_from_slice(&v.to_le_bytes());
+    }
+    h
+}
+
+#[test]
+fn forged_headers_cost_at_most_about_twice_the_segment_in_checksums() {
+    // Headers 64 bytes apart, each claiming a well-shaped record that runs to near the end:
+    // searching past each one by its checksum would read ~n^2 / 2 bytes in all.
+    const STRIDE: usize = 64;
+    let n = 4096;
+    let total = n * STRIDE;
+    let mut bytes = Vec::with_capacity(total);
+    while bytes.len() + STRIDE <= total {
+        // Room after this header's own 12 + 52 bytes, rounded down to whole goal vectors.
+        let room = total - bytes.len() - HEADER - META;
+        let steps = (room / 4 - 2) as u32; // goal_dim 1: 4 (steps + 2) bytes of data
+        let mut h = forged_header(steps, 1);
+        h.resize(STRIDE, 0);
+        bytes.extend_from_slice(&h);
+    }
+    assert!(frame(&bytes).is_some() && frame(&bytes[STRIDE..]).is_some());
+    HASHED.with(|h| h.set(0));
+    let read = decode_all(&bytes);
+    let hashed = HASHED.with(|h| h.get());
+    assert!(read.records.is_empty() && read.abandoned);
+    assert_eq!(read.dropped, bytes.len());
+    // At most the segment's size before it gives up, plus the candidate that crossed it.
+    assert!(
+        hashed <= 2 * bytes.len(),
+        "{hashed} bytes over {}",
+        bytes.len()
+    );
+}
+
+#[test]
+fn damage_within_the_budget_costs_only_the_damaged_records() {
+    // A forged header that claims half the segment, then whole records: the search past it
+    // is charged half the segment, within the budget, and finds the records.
+    let d = dir("budget");
+    let wal = write(&d, 0..8);
+    let path = segment_path(&d, wal.segment());
+    drop(wal);
+    let records = std::fs::read(&path).unwrap();
+    let claim = (records.len() / 2 - HEADER - META) / 4 - 2;
+    let mut bytes = forged_header(claim as u32, 1);
+    let forged = bytes.len();
+    bytes.extend_from_slice(&records);
+    assert!(frame(&bytes).is_some());
+    let read = decode_all(&bytes);
+    assert!(!read.abandoned);
+    assert_eq!(read.records.len(), 8);
+    assert_eq!((read.dropped, read.gaps), (forged, 1));
     let _ = std::fs::remove_dir_all(&d);
 }
