@@ -31,8 +31,10 @@ struct Args {
     #[arg(long)]
     no_train: bool,
     /// Continue from the run's learner checkpoint (networks, targets, EMA prior, optimiser
-    /// moments, noise generator, update and weight-version counters) if there is one; a
-    /// corrupt checkpoint stops the learner with an error naming it.
+    /// moments, noise generator, update and weight-version counters) if there is one; one
+    /// that cannot be used (corrupt, or of another environment or method) is reported and
+    /// the generation before it tried; when none can, the learner stops with an error
+    /// naming each.
     #[arg(long)]
     resume: bool,
 }
@@ -110,7 +112,8 @@ struct Learner {
     train: bool,
     publish_every: u64,
     checkpoint_every: u64,
-    checkpoint_path: PathBuf,
+    /// `learner.safetensors` and the generation before it.
+    checkpoints: nets::Generations,
     transport: Transport,
     batches: F32Subscriber,
     weights: WeightsPublisher,
@@ -182,7 +185,7 @@ impl Learner {
             train,
             publish_every: config.learner.publish_every as u64,
             checkpoint_every: config.learner.checkpoint_every,
-            checkpoint_path: ctx.run_path.join("learner.safetensors"),
+            checkpoints: nets::Generations::new(&ctx.run_path, "learner"),
             batches: transport.f32_subscriber(Channel::Batches)?,
             weights: transport.weights_publisher(agent.actor_params().count())?,
             acks: transport.control_publisher(Channel::BatchAcks)?,
@@ -210,14 +213,37 @@ impl Learner {
         })
     }
 
-    /// Continues from the run's checkpoint, if there is one (networks, optimiser moments,
-    /// generators, update and weight-version counters).
+    /// Continues from the run's newest checkpoint that can be used (networks, optimiser
+    /// moments, generators, update and weight-version counters), if there is one. One that
+    /// cannot is reported and the one before it tried; when every one present fails, the
+    /// start stops (starting afresh would overwrite them at the next checkpoint).
     fn resume(&mut self) -> Result<()> {
-        let path = &self.checkpoint_path;
-        if !path.exists() {
-            info!(path = %path.display(), "no checkpoint to resume from: starting afresh");
+        let present: Vec<PathBuf> = self.checkpoints.present().map(Into::into).collect();
+        if present.is_empty() {
+            let path = self.checkpoints.current.display();
+            info!(path = %path, "no checkpoint to resume from: starting afresh");
             return Ok(());
         }
+        let mut failures = Vec::new();
+        for path in &present {
+            match self.resume_from(path) {
+                Ok(()) => return Ok(()),
+                Err(e) => {
+                    warn!("ignoring a learner checkpoint that cannot be used: {e:#}");
+                    failures.push(format!("{e:#}"));
+                }
+            }
+        }
+        anyhow::bail!(
+            "no learner checkpoint can be resumed ({}); move them out of the run directory to \
+             start the learner afresh",
+            failures.join("; ")
+        )
+    }
+
+    /// Restores everything from one checkpoint file. On an error the method may hold part
+    /// of it: a later [`Self::resume_from`] overwrites every tensor it restores.
+    fn resume_from(&mut self, path: &std::path::Path) -> Result<()> {
         let t = Tensors::load(path).context("resuming")?;
         let ours = self.policy_metadata.iter().find(|(k, _)| k == "algorithm");
         if let (Some((_, ours)), Some(theirs)) = (ours, t.metadata.get("algorithm")) {
@@ -230,9 +256,6 @@ impl Learner {
         self.config
             .check_resumed_env(&t.metadata)
             .map_err(|e| anyhow::anyhow!("resuming from {}: {e}", path.display()))?;
-        self.agent
-            .import(&t)
-            .with_context(|| format!("resuming from {}", path.display()))?;
         // Counters count updates: far below 2^53 in any run (a larger one is forged or
         // corrupt, and would wrap).
         let counter = |key: &str| -> Result<u64> {
@@ -242,8 +265,12 @@ impl Learner {
                 .filter(|&n: &u64| n < 1 << 53)
                 .with_context(|| format!("resuming: {} lacks a valid `{key}`", path.display()))
         };
+        let (updates, weight_version) = (counter("updates")?, counter("weight_version")?);
+        self.agent
+            .import(&t)
+            .with_context(|| format!("resuming from {}", path.display()))?;
         let c = &mut self.counters;
-        (c.updates, c.weight_version) = (counter("updates")?, counter("weight_version")?);
+        (c.updates, c.weight_version) = (updates, weight_version);
         info!(updates = c.updates, weight_version = c.weight_version, path = %path.display(), "resumed from the checkpoint");
         Ok(())
     }
@@ -329,7 +356,7 @@ impl Learner {
                 format!(
                     "the learner stops before it publishes or writes non-finite weights ({} \
                      holds the last checkpoint before, if any)",
-                    self.checkpoint_path.display()
+                    self.checkpoints.current.display()
                 )
             })?;
             c.weight_version = c.updates;
@@ -357,7 +384,8 @@ impl Learner {
         t.metadata.insert("updates".into(), c.updates.to_string());
         t.metadata
             .insert("weight_version".into(), c.weight_version.to_string());
-        t.save(&self.checkpoint_path)
+        self.checkpoints
+            .save(&t)
             .context("writing the learner checkpoint")
     }
 }

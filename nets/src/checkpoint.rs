@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
@@ -367,17 +367,7 @@ impl Tensors {
 
     /// Writes to `path` atomically (a reader sees the old file or the new one, never half).
     pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
-        let io = |source| CheckpointError::Io {
-            path: path.display().to_string(),
-            cause: source,
-        };
-        let tmp = path.with_extension("safetensors.tmp");
-        let bytes = self.to_bytes()?;
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(&bytes).map_err(io)?;
-        f.sync_all().map_err(io)?;
-        drop(f);
-        std::fs::rename(&tmp, path).map_err(io)
+        write_atomically(path, &self.to_bytes()?)
     }
 
     pub fn load(path: &Path) -> Result<Self, CheckpointError> {
@@ -386,6 +376,62 @@ impl Tensors {
             cause: source,
         })?;
         Self::from_bytes(&bytes, &path.display().to_string())
+    }
+}
+
+/// Writes `bytes` to a temporary file beside `path`, waits for the disk, and renames it to
+/// `path`: a reader sees the old file or the new one, never half.
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+    let io = |source| CheckpointError::Io {
+        path: path.display().to_string(),
+        cause: source,
+    };
+    let tmp = path.with_extension("safetensors.tmp");
+    let mut f = std::fs::File::create(&tmp).map_err(io)?;
+    f.write_all(bytes).map_err(io)?;
+    f.sync_all().map_err(io)?;
+    drop(f);
+    std::fs::rename(&tmp, path).map_err(io)
+}
+
+/// A checkpoint kept in two generations, `<stem>.safetensors` and the one before it,
+/// `<stem>.prev.safetensors`, so that a resume that finds the newest unusable (damaged on
+/// the disk, or not one this run can continue from) has the one before to fall back to.
+#[derive(Debug, Clone)]
+pub struct Generations {
+    pub current: PathBuf,
+    pub previous: PathBuf,
+}
+
+impl Generations {
+    pub fn new(dir: &Path, stem: &str) -> Self {
+        Self {
+            current: dir.join(format!("{stem}.safetensors")),
+            previous: dir.join(format!("{stem}.prev.safetensors")),
+        }
+    }
+
+    /// Writes `tensors` as the newest generation; the newest before it becomes the
+    /// previous one. Nothing moves when `tensors` cannot be written (a non-finite value).
+    pub fn save(&self, tensors: &Tensors) -> Result<(), CheckpointError> {
+        let bytes = tensors.to_bytes()?;
+        if self.current.exists() {
+            std::fs::rename(&self.current, &self.previous).map_err(|source| {
+                CheckpointError::Io {
+                    path: self.current.display().to_string(),
+                    cause: source,
+                }
+            })?;
+        }
+        write_atomically(&self.current, &bytes)
+    }
+
+    /// The generations on the disk, newest first.
+    pub fn present(&self) -> impl Iterator<Item = &Path> {
+        [&self.current, &self.previous]
+            .into_iter()
+            .filter(|p| p.exists())
+            .map(|p| p.as_path())
     }
 }
 
@@ -675,5 +721,31 @@ mod tests {
         ));
         let err = Tensors::from_bytes(&flipped, "run/learner.safetensors").unwrap_err();
         assert!(err.to_string().contains("run/learner.safetensors"), "{err}");
+    }
+
+    #[test]
+    fn generations_keep_the_one_before_and_a_failed_write_moves_nothing() {
+        let dir = std::env::temp_dir().join(format!("gcrl-generations-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let g = Generations::new(&dir, "learner");
+        assert_eq!(g.present().count(), 0);
+        let version = |v: f32| {
+            let mut t = Tensors::default();
+            t.insert_scalar("v", v);
+            t
+        };
+        let read = |p: &Path| Tensors::load(p).unwrap().scalar("v").unwrap();
+        g.save(&version(1.0)).unwrap();
+        assert_eq!(g.present().collect::<Vec<_>>(), [g.current.as_path()]);
+        g.save(&version(2.0)).unwrap();
+        g.save(&version(3.0)).unwrap();
+        let present: Vec<_> = g.present().collect();
+        assert_eq!(present, [g.current.as_path(), g.previous.as_path()]);
+        assert_eq!((read(&g.current), read(&g.previous)), (3.0, 2.0));
+        let err = g.save(&version(f32::NAN)).unwrap_err();
+        assert!(matches!(err, CheckpointError::NonFinite { .. }), "{err}");
+        assert_eq!((read(&g.current), read(&g.previous)), (3.0, 2.0));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

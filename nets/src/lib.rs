@@ -28,7 +28,7 @@ pub mod policy;
 pub mod vae;
 
 pub use adam::Adam;
-pub use checkpoint::{CheckpointError, Tensors};
+pub use checkpoint::{CheckpointError, Generations, Tensors};
 pub use gaussian::TanhGaussian;
 pub use laplace::Laplace;
 pub use mlp::{concat_rows, GradScratch, Mlp, MlpWorkspace};

@@ -1,10 +1,11 @@
 //! The learner survives SIGKILL: restarted with `--resume` it continues from its last
 //! checkpoint with its update counter and weight version intact, and the run goes on; a
-//! bit-flipped checkpoint is refused with an error naming the file.
+//! checkpoint that cannot be used is reported and the generation before it resumed; with
+//! none before it, a bit-flipped or forged checkpoint is refused with an error naming the file.
 
 use nets::Tensors;
 use std::time::Duration;
-use tests::{test_config, Observer, TestRun};
+use tests::{log_count, test_config, Observer, TestRun};
 
 const WAIT: Duration = Duration::from_secs(90);
 
@@ -107,14 +108,54 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_refuses_a_corrupt_one() {
     );
     std::fs::write(&run.config, &config).unwrap();
     std::fs::write(&path, &good).unwrap();
-    // A counter no run reaches (a forged checkpoint, its checksum recomputed) is refused.
+    // A counter no run reaches (a forged checkpoint, its checksum recomputed) is refused,
+    // and the learner resumes from the generation before it instead.
+    let prev = path.with_file_name("learner.prev.safetensors");
+    let prev_updates = counter(
+        &Tensors::load(&prev).expect("the generation before"),
+        "updates",
+    );
     let mut forged = Tensors::load(&path).unwrap();
     forged
         .metadata
         .insert("updates".into(), u64::MAX.to_string());
     forged.save(&path).unwrap();
+    let seen = obs.learner_history.len();
+    run.start("learner", "learner-fallback", &["--resume"]);
+    obs.wait_until(
+        "the learner resumed from the generation before",
+        WAIT,
+        |o| o.learner_history.len() >= seen + 3,
+    );
+    run.signal("learner-fallback", libc::SIGTERM);
+    assert_eq!(
+        run.wait("learner-fallback", Duration::from_secs(20)),
+        Some(0)
+    );
+    let log = run.log("learner-fallback");
+    assert!(
+        log.contains("ignoring a learner checkpoint that cannot be used")
+            && log.contains("lacks a valid `updates`"),
+        "{log}"
+    );
+    let resumed = log
+        .lines()
+        .find(|l| l.contains("resumed from the checkpoint"))
+        .unwrap_or_else(|| panic!("{log}"));
+    assert!(resumed.contains("learner.prev.safetensors"), "{resumed}");
+    assert_eq!(
+        log_count(&log, "resumed from the checkpoint", "updates"),
+        Some(prev_updates)
+    );
+    // With no generation before it, the forged one stops the start.
+    std::fs::remove_file(&prev).unwrap();
+    forged.save(&path).unwrap();
     let log = refused_resume(&mut run, "learner-forged");
-    assert!(log.contains("lacks a valid `updates`"), "{log}");
+    assert!(
+        log.contains("lacks a valid `updates`")
+            && log.contains("no learner checkpoint can be resumed"),
+        "{log}"
+    );
     std::fs::write(&path, good).unwrap();
     // Flip one bit of the checkpoint's data and resume again.
     let mut bytes = std::fs::read(&path).unwrap();

@@ -10,12 +10,11 @@ pub const BATCH_RNG: &str = "rng.batches";
 pub const SKEW_RNG: &str = "rng.skew_fit";
 
 /// The replay server's checkpoints: `replay.safetensors` and the generation before it,
-/// `replay.prev.safetensors`, each written whole (temporary file, fsync, rename) with a
-/// content checksum (`nets::Tensors`). The loop waits only while the state is copied;
+/// `replay.prev.safetensors` (`nets::Generations`), each written whole (temporary file,
+/// fsync, rename) with a content checksum. The loop waits only while the state is copied;
 /// serialising, writing, fsync and the renames run on a writer thread, one write at a time.
 pub struct Checkpoints {
-    current: std::path::PathBuf,
-    previous: std::path::PathBuf,
+    generations: nets::Generations,
     /// The write in progress, if any.
     writing: Option<std::thread::JoinHandle<Result<()>>>,
 }
@@ -23,8 +22,7 @@ pub struct Checkpoints {
 impl Checkpoints {
     pub fn new(run_path: &std::path::Path) -> Self {
         Self {
-            current: run_path.join("replay.safetensors"),
-            previous: run_path.join("replay.prev.safetensors"),
+            generations: nets::Generations::new(run_path, "replay"),
             writing: None,
         }
     }
@@ -77,20 +75,12 @@ impl Checkpoints {
             t.metadata.insert(key.to_string(), value.clone());
         }
         let copy_ms = started.elapsed().as_secs_f32() * 1e3;
-        let (current, previous, stored) =
-            (self.current.clone(), self.previous.clone(), buffer.len());
+        let (generations, stored) = (self.generations.clone(), buffer.len());
         let write = move || -> Result<()> {
             let started = Instant::now();
-            if current.exists() {
-                std::fs::rename(&current, &previous).with_context(|| {
-                    format!(
-                        "keeping the previous replay checkpoint ({} to {})",
-                        current.display(),
-                        previous.display()
-                    )
-                })?;
-            }
-            t.save(&current).context("writing the replay checkpoint")?;
+            generations
+                .save(&t)
+                .context("writing the replay checkpoint")?;
             let write_ms = started.elapsed().as_secs_f32() * 1e3;
             info!(stored, copy_ms, write_ms, "replay checkpoint written");
             Ok(())
@@ -105,9 +95,6 @@ impl Checkpoints {
 
     /// The checkpoint files present, newest first.
     pub fn present(&self) -> impl Iterator<Item = &std::path::Path> {
-        [&self.current, &self.previous]
-            .into_iter()
-            .filter(|p| p.exists())
-            .map(|p| p.as_path())
+        self.generations.present()
     }
 }
