@@ -633,10 +633,8 @@ mod tests {
                 assert!(m.is_free(m.sample_free(&mut rng)));
             }
             // Each built-in maze is one piece: tasks are drawn from all of its free space.
-            for _ in 0..100_000 {
-                let p = m.center_bounds.sample(&mut rng);
-                assert_eq!(m.is_free(p), m.is_joined(p), "{}: {p:?}", m.name);
-            }
+            let cells = FreeCells::new(m.center_bounds, &m.blocked);
+            assert_eq!(cells.free, m.joined.joined, "{}", m.name);
         }
     }
 

@@ -102,6 +102,7 @@ struct Learner {
     /// ([`ExperimentConfig::env_metadata`]).
     env_metadata: Vec<(String, String)>,
     agent: Box<dyn Algorithm>,
+    dims: EnvDims,
     /// Written into every checkpoint: how to read its policy (`learner::policy_metadata`).
     policy_metadata: Vec<(String, String)>,
     probe: Option<SubgoalProbe>,
@@ -208,6 +209,7 @@ impl Learner {
             policy_metadata: learner::policy_metadata(config, dims),
             env_metadata: config.env_metadata(),
             agent,
+            dims,
             probe,
             config: config.clone(),
         })
@@ -227,7 +229,13 @@ impl Learner {
         let mut failures = Vec::new();
         for path in &present {
             match self.resume_from(path) {
-                Ok(()) => return Ok(()),
+                Ok(()) => {
+                    let aside = self.checkpoints.set_aside_newer_than(path)?;
+                    if let Some(aside) = aside {
+                        warn!(to = %aside.display(), "moved the learner checkpoint passed over aside");
+                    }
+                    return Ok(());
+                }
                 Err(e) => {
                     warn!("ignoring a learner checkpoint that cannot be used: {e:#}");
                     failures.push(format!("{e:#}"));
@@ -241,8 +249,8 @@ impl Learner {
         )
     }
 
-    /// Restores everything from one checkpoint file. On an error the method may hold part
-    /// of it: a later [`Self::resume_from`] overwrites every tensor it restores.
+    /// Restores everything from one checkpoint file, into a freshly built method that
+    /// replaces the learner's only once all of it is restored.
     fn resume_from(&mut self, path: &std::path::Path) -> Result<()> {
         let t = Tensors::load(path).context("resuming")?;
         let ours = self.policy_metadata.iter().find(|(k, _)| k == "algorithm");
@@ -266,9 +274,12 @@ impl Learner {
                 .with_context(|| format!("resuming: {} lacks a valid `{key}`", path.display()))
         };
         let (updates, weight_version) = (counter("updates")?, counter("weight_version")?);
-        self.agent
+        let mut agent =
+            learner::build(&self.config, self.dims).context("building the learner's networks")?;
+        agent
             .import(&t)
             .with_context(|| format!("resuming from {}", path.display()))?;
+        self.agent = agent;
         let c = &mut self.counters;
         (c.updates, c.weight_version) = (updates, weight_version);
         info!(updates = c.updates, weight_version = c.weight_version, path = %path.display(), "resumed from the checkpoint");

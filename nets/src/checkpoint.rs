@@ -382,16 +382,26 @@ impl Tensors {
 /// Writes `bytes` to a temporary file beside `path`, waits for the disk, and renames it to
 /// `path`: a reader sees the old file or the new one, never half.
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    let io = |source| CheckpointError::Io {
-        path: path.display().to_string(),
-        cause: source,
-    };
+    let tmp = write_beside(path, bytes)?;
+    std::fs::rename(&tmp, path).map_err(io_error(path))
+}
+
+/// Writes `bytes` to `<path>.tmp` and waits for the disk; returns that path.
+fn write_beside(path: &Path, bytes: &[u8]) -> Result<PathBuf, CheckpointError> {
     let tmp = path.with_extension("safetensors.tmp");
-    let mut f = std::fs::File::create(&tmp).map_err(io)?;
-    f.write_all(bytes).map_err(io)?;
-    f.sync_all().map_err(io)?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(io)
+    let written = std::fs::File::create(&tmp).and_then(|mut f| {
+        f.write_all(bytes)?;
+        f.sync_all()
+    });
+    written.map_err(io_error(&tmp))?;
+    Ok(tmp)
+}
+
+fn io_error(path: &Path) -> impl Fn(std::io::Error) -> CheckpointError + '_ {
+    move |cause| CheckpointError::Io {
+        path: path.display().to_string(),
+        cause,
+    }
 }
 
 /// A checkpoint kept in two generations, `<stem>.safetensors` and the one before it,
@@ -401,6 +411,8 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
 pub struct Generations {
     pub current: PathBuf,
     pub previous: PathBuf,
+    /// Where a newest generation that a resume passed over is moved.
+    pub rejected: PathBuf,
 }
 
 impl Generations {
@@ -408,22 +420,27 @@ impl Generations {
         Self {
             current: dir.join(format!("{stem}.safetensors")),
             previous: dir.join(format!("{stem}.prev.safetensors")),
+            rejected: dir.join(format!("{stem}.rejected.safetensors")),
         }
     }
 
     /// Writes `tensors` as the newest generation; the newest before it becomes the
-    /// previous one. Nothing moves when `tensors` cannot be written (a non-finite value).
+    /// previous one. The newest file is there throughout (the old one until the new one is
+    /// on the disk), and a write that cannot be made (a non-finite value, a full disk)
+    /// leaves both generations as they were.
     pub fn save(&self, tensors: &Tensors) -> Result<(), CheckpointError> {
-        let bytes = tensors.to_bytes()?;
+        let tmp = write_beside(&self.current, &tensors.to_bytes()?)?;
         if self.current.exists() {
-            std::fs::rename(&self.current, &self.previous).map_err(|source| {
-                CheckpointError::Io {
-                    path: self.current.display().to_string(),
-                    cause: source,
-                }
-            })?;
+            // A second name for the newest, then renamed over the previous one: each step
+            // leaves a whole previous generation in place.
+            let link = self.previous.with_extension("safetensors.tmp");
+            let _ = std::fs::remove_file(&link);
+            std::fs::hard_link(&self.current, &link)
+                .or_else(|_| std::fs::copy(&self.current, &link).map(drop))
+                .map_err(io_error(&link))?;
+            std::fs::rename(&link, &self.previous).map_err(io_error(&self.previous))?;
         }
-        write_atomically(&self.current, &bytes)
+        std::fs::rename(&tmp, &self.current).map_err(io_error(&self.current))
     }
 
     /// The generations on the disk, newest first.
@@ -432,6 +449,17 @@ impl Generations {
             .into_iter()
             .filter(|p| p.exists())
             .map(|p| p.as_path())
+    }
+
+    /// After a resume from `used`: a newer generation it passed over is moved to
+    /// [`Self::rejected`], so that the next [`Self::save`] does not push `used` out for it.
+    /// Returns where it went, if anything moved.
+    pub fn set_aside_newer_than(&self, used: &Path) -> Result<Option<&Path>, CheckpointError> {
+        if used != self.previous || !self.current.exists() {
+            return Ok(None);
+        }
+        std::fs::rename(&self.current, &self.rejected).map_err(io_error(&self.current))?;
+        Ok(Some(&self.rejected))
     }
 }
 
@@ -746,6 +774,23 @@ mod tests {
         let err = g.save(&version(f32::NAN)).unwrap_err();
         assert!(matches!(err, CheckpointError::NonFinite { .. }), "{err}");
         assert_eq!((read(&g.current), read(&g.previous)), (3.0, 2.0));
+        // A write the disk refuses (here its temporary file's name taken by a folder).
+        let tmp = g.current.with_extension("safetensors.tmp");
+        std::fs::create_dir(&tmp).unwrap();
+        let err = g.save(&version(9.0)).unwrap_err();
+        assert!(matches!(err, CheckpointError::Io { .. }), "{err}");
+        assert_eq!((read(&g.current), read(&g.previous)), (3.0, 2.0));
+        std::fs::remove_dir(&tmp).unwrap();
+        // A resume from the previous generation sets the newest aside: the next save keeps
+        // the one resumed from as the previous.
+        assert_eq!(g.set_aside_newer_than(&g.current).unwrap(), None);
+        assert_eq!(
+            g.set_aside_newer_than(&g.previous).unwrap(),
+            Some(g.rejected.as_path())
+        );
+        assert_eq!(read(&g.rejected), 3.0);
+        g.save(&version(4.0)).unwrap();
+        assert_eq!((read(&g.current), read(&g.previous)), (4.0, 2.0));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

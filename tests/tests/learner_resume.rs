@@ -147,6 +147,15 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_refuses_a_corrupt_one() {
         log_count(&log, "resumed from the checkpoint", "updates"),
         Some(prev_updates)
     );
+    // The forged one was set aside, so the fallback's checkpoints never pushed out the
+    // generation it resumed from for it.
+    let rejected = path.with_file_name("learner.rejected.safetensors");
+    assert_eq!(
+        Tensors::load(&rejected).unwrap().metadata["updates"],
+        u64::MAX.to_string()
+    );
+    let kept = counter(&Tensors::load(&prev).unwrap(), "updates");
+    assert!((prev_updates..1 << 53).contains(&kept), "{kept}");
     // With no generation before it, the forged one stops the start.
     std::fs::remove_file(&prev).unwrap();
     forged.save(&path).unwrap();

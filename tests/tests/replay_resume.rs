@@ -103,6 +103,11 @@ fn a_corrupt_replay_checkpoint_is_reported_and_the_previous_one_used_and_two_sto
         )),
         "expected the previous checkpoint's {expected} transitions:\n{log}"
     );
+    // The damaged one is set aside, so the next checkpoint keeps the one resumed from.
+    assert_eq!(
+        std::fs::read(dir.join("replay.rejected.safetensors")).unwrap(),
+        bytes
+    );
     // The previous checkpoint, then the log after it: everything stored at the stop.
     assert!(
         log.contains("replayed the replay log after the checkpoint"),
@@ -113,9 +118,8 @@ fn a_corrupt_replay_checkpoint_is_reported_and_the_previous_one_used_and_two_sto
     });
     drop(obs);
     run.stop_all_cleanly();
-    // Both generations damaged (another bit than above: the previous one may be the file
-    // flipped there, kept at the stop): the start stops, naming each, instead of starting
-    // empty (which would overwrite them at the next checkpoint).
+    // Both generations damaged: the start stops, naming each, instead of starting empty
+    // (which would overwrite them at the next checkpoint).
     let previous = dir.join("replay.prev.safetensors");
     for path in [&current, &previous] {
         let mut bytes = std::fs::read(path).unwrap();

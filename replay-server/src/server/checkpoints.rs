@@ -97,4 +97,12 @@ impl Checkpoints {
     pub fn present(&self) -> impl Iterator<Item = &std::path::Path> {
         self.generations.present()
     }
+
+    /// See [`nets::Generations::set_aside_newer_than`].
+    pub fn set_aside_newer_than(
+        &self,
+        used: &std::path::Path,
+    ) -> Result<Option<&std::path::Path>, nets::CheckpointError> {
+        self.generations.set_aside_newer_than(used)
+    }
 }

@@ -555,7 +555,12 @@ impl Store {
                 Err(e) => Err(CheckpointFault(e.into()).into()),
             };
             match resumed {
-                Ok((store, t)) => return Ok((Some(t), store)),
+                Ok((store, t)) => {
+                    if let Some(aside) = checkpoints.set_aside_newer_than(path)? {
+                        warn!(to = %aside.display(), "moved the replay checkpoint passed over aside");
+                    }
+                    return Ok((Some(t), store));
+                }
                 Err(e) if e.is::<CheckpointFault>() => {
                     warn!("ignoring a replay checkpoint that cannot be used: {e:#}");
                     failures.push(format!("{}: {e:#}", path.display()));
