@@ -243,3 +243,63 @@ fn damage_within_the_budget_costs_only_the_damaged_records() {
     assert_eq!((read.dropped, read.gaps), (forged, 1));
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn random_damage_never_panics_nor_loads_a_record_that_was_not_written() {
+    use rand::{Rng, SeedableRng};
+    let written: Vec<Vec<u8>> = (0..6)
+        .map(|s| {
+            let (o, l, p) = episode(s, 1 + s as u32);
+            encode(o, l, &p)
+        })
+        .collect();
+    let whole: Vec<u8> = written.concat();
+    let originals: Vec<WalRecord> = written
+        .iter()
+        .map(|b| decode(b, frame(b).unwrap()).unwrap().0)
+        .collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(19);
+    for round in 0..3000 {
+        let mut bytes = whole.clone();
+        for _ in 0..rng.random_range(1..6) {
+            let at = rng.random_range(0..bytes.len());
+            match rng.random_range(0..5) {
+                0 => bytes[at] ^= 1 << rng.random_range(0..8),
+                1 => bytes.truncate(at),
+                2 => drop(bytes.drain(at..(at + rng.random_range(1..64)).min(bytes.len()))),
+                3 => {
+                    let junk: Vec<u8> =
+                        (0..rng.random_range(1..64)).map(|_| rng.random()).collect();
+                    bytes.splice(at..at, junk);
+                }
+                _ => {
+                    // A stretch written twice (a record repeated, or a header inside data).
+                    let end = (at + rng.random_range(1..256)).min(bytes.len());
+                    let copy = bytes[at..end].to_vec();
+                    let to = rng.random_range(0..=bytes.len());
+                    bytes.splice(to..to, copy);
+                }
+            }
+            if bytes.is_empty() {
+                break;
+            }
+        }
+        let read = decode_all(&bytes);
+        for r in &read.records {
+            assert!(
+                originals.contains(r),
+                "round {round}: a record never written: {r:?}"
+            );
+        }
+        let loaded: usize = read
+            .records
+            .iter()
+            .map(|r| HEADER + META + 4 * r.payload.len())
+            .sum();
+        assert_eq!(
+            loaded + read.dropped,
+            bytes.len(),
+            "round {round}: bytes unaccounted"
+        );
+    }
+}
