@@ -23,8 +23,13 @@ pub enum MazeError {
     Read { path: String, cause: std::io::Error },
     #[error("maze file {path} is not valid: {message}")]
     Parse { path: String, message: String },
-    #[error("maze `{maze}`: {reason}")]
-    Invalid { maze: String, reason: String },
+    #[error("maze `{maze}` ({origin}): {reason}")]
+    Invalid {
+        maze: String,
+        /// The file it came from, or the built-in maze's name.
+        origin: String,
+        reason: String,
+    },
 }
 
 /// A closed axis-aligned box `[x0, x1] x [y0, y1]`.
@@ -130,6 +135,8 @@ pub const MIN_FREE_FRACTION: f32 = 1e-3;
 #[derive(Debug, Clone)]
 pub struct Maze {
     pub name: String,
+    /// The file it was loaded from, or the built-in maze's name (named in errors).
+    pub origin: String,
     pub interior: Rect,
     pub wall_thickness: f32,
     pub agent_radius: f32,
@@ -184,6 +191,7 @@ impl Maze {
         })?;
         let bad = |reason: String| MazeError::Invalid {
             maze: file.name.clone(),
+            origin: origin.into(),
             reason,
         };
         if !file.interior.is_proper() {
@@ -234,6 +242,7 @@ impl Maze {
             blocked,
             center_bounds,
             name: file.name,
+            origin: origin.into(),
             interior: file.interior,
             wall_thickness: file.wall_thickness,
             agent_radius: r,
@@ -250,6 +259,7 @@ impl Maze {
             if !rect.is_proper() || !maze.rect_is_free(&rect) {
                 return Err(MazeError::Invalid {
                     maze: maze.name.clone(),
+                    origin: origin.into(),
                     reason: format!("{what} is not entirely in free space"),
                 });
             }
@@ -260,6 +270,7 @@ impl Maze {
         if free < MIN_FREE_FRACTION {
             return Err(MazeError::Invalid {
                 maze: maze.name.clone(),
+                origin: origin.into(),
                 reason: format!(
                     "about {free:.1e} of the interior is free space joined to \
                      hard_test.start, less than the {MIN_FREE_FRACTION:.0e} that drawing \
@@ -272,6 +283,7 @@ impl Maze {
             if !(h.is_finite() && h > 0.0) {
                 return Err(MazeError::Invalid {
                     maze: maze.name.clone(),
+                    origin: origin.into(),
                     reason: format!("goal_set half_width must be a positive number, got {h}"),
                 });
             }
@@ -283,6 +295,7 @@ impl Maze {
                 if !maze.rect_is_free(&b) {
                     return Err(MazeError::Invalid {
                         maze: maze.name.clone(),
+                        origin: origin.into(),
                         reason: format!("goal_set centre {c:?} is not in free space"),
                     });
                 }
@@ -300,6 +313,7 @@ impl Maze {
             if !maze.joined.contains(goal) {
                 return Err(MazeError::Invalid {
                     maze: maze.name.clone(),
+                    origin: origin.into(),
                     reason: format!(
                         "{what} cannot be reached from hard_test.start: no free path joins \
                          them for an agent of radius {r}"
@@ -734,6 +748,17 @@ mod tests {
                 "{edge}: {err}"
             );
         }
+        // Loaded from a file, the error names the file.
+        let path = std::env::temp_dir().join(format!("gcrl-blocked-{}.toml", std::process::id()));
+        std::fs::write(&path, across("3.75")).unwrap();
+        let err = Maze::resolve(path.to_str().unwrap())
+            .unwrap_err()
+            .to_string();
+        let _ = std::fs::remove_file(&path);
+        assert!(
+            err.starts_with(&format!("maze `U` ({}): hard_test.goal", path.display())),
+            "{err}"
+        );
         // A gap of 0.12, narrower than one cell of the 0.25 raster, still joins them.
         let gap = Maze::parse(&across("2.13"), "x").unwrap();
         assert!(gap.is_free([2.94, 5.25]));

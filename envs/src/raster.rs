@@ -204,6 +204,7 @@ impl OracleMidpoints {
         if cells > Self::MAX_CELLS {
             return Err(MazeError::Invalid {
                 maze: maze.name.clone(),
+                origin: maze.origin.clone(),
                 reason: format!(
                     "the oracle prior searches the maze's raster of {CELL}-unit cells for each \
                      goal: its {cells} cells exceed the {} allowed",
