@@ -26,8 +26,10 @@ Commit $commit, $cpu, $(nproc) cores, nothing else running; command
 Model: the default \`[skew_fit]\` (thesis sizes: encoder and decoder [400, 300], latent 8),
 N = 10 importance samples per state, 2-D states. "fraction_of_gemm" is the refresh's FLOP
 rate over the rate of the same number of cores at the decoder's dominant product (300 x 400
-by 400 x chunk N): that many single-threaded products side by side, best of 5 rounds, in the
-same process. "one chunk" is the longest a refresh makes the replay server's loop wait.
+by 400 x chunk N): that many single-threaded products side by side, in the same process,
+the best of 5 rounds run before and 5 after each refresh (so a reference taken in a slow
+phase of a shared host does not make the fraction read high). "one chunk" is the longest a
+refresh makes the replay server's loop wait.
 
 \`\`\`
 $results

@@ -78,42 +78,55 @@ fn main() {
     let chunk_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
     // The machine's rate at the refresh's dominant product (the decoder's 300 x 400 layer on
     // chunk x N columns) on `threads` cores: that many single-threaded products side by
-    // side, each on its share of the columns, measured in the same process; the best of 5
-    // rounds (this machine is shared: the best is the steadiest estimate of what it can do).
+    // side, each on its share of the columns, measured in the same process. This machine is
+    // shared and its speed comes in phases of seconds, so rounds of it run before and after
+    // every refresh and the best of them all is the reference (the steadiest estimate of
+    // what the cores can do; a refresh is never measured against a slow moment alone).
     let (m, k, n) = (300, 400, chunk * config.likelihood_samples);
     let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-0.1..0.1)).collect();
     let b: Vec<f32> = (0..k * n).map(|_| rng.random_range(-0.1..0.1)).collect();
     let cols = n.div_ceil(threads);
     let mut c = vec![0.0f32; m * n];
-    let gemm_round = |c: &mut [f32]| {
-        let t = Instant::now();
-        std::thread::scope(|s| {
-            for (i, part) in c.chunks_mut(m * cols).enumerate() {
-                let (a, b) = (&a, &b[i * cols * k..]);
-                s.spawn(move || {
-                    let w = part.len() / m;
-                    for _ in 0..reps {
-                        let (a, b) = (Operand::new(a, m, k), Operand::new(b, k, w));
-                        nets::linalg::gemm(1.0, a, b, 0.0, part, m, w);
-                    }
-                });
-            }
-        });
-        2.0 * (m * k * n) as f64 * reps as f64 / t.elapsed().as_secs_f64() * 1e-9
+    let gemm_rounds = |c: &mut [f32]| {
+        let round = |c: &mut [f32]| {
+            let t = Instant::now();
+            std::thread::scope(|s| {
+                for (i, part) in c.chunks_mut(m * cols).enumerate() {
+                    let (a, b) = (&a, &b[i * cols * k..]);
+                    s.spawn(move || {
+                        let w = part.len() / m;
+                        for _ in 0..reps {
+                            let (a, b) = (Operand::new(a, m, k), Operand::new(b, k, w));
+                            nets::linalg::gemm(1.0, a, b, 0.0, part, m, w);
+                        }
+                    });
+                }
+            });
+            2.0 * (m * k * n) as f64 * reps as f64 / t.elapsed().as_secs_f64() * 1e-9
+        };
+        (0..5).map(|_| round(c)).fold(0.0, f64::max)
     };
-    let gemm_gflops = (0..5).map(|_| gemm_round(&mut c)).fold(0.0, f64::max);
-    println!(
-        "config: hidden {:?}, latent {}, N = {}, chunk {chunk}",
-        config.hidden, config.latent, config.likelihood_samples
-    );
-    println!("GEMM baseline ({m}x{k} by {k}x{n} on {threads} cores): {gemm_gflops:.1} GFLOP/s");
-    println!("one chunk of {chunk} states: {chunk_ms:.2} ms");
-    println!("states,seconds,us_per_state,gflops,fraction_of_gemm");
+    let mut gemm_gflops = gemm_rounds(&mut c);
+    let mut rows = Vec::new();
     for &n in &counts {
         let t = Instant::now();
         model.log_likelihood_all(Model::Published, &states[..2 * n], &mut rng, &mut out[..n]);
         let s = t.elapsed().as_secs_f64();
         assert!(out[..n].iter().all(|v| v.is_finite()));
+        gemm_gflops = gemm_gflops.max(gemm_rounds(&mut c));
+        rows.push((n, s));
+    }
+    println!(
+        "config: hidden {:?}, latent {}, N = {}, chunk {chunk}",
+        config.hidden, config.latent, config.likelihood_samples
+    );
+    println!(
+        "GEMM baseline ({m}x{k} by {k}x{n} on {threads} cores, best of the rounds around the \
+         refreshes): {gemm_gflops:.1} GFLOP/s"
+    );
+    println!("one chunk of {chunk} states: {chunk_ms:.2} ms");
+    println!("states,seconds,us_per_state,gflops,fraction_of_gemm");
+    for (n, s) in rows {
         let gflops = flops_per_state * n as f64 / s * 1e-9;
         let us = s * 1e6 / n as f64;
         println!("{n},{s:.3},{us:.2},{gflops:.1},{:.2}", gflops / gemm_gflops);
