@@ -6,23 +6,33 @@
 # (OUT names another directory, NAME another page).
 #   bench/skewfit_refresh.sh
 #   NAME=skewfit_refresh_threads_zen5 bench/skewfit_refresh.sh
+#   ISA=avx2 NAME=... bench/skewfit_refresh.sh   (on an AVX-512 CPU: the products on their
+#                                                AVX2 paths, nets without its `avx512` feature)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${OUT:-docs/results}/${NAME:-skewfit_refresh_threads}.md"
 commit="$(bench/commit_label.sh)"
 cpu="$(bench/cpu_label.sh)"
-cargo bench -p replay-server --bench refresh --no-run --quiet 2>/dev/null
+case "${ISA:-native}" in
+  native) features=(); isa="" ;;
+  avx2)
+    # A separate target folder: the default build's artefacts stay as they are.
+    export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-target}/avx2"
+    features=(--no-default-features); isa=", the products on their AVX2 paths" ;;
+  *) echo "skewfit_refresh: ISA=$ISA: expected native or avx2" >&2; exit 2 ;;
+esac
+cargo bench -p replay-server "${features[@]}" --bench refresh --no-run --quiet 2>/dev/null
 results=$(for cfg in "1 256" "2 256" "2 512"; do
   set -- $cfg
   echo "== skew_fit.refresh_threads = $1, refresh_chunk = $2"
-  cargo bench -p replay-server --bench refresh --quiet -- --threads "$1" --chunk "$2"
+  cargo bench -p replay-server "${features[@]}" --bench refresh --quiet -- --threads "$1" --chunk "$2"
 done)
 echo "$results"
 cat > "$out" <<MD
 # Skew-Fit: a full density refresh on one and two threads
 
-Commit $commit, $cpu, $(nproc) cores, nothing else running; command
-\`bench/skewfit_refresh.sh\` (\`cargo bench -p replay-server --bench refresh\` per setting).
+Commit $commit, $cpu$isa, $(nproc) cores, nothing else running; command
+\`${ISA:+ISA=$ISA }bench/skewfit_refresh.sh\` (\`cargo bench -p replay-server --bench refresh\` per setting).
 Model: the default \`[skew_fit]\` (thesis sizes: encoder and decoder [400, 300], latent 8),
 N = 10 importance samples per state, 2-D states. "fraction_of_gemm" is the refresh's FLOP
 rate over the rate of the same number of cores at the decoder's dominant product (300 x 400
